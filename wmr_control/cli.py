@@ -1,0 +1,183 @@
+"""The ``wmr`` command: parameters and the batch (ROS-free) simulation of the experiments."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path as FilePath
+from typing import Any
+
+import numpy as np
+
+from .loop import (
+    COLUMNS,
+    CONTROLLER_GROUPS,
+    LoopConfig,
+    RunResult,
+    loop_config,
+    print_progress,
+    run_closed_loop,
+    run_open_loop,
+)
+from .metrics import format_metrics, tracking_metrics
+from .params import (
+    ParameterError,
+    RobotParams,
+    annotated_robot_yaml,
+    load_robot,
+    parse_assignment,
+    read_ros_params,
+)
+from .paths import PATHS, make_path
+
+PROGRESS_FROM_S = 60.0  # simulated seconds from which a run reports progress
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def _assignments(items: Sequence[str]) -> dict[str, Any]:
+    return dict(parse_assignment(item) for item in items)
+
+
+def _file_values(params_file: str | None) -> dict[str, Any]:
+    """The simulation keys of a params file's ``/**`` section (other ROS keys are ignored)."""
+    if not params_file:
+        return {}
+    ours = set(RobotParams.GROUPS) | set(CONTROLLER_GROUPS) | {"path"}
+    return {k: v for k, v in read_ros_params(params_file).items() if k.split(".", 1)[0] in ours}
+
+
+def _voltages(text: str) -> tuple[float, float]:
+    try:
+        u_r, u_l = (float(v) for v in text.split(","))
+    except ValueError:
+        raise CliError(f"--open-loop expects U_R,U_L in volts, got {text!r}") from None
+    return u_r, u_l
+
+
+def cmd_params(args: argparse.Namespace) -> int:
+    robot = load_robot(args.params_file, _assignments(args.set))
+    sys.stdout.write(annotated_robot_yaml(robot))
+    return 0
+
+
+def _write_csv(path: str, series: dict[str, np.ndarray]) -> None:
+    data = np.column_stack([series[c] for c in COLUMNS])
+    np.savetxt(path, data, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.10g")
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    values = {**_file_values(args.params_file), **_assignments(args.set)}
+    config = loop_config(values, plant=args.plant)
+    if args.open_loop is not None:
+        return _open_loop(args, config)
+    if args.trajectory is None:
+        raise CliError("simulate needs --trajectory (or --open-loop U_R,U_L)")
+    path = make_path(args.trajectory, {k: v for k, v in values.items() if k.startswith("path.")})
+    duration = args.duration if args.duration is not None else path.default_duration
+    if not duration > 0:
+        raise CliError(f"--duration must be positive, got {duration}")
+    quiet = args.quiet or duration < PROGRESS_FROM_S
+    if not quiet:
+        print(f"simulating {args.trajectory} for {duration:g} s ({args.plant} plant)",
+              file=sys.stderr)
+    result = run_closed_loop(path, config, duration, None if quiet else print_progress)
+    polyline = path.polyline(duration)
+    metrics = tracking_metrics(result.series, polyline, config.robot,
+                               config.fbl.wheel_speed_limit)
+    _report(args, config, result, metrics, duration, {"trajectory": args.trajectory})
+    if args.plot:
+        from .plots import plot_run
+
+        plot_run(result.series, polyline, args.plot,
+                 f"{args.trajectory}: K_l = {config.fbl.k_l:g}, K_theta = {config.fbl.k_theta:g}")
+        print(f"plot written to {args.plot}")
+    return 0
+
+
+def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
+    if args.trajectory is not None:
+        raise CliError("--open-loop runs the plant alone: drop --trajectory")
+    if args.duration is None or not args.duration > 0:
+        raise CliError("--open-loop needs a positive --duration")
+    u_r, u_l = _voltages(args.open_loop)
+    result = run_open_loop(config, u_r, u_l, args.duration)
+    s = result.series
+    print(f"open loop u_r = {u_r:g} V, u_l = {u_l:g} V for {args.duration:g} s")
+    print(f"final wheel speeds  omega_r = {s['omega_r'][-1]:.6g} rad/s, "
+          f"omega_l = {s['omega_l'][-1]:.6g} rad/s")
+    print(f"final pose  x = {s['x'][-1]:.6g} m, y = {s['y'][-1]:.6g} m, "
+          f"theta = {s['theta'][-1]:.6g} rad")
+    print(f"energy_j  {result.energy_j:.6g}")
+    if args.csv:
+        _write_csv(args.csv, s)
+    return 0
+
+
+def _report(args: argparse.Namespace, config: LoopConfig, result: RunResult,
+            metrics: dict[str, float], duration: float, run: dict[str, Any]) -> None:
+    rtf = duration / result.wall_time if result.wall_time > 0 else float("inf")
+    print(f"{run.get('trajectory', '')} ({config.plant} plant): {duration:g} s simulated in "
+          f"{result.wall_time:.2f} s wall ({rtf:.0f}x real time)")
+    print(format_metrics(metrics))
+    if args.csv:
+        _write_csv(args.csv, result.series)
+    if args.json:
+        doc = {"run": {**run, "plant": config.plant, "duration_s": duration,
+                       "wall_time_s": result.wall_time, "plant_energy_j": result.energy_j},
+               "metrics": metrics}
+        FilePath(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="wmr",
+        description="WMR trajectory tracking: FBL Follow-the-Carrot + PID (no ROS needed).")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a parameter (repeatable), e.g. chassis.mass=90")
+        p.add_argument("--params-file", metavar="FILE",
+                       help="a ROS params file (the '/**' section), e.g. config/robot.yaml")
+
+    p = sub.add_parser("params", help="print the effective robot parameters as a ROS params file")
+    common(p)
+    p.set_defaults(func=cmd_params)
+
+    p = sub.add_parser("simulate", help="run the closed loop (or the plant alone) without ROS")
+    p.add_argument("--trajectory", choices=sorted(PATHS), help="reference path")
+    p.add_argument("--duration", type=float, help="simulated seconds (default: the path's own)")
+    p.add_argument("--plant", choices=("dynamic", "kinematic"), default="dynamic")
+    p.add_argument("--open-loop", metavar="U_R,U_L", help="constant voltages, no controller")
+    p.add_argument("--csv", metavar="FILE", help="write one row per control step")
+    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
+    p.add_argument("--plot", metavar="FILE", help="write the paper-style figure (PNG)")
+    p.add_argument("--quiet", action="store_true", help="no progress on long runs")
+    common(p)
+    p.set_defaults(func=cmd_simulate)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (CliError, ParameterError, ValueError) as exc:
+        print(f"wmr: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"wmr: error: {exc.filename or ''}: {exc.strerror}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("wmr: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,151 @@
+"""Outer loop: input-output feedback linearisation of Follow-the-Carrot (eq. 8-14).
+
+Corrections from ERRATA.md that this module follows:
+
+* eq. 8 uses ``atan2(e_y, e_x)`` and wraps ``e_theta`` to (-pi, pi];
+* eq. 9-12 divide by the distance ``d = sqrt(e_x^2 + e_y^2)``, not by ``e_l = d - rho``, so the
+  closed loop is exactly ``de/dt = K e`` (eq. 14) for any gap ``rho``;
+* eq. 13 is singular where ``det f_2 = -2 A r / b = 0``: with ``A = (r/2) cos(e_theta)`` that is
+  the carrot abeam (``e_theta = +-pi/2``), and ``d -> 0``. Within ``|cos e_theta| < min_cos`` the
+  factor ``1/cos e_theta`` becomes ``cos e_theta / min_cos^2`` (continuous, zero abeam: the robot
+  turns toward the carrot), and ``d`` is kept at least ``min_distance``. The law stays bounded, is
+  unchanged outside these bands, and so recovers as soon as the geometry allows;
+* the wheel-speed references are scaled down together (same turn radius) to at most
+  ``wheel_speed_limit``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .params import ParameterError, ParamGroup, non_negative, param, positive
+from .paths import CarrotPoint
+from .plant import Pose, wrap_angle
+
+
+@dataclass(frozen=True)
+class FblParams(ParamGroup):
+    """Gains and limits of the feedback-linearised carrot law."""
+
+    prefix = "fbl"
+
+    k_l: float = param(-40.0, "1/s", "K_l: linear-error gain of eq. 13 (negative)",
+                       "paper Fig. 6-9", maximum=0.0, max_exclusive=True)
+    k_theta: float = param(-60.0, "1/s", "K_theta: heading-error gain of eq. 13 (negative)",
+                           "paper Fig. 6-9", maximum=0.0, max_exclusive=True)
+    rho: float = non_negative(0.05, "m", "distance gap rho of eq. 8 (keeps d away from 0)",
+                              "design value; the paper gives none")
+    period: float = positive(0.005, "s", "outer-loop sample time",
+                             "design value: much faster than the 17 ms of K_theta = -60",
+                             maximum=2.0 / 60.0)
+    wheel_speed_limit: float = positive(8.0, "rad/s", "largest |wheel-speed reference|",
+                                        "ERRATA.md: top speed about 0.8 m/s = 8 rad/s x r")
+    min_cos: float = param(0.1, "1", "smallest |cos e_theta| used in f_2^-1 (abeam singularity)",
+                           "design value", minimum=0.0, maximum=1.0, min_exclusive=True)
+    min_distance: float = positive(0.01, "m", "smallest d used in eq. 9-12 (d -> 0 singularity)",
+                                   "design value")
+
+    def check_consistency(self) -> None:
+        if self.rho and self.rho < self.min_distance:
+            raise ParameterError(
+                f"fbl.rho ({self.rho:g} m) must be 0 or at least fbl.min_distance "
+                f"({self.min_distance:g} m)")
+
+
+@dataclass(frozen=True)
+class TrackingErrors:
+    """Eq. 8 and the geometry eq. 9-12 need."""
+
+    e_x: float
+    e_y: float
+    distance: float  # d, the true distance to the carrot
+    e_l: float  # d - rho
+    e_theta: float  # wrapped to (-pi, pi]
+
+
+def tracking_errors(pose: Pose, carrot: CarrotPoint, rho: float) -> TrackingErrors:
+    """Eq. 8 with ``atan2`` (ERRATA.md)."""
+    e_x, e_y = carrot.x - pose.x, carrot.y - pose.y
+    d = math.hypot(e_x, e_y)
+    bearing = math.atan2(e_y, e_x) if d > 0.0 else pose.theta
+    return TrackingErrors(e_x, e_y, d, d - rho, wrap_angle(bearing - pose.theta))
+
+
+@dataclass(frozen=True)
+class FblOutput:
+    """Wheel-speed references [rad/s] and the errors that produced them."""
+
+    omega_r_ref: float
+    omega_l_ref: float
+    e_l: float
+    e_theta: float
+    singular: bool  # a regularisation of eq. 13 was active
+    limited: bool  # the references were scaled to the wheel-speed limit
+
+
+def jacobians(pose: Pose, carrot: CarrotPoint, wheel_radius: float, track_width: float
+              ) -> tuple[tuple[tuple[float, float], tuple[float, float]],
+                         tuple[tuple[float, float], tuple[float, float]]]:
+    """``(f_1R, f_2)`` of eq. 11-12 with the corrected denominators ``d`` and ``d^2``."""
+    e_x, e_y = carrot.x - pose.x, carrot.y - pose.y
+    d2 = e_x * e_x + e_y * e_y
+    d = math.sqrt(d2)
+    r, b = wheel_radius, track_width
+    c, s = math.cos(pose.theta), math.sin(pose.theta)
+    frak_a = r / (2 * d) * (e_x * c + e_y * s)  # eq. 12
+    frak_b = r / (2 * d2) * (e_x * s - e_y * c)
+    f_1r = ((e_x / d, e_y / d), (-e_y / d2, e_x / d2))  # eq. 11
+    f_2 = ((-frak_a, -frak_a), (-frak_b - r / b, -frak_b + r / b))
+    return f_1r, f_2
+
+
+def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Pose,
+            carrot: CarrotPoint) -> FblOutput:
+    """Eq. 13: ``omega_ref = f_2^-1 (K e - f_1R v_ref)``, regularised and limited."""
+    err = tracking_errors(pose, carrot, params.rho)
+    r, b = wheel_radius, track_width
+    singular = False
+    d = err.distance
+    if d < params.min_distance:
+        # Direction to the carrot is ill-defined: look along the line of sight, else the heading.
+        singular = True
+        if d > 0.0:
+            ux, uy = err.e_x / d, err.e_y / d
+        else:
+            ux, uy = math.cos(pose.theta), math.sin(pose.theta)
+        d = params.min_distance
+        e_x, e_y = ux * d, uy * d
+    else:
+        e_x, e_y = err.e_x, err.e_y
+    d2 = d * d
+    # eq. 12: frak_A = r/(2d) (e_x cos th + e_y sin th) = (r/2) cos e_theta.
+    cos_e = math.cos(err.e_theta)
+    c0 = params.min_cos
+    if abs(cos_e) >= c0:
+        inv_a = 2.0 / (r * cos_e)
+    else:
+        # Abeam band: 1/cos is replaced by cos/c0^2, continuous at |cos| = c0 and 0 at abeam,
+        # so the robot turns toward the carrot instead of driving off at full speed.
+        singular = True
+        inv_a = 2.0 * cos_e / (r * c0 * c0)
+    c, s = math.cos(pose.theta), math.sin(pose.theta)
+    frak_b = r / (2 * d2) * (e_x * s - e_y * c)  # eq. 12
+    # Right-hand side of eq. 13: K e - f_1R v_ref (f_1R of eq. 11).
+    p = params.k_l * err.e_l - (e_x * carrot.vx + e_y * carrot.vy) / d
+    q = params.k_theta * err.e_theta - (e_x * carrot.vy - e_y * carrot.vx) / d2
+    # f_2^-1 in closed form: row 1 of f_2 fixes the sum, row 2 then the difference.
+    w_sum = -p * inv_a
+    w_diff = -(b / r) * (q + frak_b * w_sum)
+    omega_r, omega_l = 0.5 * (w_sum + w_diff), 0.5 * (w_sum - w_diff)
+    omega_r, omega_l, limited = limit_wheel_speeds(omega_r, omega_l, params.wheel_speed_limit)
+    return FblOutput(omega_r, omega_l, err.e_l, err.e_theta, singular, limited)
+
+
+def limit_wheel_speeds(omega_r: float, omega_l: float, limit: float) -> tuple[float, float, bool]:
+    """Scale both references by one factor so that neither exceeds ``limit`` (keeps curvature)."""
+    peak = max(abs(omega_r), abs(omega_l))
+    if peak <= limit:
+        return omega_r, omega_l, False
+    k = limit / peak
+    return omega_r * k, omega_l * k, True

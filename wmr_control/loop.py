@@ -1,0 +1,222 @@
+"""The closed loop of Fig. 4: carrot -> FBL (eq. 8-13) -> PID (eq. 15) -> plant (eq. 1-6).
+
+:class:`ClosedLoop` owns one instance of each block and advances them by one inner-loop period.
+``wmr simulate`` loops over :meth:`ClosedLoop.step`; the ROS nodes call the same blocks one each
+(``Path.sample``, ``fbl_law``, ``WheelSpeedPid.update``, ``DynamicPlant.advance``) with the same
+ordering: the controllers see the state at ``t`` and their output is held over ``[t, t + T)``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .fbl import FblOutput, FblParams, fbl_law
+from .params import ParameterError, ParamGroup, RobotParams, Spec, param, positive
+from .paths import CarrotPoint, Path
+from .pid import PidParams, WheelSpeedPid
+from .plant import DynamicPlant, KinematicPlant, Pose
+
+#: One row per inner-loop step (wheel speeds at the wheel [rad/s], voltages [V], currents [A]).
+COLUMNS = ("t", "x", "y", "theta", "x_ref", "y_ref", "vx_ref", "vy_ref", "e_l", "e_theta",
+           "omega_r_ref", "omega_l_ref", "omega_r", "omega_l", "u_r", "u_l", "i_r", "i_l",
+           "singular", "ref_limited")
+
+
+@dataclass(frozen=True)
+class SimParams(ParamGroup):
+    """How the batch simulation integrates."""
+
+    prefix = "sim"
+
+    physics_dt: float = positive(0.005, "s", "plant integration step (divides pid.period)",
+                                 "exact for the linear motor part; bench/simulate checks it")
+
+
+@dataclass(frozen=True)
+class InitialPose(ParamGroup):
+    """Start pose; NaN fields mean "on the path's start, along its tangent"."""
+
+    prefix = "initial"
+
+    x: float = param(math.nan, "m", "initial x", "default: the path's start")
+    y: float = param(math.nan, "m", "initial y", "default: the path's start")
+    theta: float = param(math.nan, "rad", "initial heading", "default: the path's tangent")
+
+    def __post_init__(self) -> None:
+        for name in ("x", "y", "theta"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isinf(value):
+                raise ParameterError(f"initial.{name}: expected a finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+
+    def resolve_origin(self) -> Pose:
+        """The pose with unset fields at 0 (for runs without a path)."""
+        return Pose(*(0.0 if math.isnan(v) else v for v in (self.x, self.y, self.theta)))
+
+    def resolve(self, path: Path) -> Pose:
+        start = path.sample(0.0)
+        return Pose(start.x if math.isnan(self.x) else self.x,
+                    start.y if math.isnan(self.y) else self.y,
+                    start.heading if math.isnan(self.theta) else self.theta)
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """Everything a closed-loop run needs besides the path."""
+
+    robot: RobotParams = field(default_factory=RobotParams)
+    fbl: FblParams = field(default_factory=FblParams)
+    pid: PidParams = field(default_factory=PidParams)
+    sim: SimParams = field(default_factory=SimParams)
+    initial: InitialPose = field(default_factory=InitialPose)
+    plant: str = "dynamic"
+
+    def __post_init__(self) -> None:
+        if self.plant not in ("dynamic", "kinematic"):
+            raise ParameterError(f"plant must be 'dynamic' or 'kinematic', got {self.plant!r}")
+        ratio(self.fbl.period, self.pid.period, "fbl.period", "pid.period")
+        ratio(self.pid.period, self.sim.physics_dt, "pid.period", "sim.physics_dt")
+
+
+def ratio(long: float, short: float, long_name: str, short_name: str) -> int:
+    """``long / short`` as a whole number, or a ParameterError."""
+    n = round(long / short)
+    if n < 1 or abs(n * short - long) > 1e-9 * long:
+        raise ParameterError(f"{long_name} ({long:g} s) must be a whole multiple of "
+                             f"{short_name} ({short:g} s)")
+    return n
+
+
+def make_plant(config: LoopConfig, pose: Pose) -> DynamicPlant | KinematicPlant:
+    cls = DynamicPlant if config.plant == "dynamic" else KinematicPlant
+    return cls(config.robot, config.sim.physics_dt, pose)
+
+
+class ClosedLoop:
+    """One robot, its two controllers and its carrot, advanced one inner period at a time."""
+
+    def __init__(self, path: Path, config: LoopConfig) -> None:
+        self.path = path
+        self.config = config
+        robot = config.robot
+        self.plant = make_plant(config, config.initial.resolve(path))
+        self.pid = WheelSpeedPid(config.pid, robot.motor.supply_voltage)
+        self.fbl_every = ratio(config.fbl.period, config.pid.period, "fbl.period", "pid.period")
+        self.tick = 0
+        self.t = 0.0
+        self.fbl_out: FblOutput | None = None
+
+    def step(self) -> tuple[float, ...]:
+        """Run one inner period and return the row (``COLUMNS``) describing its start."""
+        cfg = self.config
+        t = self.tick * cfg.pid.period
+        self.t = t
+        state = self.plant.state
+        carrot: CarrotPoint = self.path.sample(t)
+        if self.fbl_out is None or self.tick % self.fbl_every == 0:
+            self.fbl_out = fbl_law(cfg.fbl, cfg.robot.chassis.wheel_radius,
+                                   cfg.robot.chassis.track_width, state.pose, carrot)
+        out = self.fbl_out
+        omega_r, omega_l = self.plant.wheel_speeds
+        if isinstance(self.plant, DynamicPlant):
+            u_r, u_l = self.pid.update(out.omega_r_ref, out.omega_l_ref, omega_r, omega_l)
+            cmd = (u_r, u_l)
+        else:
+            u_r = u_l = 0.0
+            cmd = (out.omega_r_ref, out.omega_l_ref)
+        pose = state.pose
+        row = (t, pose.x, pose.y, pose.theta, carrot.x, carrot.y, carrot.vx, carrot.vy, out.e_l,
+               out.e_theta, out.omega_r_ref, out.omega_l_ref, omega_r, omega_l, u_r, u_l,
+               state.current_r, state.current_l, float(out.singular), float(out.limited))
+        self.plant.advance(cmd[0], cmd[1], cfg.pid.period)
+        self.tick += 1
+        return row
+
+
+@dataclass
+class RunResult:
+    """A finished run: the time series (``COLUMNS``) and the plant's own energy count."""
+
+    series: dict[str, np.ndarray]
+    energy_j: float
+    wall_time: float
+
+
+def run_closed_loop(path: Path, config: LoopConfig, duration: float,
+                    progress: Callable[[float], None] | None = None) -> RunResult:
+    """Simulate ``duration`` seconds; ``progress(fraction)`` is called about every 10 %."""
+    loop = ClosedLoop(path, config)
+    steps = int(round(duration / config.pid.period)) + 1
+    rows = []
+    start = time.perf_counter()
+    every = max(steps // 10, 1)
+    for k in range(steps):
+        rows.append(loop.step())
+        if progress is not None and k % every == every - 1:
+            progress((k + 1) / steps)
+    wall = time.perf_counter() - start
+    data = np.array(rows)
+    return RunResult({c: data[:, j] for j, c in enumerate(COLUMNS)}, loop.plant.energy, wall)
+
+
+def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float) -> RunResult:
+    """The dynamic plant alone under constant voltages (a step response)."""
+    plant = DynamicPlant(config.robot, config.sim.physics_dt, config.initial.resolve_origin())
+    period = config.pid.period
+    steps = int(round(duration / period)) + 1
+    rows = []
+    start = time.perf_counter()
+    nan = math.nan
+    for k in range(steps):
+        s = plant.state
+        w_r, w_l = plant.wheel_speeds
+        rows.append((k * period, s.pose.x, s.pose.y, s.pose.theta, nan, nan, nan, nan, nan, nan,
+                     nan, nan, w_r, w_l, u_r, u_l, s.current_r, s.current_l, 0.0, 0.0))
+        plant.advance(u_r, u_l, period)
+    data = np.array(rows)
+    return RunResult({c: data[:, j] for j, c in enumerate(COLUMNS)}, plant.energy,
+                     time.perf_counter() - start)
+
+
+def print_progress(fraction: float) -> None:
+    print(f"  {fraction * 100:5.1f} %", file=sys.stderr, flush=True)
+
+
+CONTROLLER_GROUPS: dict[str, type[ParamGroup]] = {
+    "fbl": FblParams, "pid": PidParams, "sim": SimParams, "initial": InitialPose}
+
+
+def loop_config(values: Mapping[str, Any], plant: str = "dynamic",
+                robot: RobotParams | None = None) -> LoopConfig:
+    """A validated :class:`LoopConfig` from dotted keys (robot, ``fbl.``, ``pid.``, ``sim.``,
+    ``initial.``); ``path.`` keys are left to :func:`paths.make_path`."""
+    robot_values: dict[str, Any] = {}
+    groups: dict[str, dict[str, Any]] = {g: {} for g in CONTROLLER_GROUPS}
+    for key, value in values.items():
+        head = key.split(".", 1)[0]
+        if head in RobotParams.GROUPS:
+            robot_values[key] = value
+        elif head in groups:
+            groups[head][key] = value
+        elif head != "path":
+            raise ParameterError(f"unknown parameter {key!r}")
+    return LoopConfig(
+        robot=(robot or RobotParams()).replace(robot_values),
+        **{g: cls().replace(groups[g]) for g, cls in CONTROLLER_GROUPS.items()},
+        plant=plant,
+    )
+
+
+def all_specs() -> dict[str, Spec]:
+    """Every simulation key with its spec (robot and controllers)."""
+    specs = RobotParams.specs()
+    for cls in CONTROLLER_GROUPS.values():
+        specs.update(cls.specs())
+    return specs

@@ -1,0 +1,91 @@
+"""Tracking metrics from a time series (a simulation's rows, a CSV, later a bag).
+
+Inputs are the ``loop.COLUMNS`` series; nothing here needs the simulator, so the same numbers
+come out of any source of the same signals:
+
+* ``e_l`` (eq. 8, ``d - rho``) and ``e_theta``: RMS and max of the magnitude;
+* cross-track distance: from the robot's reference point R to the geometric path (a polyline);
+* saturation shares: the fraction of samples with a voltage at the supply limit, and with a
+  wheel-speed reference at the FBL limit;
+* electrical energy: ``sum_j int (R_a i_j^2 + K_e N omega_j i_j) dt`` — the power the armatures
+  take (copper loss plus mechanical power), ``energy_drawn_j`` counting only positive power
+  (no regeneration).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .params import RobotParams
+
+
+def cross_track_distances(polyline: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Distance from each point (m, 2) to the polyline (n, 2) [m]."""
+    polyline = np.asarray(polyline, dtype=float)
+    points = np.asarray(points, dtype=float)
+    if len(polyline) == 1:
+        return np.hypot(*(points - polyline[0]).T)
+    _, nearest = cKDTree(polyline).query(points)
+    best = np.full(len(points), np.inf)
+    for offset in (-1, 0):  # the two segments at the nearest vertex
+        k = np.clip(nearest + offset, 0, len(polyline) - 2)
+        a, b = polyline[k], polyline[k + 1]
+        ab = b - a
+        length2 = np.einsum("ij,ij->i", ab, ab)
+        s = np.where(length2 > 0, np.einsum("ij,ij->i", points - a, ab) / np.where(
+            length2 > 0, length2, 1.0), 0.0)
+        foot = a + np.clip(s, 0.0, 1.0)[:, None] * ab
+        best = np.minimum(best, np.hypot(*(points - foot).T))
+    return best
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(math.sqrt(np.mean(np.square(x)))) if len(x) else math.nan
+
+
+def _max_abs(x: np.ndarray) -> float:
+    return float(np.max(np.abs(x))) if len(x) else math.nan
+
+
+def tracking_metrics(series: Mapping[str, np.ndarray], polyline: np.ndarray, robot: RobotParams,
+                     wheel_speed_limit: float) -> dict[str, float]:
+    """The metrics of one run (see the module docstring)."""
+    t = np.asarray(series["t"], dtype=float)
+    m = robot.motor
+    dt = np.diff(t, append=t[-1] + (t[-1] - t[-2] if len(t) > 1 else 0.0))
+    xt = cross_track_distances(polyline, np.column_stack([series["x"], series["y"]]))
+    u_peak = np.maximum(np.abs(series["u_r"]), np.abs(series["u_l"]))
+    ref_peak = np.maximum(np.abs(series["omega_r_ref"]), np.abs(series["omega_l_ref"]))
+    power = np.zeros_like(t)
+    drawn = np.zeros_like(t)
+    for side in ("r", "l"):
+        i = np.asarray(series[f"i_{side}"], dtype=float)
+        w_motor = m.gear_ratio * np.asarray(series[f"omega_{side}"], dtype=float)
+        p = m.armature_resistance * i * i + m.back_emf_constant * w_motor * i
+        power += p
+        drawn += np.maximum(p, 0.0)
+    return {
+        "duration_s": float(t[-1] - t[0]) if len(t) else 0.0,
+        "samples": int(len(t)),
+        "e_l_rms_m": _rms(series["e_l"]),
+        "e_l_max_m": _max_abs(series["e_l"]),
+        "e_theta_rms_rad": _rms(series["e_theta"]),
+        "e_theta_max_rad": _max_abs(series["e_theta"]),
+        "cross_track_rms_m": _rms(xt),
+        "cross_track_max_m": _max_abs(xt),
+        "voltage_saturation_share": float(np.mean(u_peak >= m.supply_voltage * (1 - 1e-9))),
+        "reference_saturation_share": float(np.mean(ref_peak >= wheel_speed_limit * (1 - 1e-9))),
+        "energy_j": float(np.sum(power * dt)),
+        "energy_drawn_j": float(np.sum(drawn * dt)),
+    }
+
+
+def format_metrics(metrics: Mapping[str, float]) -> str:
+    """One aligned ``name  value`` line per metric."""
+    width = max(map(len, metrics))
+    return "\n".join(f"{k:<{width}}  {v:.6g}" if isinstance(v, float) else f"{k:<{width}}  {v}"
+                     for k, v in metrics.items())

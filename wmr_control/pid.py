@@ -1,0 +1,87 @@
+"""Inner loop: velocity-form discrete PID per wheel (eq. 15).
+
+Gains are given in continuous form (``kp`` [V s/rad], ``ki`` [V/rad], ``kd`` [V s^2/rad]) so
+they do not change meaning with the sample time ``T``; eq. 15's discrete gains are
+``Kp_u = kp``, ``Ki_u = ki T`` (= Kp T / T_i) and ``Kd_u = kd / T`` (= Kp T_d / T), as ERRATA.md
+asks to state. The output ``u(k) = u(k-1) + du(k)`` is clamped to the supply voltage and the
+clamped value is kept as ``u(k-1)``, which makes the velocity form free of wind-up.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .params import ParamGroup, non_negative, positive
+
+
+@dataclass(frozen=True)
+class PidParams(ParamGroup):
+    """Wheel-speed PID gains (the same for both wheels)."""
+
+    prefix = "pid"
+
+    kp: float = non_negative(12.0, "V*s/rad", "proportional gain on the wheel-speed error",
+                             "tuned on the default robot (bench/tune not needed: see README)")
+    ki: float = non_negative(500.0, "V/rad", "integral gain (eq. 15: Ki_u = ki * period)",
+                             "tuned: PI zero near the 20 ms mechanical time constant")
+    kd: float = non_negative(0.0, "V*s^2/rad", "derivative gain (eq. 15: Kd_u = kd / period)",
+                             "not needed for a first-order wheel-speed plant")
+    period: float = positive(0.005, "s", "inner-loop sample time T", "design value: 200 Hz",
+                             maximum=1.0)
+
+
+class VelocityPid:
+    """One channel of eq. 15 with output clamping to ``[-limit, limit]``."""
+
+    def __init__(self, kp: float, ki: float, kd: float, period: float, limit: float) -> None:
+        self.configure(kp, ki, kd, period, limit)
+        self.reset()
+
+    def configure(self, kp: float, ki: float, kd: float, period: float, limit: float) -> None:
+        """Set gains (continuous form) and the output limit; the state is kept."""
+        self.q0 = kp + ki * period + kd / period  # Kp_u + Ki_u + Kd_u
+        self.q1 = kp + 2 * kd / period  # Kp_u + 2 Kd_u
+        self.q2 = kd / period  # Kd_u
+        self.limit = limit
+
+    def reset(self, output: float = 0.0) -> None:
+        self.e1 = 0.0  # e(k-1)
+        self.e2 = 0.0  # e(k-2)
+        self.u = output  # u(k-1), already clamped
+
+    def update(self, error: float) -> float:
+        """One sample: the error ``e(k)`` in, the clamped ``u(k)`` out."""
+        if not math.isfinite(error):
+            raise ValueError(f"PID error must be finite, got {error}")
+        du = self.q0 * error - self.q1 * self.e1 + self.q2 * self.e2  # eq. 15
+        self.u = min(max(self.u + du, -self.limit), self.limit)
+        self.e2, self.e1 = self.e1, error
+        return self.u
+
+    @property
+    def saturated(self) -> bool:
+        return abs(self.u) >= self.limit
+
+
+class WheelSpeedPid:
+    """The pair of eq. 15 channels: wheel-speed references and speeds in, voltages out."""
+
+    def __init__(self, params: PidParams, voltage_limit: float) -> None:
+        self.params = params
+        self.right = VelocityPid(params.kp, params.ki, params.kd, params.period, voltage_limit)
+        self.left = VelocityPid(params.kp, params.ki, params.kd, params.period, voltage_limit)
+
+    def configure(self, params: PidParams, voltage_limit: float) -> None:
+        self.params = params
+        for ch in (self.right, self.left):
+            ch.configure(params.kp, params.ki, params.kd, params.period, voltage_limit)
+
+    def reset(self) -> None:
+        self.right.reset()
+        self.left.reset()
+
+    def update(self, omega_r_ref: float, omega_l_ref: float, omega_r: float,
+               omega_l: float) -> tuple[float, float]:
+        """``e_w = omega_ref - omega`` per wheel (Section III-C) -> ``(u_r, u_l)`` [V]."""
+        return (self.right.update(omega_r_ref - omega_r), self.left.update(omega_l_ref - omega_l))
