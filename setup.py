@@ -22,7 +22,6 @@ setup(
     maintainer_email="wmr-control@example.com",
     description="FBL Follow-the-Carrot + PID trajectory tracking for a differential-drive WMR",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "wmr = wmr_control.cli:main",

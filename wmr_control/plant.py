@@ -293,6 +293,21 @@ def _sign(x: float) -> float:
     return (x > 0.0) - (x < 0.0)
 
 
+def chassis_forces(robot: RobotParams, omega_r: float, omega_l: float, omega_r_dot: float,
+                   omega_l_dot: float) -> tuple[float, float]:
+    """Eq. 4 (corrected, ERRATA.md): wheel forces (F_xr, F_xl) [N] along X_R for wheel speeds
+    and accelerations [rad/s, rad/s^2]; ``h > 0`` puts the centre of mass ahead of the axle."""
+    c = robot.chassis
+    r, b, m, h = c.wheel_radius, c.track_width, c.mass, c.com_offset
+    rot = (c.inertia + m * h * h) / (b * b)
+    quad = m * h * r * r / (b * b)
+    f_r = ((m / 4 + rot) * r * omega_r_dot + (m / 4 - rot) * r * omega_l_dot
+           - quad * (omega_l * omega_l - omega_r * omega_l))
+    f_l = ((m / 4 - rot) * r * omega_r_dot + (m / 4 + rot) * r * omega_l_dot
+           - quad * (omega_r * omega_r - omega_r * omega_l))
+    return f_r, f_l
+
+
 def mass_matrix(robot: RobotParams) -> tuple[tuple[float, float], tuple[float, float]]:
     """D of eq. 5-6 at the motor shafts [kg m^2] (rotor inertia plus the reflected chassis)."""
     c, m = robot.chassis, robot.motor

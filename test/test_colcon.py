@@ -1,0 +1,56 @@
+"""The package builds with colcon as an ament_python package (the ROS-workspace way)."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SKIP = shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "__pycache__",
+                              "*.egg-info", ".pytest_cache", ".ruff_cache", ".hypothesis")
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory):
+    colcon = shutil.which("colcon") or str(Path(sys.executable).with_name("colcon"))
+    if not Path(colcon).exists():
+        pytest.fail("colcon is not installed (requirements.txt brings colcon-common-extensions)")
+    ws = tmp_path_factory.mktemp("ws")
+    shutil.copytree(REPO, ws / "src" / "wmr_control", ignore=SKIP)
+    proc = subprocess.run([colcon, "build", "--event-handlers", "console_direct-"], cwd=ws,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return ws / "install"
+
+
+def test_executables_are_in_lib(workspace):
+    exe = workspace / "wmr_control" / "lib" / "wmr_control" / "wmr"
+    assert exe.is_file() and os.access(exe, os.X_OK)
+    site = next((workspace / "wmr_control" / "lib").glob("python3*/site-packages"))
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    proc = subprocess.run([str(exe), "params"], capture_output=True, text=True, env=env,
+                          timeout=60)
+    assert proc.returncode == 0 and "ros__parameters" in proc.stdout
+
+
+def test_resource_index_and_share(workspace):
+    prefix = workspace / "wmr_control"
+    assert (prefix / "share" / "ament_index" / "resource_index" / "packages"
+            / "wmr_control").is_file()
+    assert (prefix / "share" / "wmr_control" / "package.xml").is_file()
+    assert (prefix / "share" / "wmr_control" / "config" / "robot.yaml").is_file()
+
+
+def test_installed_share_is_found_through_the_ament_index(workspace):
+    from ament_index_python.packages import get_package_share_directory
+
+    os.environ["AMENT_PREFIX_PATH"] = f"{workspace / 'wmr_control'}:" + os.environ.get(
+        "AMENT_PREFIX_PATH", "")
+    try:
+        share = Path(get_package_share_directory("wmr_control"))
+    finally:
+        os.environ["AMENT_PREFIX_PATH"] = os.environ["AMENT_PREFIX_PATH"].split(":", 1)[1]
+    assert share == workspace / "wmr_control" / "share" / "wmr_control"

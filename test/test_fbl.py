@@ -1,0 +1,150 @@
+"""Outer loop: eq. 8 errors, the corrected Jacobian (eq. 9-12), eq. 13-14, singularities."""
+
+import math
+
+import numpy as np
+import pytest
+
+from wmr_control.fbl import FblParams, fbl_law, jacobians, limit_wheel_speeds, tracking_errors
+from wmr_control.params import ParameterError
+from wmr_control.paths import CarrotPoint, make_path
+from wmr_control.plant import KinematicPlant, Pose, arc_step, body_velocity
+
+R, B = 0.1, 0.5  # default wheel radius and track width
+
+
+def test_errors_use_atan2_and_wrap():
+    # Carrot behind and to the left: tan^-1(e_y/e_x) would give -pi/4, atan2 gives 3pi/4.
+    err = tracking_errors(Pose(0, 0, 0), CarrotPoint(0, -1, 1, 0, 0), rho=0.0)
+    assert err.e_theta == pytest.approx(3 * math.pi / 4)
+    # Wrapped into (-pi, pi]: bearing 170 deg seen from heading -170 deg is -20 deg.
+    err = tracking_errors(Pose(0, 0, math.radians(-170)),
+                          CarrotPoint(0, math.cos(math.radians(170)), math.sin(math.radians(170)),
+                                      0, 0), rho=0.0)
+    assert err.e_theta == pytest.approx(math.radians(-20))
+    err = tracking_errors(Pose(0, 0, 0), CarrotPoint(0, -2, 0, 0, 0), rho=0.5)
+    assert err.e_theta == pytest.approx(math.pi) and err.e_l == pytest.approx(1.5)
+
+
+def test_jacobian_gives_the_error_derivative():
+    """ERRATA eq. 9-12: d/dt (e_l, e_theta) = f_1R v_ref + f_2 omega, with d (not e_l) below."""
+    rng = np.random.default_rng(7)
+    rho, h = 0.3, 1e-6
+    for _ in range(30):
+        pose = Pose(*rng.uniform(-1, 1, 2), rng.uniform(-math.pi, math.pi))
+        carrot = CarrotPoint(0, *rng.uniform(-2, 2, 2), *rng.uniform(-0.5, 0.5, 2))
+        w = rng.uniform(-5, 5, 2)
+        if math.hypot(carrot.x - pose.x, carrot.y - pose.y) < 0.3:
+            continue
+        f_1r, f_2 = jacobians(pose, carrot, R, B)
+        predicted = np.array(f_1r) @ (carrot.vx, carrot.vy) + np.array(f_2) @ w
+        v, th_d = body_velocity_default(*w)
+        e0 = tracking_errors(pose, carrot, rho)
+        moved = tracking_errors(arc_step(pose, v, th_d, h),
+                                CarrotPoint(h, carrot.x + h * carrot.vx, carrot.y + h * carrot.vy,
+                                            carrot.vx, carrot.vy), rho)
+        numeric = ((moved.e_l - e0.e_l) / h, math.remainder(moved.e_theta - e0.e_theta,
+                                                            math.tau) / h)
+        assert predicted == pytest.approx(numeric, rel=1e-4, abs=1e-5)
+
+
+def body_velocity_default(w_r, w_l):
+    from wmr_control.params import RobotParams
+
+    return body_velocity(RobotParams(), w_r, w_l)
+
+
+def test_eq13_makes_the_errors_decay_exponentially():
+    """ERRATA: on the ideal kinematic plant, e(t) = e(0) exp(K t) for any rho."""
+    from wmr_control.params import RobotParams
+
+    params = FblParams(k_l=-4.0, k_theta=-6.0, rho=0.2, wheel_speed_limit=1e3)
+    path = make_path("circle")
+    robot = RobotParams()
+    dt = 2e-4
+    plant = KinematicPlant(robot, dt, Pose(-0.6, -0.4, 0.5))
+    first = fbl_law(params, R, B, plant.state.pose, path.sample(0.0))
+    assert not first.singular and not first.limited
+    for k in range(1, int(1.0 / dt) + 1):
+        t = (k - 1) * dt
+        out = fbl_law(params, R, B, plant.state.pose, path.sample(t))
+        plant.advance(out.omega_r_ref, out.omega_l_ref, dt)
+        if k % 1000 == 0:
+            now = tracking_errors(plant.state.pose, path.sample(k * dt), params.rho)
+            # integration error: O(dt) of the carrot's motion within a step
+            assert now.e_l == pytest.approx(first.e_l * math.exp(params.k_l * k * dt),
+                                            rel=5e-3, abs=2e-5)
+            assert now.e_theta == pytest.approx(first.e_theta * math.exp(params.k_theta * k * dt),
+                                                rel=5e-3, abs=2e-5)
+
+
+def test_abeam_singularity_is_bounded_and_turns_in_place():
+    params = FblParams()
+    out = fbl_law(params, R, B, Pose(0, 0, 0), CarrotPoint(0, 0.0, 1.0, 0.3, 0.0))
+    assert out.singular
+    assert all(math.isfinite(w) and abs(w) <= params.wheel_speed_limit
+               for w in (out.omega_r_ref, out.omega_l_ref))
+    assert out.omega_r_ref == pytest.approx(-out.omega_l_ref)  # no translation abeam
+    assert out.omega_r_ref > 0  # turning left, toward the carrot
+
+
+def test_abeam_band_is_continuous():
+    """Through e_theta = pi/2 the translation command ramps: halving the sampling step halves the
+    largest change (a jump, as with a clamped 1/cos of fixed sign, would not shrink)."""
+    params = FblParams(wheel_speed_limit=1e6)
+
+    def largest_change(samples):
+        outs = [fbl_law(params, R, B, Pose(0, 0, 0),
+                        CarrotPoint(0, math.cos(a), math.sin(a), 0.2, 0.1))
+                for a in np.linspace(math.pi / 2 - 0.2, math.pi / 2 + 0.2, samples)]
+        return np.max(np.abs(np.diff([o.omega_r_ref + o.omega_l_ref for o in outs])))
+
+    coarse, fine = largest_change(401), largest_change(801)
+    assert fine == pytest.approx(coarse / 2, rel=0.05)
+
+
+def test_carrot_on_the_robot_is_bounded():
+    params = FblParams()
+    for carrot in (CarrotPoint(0, 0, 0, 0, 0), CarrotPoint(0, 1e-9, 0, 0.4, 0.1)):
+        out = fbl_law(params, R, B, Pose(0, 0, 0.3), carrot)
+        assert out.singular
+        assert all(math.isfinite(v) for v in (out.omega_r_ref, out.omega_l_ref, out.e_l,
+                                              out.e_theta))
+        assert max(abs(out.omega_r_ref), abs(out.omega_l_ref)) <= params.wheel_speed_limit
+
+
+def test_recovers_from_the_singular_set():
+    """Starting abeam of a moving carrot, the law leaves the singular band and converges."""
+    from wmr_control.params import RobotParams
+
+    params = FblParams()
+    path = make_path("line")
+    plant = KinematicPlant(RobotParams(), 0.005, Pose(0.0, -1.0, 0.0))
+    singular = []
+    for k in range(800):
+        out = fbl_law(params, R, B, plant.state.pose, path.sample(k * 0.005))
+        singular.append(out.singular)
+        plant.advance(out.omega_r_ref, out.omega_l_ref, 0.005)
+    final = tracking_errors(plant.state.pose, path.sample(4.0), params.rho)
+    assert singular[0] and not any(singular[-100:])
+    assert abs(final.e_l) < 1e-3 and abs(final.e_theta) < 1e-3
+
+
+def test_carrot_behind_reverses():
+    out = fbl_law(FblParams(), R, B, Pose(0, 0, 0), CarrotPoint(0, -1.0, 0.0, 0.0, 0.0))
+    assert out.omega_r_ref + out.omega_l_ref < 0
+
+
+def test_limit_keeps_the_turn_radius():
+    w_r, w_l, limited = limit_wheel_speeds(20.0, 10.0, 8.0)
+    assert limited and (w_r, w_l) == (8.0, 4.0)
+    assert limit_wheel_speeds(2.0, -3.0, 8.0) == (2.0, -3.0, False)
+
+
+def test_gains_must_be_negative():
+    with pytest.raises(ParameterError, match="fbl.k_l"):
+        FblParams(k_l=40.0)
+    with pytest.raises(ParameterError, match="fbl.k_theta"):
+        FblParams(k_theta=0.0)
+    with pytest.raises(ParameterError, match="fbl.period"):
+        FblParams(period=0.05)  # Euler-discrete loop unstable above 2/60 s

@@ -1,0 +1,61 @@
+"""The closed loop on the full plant, and the metrics computed from its time series."""
+
+import math
+
+import numpy as np
+import pytest
+
+from wmr_control.loop import LoopConfig, loop_config, run_closed_loop
+from wmr_control.metrics import cross_track_distances, tracking_metrics
+from wmr_control.params import ParameterError
+from wmr_control.paths import make_path
+
+
+def test_cross_track_distance_to_a_circle():
+    path = make_path("circle")
+    line = path.polyline(path.default_duration)
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-1, 5, size=(200, 2))
+    expected = np.abs(np.hypot(pts[:, 0], pts[:, 1] - path.radius) - path.radius)
+    assert cross_track_distances(line, pts) == pytest.approx(expected, abs=2e-6)
+
+
+@pytest.mark.parametrize("name", ["lemniscate", "mixed"])
+def test_closed_loop_tracks_the_paper_experiments(name):
+    path = make_path(name)
+    config = LoopConfig()
+    result = run_closed_loop(path, config, 20.0)
+    s = result.series
+    assert all(np.all(np.isfinite(v)) for v in s.values())
+    m = tracking_metrics(s, path.polyline(20.0), config.robot, config.fbl.wheel_speed_limit)
+    assert m["cross_track_rms_m"] < 0.01
+    late = s["t"] > 2.0
+    assert np.max(np.abs(s["e_l"][late])) < 0.01
+    assert np.max(np.abs(s["u_r"])) <= config.robot.motor.supply_voltage
+    # metrics' energy from the samples agrees with the plant's own count
+    assert m["energy_j"] == pytest.approx(result.energy_j, rel=0.02)
+
+
+def test_run_is_deterministic():
+    path = make_path("square")
+    a = run_closed_loop(path, LoopConfig(), 10.0).series
+    b = run_closed_loop(path, LoopConfig(), 10.0).series
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_outer_loop_can_run_slower_than_the_inner_one():
+    path = make_path("circle")
+    config = loop_config({"fbl.period": 0.02})
+    s = run_closed_loop(path, config, 2.0).series
+    refs = s["omega_r_ref"][1:401]
+    # references change only every fourth inner step
+    changes = np.flatnonzero(np.diff(refs))
+    assert np.all((changes + 1) % 4 == 3)
+
+
+def test_loop_config_validation():
+    with pytest.raises(ParameterError, match="whole multiple"):
+        loop_config({"fbl.period": 0.007})
+    with pytest.raises(ParameterError, match="unknown parameter"):
+        loop_config({"pid.kq": 1.0})
+    assert loop_config({"initial.theta": math.pi}).initial.theta == math.pi

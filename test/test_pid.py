@@ -1,0 +1,61 @@
+"""Inner loop: eq. 15 against the positional PID, step response, no wind-up."""
+
+import numpy as np
+import pytest
+
+from wmr_control.pid import PidParams, VelocityPid, WheelSpeedPid
+
+
+def test_velocity_form_equals_the_positional_pid_while_unsaturated():
+    kp, ki, kd, T = 2.0, 5.0, 0.03, 0.01
+    pid = VelocityPid(kp, ki, kd, T, limit=1e9)
+    rng = np.random.default_rng(3)
+    errors = rng.normal(size=200)
+    integral, previous = 0.0, 0.0
+    for e in errors:
+        integral += e
+        positional = kp * e + ki * T * integral + kd / T * (e - previous)
+        previous = e
+        assert pid.update(e) == pytest.approx(positional, rel=1e-9, abs=1e-9)
+
+
+def first_order_plant_step(pid, gain=0.5, tau=0.05, T=0.005, reference=2.0, steps=600):
+    y, out = 0.0, []
+    a = np.exp(-T / tau)
+    for _ in range(steps):
+        u = pid.update(reference - y)
+        y = a * y + (1 - a) * gain * u
+        out.append((y, u))
+    return np.array(out)
+
+
+def test_step_response_reaches_the_reference():
+    pid = VelocityPid(kp=4.0, ki=80.0, kd=0.0, period=0.005, limit=48.0)
+    trace = first_order_plant_step(pid)
+    assert trace[-1, 0] == pytest.approx(2.0, rel=1e-4)  # integral action: no offset
+    assert trace[:, 0].max() < 2.0 * 1.2  # no big overshoot
+
+
+def test_output_is_clamped_and_does_not_wind_up():
+    pid = VelocityPid(kp=1.0, ki=50.0, kd=0.0, period=0.01, limit=10.0)
+    for _ in range(500):  # a long, large error: the output sits at the limit
+        assert pid.update(100.0) == 10.0
+    # The error changes sign: a wound-up positional PID would stay saturated for ~2500 samples;
+    # the velocity form leaves the limit at once.
+    assert pid.update(-1.0) < 10.0 - 1.0
+
+
+def test_discrete_gains_include_the_sample_time():
+    """ERRATA eq. 15: Ki_u = ki T and Kd_u = kd / T."""
+    a = VelocityPid(1.0, 10.0, 0.1, 0.01, 100.0)
+    b = VelocityPid(1.0, 10.0, 0.1, 0.001, 100.0)
+    assert (a.q0, a.q1, a.q2) == pytest.approx((1 + 0.1 + 10, 1 + 20, 10))
+    assert (b.q0, b.q1, b.q2) == pytest.approx((1 + 0.01 + 100, 1 + 200, 100))
+
+
+def test_wheel_pair_and_nan():
+    pair = WheelSpeedPid(PidParams(), 48.0)
+    u_r, u_l = pair.update(5.0, -5.0, 0.0, 0.0)
+    assert u_r == -u_l and u_r > 0
+    with pytest.raises(ValueError, match="finite"):
+        pair.update(float("nan"), 0.0, 0.0, 0.0)
