@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from .params import ParameterError, ParamGroup, non_negative, param, positive
 from .paths import CarrotPoint
@@ -53,8 +54,7 @@ class FblParams(ParamGroup):
                 f"({self.min_distance:g} m)")
 
 
-@dataclass(frozen=True)
-class TrackingErrors:
+class TrackingErrors(NamedTuple):
     """Eq. 8 and the geometry eq. 9-12 need."""
 
     e_x: float
@@ -72,8 +72,7 @@ def tracking_errors(pose: Pose, carrot: CarrotPoint, rho: float) -> TrackingErro
     return TrackingErrors(e_x, e_y, d, d - rho, wrap_angle(bearing - pose.theta))
 
 
-@dataclass(frozen=True)
-class FblOutput:
+class FblOutput(NamedTuple):
     """Wheel-speed references [rad/s] and the errors that produced them."""
 
     omega_r_ref: float

@@ -23,15 +23,14 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
 from .params import ParameterError, ParamGroup, numeric_fields, param, positive
 
 
-@dataclass(frozen=True)
-class CarrotPoint:
+class CarrotPoint(NamedTuple):
     """The carrot at one instant: position [m] and velocity [m/s] in ``odom``."""
 
     t: float

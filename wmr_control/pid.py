@@ -22,9 +22,9 @@ class PidParams(ParamGroup):
     prefix = "pid"
 
     kp: float = non_negative(12.0, "V*s/rad", "proportional gain on the wheel-speed error",
-                             "tuned on the default robot (bench/tune not needed: see README)")
+                             "design value: about 100 rad/s wheel-speed crossover")
     ki: float = non_negative(500.0, "V/rad", "integral gain (eq. 15: Ki_u = ki * period)",
-                             "tuned: PI zero near the 20 ms mechanical time constant")
+                             "design value: PI zero ki/kp = 42 rad/s, at the mechanical pole")
     kd: float = non_negative(0.0, "V*s^2/rad", "derivative gain (eq. 15: Kd_u = kd / period)",
                              "not needed for a first-order wheel-speed plant")
     period: float = positive(0.005, "s", "inner-loop sample time T", "design value: 200 Hz",

@@ -32,7 +32,7 @@ from scipy.linalg import expm
 from .params import RobotParams
 
 
-@dataclass
+@dataclass(slots=True)
 class Pose:
     """Planar pose in ``odom``: x, y [m], theta [rad]."""
 
@@ -41,7 +41,7 @@ class Pose:
     theta: float = 0.0
 
 
-@dataclass
+@dataclass(slots=True)
 class PlantState:
     """Everything the dynamic plant integrates, in SI units."""
 
@@ -238,6 +238,8 @@ class DynamicPlant:
             return False, False, 0.0, 0.0
         m = self.robot.motor
         tau_c = m.coulomb_friction
+        if not (stuck_r or stuck_l):
+            return False, False, tau_c * _sign(w_r), tau_c * _sign(w_l)
         d = self._mass_matrix
         # Net torque on each shaft without friction, at its current speed.
         drive = (m.torque_constant * i_r - m.viscous_friction * w_r + q_r,
@@ -265,12 +267,17 @@ class DynamicPlant:
         system = self._systems.get(key)
         if system is None:
             system = self._systems[key] = discrete_system(self.robot, *key)
-        phi, gamma = system
-        return tuple(
-            pr[0] * z[0] + pr[1] * z[1] + pr[2] * z[2] + pr[3] * z[3]
-            + gr[0] * w[0] + gr[1] * w[1] + gr[2] * w[2] + gr[3] * w[3]
-            for pr, gr in zip(phi, gamma, strict=True)
-        )
+        (p0, p1, p2, p3), (g0, g1, g2, g3) = system
+        z0, z1, z2, z3 = z
+        w0, w1, w2, w3 = w
+        return (p0[0] * z0 + p0[1] * z1 + p0[2] * z2 + p0[3] * z3
+                + g0[0] * w0 + g0[1] * w1 + g0[2] * w2 + g0[3] * w3,
+                p1[0] * z0 + p1[1] * z1 + p1[2] * z2 + p1[3] * z3
+                + g1[0] * w0 + g1[1] * w1 + g1[2] * w2 + g1[3] * w3,
+                p2[0] * z0 + p2[1] * z1 + p2[2] * z2 + p2[3] * z3
+                + g2[0] * w0 + g2[1] * w1 + g2[2] * w2 + g2[3] * w3,
+                p3[0] * z0 + p3[1] * z1 + p3[2] * z2 + p3[3] * z3
+                + g3[0] * w0 + g3[1] * w1 + g3[2] * w2 + g3[3] * w3)
 
     def _energy_step(self, ua_r: float, ua_l: float, z0: tuple[float, ...],
                      i1: tuple[float, float], w_sum: tuple[float, float], sat_r: bool,
