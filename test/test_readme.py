@@ -1,0 +1,30 @@
+"""The README stays true: its set-up commands, CI's command and the parameter tables."""
+
+import re
+from pathlib import Path
+
+from wmr_control.loop import all_specs
+from wmr_control.paths import PATHS, path_fields
+
+REPO = Path(__file__).resolve().parents[1]
+README = (REPO / "README.md").read_text()
+
+
+def first_commands():
+    block = re.search(r"```bash\n(.*?)```", README, re.S).group(1)
+    return [line.split("#")[0].strip() for line in block.splitlines() if line.strip()]
+
+
+def test_first_two_commands_are_the_main_job_and_the_tests():
+    main_job, tests = first_commands()[:2]
+    assert main_job.startswith("./wmr simulate --trajectory lemniscate")
+    assert tests == "./run-tests"
+    assert "./run-tests" in (REPO / ".ci" / "run").read_text()
+
+
+def test_every_parameter_is_documented():
+    for key in all_specs():
+        assert f"`{key}`" in README, key
+    for name in PATHS:
+        for key in path_fields(name):
+            assert f"`{key}`" in README, key
