@@ -40,7 +40,7 @@ def test_simulate_writes_csv_json_and_plot(tmp_path, capsys):
 def test_simulate_kinematic_plant_and_overrides(capsys):
     assert main(["simulate", "--trajectory", "line", "--duration", "2", "--plant", "kinematic",
                  "--set", "fbl.k_l=-10", "--set", "initial.y=0.3", "--set",
-                 "path.speed=0.3"]) == 0
+                 "line.speed=0.3"]) == 0
     assert "kinematic plant" in capsys.readouterr().out
 
 

@@ -146,5 +146,7 @@ def test_gains_must_be_negative():
         FblParams(k_l=40.0)
     with pytest.raises(ParameterError, match="fbl.k_theta"):
         FblParams(k_theta=0.0)
-    with pytest.raises(ParameterError, match="fbl.period"):
-        FblParams(period=0.05)  # Euler-discrete loop unstable above 2/60 s
+    with pytest.raises(ParameterError, match="fbl.rate"):
+        FblParams(rate=20.0)  # Euler-discrete loop unstable above 2/60 s
+    with pytest.raises(ParameterError, match="fbl.rate"):
+        FblParams(rate=40.0, k_theta=-100.0)

@@ -45,7 +45,7 @@ def test_run_is_deterministic():
 
 def test_outer_loop_can_run_slower_than_the_inner_one():
     path = make_path("circle")
-    config = loop_config({"fbl.period": 0.02})
+    config = loop_config({"fbl.rate": 50.0})
     s = run_closed_loop(path, config, 2.0).series
     refs = s["omega_r_ref"][1:401]
     # references change only every fourth inner step
@@ -55,7 +55,7 @@ def test_outer_loop_can_run_slower_than_the_inner_one():
 
 def test_loop_config_validation():
     with pytest.raises(ParameterError, match="whole multiple"):
-        loop_config({"fbl.period": 0.007})
+        loop_config({"fbl.rate": 150.0})
     with pytest.raises(ParameterError, match="unknown parameter"):
         loop_config({"pid.kq": 1.0})
     assert loop_config({"initial.theta": math.pi}).initial.theta == math.pi

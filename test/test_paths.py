@@ -92,10 +92,10 @@ def test_polyline_is_fine_and_on_the_path():
 def test_make_path_errors():
     with pytest.raises(ParameterError, match="unknown trajectory"):
         make_path("spiral")
-    with pytest.raises(ParameterError, match="path.radius"):
-        make_path("circle", {"path.radius": -1})
+    with pytest.raises(ParameterError, match="circle.radius"):
+        make_path("circle", {"circle.radius": -1})
     with pytest.raises(ParameterError, match="unknown parameter"):
-        make_path("circle", {"path.side": 2})
-    assert make_path("circle", {"path.radius": 3}).radius == 3.0
+        make_path("circle", {"circle.side": 2})
+    assert make_path("circle", {"circle.radius": 3}).radius == 3.0
     with pytest.raises(ParameterError, match="differ"):
         path_from_points([(0, 0), (0, 0)], 1.0)

@@ -22,6 +22,18 @@ def test_first_two_commands_are_the_main_job_and_the_tests():
     assert "./run-tests" in (REPO / ".ci" / "run").read_text()
 
 
+def test_parameter_tables_are_current():
+    """Regenerate with: .venv/bin/python tools/param_tables.py --update README.md"""
+    import importlib.util
+
+    script = REPO / "tools" / "param_tables.py"
+    spec = importlib.util.spec_from_file_location("param_tables", script)
+    tables = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tables)
+    block = README.split(tables.BEGIN, 1)[1].split(tables.END, 1)[0]
+    assert block == tables.tables()
+
+
 def test_every_parameter_is_documented():
     for key in all_specs():
         assert f"`{key}`" in README, key

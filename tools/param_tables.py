@@ -1,7 +1,13 @@
 #!/usr/bin/env python3
-"""Print the README's parameter tables (Markdown) from the dataclasses, the one source of truth."""
+"""The README's parameter tables (Markdown) from the dataclasses, the one source of truth.
+
+``param_tables.py`` prints them; ``param_tables.py --update README.md`` rewrites the block
+between the ``<!-- params:begin -->`` and ``<!-- params:end -->`` markers.
+"""
 
 import math
+import sys
+from pathlib import Path
 
 from wmr_control.loop import CONTROLLER_GROUPS
 from wmr_control.params import ChassisParams, MotorParams, numeric_fields, spec_of
@@ -18,22 +24,38 @@ def rows(cls, prefix):
 
 
 def table(title, groups):
-    print(f"**{title}**\n")
-    print("| key | default | unit | meaning |")
-    print("|---|---|---|---|")
+    lines = [f"**{title}**", "", "| key | default | unit | meaning |", "|---|---|---|---|"]
     for cls, prefix in groups:
-        for row in rows(cls, prefix):
-            print(row)
-    print()
+        lines.extend(rows(cls, prefix))
+    return lines + [""]
 
 
-table("Robot (`config/robot.yaml`, `wmr params`)",
-      [(ChassisParams, "chassis"), (MotorParams, "motor")])
-table("Controllers and simulation", [(cls, name) for name, cls in CONTROLLER_GROUPS.items()])
-print("**Paths** (`path.*`, for the chosen `--trajectory`)\n")
-print("| trajectory | keys (default) |")
-print("|---|---|")
-for name, cls in PATHS.items():
-    keys = ", ".join(f"`path.{f.name}` ({f.default:g} {spec_of(f).unit})"
-                     for f in numeric_fields(cls))
-    print(f"| `{name}` | {keys} |")
+def tables() -> str:
+    lines = table("Robot (`config/robot.yaml`, `wmr params`)",
+                  [(ChassisParams, "chassis"), (MotorParams, "motor")])
+    lines += table("Controllers and simulation",
+                   [(cls, name) for name, cls in CONTROLLER_GROUPS.items()])
+    lines += ["**Paths** (`<trajectory>.*`, e.g. `lemniscate.size`)", "",
+              "| trajectory | keys (default) |", "|---|---|"]
+    for name, cls in PATHS.items():
+        keys = ", ".join(f"`{name}.{f.name}` ({f.default:g} {spec_of(f).unit})"
+                         for f in numeric_fields(cls))
+        lines.append(f"| `{name}` | {keys} |")
+    return "\n".join(lines) + "\n"
+
+
+BEGIN, END = "<!-- params:begin -->\n", "<!-- params:end -->"
+
+
+def update(readme: Path) -> None:
+    text = readme.read_text()
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    readme.write_text(head + BEGIN + tables() + END + tail)
+
+
+if __name__ == "__main__":
+    if sys.argv[1:2] == ["--update"]:
+        update(Path(sys.argv[2]))
+    else:
+        sys.stdout.write(tables())

@@ -47,7 +47,7 @@ def _file_values(params_file: str | None) -> dict[str, Any]:
     """The simulation keys of a params file's ``/**`` section (other ROS keys are ignored)."""
     if not params_file:
         return {}
-    ours = set(RobotParams.GROUPS) | set(CONTROLLER_GROUPS) | {"path"}
+    ours = set(RobotParams.GROUPS) | set(CONTROLLER_GROUPS) | set(PATHS)
     return {k: v for k, v in read_ros_params(params_file).items() if k.split(".", 1)[0] in ours}
 
 
@@ -77,7 +77,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         return _open_loop(args, config)
     if args.trajectory is None:
         raise CliError("simulate needs --trajectory (or --open-loop U_R,U_L)")
-    path = make_path(args.trajectory, {k: v for k, v in values.items() if k.startswith("path.")})
+    path = make_path(args.trajectory, {k: v for k, v in values.items()
+                                       if k.startswith(args.trajectory + ".")})
     duration = args.duration if args.duration is not None else path.default_duration
     if not duration > 0:
         raise CliError(f"--duration must be positive, got {duration}")

@@ -37,9 +37,10 @@ class FblParams(ParamGroup):
                            "paper Fig. 6-9", maximum=0.0, max_exclusive=True)
     rho: float = non_negative(0.05, "m", "distance gap rho of eq. 8 (keeps d away from 0)",
                               "design value; the paper gives none")
-    period: float = positive(0.005, "s", "outer-loop sample time",
-                             "design value: much faster than the 17 ms of K_theta = -60",
-                             maximum=2.0 / 60.0)
+    rate: float = param(200.0, "Hz", "outer-loop rate (the Euler loop is unstable at or "
+                        "below 30 Hz for K_theta = -60)",
+                        "design value: 5 ms, much faster than the 17 ms of K_theta = -60",
+                        minimum=30.0, maximum=10000.0, min_exclusive=True)
     wheel_speed_limit: float = positive(8.0, "rad/s", "largest |wheel-speed reference|",
                                         "ERRATA.md: top speed about 0.8 m/s = 8 rad/s x r")
     min_cos: float = param(0.1, "1", "smallest |cos e_theta| used in f_2^-1 (abeam singularity)",
@@ -47,7 +48,16 @@ class FblParams(ParamGroup):
     min_distance: float = positive(0.01, "m", "smallest d used in eq. 9-12 (d -> 0 singularity)",
                                    "design value")
 
+    @property
+    def period(self) -> float:
+        """Outer-loop sample time [s]."""
+        return 1.0 / self.rate
+
     def check_consistency(self) -> None:
+        if self.rate <= -0.5 * self.k_theta or self.rate <= -0.5 * self.k_l:
+            raise ParameterError(
+                f"{self.key('rate')} ({self.rate:g} Hz) must exceed |K|/2 = "
+                f"{-0.5 * min(self.k_l, self.k_theta):g} Hz, or the discrete loop is unstable")
         if self.rho and self.rho < self.min_distance:
             raise ParameterError(
                 f"fbl.rho ({self.rho:g} m) must be 0 or at least fbl.min_distance "

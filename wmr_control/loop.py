@@ -19,7 +19,7 @@ import numpy as np
 
 from .fbl import FblOutput, FblParams, fbl_law
 from .params import ParameterError, ParamGroup, RobotParams, Spec, param, positive
-from .paths import CarrotPoint, Path
+from .paths import PATHS, CarrotPoint, Path
 from .pid import PidParams, WheelSpeedPid
 from .plant import DynamicPlant, KinematicPlant, Pose
 
@@ -81,7 +81,7 @@ class LoopConfig:
     def __post_init__(self) -> None:
         if self.plant not in ("dynamic", "kinematic"):
             raise ParameterError(f"plant must be 'dynamic' or 'kinematic', got {self.plant!r}")
-        ratio(self.fbl.period, self.pid.period, "fbl.period", "pid.period")
+        ratio(self.fbl.period, self.pid.period, "1 / fbl.rate", "pid.period")
         ratio(self.pid.period, self.sim.physics_dt, "pid.period", "sim.physics_dt")
 
 
@@ -107,8 +107,8 @@ class ClosedLoop:
         self.config = config
         robot = config.robot
         self.plant = make_plant(config, config.initial.resolve(path))
-        self.pid = WheelSpeedPid(config.pid, robot.motor.supply_voltage)
-        self.fbl_every = ratio(config.fbl.period, config.pid.period, "fbl.period", "pid.period")
+        self.pid = WheelSpeedPid(config.pid, config.pid.output_limit(robot.motor.supply_voltage))
+        self.fbl_every = ratio(config.fbl.period, config.pid.period, "1 / fbl.rate", "pid.period")
         self.tick = 0
         self.t = 0.0
         self.fbl_out: FblOutput | None = None
@@ -196,7 +196,7 @@ CONTROLLER_GROUPS: dict[str, type[ParamGroup]] = {
 def loop_config(values: Mapping[str, Any], plant: str = "dynamic",
                 robot: RobotParams | None = None) -> LoopConfig:
     """A validated :class:`LoopConfig` from dotted keys (robot, ``fbl.``, ``pid.``, ``sim.``,
-    ``initial.``); ``path.`` keys are left to :func:`paths.make_path`."""
+    ``initial.``); path keys (``lemniscate.size``) are left to :func:`paths.make_path`."""
     robot_values: dict[str, Any] = {}
     groups: dict[str, dict[str, Any]] = {g: {} for g in CONTROLLER_GROUPS}
     for key, value in values.items():
@@ -205,7 +205,7 @@ def loop_config(values: Mapping[str, Any], plant: str = "dynamic",
             robot_values[key] = value
         elif head in groups:
             groups[head][key] = value
-        elif head != "path":
+        elif head not in PATHS:
             raise ParameterError(f"unknown parameter {key!r}")
     return LoopConfig(
         robot=(robot or RobotParams()).replace(robot_values),

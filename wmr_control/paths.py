@@ -48,7 +48,6 @@ class CarrotPoint(NamedTuple):
 class Path(ParamGroup):
     """A time-parametrised path. Subclasses are frozen dataclasses of their parameters."""
 
-    prefix = "path"
     name: ClassVar[str] = ""
     default_duration: ClassVar[float] = 0.0
 
@@ -74,7 +73,7 @@ class Path(ParamGroup):
 
 @dataclass(frozen=True)
 class Line(Path):
-    name = "line"
+    name = prefix = "line"
     default_duration = 20.0
     speed: float = positive(0.5, "m/s", "carrot speed", "design value")
     heading: float = param(0.0, "rad", "direction of the line", "design value")
@@ -87,7 +86,7 @@ class Line(Path):
 
 @dataclass(frozen=True)
 class Circle(Path):
-    name = "circle"
+    name = prefix = "circle"
     default_duration = 2 * math.pi * 2.0 / 0.5
     radius: float = positive(2.0, "m", "circle radius", "design value")
     speed: float = positive(0.5, "m/s", "carrot speed", "design value")
@@ -103,7 +102,7 @@ class Circle(Path):
 class Waypoints(Path):
     """Constant-speed polyline through ``points`` (a tuple of (x, y)); ``closed`` returns home."""
 
-    name = "waypoints"
+    name = prefix = "waypoints"
     default_duration = 0.0
     speed: float = positive(0.5, "m/s", "carrot speed", "design value")
     points: tuple[tuple[float, float], ...] = ((0.0, 0.0), (1.0, 0.0))
@@ -112,9 +111,9 @@ class Waypoints(Path):
     def __post_init__(self) -> None:
         pts = tuple((float(x), float(y)) for x, y in self.points)
         if len(pts) < 2:
-            raise ParameterError("path.points: need at least two waypoints")
+            raise ParameterError("waypoints.points: need at least two waypoints")
         if not all(math.isfinite(c) for p in pts for c in p):
-            raise ParameterError("path.points: waypoints must be finite")
+            raise ParameterError("waypoints.points: waypoints must be finite")
         if self.closed and pts[0] != pts[-1]:
             pts = pts + (pts[0],)
         object.__setattr__(self, "points", pts)
@@ -123,7 +122,7 @@ class Waypoints(Path):
         seg = np.diff(np.array(pts), axis=0)
         lengths = np.hypot(seg[:, 0], seg[:, 1])
         if np.any(lengths <= 0):
-            raise ParameterError("path.points: consecutive waypoints must differ")
+            raise ParameterError("waypoints.points: consecutive waypoints must differ")
         object.__setattr__(self, "_times", np.concatenate(([0.0], np.cumsum(lengths))) / self.speed)
 
     @property
@@ -150,7 +149,7 @@ class Waypoints(Path):
 
 @dataclass(frozen=True)
 class Square(Path):
-    name = "square"
+    name = prefix = "square"
     default_duration = 4 * 4.0 / 0.5
     side: float = positive(4.0, "m", "side length", "design value")
     speed: float = positive(0.5, "m/s", "carrot speed", "design value")
@@ -169,7 +168,7 @@ class Square(Path):
 
 @dataclass(frozen=True)
 class Mixed(Path):
-    name = "mixed"
+    name = prefix = "mixed"
     default_duration = 40.0
     speed: float = positive(0.4, "m/s", "forward speed v along x", "design value")
     amplitude: float = positive(1.5, "m", "lateral amplitude A", "design value")
@@ -191,7 +190,7 @@ class Mixed(Path):
 
 @dataclass(frozen=True)
 class Lemniscate(Path):
-    name = "lemniscate"
+    name = prefix = "lemniscate"
     default_duration = 360.0
     size: float = positive(2.5, "m", "half-width a of the figure eight", "design value")
     period: float = positive(45.0, "s", "time of one cycle", "paper Fig. 8: 8 cycles in 360 s")
@@ -207,7 +206,7 @@ PATHS: dict[str, type[Path]] = {cls.name: cls for cls in (Line, Circle, Square, 
 
 
 def make_path(name: str, overrides: Mapping[str, Any] | None = None) -> Path:
-    """A named path with ``path.*`` overrides, validated."""
+    """A named path with ``<name>.*`` overrides (``lemniscate.size``), validated."""
     try:
         cls = PATHS[name]
     except KeyError:
@@ -224,4 +223,4 @@ def path_from_points(points: Sequence[Sequence[float]], speed: float,
 
 
 def path_fields(name: str) -> list[str]:
-    return [f"path.{f.name}" for f in numeric_fields(PATHS[name])]
+    return [f"{name}.{f.name}" for f in numeric_fields(PATHS[name])]

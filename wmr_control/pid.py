@@ -29,6 +29,12 @@ class PidParams(ParamGroup):
                              "not needed for a first-order wheel-speed plant")
     period: float = positive(0.005, "s", "inner-loop sample time T", "design value: 200 Hz",
                              maximum=1.0)
+    voltage_limit: float = non_negative(0.0, "V", "output clamp; 0 = motor.supply_voltage",
+                                        "ERRATA eq. 15: clamp to the supply")
+
+    def output_limit(self, supply_voltage: float) -> float:
+        """The clamp actually used: ``voltage_limit``, never above the supply."""
+        return min(self.voltage_limit, supply_voltage) if self.voltage_limit else supply_voltage
 
 
 class VelocityPid:
