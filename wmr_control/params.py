@@ -128,6 +128,12 @@ class ParamGroup:
         return dataclasses.replace(self, **changes)  # type: ignore[type-var]
 
 
+def with_prefix(cls: type[T], prefix: str) -> type[T]:
+    """The same parameter group addressed under another prefix (``""``: bare names), so a node
+    can expose ``fbl.k_l`` as ``k_l`` and its errors still name what the user typed."""
+    return type(cls.__name__, (cls,), {"prefix": prefix, "__doc__": cls.__doc__})
+
+
 # --------------------------------------------------------------------------------------------
 # The vehicle
 # --------------------------------------------------------------------------------------------

@@ -113,6 +113,11 @@ class DynamicPlant:
     refinement_depth = 2
 
     def __init__(self, robot: RobotParams, dt: float = 0.001, pose: Pose | None = None) -> None:
+        self.reconfigure(robot, dt)
+        self.state = PlantState(pose=pose or Pose(), stuck_r=self._sticks, stuck_l=self._sticks)
+
+    def reconfigure(self, robot: RobotParams, dt: float) -> None:
+        """New parameters or step from the next step on; the state is kept."""
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"plant step must be positive, got {dt}")
         self.robot = robot
@@ -124,7 +129,8 @@ class DynamicPlant:
         self._breakaway = max(m.stiction_torque, m.coulomb_friction)
         self._sticks = self._breakaway > 0.0
         self._systems: dict[tuple, tuple] = {}
-        self.state = PlantState(pose=pose or Pose(), stuck_r=self._sticks, stuck_l=self._sticks)
+        if hasattr(self, "state") and not self._sticks:
+            self.state.stuck_r = self.state.stuck_l = False
 
     # Outputs ---------------------------------------------------------------------------------
 

@@ -1,0 +1,73 @@
+"""Time series of a run from the graph's signals (no ROS): the ``loop.COLUMNS`` of a batch run.
+
+Each signal (carrot, pose, errors, references, wheels, voltages) arrives as stamped samples.
+Rows are built at the stamps of the pose (odometry); every other signal contributes its latest
+sample at or before that stamp (zero-order hold). In lockstep all stamps coincide and the rows
+are exactly the batch loop's; in real time the hold gives the value the robot was acting on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from .loop import COLUMNS
+
+#: The columns each signal supplies.
+PARTS: dict[str, tuple[str, ...]] = {
+    "pose": ("x", "y", "theta"),
+    "carrot": ("x_ref", "y_ref", "vx_ref", "vy_ref"),
+    "errors": ("e_l", "e_theta", "singular", "ref_limited"),
+    "refs": ("omega_r_ref", "omega_l_ref"),
+    "wheels": ("omega_r", "omega_l", "i_r", "i_l"),
+    "voltage": ("u_r", "u_l"),
+}
+assert sorted(c for cols in PARTS.values() for c in cols) == sorted(set(COLUMNS) - {"t"})
+
+
+class SeriesBuilder:
+    """Collects stamped samples per signal and resamples them onto the pose stamps."""
+
+    def __init__(self) -> None:
+        self._samples: dict[str, list[tuple[float, tuple[float, ...]]]] = {p: [] for p in PARTS}
+
+    def add(self, part: str, t: float, values: tuple[float, ...]) -> None:
+        if len(values) != len(PARTS[part]):
+            raise ValueError(f"{part}: expected {len(PARTS[part])} values, got {len(values)}")
+        self._samples[part].append((t, tuple(values)))
+
+    def count(self, part: str) -> int:
+        return len(self._samples[part])
+
+    def series(self) -> dict[str, np.ndarray]:
+        """``{column: array}`` at the pose stamps from the first one every signal covers."""
+        return resample(self._samples)
+
+
+def resample(samples: Mapping[str, list[tuple[float, tuple[float, ...]]]]) -> dict[str, np.ndarray]:
+    """Zero-order-hold resampling of every signal onto the (sorted, unique) pose stamps."""
+    arrays = {}
+    for part, rows in samples.items():
+        rows = sorted(rows, key=lambda r: r[0])
+        t = np.array([r[0] for r in rows], dtype=float)
+        v = np.array([r[1] for r in rows], dtype=float).reshape(len(rows), len(PARTS[part]))
+        arrays[part] = (t, v)
+    base_t, _ = arrays["pose"]
+    base_t, first = np.unique(base_t, return_index=True)
+    if len(base_t) == 0:
+        return {c: np.empty(0) for c in COLUMNS}
+    start = max(t[0] if len(t) else np.inf for t, _ in arrays.values())
+    keep = base_t >= start
+    times = base_t[keep]
+    out: dict[str, np.ndarray] = {"t": times}
+    for part, (t, v) in arrays.items():
+        if part == "pose":
+            values = v[first[keep]]  # rows are sorted by time above
+        else:
+            # the last sample at or before each row time
+            idx = np.searchsorted(t, times, side="right") - 1
+            values = v[idx] if len(times) else np.empty((0, len(PARTS[part])))
+        for j, column in enumerate(PARTS[part]):
+            out[column] = values[:, j]
+    return {c: out[c] for c in COLUMNS}

@@ -1,0 +1,45 @@
+"""Lockstep pairing of two inputs by stamp (no ROS): each stamp is computed exactly once.
+
+In lockstep every block answers the sample of time ``t`` (its inputs stamped ``t``) with an
+output stamped ``t``. Inputs may arrive in any order and may be repeated (the plant re-sends a
+step until it is answered), so a block keeps its last answer and replays it for a repeat.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Generic, TypeVar
+
+Out = TypeVar("Out")
+
+
+class LockstepGate(Generic[Out]):
+    """Pairs inputs ``a`` and ``b`` with equal integer stamps (nanoseconds)."""
+
+    def __init__(self) -> None:
+        self._latest: list[tuple[int, Any] | None] = [None, None]
+        self.answered_stamp: int | None = None
+        self.answer: Out | None = None
+
+    def offer(self, slot: int, stamp: int, value: Any) -> tuple[str, Any, Any]:
+        """Give input ``slot`` (0 or 1). Returns ``("compute", a, b)`` when both inputs of a new
+        stamp are present, ``("repeat", None, None)`` when that stamp was answered already,
+        and ``("wait", None, None)`` otherwise."""
+        self._latest[slot] = (stamp, value)
+        other = self._latest[1 - slot]
+        if other is None or other[0] != stamp:
+            return "wait", None, None
+        if stamp == self.answered_stamp:
+            return "repeat", None, None
+        a, b = self._latest
+        assert a is not None and b is not None
+        return "compute", a[1], b[1]
+
+    def answered(self, stamp: int, answer: Out) -> None:
+        self.answered_stamp = stamp
+        self.answer = answer
+
+
+def due(stamp_ns: int, last_ns: int | None, period_ns: int) -> bool:
+    """Whether a block running every ``period_ns`` computes at ``stamp_ns`` (zero-order hold in
+    between), given the stamp it last computed at: the batch loop's ``tick % every == 0``."""
+    return last_ns is None or stamp_ns // period_ns > last_ns // period_ns
