@@ -25,6 +25,10 @@ setup(
     entry_points={
         "console_scripts": [
             "wmr = wmr_control.cli:main",
+            "sim_plant = wmr_control.nodes.sim_plant:main",
+            "carrot = wmr_control.nodes.carrot:main",
+            "fbl_controller = wmr_control.nodes.fbl_controller:main",
+            "pid_controller = wmr_control.nodes.pid_controller:main",
         ],
     },
 )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path as FilePath
@@ -100,6 +101,43 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bringup(args: argparse.Namespace) -> int:
+    from .nodes.bringup import run_bringup  # imports rclpy: only for this command
+
+    values = {**_file_values(args.params_file), **_assignments(args.set)}
+    config = loop_config(values)
+    path = make_path(args.trajectory, {k: v for k, v in values.items()
+                                       if k.startswith(args.trajectory + ".")})
+    duration = args.duration if args.duration is not None else path.default_duration
+    if not duration > 0:
+        raise CliError(f"--duration must be positive, got {duration}")
+    if args.real_time_factor is not None and args.lockstep:
+        raise CliError("--lockstep runs as fast as it can: drop --real-time-factor")
+    ros_args = ["--ros-args", "--params-file", args.params_file] if args.params_file else None
+    quiet = args.quiet or duration < PROGRESS_FROM_S
+    mode = ("lockstep" if args.lockstep else
+            f"/clock x{args.real_time_factor:g}" if args.real_time_factor else "wall clock")
+    if not quiet:
+        print(f"bringup: {args.trajectory} for {duration:g} s ({mode})", file=sys.stderr)
+    result = run_bringup(args.trajectory, duration, values, lockstep=args.lockstep,
+                         real_time_factor=args.real_time_factor, namespace=args.namespace,
+                         args=ros_args, progress=None if quiet else print_progress)
+    if len(result.series["t"]) < 2:
+        raise CliError("the graph produced no data (are all four nodes running?)")
+    polyline = path.polyline(duration)
+    metrics = tracking_metrics(result.series, polyline, config.robot,
+                               config.fbl.wheel_speed_limit)
+    run = RunResult(result.series, float("nan"), result.wall_time)
+    _report(args, config, run, metrics, duration,
+            {"trajectory": args.trajectory, "mode": mode, "graph": "bringup"})
+    if args.plot:
+        from .plots import plot_run
+
+        plot_run(result.series, polyline, args.plot, f"{args.trajectory} (ROS graph, {mode})")
+        print(f"plot written to {args.plot}")
+    return 0
+
+
 def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
     if args.trajectory is not None:
         raise CliError("--open-loop runs the plant alone: drop --trajectory")
@@ -122,14 +160,16 @@ def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
 def _report(args: argparse.Namespace, config: LoopConfig, result: RunResult,
             metrics: dict[str, float], duration: float, run: dict[str, Any]) -> None:
     rtf = duration / result.wall_time if result.wall_time > 0 else float("inf")
-    print(f"{run.get('trajectory', '')} ({config.plant} plant): {duration:g} s simulated in "
-          f"{result.wall_time:.2f} s wall ({rtf:.0f}x real time)")
+    where = run.get("mode", f"{config.plant} plant")
+    print(f"{run.get('trajectory', '')} ({where}): {duration:g} s simulated in "
+          f"{result.wall_time:.2f} s wall ({rtf:.3g}x real time)")
     print(format_metrics(metrics))
     if args.csv:
         _write_csv(args.csv, result.series)
     if args.json:
+        energy = result.energy_j if math.isfinite(result.energy_j) else None
         doc = {"run": {**run, "plant": config.plant, "duration_s": duration,
-                       "wall_time_s": result.wall_time, "plant_energy_j": result.energy_j},
+                       "wall_time_s": result.wall_time, "plant_energy_j": energy},
                "metrics": metrics}
         FilePath(args.json).write_text(json.dumps(doc, indent=2) + "\n")
 
@@ -145,6 +185,21 @@ def build_parser() -> argparse.ArgumentParser:
                        help="override a parameter (repeatable), e.g. chassis.mass=90")
         p.add_argument("--params-file", metavar="FILE",
                        help="a ROS params file (the '/**' section), e.g. config/robot.yaml")
+
+    p = sub.add_parser("bringup", help="run the four ROS nodes in one process, print metrics")
+    p.add_argument("--trajectory", choices=sorted(PATHS), default="lemniscate")
+    p.add_argument("--duration", type=float, help="seconds of graph time (default: the path's)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="simulated time, one step per controller answer, as fast as possible")
+    p.add_argument("--real-time-factor", type=float, metavar="X",
+                   help="simulated time (/clock) at X times wall speed")
+    p.add_argument("--namespace", default="", help="ROS namespace of the graph")
+    p.add_argument("--csv", metavar="FILE", help="write the time series the monitor received")
+    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
+    p.add_argument("--plot", metavar="FILE", help="write the paper-style figure (PNG)")
+    p.add_argument("--quiet", action="store_true", help="no progress on long runs")
+    common(p)
+    p.set_defaults(func=cmd_bringup)
 
     p = sub.add_parser("params", help="print the effective robot parameters as a ROS params file")
     common(p)

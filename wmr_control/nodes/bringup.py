@@ -1,0 +1,195 @@
+"""``wmr bringup``: the four nodes in one process (one executor), plus a monitor that turns the
+messages it receives into the run's time series and metrics.
+
+Keys are those of ``wmr simulate`` (``chassis.mass``, ``fbl.k_l``, ``pid.kp``,
+``lemniscate.size``, ``initial.x``, ``sim.physics_dt``) and go to the nodes that own them, so a
+lockstep bringup and a batch run of the same keys compute the same thing.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from ..loop import loop_config
+from ..params import RobotParams
+from ..paths import PATHS, make_path
+from ..series import SeriesBuilder
+from .carrot import Carrot
+from .common import DATA_QOS, carrot_of, pose_of, to_sec, wheel_values
+from .fbl_controller import FblController
+from .pid_controller import PidController
+from .sim_plant import SimPlant
+
+DRAIN_S = 0.3  # wall seconds to let the last messages reach the monitor
+
+
+def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
+                   sim_clock: bool, real_time_factor: float = 1.0) -> dict[str, list[Parameter]]:
+    """Parameter overrides per node name from ``wmr simulate`` keys (validated first).
+
+    Only what the keys name is overridden (plus the mode flags and the start pose on the
+    path), so a ``--params-file`` given as ROS arguments keeps the rest.
+    """
+    config = loop_config(values)  # raises ParameterError for a bad key or value
+    path = make_path(trajectory, {k: v for k, v in values.items() if k.startswith(trajectory)})
+    robot = {k: v for k, v in values.items() if k.split(".", 1)[0] in RobotParams.GROUPS}
+    start = config.initial.resolve(path)
+    rates: dict[str, Any] = {}
+    if "sim.physics_dt" in values:
+        rates["physics_rate"] = 1.0 / config.sim.physics_dt
+    if "pid.period" in values:
+        rates["publish_rate"] = 1.0 / config.pid.period
+    per_node: dict[str, dict[str, Any]] = {
+        "sim_plant": {**robot, **rates, "initial.x": start.x, "initial.y": start.y,
+                      "initial.theta": start.theta, "lockstep": lockstep,
+                      "publish_clock": sim_clock or lockstep,
+                      "real_time_factor": real_time_factor},
+        "carrot": {"trajectory": trajectory, "lockstep": lockstep,
+                   **({"rate": rates["publish_rate"]} if "publish_rate" in rates else {}),
+                   **{k: v for k, v in values.items() if k.split(".", 1)[0] in PATHS}},
+        "fbl_controller": {**robot, "lockstep": lockstep,
+                           **{k.split(".", 1)[1]: v for k, v in values.items()
+                              if k.startswith("fbl.")}},
+        "pid_controller": {**robot, "lockstep": lockstep,
+                           **{k.split(".", 1)[1]: v for k, v in values.items()
+                              if k.startswith("pid.")}},
+    }
+    if sim_clock or lockstep:
+        for name in ("carrot", "fbl_controller", "pid_controller"):
+            per_node[name]["use_sim_time"] = True
+    return {name: [Parameter(k, value=_ros_value(v)) for k, v in params.items()]
+            for name, params in per_node.items()}
+
+
+def _ros_value(v: Any) -> Any:
+    return float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+
+
+class Monitor(Node):
+    """Subscribes to the graph's signals and keeps them for the run's time series."""
+
+    def __init__(self, robot: RobotParams, **kwargs) -> None:
+        super().__init__("wmr_monitor", **kwargs)
+        self.builder = SeriesBuilder()
+        self.recording = True
+        to_amps = 1.0 / (robot.motor.gear_ratio * robot.motor.torque_constant)
+
+        def add(part: str, t: float, values: tuple[float, ...]) -> None:
+            if self.recording:
+                self.builder.add(part, t, values)
+
+        def on_odom(m: Odometry) -> None:
+            p = pose_of(m)
+            add("pose", to_sec(m.header.stamp), (p.x, p.y, p.theta))
+
+        def on_carrot(m: Odometry) -> None:
+            c = carrot_of(m)
+            add("carrot", c.t, (c.x, c.y, c.vx, c.vy))
+
+        def on_error(m: Vector3Stamped) -> None:
+            flags = int(round(m.vector.z))
+            add("errors", to_sec(m.header.stamp),
+                (m.vector.x, m.vector.y, float(flags & 1), float(flags >> 1 & 1)))
+
+        def on_refs(m: JointState) -> None:
+            if (w := wheel_values(m, "velocity")) is not None:
+                add("refs", to_sec(m.header.stamp), w)
+
+        def on_joints(m: JointState) -> None:
+            w, tau = wheel_values(m, "velocity"), wheel_values(m, "effort")
+            if w is not None and tau is not None:
+                add("wheels", to_sec(m.header.stamp), (*w, tau[0] * to_amps, tau[1] * to_amps))
+
+        def on_voltage(m: JointState) -> None:
+            if (u := wheel_values(m, "effort")) is not None:
+                add("voltage", to_sec(m.header.stamp), u)
+
+        for msg_type, topic, cb in ((Odometry, "odom", on_odom), (Odometry, "carrot", on_carrot),
+                                    (Vector3Stamped, "tracking_error", on_error),
+                                    (JointState, "wheel_speed_ref", on_refs),
+                                    (JointState, "joint_states", on_joints),
+                                    (JointState, "motor_voltage", on_voltage)):
+            self.create_subscription(msg_type, topic, cb, DATA_QOS)
+
+
+@dataclass
+class BringupResult:
+    series: dict[str, np.ndarray]
+    wall_time: float
+    sim_time: float
+
+
+def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | None = None,
+                lockstep: bool = True, real_time_factor: float | None = None,
+                namespace: str = "", args: list[str] | None = None,
+                progress: Callable[[float], None] | None = None) -> BringupResult:
+    """Run the graph in this process until ``duration`` seconds of its time have passed.
+
+    ``real_time_factor`` makes ``sim_plant`` own ``/clock`` at that speed (not lockstep);
+    without it and without lockstep the graph runs on the wall clock. ``args`` are ROS
+    arguments (e.g. ``["--ros-args", "--params-file", "f.yaml"]``).
+    """
+    values = dict(values or {})
+    sim_clock = real_time_factor is not None
+    overrides = node_overrides(trajectory, values, lockstep, sim_clock, real_time_factor or 1.0)
+    robot = loop_config(values).robot
+    context = rclpy.Context()
+    rclpy.init(args=args, context=context)
+    nodes: list[Node] = []
+    try:
+        kw = {"context": context, "namespace": namespace}
+        plant = SimPlant(parameter_overrides=overrides["sim_plant"], **kw)
+        nodes.append(plant)
+        for cls, name in ((Carrot, "carrot"), (FblController, "fbl_controller"),
+                          (PidController, "pid_controller")):
+            nodes.append(cls(parameter_overrides=overrides[name], **kw))
+        monitor = Monitor(robot, parameter_overrides=[Parameter("use_sim_time", value=sim_clock
+                                                                or lockstep)], **kw)
+        nodes.append(monitor)
+        executor = (EventsExecutor(context=context) if lockstep
+                    else SingleThreadedExecutor(context=context))
+        for node in nodes:
+            executor.add_node(node)
+        start = time.monotonic()
+        wall_end = start + duration
+        reported = 0
+        try:
+            while context.ok():
+                now = plant.sim_time if (lockstep or sim_clock) else time.monotonic() - start
+                if now > duration or (not (lockstep or sim_clock)
+                                      and time.monotonic() > wall_end):
+                    break
+                if progress is not None and now >= (reported + 1) * duration / 10:
+                    reported += 1
+                    progress(reported / 10)
+                executor.spin_once(timeout_sec=0.05)
+        finally:
+            wall = time.monotonic() - start
+            plant.hold()
+            drain_end = time.monotonic() + DRAIN_S
+            while context.ok() and time.monotonic() < drain_end:
+                executor.spin_once(timeout_sec=0.02)
+            monitor.recording = False
+            nodes[3].shutdown()  # pid_controller: 0 V
+            executor.spin_once(timeout_sec=0.02)
+            executor.shutdown()
+        series = monitor.builder.series()
+        keep = series["t"] <= duration + 1e-9
+        return BringupResult({k: v[keep] for k, v in series.items()}, wall, plant.sim_time)
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)

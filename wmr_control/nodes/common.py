@@ -1,0 +1,251 @@
+"""What the nodes share: parameters from the core's dataclasses, message conversion, main()."""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any
+
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Quaternion
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+
+from ..params import ChassisParams, MotorParams, ParameterError, ParamGroup, RobotParams, spec_of
+from ..params import numeric_fields as _numeric_fields
+from ..paths import CarrotPoint
+from ..plant import Pose
+
+LEFT_JOINT, RIGHT_JOINT = "left_wheel_joint", "right_wheel_joint"
+WHEEL_JOINTS = (LEFT_JOINT, RIGHT_JOINT)
+
+DATA_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+ROBOT_GROUPS: dict[str, type[ParamGroup]] = {"chassis": ChassisParams, "motor": MotorParams}
+
+
+# Parameters ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Extra:
+    """A non-numeric parameter (bool, string): default, meaning, and an optional check that
+    returns the accepted value or raises ParameterError."""
+
+    default: Any
+    description: str
+    check: Callable[[Any], Any] | None = None
+    read_only: bool = False
+
+
+def _descriptor(spec: Any, source: str) -> ParameterDescriptor:
+    lo, hi = spec.minimum, spec.maximum
+    bounds = []
+    if math.isfinite(lo):
+        bounds.append(f"{'>' if spec.min_exclusive else '>='} {lo:g}")
+    if math.isfinite(hi):
+        bounds.append(f"{'<' if spec.max_exclusive else '<='} {hi:g}")
+    text = f"{spec.description} [{spec.unit}]" + (f"; {', '.join(bounds)}" if bounds else "")
+    desc = ParameterDescriptor(description=f"{text}. Default: {source}", dynamic_typing=True)
+    if math.isfinite(lo) and math.isfinite(hi) and not spec.integer:
+        desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    return desc
+
+
+class ParamBinding:
+    """Declares parameter groups (and extras) on a node; validate, then apply.
+
+    Initial values are validated at construction (a bad params file raises ParameterError and
+    the node stops). A set-parameters request is checked as a whole against the current values:
+    one invalid value rejects the request with its reason and nothing changes; a valid one is
+    applied after it is accepted (``on_apply``), so it takes effect from the next cycle on.
+    """
+
+    def __init__(self, node: Node, groups: Mapping[str, type[ParamGroup]],
+                 extras: Mapping[str, Extra] | None = None,
+                 check: Callable[[SimpleNamespace], None] | None = None,
+                 on_apply: Callable[[SimpleNamespace], None] | None = None) -> None:
+        self._node = node
+        self._groups = dict(groups)
+        self._extras = dict(extras or {})
+        self._check = check
+        self._on_apply = on_apply
+        self._names: set[str] = set()
+        for cls in self._groups.values():
+            for f in _numeric_fields(cls):
+                name = cls.key(f.name)
+                node.declare_parameter(name, f.default, _descriptor(spec_of(f), spec_of(f).source))
+                self._names.add(name)
+        for name, extra in self._extras.items():
+            node.declare_parameter(name, extra.default, ParameterDescriptor(
+                description=extra.description, read_only=extra.read_only))
+            self._names.add(name)
+        self._values = {n: node.get_parameter(n).value for n in self._names}
+        self.settings = self._build(self._values)
+        self._pending: tuple[dict[str, Any], SimpleNamespace] | None = None
+        node.add_on_set_parameters_callback(self._validate)
+        node.add_post_set_parameters_callback(self._apply)
+
+    def _build(self, values: Mapping[str, Any]) -> SimpleNamespace:
+        out = SimpleNamespace()
+        for attr, cls in self._groups.items():
+            kwargs = {f.name: values[cls.key(f.name)] for f in _numeric_fields(cls)}
+            setattr(out, attr, cls(**kwargs))
+        for name, extra in self._extras.items():
+            value = values[name]
+            if not isinstance(value, type(extra.default)):
+                raise ParameterError(f"{name}: expected a {type(extra.default).__name__}, "
+                                     f"got {value!r}")
+            setattr(out, name, extra.check(value) if extra.check else value)
+        if self._check:
+            self._check(out)
+        return out
+
+    def _validate(self, params: list[Any]) -> SetParametersResult:
+        ours = {p.name: p.value for p in params if p.name in self._names}
+        if not ours:
+            return SetParametersResult(successful=True)
+        candidate = {**self._values, **ours}
+        try:
+            settings = self._build(candidate)
+        except (ParameterError, TypeError, ValueError) as exc:
+            self._pending = None
+            return SetParametersResult(successful=False, reason=str(exc))
+        self._pending = (candidate, settings)
+        return SetParametersResult(successful=True)
+
+    def _apply(self, params: list[Any]) -> None:
+        if self._pending is None or not any(p.name in self._names for p in params):
+            return
+        self._values, self.settings = self._pending
+        self._pending = None
+        if self._on_apply:
+            self._on_apply(self.settings)
+
+
+def robot_of(settings: SimpleNamespace) -> RobotParams:
+    return RobotParams(settings.chassis, settings.motor)
+
+
+def one_of(*choices: str) -> Callable[[str], str]:
+    def check(value: str) -> str:
+        if value not in choices:
+            raise ParameterError(f"expected one of {', '.join(choices)}, got {value!r}")
+        return value
+    return check
+
+
+def frame_name(value: str) -> str:
+    if not value or value.startswith("/") or " " in value:
+        raise ParameterError(f"invalid frame id {value!r}")
+    return value
+
+
+# Messages ------------------------------------------------------------------------------------
+
+def to_ns(stamp: Time) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def to_sec(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def stamp_of(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def yaw_quaternion(theta: float) -> Quaternion:
+    return Quaternion(x=0.0, y=0.0, z=math.sin(theta / 2), w=math.cos(theta / 2))
+
+
+def yaw_of(q: Quaternion) -> float:
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def pose_of(msg: Odometry) -> Pose:
+    p = msg.pose.pose
+    return Pose(p.position.x, p.position.y, yaw_of(p.orientation))
+
+
+def carrot_msg(stamp: Time, frame: str, c: CarrotPoint) -> Odometry:
+    """The carrot as nav_msgs/Odometry: position, heading of travel, and its velocity in
+    ``frame`` (child_frame_id = ``frame`` too, so the twist is in ``odom``)."""
+    msg = Odometry()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame
+    msg.child_frame_id = frame
+    msg.pose.pose.position.x, msg.pose.pose.position.y = c.x, c.y
+    msg.pose.pose.orientation = yaw_quaternion(c.heading)
+    msg.twist.twist.linear.x, msg.twist.twist.linear.y = c.vx, c.vy
+    return msg
+
+
+def carrot_of(msg: Odometry) -> CarrotPoint:
+    p, v = msg.pose.pose.position, msg.twist.twist.linear
+    return CarrotPoint(to_sec(msg.header.stamp), p.x, p.y, v.x, v.y)
+
+
+def wheel_values(msg: JointState, field: str) -> tuple[float, float] | None:
+    """``(right, left)`` of a JointState field by joint name, or None if either is missing."""
+    values = getattr(msg, field)
+    try:
+        i_l, i_r = msg.name.index(LEFT_JOINT), msg.name.index(RIGHT_JOINT)
+        return float(values[i_r]), float(values[i_l])
+    except (ValueError, IndexError):
+        return None
+
+
+def wheel_msg(stamp: Time, position: tuple[float, float] | None = None,
+              velocity: tuple[float, float] | None = None,
+              effort: tuple[float, float] | None = None) -> JointState:
+    """A JointState for the two wheels (left joint first); each field given as (right, left)."""
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.name = list(WHEEL_JOINTS)
+    for name, pair in (("position", position), ("velocity", velocity), ("effort", effort)):
+        if pair is not None:
+            setattr(msg, name, [float(pair[1]), float(pair[0])])
+    return msg
+
+
+# main() --------------------------------------------------------------------------------------
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def run_node(node_cls: type[Node], args: list[str] | None = None) -> int:
+    """Spin one node until Ctrl-C / SIGTERM; the node's ``shutdown()`` runs while the context is
+    still valid (so, e.g., a last zero voltage can go out)."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _interrupt)
+    node = None
+    status = 0
+    try:
+        node = node_cls()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ParameterError as exc:
+        print(f"[{node_cls.__name__}] invalid parameters: {exc}", file=sys.stderr)
+        status = 1
+    finally:
+        if node is not None:
+            shutdown = getattr(node, "shutdown", None)
+            if shutdown is not None and rclpy.ok():
+                shutdown()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status

@@ -1,0 +1,214 @@
+"""``sim_plant``: the dynamic robot (eq. 1-6) as a ROS node.
+
+Subscribes ``motor_voltage`` (sensor_msgs/JointState, effort = volts per wheel joint); publishes
+``odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``, twist in ``base_link``) and
+``joint_states`` (position, velocity, effort = wheel torque) at ``publish_rate``.
+
+Time: by default the plant steps on a wall timer and stamps with ROS time. With
+``publish_clock`` it owns ``/clock`` (simulated time, ``real_time_factor`` times wall speed);
+with ``lockstep`` it advances one publish period only when the ``motor_voltage`` answering the
+current step (stamped with its time) has arrived, as fast as the controllers allow.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from ..node_params import PlantRates, StartPose
+from ..plant import DynamicPlant, Pose, body_velocity
+from ..sensors import NoiseParams, SensorNoise
+from .common import (
+    DATA_QOS,
+    ROBOT_GROUPS,
+    Extra,
+    ParamBinding,
+    frame_name,
+    robot_of,
+    run_node,
+    stamp_of,
+    to_ns,
+    wheel_msg,
+    wheel_values,
+    yaw_quaternion,
+)
+
+GROUPS = {**ROBOT_GROUPS, "rates": PlantRates, "initial": StartPose, "noise": NoiseParams}
+EXTRAS = {
+    "publish_clock": Extra(False, "publish /clock (simulated time); read at start", read_only=True),
+    "lockstep": Extra(False, "advance only when the controllers answered the step (implies "
+                      "publish_clock); read at start", read_only=True),
+    "odom_frame": Extra("odom", "frame of the odometry pose (REP-105)", frame_name),
+    "base_frame": Extra("base_link", "robot body frame (REP-105)", frame_name),
+}
+REPUBLISH_PERIOD = 0.25  # s of wall time between re-sends of an unanswered lockstep step
+VARIANCE_FLOOR = 1e-12  # a simulated sensor is exact, but a zero covariance upsets filters
+UNKNOWN_VARIANCE = 1e6  # z, roll, pitch of a planar robot
+
+
+class SimPlant(Node):
+    """The simulated robot: motor voltages in, odometry and wheel joint states out."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("sim_plant", **kwargs)
+        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
+        s = self.params.settings
+        self.start = Pose(s.initial.x, s.initial.y, s.initial.theta)
+        self.plant = DynamicPlant(robot_of(s), 1.0 / s.rates.physics_rate, self.start)
+        self.noise = SensorNoise(s.noise)
+        self.voltage = (0.0, 0.0)  # (right, left) [V], held until the next command
+        self.sim_ns = 0  # simulated time [ns]
+        self.lockstep = s.lockstep
+        self.owns_clock = s.publish_clock or s.lockstep
+        self._ticks = 0
+        self.frozen = False  # set by hold(): time stops, nothing is integrated
+        self._last: tuple[Clock | None, Odometry, JointState] | None = None
+        self.odom_pub = self.create_publisher(Odometry, "odom", DATA_QOS)
+        self.joint_pub = self.create_publisher(JointState, "joint_states", DATA_QOS)
+        self.clock_pub = (self.create_publisher(Clock, "/clock", QoSProfile(depth=10))
+                          if self.owns_clock else None)
+        self.create_subscription(JointState, "motor_voltage", self._on_voltage, DATA_QOS)
+        self.timer = None
+        if self.lockstep:
+            self._publish(self.sim_ns)
+            self.create_timer(REPUBLISH_PERIOD, self._republish)
+        else:
+            self._start_timer()
+        mode = "lockstep" if self.lockstep else ("/clock" if self.owns_clock else "wall clock")
+        self.get_logger().info(f"plant at {s.rates.physics_rate:g} Hz, publishing at "
+                               f"{s.rates.publish_rate:g} Hz ({mode})")
+
+    # Parameters -------------------------------------------------------------------------------
+
+    @property
+    def steps_per_publish(self) -> int:
+        r = self.params.settings.rates
+        return round(r.physics_rate / r.publish_rate)
+
+    @property
+    def sim_time(self) -> float:
+        return self.sim_ns * 1e-9
+
+    def _start_timer(self) -> None:
+        r = self.params.settings.rates
+        if self.timer is not None:
+            self.destroy_timer(self.timer)
+        speed = r.real_time_factor if self.owns_clock else 1.0
+        self.timer = self.create_timer(1.0 / (r.physics_rate * speed), self._tick)
+
+    def _reconfigure(self, s: SimpleNamespace) -> None:
+        """Apply accepted parameters: a new start pose resets the robot there."""
+        self.plant.reconfigure(robot_of(s), 1.0 / s.rates.physics_rate)
+        start = Pose(s.initial.x, s.initial.y, s.initial.theta)
+        if start != self.start:
+            self.start = start
+            self.plant = DynamicPlant(robot_of(s), 1.0 / s.rates.physics_rate, start)
+        if s.noise != self.noise.params:
+            self.noise = SensorNoise(s.noise)
+        if not self.lockstep:
+            self._start_timer()
+
+    # Data flow --------------------------------------------------------------------------------
+
+    def hold(self) -> None:
+        """Stop simulated time here (the owner of a run ends it; messages still flow)."""
+        self.frozen = True
+
+    def _on_voltage(self, msg: JointState) -> None:
+        if self.frozen:
+            return
+        volts = wheel_values(msg, "effort")
+        if volts is None:
+            self.get_logger().warn("motor_voltage without both wheel joints: ignored",
+                                   throttle_duration_sec=2.0)
+            return
+        if not self.lockstep:
+            self.voltage = volts
+            return
+        if to_ns(msg.header.stamp) != self.sim_ns:
+            return  # an answer to another (older) step
+        self.voltage = volts
+        self.plant.advance(*volts, self.steps_per_publish * self.plant.dt)
+        self.sim_ns += round(self.steps_per_publish * self.plant.dt * 1e9)
+        self._publish(self.sim_ns)
+
+    def _tick(self) -> None:
+        if self.frozen:
+            return
+        if self._ticks % self.steps_per_publish == 0:
+            self._publish(self.sim_ns if self.owns_clock else None)
+        self.plant.step(*self.voltage)
+        self._ticks += 1
+        self.sim_ns += round(self.plant.dt * 1e9)
+
+    def _publish(self, sim_ns: int | None) -> None:
+        """Publish the current state, stamped with simulated time or (None) ROS time."""
+        stamp = stamp_of(sim_ns) if sim_ns is not None else self.get_clock().now().to_msg()
+        clock = None
+        if self.clock_pub is not None and sim_ns is not None:
+            clock = Clock(clock=stamp)
+            self.clock_pub.publish(clock)
+        odom, joints = self._messages(stamp)
+        self.odom_pub.publish(odom)
+        self.joint_pub.publish(joints)
+        self._last = (clock, odom, joints)
+
+    def _republish(self) -> None:
+        """Lockstep: re-send the unanswered step (late joiners, lost messages)."""
+        if self._last is None or self.frozen:
+            return
+        clock, odom, joints = self._last
+        if clock is not None:
+            self.clock_pub.publish(clock)
+        self.odom_pub.publish(odom)
+        self.joint_pub.publish(joints)
+
+    def _messages(self, stamp) -> tuple[Odometry, JointState]:
+        s = self.params.settings
+        st = self.plant.state
+        x, y, theta = self.noise.pose(st.pose.x, st.pose.y, st.pose.theta)
+        omega_r, omega_l = self.plant.wheel_speeds
+        omega_l, omega_r = self.noise.wheel_speeds(omega_l, omega_r)
+        v, theta_dot = body_velocity(self.plant.robot, omega_r, omega_l)
+
+        odom = Odometry()
+        odom.header.stamp = stamp
+        odom.header.frame_id = s.odom_frame
+        odom.child_frame_id = s.base_frame
+        odom.pose.pose.position.x, odom.pose.pose.position.y = x, y
+        odom.pose.pose.orientation = yaw_quaternion(theta)
+        odom.twist.twist.linear.x = v
+        odom.twist.twist.angular.z = theta_dot
+        n = s.noise
+        c = self.plant.robot.chassis
+        pos_var = max(n.position_std ** 2, VARIANCE_FLOOR)
+        odom.pose.covariance = _diagonal(pos_var, pos_var, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
+                                         UNKNOWN_VARIANCE, max(n.heading_std ** 2, VARIANCE_FLOOR))
+        wheel_var = 2 * n.wheel_speed_std ** 2
+        odom.twist.covariance = _diagonal(
+            max((c.wheel_radius / 2) ** 2 * wheel_var, VARIANCE_FLOOR), UNKNOWN_VARIANCE,
+            UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
+            max((c.wheel_radius / c.track_width) ** 2 * wheel_var, VARIANCE_FLOOR))
+        joints = wheel_msg(stamp, position=(st.wheel_angle_r, st.wheel_angle_l),
+                           velocity=(omega_r, omega_l), effort=self.plant.wheel_torques)
+        return odom, joints
+
+
+def _diagonal(*values: float) -> list[float]:
+    cov = [0.0] * 36
+    for i, v in enumerate(values):
+        cov[7 * i] = float(v)
+    return cov
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(SimPlant, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
