@@ -1,34 +1,27 @@
 """The package builds with colcon as an ament_python package (the ROS-workspace way)."""
 
 import os
-import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-SKIP = shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "__pycache__",
-                              "*.egg-info", ".pytest_cache", ".ruff_cache", ".hypothesis")
+EXECUTABLES = ("wmr", "sim_plant", "carrot", "fbl_controller", "pid_controller")
 
 
-@pytest.fixture(scope="module")
-def workspace(tmp_path_factory):
-    colcon = shutil.which("colcon") or str(Path(sys.executable).with_name("colcon"))
-    if not Path(colcon).exists():
-        pytest.fail("colcon is not installed (requirements.txt brings colcon-common-extensions)")
-    ws = tmp_path_factory.mktemp("ws")
-    shutil.copytree(REPO, ws / "src" / "wmr_control", ignore=SKIP)
-    proc = subprocess.run([colcon, "build", "--event-handlers", "console_direct-"], cwd=ws,
-                          capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    return ws / "install"
+@pytest.fixture
+def workspace(colcon_install):
+    return colcon_install
 
 
-def test_executables_are_in_lib(workspace):
-    exe = workspace / "wmr_control" / "lib" / "wmr_control" / "wmr"
+@pytest.mark.parametrize("name", EXECUTABLES)
+def test_executables_are_in_lib(workspace, name):
+    exe = workspace / "wmr_control" / "lib" / "wmr_control" / name
     assert exe.is_file() and os.access(exe, os.X_OK)
+
+
+def test_installed_wmr_runs_from_the_install(workspace):
+    exe = workspace / "wmr_control" / "lib" / "wmr_control" / "wmr"
     site = next((workspace / "wmr_control" / "lib").glob("python3*/site-packages"))
     env = {**os.environ, "PYTHONPATH": str(site)}
     proc = subprocess.run([str(exe), "params"], capture_output=True, text=True, env=env,

@@ -44,6 +44,12 @@ class CarrotPoint(NamedTuple):
         """Direction of travel [rad] (0 when at rest)."""
         return math.atan2(self.vy, self.vx)
 
+    def at(self, t: float) -> CarrotPoint:
+        """The carrot moved on at its velocity to time ``t`` (first-order; for a carrot sample
+        slightly older than the feedback it is compared with)."""
+        dt = t - self.t
+        return CarrotPoint(t, self.x + self.vx * dt, self.y + self.vy * dt, self.vx, self.vy)
+
 
 class Path(ParamGroup):
     """A time-parametrised path. Subclasses are frozen dataclasses of their parameters."""

@@ -40,6 +40,16 @@ class LockstepGate(Generic[Out]):
 
 
 def due(stamp_ns: int, last_ns: int | None, period_ns: int) -> bool:
-    """Whether a block running every ``period_ns`` computes at ``stamp_ns`` (zero-order hold in
-    between), given the stamp it last computed at: the batch loop's ``tick % every == 0``."""
+    """Lockstep: whether a block running every ``period_ns`` computes at ``stamp_ns`` (holding
+    its output in between), given the stamp it last computed at; the batch loop's
+    ``tick % every == 0`` for stamps on the step grid."""
     return last_ns is None or stamp_ns // period_ns > last_ns // period_ns
+
+
+JITTER_MARGIN = 0.1  # share of a period that a real-time sample may come early
+
+
+def due_realtime(stamp_ns: int, last_ns: int | None, period_ns: int) -> bool:
+    """Real time: compute when at least a period (less a jitter margin) has passed since the
+    last computation, so samples with jittery stamps are neither doubled nor skipped."""
+    return last_ns is None or stamp_ns - last_ns >= (1.0 - JITTER_MARGIN) * period_ns

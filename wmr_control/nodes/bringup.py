@@ -17,7 +17,6 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -159,8 +158,7 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
         monitor = Monitor(robot, parameter_overrides=[Parameter("use_sim_time", value=sim_clock
                                                                 or lockstep)], **kw)
         nodes.append(monitor)
-        executor = (EventsExecutor(context=context) if lockstep
-                    else SingleThreadedExecutor(context=context))
+        executor = EventsExecutor(context=context)
         for node in nodes:
             executor.add_node(node)
         start = time.monotonic()
@@ -187,6 +185,8 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
             executor.spin_once(timeout_sec=0.02)
             executor.shutdown()
         series = monitor.builder.series()
+        if not (lockstep or sim_clock) and len(series["t"]):
+            series["t"] = series["t"] - series["t"][0]  # wall-clock stamps: time since start
         keep = series["t"] <= duration + 1e-9
         return BringupResult({k: v[keep] for k, v in series.items()}, wall, plant.sim_time)
     finally:

@@ -107,7 +107,10 @@ class ParamBinding:
             if not isinstance(value, type(extra.default)):
                 raise ParameterError(f"{name}: expected a {type(extra.default).__name__}, "
                                      f"got {value!r}")
-            setattr(out, name, extra.check(value) if extra.check else value)
+            try:
+                setattr(out, name, extra.check(value) if extra.check else value)
+            except ParameterError as exc:
+                raise ParameterError(f"{name}: {exc}") from None
         if self._check:
             self._check(out)
         return out

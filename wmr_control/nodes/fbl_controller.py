@@ -1,6 +1,7 @@
 """``fbl_controller``: the outer loop, feedback-linearised Follow-the-Carrot (eq. 8-14).
 
-From ``odom`` and ``carrot`` (nav_msgs/Odometry) it computes eq. 13 at ``rate`` and publishes
+For each ``odom`` sample (up to ``rate`` per second) and the latest ``carrot`` (moved on to the
+sample's time at its velocity) it computes eq. 13 and publishes
 ``wheel_speed_ref`` (sensor_msgs/JointState, velocity per wheel joint [rad/s]) and
 ``tracking_error`` (geometry_msgs/Vector3Stamped: x = e_l [m], y = e_theta [rad],
 z = flags: 1 if a singularity regularisation was active + 2 if the references were limited).
@@ -11,8 +12,6 @@ pair of ``odom`` and ``carrot`` with equal stamps, holding its output between it
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -20,8 +19,9 @@ from sensor_msgs.msg import JointState
 
 from ..fbl import FblOutput, FblParams, fbl_law
 from ..params import with_prefix
+from ..paths import CarrotPoint
 from ..plant import Pose, body_velocity
-from ..sync import LockstepGate, due
+from ..sync import LockstepGate, due, due_realtime
 from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
@@ -34,6 +34,7 @@ from .common import (
     run_node,
     stamp_of,
     to_ns,
+    to_sec,
     wheel_msg,
 )
 
@@ -42,20 +43,24 @@ EXTRAS = {
     "publish_cmd_vel": Extra(False, "also publish cmd_vel (TwistStamped); read at start",
                              read_only=True),
     "base_frame": Extra("base_link", "frame of cmd_vel", frame_name),
-    "lockstep": Extra(False, "answer stamped inputs instead of running on a timer; read at "
-                      "start", read_only=True),
+    "lockstep": Extra(False, "answer only pairs of odom and carrot with equal stamps (simulated "
+                      "time); read at start", read_only=True),
 }
 
 
 class FblController(Node):
-    """Wheel-speed references from the robot pose and the carrot."""
+    """Wheel-speed references from the robot pose and the carrot.
+
+    Sample-driven: each ``odom`` sample (at most ``rate`` of them per second) is answered at
+    once with references stamped with that sample's time, so the latency from feedback to
+    command is only the computation, and ``odom`` stamps trace every command to its cause.
+    """
 
     def __init__(self, **kwargs) -> None:
         super().__init__("fbl_controller", **kwargs)
-        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
+        self.params = ParamBinding(self, GROUPS, EXTRAS)
         s = self.params.settings
-        self.pose: Pose | None = None
-        self.carrot = None
+        self.carrot: CarrotPoint | None = None
         self.output: FblOutput | None = None
         self._computed_ns: int | None = None
         self.gate: LockstepGate[tuple] = LockstepGate()
@@ -65,77 +70,67 @@ class FblController(Node):
                         if s.publish_cmd_vel else None)
         self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
         self.create_subscription(Odometry, "carrot", self._on_carrot, DATA_QOS)
-        self.timer = None
-        if not s.lockstep:
-            self._start_timer()
 
-    def _start_timer(self) -> None:
-        if self.timer is not None:
-            self.destroy_timer(self.timer)
-        self.timer = self.create_timer(1.0 / self.params.settings.fbl.rate, self._on_timer)
-
-    def _reconfigure(self, s: SimpleNamespace) -> None:
-        if not s.lockstep:
-            self._start_timer()
-
-    def compute(self, pose: Pose, carrot) -> FblOutput:
+    def compute(self, pose: Pose, carrot: CarrotPoint) -> FblOutput:
+        """Eq. 13 with the current parameters."""
         s = self.params.settings
         c = robot_of(s).chassis
         self.output = fbl_law(s.fbl, c.wheel_radius, c.track_width, pose, carrot)
         return self.output
 
+    @property
+    def period_ns(self) -> int:
+        return round(1e9 / self.params.settings.fbl.rate)
+
     # Data flow --------------------------------------------------------------------------------
 
     def _on_odom(self, msg: Odometry) -> None:
-        self.pose = pose_of(msg)
+        stamp = to_ns(msg.header.stamp)
+        pose = pose_of(msg)
         if self.params.settings.lockstep:
-            self._lockstep(0, msg, self.pose)
+            self._lockstep(0, stamp, pose)
+        elif self.carrot is not None and due_realtime(stamp, self._computed_ns, self.period_ns):
+            self._computed_ns = stamp
+            carrot = self.carrot.at(to_sec(msg.header.stamp))
+            self._publish(msg.header.stamp, self.compute(pose, carrot))
 
     def _on_carrot(self, msg: Odometry) -> None:
         self.carrot = carrot_of(msg)
         if self.params.settings.lockstep:
-            self._lockstep(1, msg, self.carrot)
+            self._lockstep(1, to_ns(msg.header.stamp), self.carrot)
 
-    def _on_timer(self) -> None:
-        if self.pose is None or self.carrot is None:
-            return
-        self._publish(self.get_clock().now().to_msg(), self.compute(self.pose, self.carrot))
-
-    def _lockstep(self, slot: int, msg: Odometry, value) -> None:
-        stamp = to_ns(msg.header.stamp)
+    def _lockstep(self, slot: int, stamp: int, value: Pose | CarrotPoint) -> None:
         verdict, pose, carrot = self.gate.offer(slot, stamp, value)
         if verdict == "repeat":
-            for pub, out in zip(self._publishers_for_replay(), self.gate.answer, strict=True):
-                pub.publish(out)
+            for pub, sent in zip(self._output_publishers(), self.gate.answer, strict=True):
+                pub.publish(sent)
         elif verdict == "compute":
-            period_ns = round(1e9 / self.params.settings.fbl.rate)
-            if self.output is None or due(stamp, self._computed_ns, period_ns):
+            if self.output is None or due(stamp, self._computed_ns, self.period_ns):
                 self.compute(pose, carrot)
                 self._computed_ns = stamp
             self.gate.answered(stamp, self._publish(stamp_of(stamp), self.output))
 
-    def _publishers_for_replay(self) -> list:
+    def _output_publishers(self) -> list:
         return [p for p in (self.ref_pub, self.error_pub, self.cmd_pub) if p is not None]
 
     def _publish(self, stamp, out: FblOutput) -> tuple:
+        s = self.params.settings
         ref = wheel_msg(stamp, velocity=(out.omega_r_ref, out.omega_l_ref))
         err = Vector3Stamped()
         err.header.stamp = stamp
-        err.header.frame_id = self.params.settings.base_frame
+        err.header.frame_id = s.base_frame
         err.vector.x, err.vector.y = out.e_l, out.e_theta
         err.vector.z = float(out.singular) + 2.0 * float(out.limited)
         sent = [ref, err]
-        self.ref_pub.publish(ref)
-        self.error_pub.publish(err)
         if self.cmd_pub is not None:
-            v, omega = body_velocity(robot_of(self.params.settings), out.omega_r_ref,
-                                     out.omega_l_ref)
+            v, omega = body_velocity(robot_of(s), out.omega_r_ref, out.omega_l_ref)
             cmd = TwistStamped()
             cmd.header.stamp = stamp
-            cmd.header.frame_id = self.params.settings.base_frame
+            cmd.header.frame_id = s.base_frame
             cmd.twist.linear.x, cmd.twist.angular.z = v, omega
-            self.cmd_pub.publish(cmd)
             sent.append(cmd)
+        for pub, m in zip(self._output_publishers(), sent, strict=True):
+            pub.publish(m)
         return tuple(sent)
 
 

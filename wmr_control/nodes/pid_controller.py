@@ -1,9 +1,10 @@
 """``pid_controller``: the inner loop, velocity-form PID per wheel (eq. 15).
 
 From ``wheel_speed_ref`` (JointState velocity) and ``joint_states`` (measured wheel velocity) it
-runs eq. 15 every ``period`` and publishes ``motor_voltage`` (JointState, effort = volts per
-wheel joint), clamped to ``voltage_limit`` / the supply. In lockstep it answers each pair of
-references and joint states with equal stamps. On shutdown it sends 0 V.
+runs eq. 15 (at most once per ``period``, on each new reference) and publishes ``motor_voltage``
+(JointState, effort = volts per wheel joint), clamped to ``voltage_limit`` / the supply. In
+lockstep it answers each pair of references and joint states with equal stamps. On shutdown it
+sends 0 V.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from sensor_msgs.msg import JointState
 
 from ..params import with_prefix
 from ..pid import PidParams, WheelSpeedPid
-from ..sync import LockstepGate
+from ..sync import LockstepGate, due_realtime
 from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
@@ -23,6 +24,7 @@ from .common import (
     ParamBinding,
     robot_of,
     run_node,
+    stamp_of,
     to_ns,
     wheel_msg,
     wheel_values,
@@ -30,75 +32,69 @@ from .common import (
 
 GROUPS = {**ROBOT_GROUPS, "pid": with_prefix(PidParams, "")}
 EXTRAS = {
-    "lockstep": Extra(False, "answer stamped inputs instead of running on a timer; read at "
-                      "start", read_only=True),
+    "lockstep": Extra(False, "answer only pairs of wheel_speed_ref and joint_states with equal "
+                      "stamps (simulated time); read at start", read_only=True),
 }
 
 
 class PidController(Node):
-    """Motor voltages from wheel-speed references and measured wheel speeds."""
+    """Motor voltages from wheel-speed references and measured wheel speeds.
+
+    Sample-driven like ``fbl_controller``: each reference (at most one per ``period``) is
+    answered at once from the latest ``joint_states``, stamped with the reference's stamp (the
+    time of the feedback that caused it).
+    """
 
     def __init__(self, **kwargs) -> None:
         super().__init__("pid_controller", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
         s = self.params.settings
         self.pid = WheelSpeedPid(s.pid, s.pid.output_limit(s.motor.supply_voltage))
-        self.reference: tuple[float, float] | None = None  # (right, left) [rad/s]
-        self.measured: tuple[float, float] | None = None
+        self.measured: tuple[float, float] | None = None  # (right, left) [rad/s]
+        self._computed_ns: int | None = None
         self.gate: LockstepGate[JointState] = LockstepGate()
         self.voltage_pub = self.create_publisher(JointState, "motor_voltage", DATA_QOS)
         self.create_subscription(JointState, "wheel_speed_ref", self._on_reference, DATA_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joints, DATA_QOS)
-        self.timer = None
-        if not s.lockstep:
-            self._start_timer()
-
-    def _start_timer(self) -> None:
-        if self.timer is not None:
-            self.destroy_timer(self.timer)
-        self.timer = self.create_timer(self.params.settings.pid.period, self._on_timer)
 
     def _reconfigure(self, s: SimpleNamespace) -> None:
         self.pid.configure(s.pid, s.pid.output_limit(robot_of(s).motor.supply_voltage))
-        if not s.lockstep:
-            self._start_timer()
 
     # Data flow --------------------------------------------------------------------------------
 
     def _on_reference(self, msg: JointState) -> None:
-        values = wheel_values(msg, "velocity")
-        if values is None:
+        reference = wheel_values(msg, "velocity")
+        if reference is None:
             self.get_logger().warn("wheel_speed_ref without both wheel joints: ignored",
                                    throttle_duration_sec=2.0)
             return
-        self.reference = values
+        stamp = to_ns(msg.header.stamp)
         if self.params.settings.lockstep:
-            self._lockstep(0, msg, values)
+            self._lockstep(0, stamp, reference)
+            return
+        period_ns = round(self.params.settings.pid.period * 1e9)
+        if self.measured is not None and due_realtime(stamp, self._computed_ns, period_ns):
+            self._computed_ns = stamp
+            self._send(msg.header.stamp, reference, self.measured)
 
     def _on_joints(self, msg: JointState) -> None:
-        values = wheel_values(msg, "velocity")
-        if values is None:
+        measured = wheel_values(msg, "velocity")
+        if measured is None:
             return  # joint_states may carry other joints; ours are not in this one
-        self.measured = values
+        self.measured = measured
         if self.params.settings.lockstep:
-            self._lockstep(1, msg, values)
+            self._lockstep(1, to_ns(msg.header.stamp), measured)
 
-    def _on_timer(self) -> None:
-        if self.reference is None or self.measured is None:
-            return
-        self._send(self.get_clock().now().to_msg(), self.reference, self.measured)
-
-    def _lockstep(self, slot: int, msg: JointState, values: tuple[float, float]) -> None:
-        stamp = to_ns(msg.header.stamp)
+    def _lockstep(self, slot: int, stamp: int, values: tuple[float, float]) -> None:
         verdict, reference, measured = self.gate.offer(slot, stamp, values)
         if verdict == "repeat":
             self.voltage_pub.publish(self.gate.answer)
         elif verdict == "compute":
-            self.gate.answered(stamp, self._send(msg.header.stamp, reference, measured))
+            self.gate.answered(stamp, self._send(stamp_of(stamp), reference, measured))
 
     def _send(self, stamp, reference: tuple[float, float],
               measured: tuple[float, float]) -> JointState:
-        u_r, u_l = self.pid.update(*reference, *measured)
+        u_r, u_l = self.pid.update(*reference, *measured)  # eq. 15 per wheel
         msg = wheel_msg(stamp, effort=(u_r, u_l))
         self.voltage_pub.publish(msg)
         return msg

@@ -12,6 +12,7 @@ current step (stamped with its time) has arrived, as fast as the controllers all
 
 from __future__ import annotations
 
+import time
 from types import SimpleNamespace
 
 from nav_msgs.msg import Odometry
@@ -46,6 +47,7 @@ EXTRAS = {
     "odom_frame": Extra("odom", "frame of the odometry pose (REP-105)", frame_name),
     "base_frame": Extra("base_link", "robot body frame (REP-105)", frame_name),
 }
+MAX_CATCH_UP = 50  # physics steps one timer tick may integrate before time slips
 REPUBLISH_PERIOD = 0.25  # s of wall time between re-sends of an unanswered lockstep step
 VARIANCE_FLOOR = 1e-12  # a simulated sensor is exact, but a zero covariance upsets filters
 UNKNOWN_VARIANCE = 1e6  # z, roll, pitch of a planar robot
@@ -98,8 +100,12 @@ class SimPlant(Node):
         r = self.params.settings.rates
         if self.timer is not None:
             self.destroy_timer(self.timer)
-        speed = r.real_time_factor if self.owns_clock else 1.0
-        self.timer = self.create_timer(1.0 / (r.physics_rate * speed), self._tick)
+        self._speed = r.real_time_factor if self.owns_clock else 1.0
+        # Simulated time follows the wall clock (times the speed) from here on, whatever the
+        # timer's jitter: each tick integrates the whole steps that are due.
+        self._wall_origin = time.monotonic_ns()
+        self._sim_origin = self.sim_ns
+        self.timer = self.create_timer(1.0 / r.physics_rate, self._tick)
 
     def _reconfigure(self, s: SimpleNamespace) -> None:
         """Apply accepted parameters: a new start pose resets the robot there."""
@@ -140,11 +146,19 @@ class SimPlant(Node):
     def _tick(self) -> None:
         if self.frozen:
             return
-        if self._ticks % self.steps_per_publish == 0:
-            self._publish(self.sim_ns if self.owns_clock else None)
-        self.plant.step(*self.voltage)
-        self._ticks += 1
-        self.sim_ns += round(self.plant.dt * 1e9)
+        step_ns = round(self.plant.dt * 1e9)
+        target = self._sim_origin + (time.monotonic_ns() - self._wall_origin) * self._speed
+        due = min(int((target - self.sim_ns) // step_ns), MAX_CATCH_UP)
+        for _ in range(due):
+            if self._ticks % self.steps_per_publish == 0:
+                self._publish(self.sim_ns if self.owns_clock else None)
+            self.plant.step(*self.voltage)
+            self._ticks += 1
+            self.sim_ns += step_ns
+        if due == MAX_CATCH_UP:
+            self._sim_origin, self._wall_origin = self.sim_ns, time.monotonic_ns()
+            self.get_logger().warn("cannot keep up: simulated time slips",
+                                   throttle_duration_sec=5.0)
 
     def _publish(self, sim_ns: int | None) -> None:
         """Publish the current state, stamped with simulated time or (None) ROS time."""

@@ -1,0 +1,304 @@
+"""The ROS graph, in-process on an isolated domain (conftest), with plain pytest."""
+
+import math
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from sensor_msgs.msg import JointState
+
+from wmr_control.fbl import FblParams, fbl_law
+from wmr_control.loop import loop_config, run_closed_loop
+from wmr_control.nodes.bringup import run_bringup
+from wmr_control.nodes.carrot import Carrot
+from wmr_control.nodes.common import (
+    WHEEL_JOINTS,
+    carrot_msg,
+    stamp_of,
+    wheel_msg,
+    yaw_quaternion,
+)
+from wmr_control.nodes.fbl_controller import FblController
+from wmr_control.nodes.pid_controller import PidController
+from wmr_control.nodes.sim_plant import SimPlant
+from wmr_control.params import ParameterError
+from wmr_control.paths import CarrotPoint, make_path
+from wmr_control.plant import Pose
+
+
+@pytest.fixture
+def context():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def spin_until(executor, condition, timeout=5.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if condition():
+            return True
+        executor.spin_once(timeout_sec=0.02)
+    return condition()
+
+
+class Collector:
+    """Keeps every message received on a topic."""
+
+    def __init__(self, node, msg_type, topic):
+        self.messages = []
+        node.create_subscription(msg_type, topic, self.messages.append, 10)
+
+
+# The whole loop -----------------------------------------------------------------------------
+
+def test_lockstep_graph_matches_the_batch_simulation():
+    keys = {"fbl.k_l": -30.0, "pid.kp": 10.0, "lemniscate.size": 2.0}
+    ros = run_bringup("lemniscate", 8.0, keys, lockstep=True).series
+    batch = run_closed_loop(make_path("lemniscate", {"lemniscate.size": 2.0}),
+                            loop_config(keys), 8.0).series
+    assert len(ros["t"]) == len(batch["t"]) == 1601
+    for column in ("t", "x", "y", "theta", "x_ref", "e_l", "omega_r_ref", "omega_l", "u_r",
+                   "u_l", "i_l"):
+        assert ros[column] == pytest.approx(batch[column], abs=1e-6), column
+    late = ros["t"] > 1.0
+    assert np.max(np.abs(ros["e_l"][late])) < 0.01  # and it tracks
+
+
+def test_two_lockstep_runs_are_identical():
+    a = run_bringup("mixed", 3.0, lockstep=True).series
+    b = run_bringup("mixed", 3.0, lockstep=True).series
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_wall_clock_graph_tracks(context):
+    result = run_bringup("circle", 3.0, lockstep=False)
+    s = result.series
+    assert len(s["t"]) > 300  # ~200 Hz for 3 s, minus start-up
+    assert np.max(np.abs(s["e_l"][s["t"] > s["t"][0] + 1.5])) < 0.02
+
+
+# Parameters through the real services -------------------------------------------------------
+
+FED_CARROT = CarrotPoint(0, 0.06, 0.0, 0.2, 0.0)  # 6 cm ahead: e_l = 1 cm, no limiting
+
+
+def expected_sum(**gains):
+    out = fbl_law(FblParams(**gains), 0.1, 0.5, Pose(), FED_CARROT)
+    assert not out.limited
+    return out.omega_r_ref + out.omega_l_ref
+
+
+def fbl_fixture(context):
+    fbl = FblController(context=context)
+    feeder = rclpy.create_node("feeder", context=context)
+    odom_pub = feeder.create_publisher(Odometry, "odom", 10)
+    carrot_pub = feeder.create_publisher(Odometry, "carrot", 10)
+    refs = Collector(feeder, JointState, "wheel_speed_ref")
+    errors = Collector(feeder, Vector3Stamped, "tracking_error")
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(fbl)
+    ex.add_node(feeder)
+
+    clock = {"ns": 1_000_000_000}
+
+    def feed():
+        """One carrot, then one odom sample 10 ms after the previous one (it triggers eq. 13)."""
+        clock["ns"] += 10_000_000
+        stamp = stamp_of(clock["ns"])
+        carrot_pub.publish(carrot_msg(stamp, "odom", FED_CARROT))
+        spin_until(ex, lambda: fbl.carrot is not None and fbl.carrot.t == clock["ns"] * 1e-9,
+                   timeout=2.0)
+        odom = Odometry()
+        odom.header.stamp = stamp
+        odom.pose.pose.orientation = yaw_quaternion(0.0)
+        odom_pub.publish(odom)
+
+    return fbl, feeder, ex, feed, refs, errors
+
+
+def test_set_parameters_service_changes_k_l_and_rejects_a_positive_one(context):
+    fbl, feeder, ex, feed, refs, _ = fbl_fixture(context)
+    try:
+        def latest_sum():
+            refs.messages.clear()
+            feed()
+            assert spin_until(ex, lambda: len(refs.messages) == 1)
+            return sum(refs.messages[-1].velocity)
+
+        assert latest_sum() == pytest.approx(expected_sum(k_l=-40.0))
+        client = AsyncParameterClient(feeder, "fbl_controller")
+        assert client.wait_for_services(timeout_sec=5.0)
+        future = client.set_parameters([Parameter("k_l", value=-10.0)])
+        assert spin_until(ex, future.done)
+        assert future.result().results[0].successful
+        assert latest_sum() == pytest.approx(expected_sum(k_l=-10.0))  # from the next sample on
+
+        future = client.set_parameters([Parameter("k_l", value=5.0)])
+        assert spin_until(ex, future.done)
+        result = future.result().results[0]
+        assert not result.successful and "k_l" in result.reason and "< 0" in result.reason
+        assert fbl.get_parameter("k_l").value == -10.0
+        assert fbl.params.settings.fbl.k_l == -10.0
+
+        # an integer from the command line is fine; a string is refused with its reason
+        future = client.set_parameters([Parameter("k_theta", value=-20)])
+        assert spin_until(ex, future.done) and future.result().results[0].successful
+        future = client.set_parameters([Parameter("rho", value="wide")])
+        assert spin_until(ex, future.done)
+        assert "expected a number" in future.result().results[0].reason
+    finally:
+        fbl.destroy_node()
+        feeder.destroy_node()
+
+
+def test_atomic_update_with_one_bad_value_changes_nothing(context):
+    fbl, feeder, ex, *_ = fbl_fixture(context)
+    try:
+        client = AsyncParameterClient(feeder, "fbl_controller")
+        assert client.wait_for_services(timeout_sec=5.0)
+        future = client.set_parameters_atomically([Parameter("k_l", value=-12.0),
+                                                   Parameter("rate", value=10.0)])
+        assert spin_until(ex, future.done)
+        assert not future.result().result.successful
+        assert "rate" in future.result().result.reason
+        assert fbl.get_parameter("k_l").value == -40.0
+        assert fbl.params.settings.fbl.k_l == -40.0
+    finally:
+        fbl.destroy_node()
+        feeder.destroy_node()
+
+
+def test_bad_initial_value_stops_the_node_with_a_clear_message(context):
+    with pytest.raises(ParameterError, match="k_theta"):
+        FblController(context=context, parameter_overrides=[Parameter("k_theta", value=60.0)])
+    with pytest.raises(ParameterError, match="chassis.mass"):
+        SimPlant(context=context, parameter_overrides=[Parameter("chassis.mass", value=-1.0)])
+    with pytest.raises(ParameterError, match="trajectory"):
+        Carrot(context=context, parameter_overrides=[Parameter("trajectory", value="spiral")])
+    with pytest.raises(ParameterError, match="publish_rate"):
+        SimPlant(context=context, parameter_overrides=[Parameter("publish_rate", value=300.0)])
+
+
+def test_every_parameter_has_a_description(context):
+    nodes = [SimPlant(context=context), Carrot(context=context),
+             FblController(context=context), PidController(context=context)]
+    try:
+        for node in nodes:
+            names = [n for n in node._parameters if n != "use_sim_time"]
+            assert len(names) > 3
+            for d in node.describe_parameters(names):
+                assert d.description, (node.get_name(), d.name)
+    finally:
+        for node in nodes:
+            node.destroy_node()
+
+
+# Messages -----------------------------------------------------------------------------------
+
+def test_sim_plant_messages_follow_rep_103_105(context):
+    plant = SimPlant(context=context, parameter_overrides=[Parameter("publish_rate", value=50.0)])
+    listener = rclpy.create_node("listener", context=context)
+    odom = Collector(listener, Odometry, "odom")
+    joints = Collector(listener, JointState, "joint_states")
+    pub = listener.create_publisher(JointState, "motor_voltage", 10)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(plant)
+    ex.add_node(listener)
+    try:
+        assert spin_until(ex, lambda: len(odom.messages) > 2)
+        for _ in range(100):
+            pub.publish(wheel_msg(listener.get_clock().now().to_msg(), effort=(30.0, 10.0)))
+            ex.spin_once(timeout_sec=0.01)
+        assert spin_until(ex, lambda: odom.messages[-1].twist.twist.angular.z > 0.1)
+        o, j = odom.messages[-1], joints.messages[-1]
+        assert (o.header.frame_id, o.child_frame_id) == ("odom", "base_link")
+        assert o.twist.twist.linear.x > 0 and o.pose.covariance[0] > 0
+        assert list(j.name) == list(WHEEL_JOINTS)
+        omega_l, omega_r = j.velocity
+        assert omega_r > omega_l > 0 and len(j.position) == len(j.effort) == 2
+    finally:
+        plant.destroy_node()
+        listener.destroy_node()
+
+
+def test_pid_shutdown_sends_zero_volts(context):
+    pid = PidController(context=context)
+    listener = rclpy.create_node("listener", context=context)
+    volts = Collector(listener, JointState, "motor_voltage")
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(pid)
+    ex.add_node(listener)
+    try:
+        time.sleep(0.3)
+        pid.shutdown()
+        assert spin_until(ex, lambda: len(volts.messages) > 0)
+        assert list(volts.messages[-1].effort) == [0.0, 0.0]
+    finally:
+        pid.destroy_node()
+        listener.destroy_node()
+
+
+def test_namespaced_graphs_do_not_cross_talk(context):
+    """Two robots in one domain, each in its namespace, each follows its own carrot."""
+    nodes = []
+    for ns, trajectory in (("robot1", "line"), ("robot2", "circle")):
+        nodes += [SimPlant(context=context, namespace=ns),
+                  Carrot(context=context, namespace=ns,
+                         parameter_overrides=[Parameter("trajectory", value=trajectory)]),
+                  FblController(context=context, namespace=ns),
+                  PidController(context=context, namespace=ns)]
+    listener = rclpy.create_node("listener", context=context)
+    odoms = {ns: Collector(listener, Odometry, f"/{ns}/odom") for ns in ("robot1", "robot2")}
+    ex = SingleThreadedExecutor(context=context)
+    for n in nodes + [listener]:
+        ex.add_node(n)
+    try:
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+        last = {ns: c.messages[-1].pose.pose.position for ns, c in odoms.items()}
+        # the line runs along +x; the circle (radius 2 about (0, 2)) has turned up by now
+        assert abs(last["robot1"].y) < 0.01 and last["robot1"].x > 0.5
+        assert last["robot2"].y > 0.1
+        assert math.hypot(last["robot2"].x, last["robot2"].y - 2.0) == pytest.approx(2.0, abs=0.05)
+    finally:
+        for n in nodes + [listener]:
+            n.destroy_node()
+
+
+# The installed executable -------------------------------------------------------------------
+
+def test_installed_sim_plant_publishes_odom_at_its_rate(colcon_install, context):
+    exe = colcon_install / "wmr_control" / "lib" / "wmr_control" / "sim_plant"
+    site = next((colcon_install / "wmr_control" / "lib").glob("python3*/site-packages"))
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    proc = subprocess.Popen([str(exe), "--ros-args", "-p", "publish_rate:=50.0"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    listener = rclpy.create_node("listener", context=context)
+    odom = Collector(listener, Odometry, "odom")
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(listener)
+    try:
+        assert spin_until(ex, lambda: len(odom.messages) > 5, timeout=20.0)
+        first = len(odom.messages)
+        start = time.monotonic()
+        while time.monotonic() - start < 2.0:
+            ex.spin_once(timeout_sec=0.01)
+        rate = (len(odom.messages) - first) / (time.monotonic() - start)
+        assert rate == pytest.approx(50.0, rel=0.15)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+        listener.destroy_node()
+    assert proc.returncode == 0 and "Traceback" not in err
