@@ -16,6 +16,7 @@ from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -225,20 +226,27 @@ def wheel_msg(stamp: Time, position: tuple[float, float] | None = None,
 
 # main() --------------------------------------------------------------------------------------
 
+SPIN_SLICE_S = 0.1
+
+
 def _interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
 def run_node(node_cls: type[Node], args: list[str] | None = None) -> int:
-    """Spin one node until Ctrl-C / SIGTERM; the node's ``shutdown()`` runs while the context is
-    still valid (so, e.g., a last zero voltage can go out)."""
+    """Spin one node (events executor) until Ctrl-C / SIGTERM; the node's ``shutdown()`` runs
+    while the context is still valid (so, e.g., a last zero voltage can go out)."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGTERM, _interrupt)
     node = None
     status = 0
     try:
         node = node_cls()
-        rclpy.spin(node)
+        executor = EventsExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            # return to Python now and then, so Ctrl-C is seen even while no message arrives
+            executor.spin_once(timeout_sec=SPIN_SLICE_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParameterError as exc:

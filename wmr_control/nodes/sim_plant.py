@@ -102,10 +102,14 @@ class SimPlant(Node):
             self.destroy_timer(self.timer)
         self._speed = r.real_time_factor if self.owns_clock else 1.0
         # Simulated time follows the wall clock (times the speed) from here on, whatever the
-        # timer's jitter: each tick integrates the whole steps that are due.
+        # timer's jitter: each tick integrates the steps that have ended, each with the latest
+        # voltage, and publishes the state as soon as it reaches a publish instant.
         self._wall_origin = time.monotonic_ns()
+        self._ros_origin = self.get_clock().now().nanoseconds
         self._sim_origin = self.sim_ns
-        self.timer = self.create_timer(1.0 / r.physics_rate, self._tick)
+        self.timer = self.create_timer(min(1.0 / r.physics_rate, 0.5 / r.publish_rate),
+                                       self._tick)
+        self._publish(self._stamp_ns())
 
     def _reconfigure(self, s: SimpleNamespace) -> None:
         """Apply accepted parameters: a new start pose resets the robot there."""
@@ -148,23 +152,31 @@ class SimPlant(Node):
             return
         step_ns = round(self.plant.dt * 1e9)
         target = self._sim_origin + (time.monotonic_ns() - self._wall_origin) * self._speed
-        due = min(int((target - self.sim_ns) // step_ns), MAX_CATCH_UP)
-        for _ in range(due):
-            if self._ticks % self.steps_per_publish == 0:
-                self._publish(self.sim_ns if self.owns_clock else None)
+        steps = 0
+        while self.sim_ns + step_ns <= target and steps < MAX_CATCH_UP:
             self.plant.step(*self.voltage)
-            self._ticks += 1
             self.sim_ns += step_ns
-        if due == MAX_CATCH_UP:
+            self._ticks += 1
+            steps += 1
+            if self._ticks % self.steps_per_publish == 0:
+                self._publish(self._stamp_ns())
+        if steps == MAX_CATCH_UP:
             self._sim_origin, self._wall_origin = self.sim_ns, time.monotonic_ns()
             self.get_logger().warn("cannot keep up: simulated time slips",
                                    throttle_duration_sec=5.0)
 
-    def _publish(self, sim_ns: int | None) -> None:
-        """Publish the current state, stamped with simulated time or (None) ROS time."""
-        stamp = stamp_of(sim_ns) if sim_ns is not None else self.get_clock().now().to_msg()
+    def _stamp_ns(self) -> int:
+        """The time the current state stands for: simulated time when this node owns /clock,
+        else the ROS time of that instant."""
+        if self.owns_clock:
+            return self.sim_ns
+        return self._ros_origin + round((self.sim_ns - self._sim_origin) / self._speed)
+
+    def _publish(self, stamp_ns: int) -> None:
+        """Publish the current state (and /clock when owned) stamped ``stamp_ns``."""
+        stamp = stamp_of(stamp_ns)
         clock = None
-        if self.clock_pub is not None and sim_ns is not None:
+        if self.clock_pub is not None:
             clock = Clock(clock=stamp)
             self.clock_pub.publish(clock)
         odom, joints = self._messages(stamp)
