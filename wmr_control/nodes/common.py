@@ -229,23 +229,32 @@ def wheel_msg(stamp: Time, position: tuple[float, float] | None = None,
 SPIN_SLICE_S = 0.1
 
 
-def _interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
+class _StopRequest:
+    """Set by SIGINT / SIGTERM; the spin loop checks it between slices (raising from a signal
+    handler would surface inside whatever callback is running)."""
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        self.signal = signum
 
 
 def run_node(node_cls: type[Node], args: list[str] | None = None) -> int:
     """Spin one node (events executor) until Ctrl-C / SIGTERM; the node's ``shutdown()`` runs
     while the context is still valid (so, e.g., a last zero voltage can go out)."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGTERM, _interrupt)
+    # Also where SIGINT was inherited as ignored (a background job): launch and shells stop us.
+    stop = _StopRequest()
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
     node = None
     status = 0
     try:
         node = node_cls()
         executor = EventsExecutor()
         executor.add_node(node)
-        while rclpy.ok():
-            # return to Python now and then, so Ctrl-C is seen even while no message arrives
+        while rclpy.ok() and stop.signal is None:
             executor.spin_once(timeout_sec=SPIN_SLICE_S)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
