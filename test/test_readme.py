@@ -17,7 +17,7 @@ def first_commands():
 
 def test_first_two_commands_are_the_main_job_and_the_tests():
     main_job, tests = first_commands()[:2]
-    assert main_job.startswith("./wmr simulate --trajectory lemniscate")
+    assert main_job.startswith("./wmr bringup --trajectory lemniscate --lockstep")
     assert tests == "./run-tests"
     assert "./run-tests" in (REPO / ".ci" / "run").read_text()
 
@@ -30,8 +30,9 @@ def test_parameter_tables_are_current():
     spec = importlib.util.spec_from_file_location("param_tables", script)
     tables = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tables)
-    block = README.split(tables.BEGIN, 1)[1].split(tables.END, 1)[0]
-    assert block == tables.tables()
+    for name, render in tables.BLOCKS.items():
+        begin, end = tables.markers(name)
+        assert README.split(begin, 1)[1].split(end, 1)[0] == render(), name
 
 
 def test_every_parameter_is_documented():

@@ -19,7 +19,7 @@ def rows(cls, prefix):
         spec = spec_of(f)
         unset = isinstance(f.default, float) and math.isnan(f.default)
         shown = "path start" if unset else f"{f.default:g}"
-        meaning = spec.description.replace("|", "/")
+        meaning = spec.description.replace("|", "\\|")
         yield f"| `{prefix}.{f.name}` | {shown} | {spec.unit} | {meaning} |"
 
 
@@ -28,6 +28,33 @@ def table(title, groups):
     for cls, prefix in groups:
         lines.extend(rows(cls, prefix))
     return lines + [""]
+
+
+def node_tables() -> list[str]:
+    from wmr_control.nodes import carrot, fbl_controller, pid_controller, sim_plant
+    from wmr_control.nodes.common import ROBOT_GROUPS
+
+    lines = []
+    for name, module in (("sim_plant", sim_plant), ("carrot", carrot),
+                         ("fbl_controller", fbl_controller), ("pid_controller", pid_controller)):
+        groups = list(module.GROUPS.values())
+        robot = any(g in ROBOT_GROUPS.values() for g in groups)
+        title = f"`{name}`" + (" (and the robot set `chassis.*`, `motor.*`)" if robot else "")
+        lines += [f"**{title}**", "", "| parameter | default | unit | meaning |",
+                  "|---|---|---|---|"]
+        for cls in groups:
+            if cls in ROBOT_GROUPS.values():
+                continue
+            for f in numeric_fields(cls):
+                spec = spec_of(f)
+                meaning = spec.description.replace("|", "\\|")
+                lines.append(f"| `{cls.key(f.name)}` | {f.default:g} | {spec.unit} | {meaning} |")
+        for pname, extra in module.EXTRAS.items():
+            default = str(extra.default).lower() if isinstance(extra.default, bool) else (
+                f"`{extra.default}`")
+            lines.append(f"| `{pname}` | {default} | | {extra.description} |")
+        lines.append("")
+    return lines
 
 
 def tables() -> str:
@@ -44,18 +71,29 @@ def tables() -> str:
     return "\n".join(lines) + "\n"
 
 
-BEGIN, END = "<!-- params:begin -->\n", "<!-- params:end -->"
+def all_node_tables() -> str:
+    return "\n".join(node_tables())
+
+
+BLOCKS = {"params": tables, "nodes": all_node_tables}
+
+
+def markers(block: str) -> tuple[str, str]:
+    return f"<!-- {block}:begin -->\n", f"<!-- {block}:end -->"
 
 
 def update(readme: Path) -> None:
     text = readme.read_text()
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    readme.write_text(head + BEGIN + tables() + END + tail)
+    for block, render in BLOCKS.items():
+        begin, end = markers(block)
+        head, rest = text.split(begin, 1)
+        _, tail = rest.split(end, 1)
+        text = head + begin + render() + end + tail
+    readme.write_text(text)
 
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--update"]:
         update(Path(sys.argv[2]))
     else:
-        sys.stdout.write(tables())
+        sys.stdout.write(tables() + "\n" + all_node_tables())

@@ -155,8 +155,7 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
         for cls, name in ((Carrot, "carrot"), (FblController, "fbl_controller"),
                           (PidController, "pid_controller")):
             nodes.append(cls(parameter_overrides=overrides[name], **kw))
-        monitor = Monitor(robot, parameter_overrides=[Parameter("use_sim_time", value=sim_clock
-                                                                or lockstep)], **kw)
+        monitor = Monitor(robot, **kw)  # keys rows by message stamps: needs no /clock
         nodes.append(monitor)
         executor = EventsExecutor(context=context)
         for node in nodes:
