@@ -4,13 +4,15 @@ import math
 import os
 import signal
 import subprocess
+import sys
 import time
 
 import numpy as np
 import pytest
 import rclpy
-from geometry_msgs.msg import Vector3Stamped
+from geometry_msgs.msg import PoseStamped, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
+from nav_msgs.msg import Path as PathMsg
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -21,9 +23,11 @@ from wmr_control.loop import loop_config, run_closed_loop
 from wmr_control.nodes.bringup import run_bringup
 from wmr_control.nodes.carrot import Carrot
 from wmr_control.nodes.common import (
+    LATCHED_QOS,
     WHEEL_JOINTS,
     carrot_msg,
     stamp_of,
+    to_ns,
     wheel_msg,
     yaw_quaternion,
 )
@@ -55,9 +59,9 @@ def spin_until(executor, condition, timeout=5.0):
 class Collector:
     """Keeps every message received on a topic."""
 
-    def __init__(self, node, msg_type, topic):
+    def __init__(self, node, msg_type, topic, qos=10):
         self.messages = []
-        node.create_subscription(msg_type, topic, self.messages.append, 10)
+        node.create_subscription(msg_type, topic, self.messages.append, qos)
 
 
 # The whole loop -----------------------------------------------------------------------------
@@ -302,3 +306,89 @@ def test_installed_sim_plant_publishes_odom_at_its_rate(colcon_install, context)
         _, err = proc.communicate(timeout=20)
         listener.destroy_node()
     assert proc.returncode == 0 and "Traceback" not in err
+
+
+# More of the graph --------------------------------------------------------------------------
+
+def test_simulated_time_at_a_real_time_factor():
+    result = run_bringup("circle", 4.0, lockstep=False, real_time_factor=4.0)
+    s = result.series
+    assert result.sim_time == pytest.approx(4.0, abs=0.1)
+    assert 0.8 < result.wall_time < 2.5  # 4 s of graph time at 4x
+    assert s["t"][-1] == pytest.approx(4.0, abs=0.1)  # stamps are simulated time
+    # simulated time runs from the start, discovery included (up to ~2 s of it at 4x)
+    assert np.max(np.abs(s["e_l"][s["t"] > 3.0])) < 0.02
+
+
+def test_carrot_follows_a_received_plan(context):
+    carrot = Carrot(context=context, parameter_overrides=[Parameter("speed", value=1.0)])
+    client = rclpy.create_node("planner", context=context)
+    carrots = Collector(client, Odometry, "carrot")
+    paths = Collector(client, PathMsg, "path", LATCHED_QOS)  # as RViz subscribes
+    plan_pub = client.create_publisher(PathMsg, "plan", 10)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(carrot)
+    ex.add_node(client)
+    try:
+        assert spin_until(ex, lambda: len(paths.messages) == 1)  # transient local: the default
+        plan = PathMsg()
+        for x, y in ((5.0, 5.0), (8.0, 5.0), (8.0, 9.0)):
+            pose = PoseStamped()
+            pose.pose.position.x, pose.pose.position.y = x, y
+            plan.poses.append(pose)
+        plan_pub.publish(plan)
+        assert spin_until(ex, lambda: len(paths.messages) == 2)
+        assert paths.messages[-1].poses[0].pose.position.x == 5.0
+        carrots.messages.clear()
+        assert spin_until(ex, lambda: len(carrots.messages) > 100)
+        first, last = carrots.messages[0], carrots.messages[-1]
+        dt = (to_ns(last.header.stamp) - to_ns(first.header.stamp)) * 1e-9
+        moved = last.pose.pose.position.x - first.pose.pose.position.x
+        assert moved == pytest.approx(1.0 * dt, rel=0.05)  # along +x at `speed`
+        assert last.pose.pose.position.y == pytest.approx(5.0)
+        assert last.twist.twist.linear.x == pytest.approx(1.0)
+    finally:
+        carrot.destroy_node()
+        client.destroy_node()
+
+
+def test_cmd_vel_carries_the_references_as_v_and_omega(context):
+    fbl = FblController(context=context,
+                        parameter_overrides=[Parameter("publish_cmd_vel", value=True)])
+    feeder = rclpy.create_node("feeder", context=context)
+    refs = Collector(feeder, JointState, "wheel_speed_ref")
+    cmds = Collector(feeder, TwistStamped, "cmd_vel")
+    odom_pub = feeder.create_publisher(Odometry, "odom", 10)
+    carrot_pub = feeder.create_publisher(Odometry, "carrot", 10)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(fbl)
+    ex.add_node(feeder)
+    try:
+        stamp = stamp_of(2_000_000_000)
+        carrot_pub.publish(carrot_msg(stamp, "odom", CarrotPoint(0, 0.3, 0.1, 0.2, 0.05)))
+        assert spin_until(ex, lambda: fbl.carrot is not None)
+        odom = Odometry()
+        odom.header.stamp = stamp
+        odom.pose.pose.orientation = yaw_quaternion(0.0)
+        odom_pub.publish(odom)
+        assert spin_until(ex, lambda: refs.messages and cmds.messages)
+        omega_l, omega_r = refs.messages[0].velocity
+        cmd = cmds.messages[0]
+        assert cmd.header.stamp == stamp and cmd.header.frame_id == "base_link"
+        assert cmd.twist.linear.x == pytest.approx(0.1 / 2 * (omega_r + omega_l))  # eq. 1
+        assert cmd.twist.angular.z == pytest.approx(0.1 / 0.5 * (omega_r - omega_l))  # eq. 2
+    finally:
+        fbl.destroy_node()
+        feeder.destroy_node()
+
+
+def test_bringup_command_stops_cleanly_on_sigint():
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "bringup", "--lockstep",
+                             "--duration", "200"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    time.sleep(6.0)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    assert "interrupted after" in err and "Traceback" not in err and "FATAL" not in err
+    assert "cross_track_rms_m" in out

@@ -104,6 +104,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_bringup(args: argparse.Namespace) -> int:
     from .nodes.bringup import run_bringup  # imports rclpy: only for this command
 
+
     values = {**_file_values(args.params_file), **_assignments(args.set)}
     config = loop_config(values)
     path = make_path(args.trajectory, {k: v for k, v in values.items()
@@ -122,6 +123,10 @@ def cmd_bringup(args: argparse.Namespace) -> int:
     result = run_bringup(args.trajectory, duration, values, lockstep=args.lockstep,
                          real_time_factor=args.real_time_factor, namespace=args.namespace,
                          args=ros_args, progress=None if quiet else print_progress)
+    if result.interrupted:
+        print(f"wmr: interrupted after {result.sim_time:.3g} s: metrics of what ran",
+              file=sys.stderr)
+        duration = float(result.series["t"][-1]) if len(result.series["t"]) else 0.0
     if len(result.series["t"]) < 2:
         raise CliError("the graph produced no data (are all four nodes running?)")
     polyline = path.polyline(duration)
@@ -135,7 +140,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
 
         plot_run(result.series, polyline, args.plot, f"{args.trajectory} (ROS graph, {mode})")
         print(f"plot written to {args.plot}")
-    return 0
+    return 130 if result.interrupted else 0
 
 
 def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:

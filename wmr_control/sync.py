@@ -46,7 +46,7 @@ def due(stamp_ns: int, last_ns: int | None, period_ns: int) -> bool:
     return last_ns is None or stamp_ns // period_ns > last_ns // period_ns
 
 
-JITTER_MARGIN = 0.1  # share of a period that a real-time sample may come early
+JITTER_MARGIN = 0.25  # share of a period that a real-time sample may come early
 
 
 def due_realtime(stamp_ns: int, last_ns: int | None, period_ns: int) -> bool:

@@ -20,6 +20,7 @@ from nav_msgs.msg import Odometry
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from ..loop import loop_config
@@ -27,7 +28,7 @@ from ..params import RobotParams
 from ..paths import PATHS, make_path
 from ..series import SeriesBuilder
 from .carrot import Carrot
-from .common import DATA_QOS, carrot_of, pose_of, to_sec, wheel_values
+from .common import DATA_QOS, StopRequest, carrot_of, pose_of, to_sec, wheel_values
 from .fbl_controller import FblController
 from .pid_controller import PidController
 from .sim_plant import SimPlant
@@ -129,6 +130,7 @@ class BringupResult:
     series: dict[str, np.ndarray]
     wall_time: float
     sim_time: float
+    interrupted: bool = False  # stopped by Ctrl-C / SIGTERM before the end
 
 
 def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | None = None,
@@ -146,7 +148,9 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
     overrides = node_overrides(trajectory, values, lockstep, sim_clock, real_time_factor or 1.0)
     robot = loop_config(values).robot
     context = rclpy.Context()
-    rclpy.init(args=args, context=context)
+    # No rclpy signal handlers: Ctrl-C arrives as KeyboardInterrupt and the context stays
+    # valid for the last 0 V command.
+    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
     try:
         kw = {"context": context, "namespace": namespace}
@@ -161,18 +165,10 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
         for node in nodes:
             executor.add_node(node)
         start = time.monotonic()
-        wall_end = start + duration
-        reported = 0
+        stop = StopRequest()
         try:
-            while context.ok():
-                now = plant.sim_time if (lockstep or sim_clock) else time.monotonic() - start
-                if now > duration or (not (lockstep or sim_clock)
-                                      and time.monotonic() > wall_end):
-                    break
-                if progress is not None and now >= (reported + 1) * duration / 10:
-                    reported += 1
-                    progress(reported / 10)
-                executor.spin_once(timeout_sec=0.05)
+            with stop:
+                _spin(executor, context, plant, duration, lockstep or sim_clock, stop, progress)
         finally:
             wall = time.monotonic() - start
             plant.hold()
@@ -187,8 +183,24 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
         if not (lockstep or sim_clock) and len(series["t"]):
             series["t"] = series["t"] - series["t"][0]  # wall-clock stamps: time since start
         keep = series["t"] <= duration + 1e-9
-        return BringupResult({k: v[keep] for k, v in series.items()}, wall, plant.sim_time)
+        return BringupResult({k: v[keep] for k, v in series.items()}, wall, plant.sim_time,
+                             stop.signal is not None)
     finally:
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def _spin(executor, context, plant: SimPlant, duration: float, simulated: bool,
+          stop: StopRequest, progress: Callable[[float], None] | None) -> None:
+    """Spin until ``duration`` of graph time (simulated, or wall) has passed, or a stop."""
+    start = time.monotonic()
+    reported = 0
+    while context.ok() and stop.signal is None:
+        now = plant.sim_time if simulated else time.monotonic() - start
+        if now > duration:
+            return
+        if progress is not None and now >= (reported + 1) * duration / 10:
+            reported += 1
+            progress(reported / 10)
+        executor.spin_once(timeout_sec=0.05)

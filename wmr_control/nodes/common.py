@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import signal
 import sys
+import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -229,25 +230,40 @@ def wheel_msg(stamp: Time, position: tuple[float, float] | None = None,
 SPIN_SLICE_S = 0.1
 
 
-class _StopRequest:
-    """Set by SIGINT / SIGTERM; the spin loop checks it between slices (raising from a signal
-    handler would surface inside whatever callback is running)."""
+class StopRequest:
+    """Catches SIGINT / SIGTERM while active (a context manager; previous handlers come back
+    after); the spin loop checks ``signal`` between slices. Raising from a signal handler would
+    surface inside whatever callback is running. Also where SIGINT was inherited as ignored (a
+    background job), so launch and shells can stop us."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
     def __init__(self) -> None:
         self.signal: int | None = None
+        self._previous: dict[int, Any] = {}
 
     def __call__(self, signum: int, frame: Any) -> None:
         self.signal = signum
+
+    def __enter__(self) -> StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {s: signal.signal(s, self) for s in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
 
 
 def run_node(node_cls: type[Node], args: list[str] | None = None) -> int:
     """Spin one node (events executor) until Ctrl-C / SIGTERM; the node's ``shutdown()`` runs
     while the context is still valid (so, e.g., a last zero voltage can go out)."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    # Also where SIGINT was inherited as ignored (a background job): launch and shells stop us.
-    stop = _StopRequest()
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
+    with StopRequest() as stop:
+        return _spin(node_cls, stop)
+
+
+def _spin(node_cls: type[Node], stop: StopRequest) -> int:
     node = None
     status = 0
     try:
