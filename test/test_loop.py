@@ -27,7 +27,10 @@ def test_closed_loop_tracks_the_paper_experiments(name):
     result = run_closed_loop(path, config, 20.0)
     s = result.series
     assert all(np.all(np.isfinite(v)) for v in s.values())
-    m = tracking_metrics(s, path.polyline(20.0), config.robot, config.fbl.wheel_speed_limit)
+    m = tracking_metrics(s, config.robot, config.fbl.wheel_speed_limit)
+    exact = tracking_metrics(s, config.robot, config.fbl.wheel_speed_limit, path.polyline(20.0))
+    # the carrot's 5 ms trace is as good a geometric path as the exact 5 mm polyline
+    assert m["cross_track_rms_m"] == pytest.approx(exact["cross_track_rms_m"], abs=2e-5)
     assert m["cross_track_rms_m"] < 0.01
     late = s["t"] > 2.0
     assert np.max(np.abs(s["e_l"][late])) < 0.01

@@ -10,10 +10,10 @@ from collections.abc import Sequence
 from pathlib import Path as FilePath
 from typing import Any
 
-import numpy as np
+import yaml
 
+from .bag import PARAMETERS_KEY
 from .loop import (
-    COLUMNS,
     CONTROLLER_GROUPS,
     LoopConfig,
     RunResult,
@@ -32,6 +32,7 @@ from .params import (
     read_ros_params,
 )
 from .paths import PATHS, make_path
+from .series import read_csv, write_csv
 
 PROGRESS_FROM_S = 60.0  # simulated seconds from which a run reports progress
 
@@ -66,11 +67,6 @@ def cmd_params(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_csv(path: str, series: dict[str, np.ndarray]) -> None:
-    data = np.column_stack([series[c] for c in COLUMNS])
-    np.savetxt(path, data, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.10g")
-
-
 def cmd_simulate(args: argparse.Namespace) -> int:
     values = {**_file_values(args.params_file), **_assignments(args.set)}
     config = loop_config(values, plant=args.plant)
@@ -89,8 +85,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
               file=sys.stderr)
     result = run_closed_loop(path, config, duration, None if quiet else print_progress)
     polyline = path.polyline(duration)
-    metrics = tracking_metrics(result.series, polyline, config.robot,
-                               config.fbl.wheel_speed_limit)
+    metrics = tracking_metrics(result.series, config.robot, config.fbl.wheel_speed_limit)
     _report(args, config, result, metrics, duration, {"trajectory": args.trajectory})
     if args.plot:
         from .plots import plot_run
@@ -120,9 +115,14 @@ def cmd_bringup(args: argparse.Namespace) -> int:
             f"/clock x{args.real_time_factor:g}" if args.real_time_factor else "wall clock")
     if not quiet:
         print(f"bringup: {args.trajectory} for {duration:g} s ({mode})", file=sys.stderr)
+    record = None
+    if args.record:
+        record = {"output": args.record, "storage": args.storage, "overwrite": args.overwrite,
+                  "custom_data": {PARAMETERS_KEY: yaml.safe_dump(run_parameters(config))}}
     result = run_bringup(args.trajectory, duration, values, lockstep=args.lockstep,
                          real_time_factor=args.real_time_factor, namespace=args.namespace,
-                         args=ros_args, progress=None if quiet else print_progress)
+                         args=ros_args, progress=None if quiet else print_progress,
+                         record=record)
     if result.interrupted:
         print(f"wmr: interrupted after {result.sim_time:.3g} s: metrics of what ran",
               file=sys.stderr)
@@ -130,8 +130,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
     if len(result.series["t"]) < 2:
         raise CliError("the graph produced no data (are all four nodes running?)")
     polyline = path.polyline(duration)
-    metrics = tracking_metrics(result.series, polyline, config.robot,
-                               config.fbl.wheel_speed_limit)
+    metrics = tracking_metrics(result.series, config.robot, config.fbl.wheel_speed_limit)
     run = RunResult(result.series, float("nan"), result.wall_time)
     _report(args, config, run, metrics, duration,
             {"trajectory": args.trajectory, "mode": mode, "graph": "bringup"})
@@ -140,7 +139,61 @@ def cmd_bringup(args: argparse.Namespace) -> int:
 
         plot_run(result.series, polyline, args.plot, f"{args.trajectory} (ROS graph, {mode})")
         print(f"plot written to {args.plot}")
+    if args.record:
+        print(f"bag written to {args.record}")
     return 130 if result.interrupted else 0
+
+
+def run_parameters(config: LoopConfig) -> dict[str, float]:
+    """What a recorded run keeps of its parameters (for ``wmr analyze`` and ``--check-fbl``)."""
+    return {**config.robot.to_dict(), **config.fbl.to_dict(), **config.pid.to_dict()}
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from .bag import PARAMETERS_KEY, bag_series, custom_data
+
+    source = FilePath(args.source)
+    values: dict[str, Any] = {}
+    if source.is_dir():
+        recorded = custom_data(source).get(PARAMETERS_KEY)
+        values.update(yaml.safe_load(recorded) if recorded else {})
+    values.update({**_file_values(args.params_file), **_assignments(args.set)})
+    config = loop_config({k: v for k, v in values.items() if not k.startswith("pid.")})
+    if source.is_dir() or not source.exists():
+        series = bag_series(source, config.robot, args.namespace)
+    else:
+        series = read_csv(source)
+    metrics = tracking_metrics(series, config.robot, config.fbl.wheel_speed_limit)
+    print(f"{source}: {metrics['duration_s']:g} s, {metrics['samples']} samples")
+    print(format_metrics(metrics))
+    if args.json:
+        FilePath(args.json).write_text(json.dumps({"source": str(source), "metrics": metrics},
+                                                  indent=2) + "\n")
+    if args.csv:
+        write_csv(args.csv, series)
+    if args.plot:
+        from .metrics import carrot_trace
+        from .plots import plot_run
+
+        plot_run(series, carrot_trace(series), args.plot, str(source))
+        print(f"plot written to {args.plot}")
+    return 0
+
+
+def delegate(name: str, argv: Sequence[str]) -> int:
+    """``wmr record`` / ``wmr replay``: the node executables, with their own argument parsing
+    (ROS arguments such as ``--ros-args -p use_sim_time:=true`` included)."""
+    from .bag import BagError
+
+    if name == "record":
+        from .nodes.record import main as node_main
+    else:
+        from .nodes.replay import main as node_main
+    try:
+        return node_main([f"wmr {name}", *argv])
+    except BagError as exc:
+        print(f"wmr {name}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
@@ -158,7 +211,7 @@ def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
           f"theta = {s['theta'][-1]:.6g} rad")
     print(f"energy_j  {result.energy_j:.6g}")
     if args.csv:
-        _write_csv(args.csv, s)
+        write_csv(args.csv, s)
     return 0
 
 
@@ -170,7 +223,7 @@ def _report(args: argparse.Namespace, config: LoopConfig, result: RunResult,
           f"{result.wall_time:.2f} s wall ({rtf:.3g}x real time)")
     print(format_metrics(metrics))
     if args.csv:
-        _write_csv(args.csv, result.series)
+        write_csv(args.csv, result.series)
     if args.json:
         energy = result.energy_j if math.isfinite(result.energy_j) else None
         doc = {"run": {**run, "plant": config.plant, "duration_s": duration,
@@ -203,8 +256,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
     p.add_argument("--plot", metavar="FILE", help="write the paper-style figure (PNG)")
     p.add_argument("--quiet", action="store_true", help="no progress on long runs")
+    p.add_argument("--record", metavar="DIR", help="record the run into a rosbag2 bag")
+    p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap",
+                   help="bag storage with --record")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing bag")
     common(p)
     p.set_defaults(func=cmd_bringup)
+
+    p = sub.add_parser("analyze", help="tracking metrics and figures of a recorded run")
+    p.add_argument("source", help="a rosbag2 bag (directory) or a CSV of wmr simulate/bringup")
+    p.add_argument("--namespace", help="the robot's namespace when the bag holds several")
+    p.add_argument("--plot", metavar="FILE", help="write the paper-style figure (PNG)")
+    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
+    p.add_argument("--csv", metavar="FILE", help="write the run's time series")
+    common(p)
+    p.set_defaults(func=cmd_analyze)
+
+    sub.add_parser("record", add_help=False,
+                   help="record the graph into a rosbag2 bag (wmr record --help)")
+    sub.add_parser("replay", add_help=False,
+                   help="publish a bag again, or regression-test fbl_controller (--help)")
 
     p = sub.add_parser("params", help="print the effective robot parameters as a ROS params file")
     common(p)
@@ -225,11 +296,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from .bag import BagError
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in ("record", "replay"):
+        return delegate(argv[0], argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (CliError, ParameterError, ValueError) as exc:
+    except (CliError, ParameterError, ValueError, BagError) as exc:
         print(f"wmr: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:

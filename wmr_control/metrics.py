@@ -4,7 +4,8 @@ Inputs are the ``loop.COLUMNS`` series; nothing here needs the simulator, so the
 come out of any source of the same signals:
 
 * ``e_l`` (eq. 8, ``d - rho``) and ``e_theta``: RMS and max of the magnitude;
-* cross-track distance: from the robot's reference point R to the geometric path (a polyline);
+* cross-track distance: from the robot's reference point R to the geometric path (a polyline,
+  by default the carrot's trace: the path as it was run, sampled every control step);
 * saturation shares: the fraction of samples with a voltage at the supply limit, and with a
   wheel-speed reference at the FBL limit;
 * electrical energy: ``sum_j int (R_a i_j^2 + K_e N omega_j i_j) dt`` — the power the armatures
@@ -51,13 +52,27 @@ def _max_abs(x: np.ndarray) -> float:
     return float(np.max(np.abs(x))) if len(x) else math.nan
 
 
-def tracking_metrics(series: Mapping[str, np.ndarray], polyline: np.ndarray, robot: RobotParams,
-                     wheel_speed_limit: float) -> dict[str, float]:
-    """The metrics of one run (see the module docstring)."""
+def carrot_trace(series: Mapping[str, np.ndarray]) -> np.ndarray:
+    """The geometric path as the carrot traced it during the run, an (n, 2) polyline (points
+    where the carrot stood still are dropped)."""
+    pts = np.column_stack([series["x_ref"], series["y_ref"]]).astype(float)
+    if len(pts) < 2:
+        return pts
+    moved = np.concatenate(([True], np.any(np.diff(pts, axis=0) != 0.0, axis=1)))
+    return pts[moved]
+
+
+def tracking_metrics(series: Mapping[str, np.ndarray], robot: RobotParams,
+                     wheel_speed_limit: float, polyline: np.ndarray | None = None
+                     ) -> dict[str, float]:
+    """The metrics of one run (see the module docstring). Cross-track distances are to
+    ``polyline``, by default the carrot's own trace in the series, so a run's CSV, its bag and
+    the live run give the same numbers."""
     t = np.asarray(series["t"], dtype=float)
     m = robot.motor
     dt = np.diff(t, append=t[-1] + (t[-1] - t[-2] if len(t) > 1 else 0.0))
-    xt = cross_track_distances(polyline, np.column_stack([series["x"], series["y"]]))
+    line = carrot_trace(series) if polyline is None else polyline
+    xt = cross_track_distances(line, np.column_stack([series["x"], series["y"]]))
     u_peak = np.maximum(np.abs(series["u_r"]), np.abs(series["u_l"]))
     ref_peak = np.maximum(np.abs(series["omega_r_ref"]), np.abs(series["omega_l_ref"]))
     power = np.zeros_like(t)

@@ -9,6 +9,7 @@ are exactly the batch loop's; in real time the hold gives the value the robot wa
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 
@@ -71,3 +72,28 @@ def resample(samples: Mapping[str, list[tuple[float, tuple[float, ...]]]]) -> di
         for j, column in enumerate(PARTS[part]):
             out[column] = values[:, j]
     return {c: out[c] for c in COLUMNS}
+
+
+def write_csv(path: str | Path, series: Mapping[str, np.ndarray]) -> None:
+    """One row per sample, the ``COLUMNS`` in order, with a header line."""
+    data = np.column_stack([series[c] for c in COLUMNS])
+    np.savetxt(path, data, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.17g")
+
+
+def read_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """A series written by :func:`write_csv` (or ``wmr simulate --csv``); ValueError if the
+    file is not one."""
+    path = Path(path)
+    try:
+        with path.open() as f:
+            header = f.readline().strip().split(",")
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read: {exc.strerror}") from None
+    missing = [c for c in COLUMNS if c not in header]
+    if missing:
+        raise ValueError(f"{path}: not a wmr_control time series (missing {', '.join(missing)})")
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as exc:
+        raise ValueError(f"{path}: malformed CSV: {exc}") from None
+    return {c: data[:, header.index(c)] for c in COLUMNS}

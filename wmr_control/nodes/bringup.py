@@ -31,6 +31,7 @@ from .carrot import Carrot
 from .common import DATA_QOS, StopRequest, carrot_of, pose_of, to_sec, wheel_values
 from .fbl_controller import FblController
 from .pid_controller import PidController
+from .record import Recorder
 from .sim_plant import SimPlant
 
 DRAIN_S = 0.3  # wall seconds to let the last messages reach the monitor
@@ -136,12 +137,15 @@ class BringupResult:
 def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | None = None,
                 lockstep: bool = True, real_time_factor: float | None = None,
                 namespace: str = "", args: list[str] | None = None,
-                progress: Callable[[float], None] | None = None) -> BringupResult:
+                progress: Callable[[float], None] | None = None,
+                record: Mapping[str, Any] | None = None) -> BringupResult:
     """Run the graph in this process until ``duration`` seconds of its time have passed.
 
     ``real_time_factor`` makes ``sim_plant`` own ``/clock`` at that speed (not lockstep);
     without it and without lockstep the graph runs on the wall clock. ``args`` are ROS
-    arguments (e.g. ``["--ros-args", "--params-file", "f.yaml"]``).
+    arguments (e.g. ``["--ros-args", "--params-file", "f.yaml"]``). ``record`` holds the
+    :class:`Recorder` arguments (``output``, ``storage``, ``overwrite``, ``custom_data``) to
+    record the run. Time starts only once every node (and the recorder) is connected.
     """
     values = dict(values or {})
     sim_clock = real_time_factor is not None
@@ -154,21 +158,27 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
     nodes: list[Node] = []
     try:
         kw = {"context": context, "namespace": namespace}
-        plant = SimPlant(parameter_overrides=overrides["sim_plant"], **kw)
+        plant = SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw)
         nodes.append(plant)
         for cls, name in ((Carrot, "carrot"), (FblController, "fbl_controller"),
                           (PidController, "pid_controller")):
             nodes.append(cls(parameter_overrides=overrides[name], **kw))
         monitor = Monitor(robot, **kw)  # keys rows by message stamps: needs no /clock
         nodes.append(monitor)
+        simulated = lockstep or sim_clock
+        if record is not None:
+            nodes.append(Recorder(**record, parameter_overrides=[
+                Parameter("use_sim_time", value=simulated)], **kw))
         executor = EventsExecutor(context=context)
         for node in nodes:
             executor.add_node(node)
+        _wait_until_connected(executor, plant, simulated, lockstep, record is not None)
+        plant.release()
         start = time.monotonic()
         stop = StopRequest()
         try:
             with stop:
-                _spin(executor, context, plant, duration, lockstep or sim_clock, stop, progress)
+                _spin(executor, context, plant, duration, simulated, stop, progress)
         finally:
             wall = time.monotonic() - start
             plant.hold()
@@ -191,6 +201,34 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
         rclpy.try_shutdown(context=context)
 
 
+CONNECT_TIMEOUT_S = 15.0
+
+
+def _wait_until_connected(executor: Any, plant: SimPlant, simulated: bool, lockstep: bool,
+                          recording: bool) -> None:
+    """Spin until every topic of the graph has its publisher and all its subscribers."""
+    extra = 1 if recording else 0
+    expected = {"odom": 2, "joint_states": 2, "carrot": 2, "wheel_speed_ref": 2,
+                "motor_voltage": 2, "tracking_error": 1}
+    topics = {plant.resolve_topic_name(t): n + extra for t, n in expected.items()}
+    if simulated:  # the time sources of the three followers, and the lockstep carrot
+        topics["/clock"] = 3 + (1 if lockstep else 0) + extra
+
+    def connected() -> bool:
+        return all(plant.count_publishers(t) >= 1 and plant.count_subscribers(t) >= n
+                   for t, n in topics.items())
+
+    end = time.monotonic() + CONNECT_TIMEOUT_S
+    while not connected():
+        if time.monotonic() > end:
+            missing = [t for t, n in topics.items() if plant.count_subscribers(t) < n
+                       or plant.count_publishers(t) < 1]
+            raise RuntimeError(f"the graph did not connect in {CONNECT_TIMEOUT_S:g} s "
+                               f"({', '.join(missing)})")
+        executor.spin_once(timeout_sec=0.02)
+    executor.spin_once(timeout_sec=0.05)
+
+
 def _spin(executor, context, plant: SimPlant, duration: float, simulated: bool,
           stop: StopRequest, progress: Callable[[float], None] | None) -> None:
     """Spin until ``duration`` of graph time (simulated, or wall) has passed, or a stop."""
@@ -198,7 +236,7 @@ def _spin(executor, context, plant: SimPlant, duration: float, simulated: bool,
     reported = 0
     while context.ok() and stop.signal is None:
         now = plant.sim_time if simulated else time.monotonic() - start
-        if now > duration:
+        if now >= duration - 1e-9:  # the state at `duration` is out; its answer drains after
             return
         if progress is not None and now >= (reported + 1) * duration / 10:
             reported += 1

@@ -6,6 +6,7 @@ import math
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -255,27 +256,35 @@ class StopRequest:
             signal.signal(s, handler)
 
 
-def run_node(node_cls: type[Node], args: list[str] | None = None) -> int:
+DRAIN_S = 0.3  # wall seconds a node with ``drain_on_stop`` keeps taking messages after a stop
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Spin one node (events executor) until Ctrl-C / SIGTERM; the node's ``shutdown()`` runs
     while the context is still valid (so, e.g., a last zero voltage can go out)."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     with StopRequest() as stop:
-        return _spin(node_cls, stop)
+        return _spin(factory, stop)
 
 
-def _spin(node_cls: type[Node], stop: StopRequest) -> int:
+def _spin(factory: Callable[[], Node], stop: StopRequest) -> int:
     node = None
     status = 0
     try:
-        node = node_cls()
+        node = factory()
         executor = EventsExecutor()
         executor.add_node(node)
         while rclpy.ok() and stop.signal is None:
             executor.spin_once(timeout_sec=SPIN_SLICE_S)
+        if getattr(node, "drain_on_stop", False):
+            end = time.monotonic() + DRAIN_S
+            while rclpy.ok() and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.02)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParameterError as exc:
-        print(f"[{node_cls.__name__}] invalid parameters: {exc}", file=sys.stderr)
+        name = getattr(factory, "__name__", "node")
+        print(f"[{name}] invalid parameters: {exc}", file=sys.stderr)
         status = 1
     finally:
         if node is not None:

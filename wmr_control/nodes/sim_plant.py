@@ -56,7 +56,9 @@ UNKNOWN_VARIANCE = 1e6  # z, roll, pitch of a planar robot
 class SimPlant(Node):
     """The simulated robot: motor voltages in, odometry and wheel joint states out."""
 
-    def __init__(self, **kwargs) -> None:
+    def __init__(self, held: bool = False, **kwargs) -> None:
+        """``held``: wait for :meth:`release` before time starts (an in-process owner lets the
+        rest of the graph connect first)."""
         super().__init__("sim_plant", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
         s = self.params.settings
@@ -68,7 +70,7 @@ class SimPlant(Node):
         self.lockstep = s.lockstep
         self.owns_clock = s.publish_clock or s.lockstep
         self._ticks = 0
-        self.frozen = False  # set by hold(): time stops, nothing is integrated
+        self.frozen = held  # hold() / release(): while frozen, time stands still
         self._last: tuple[Clock | None, Odometry, JointState] | None = None
         self.odom_pub = self.create_publisher(Odometry, "odom", DATA_QOS)
         self.joint_pub = self.create_publisher(JointState, "joint_states", DATA_QOS)
@@ -77,10 +79,9 @@ class SimPlant(Node):
         self.create_subscription(JointState, "motor_voltage", self._on_voltage, DATA_QOS)
         self.timer = None
         if self.lockstep:
-            self._publish(self.sim_ns)
             self.create_timer(REPUBLISH_PERIOD, self._republish)
-        else:
-            self._start_timer()
+        if not held:
+            self.release()
         mode = "lockstep" if self.lockstep else ("/clock" if self.owns_clock else "wall clock")
         self.get_logger().info(f"plant at {s.rates.physics_rate:g} Hz, publishing at "
                                f"{s.rates.publish_rate:g} Hz ({mode})")
@@ -109,7 +110,8 @@ class SimPlant(Node):
         self._sim_origin = self.sim_ns
         self.timer = self.create_timer(min(1.0 / r.physics_rate, 0.5 / r.publish_rate),
                                        self._tick)
-        self._publish(self._stamp_ns())
+        if not self.frozen:
+            self._publish(self._stamp_ns())
 
     def _reconfigure(self, s: SimpleNamespace) -> None:
         """Apply accepted parameters: a new start pose resets the robot there."""
@@ -128,6 +130,14 @@ class SimPlant(Node):
     def hold(self) -> None:
         """Stop simulated time here (the owner of a run ends it; messages still flow)."""
         self.frozen = True
+
+    def release(self) -> None:
+        """Start (or resume) simulated time and publish the current state."""
+        self.frozen = False
+        if self.lockstep:
+            self._publish(self.sim_ns)
+        else:
+            self._start_timer()
 
     def _on_voltage(self, msg: JointState) -> None:
         if self.frozen:
