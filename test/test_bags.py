@@ -1,0 +1,283 @@
+"""Recording, replaying and analysing runs as rosbag2 bags (read back with rosbags directly)."""
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from nav_msgs.msg import Odometry
+from rclpy.experimental import EventsExecutor
+from rosbags.rosbag2 import Reader
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from wmr_control.bag import BagError, BagRecorder, QosSpec, bag_series, typestore
+from wmr_control.cli import main as wmr
+from wmr_control.loop import loop_config, run_closed_loop
+from wmr_control.metrics import tracking_metrics
+from wmr_control.nodes.common import DATA_QOS, stamp_of, to_ns, wheel_msg, yaw_quaternion
+from wmr_control.nodes.record import Recorder
+from wmr_control.nodes.replay import Player, check_fbl
+from wmr_control.paths import make_path
+
+
+@pytest.fixture
+def context():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def spin_for(executor, seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.01)
+
+
+def odom_sample(k):
+    msg = Odometry()
+    msg.header.stamp = stamp_of(1_000_000_000 + k * 10_000_000)
+    msg.header.frame_id, msg.child_frame_id = "odom", "base_link"
+    msg.pose.pose.position.x = 0.01 * k
+    msg.pose.pose.orientation = yaw_quaternion(0.001 * k)
+    msg.twist.twist.linear.x = float(k)
+    return msg
+
+
+def joint_sample(k):
+    return wheel_msg(stamp_of(1_000_000_000 + k * 10_000_000), position=(k, -k),
+                     velocity=(2.0 * k, 3.0 * k), effort=(0.5, -0.5))
+
+
+def read_back(bag):
+    """Every message of the bag, deserialised with rosbags (independent of our reader)."""
+    store = typestore()
+    out = {}
+    with Reader(bag) as reader:
+        for conn, t_ns, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((t_ns, store.deserialize_cdr(raw,
+                                                                               conn.msgtype)))
+    return out
+
+
+# The recorder --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_recorded_messages_read_back_equal(context, tmp_path, storage):
+    bag = tmp_path / "bag"
+    recorder = Recorder(str(bag), ["odom", "joint_states"], storage, context=context)
+    source = rclpy.create_node("source", context=context)
+    odom_pub = source.create_publisher(Odometry, "odom", DATA_QOS)
+    joint_pub = source.create_publisher(JointState, "joint_states", DATA_QOS)
+    ex = EventsExecutor(context=context)
+    ex.add_node(recorder)
+    ex.add_node(source)
+    end = time.monotonic() + 10
+    while len(recorder.bag.counts) < 2 and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.05)
+    spin_for(ex, 0.3)  # subscriptions matched
+    n = 200
+    for k in range(n):
+        odom_pub.publish(odom_sample(k))
+        joint_pub.publish(joint_sample(k))
+        ex.spin_once(timeout_sec=0.001)
+    spin_for(ex, 0.5)
+    expected_hash = source.get_publishers_info_by_topic("/odom")[0].topic_type_hash
+    recorder.destroy_node()  # closes the bag
+    source.destroy_node()
+
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["version"] == 9 and meta["storage_identifier"] == storage
+    topics = {t["topic_metadata"]["name"]: t for t in meta["topics_with_message_count"]}
+    odom_meta = topics["/odom"]["topic_metadata"]
+    assert odom_meta["type_description_hash"] == "RIHS01_" + bytes(expected_hash.value).hex()
+    assert odom_meta["offered_qos_profiles"][0]["reliability"] == "reliable"
+
+    back = read_back(bag)
+    assert [m.pose.pose.position.x for _, m in back["/odom"]] == pytest.approx(
+        [odom_sample(k).pose.pose.position.x for k in range(n)])
+    assert [tuple(m.velocity) for _, m in back["/joint_states"]] == [
+        tuple(joint_sample(k).velocity) for k in range(n)]
+    assert back["/odom"][7][1].header.stamp.nanosec == odom_sample(7).header.stamp.nanosec
+    assert list(back["/joint_states"][0][1].name) == ["left_wheel_joint", "right_wheel_joint"]
+    assert topics["/odom"]["message_count"] == topics["/joint_states"]["message_count"] == n
+
+
+def test_recorder_never_overwrites_unless_told(tmp_path):
+    bag = tmp_path / "bag"
+    BagRecorder(bag).close()
+    with pytest.raises(BagError, match="--overwrite"):
+        BagRecorder(bag)
+    BagRecorder(bag, overwrite=True).close()
+    folder = tmp_path / "notes"
+    folder.mkdir()
+    (folder / "keep.txt").write_text("mine")
+    with pytest.raises(BagError, match="not a bag"):
+        BagRecorder(folder, overwrite=True)
+    assert (folder / "keep.txt").exists()
+
+
+def test_recorder_subprocess_stopped_by_sigint_loses_nothing(context, tmp_path):
+    bag = tmp_path / "interrupted"
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o", str(bag),
+                             "joint_states"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    source = rclpy.create_node("source", context=context)
+    pub = source.create_publisher(JointState, "joint_states", DATA_QOS)
+    ex = EventsExecutor(context=context)
+    ex.add_node(source)
+    end = time.monotonic() + 20
+    while source.count_subscribers("joint_states") == 0 and time.monotonic() < end:
+        spin_for(ex, 0.05)
+    assert source.count_subscribers("joint_states") == 1
+    spin_for(ex, 0.5)
+    sent = 0
+    start = time.monotonic()
+    interrupted = False
+    while time.monotonic() < start + 2.5:  # SIGINT arrives while messages still flow
+        pub.publish(joint_sample(sent))
+        sent += 1
+        if not interrupted and time.monotonic() > start + 2.0:
+            proc.send_signal(signal.SIGINT)
+            interrupted = True
+        time.sleep(0.002)
+    _, err = proc.communicate(timeout=20)
+    source.destroy_node()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    seq = [int(m.velocity[1] / 2.0) for _, m in read_back(bag)["/joint_states"]]
+    assert len(seq) > 300
+    assert seq == list(range(seq[0], seq[0] + len(seq)))  # no gap: nothing received was lost
+
+
+# A recorded run -----------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def lockstep_bag(tmp_path_factory):
+    bag = tmp_path_factory.mktemp("run") / "lemniscate"
+    csv = bag.with_suffix(".csv")
+    assert wmr(["bringup", "--lockstep", "--duration", "4", "--quiet", "--record", str(bag),
+                "--csv", str(csv), "--json", str(bag.with_suffix(".json"))]) == 0
+    return bag
+
+
+def test_recorded_run_holds_every_step(lockstep_bag):
+    back = read_back(lockstep_bag)
+    stamps = {to_ns(m.header.stamp) for _, m in back["/odom"]}
+    assert stamps == {k * 5_000_000 for k in range(801)}  # 4 s at 5 ms, both ends
+    assert {to_ns(m.header.stamp) for _, m in back["/motor_voltage"]} >= stamps
+    assert "/clock" in back and "/path" in back  # the latched path too
+    bag_times = [t for t, _ in back["/odom"]]
+    assert bag_times == sorted(bag_times) and bag_times[-1] <= 4.1e9  # sim time, not wall
+
+
+def test_analyze_matches_the_run_and_the_simulation(lockstep_bag, capsys):
+    config = loop_config({})
+    from_bag = tracking_metrics(bag_series(lockstep_bag, config.robot), config.robot,
+                                config.fbl.wheel_speed_limit)
+    import json
+
+    live = json.loads(lockstep_bag.with_suffix(".json").read_text())["metrics"]
+    assert from_bag == pytest.approx(live, rel=1e-9, abs=1e-12)
+    batch = run_closed_loop(make_path("lemniscate"), config, 4.0).series
+    simulated = tracking_metrics(batch, config.robot, config.fbl.wheel_speed_limit)
+    assert from_bag == pytest.approx(simulated, rel=1e-6, abs=1e-9)
+    assert wmr(["analyze", str(lockstep_bag.with_suffix(".csv"))]) == 0
+    csv_out = capsys.readouterr().out
+    assert wmr(["analyze", str(lockstep_bag)]) == 0
+    bag_out = capsys.readouterr().out
+    assert csv_out.splitlines()[1:] == bag_out.splitlines()[1:]
+
+
+def test_check_fbl_reproduces_the_recorded_references(lockstep_bag):
+    result = check_fbl(str(lockstep_bag), lockstep=True)
+    assert result.compared == 801 and result.missing == 0 and result.max_error == 0.0
+    changed = check_fbl(str(lockstep_bag), lockstep=True, values={"fbl.k_theta": -30.0})
+    assert not changed.passed(1e-6)  # a changed controller is caught
+
+
+# Replay -------------------------------------------------------------------------------------
+
+def synthetic_bag(path, n=60, spacing_ns=20_000_000):
+    rec = BagRecorder(path)
+    rec.add_topic("/odom", "nav_msgs/msg/Odometry", [QosSpec()])
+    rec.add_topic("/joint_states", "sensor_msgs/msg/JointState", [QosSpec()])
+    from rclpy.serialization import serialize_message
+
+    for k in range(n):
+        t = 5_000_000_000 + k * spacing_ns
+        rec.write("/odom", t, serialize_message(odom_sample(k)))
+        if k % 3 == 0:
+            rec.write("/joint_states", t + 1_000_000, serialize_message(joint_sample(k)))
+    rec.close()
+    return path
+
+
+@pytest.mark.parametrize("rate", [1.0, 2.0])
+def test_replay_keeps_order_and_spacing(context, tmp_path, rate):
+    bag = synthetic_bag(tmp_path / "synthetic")
+    player = Player(str(bag), remap={"/odom": "/replayed_odom"}, clock=True, context=context)
+    listener = rclpy.create_node("listener", context=context)
+    got, clocks = [], []
+    listener.create_subscription(Odometry, "/replayed_odom",
+                                 lambda m: got.append((time.monotonic(), m)), 10)
+    listener.create_subscription(JointState, "/joint_states",
+                                 lambda m: got.append((time.monotonic(), m)), 10)
+    listener.create_subscription(Clock, "/clock", lambda m: clocks.append(to_ns(m.clock)), 10)
+    ex = EventsExecutor(context=context)
+    ex.add_node(player)
+    ex.add_node(listener)
+    player.play(ex, rate=rate)
+    spin_for(ex, 0.3)
+    player.destroy_node()
+    listener.destroy_node()
+    odoms = [(t, m) for t, m in got if isinstance(m, Odometry)]
+    assert [m.twist.twist.linear.x for _, m in odoms] == [float(k) for k in range(60)]
+    assert sum(isinstance(m, JointState) for _, m in got) == 20
+    intervals = np.diff([t for t, _ in odoms])
+    # tolerance: each replayed interval within 5 ms of the recorded 20 ms / rate
+    assert np.all(np.abs(intervals - 0.020 / rate) < 0.005)
+    assert clocks[0] == 5_000_000_000 and clocks == sorted(clocks)
+
+
+def test_replay_start_offset_and_topic_selection(context, tmp_path):
+    bag = synthetic_bag(tmp_path / "synthetic")
+    player = Player(str(bag), topics=["/joint_states"], context=context)
+    assert [item[0] for item in player.messages(start_offset=0.5)] == ["/joint_states"] * 11
+    with pytest.raises(BagError, match="no topic /scan"):
+        Player(str(bag), topics=["/scan"], context=context)
+    player.destroy_node()
+
+
+# Bad bags ------------------------------------------------------------------------------------
+
+def test_bad_bags_get_one_line_errors(tmp_path, capsys, lockstep_bag):
+    foreign = synthetic_bag(tmp_path / "foreign")  # no carrot, no voltages: not a run
+    truncated = tmp_path / "truncated"
+    truncated.mkdir()
+    (truncated / "metadata.yaml").write_text((lockstep_bag / "metadata.yaml").read_text())
+    data = next(lockstep_bag.glob("*.mcap")).read_bytes()
+    (truncated / f"{lockstep_bag.name}.mcap").write_bytes(data[: len(data) // 3])
+    for source, words in ((tmp_path / "missing", "no such bag"),
+                          (tmp_path, "not a rosbag2 bag"),
+                          (foreign, "not a wmr_control run"),
+                          (truncated, "truncated")):
+        assert wmr(["analyze", str(source)]) == 2
+        err = capsys.readouterr().err
+        assert words in err and err.count("\n") == 1, err
+    assert wmr(["replay", str(tmp_path / "missing")]) == 2
+    assert "no such bag" in capsys.readouterr().err
+
+
+def test_cli_record_refuses_to_overwrite(tmp_path, capsys):
+    existing = tmp_path / "bag"
+    BagRecorder(existing).close()
+    assert wmr(["record", "-o", str(existing)]) == 2
+    assert "exists already" in capsys.readouterr().err
+    assert Path(existing / "metadata.yaml").exists()
