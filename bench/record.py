@@ -1,0 +1,113 @@
+#!/usr/bin/env python3
+"""Record throughput: the highest message rate `wmr record` keeps without loss.
+
+For JointState and Odometry in turn, a publisher in this process sends numbered messages at a
+set rate for a few seconds to a recorder in its own process (`wmr record`, MCAP); the bag is
+then read back and every number checked. Prints, per rate, sent / recorded / lost.
+
+Run: .venv/bin/python bench/record.py [--seconds 2] [--rates 1000 2000 5000 10000 20000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import rclpy
+from nav_msgs.msg import Odometry
+from rclpy.experimental import EventsExecutor
+from rosbags.rosbag2 import Reader
+from sensor_msgs.msg import JointState
+
+from wmr_control.bag import typestore
+from wmr_control.nodes.common import DATA_QOS
+
+KINDS = {
+    "JointState": (JointState, "joint_states",
+                   lambda k: JointState(name=["left_wheel_joint", "right_wheel_joint"],
+                                        position=[0.0, 0.0], velocity=[float(k), 0.0],
+                                        effort=[0.0, 0.0]),
+                   lambda m: int(m.velocity[0])),
+    "Odometry": (Odometry, "odom", lambda k: _odom(k), lambda m: int(m.twist.twist.linear.x)),
+}
+
+
+def _odom(k: int) -> Odometry:
+    msg = Odometry()
+    msg.header.frame_id, msg.child_frame_id = "odom", "base_link"
+    msg.twist.twist.linear.x = float(k)
+    return msg
+
+
+def measure(kind: str, rate: float, seconds: float, context, node, executor) -> tuple[int, int]:
+    msg_type, topic, make, number = KINDS[kind]
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o",
+                                 str(bag), topic], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True, start_new_session=True)
+        pub = node.create_publisher(msg_type, topic, DATA_QOS)
+        end = time.monotonic() + 30
+        while pub.get_subscription_count() == 0 and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        time.sleep(0.5)
+        messages = [make(k) for k in range(int(rate * seconds))]
+        start = time.monotonic()
+        for k, msg in enumerate(messages):
+            due = start + k / rate
+            while time.monotonic() < due:
+                pass
+            pub.publish(msg)
+        time.sleep(1.0)  # let the recorder take what is in flight
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
+        node.destroy_publisher(pub)
+        store = typestore()
+        got = set()
+        with Reader(bag) as reader:
+            for conn, _, raw in reader.messages():
+                got.add(number(store.deserialize_cdr(raw, conn.msgtype)))
+        return len(messages), len(got & set(range(len(messages))))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=2.0)
+    parser.add_argument("--rates", type=float, nargs="+",
+                        default=[1000, 2000, 5000, 10000, 20000])
+    args = parser.parse_args()
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_DOMAIN_ID", str(30 + os.getpid() % 60))
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("bench_publisher", context=context)
+    executor = EventsExecutor(context=context)
+    executor.add_node(node)
+    best = {}
+    try:
+        for kind in KINDS:
+            for rate in args.rates:
+                sent, kept = measure(kind, rate, args.seconds, context, node, executor)
+                lost = sent - kept
+                print(f"{kind:10s} {rate:8.0f} msg/s: sent {sent}, recorded {kept}, lost {lost}")
+                if lost == 0:
+                    best[kind] = rate
+                else:
+                    break
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    for kind in KINDS:
+        print(f"highest rate without loss, {kind}: {best.get(kind, 0):.0f} msg/s "
+              f"(of those tried: {', '.join(f'{r:g}' for r in args.rates)})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
