@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 
-EXECUTABLES = ("wmr", "sim_plant", "carrot", "fbl_controller", "pid_controller")
+EXECUTABLES = ("wmr", "sim_plant", "carrot", "fbl_controller", "pid_controller", "record",
+               "replay")
 
 
 @pytest.fixture
