@@ -311,13 +311,12 @@ def test_installed_sim_plant_publishes_odom_at_its_rate(colcon_install, context)
 # More of the graph --------------------------------------------------------------------------
 
 def test_simulated_time_at_a_real_time_factor():
-    result = run_bringup("circle", 4.0, lockstep=False, real_time_factor=4.0)
+    result = run_bringup("circle", 4.0, lockstep=False, real_time_factor=2.0)
     s = result.series
     assert result.sim_time == pytest.approx(4.0, abs=0.1)
-    assert 0.8 < result.wall_time < 2.5  # 4 s of graph time at 4x
+    assert 1.6 < result.wall_time < 3.0  # 4 s of graph time at 2x
     assert s["t"][-1] == pytest.approx(4.0, abs=0.1)  # stamps are simulated time
-    # simulated time runs from the start, discovery included (up to ~2 s of it at 4x)
-    assert np.max(np.abs(s["e_l"][s["t"] > 3.0])) < 0.02
+    assert np.max(np.abs(s["e_l"][s["t"] > 1.0])) < 0.005
 
 
 def test_carrot_follows_a_received_plan(context):
