@@ -85,6 +85,28 @@ fbl_controller:
     min_cos: 0.1
     # smallest d used in eq. 9-12 (d -> 0 singularity) [m]
     min_distance: 0.01
+    # 0: the paper's law (e_theta -> 0); 1: e_theta -> asin(rho kappa / 2), the bearing of the carrot seen from a robot on the path (removes the rho^2 kappa / 2 inward offset) [1]
+    curvature_compensation: 0.0
+    # turn rate per radian of carrot bearing [1/s]
+    carrot.k_heading: 16.0
+    # speed per metre of distance error [1/s]
+    carrot.k_distance: 3.0
+    # distance kept to the carrot [m]
+    carrot.rho: 0.05
+    # distance kept to the goal point (the carrot) [m]
+    pure_pursuit.lookahead: 0.1
+    # speed per metre of distance error [1/s]
+    pure_pursuit.k_distance: 3.0
+    # smallest L used in 2 y / L^2 [m]
+    pure_pursuit.min_distance: 0.05
+    # K_x: along-track gain [1/s]
+    kanayama.k_x: 10.0
+    # K_y: cross-track gain [1/m^2]
+    kanayama.k_y: 64.0
+    # K_theta: heading gain [1/m]
+    kanayama.k_theta: 16.0
+    # outer loop: fbl, carrot, pure_pursuit, kanayama (fbl: the paper's eq. 13)
+    controller: "fbl"
     # also publish cmd_vel (TwistStamped); read at start
     publish_cmd_vel: false
     # frame of cmd_vel

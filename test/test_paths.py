@@ -20,6 +20,8 @@ def test_velocity_is_the_derivative_of_position(name):
         a, b, p = path.sample(t - h), path.sample(t + h), path.sample(t)
         assert ((b.x - a.x) / (2 * h), (b.y - a.y) / (2 * h)) == pytest.approx(
             (p.vx, p.vy), abs=1e-6), t
+        turn = math.remainder(b.heading - a.heading, math.tau) / (2 * h)
+        assert turn == pytest.approx(p.omega, abs=1e-4), t
 
 
 @pytest.mark.parametrize("name", sorted(PATHS))

@@ -13,6 +13,7 @@ from typing import Any
 import yaml
 
 from .bag import PARAMETERS_KEY
+from .controllers import CONTROLLERS
 from .loop import (
     CONTROLLER_GROUPS,
     LoopConfig,
@@ -69,7 +70,7 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     values = {**_file_values(args.params_file), **_assignments(args.set)}
-    config = loop_config(values, plant=args.plant)
+    config = loop_config(values, plant=args.plant, controller=args.controller)
     if args.open_loop is not None:
         return _open_loop(args, config)
     if args.trajectory is None:
@@ -86,7 +87,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     result = run_closed_loop(path, config, duration, None if quiet else print_progress)
     polyline = path.polyline(duration)
     metrics = tracking_metrics(result.series, config.robot, config.fbl.wheel_speed_limit)
-    _report(args, config, result, metrics, duration, {"trajectory": args.trajectory})
+    _report(args, config, result, metrics, duration,
+            {"trajectory": args.trajectory, "controller": config.controller})
     if args.plot:
         from .plots import plot_run
 
@@ -101,7 +103,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
 
 
     values = {**_file_values(args.params_file), **_assignments(args.set)}
-    config = loop_config(values)
+    config = loop_config(values, controller=args.controller)
     path = make_path(args.trajectory, {k: v for k, v in values.items()
                                        if k.startswith(args.trajectory + ".")})
     duration = args.duration if args.duration is not None else path.default_duration
@@ -122,7 +124,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
     result = run_bringup(args.trajectory, duration, values, lockstep=args.lockstep,
                          real_time_factor=args.real_time_factor, namespace=args.namespace,
                          args=ros_args, progress=None if quiet else print_progress,
-                         record=record)
+                         record=record, controller=args.controller)
     if result.interrupted:
         print(f"wmr: interrupted after {result.sim_time:.3g} s: metrics of what ran",
               file=sys.stderr)
@@ -146,11 +148,13 @@ def cmd_bringup(args: argparse.Namespace) -> int:
 
 def run_parameters(config: LoopConfig) -> dict[str, float]:
     """What a recorded run keeps of its parameters (for ``wmr analyze`` and ``--check-fbl``)."""
-    return {**config.robot.to_dict(), **config.fbl.to_dict(), **config.pid.to_dict()}
+    own = {} if config.controller == "fbl" else getattr(config, config.controller).to_dict()
+    return {**config.robot.to_dict(), **config.fbl.to_dict(), **config.pid.to_dict(), **own,
+            "controller": config.controller}
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
-    from .bag import PARAMETERS_KEY, bag_series, custom_data
+    from .bag import bag_series, custom_data
 
     source = FilePath(args.source)
     values: dict[str, Any] = {}
@@ -158,7 +162,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         recorded = custom_data(source).get(PARAMETERS_KEY)
         values.update(yaml.safe_load(recorded) if recorded else {})
     values.update({**_file_values(args.params_file), **_assignments(args.set)})
-    config = loop_config({k: v for k, v in values.items() if not k.startswith("pid.")})
+    controller = str(values.pop("controller", "fbl"))
+    config = loop_config(values, controller=controller)
     if source.is_dir() or not source.exists():
         series = bag_series(source, config.robot, args.namespace)
     else:
@@ -218,7 +223,7 @@ def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
 def _report(args: argparse.Namespace, config: LoopConfig, result: RunResult,
             metrics: dict[str, float], duration: float, run: dict[str, Any]) -> None:
     rtf = duration / result.wall_time if result.wall_time > 0 else float("inf")
-    where = run.get("mode", f"{config.plant} plant")
+    where = run.get("mode", f"{config.plant} plant") + f", {config.controller}"
     print(f"{run.get('trajectory', '')} ({where}): {duration:g} s simulated in "
           f"{result.wall_time:.2f} s wall ({rtf:.3g}x real time)")
     print(format_metrics(metrics))
@@ -252,6 +257,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--real-time-factor", type=float, metavar="X",
                    help="simulated time (/clock) at X times wall speed")
     p.add_argument("--namespace", default="", help="ROS namespace of the graph")
+    p.add_argument("--controller", choices=sorted(CONTROLLERS), default="fbl",
+                   help="outer loop in fbl_controller: the paper's fbl (default) or a baseline")
     p.add_argument("--csv", metavar="FILE", help="write the time series the monitor received")
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
     p.add_argument("--plot", metavar="FILE", help="write the paper-style figure (PNG)")
@@ -285,6 +292,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trajectory", choices=sorted(PATHS), help="reference path")
     p.add_argument("--duration", type=float, help="simulated seconds (default: the path's own)")
     p.add_argument("--plant", choices=("dynamic", "kinematic"), default="dynamic")
+    p.add_argument("--controller", choices=sorted(CONTROLLERS), default="fbl",
+                   help="outer loop: the paper's fbl (default) or a baseline")
     p.add_argument("--open-loop", metavar="U_R,U_L", help="constant voltages, no controller")
     p.add_argument("--csv", metavar="FILE", help="write one row per control step")
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")

@@ -47,6 +47,10 @@ class FblParams(ParamGroup):
                            "design value", minimum=0.0, maximum=1.0, min_exclusive=True)
     min_distance: float = positive(0.01, "m", "smallest d used in eq. 9-12 (d -> 0 singularity)",
                                    "design value")
+    curvature_compensation: float = param(
+        0.0, "1", "0: the paper's law (e_theta -> 0); 1: e_theta -> asin(rho kappa / 2), the "
+        "bearing of the carrot seen from a robot on the path (removes the rho^2 kappa / 2 "
+        "inward offset)", "0: the paper as it is", minimum=0.0, maximum=1.0)
 
     @property
     def period(self) -> float:
@@ -140,9 +144,14 @@ def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Po
         inv_a = 2.0 * cos_e / (r * c0 * c0)
     c, s = math.cos(pose.theta), math.sin(pose.theta)
     frak_b = r / (2 * d2) * (e_x * s - e_y * c)  # eq. 12
-    # Right-hand side of eq. 13: K e - f_1R v_ref (f_1R of eq. 11).
+    # Right-hand side of eq. 13: K e - f_1R v_ref (f_1R of eq. 11), with an optional heading
+    # offset: a robot on a path of curvature kappa sees a carrot rho ahead at asin(rho kappa / 2).
+    e_theta_goal = 0.0
+    if params.curvature_compensation:
+        chord = max(-1.0, min(1.0, 0.5 * params.rho * carrot.curvature))
+        e_theta_goal = params.curvature_compensation * math.asin(chord)
     p = params.k_l * err.e_l - (e_x * carrot.vx + e_y * carrot.vy) / d
-    q = params.k_theta * err.e_theta - (e_x * carrot.vy - e_y * carrot.vx) / d2
+    q = params.k_theta * (err.e_theta - e_theta_goal) - (e_x * carrot.vy - e_y * carrot.vx) / d2
     # f_2^-1 in closed form: row 1 of f_2 fixes the sum, row 2 then the difference.
     w_sum = -p * inv_a
     w_diff = -(b / r) * (q + frak_b * w_sum)

@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from .fbl import FblOutput, FblParams, fbl_law
+from .controllers import CONTROLLERS, CarrotParams, KanayamaParams, PurePursuitParams
+from .fbl import FblOutput, FblParams
 from .params import ParameterError, ParamGroup, RobotParams, Spec, param, positive
 from .paths import PATHS, CarrotPoint, Path
 from .pid import PidParams, WheelSpeedPid
@@ -77,10 +78,17 @@ class LoopConfig:
     sim: SimParams = field(default_factory=SimParams)
     initial: InitialPose = field(default_factory=InitialPose)
     plant: str = "dynamic"
+    controller: str = "fbl"
+    carrot: CarrotParams = field(default_factory=CarrotParams)
+    pure_pursuit: PurePursuitParams = field(default_factory=PurePursuitParams)
+    kanayama: KanayamaParams = field(default_factory=KanayamaParams)
 
     def __post_init__(self) -> None:
         if self.plant not in ("dynamic", "kinematic"):
             raise ParameterError(f"plant must be 'dynamic' or 'kinematic', got {self.plant!r}")
+        if self.controller not in CONTROLLERS:
+            raise ParameterError(f"controller must be one of {', '.join(CONTROLLERS)}, "
+                                 f"got {self.controller!r}")
         ratio(self.fbl.period, self.pid.period, "1 / fbl.rate", "pid.period")
         ratio(self.pid.period, self.sim.physics_dt, "pid.period", "sim.physics_dt")
 
@@ -92,6 +100,14 @@ def ratio(long: float, short: float, long_name: str, short_name: str) -> int:
         raise ParameterError(f"{long_name} ({long:g} s) must be a whole multiple of "
                              f"{short_name} ({short:g} s)")
     return n
+
+
+def outer_loop(config: LoopConfig, pose: Pose, carrot: CarrotPoint) -> FblOutput:
+    """The selected outer loop (``config.controller``) at one sample."""
+    _, law = CONTROLLERS[config.controller]
+    c = config.robot.chassis
+    own = getattr(config, config.controller)
+    return law(own, config.fbl, c.wheel_radius, c.track_width, pose, carrot)
 
 
 def make_plant(config: LoopConfig, pose: Pose) -> DynamicPlant | KinematicPlant:
@@ -121,8 +137,7 @@ class ClosedLoop:
         state = self.plant.state
         carrot: CarrotPoint = self.path.sample(t)
         if self.fbl_out is None or self.tick % self.fbl_every == 0:
-            self.fbl_out = fbl_law(cfg.fbl, cfg.robot.chassis.wheel_radius,
-                                   cfg.robot.chassis.track_width, state.pose, carrot)
+            self.fbl_out = outer_loop(cfg, state.pose, carrot)
         out = self.fbl_out
         omega_r, omega_l = self.plant.wheel_speeds
         if isinstance(self.plant, DynamicPlant):
@@ -190,11 +205,12 @@ def print_progress(fraction: float) -> None:
 
 
 CONTROLLER_GROUPS: dict[str, type[ParamGroup]] = {
-    "fbl": FblParams, "pid": PidParams, "sim": SimParams, "initial": InitialPose}
+    "fbl": FblParams, "pid": PidParams, "sim": SimParams, "initial": InitialPose,
+    "carrot": CarrotParams, "pure_pursuit": PurePursuitParams, "kanayama": KanayamaParams}
 
 
 def loop_config(values: Mapping[str, Any], plant: str = "dynamic",
-                robot: RobotParams | None = None) -> LoopConfig:
+                robot: RobotParams | None = None, controller: str = "fbl") -> LoopConfig:
     """A validated :class:`LoopConfig` from dotted keys (robot, ``fbl.``, ``pid.``, ``sim.``,
     ``initial.``); path keys (``lemniscate.size``) are left to :func:`paths.make_path`."""
     robot_values: dict[str, Any] = {}
@@ -210,7 +226,7 @@ def loop_config(values: Mapping[str, Any], plant: str = "dynamic",
     return LoopConfig(
         robot=(robot or RobotParams()).replace(robot_values),
         **{g: cls().replace(groups[g]) for g, cls in CONTROLLER_GROUPS.items()},
-        plant=plant,
+        plant=plant, controller=controller,
     )
 
 

@@ -38,6 +38,7 @@ class CarrotPoint(NamedTuple):
     y: float
     vx: float
     vy: float
+    omega: float = 0.0  # heading rate of the reference [rad/s]: speed times path curvature
 
     @property
     def heading(self) -> float:
@@ -48,7 +49,18 @@ class CarrotPoint(NamedTuple):
         """The carrot moved on at its velocity to time ``t`` (first-order; for a carrot sample
         slightly older than the feedback it is compared with)."""
         dt = t - self.t
-        return CarrotPoint(t, self.x + self.vx * dt, self.y + self.vy * dt, self.vx, self.vy)
+        return CarrotPoint(t, self.x + self.vx * dt, self.y + self.vy * dt, self.vx, self.vy,
+                           self.omega)
+
+    @property
+    def speed(self) -> float:
+        return math.hypot(self.vx, self.vy)
+
+    @property
+    def curvature(self) -> float:
+        """Signed curvature of the path at the carrot [1/m] (0 at rest)."""
+        v = self.speed
+        return self.omega / v if v > 1e-9 else 0.0
 
 
 class Path(ParamGroup):
@@ -101,7 +113,7 @@ class Circle(Path):
         w = self.speed / self.radius
         a = w * t
         return CarrotPoint(t, self.radius * math.sin(a), self.radius * (1 - math.cos(a)),
-                           self.speed * math.cos(a), self.speed * math.sin(a))
+                           self.speed * math.cos(a), self.speed * math.sin(a), w)
 
 
 @dataclass(frozen=True)
@@ -190,8 +202,11 @@ class Mixed(Path):
         s, c = math.sin(w * t), math.cos(w * t)
         scale = self.amplitude / math.asin(k)
         y = scale * math.asin(k * s)
-        vy = scale * k * w * c / math.sqrt(1 - (k * s) ** 2)
-        return CarrotPoint(t, self.speed * t, y, self.speed, vy)
+        g = 1 - (k * s) ** 2
+        vy = scale * k * w * c / math.sqrt(g)
+        ay = scale * k * w * w * s * (k * k - 1) / g ** 1.5
+        return CarrotPoint(t, self.speed * t, y, self.speed, vy, heading_rate(self.speed, vy,
+                                                                              0.0, ay))
 
 
 @dataclass(frozen=True)
@@ -205,7 +220,15 @@ class Lemniscate(Path):
         w = 2 * math.pi / self.period
         a = self.size
         s, c = math.sin(w * t), math.cos(w * t)
-        return CarrotPoint(t, a * s, a * s * c, a * w * c, a * w * (c * c - s * s))
+        vx, vy = a * w * c, a * w * (c * c - s * s)
+        ax, ay = -a * w * w * s, -4 * a * w * w * s * c
+        return CarrotPoint(t, a * s, a * s * c, vx, vy, heading_rate(vx, vy, ax, ay))
+
+
+def heading_rate(vx: float, vy: float, ax: float, ay: float) -> float:
+    """d/dt atan2(vy, vx) [rad/s] from velocity and acceleration."""
+    v2 = vx * vx + vy * vy
+    return (vx * ay - vy * ax) / v2 if v2 > 1e-18 else 0.0
 
 
 PATHS: dict[str, type[Path]] = {cls.name: cls for cls in (Line, Circle, Square, Mixed, Lemniscate)}

@@ -23,6 +23,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
+from ..controllers import CONTROLLERS
 from ..loop import loop_config
 from ..params import RobotParams
 from ..paths import PATHS, make_path
@@ -38,7 +39,8 @@ DRAIN_S = 0.3  # wall seconds to let the last messages reach the monitor
 
 
 def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
-                   sim_clock: bool, real_time_factor: float = 1.0) -> dict[str, list[Parameter]]:
+                   sim_clock: bool, real_time_factor: float = 1.0,
+                   controller: str = "fbl") -> dict[str, list[Parameter]]:
     """Parameter overrides per node name from ``wmr simulate`` keys (validated first).
 
     Only what the keys name is overridden (plus the mode flags and the start pose on the
@@ -61,9 +63,11 @@ def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
         "carrot": {"trajectory": trajectory, "lockstep": lockstep,
                    **({"rate": rates["publish_rate"]} if "publish_rate" in rates else {}),
                    **{k: v for k, v in values.items() if k.split(".", 1)[0] in PATHS}},
-        "fbl_controller": {**robot, "lockstep": lockstep,
+        "fbl_controller": {**robot, "lockstep": lockstep, "controller": controller,
                            **{k.split(".", 1)[1]: v for k, v in values.items()
-                              if k.startswith("fbl.")}},
+                              if k.startswith("fbl.")},
+                           **{k: v for k, v in values.items()
+                              if k.split(".", 1)[0] in CONTROLLERS and not k.startswith("fbl.")}},
         "pid_controller": {**robot, "lockstep": lockstep,
                            **{k.split(".", 1)[1]: v for k, v in values.items()
                               if k.startswith("pid.")}},
@@ -138,7 +142,8 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
                 lockstep: bool = True, real_time_factor: float | None = None,
                 namespace: str = "", args: list[str] | None = None,
                 progress: Callable[[float], None] | None = None,
-                record: Mapping[str, Any] | None = None) -> BringupResult:
+                record: Mapping[str, Any] | None = None,
+                controller: str = "fbl") -> BringupResult:
     """Run the graph in this process until ``duration`` seconds of its time have passed.
 
     ``real_time_factor`` makes ``sim_plant`` own ``/clock`` at that speed (not lockstep);
@@ -149,7 +154,8 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
     """
     values = dict(values or {})
     sim_clock = real_time_factor is not None
-    overrides = node_overrides(trajectory, values, lockstep, sim_clock, real_time_factor or 1.0)
+    overrides = node_overrides(trajectory, values, lockstep, sim_clock, real_time_factor or 1.0,
+                               controller)
     robot = loop_config(values).robot
     context = rclpy.Context()
     # No rclpy signal handlers: Ctrl-C arrives as KeyboardInterrupt and the context stays

@@ -186,8 +186,8 @@ def pose_of(msg: Odometry) -> Pose:
 
 
 def carrot_msg(stamp: Time, frame: str, c: CarrotPoint) -> Odometry:
-    """The carrot as nav_msgs/Odometry: position, heading of travel, and its velocity in
-    ``frame`` (child_frame_id = ``frame`` too, so the twist is in ``odom``)."""
+    """The carrot as nav_msgs/Odometry: position, heading of travel, its velocity and heading
+    rate (angular.z) in ``frame`` (child_frame_id = ``frame`` too, so the twist is in ``odom``)."""
     msg = Odometry()
     msg.header.stamp = stamp
     msg.header.frame_id = frame
@@ -195,12 +195,13 @@ def carrot_msg(stamp: Time, frame: str, c: CarrotPoint) -> Odometry:
     msg.pose.pose.position.x, msg.pose.pose.position.y = c.x, c.y
     msg.pose.pose.orientation = yaw_quaternion(c.heading)
     msg.twist.twist.linear.x, msg.twist.twist.linear.y = c.vx, c.vy
+    msg.twist.twist.angular.z = c.omega
     return msg
 
 
 def carrot_of(msg: Odometry) -> CarrotPoint:
     p, v = msg.pose.pose.position, msg.twist.twist.linear
-    return CarrotPoint(to_sec(msg.header.stamp), p.x, p.y, v.x, v.y)
+    return CarrotPoint(to_sec(msg.header.stamp), p.x, p.y, v.x, v.y, msg.twist.twist.angular.z)
 
 
 def wheel_values(msg: JointState, field: str) -> tuple[float, float] | None:

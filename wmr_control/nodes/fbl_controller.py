@@ -17,7 +17,8 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ..fbl import FblOutput, FblParams, fbl_law
+from ..controllers import CONTROLLERS
+from ..fbl import FblOutput, FblParams
 from ..params import with_prefix
 from ..paths import CarrotPoint
 from ..plant import Pose, body_velocity
@@ -29,6 +30,7 @@ from .common import (
     ParamBinding,
     carrot_of,
     frame_name,
+    one_of,
     pose_of,
     robot_of,
     run_node,
@@ -38,8 +40,11 @@ from .common import (
     wheel_msg,
 )
 
-GROUPS = {**ROBOT_GROUPS, "fbl": with_prefix(FblParams, "")}
+GROUPS = {**ROBOT_GROUPS, "fbl": with_prefix(FblParams, ""),
+          **{name: group for name, (group, _) in CONTROLLERS.items() if name != "fbl"}}
 EXTRAS = {
+    "controller": Extra("fbl", f"outer loop: {', '.join(CONTROLLERS)} (fbl: the paper's eq. 13)",
+                        one_of(*CONTROLLERS)),
     "publish_cmd_vel": Extra(False, "also publish cmd_vel (TwistStamped); read at start",
                              read_only=True),
     "base_frame": Extra("base_link", "frame of cmd_vel", frame_name),
@@ -72,10 +77,12 @@ class FblController(Node):
         self.create_subscription(Odometry, "carrot", self._on_carrot, DATA_QOS)
 
     def compute(self, pose: Pose, carrot: CarrotPoint) -> FblOutput:
-        """Eq. 13 with the current parameters."""
+        """The selected outer loop (eq. 13 by default) with the current parameters."""
         s = self.params.settings
         c = robot_of(s).chassis
-        self.output = fbl_law(s.fbl, c.wheel_radius, c.track_width, pose, carrot)
+        _, law = CONTROLLERS[s.controller]
+        own = s.fbl if s.controller == "fbl" else getattr(s, s.controller)
+        self.output = law(own, s.fbl, c.wheel_radius, c.track_width, pose, carrot)
         return self.output
 
     @property

@@ -41,6 +41,7 @@ from ..bag import (
     topic_qos,
     typestore,
 )
+from ..controllers import CONTROLLERS
 from .common import DATA_QOS, StopRequest, stamp_of, to_ns, wheel_values
 from .fbl_controller import FblController
 from .record import message_class
@@ -182,10 +183,12 @@ def check_fbl(bag: str, lockstep: bool, values: Mapping[str, Any] | None = None,
     overrides = [Parameter("lockstep", value=lockstep)]
     for key, value in values.items():
         head, _, leaf = key.partition(".")
-        if head in ("chassis", "motor"):
-            overrides.append(Parameter(key, value=float(value)))
+        if key == "controller":
+            overrides.append(Parameter(key, value=str(value)))
         elif head == "fbl":
             overrides.append(Parameter(leaf, value=float(value)))
+        elif head in ("chassis", "motor", *CONTROLLERS):
+            overrides.append(Parameter(key, value=float(value)))
     recorded: dict[int, tuple[float, float]] = {}
     store = typestore()
     for _, msgtype, _, raw in raw_messages(bag, [topics["wheel_speed_ref"]]):
