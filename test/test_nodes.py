@@ -391,3 +391,14 @@ def test_bringup_command_stops_cleanly_on_sigint():
     assert proc.returncode == 130, err
     assert "interrupted after" in err and "Traceback" not in err and "FATAL" not in err
     assert "cross_track_rms_m" in out
+
+
+@pytest.mark.parametrize("controller", ["kanayama", "pure_pursuit"])
+def test_baselines_in_the_graph_match_the_batch_run(controller):
+    """fbl_controller's `controller` parameter; Kanayama needs the carrot's heading rate, which
+    travels in the carrot message (twist.angular.z)."""
+    ros = run_bringup("mixed", 3.0, {}, lockstep=True, controller=controller).series
+    batch = run_closed_loop(make_path("mixed"), loop_config({}, controller=controller),
+                            3.0).series
+    for column in ("x", "y", "omega_r_ref", "u_l"):
+        assert ros[column] == pytest.approx(batch[column], abs=1e-6), column

@@ -6,6 +6,8 @@ come out of any source of the same signals:
 * ``e_l`` (eq. 8, ``d - rho``) and ``e_theta``: RMS and max of the magnitude;
 * cross-track distance: from the robot's reference point R to the geometric path (a polyline,
   by default the carrot's trace: the path as it was run, sampled every control step);
+* along-path lag: the arc length from the robot's projection on the path to the carrot, and
+  the robot's heading error against the path tangent there (see :func:`along_path`);
 * saturation shares: the fraction of samples with a voltage at the supply limit, and with a
   wheel-speed reference at the FBL limit;
 * electrical energy: ``sum_j int (R_a i_j^2 + K_e N omega_j i_j) dt`` — the power the armatures
@@ -44,6 +46,42 @@ def cross_track_distances(polyline: np.ndarray, points: np.ndarray) -> np.ndarra
     return best
 
 
+LAG_WINDOW_S = 3.0  # how far behind the carrot a projection onto the path is looked for
+
+
+def along_path(series: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(lag [m], heading error [rad]) of the robot against the carrot's trace: the arc length
+    from the robot's projection on the path to the carrot, and the robot's heading against the
+    path tangent there. The projection is searched among the trace points of the last
+    ``LAG_WINDOW_S`` (so a self-crossing path is not confused)."""
+    t = np.asarray(series["t"], dtype=float)
+    trace = np.column_stack([series["x_ref"], series["y_ref"]]).astype(float)
+    robot = np.column_stack([series["x"], series["y"]]).astype(float)
+    n = len(t)
+    if n < 2:
+        return np.zeros(n), np.zeros(n)
+    arc = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(trace, axis=0).T))))
+    step = np.diff(trace, axis=0)
+    tangent = np.arctan2(step[:, 1], step[:, 0])
+    tangent = np.concatenate((tangent, tangent[-1:]))
+    moving = np.concatenate((np.hypot(*step.T) > 0, [False]))
+    # carry the last tangent over samples where the carrot stood still
+    idx = np.maximum.accumulate(np.where(moving, np.arange(n), 0))
+    tangent = tangent[idx]
+    window = max(int(LAG_WINDOW_S / max(np.median(np.diff(t)), 1e-9)), 1)
+    k_near = min(16, n)
+    _, cand = cKDTree(trace).query(robot, k=k_near)
+    cand = np.atleast_2d(cand)
+    own = np.arange(n)[:, None]
+    ok = (cand <= own) & (cand >= own - window)
+    dist = np.where(ok, np.hypot(*(trace[cand] - robot[:, None, :]).transpose(2, 0, 1)), np.inf)
+    best = np.where(np.isfinite(dist.min(axis=1)), cand[np.arange(n), dist.argmin(axis=1)],
+                    np.arange(n))
+    lag = arc - arc[best]
+    heading = np.abs(np.angle(np.exp(1j * (np.asarray(series["theta"], float) - tangent[best]))))
+    return lag, heading
+
+
 def _rms(x: np.ndarray) -> float:
     return float(math.sqrt(np.mean(np.square(x)))) if len(x) else math.nan
 
@@ -73,6 +111,7 @@ def tracking_metrics(series: Mapping[str, np.ndarray], robot: RobotParams,
     dt = np.diff(t, append=t[-1] + (t[-1] - t[-2] if len(t) > 1 else 0.0))
     line = carrot_trace(series) if polyline is None else polyline
     xt = cross_track_distances(line, np.column_stack([series["x"], series["y"]]))
+    lag, heading = along_path(series)
     u_peak = np.maximum(np.abs(series["u_r"]), np.abs(series["u_l"]))
     ref_peak = np.maximum(np.abs(series["omega_r_ref"]), np.abs(series["omega_l_ref"]))
     power = np.zeros_like(t)
@@ -92,6 +131,8 @@ def tracking_metrics(series: Mapping[str, np.ndarray], robot: RobotParams,
         "e_theta_max_rad": _max_abs(series["e_theta"]),
         "cross_track_rms_m": _rms(xt),
         "cross_track_max_m": _max_abs(xt),
+        "along_lag_rms_m": _rms(lag),
+        "heading_error_max_rad": _max_abs(heading),
         "voltage_saturation_share": float(np.mean(u_peak >= m.supply_voltage * (1 - 1e-9))),
         "reference_saturation_share": float(np.mean(ref_peak >= wheel_speed_limit * (1 - 1e-9))),
         "energy_j": float(np.sum(power * dt)),
