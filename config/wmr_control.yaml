@@ -23,6 +23,10 @@ sim_plant:
     noise.wheel_speed_std: 0.0
     # random seed (the same seed gives the same noise) [1]
     noise.seed: 0.0
+    # an input older than this is stale: the node commands zero until fresh data returns [s]
+    input_timeout: 0.25
+    # refuse messages stamped more than this ahead of or behind the node's clock (0: no check) [s]
+    stamp_tolerance: 1.0
     # publish /clock (simulated time); read at start
     publish_clock: false
     # advance only when the controllers answered the step (implies publish_clock); read at start
@@ -87,6 +91,10 @@ fbl_controller:
     min_distance: 0.01
     # 0: the paper's law (e_theta -> 0); 1: e_theta -> asin(rho kappa / 2), the bearing of the carrot seen from a robot on the path (removes the rho^2 kappa / 2 inward offset) [1]
     curvature_compensation: 0.0
+    # an input older than this is stale: the node commands zero until fresh data returns [s]
+    input_timeout: 0.25
+    # refuse messages stamped more than this ahead of or behind the node's clock (0: no check) [s]
+    stamp_tolerance: 1.0
     # turn rate per radian of carrot bearing [1/s]
     carrot.k_heading: 16.0
     # speed per metre of distance error [1/s]
@@ -111,6 +119,8 @@ fbl_controller:
     publish_cmd_vel: false
     # frame of cmd_vel
     base_frame: "base_link"
+    # frame odom and carrot must be in (REP-105)
+    odom_frame: "odom"
     # answer only pairs of odom and carrot with equal stamps (simulated time); read at start
     lockstep: false
 pid_controller:
@@ -125,5 +135,9 @@ pid_controller:
     period: 0.005
     # output clamp; 0 = motor.supply_voltage [V]
     voltage_limit: 0.0
+    # an input older than this is stale: the node commands zero until fresh data returns [s]
+    input_timeout: 0.25
+    # refuse messages stamped more than this ahead of or behind the node's clock (0: no check) [s]
+    stamp_tolerance: 1.0
     # answer only pairs of wheel_speed_ref and joint_states with equal stamps (simulated time); read at start
     lockstep: false

@@ -114,17 +114,18 @@ def fbl_fixture(context):
     ex.add_node(fbl)
     ex.add_node(feeder)
 
-    clock = {"ns": 1_000_000_000}
+    clock = {"ns": feeder.get_clock().now().nanoseconds}
 
     def feed():
         """One carrot, then one odom sample 10 ms after the previous one (it triggers eq. 13)."""
-        clock["ns"] += 10_000_000
+        clock["ns"] = max(clock["ns"] + 10_000_000, feeder.get_clock().now().nanoseconds)
         stamp = stamp_of(clock["ns"])
         carrot_pub.publish(carrot_msg(stamp, "odom", FED_CARROT))
         spin_until(ex, lambda: fbl.carrot is not None and fbl.carrot.t == clock["ns"] * 1e-9,
                    timeout=2.0)
         odom = Odometry()
         odom.header.stamp = stamp
+        odom.header.frame_id = "odom"
         odom.pose.pose.orientation = yaw_quaternion(0.0)
         odom_pub.publish(odom)
 
@@ -363,11 +364,12 @@ def test_cmd_vel_carries_the_references_as_v_and_omega(context):
     ex.add_node(fbl)
     ex.add_node(feeder)
     try:
-        stamp = stamp_of(2_000_000_000)
+        stamp = feeder.get_clock().now().to_msg()
         carrot_pub.publish(carrot_msg(stamp, "odom", CarrotPoint(0, 0.3, 0.1, 0.2, 0.05)))
         assert spin_until(ex, lambda: fbl.carrot is not None)
         odom = Odometry()
         odom.header.stamp = stamp
+        odom.header.frame_id = "odom"
         odom.pose.pose.orientation = yaw_quaternion(0.0)
         odom_pub.publish(odom)
         assert spin_until(ex, lambda: refs.messages and cmds.messages)

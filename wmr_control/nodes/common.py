@@ -28,6 +28,7 @@ from ..params import ChassisParams, MotorParams, ParameterError, ParamGroup, Rob
 from ..params import numeric_fields as _numeric_fields
 from ..paths import CarrotPoint
 from ..plant import Pose
+from ..validation import finite
 
 LEFT_JOINT, RIGHT_JOINT = "left_wheel_joint", "right_wheel_joint"
 WHEEL_JOINTS = (LEFT_JOINT, RIGHT_JOINT)
@@ -156,6 +157,40 @@ def frame_name(value: str) -> str:
     if not value or value.startswith("/") or " " in value:
         raise ParameterError(f"invalid frame id {value!r}")
     return value
+
+
+# Inputs --------------------------------------------------------------------------------------
+
+class InputGuard:
+    """Drops refused samples with a throttled warning that names the topic and the reason, and
+    counts them (``dropped``)."""
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self.dropped: dict[str, int] = {}
+
+    def reject(self, topic: str, reason: str) -> None:
+        self.dropped[topic] = self.dropped.get(topic, 0) + 1
+        self._node.get_logger().warn(f"{topic}: dropped ({reason}); "
+                                     f"{self.dropped[topic]} so far", throttle_duration_sec=2.0)
+
+    def accept(self, topic: str, *problems: str | None) -> bool:
+        """True when no check found a problem; else the first problem is reported."""
+        for problem in problems:
+            if problem is not None:
+                self.reject(topic, problem)
+                return False
+        return True
+
+
+def odometry_problem(msg: Odometry) -> str | None:
+    """Why a nav_msgs/Odometry (robot or carrot) cannot be used, or None."""
+    p, q, v = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
+    if not finite(p.x, p.y, q.x, q.y, q.z, q.w, v.linear.x, v.linear.y, v.angular.z):
+        return "pose or twist is not finite"
+    if abs(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w - 1.0) > 1e-3:
+        return "orientation is not a unit quaternion"
+    return None
 
 
 # Messages ------------------------------------------------------------------------------------

@@ -23,13 +23,16 @@ from ..params import with_prefix
 from ..paths import CarrotPoint
 from ..plant import Pose, body_velocity
 from ..sync import LockstepGate, due, due_realtime
+from ..validation import InputChecks, Watchdog, finite, frame_problem, stamp_problem
 from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
     Extra,
+    InputGuard,
     ParamBinding,
     carrot_of,
     frame_name,
+    odometry_problem,
     one_of,
     pose_of,
     robot_of,
@@ -40,7 +43,7 @@ from .common import (
     wheel_msg,
 )
 
-GROUPS = {**ROBOT_GROUPS, "fbl": with_prefix(FblParams, ""),
+GROUPS = {**ROBOT_GROUPS, "fbl": with_prefix(FblParams, ""), "checks": InputChecks,
           **{name: group for name, (group, _) in CONTROLLERS.items() if name != "fbl"}}
 EXTRAS = {
     "controller": Extra("fbl", f"outer loop: {', '.join(CONTROLLERS)} (fbl: the paper's eq. 13)",
@@ -48,9 +51,13 @@ EXTRAS = {
     "publish_cmd_vel": Extra(False, "also publish cmd_vel (TwistStamped); read at start",
                              read_only=True),
     "base_frame": Extra("base_link", "frame of cmd_vel", frame_name),
+    "odom_frame": Extra("odom", "frame odom and carrot must be in (REP-105)", frame_name),
     "lockstep": Extra(False, "answer only pairs of odom and carrot with equal stamps (simulated "
                       "time); read at start", read_only=True),
 }
+
+
+ZERO = FblOutput(0.0, 0.0, 0.0, 0.0, False, False)  # what a stale or broken input gets
 
 
 class FblController(Node):
@@ -63,18 +70,28 @@ class FblController(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("fbl_controller", **kwargs)
-        self.params = ParamBinding(self, GROUPS, EXTRAS)
+        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
         s = self.params.settings
         self.carrot: CarrotPoint | None = None
         self.output: FblOutput | None = None
         self._computed_ns: int | None = None
         self.gate: LockstepGate[tuple] = LockstepGate()
+        self.guard = InputGuard(self)
+        self.odom_watch = Watchdog(s.checks.input_timeout)  # node clock, at each odom
+        self.singular_count = 0  # samples where eq. 13 was regularised
+        self.limited_count = 0  # samples where the references were scaled to the limit
+        self.stale_count = 0  # samples answered with zero because an input was stale
         self.ref_pub = self.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
         self.error_pub = self.create_publisher(Vector3Stamped, "tracking_error", DATA_QOS)
         self.cmd_pub = (self.create_publisher(TwistStamped, "cmd_vel", DATA_QOS)
                         if s.publish_cmd_vel else None)
         self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
         self.create_subscription(Odometry, "carrot", self._on_carrot, DATA_QOS)
+        if not s.lockstep:  # in lockstep time waits for us: nothing can go stale
+            self.create_timer(0.5 * s.checks.input_timeout, self._watchdog)
+
+    def _reconfigure(self, s) -> None:
+        self.odom_watch.timeout_ns = round(s.checks.input_timeout * 1e9)
 
     def compute(self, pose: Pose, carrot: CarrotPoint) -> FblOutput:
         """The selected outer loop (eq. 13 by default) with the current parameters."""
@@ -82,8 +99,19 @@ class FblController(Node):
         c = robot_of(s).chassis
         _, law = CONTROLLERS[s.controller]
         own = s.fbl if s.controller == "fbl" else getattr(s, s.controller)
-        self.output = law(own, s.fbl, c.wheel_radius, c.track_width, pose, carrot)
-        return self.output
+        out = law(own, s.fbl, c.wheel_radius, c.track_width, pose, carrot)
+        if not finite(out.omega_r_ref, out.omega_l_ref, out.e_l, out.e_theta):
+            self.get_logger().error(f"{s.controller} law gave a non-finite output for "
+                                    f"{pose}, {carrot}: commanding zero")
+            out = ZERO
+        self.singular_count += out.singular
+        self.limited_count += out.limited
+        if out.singular:
+            self.get_logger().info(
+                f"eq. 13 regularised (carrot abeam or on the robot): {self.singular_count} "
+                "samples so far", throttle_duration_sec=5.0)
+        self.output = out
+        return out
 
     @property
     def period_ns(self) -> int:
@@ -91,20 +119,51 @@ class FblController(Node):
 
     # Data flow --------------------------------------------------------------------------------
 
+    def _valid(self, topic: str, msg: Odometry) -> bool:
+        s = self.params.settings
+        return self.guard.accept(
+            topic, odometry_problem(msg), frame_problem(msg.header.frame_id, s.odom_frame),
+            stamp_problem(to_ns(msg.header.stamp), self.get_clock().now().nanoseconds,
+                          s.checks.stamp_tolerance))
+
     def _on_odom(self, msg: Odometry) -> None:
+        if not self._valid("odom", msg):
+            return
         stamp = to_ns(msg.header.stamp)
         pose = pose_of(msg)
-        if self.params.settings.lockstep:
+        s = self.params.settings
+        if s.lockstep:
             self._lockstep(0, stamp, pose)
-        elif self.carrot is not None and due_realtime(stamp, self._computed_ns, self.period_ns):
-            self._computed_ns = stamp
-            carrot = self.carrot.at(to_sec(msg.header.stamp))
-            self._publish(msg.header.stamp, self.compute(pose, carrot))
+            return
+        self.odom_watch.feed(self.get_clock().now().nanoseconds)
+        if self.carrot is None or not due_realtime(stamp, self._computed_ns, self.period_ns):
+            return
+        self._computed_ns = stamp
+        if (stamp - round(self.carrot.t * 1e9)) * 1e-9 > s.checks.input_timeout:
+            self.stale_count += 1
+            self.get_logger().warn("carrot is stale: commanding zero wheel speed until it "
+                                   "returns", throttle_duration_sec=2.0)
+            self._publish(msg.header.stamp, ZERO)
+            return
+        carrot = self.carrot.at(to_sec(msg.header.stamp))
+        self._publish(msg.header.stamp, self.compute(pose, carrot))
 
     def _on_carrot(self, msg: Odometry) -> None:
+        if not self._valid("carrot", msg):
+            return
         self.carrot = carrot_of(msg)
         if self.params.settings.lockstep:
             self._lockstep(1, to_ns(msg.header.stamp), self.carrot)
+
+    def _watchdog(self) -> None:
+        """No odom for ``input_timeout``: keep commanding zero wheel speed until it returns."""
+        now = self.get_clock().now()
+        if self.odom_watch.last_ns is None or not self.odom_watch.stale(now.nanoseconds):
+            return
+        self.stale_count += 1
+        self.get_logger().warn("odom is stale: commanding zero wheel speed until it returns",
+                               throttle_duration_sec=2.0)
+        self._publish(now.to_msg(), ZERO)
 
     def _lockstep(self, slot: int, stamp: int, value: Pose | CarrotPoint) -> None:
         verdict, pose, carrot = self.gate.offer(slot, stamp, value)

@@ -17,20 +17,22 @@ from sensor_msgs.msg import JointState
 from ..params import with_prefix
 from ..pid import PidParams, WheelSpeedPid
 from ..sync import LockstepGate, due_realtime
+from ..validation import InputChecks, Watchdog, stamp_problem, wheel_pair
 from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
+    WHEEL_JOINTS,
     Extra,
+    InputGuard,
     ParamBinding,
     robot_of,
     run_node,
     stamp_of,
     to_ns,
     wheel_msg,
-    wheel_values,
 )
 
-GROUPS = {**ROBOT_GROUPS, "pid": with_prefix(PidParams, "")}
+GROUPS = {**ROBOT_GROUPS, "pid": with_prefix(PidParams, ""), "checks": InputChecks}
 EXTRAS = {
     "lockstep": Extra(False, "answer only pairs of wheel_speed_ref and joint_states with equal "
                       "stamps (simulated time); read at start", read_only=True),
@@ -51,39 +53,74 @@ class PidController(Node):
         s = self.params.settings
         self.pid = WheelSpeedPid(s.pid, s.pid.output_limit(s.motor.supply_voltage))
         self.measured: tuple[float, float] | None = None  # (right, left) [rad/s]
+        self.measured_ns = 0  # its stamp
         self._computed_ns: int | None = None
+        self.guard = InputGuard(self)
+        self.reference_watch = Watchdog(s.checks.input_timeout)  # node clock, at each reference
+        self.saturated_count = 0  # samples with a voltage at the limit
+        self.stale_count = 0  # samples answered with 0 V because an input was stale
         self.gate: LockstepGate[JointState] = LockstepGate()
         self.voltage_pub = self.create_publisher(JointState, "motor_voltage", DATA_QOS)
         self.create_subscription(JointState, "wheel_speed_ref", self._on_reference, DATA_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joints, DATA_QOS)
+        if not s.lockstep:  # in lockstep time waits for us: nothing can go stale
+            self.create_timer(0.5 * s.checks.input_timeout, self._watchdog)
 
     def _reconfigure(self, s: SimpleNamespace) -> None:
         self.pid.configure(s.pid, s.pid.output_limit(robot_of(s).motor.supply_voltage))
+        self.reference_watch.timeout_ns = round(s.checks.input_timeout * 1e9)
 
     # Data flow --------------------------------------------------------------------------------
 
+    def _valid(self, topic: str, msg: JointState) -> tuple[float, float] | None:
+        values, problem = wheel_pair(msg.name, msg.velocity, "velocity")
+        stamp = stamp_problem(to_ns(msg.header.stamp), self.get_clock().now().nanoseconds,
+                              self.params.settings.checks.stamp_tolerance)
+        return values if self.guard.accept(topic, problem, stamp) else None
+
     def _on_reference(self, msg: JointState) -> None:
-        reference = wheel_values(msg, "velocity")
+        reference = self._valid("wheel_speed_ref", msg)
         if reference is None:
-            self.get_logger().warn("wheel_speed_ref without both wheel joints: ignored",
-                                   throttle_duration_sec=2.0)
             return
         stamp = to_ns(msg.header.stamp)
-        if self.params.settings.lockstep:
+        s = self.params.settings
+        if s.lockstep:
             self._lockstep(0, stamp, reference)
             return
-        period_ns = round(self.params.settings.pid.period * 1e9)
-        if self.measured is not None and due_realtime(stamp, self._computed_ns, period_ns):
-            self._computed_ns = stamp
-            self._send(msg.header.stamp, reference, self.measured)
+        self.reference_watch.feed(self.get_clock().now().nanoseconds)
+        if self.measured is None or not due_realtime(stamp, self._computed_ns,
+                                                     round(s.pid.period * 1e9)):
+            return
+        self._computed_ns = stamp
+        if (stamp - self.measured_ns) * 1e-9 > s.checks.input_timeout:
+            self._stop(msg.header.stamp, "joint_states is stale")
+            return
+        self._send(msg.header.stamp, reference, self.measured)
 
     def _on_joints(self, msg: JointState) -> None:
-        measured = wheel_values(msg, "velocity")
-        if measured is None:
+        if not any(j in msg.name for j in WHEEL_JOINTS):
             return  # joint_states may carry other joints; ours are not in this one
-        self.measured = measured
+        measured = self._valid("joint_states", msg)
+        if measured is None:
+            return
+        self.measured, self.measured_ns = measured, to_ns(msg.header.stamp)
         if self.params.settings.lockstep:
-            self._lockstep(1, to_ns(msg.header.stamp), measured)
+            self._lockstep(1, self.measured_ns, measured)
+
+    def _watchdog(self) -> None:
+        """No reference for ``input_timeout``: 0 V and a reset PID until one returns."""
+        now = self.get_clock().now()
+        if self.reference_watch.last_ns is None or not self.reference_watch.stale(
+                now.nanoseconds):
+            return
+        self._stop(now.to_msg(), "wheel_speed_ref is stale")
+
+    def _stop(self, stamp, why: str) -> None:
+        self.stale_count += 1
+        self.get_logger().warn(f"{why}: 0 V and PID reset until it returns",
+                               throttle_duration_sec=2.0)
+        self.pid.reset()
+        self.voltage_pub.publish(wheel_msg(stamp, effort=(0.0, 0.0)))
 
     def _lockstep(self, slot: int, stamp: int, values: tuple[float, float]) -> None:
         verdict, reference, measured = self.gate.offer(slot, stamp, values)
@@ -95,6 +132,8 @@ class PidController(Node):
     def _send(self, stamp, reference: tuple[float, float],
               measured: tuple[float, float]) -> JointState:
         u_r, u_l = self.pid.update(*reference, *measured)  # eq. 15 per wheel
+        if self.pid.right.saturated or self.pid.left.saturated:
+            self.saturated_count += 1
         msg = wheel_msg(stamp, effort=(u_r, u_l))
         self.voltage_pub.publish(msg)
         return msg

@@ -180,7 +180,8 @@ def check_fbl(bag: str, lockstep: bool, values: Mapping[str, Any] | None = None,
     controller."""
     topics = run_topics(bag)
     values = {**recorded_parameters(bag), **(values or {})}
-    overrides = [Parameter("lockstep", value=lockstep)]
+    # the bag's stamps are its own time, not this process's clock: no stamp check
+    overrides = [Parameter("lockstep", value=lockstep), Parameter("stamp_tolerance", value=0.0)]
     for key, value in values.items():
         head, _, leaf = key.partition(".")
         if key == "controller":

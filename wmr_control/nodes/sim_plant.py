@@ -24,10 +24,12 @@ from sensor_msgs.msg import JointState
 from ..node_params import PlantRates, StartPose
 from ..plant import DynamicPlant, Pose, body_velocity
 from ..sensors import NoiseParams, SensorNoise
+from ..validation import InputChecks, Watchdog, stamp_problem, wheel_pair
 from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
     Extra,
+    InputGuard,
     ParamBinding,
     frame_name,
     robot_of,
@@ -35,11 +37,11 @@ from .common import (
     stamp_of,
     to_ns,
     wheel_msg,
-    wheel_values,
     yaw_quaternion,
 )
 
-GROUPS = {**ROBOT_GROUPS, "rates": PlantRates, "initial": StartPose, "noise": NoiseParams}
+GROUPS = {**ROBOT_GROUPS, "rates": PlantRates, "initial": StartPose, "noise": NoiseParams,
+          "checks": InputChecks}
 EXTRAS = {
     "publish_clock": Extra(False, "publish /clock (simulated time); read at start", read_only=True),
     "lockstep": Extra(False, "advance only when the controllers answered the step (implies "
@@ -66,6 +68,9 @@ class SimPlant(Node):
         self.plant = DynamicPlant(robot_of(s), 1.0 / s.rates.physics_rate, self.start)
         self.noise = SensorNoise(s.noise)
         self.voltage = (0.0, 0.0)  # (right, left) [V], held until the next command
+        self.guard = InputGuard(self)
+        self.command_watch = Watchdog(s.checks.input_timeout)  # on the plant's own stamps
+        self.stale_commands = 0  # ticks that applied 0 V because motor_voltage was stale
         self.sim_ns = 0  # simulated time [ns]
         self.lockstep = s.lockstep
         self.owns_clock = s.publish_clock or s.lockstep
@@ -116,6 +121,7 @@ class SimPlant(Node):
     def _reconfigure(self, s: SimpleNamespace) -> None:
         """Apply accepted parameters: a new start pose resets the robot there."""
         self.plant.reconfigure(robot_of(s), 1.0 / s.rates.physics_rate)
+        self.command_watch.timeout_ns = round(s.checks.input_timeout * 1e9)
         start = Pose(s.initial.x, s.initial.y, s.initial.theta)
         if start != self.start:
             self.start = start
@@ -142,13 +148,15 @@ class SimPlant(Node):
     def _on_voltage(self, msg: JointState) -> None:
         if self.frozen:
             return
-        volts = wheel_values(msg, "effort")
-        if volts is None:
-            self.get_logger().warn("motor_voltage without both wheel joints: ignored",
-                                   throttle_duration_sec=2.0)
+        volts, problem = wheel_pair(msg.name, msg.effort, "effort")
+        stamp = to_ns(msg.header.stamp)
+        tolerance = self.params.settings.checks.stamp_tolerance
+        if not self.guard.accept("motor_voltage", problem,
+                                 stamp_problem(stamp, self._stamp_ns(), tolerance)):
             return
         if not self.lockstep:
             self.voltage = volts
+            self.command_watch.feed(self._stamp_ns())
             return
         if to_ns(msg.header.stamp) != self.sim_ns:
             return  # an answer to another (older) step
@@ -161,6 +169,12 @@ class SimPlant(Node):
         if self.frozen:
             return
         step_ns = round(self.plant.dt * 1e9)
+        if self.command_watch.stale(self._stamp_ns()) and self.voltage != (0.0, 0.0):
+            # watchdog (cmd_vel_timeout of diff_drive_controller): no fresh command, no power
+            self.voltage = (0.0, 0.0)
+            self.stale_commands += 1
+            self.get_logger().warn("motor_voltage is stale: applying 0 V until it returns",
+                                   throttle_duration_sec=2.0)
         target = self._sim_origin + (time.monotonic_ns() - self._wall_origin) * self._speed
         steps = 0
         while self.sim_ns + step_ns <= target and steps < MAX_CATCH_UP:

@@ -1,0 +1,84 @@
+"""Checks on what arrives from outside (no ROS): each returns the reason a sample is refused,
+or None, so a node can drop it with a warning that says why; and a watchdog for stale inputs.
+
+A controller that drives motors never turns a bad message into a bad command: NaN or
+infinite values, wrong array lengths, missing joints, stamps from the future or long past and
+wrong frames are all refused before anything is computed from them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from .params import ParamGroup, non_negative, positive
+
+LEFT_JOINT, RIGHT_JOINT = "left_wheel_joint", "right_wheel_joint"
+
+
+@dataclass(frozen=True)
+class InputChecks(ParamGroup):
+    """How old or new an input may be, and how long it stays fresh (per node)."""
+
+    prefix = ""
+
+    input_timeout: float = positive(0.25, "s", "an input older than this is stale: the node "
+                                    "commands zero until fresh data returns",
+                                    "like diff_drive_controller's cmd_vel_timeout (0.5 s), "
+                                    "shorter for a 200 Hz loop")
+    stamp_tolerance: float = non_negative(1.0, "s", "refuse messages stamped more than this "
+                                          "ahead of or behind the node's clock (0: no check)",
+                                          "design value")
+
+
+def finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+def wheel_pair(names: Sequence[str], values: Sequence[float], field: str
+               ) -> tuple[tuple[float, float] | None, str | None]:
+    """``((right, left), None)`` from a JointState field, or ``(None, reason)``."""
+    names = list(names)
+    missing = [j for j in (LEFT_JOINT, RIGHT_JOINT) if j not in names]
+    if missing:
+        return None, f"no {' or '.join(missing)} in joint names {names}"
+    if len(values) != len(names):
+        return None, f"{field} has {len(values)} values for {len(names)} joints"
+    right, left = values[names.index(RIGHT_JOINT)], values[names.index(LEFT_JOINT)]
+    if not finite(right, left):
+        return None, f"{field} is not finite ({right}, {left})"
+    return (float(right), float(left)), None
+
+
+def stamp_problem(stamp_ns: int, now_ns: int, tolerance_s: float) -> str | None:
+    """Why a stamp is refused (too far in the future or past), or None."""
+    if tolerance_s <= 0:
+        return None
+    skew = (stamp_ns - now_ns) * 1e-9
+    if skew > tolerance_s:
+        return f"stamp is {skew:.3g} s in the future"
+    if -skew > tolerance_s:
+        return f"stamp is {-skew:.3g} s old"
+    return None
+
+
+def frame_problem(frame_id: str, expected: str) -> str | None:
+    if frame_id != expected:
+        return f"frame '{frame_id}' is not '{expected}'"
+    return None
+
+
+class Watchdog:
+    """Remembers when an input last arrived; ``stale(now)`` once it is older than the timeout.
+    Times are integers in nanoseconds of the node's clock."""
+
+    def __init__(self, timeout_s: float) -> None:
+        self.timeout_ns = round(timeout_s * 1e9)
+        self.last_ns: int | None = None
+
+    def feed(self, now_ns: int) -> None:
+        self.last_ns = now_ns
+
+    def stale(self, now_ns: int) -> bool:
+        return self.last_ns is None or now_ns - self.last_ns > self.timeout_ns
