@@ -8,6 +8,7 @@ ordering: the controllers see the state at ``t`` and their output is held over `
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -23,6 +24,7 @@ from .params import ParameterError, ParamGroup, RobotParams, Spec, param, positi
 from .paths import PATHS, CarrotPoint, Path
 from .pid import PidParams, WheelSpeedPid
 from .plant import DynamicPlant, KinematicPlant, Pose
+from .sensors import NoiseParams, SensorNoise
 
 #: One row per inner-loop step (wheel speeds at the wheel [rad/s], voltages [V], currents [A]).
 COLUMNS = ("t", "x", "y", "theta", "x_ref", "y_ref", "vx_ref", "vy_ref", "e_l", "e_theta",
@@ -115,19 +117,64 @@ def make_plant(config: LoopConfig, pose: Pose) -> DynamicPlant | KinematicPlant:
     return cls(config.robot, config.sim.physics_dt, pose)
 
 
+@dataclass(frozen=True)
+class Faults:
+    """Disturbances of a fault run (``bench/faults.py``); the default is a healthy robot.
+
+    ``plant`` overrides robot keys of the plant only (``{"chassis.mass": 120}``): the
+    controllers keep the nominal model. ``drop_share`` of the feedback samples and, separately,
+    of the commands are lost (the receiver keeps the previous one). ``dead_motor`` ("right" or
+    "left") gets 0 V whatever is commanded.
+    """
+
+    dead_motor: str = ""
+    drop_share: float = 0.0
+    noise: NoiseParams = field(default_factory=NoiseParams)
+    plant: Mapping[str, float] = field(default_factory=dict)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.dead_motor not in ("", "right", "left"):
+            raise ParameterError(f"dead_motor must be '', 'right' or 'left', got "
+                                 f"{self.dead_motor!r}")
+        if not 0.0 <= self.drop_share < 1.0:
+            raise ParameterError(f"drop_share must be in [0, 1), got {self.drop_share}")
+
+
 class ClosedLoop:
     """One robot, its two controllers and its carrot, advanced one inner period at a time."""
 
-    def __init__(self, path: Path, config: LoopConfig) -> None:
+    def __init__(self, path: Path, config: LoopConfig, faults: Faults | None = None) -> None:
         self.path = path
         self.config = config
+        self.faults = faults or Faults()
         robot = config.robot
-        self.plant = make_plant(config, config.initial.resolve(path))
+        plant_config = config
+        if self.faults.plant:
+            plant_config = dataclasses.replace(config, robot=robot.replace(self.faults.plant))
+        self.plant = make_plant(plant_config, config.initial.resolve(path))
         self.pid = WheelSpeedPid(config.pid, config.pid.output_limit(robot.motor.supply_voltage))
         self.fbl_every = ratio(config.fbl.period, config.pid.period, "1 / fbl.rate", "pid.period")
         self.tick = 0
         self.t = 0.0
         self.fbl_out: FblOutput | None = None
+        self._noise = SensorNoise(self.faults.noise)
+        self._rng = np.random.default_rng(self.faults.seed)
+        self._seen: tuple[Pose, float, float] | None = None  # the controllers' last sample
+        self._command = (0.0, 0.0)  # what the plant applies (kept when a command is lost)
+
+    def _measure(self) -> tuple[Pose, float, float]:
+        """What the controllers see: the state with sensor noise, or the last sample if lost."""
+        f = self.faults
+        if self._seen is not None and f.drop_share and self._rng.random() < f.drop_share:
+            return self._seen
+        p = self.plant.state.pose
+        w_r, w_l = self.plant.wheel_speeds
+        if f.noise.position_std or f.noise.heading_std or f.noise.wheel_speed_std:
+            p = Pose(*self._noise.pose(p.x, p.y, p.theta))
+            w_l, w_r = self._noise.wheel_speeds(w_l, w_r)
+        self._seen = (p, w_r, w_l)
+        return self._seen
 
     def step(self) -> tuple[float, ...]:
         """Run one inner period and return the row (``COLUMNS``) describing its start."""
@@ -136,16 +183,23 @@ class ClosedLoop:
         self.t = t
         state = self.plant.state
         carrot: CarrotPoint = self.path.sample(t)
+        seen_pose, seen_r, seen_l = self._measure()
         if self.fbl_out is None or self.tick % self.fbl_every == 0:
-            self.fbl_out = outer_loop(cfg, state.pose, carrot)
+            self.fbl_out = outer_loop(cfg, seen_pose, carrot)
         out = self.fbl_out
         omega_r, omega_l = self.plant.wheel_speeds
         if isinstance(self.plant, DynamicPlant):
-            u_r, u_l = self.pid.update(out.omega_r_ref, out.omega_l_ref, omega_r, omega_l)
+            u_r, u_l = self.pid.update(out.omega_r_ref, out.omega_l_ref, seen_r, seen_l)
             cmd = (u_r, u_l)
         else:
             u_r = u_l = 0.0
             cmd = (out.omega_r_ref, out.omega_l_ref)
+        f = self.faults
+        if not (f.drop_share and self._rng.random() < f.drop_share):
+            self._command = cmd
+        cmd = self._command
+        if f.dead_motor:
+            cmd = (0.0, cmd[1]) if f.dead_motor == "right" else (cmd[0], 0.0)
         pose = state.pose
         row = (t, pose.x, pose.y, pose.theta, carrot.x, carrot.y, carrot.vx, carrot.vy, out.e_l,
                out.e_theta, out.omega_r_ref, out.omega_l_ref, omega_r, omega_l, u_r, u_l,
@@ -165,9 +219,10 @@ class RunResult:
 
 
 def run_closed_loop(path: Path, config: LoopConfig, duration: float,
-                    progress: Callable[[float], None] | None = None) -> RunResult:
+                    progress: Callable[[float], None] | None = None,
+                    faults: Faults | None = None) -> RunResult:
     """Simulate ``duration`` seconds; ``progress(fraction)`` is called about every 10 %."""
-    loop = ClosedLoop(path, config)
+    loop = ClosedLoop(path, config, faults)
     steps = int(round(duration / config.pid.period)) + 1
     rows = []
     start = time.perf_counter()

@@ -1,0 +1,236 @@
+"""Bad input, stale data and faults: drops with a reason, zero commands, recovery, no NaN."""
+
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from wmr_control.loop import Faults, loop_config, run_closed_loop
+from wmr_control.metrics import tracking_metrics
+from wmr_control.nodes.carrot import Carrot
+from wmr_control.nodes.common import carrot_msg, stamp_of, wheel_msg, yaw_quaternion
+from wmr_control.nodes.fbl_controller import FblController
+from wmr_control.nodes.pid_controller import PidController
+from wmr_control.nodes.sim_plant import SimPlant
+from wmr_control.params import ParameterError, read_ros_params
+from wmr_control.paths import CarrotPoint, make_path
+from wmr_control.sensors import NoiseParams
+
+
+@pytest.fixture
+def context():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+def spin(ex, seconds):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.01)
+
+
+def spin_until(ex, condition, timeout=5.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and not condition():
+        ex.spin_once(timeout_sec=0.01)
+    return condition()
+
+
+# Batch fault runs ---------------------------------------------------------------------------
+
+NOMINAL = loop_config({}).robot
+
+
+@pytest.mark.parametrize("faults, bound_m", [
+    (Faults(drop_share=0.1, seed=3), 0.01),
+    (Faults(noise=NoiseParams(position_std=0.005, heading_std=0.01, wheel_speed_std=0.05,
+                              seed=4)), 0.05),
+    (Faults(plant={"chassis.mass": 1.5 * NOMINAL.chassis.mass,
+                   "chassis.inertia": 1.5 * NOMINAL.chassis.inertia}), 0.01),
+])
+def test_disturbed_runs_keep_tracking(faults, bound_m):
+    config = loop_config({})
+    s = run_closed_loop(make_path("mixed"), config, 12.0, faults=faults).series
+    assert all(np.all(np.isfinite(v)) for v in s.values())
+    assert np.max(np.abs(s["u_r"])) <= config.robot.motor.supply_voltage
+    m = tracking_metrics(s, config.robot, config.fbl.wheel_speed_limit)
+    assert m["cross_track_rms_m"] < bound_m
+
+
+def test_a_dead_motor_gives_no_nan_and_stays_in_limits():
+    config = loop_config({})
+    s = run_closed_loop(make_path("mixed"), config, 12.0, faults=Faults(dead_motor="right")).series
+    assert all(np.all(np.isfinite(v)) for v in s.values())
+    assert np.max(np.abs(s["u_r"])) <= 48.0 and np.max(np.abs(s["omega_l_ref"])) <= 8.0
+    # the dead side gets 0 V: its current is only what its back-EMF drives through R_a
+    m = NOMINAL.motor
+    generated = -m.back_emf_constant * m.gear_ratio * s["omega_r"] / m.armature_resistance
+    assert np.max(np.abs(s["i_r"] - generated)[s["t"] > 0.1]) < 0.05
+
+
+def test_fault_settings_are_checked():
+    with pytest.raises(ParameterError, match="dead_motor"):
+        Faults(dead_motor="both")
+    with pytest.raises(ParameterError, match="drop_share"):
+        Faults(drop_share=1.5)
+
+
+def test_malformed_params_file_names_the_line(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**:\n  ros__parameters:\n    chassis:\n      mass: [80\n")
+    with pytest.raises(ParameterError, match="line"):
+        read_ros_params(bad)
+
+
+# Bad messages -------------------------------------------------------------------------------
+
+def pid_rig(context, **overrides):
+    pid = PidController(context=context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in overrides.items()])
+    feeder = rclpy.create_node("feeder", context=context)
+    volts = []
+    feeder.create_subscription(JointState, "motor_voltage", volts.append, 10)
+    ref_pub = feeder.create_publisher(JointState, "wheel_speed_ref", 10)
+    js_pub = feeder.create_publisher(JointState, "joint_states", 10)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(pid)
+    ex.add_node(feeder)
+    spin(ex, 0.3)
+    return pid, feeder, ex, volts, ref_pub, js_pub
+
+
+def test_pid_drops_bad_samples_and_says_why(context):
+    pid, feeder, ex, volts, ref_pub, js_pub = pid_rig(context)
+    try:
+        now = feeder.get_clock().now()
+        js_pub.publish(wheel_msg(now.to_msg(), velocity=(1.0, 1.0)))
+        assert spin_until(ex, lambda: pid.measured is not None)
+        bad = [
+            wheel_msg(now.to_msg(), velocity=(float("nan"), 1.0)),  # NaN
+            wheel_msg(now.to_msg(), velocity=(float("inf"), 1.0)),  # infinite
+            JointState(name=["left_wheel_joint"], velocity=[1.0]),  # a joint missing
+            JointState(name=["left_wheel_joint", "right_wheel_joint"], velocity=[1.0]),  # length
+            wheel_msg(stamp_of(now.nanoseconds + 5_000_000_000), velocity=(2.0, 2.0)),  # future
+            wheel_msg(stamp_of(now.nanoseconds - 5_000_000_000), velocity=(2.0, 2.0)),  # past
+        ]
+        for msg in bad:
+            ref_pub.publish(msg)
+        assert spin_until(ex, lambda: pid.guard.dropped.get("wheel_speed_ref", 0) == len(bad))
+        spin(ex, 0.2)
+        assert volts == []  # nothing computed from them
+        ref_pub.publish(wheel_msg(feeder.get_clock().now().to_msg(), velocity=(2.0, 2.0)))
+        assert spin_until(ex, lambda: len(volts) == 1)
+        assert all(np.isfinite(volts[0].effort)) and volts[0].effort[0] > 0
+    finally:
+        pid.destroy_node()
+        feeder.destroy_node()
+
+
+def test_fbl_drops_wrong_frames_and_broken_poses(context):
+    fbl = FblController(context=context)
+    feeder = rclpy.create_node("feeder", context=context)
+    refs = []
+    feeder.create_subscription(JointState, "wheel_speed_ref", refs.append, 10)
+    odom_pub = feeder.create_publisher(Odometry, "odom", 10)
+    carrot_pub = feeder.create_publisher(Odometry, "carrot", 10)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(fbl)
+    ex.add_node(feeder)
+    try:
+        spin(ex, 0.3)
+        stamp = feeder.get_clock().now().to_msg()
+        carrot_pub.publish(carrot_msg(stamp, "map", CarrotPoint(0, 1.0, 0.0, 0.3, 0.0)))
+        odd = Odometry()
+        odd.header.stamp, odd.header.frame_id = stamp, "odom"
+        odd.pose.pose.orientation.w = 2.0  # not a unit quaternion
+        nan = Odometry()
+        nan.header.stamp, nan.header.frame_id = stamp, "odom"
+        nan.pose.pose.position.x = float("nan")
+        nan.pose.pose.orientation = yaw_quaternion(0.0)
+        odom_pub.publish(odd)
+        odom_pub.publish(nan)
+        assert spin_until(ex, lambda: fbl.guard.dropped.get("odom", 0) == 2
+                          and fbl.guard.dropped.get("carrot", 0) == 1)
+        assert fbl.carrot is None and refs == []
+    finally:
+        fbl.destroy_node()
+        feeder.destroy_node()
+
+
+# Watchdogs in simulated time ----------------------------------------------------------------
+
+def test_pid_watchdog_zeroes_and_recovers_in_simulated_time(context):
+    pid, feeder, ex, volts, ref_pub, js_pub = pid_rig(context, use_sim_time=True)
+    clock_pub = feeder.create_publisher(Clock, "/clock", 10)
+    try:
+        def at(t):
+            clock_pub.publish(Clock(clock=stamp_of(round(t * 1e9))))
+            spin(ex, 0.05)
+
+        t = 10.0
+        for _ in range(20):  # a healthy stream: 100 ms of simulated time
+            at(t)
+            js_pub.publish(wheel_msg(stamp_of(round(t * 1e9)), velocity=(0.0, 0.0)))
+            ref_pub.publish(wheel_msg(stamp_of(round(t * 1e9)), velocity=(3.0, 3.0)))
+            t += 0.005
+        assert spin_until(ex, lambda: volts and volts[-1].effort[0] > 0)
+        last_good = t
+        while t < last_good + 0.5:  # references stop; simulated time goes on
+            at(t)
+            t += 0.02
+        zero = [v for v in volts if v.effort[0] == 0.0 and v.effort[1] == 0.0]
+        assert zero, "no 0 V command after the references went stale"
+        first_zero = zero[0].header.stamp.sec + zero[0].header.stamp.nanosec * 1e-9
+        timeout = pid.params.settings.checks.input_timeout
+        assert last_good < first_zero <= last_good + timeout + 0.5 * timeout + 0.03
+        assert pid.stale_count > 0
+        volts.clear()
+        for _ in range(5):  # fresh data: it recovers by itself
+            at(t)
+            js_pub.publish(wheel_msg(stamp_of(round(t * 1e9)), velocity=(0.0, 0.0)))
+            ref_pub.publish(wheel_msg(stamp_of(round(t * 1e9)), velocity=(3.0, 3.0)))
+            t += 0.005
+        assert spin_until(ex, lambda: any(v.effort[0] > 0 for v in volts))
+    finally:
+        pid.destroy_node()
+        feeder.destroy_node()
+
+
+def test_killed_controller_cuts_the_motors_and_the_loop_recovers(context):
+    """In real time: pid_controller disappears, sim_plant's watchdog applies 0 V; a new one
+    takes over and the robot catches up with the carrot."""
+    nodes = [SimPlant(context=context), Carrot(context=context,
+                                              parameter_overrides=[Parameter("trajectory",
+                                                                             value="circle")]),
+             FblController(context=context), PidController(context=context)]
+    plant = nodes[0]
+    ex = SingleThreadedExecutor(context=context)
+    for n in nodes:
+        ex.add_node(n)
+    try:
+        spin(ex, 2.0)
+        assert plant.voltage != (0.0, 0.0)
+        ex.remove_node(nodes[3])
+        nodes[3].destroy_node()  # killed
+        assert spin_until(ex, lambda: plant.voltage == (0.0, 0.0), timeout=1.0)
+        assert plant.stale_commands > 0
+        spin(ex, 0.5)
+        restarted = PidController(context=context)
+        nodes[3] = restarted
+        ex.add_node(restarted)
+        spin(ex, 4.0)
+        c = nodes[1].path.sample((nodes[1].get_clock().now().nanoseconds
+                                  - nodes[1].origin_ns) * 1e-9)
+        p = plant.plant.state.pose
+        assert np.hypot(c.x - p.x, c.y - p.y) < 0.1  # caught up again
+    finally:
+        for n in nodes:
+            n.destroy_node()

@@ -1,0 +1,81 @@
+"""Property-based tests (hypothesis): over wide input ranges the core's FBL, PID and plant
+step give finite outputs within their limits."""
+
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from wmr_control.controllers import CONTROLLERS
+from wmr_control.fbl import FblParams, fbl_law
+from wmr_control.loop import loop_config
+from wmr_control.params import RobotParams
+from wmr_control.paths import CarrotPoint
+from wmr_control.pid import VelocityPid
+from wmr_control.plant import DynamicPlant, Pose
+
+coord = st.floats(-1e3, 1e3, allow_nan=False)
+speed = st.floats(-5.0, 5.0, allow_nan=False)
+angle = st.floats(-10.0, 10.0, allow_nan=False)
+small = st.floats(-1e-9, 1e-9, allow_nan=False)
+
+poses = st.builds(Pose, coord, coord, angle)
+carrots = st.builds(CarrotPoint, st.just(0.0), coord, coord, speed, speed,
+                    st.floats(-3.0, 3.0, allow_nan=False))
+near = st.tuples(small, small)  # carrot offsets right on the robot
+
+
+@settings(max_examples=400, deadline=None)
+@given(poses, carrots, st.sampled_from(sorted(CONTROLLERS)))
+def test_outer_loops_are_finite_and_limited(pose, carrot, controller):
+    config = loop_config({}, controller=controller)
+    _, law = CONTROLLERS[controller]
+    own = config.fbl if controller == "fbl" else getattr(config, controller)
+    out = law(own, config.fbl, 0.1, 0.5, pose, carrot)
+    assert all(math.isfinite(v) for v in out[:4])
+    assert max(abs(out.omega_r_ref), abs(out.omega_l_ref)) <= config.fbl.wheel_speed_limit + 1e-9
+
+
+@settings(max_examples=300, deadline=None)
+@given(poses, near, speed, speed)
+def test_fbl_is_finite_with_the_carrot_on_the_robot(pose, offset, vx, vy):
+    carrot = CarrotPoint(0.0, pose.x + offset[0], pose.y + offset[1], vx, vy)
+    params = FblParams(rho=0.0)
+    out = fbl_law(params, 0.1, 0.5, pose, carrot)
+    assert all(math.isfinite(v) for v in out[:4])
+    assert max(abs(out.omega_r_ref), abs(out.omega_l_ref)) <= params.wheel_speed_limit + 1e-9
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1e6, 1e6, allow_nan=False), min_size=1, max_size=200),
+       st.floats(0.0, 100.0), st.floats(0.0, 1e4), st.floats(0.0, 1.0),
+       st.floats(1e-4, 0.1), st.floats(1.0, 48.0))
+def test_pid_output_is_finite_and_clamped(errors, kp, ki, kd, period, limit):
+    pid = VelocityPid(kp, ki, kd, period, limit)
+    for e in errors:
+        u = pid.update(e)
+        assert math.isfinite(u) and -limit <= u <= limit
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(-1e3, 1e3, allow_nan=False),
+                          st.floats(-1e3, 1e3, allow_nan=False)), min_size=1, max_size=40),
+       st.floats(0.0, 0.01), st.floats(0.0, 12.0), st.floats(0.0, 2.0))
+def test_plant_state_stays_finite_and_within_limits(voltages, stiction, current_limit,
+                                                     dead_zone):
+    robot = RobotParams().replace({"motor.stiction_torque": max(stiction, 0.00337)
+                                   if stiction else 0.0, "motor.current_limit": current_limit,
+                                   "motor.dead_zone": dead_zone})
+    plant = DynamicPlant(robot, 0.005)
+    top = 1.5 * robot.max_wheel_speed * robot.motor.gear_ratio + 1.0
+    for u_r, u_l in voltages:
+        for _ in range(10):
+            plant.step(u_r, u_l)
+        s = plant.state
+        values = (s.pose.x, s.pose.y, s.pose.theta, s.motor_speed_r, s.motor_speed_l,
+                  s.current_r, s.current_l, s.energy)
+        assert all(math.isfinite(v) for v in values)
+        if current_limit:
+            assert abs(s.current_r) <= current_limit + 1e-9
+            assert abs(s.current_l) <= current_limit + 1e-9
+        assert abs(s.motor_speed_r) <= top and abs(s.motor_speed_l) <= top
