@@ -15,6 +15,17 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
 
 
 @pytest.fixture
+def context():
+    """A fresh rclpy context for one test (nodes take ``context=context``)."""
+    import rclpy
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
 def robot() -> RobotParams:
     return RobotParams()
 

@@ -12,6 +12,7 @@ import rclpy
 import yaml
 from nav_msgs.msg import Odometry
 from rclpy.experimental import EventsExecutor
+from ros_helpers import spin_for
 from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -24,20 +25,6 @@ from wmr_control.nodes.common import DATA_QOS, stamp_of, to_ns, wheel_msg, yaw_q
 from wmr_control.nodes.record import Recorder
 from wmr_control.nodes.replay import Player, check_fbl
 from wmr_control.paths import make_path
-
-
-@pytest.fixture
-def context():
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
-def spin_for(executor, seconds):
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.01)
 
 
 def odom_sample(k):

@@ -1,6 +1,5 @@
 """Bad input, stale data and faults: drops with a reason, zero commands, recovery, no NaN."""
 
-import time
 
 import numpy as np
 import pytest
@@ -8,6 +7,7 @@ import rclpy
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from ros_helpers import spin_for, spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -21,28 +21,6 @@ from wmr_control.nodes.sim_plant import SimPlant
 from wmr_control.params import ParameterError, read_ros_params
 from wmr_control.paths import CarrotPoint, make_path
 from wmr_control.sensors import NoiseParams
-
-
-@pytest.fixture
-def context():
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
-def spin(ex, seconds):
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        ex.spin_once(timeout_sec=0.01)
-
-
-def spin_until(ex, condition, timeout=5.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not condition():
-        ex.spin_once(timeout_sec=0.01)
-    return condition()
-
 
 # Batch fault runs ---------------------------------------------------------------------------
 
@@ -103,7 +81,7 @@ def pid_rig(context, **overrides):
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(pid)
     ex.add_node(feeder)
-    spin(ex, 0.3)
+    spin_for(ex, 0.3)
     return pid, feeder, ex, volts, ref_pub, js_pub
 
 
@@ -124,7 +102,7 @@ def test_pid_drops_bad_samples_and_says_why(context):
         for msg in bad:
             ref_pub.publish(msg)
         assert spin_until(ex, lambda: pid.guard.dropped.get("wheel_speed_ref", 0) == len(bad))
-        spin(ex, 0.2)
+        spin_for(ex, 0.2)
         assert volts == []  # nothing computed from them
         ref_pub.publish(wheel_msg(feeder.get_clock().now().to_msg(), velocity=(2.0, 2.0)))
         assert spin_until(ex, lambda: len(volts) == 1)
@@ -145,7 +123,7 @@ def test_fbl_drops_wrong_frames_and_broken_poses(context):
     ex.add_node(fbl)
     ex.add_node(feeder)
     try:
-        spin(ex, 0.3)
+        spin_for(ex, 0.3)
         stamp = feeder.get_clock().now().to_msg()
         carrot_pub.publish(carrot_msg(stamp, "map", CarrotPoint(0, 1.0, 0.0, 0.3, 0.0)))
         odd = Odometry()
@@ -173,7 +151,7 @@ def test_pid_watchdog_zeroes_and_recovers_in_simulated_time(context):
     try:
         def at(t):
             clock_pub.publish(Clock(clock=stamp_of(round(t * 1e9))))
-            spin(ex, 0.05)
+            spin_for(ex, 0.05)
 
         t = 10.0
         for _ in range(20):  # a healthy stream: 100 ms of simulated time
@@ -216,17 +194,17 @@ def test_killed_controller_cuts_the_motors_and_the_loop_recovers(context):
     for n in nodes:
         ex.add_node(n)
     try:
-        spin(ex, 2.0)
+        spin_for(ex, 2.0)
         assert plant.voltage != (0.0, 0.0)
         ex.remove_node(nodes[3])
         nodes[3].destroy_node()  # killed
         assert spin_until(ex, lambda: plant.voltage == (0.0, 0.0), timeout=1.0)
         assert plant.stale_commands > 0
-        spin(ex, 0.5)
+        spin_for(ex, 0.5)
         restarted = PidController(context=context)
         nodes[3] = restarted
         ex.add_node(restarted)
-        spin(ex, 4.0)
+        spin_for(ex, 4.0)
         c = nodes[1].path.sample((nodes[1].get_clock().now().nanoseconds
                                   - nodes[1].origin_ns) * 1e-9)
         p = plant.plant.state.pose

@@ -16,6 +16,7 @@ from nav_msgs.msg import Path as PathMsg
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
+from ros_helpers import Collector, spin_until
 from sensor_msgs.msg import JointState
 
 from wmr_control.fbl import FblParams, fbl_law
@@ -37,32 +38,6 @@ from wmr_control.nodes.sim_plant import SimPlant
 from wmr_control.params import ParameterError
 from wmr_control.paths import CarrotPoint, make_path
 from wmr_control.plant import Pose
-
-
-@pytest.fixture
-def context():
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-
-
-def spin_until(executor, condition, timeout=5.0):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if condition():
-            return True
-        executor.spin_once(timeout_sec=0.02)
-    return condition()
-
-
-class Collector:
-    """Keeps every message received on a topic."""
-
-    def __init__(self, node, msg_type, topic, qos=10):
-        self.messages = []
-        node.create_subscription(msg_type, topic, self.messages.append, qos)
-
 
 # The whole loop -----------------------------------------------------------------------------
 
@@ -121,8 +96,8 @@ def fbl_fixture(context):
         clock["ns"] = max(clock["ns"] + 10_000_000, feeder.get_clock().now().nanoseconds)
         stamp = stamp_of(clock["ns"])
         carrot_pub.publish(carrot_msg(stamp, "odom", FED_CARROT))
-        spin_until(ex, lambda: fbl.carrot is not None and fbl.carrot.t == clock["ns"] * 1e-9,
-                   timeout=2.0)
+        spin_until(ex, lambda: fbl.carrot is not None
+                   and abs(fbl.carrot.t - clock["ns"] * 1e-9) < 1e-6, timeout=2.0)
         odom = Odometry()
         odom.header.stamp = stamp
         odom.header.frame_id = "odom"

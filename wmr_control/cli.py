@@ -237,6 +237,13 @@ def _report(args: argparse.Namespace, config: LoopConfig, result: RunResult,
         FilePath(args.json).write_text(json.dumps(doc, indent=2) + "\n")
 
 
+def outputs(p: argparse.ArgumentParser, csv_help: str) -> None:
+    """The files a run can write."""
+    p.add_argument("--csv", metavar="FILE", help=csv_help)
+    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
+    p.add_argument("--plot", metavar="FILE", help="write the paper-style figure (PNG)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="wmr",
@@ -259,9 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--namespace", default="", help="ROS namespace of the graph")
     p.add_argument("--controller", choices=sorted(CONTROLLERS), default="fbl",
                    help="outer loop in fbl_controller: the paper's fbl (default) or a baseline")
-    p.add_argument("--csv", metavar="FILE", help="write the time series the monitor received")
-    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
-    p.add_argument("--plot", metavar="FILE", help="write the paper-style figure (PNG)")
+    outputs(p, "write the time series the monitor received")
     p.add_argument("--quiet", action="store_true", help="no progress on long runs")
     p.add_argument("--record", metavar="DIR", help="record the run into a rosbag2 bag")
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap",
@@ -273,9 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("analyze", help="tracking metrics and figures of a recorded run")
     p.add_argument("source", help="a rosbag2 bag (directory) or a CSV of wmr simulate/bringup")
     p.add_argument("--namespace", help="the robot's namespace when the bag holds several")
-    p.add_argument("--plot", metavar="FILE", help="write the paper-style figure (PNG)")
-    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
-    p.add_argument("--csv", metavar="FILE", help="write the run's time series")
+    outputs(p, "write the run's time series")
     common(p)
     p.set_defaults(func=cmd_analyze)
 
@@ -295,9 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=sorted(CONTROLLERS), default="fbl",
                    help="outer loop: the paper's fbl (default) or a baseline")
     p.add_argument("--open-loop", metavar="U_R,U_L", help="constant voltages, no controller")
-    p.add_argument("--csv", metavar="FILE", help="write one row per control step")
-    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
-    p.add_argument("--plot", metavar="FILE", help="write the paper-style figure (PNG)")
+    outputs(p, "write one row per control step")
     p.add_argument("--quiet", action="store_true", help="no progress on long runs")
     common(p)
     p.set_defaults(func=cmd_simulate)

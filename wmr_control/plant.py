@@ -101,7 +101,20 @@ def _finite(name: str, value: float) -> float:
     return value
 
 
-class DynamicPlant:
+class _PlantOutputs:
+    """What both plants report: wheel speeds at the wheels [rad/s], from the motor speeds."""
+
+    robot: RobotParams
+    state: PlantState
+
+    @property
+    def wheel_speeds(self) -> tuple[float, float]:
+        """(omega_r, omega_l) at the wheels [rad/s]."""
+        n = self.robot.motor.gear_ratio
+        return self.state.motor_speed_r / n, self.state.motor_speed_l / n
+
+
+class DynamicPlant(_PlantOutputs):
     """The full robot model of Section II, integrated with a fixed step ``dt`` [s].
 
     A step in which a motor changes mode (sticks, breaks away, enters or leaves current
@@ -133,12 +146,6 @@ class DynamicPlant:
             self.state.stuck_r = self.state.stuck_l = False
 
     # Outputs ---------------------------------------------------------------------------------
-
-    @property
-    def wheel_speeds(self) -> tuple[float, float]:
-        """(omega_r, omega_l) at the wheels [rad/s]."""
-        n = self.robot.motor.gear_ratio
-        return self.state.motor_speed_r / n, self.state.motor_speed_l / n
 
     @property
     def wheel_torques(self) -> tuple[float, float]:
@@ -369,7 +376,7 @@ def discrete_system(robot: RobotParams, dt: float, sat_r: bool, sat_l: bool, stu
     return tuple(map(tuple, phi.tolist())), tuple(map(tuple, gamma.tolist()))
 
 
-class KinematicPlant:
+class KinematicPlant(_PlantOutputs):
     """Ideal kinematic plant (eq. 1-3): the wheels turn exactly at their references."""
 
     def __init__(self, robot: RobotParams, dt: float = 0.001, pose: Pose | None = None) -> None:
@@ -378,11 +385,6 @@ class KinematicPlant:
         self.robot = robot
         self.dt = dt
         self.state = PlantState(pose=pose or Pose())
-
-    @property
-    def wheel_speeds(self) -> tuple[float, float]:
-        n = self.robot.motor.gear_ratio
-        return self.state.motor_speed_r / n, self.state.motor_speed_l / n
 
     @property
     def wheel_torques(self) -> tuple[float, float]:
