@@ -1,6 +1,9 @@
 """Bad input, stale data and faults: drops with a reason, zero commands, recovery, no NaN."""
 
 
+import signal
+import time
+
 import numpy as np
 import pytest
 import rclpy
@@ -212,3 +215,38 @@ def test_killed_controller_cuts_the_motors_and_the_loop_recovers(context):
     finally:
         for n in nodes:
             n.destroy_node()
+
+
+def test_sim_plant_refuses_a_bad_voltage_and_warns(context):
+    """In a subprocess, so the warning it logs can be read: the bad command is dropped with its
+    reason and the plant keeps applying the last good one."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.nodes.sim_plant"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    node = rclpy.create_node("driver", context=context)
+    odom = []
+    node.create_subscription(Odometry, "odom", odom.append, 10)
+    pub = node.create_publisher(JointState, "motor_voltage", 10)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    try:
+        assert spin_until(ex, lambda: len(odom) > 5 and pub.get_subscription_count() > 0,
+                          timeout=20.0)
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:  # a good command, kept fresh
+            pub.publish(wheel_msg(node.get_clock().now().to_msg(), effort=(20.0, 20.0)))
+            spin_for(ex, 0.05)
+        bad = wheel_msg(node.get_clock().now().to_msg(), effort=(float("nan"), 20.0))
+        pub.publish(bad)
+        spin_for(ex, 0.1)
+        speeds = [m.twist.twist.linear.x for m in odom[-5:]]
+        assert all(np.isfinite(speeds)) and min(speeds) > 0.1
+    finally:
+        node.destroy_node()
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    assert "motor_voltage: dropped (effort is not finite" in err
+    assert "Traceback" not in err
