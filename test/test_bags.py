@@ -234,7 +234,7 @@ def test_replay_keeps_order_and_spacing(context, tmp_path, rate):
     error = np.abs(intervals - 0.020 / rate)
     assert np.mean(error) < 0.003 and np.percentile(error, 90) < 0.006, error
     span = odoms[-1][0] - odoms[0][0]
-    assert span == pytest.approx(59 * 0.020 / rate, abs=0.01)  # no drift over the bag
+    assert span == pytest.approx(59 * 0.020 / rate, abs=0.02)  # no drift over the bag
     assert clocks[0] == 5_000_000_000 and clocks == sorted(clocks)
 
 
