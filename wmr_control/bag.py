@@ -28,7 +28,7 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from .params import RobotParams
-from .series import SeriesBuilder
+from .series import SIGNAL_TOPICS, SeriesBuilder
 
 #: What the graph publishes (relative names), recorded by default, and /clock when present.
 GRAPH_TOPICS = ("odom", "joint_states", "motor_voltage", "carrot", "path", "wheel_speed_ref",
@@ -39,9 +39,12 @@ PARAMETERS_KEY = "wmr_control.parameters"  # custom_data entry: the run's parame
 
 _ODOM, _JOINTS = "nav_msgs/msg/Odometry", "sensor_msgs/msg/JointState"
 _VECTOR = "geometry_msgs/msg/Vector3Stamped"
-#: The run's signals: (topic, message type)
+#: The run's signals (``series.SIGNAL_TOPICS``) with their message types.
 RUN_TOPICS = {"odom": _ODOM, "carrot": _ODOM, "tracking_error": _VECTOR,
               "wheel_speed_ref": _JOINTS, "joint_states": _JOINTS, "motor_voltage": _JOINTS}
+
+
+assert tuple(RUN_TOPICS) == SIGNAL_TOPICS
 
 
 class BagError(Exception):
@@ -248,43 +251,8 @@ def bag_series(path: str | Path, robot: RobotParams, namespace: str | None = Non
     to_amps = 1.0 / (robot.motor.gear_ratio * robot.motor.torque_constant)
     builder = SeriesBuilder()
     for topic, msgtype, _, raw in raw_messages(path, topics.values()):
-        msg = store.deserialize_cdr(raw, msgtype)
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        kind = by_topic[topic]
-        if kind in ("odom", "carrot"):
-            p, q = msg.pose.pose.position, msg.pose.pose.orientation
-            if kind == "odom":
-                theta = np.arctan2(2 * (q.w * q.z + q.x * q.y), 1 - 2 * (q.y * q.y + q.z * q.z))
-                builder.add("pose", t, (p.x, p.y, float(theta)))
-            else:
-                v = msg.twist.twist.linear
-                builder.add("carrot", t, (p.x, p.y, v.x, v.y))
-        elif kind == "tracking_error":
-            flags = int(round(msg.vector.z))
-            builder.add("errors", t, (msg.vector.x, msg.vector.y, float(flags & 1),
-                                      float(flags >> 1 & 1)))
-        else:
-            values = _wheels(msg, "effort" if kind == "motor_voltage" else "velocity")
-            if values is None:
-                continue
-            if kind == "wheel_speed_ref":
-                builder.add("refs", t, values)
-            elif kind == "motor_voltage":
-                builder.add("voltage", t, values)
-            else:
-                torque = _wheels(msg, "effort")
-                if torque is not None:
-                    builder.add("wheels", t, (*values, torque[0] * to_amps, torque[1] * to_amps))
+        builder.add_message(by_topic[topic], store.deserialize_cdr(raw, msgtype), to_amps)
     series = builder.series()
     if len(series["t"]) < 2:
         raise BagError(f"{path}: the run's topics hold too few aligned samples to analyse")
     return series
-
-
-def _wheels(msg: Any, field: str) -> tuple[float, float] | None:
-    values = getattr(msg, field)
-    try:
-        i_l, i_r = msg.name.index("left_wheel_joint"), msg.name.index("right_wheel_joint")
-        return float(values[i_r]), float(values[i_l])
-    except (ValueError, IndexError):
-        return None

@@ -67,6 +67,11 @@ def wrap_angle(angle: float) -> float:
     return math.pi if wrapped == -math.pi else wrapped
 
 
+def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
+    """Heading [rad] of a unit quaternion (rotation about z for a planar robot)."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
 def arc_step(pose: Pose, v: float, omega: float, dt: float) -> Pose:
     """Exact integration of eq. 3 over ``dt`` at constant ``v`` [m/s] and ``omega`` [rad/s]."""
     dtheta = omega * dt

@@ -10,10 +10,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from .loop import COLUMNS
+from .plant import yaw_from_quaternion
+from .validation import wheel_pair
 
 #: The columns each signal supplies.
 PARTS: dict[str, tuple[str, ...]] = {
@@ -25,6 +28,43 @@ PARTS: dict[str, tuple[str, ...]] = {
     "voltage": ("u_r", "u_l"),
 }
 assert sorted(c for cols in PARTS.values() for c in cols) == sorted(set(COLUMNS) - {"t"})
+
+
+def error_flags(singular: bool, limited: bool) -> float:
+    """``tracking_error.z``: 1 if eq. 13 was regularised, + 2 if the references were limited."""
+    return float(singular) + 2.0 * float(limited)
+
+
+def _stamp(msg: Any) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def _sample(topic: str, msg: Any, to_amps: float) -> tuple[str, tuple[float, ...]] | None:
+    if topic in ("odom", "carrot"):
+        p, q, v = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
+        if topic == "odom":
+            return "pose", (p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w))
+        return "carrot", (p.x, p.y, v.linear.x, v.linear.y)
+    if topic == "tracking_error":
+        flags = int(round(msg.vector.z))
+        return "errors", (msg.vector.x, msg.vector.y, float(flags & 1), float(flags >> 1 & 1))
+    field = "effort" if topic == "motor_voltage" else "velocity"
+    values, problem = wheel_pair(msg.name, getattr(msg, field), field)
+    if problem is not None:
+        return None
+    if topic == "wheel_speed_ref":
+        return "refs", values
+    if topic == "motor_voltage":
+        return "voltage", values
+    torque, problem = wheel_pair(msg.name, msg.effort, "effort")
+    if problem is not None:
+        return None
+    return "wheels", (*values, torque[0] * to_amps, torque[1] * to_amps)
+
+
+#: The graph topics a run's series is made of (relative names).
+SIGNAL_TOPICS = ("odom", "carrot", "tracking_error", "wheel_speed_ref", "joint_states",
+                 "motor_voltage")
 
 
 class SeriesBuilder:
@@ -40,6 +80,14 @@ class SeriesBuilder:
 
     def count(self, part: str) -> int:
         return len(self._samples[part])
+
+    def add_message(self, topic: str, msg: Any, to_amps: float) -> None:
+        """A graph message (rclpy or rosbags: the same field names) on one of
+        ``SIGNAL_TOPICS``; ``to_amps`` turns joint effort (wheel torque) into armature current.
+        Messages without both wheel joints are skipped."""
+        sample = _sample(topic, msg, to_amps)
+        if sample is not None:
+            self.add(sample[0], _stamp(msg), sample[1])
 
     def series(self) -> dict[str, np.ndarray]:
         """``{column: array}`` at the pose stamps from the first one every signal covers."""

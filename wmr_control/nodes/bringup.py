@@ -27,9 +27,9 @@ from ..controllers import CONTROLLERS
 from ..loop import loop_config
 from ..params import RobotParams
 from ..paths import PATHS, make_path
-from ..series import SeriesBuilder
+from ..series import SIGNAL_TOPICS, SeriesBuilder
 from .carrot import Carrot
-from .common import DATA_QOS, StopRequest, carrot_of, pose_of, to_sec, wheel_values
+from .common import DATA_QOS, StopRequest
 from .fbl_controller import FblController
 from .pid_controller import PidController
 from .record import Recorder
@@ -92,42 +92,17 @@ class Monitor(Node):
         self.recording = True
         to_amps = 1.0 / (robot.motor.gear_ratio * robot.motor.torque_constant)
 
-        def add(part: str, t: float, values: tuple[float, ...]) -> None:
+        types = {"odom": Odometry, "carrot": Odometry, "tracking_error": Vector3Stamped}
+        for topic in SIGNAL_TOPICS:
+            self.create_subscription(types.get(topic, JointState), topic,
+                                     self._recorder_for(topic, to_amps), DATA_QOS)
+
+    def _recorder_for(self, topic: str, to_amps: float) -> Callable[[Any], None]:
+        def record(msg: Any) -> None:
             if self.recording:
-                self.builder.add(part, t, values)
+                self.builder.add_message(topic, msg, to_amps)
 
-        def on_odom(m: Odometry) -> None:
-            p = pose_of(m)
-            add("pose", to_sec(m.header.stamp), (p.x, p.y, p.theta))
-
-        def on_carrot(m: Odometry) -> None:
-            c = carrot_of(m)
-            add("carrot", c.t, (c.x, c.y, c.vx, c.vy))
-
-        def on_error(m: Vector3Stamped) -> None:
-            flags = int(round(m.vector.z))
-            add("errors", to_sec(m.header.stamp),
-                (m.vector.x, m.vector.y, float(flags & 1), float(flags >> 1 & 1)))
-
-        def on_refs(m: JointState) -> None:
-            if (w := wheel_values(m, "velocity")) is not None:
-                add("refs", to_sec(m.header.stamp), w)
-
-        def on_joints(m: JointState) -> None:
-            w, tau = wheel_values(m, "velocity"), wheel_values(m, "effort")
-            if w is not None and tau is not None:
-                add("wheels", to_sec(m.header.stamp), (*w, tau[0] * to_amps, tau[1] * to_amps))
-
-        def on_voltage(m: JointState) -> None:
-            if (u := wheel_values(m, "effort")) is not None:
-                add("voltage", to_sec(m.header.stamp), u)
-
-        for msg_type, topic, cb in ((Odometry, "odom", on_odom), (Odometry, "carrot", on_carrot),
-                                    (Vector3Stamped, "tracking_error", on_error),
-                                    (JointState, "wheel_speed_ref", on_refs),
-                                    (JointState, "joint_states", on_joints),
-                                    (JointState, "motor_voltage", on_voltage)):
-            self.create_subscription(msg_type, topic, cb, DATA_QOS)
+        return record
 
 
 @dataclass

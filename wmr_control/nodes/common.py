@@ -27,10 +27,9 @@ from sensor_msgs.msg import JointState
 from ..params import ChassisParams, MotorParams, ParameterError, ParamGroup, RobotParams, spec_of
 from ..params import numeric_fields as _numeric_fields
 from ..paths import CarrotPoint
-from ..plant import Pose
-from ..validation import finite
+from ..plant import Pose, yaw_from_quaternion
+from ..validation import LEFT_JOINT, RIGHT_JOINT, finite
 
-LEFT_JOINT, RIGHT_JOINT = "left_wheel_joint", "right_wheel_joint"
 WHEEL_JOINTS = (LEFT_JOINT, RIGHT_JOINT)
 
 DATA_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -212,7 +211,7 @@ def yaw_quaternion(theta: float) -> Quaternion:
 
 
 def yaw_of(q: Quaternion) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    return yaw_from_quaternion(q.x, q.y, q.z, q.w)
 
 
 def pose_of(msg: Odometry) -> Pose:
@@ -237,16 +236,6 @@ def carrot_msg(stamp: Time, frame: str, c: CarrotPoint) -> Odometry:
 def carrot_of(msg: Odometry) -> CarrotPoint:
     p, v = msg.pose.pose.position, msg.twist.twist.linear
     return CarrotPoint(to_sec(msg.header.stamp), p.x, p.y, v.x, v.y, msg.twist.twist.angular.z)
-
-
-def wheel_values(msg: JointState, field: str) -> tuple[float, float] | None:
-    """``(right, left)`` of a JointState field by joint name, or None if either is missing."""
-    values = getattr(msg, field)
-    try:
-        i_l, i_r = msg.name.index(LEFT_JOINT), msg.name.index(RIGHT_JOINT)
-        return float(values[i_r]), float(values[i_l])
-    except (ValueError, IndexError):
-        return None
 
 
 def wheel_msg(stamp: Time, position: tuple[float, float] | None = None,

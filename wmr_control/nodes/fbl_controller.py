@@ -22,6 +22,7 @@ from ..fbl import FblOutput, FblParams
 from ..params import with_prefix
 from ..paths import CarrotPoint
 from ..plant import Pose, body_velocity
+from ..series import error_flags
 from ..sync import LockstepGate, due, due_realtime
 from ..validation import InputChecks, Watchdog, finite, frame_problem, stamp_problem
 from .common import (
@@ -186,7 +187,7 @@ class FblController(Node):
         err.header.stamp = stamp
         err.header.frame_id = s.base_frame
         err.vector.x, err.vector.y = out.e_l, out.e_theta
-        err.vector.z = float(out.singular) + 2.0 * float(out.limited)
+        err.vector.z = error_flags(out.singular, out.limited)
         sent = [ref, err]
         if self.cmd_pub is not None:
             v, omega = body_velocity(robot_of(s), out.omega_r_ref, out.omega_l_ref)

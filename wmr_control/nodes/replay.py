@@ -42,7 +42,8 @@ from ..bag import (
     typestore,
 )
 from ..controllers import CONTROLLERS
-from .common import DATA_QOS, StopRequest, stamp_of, to_ns, wheel_values
+from ..validation import wheel_pair
+from .common import DATA_QOS, StopRequest, stamp_of, to_ns
 from .fbl_controller import FblController
 from .record import message_class
 
@@ -194,10 +195,9 @@ def check_fbl(bag: str, lockstep: bool, values: Mapping[str, Any] | None = None,
     store = typestore()
     for _, msgtype, _, raw in raw_messages(bag, [topics["wheel_speed_ref"]]):
         msg = store.deserialize_cdr(raw, msgtype)
-        names = list(msg.name)
-        recorded[_stamp_of_raw(store, raw, msgtype)] = (
-            msg.velocity[names.index("right_wheel_joint")],
-            msg.velocity[names.index("left_wheel_joint")])
+        values, problem = wheel_pair(msg.name, msg.velocity, "velocity")
+        if problem is None:
+            recorded[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = values
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
     ns = "/wmr_check_fbl"  # away from a graph that may be running
@@ -212,8 +212,9 @@ def check_fbl(bag: str, lockstep: bool, values: Mapping[str, Any] | None = None,
         computed: dict[int, tuple[float, float]] = {}
 
         def on_ref(msg: JointState) -> None:
-            if (v := wheel_values(msg, "velocity")) is not None:
-                computed[to_ns(msg.header.stamp)] = v
+            values, problem = wheel_pair(msg.name, msg.velocity, "velocity")
+            if problem is None:
+                computed[to_ns(msg.header.stamp)] = values
 
         listener.create_subscription(JointState, f"{ns}/wheel_speed_ref", on_ref, DATA_QOS)
         executor = EventsExecutor(context=context)
