@@ -32,7 +32,7 @@ from .params import (
     parse_assignment,
     read_ros_params,
 )
-from .paths import PATHS, make_path
+from .paths import PATHS, Path, make_path
 from .series import read_csv, write_csv
 
 PROGRESS_FROM_S = 60.0  # simulated seconds from which a run reports progress
@@ -68,6 +68,17 @@ def cmd_params(args: argparse.Namespace) -> int:
     return 0
 
 
+def _path_and_duration(args: argparse.Namespace, values: dict[str, Any]) -> tuple[Path, float]:
+    """The ``--trajectory`` with its ``<trajectory>.*`` keys, and ``--duration`` (default: the
+    path's own)."""
+    path = make_path(args.trajectory, {k: v for k, v in values.items()
+                                       if k.startswith(args.trajectory + ".")})
+    duration = args.duration if args.duration is not None else path.default_duration
+    if not duration > 0:
+        raise CliError(f"--duration must be positive, got {duration}")
+    return path, duration
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     values = {**_file_values(args.params_file), **_assignments(args.set)}
     config = loop_config(values, plant=args.plant, controller=args.controller)
@@ -75,11 +86,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         return _open_loop(args, config)
     if args.trajectory is None:
         raise CliError("simulate needs --trajectory (or --open-loop U_R,U_L)")
-    path = make_path(args.trajectory, {k: v for k, v in values.items()
-                                       if k.startswith(args.trajectory + ".")})
-    duration = args.duration if args.duration is not None else path.default_duration
-    if not duration > 0:
-        raise CliError(f"--duration must be positive, got {duration}")
+    path, duration = _path_and_duration(args, values)
     quiet = args.quiet or duration < PROGRESS_FROM_S
     if not quiet:
         print(f"simulating {args.trajectory} for {duration:g} s ({args.plant} plant)",
@@ -101,14 +108,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 def cmd_bringup(args: argparse.Namespace) -> int:
     from .nodes.bringup import run_bringup  # imports rclpy: only for this command
 
-
     values = {**_file_values(args.params_file), **_assignments(args.set)}
     config = loop_config(values, controller=args.controller)
-    path = make_path(args.trajectory, {k: v for k, v in values.items()
-                                       if k.startswith(args.trajectory + ".")})
-    duration = args.duration if args.duration is not None else path.default_duration
-    if not duration > 0:
-        raise CliError(f"--duration must be positive, got {duration}")
+    path, duration = _path_and_duration(args, values)
     if args.real_time_factor is not None and args.lockstep:
         raise CliError("--lockstep runs as fast as it can: drop --real-time-factor")
     ros_args = ["--ros-args", "--params-file", args.params_file] if args.params_file else None

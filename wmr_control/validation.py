@@ -69,6 +69,12 @@ def frame_problem(frame_id: str, expected: str) -> str | None:
     return None
 
 
+def older_than(stamp_ns: int, reference_ns: int, timeout_s: float) -> bool:
+    """Whether a sample stamped ``stamp_ns`` is more than ``timeout_s`` older than
+    ``reference_ns`` (the stamp of the sample it would be combined with)."""
+    return (reference_ns - stamp_ns) * 1e-9 > timeout_s
+
+
 class Watchdog:
     """Remembers when an input last arrived; ``stale(now)`` once it is older than the timeout.
     Times are integers in nanoseconds of the node's clock."""

@@ -141,9 +141,10 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
         kw = {"context": context, "namespace": namespace}
         plant = SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw)
         nodes.append(plant)
-        for cls, name in ((Carrot, "carrot"), (FblController, "fbl_controller"),
-                          (PidController, "pid_controller")):
-            nodes.append(cls(parameter_overrides=overrides[name], **kw))
+        nodes.append(Carrot(parameter_overrides=overrides["carrot"], **kw))
+        nodes.append(FblController(parameter_overrides=overrides["fbl_controller"], **kw))
+        pid = PidController(parameter_overrides=overrides["pid_controller"], **kw)
+        nodes.append(pid)
         monitor = Monitor(robot, **kw)  # keys rows by message stamps: needs no /clock
         nodes.append(monitor)
         simulated = lockstep or sim_clock
@@ -167,7 +168,7 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
             while context.ok() and time.monotonic() < drain_end:
                 executor.spin_once(timeout_sec=0.02)
             monitor.recording = False
-            nodes[3].shutdown()  # pid_controller: 0 V
+            pid.shutdown()  # 0 V to the motors
             executor.spin_once(timeout_sec=0.02)
             executor.shutdown()
         series = monitor.builder.series()

@@ -24,7 +24,14 @@ from ..paths import CarrotPoint
 from ..plant import Pose, body_velocity
 from ..series import error_flags
 from ..sync import LockstepGate, due, due_realtime
-from ..validation import InputChecks, Watchdog, finite, frame_problem, stamp_problem
+from ..validation import (
+    InputChecks,
+    Watchdog,
+    finite,
+    frame_problem,
+    older_than,
+    stamp_problem,
+)
 from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
@@ -140,7 +147,7 @@ class FblController(Node):
         if self.carrot is None or not due_realtime(stamp, self._computed_ns, self.period_ns):
             return
         self._computed_ns = stamp
-        if (stamp - round(self.carrot.t * 1e9)) * 1e-9 > s.checks.input_timeout:
+        if older_than(round(self.carrot.t * 1e9), stamp, s.checks.input_timeout):
             self.stale_count += 1
             self.get_logger().warn("carrot is stale: commanding zero wheel speed until it "
                                    "returns", throttle_duration_sec=2.0)

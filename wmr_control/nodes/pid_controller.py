@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState
 from ..params import with_prefix
 from ..pid import PidParams, WheelSpeedPid
 from ..sync import LockstepGate, due_realtime
-from ..validation import InputChecks, Watchdog, stamp_problem, wheel_pair
+from ..validation import InputChecks, Watchdog, older_than, stamp_problem, wheel_pair
 from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
@@ -92,7 +92,7 @@ class PidController(Node):
                                                      round(s.pid.period * 1e9)):
             return
         self._computed_ns = stamp
-        if (stamp - self.measured_ns) * 1e-9 > s.checks.input_timeout:
+        if older_than(self.measured_ns, stamp, s.checks.input_timeout):
             self._stop(msg.header.stamp, "joint_states is stale")
             return
         self._send(msg.header.stamp, reference, self.measured)
