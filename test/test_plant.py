@@ -196,7 +196,10 @@ def test_default_step_matches_a_much_finer_one(robot):
 def test_electrical_transient_is_exact_for_a_locked_rotor(ideal_motor_robot):
     """With the rotor held (huge inertia), i(t) = u/R (1 - exp(-R t / L)) at any step."""
     m = ideal_motor_robot.motor
-    heavy = ideal_motor_robot.replace({"motor.rotor_inertia": 1e9})
+    # the heaviest accepted robot on the largest wheels and an overdrive: about 6e6 kg m^2
+    # at each motor shaft
+    heavy = ideal_motor_robot.replace({"motor.rotor_inertia": 10.0, "chassis.mass": 1e4,
+                                       "chassis.wheel_radius": 5.0, "motor.gear_ratio": 0.1})
     plant = DynamicPlant(heavy, dt=0.0002)
     u = 2.0
     for k in range(1, 11):

@@ -35,10 +35,13 @@ class CarrotParams(ParamGroup):
     prefix = "carrot"
 
     k_heading: float = positive(16.0, "1/s", "turn rate per radian of carrot bearing",
-                                "tuned on the mixed path (dynamic plant; 4-32 tried)")
+                                "tuned on the mixed path (dynamic plant; 4-32 tried)",
+                                maximum=1e4, bounds="at most 1e4 1/s")
     k_distance: float = non_negative(3.0, "1/s", "speed per metre of distance error",
-                                     "tuned on the mixed path (dynamic plant)")
-    rho: float = non_negative(0.05, "m", "distance kept to the carrot", "as fbl.rho")
+                                     "tuned on the mixed path (dynamic plant)", maximum=1e4,
+                                     bounds="at most 1e4 1/s")
+    rho: float = non_negative(0.05, "m", "distance kept to the carrot", "as fbl.rho",
+                              maximum=10.0, bounds="at most 10 m")
 
 
 @dataclass(frozen=True)
@@ -48,10 +51,14 @@ class PurePursuitParams(ParamGroup):
     prefix = "pure_pursuit"
 
     lookahead: float = positive(0.1, "m", "distance kept to the goal point (the carrot)",
-                                "tuned on the mixed path (dynamic plant; 0.1-0.5 m tried)")
+                                "tuned on the mixed path (dynamic plant; 0.1-0.5 m tried)",
+                                maximum=10.0, bounds="at most 10 m")
     k_distance: float = non_negative(3.0, "1/s", "speed per metre of distance error",
-                                     "as carrot.k_distance")
-    min_distance: float = positive(0.05, "m", "smallest L used in 2 y / L^2", "design value")
+                                     "as carrot.k_distance", maximum=1e4,
+                                     bounds="at most 1e4 1/s")
+    min_distance: float = positive(0.05, "m", "smallest L used in 2 y / L^2", "design value",
+                                   minimum=1e-6, maximum=10.0,
+                                   bounds="1 um (1 / L^2 stays finite) to 10 m")
 
 
 @dataclass(frozen=True)
@@ -60,9 +67,12 @@ class KanayamaParams(ParamGroup):
 
     prefix = "kanayama"
 
-    k_x: float = positive(10.0, "1/s", "K_x: along-track gain", "Kanayama et al. 1990")
-    k_y: float = positive(64.0, "1/m^2", "K_y: cross-track gain", "Kanayama et al. 1990")
-    k_theta: float = positive(16.0, "1/m", "K_theta: heading gain", "Kanayama et al. 1990")
+    k_x: float = positive(10.0, "1/s", "K_x: along-track gain", "Kanayama et al. 1990",
+                          maximum=1e4, bounds="at most 1e4 1/s")
+    k_y: float = positive(64.0, "1/m^2", "K_y: cross-track gain", "Kanayama et al. 1990",
+                          maximum=1e6, bounds="at most 1e6 1/m^2")
+    k_theta: float = positive(16.0, "1/m", "K_theta: heading gain", "Kanayama et al. 1990",
+                              maximum=1e4, bounds="at most 1e4 1/m")
 
 
 def wheel_references(v: float, omega: float, wheel_radius: float, track_width: float,

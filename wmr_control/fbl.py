@@ -32,25 +32,34 @@ class FblParams(ParamGroup):
     prefix = "fbl"
 
     k_l: float = param(-40.0, "1/s", "K_l: linear-error gain of eq. 13 (negative)",
-                       "paper Fig. 6-9", maximum=0.0, max_exclusive=True)
+                       "paper Fig. 6-9", minimum=-1e4, maximum=0.0, max_exclusive=True,
+                       bounds="negative; |K| < 2 fbl.rate <= 2e4 (checked)")
     k_theta: float = param(-60.0, "1/s", "K_theta: heading-error gain of eq. 13 (negative)",
-                           "paper Fig. 6-9", maximum=0.0, max_exclusive=True)
+                           "paper Fig. 6-9", minimum=-1e4, maximum=0.0, max_exclusive=True,
+                           bounds="negative; |K| < 2 fbl.rate <= 2e4 (checked)")
     rho: float = non_negative(0.05, "m", "distance gap rho of eq. 8 (keeps d away from 0)",
-                              "design value; the paper gives none")
+                              "design value; the paper gives none", maximum=10.0,
+                              bounds="0 or at least fbl.min_distance (checked), at most 10 m")
     rate: float = param(200.0, "Hz", "outer-loop rate (the Euler loop is unstable at or "
                         "below 30 Hz for K_theta = -60)",
                         "design value: 5 ms, much faster than the 17 ms of K_theta = -60",
-                        minimum=30.0, maximum=10000.0, min_exclusive=True)
+                        minimum=30.0, maximum=10000.0, min_exclusive=True,
+                        bounds="above 30 Hz (stability), at most 10 kHz")
     wheel_speed_limit: float = positive(8.0, "rad/s", "largest |wheel-speed reference|",
-                                        "ERRATA.md: top speed about 0.8 m/s = 8 rad/s x r")
+                                        "ERRATA.md: top speed about 0.8 m/s = 8 rad/s x r",
+                                        maximum=1e6, bounds="at most 1e6 rad/s (in effect "
+                                        "no limit)")
     min_cos: float = param(0.1, "1", "smallest |cos e_theta| used in f_2^-1 (abeam singularity)",
-                           "design value", minimum=0.0, maximum=1.0, min_exclusive=True)
+                           "design value", minimum=0.0, maximum=1.0, min_exclusive=True,
+                           bounds="a cosine: (0, 1]")
     min_distance: float = positive(0.01, "m", "smallest d used in eq. 9-12 (d -> 0 singularity)",
-                                   "design value")
+                                   "design value", minimum=1e-6, maximum=10.0,
+                                   bounds="1 um (1 / d^2 stays finite) to 10 m")
     curvature_compensation: float = param(
         0.0, "1", "0: the paper's law (e_theta -> 0); 1: e_theta -> asin(rho kappa / 2), the "
         "bearing of the carrot seen from a robot on the path (removes the rho^2 kappa / 2 "
-        "inward offset)", "0: the paper as it is", minimum=0.0, maximum=1.0)
+        "inward offset)", "0: the paper as it is", minimum=0.0, maximum=1.0,
+        bounds="a share: [0, 1]")
 
     @property
     def period(self) -> float:

@@ -20,8 +20,18 @@ import numpy as np
 
 from .controllers import CONTROLLERS, CarrotParams, KanayamaParams, PurePursuitParams
 from .fbl import FblOutput, FblParams
-from .params import ParameterError, ParamGroup, RobotParams, Spec, param, positive
-from .paths import PATHS, CarrotPoint, Path
+from .params import (
+    ParameterError,
+    ParamGroup,
+    RobotParams,
+    Spec,
+    check_value,
+    numeric_fields,
+    param,
+    positive,
+    spec_of,
+)
+from .paths import MAX_EXTENT, PATHS, CarrotPoint, Path
 from .pid import PidParams, WheelSpeedPid
 from .plant import DynamicPlant, KinematicPlant, Pose
 from .sensors import NoiseParams, SensorNoise
@@ -39,7 +49,9 @@ class SimParams(ParamGroup):
     prefix = "sim"
 
     physics_dt: float = positive(0.005, "s", "plant integration step (divides pid.period)",
-                                 "exact for the linear motor part; bench/simulate checks it")
+                                 "exact for the linear motor part; bench/simulate checks it",
+                                 minimum=1e-6, maximum=1.0,
+                                 bounds="1 us to 1 s (at most pid.period, checked)")
 
 
 @dataclass(frozen=True)
@@ -48,16 +60,20 @@ class InitialPose(ParamGroup):
 
     prefix = "initial"
 
-    x: float = param(math.nan, "m", "initial x", "default: the path's start")
-    y: float = param(math.nan, "m", "initial y", "default: the path's start")
-    theta: float = param(math.nan, "rad", "initial heading", "default: the path's tangent")
+    x: float = param(math.nan, "m", "initial x", "default: the path's start",
+                     minimum=-MAX_EXTENT, maximum=MAX_EXTENT, bounds="within 1000 km")
+    y: float = param(math.nan, "m", "initial y", "default: the path's start",
+                     minimum=-MAX_EXTENT, maximum=MAX_EXTENT, bounds="within 1000 km")
+    theta: float = param(math.nan, "rad", "initial heading", "default: the path's tangent",
+                         minimum=-2 * math.pi, maximum=2 * math.pi,
+                         bounds="one turn either way")
 
     def __post_init__(self) -> None:
-        for name in ("x", "y", "theta"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isinf(value):
-                raise ParameterError(f"initial.{name}: expected a finite number, got {value!r}")
-            object.__setattr__(self, name, float(value))
+        for f in numeric_fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and math.isnan(value):
+                continue  # unset: the path's start
+            object.__setattr__(self, f.name, check_value(self.key(f.name), value, spec_of(f)))
 
     def resolve_origin(self) -> Pose:
         """The pose with unset fields at 0 (for runs without a path)."""
@@ -93,6 +109,7 @@ class LoopConfig:
                                  f"got {self.controller!r}")
         ratio(self.fbl.period, self.pid.period, "1 / fbl.rate", "pid.period")
         ratio(self.pid.period, self.sim.physics_dt, "pid.period", "sim.physics_dt")
+        self.pid.check_against(self.robot.motor)
 
 
 def ratio(long: float, short: float, long_name: str, short_name: str) -> int:
@@ -209,6 +226,51 @@ class ClosedLoop:
         return row
 
 
+MAX_SAMPLES = 1_000_000  # control steps a run keeps (in memory: 160 MB of rows)
+MAX_PLANT_STEPS = 20_000_000  # plant steps a run may take: about 1.5 min of computing
+
+
+class SimulationError(ValueError):
+    """A run whose state stopped being finite: an error, never a result."""
+
+
+def check_run_cost(config: LoopConfig, duration: float, name: str = "--duration") -> None:
+    """Refuse up front a run whose cost is unbounded or too large: ``duration`` must be finite
+    and positive, its control steps fit in ``MAX_SAMPLES`` (every step is kept) and its plant
+    steps in ``MAX_PLANT_STEPS`` (bounded computing time). One line says which and why."""
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+        raise ParameterError(f"{name} must be a finite, positive number of seconds, got "
+                             f"{duration}")
+    period = config.pid.period
+    samples = duration / period + 1
+    if samples > MAX_SAMPLES:
+        raise ParameterError(
+            f"{name} {duration:g} s is {samples:.3g} control steps at pid.period {period:g} s; a "
+            f"run keeps every step in memory and may have at most {MAX_SAMPLES:g} "
+            f"({(MAX_SAMPLES - 1) * period:g} s at this period)")
+    if config.plant == "dynamic":
+        dt = config.sim.physics_dt
+        steps = duration / dt
+        if steps > MAX_PLANT_STEPS:
+            raise ParameterError(
+                f"{name} {duration:g} s is {steps:.3g} plant steps at sim.physics_dt {dt:g} s; a "
+                f"run may take at most {MAX_PLANT_STEPS:g} (about 1.5 min of computing): "
+                f"shorten it or use a larger sim.physics_dt")
+
+
+def _diverged(t: float, why: str = "") -> SimulationError:
+    return SimulationError(
+        f"the simulation stopped being finite at t = {t:.6g} s{f' ({why})' if why else ''}: no "
+        "result; the parameters are beyond what the model can integrate")
+
+
+def _state_finite(plant: DynamicPlant | KinematicPlant) -> bool:
+    s = plant.state
+    p = s.pose
+    return math.isfinite(p.x + p.y + p.theta + s.motor_speed_r + s.motor_speed_l + s.current_r
+                         + s.current_l + s.energy + s.wheel_angle_r + s.wheel_angle_l)
+
+
 @dataclass
 class RunResult:
     """A finished run: the time series (``COLUMNS``) and the plant's own energy count."""
@@ -221,36 +283,50 @@ class RunResult:
 def run_closed_loop(path: Path, config: LoopConfig, duration: float,
                     progress: Callable[[float], None] | None = None,
                     faults: Faults | None = None) -> RunResult:
-    """Simulate ``duration`` seconds; ``progress(fraction)`` is called about every 10 %."""
+    """Simulate ``duration`` seconds; ``progress(fraction)`` is called about every 10 %.
+
+    The cost is checked first (:func:`check_run_cost`); a state that stops being finite raises
+    :class:`SimulationError` (never a result with NaN in it)."""
+    check_run_cost(config, duration)
     loop = ClosedLoop(path, config, faults)
     steps = int(round(duration / config.pid.period)) + 1
-    rows = []
+    data = np.empty((steps, len(COLUMNS)))
     start = time.perf_counter()
     every = max(steps // 10, 1)
     for k in range(steps):
-        rows.append(loop.step())
+        try:
+            row = loop.step()
+        except (ValueError, ArithmeticError) as exc:  # a non-finite input met a check
+            raise _diverged(loop.t, str(exc)) from None
+        if not (math.isfinite(sum(row)) and _state_finite(loop.plant)):
+            raise _diverged(loop.t)
+        data[k] = row
         if progress is not None and k % every == every - 1:
             progress((k + 1) / steps)
     wall = time.perf_counter() - start
-    data = np.array(rows)
     return RunResult({c: data[:, j] for j, c in enumerate(COLUMNS)}, loop.plant.energy, wall)
 
 
 def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float) -> RunResult:
-    """The dynamic plant alone under constant voltages (a step response)."""
+    """The dynamic plant alone under constant voltages (a step response); cost checked and
+    state kept finite as in :func:`run_closed_loop`."""
+    check_run_cost(dataclasses.replace(config, plant="dynamic"), duration)
+    if not (math.isfinite(u_r) and math.isfinite(u_l)):
+        raise ParameterError(f"open-loop voltages must be finite, got {u_r}, {u_l}")
     plant = DynamicPlant(config.robot, config.sim.physics_dt, config.initial.resolve_origin())
     period = config.pid.period
     steps = int(round(duration / period)) + 1
-    rows = []
+    data = np.empty((steps, len(COLUMNS)))
     start = time.perf_counter()
     nan = math.nan
     for k in range(steps):
         s = plant.state
+        if not _state_finite(plant):
+            raise _diverged(k * period)
         w_r, w_l = plant.wheel_speeds
-        rows.append((k * period, s.pose.x, s.pose.y, s.pose.theta, nan, nan, nan, nan, nan, nan,
-                     nan, nan, w_r, w_l, u_r, u_l, s.current_r, s.current_l, 0.0, 0.0))
+        data[k] = (k * period, s.pose.x, s.pose.y, s.pose.theta, nan, nan, nan, nan, nan, nan,
+                   nan, nan, w_r, w_l, u_r, u_l, s.current_r, s.current_l, 0.0, 0.0)
         plant.advance(u_r, u_l, period)
-    data = np.array(rows)
     return RunResult({c: data[:, j] for j, c in enumerate(COLUMNS)}, plant.energy,
                      time.perf_counter() - start)
 

@@ -33,6 +33,7 @@ def cross_track_distances(polyline: np.ndarray, points: np.ndarray) -> np.ndarra
     if len(polyline) == 1:
         return np.hypot(*(points - polyline[0]).T)
     _, nearest = cKDTree(polyline).query(points)
+    nearest = np.minimum(nearest, len(polyline) - 1)  # no neighbour found: index n
     best = np.full(len(points), np.inf)
     for offset in (-1, 0):  # the two segments at the nearest vertex
         k = np.clip(nearest + offset, 0, len(polyline) - 2)
@@ -72,8 +73,10 @@ def along_path(series: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray
     k_near = min(16, n)
     _, cand = cKDTree(trace).query(robot, k=k_near)
     cand = np.atleast_2d(cand)
+    found = cand < n  # cKDTree gives index n where it found no neighbour
+    cand = np.where(found, cand, 0)
     own = np.arange(n)[:, None]
-    ok = (cand <= own) & (cand >= own - window)
+    ok = found & (cand <= own) & (cand >= own - window)
     dist = np.where(ok, np.hypot(*(trace[cand] - robot[:, None, :]).transpose(2, 0, 1)), np.inf)
     best = np.where(np.isfinite(dist.min(axis=1)), cand[np.arange(n), dist.argmin(axis=1)],
                     np.arange(n))

@@ -6,10 +6,12 @@ and validate through them, so the rules live here, next to the core, not in the 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from .loop import ratio
 from .params import ParamGroup, non_negative, param, positive
+from .paths import MAX_EXTENT, MAX_SPEED, MIN_SPEED
 
 
 @dataclass(frozen=True)
@@ -20,13 +22,15 @@ class PlantRates(ParamGroup):
 
     physics_rate: float = positive(200.0, "Hz", "plant integration rate (1 / step)",
                                    "matches the batch default sim.physics_dt = 5 ms",
-                                   maximum=1e5)
+                                   minimum=1.0, maximum=1e5, bounds="1 Hz to 100 kHz")
     publish_rate: float = positive(200.0, "Hz", "odom and joint_states rate; in lockstep, "
                                    "the rate of steps that wait for an answer",
-                                   "matches pid.period = 5 ms", maximum=1e4)
+                                   "matches pid.period = 5 ms", minimum=1.0, maximum=1e4,
+                                   bounds="1 Hz to 10 kHz, at most physics_rate (checked)")
     real_time_factor: float = positive(1.0, "1", "simulated seconds per wall second when "
                                        "sim_plant publishes /clock (not in lockstep)",
-                                       "real time", maximum=1e4)
+                                       "real time", minimum=1e-3, maximum=1e3,
+                                       bounds="1/1000 to 1000 x real time")
 
     def check_consistency(self) -> None:
         ratio(1.0 / self.publish_rate, 1.0 / self.physics_rate, "1 / publish_rate",
@@ -39,9 +43,12 @@ class StartPose(ParamGroup):
 
     prefix = "initial"
 
-    x: float = param(0.0, "m", "initial x", "the paths start at the origin")
-    y: float = param(0.0, "m", "initial y", "the paths start at the origin")
-    theta: float = param(0.0, "rad", "initial heading", "along +x")
+    x: float = param(0.0, "m", "initial x", "the paths start at the origin",
+                     minimum=-MAX_EXTENT, maximum=MAX_EXTENT, bounds="within 1000 km")
+    y: float = param(0.0, "m", "initial y", "the paths start at the origin",
+                     minimum=-MAX_EXTENT, maximum=MAX_EXTENT, bounds="within 1000 km")
+    theta: float = param(0.0, "rad", "initial heading", "along +x", minimum=-2 * math.pi,
+                         maximum=2 * math.pi, bounds="one turn either way")
 
 
 @dataclass(frozen=True)
@@ -50,8 +57,11 @@ class CarrotTiming(ParamGroup):
 
     prefix = ""
 
-    rate: float = positive(200.0, "Hz", "carrot publishing rate", "as fbl rate", maximum=1e4)
+    rate: float = positive(200.0, "Hz", "carrot publishing rate", "as fbl rate", minimum=1.0,
+                           maximum=1e4, bounds="1 Hz to 10 kHz")
     start_time: float = non_negative(0.0, "s", "path time 0 is this long after the start "
-                                     "(ROS time 0 in simulated time)", "start at once")
+                                     "(ROS time 0 in simulated time)", "start at once",
+                                     maximum=1e6, bounds="at most 1e6 s (12 days)")
     speed: float = positive(0.5, "m/s", "carrot speed along a nav_msgs/Path received on 'plan'",
-                            "design value", maximum=10.0)
+                            "design value", minimum=MIN_SPEED, maximum=MAX_SPEED,
+                            bounds="as the paths' speeds: 1 mm/s to 10 m/s")

@@ -14,7 +14,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import re
+import reprlib
+import stat
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,18 +42,22 @@ class Spec:
     min_exclusive: bool = False
     max_exclusive: bool = False
     integer: bool = False
+    bounds: str = ""  # why the range is what it is
 
 
 def param(default: float, unit: str, description: str, source: str, *, minimum: float = -math.inf,
           maximum: float = math.inf, min_exclusive: bool = False, max_exclusive: bool = False,
-          integer: bool = False) -> Any:
+          integer: bool = False, bounds: str = "") -> Any:
     """A dataclass field carrying its :class:`Spec` in the metadata."""
-    spec = Spec(unit, description, source, minimum, maximum, min_exclusive, max_exclusive, integer)
+    spec = Spec(unit, description, source, minimum, maximum, min_exclusive, max_exclusive, integer,
+                bounds)
     return field(default=default, metadata={"spec": spec})
 
 
 def positive(default: float, unit: str, description: str, source: str, **kw: Any) -> Any:
-    """A parameter that must be strictly positive."""
+    """A parameter that must be strictly positive (or at least ``minimum`` if given)."""
+    if "minimum" in kw:
+        return param(default, unit, description, source, **kw)
     return param(default, unit, description, source, minimum=0.0, min_exclusive=True, **kw)
 
 
@@ -63,21 +70,43 @@ def spec_of(f: dataclasses.Field) -> Spec:
     return f.metadata["spec"]
 
 
+def short_repr(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters (an error line stays one short line)."""
+    r = reprlib.Repr()
+    r.maxstring = r.maxother = limit
+    r.maxlist = r.maxtuple = r.maxdict = 6
+    r.maxlevel = 2
+    text = r.repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def with_unit(value: float, unit: str) -> str:
+    """``5 m``; a dimensionless value (unit ``1``) is shown without its unit."""
+    return f"{value:g}" if unit in ("", "1") else f"{value:g} {unit}"
+
+
 def check_value(key: str, value: Any, spec: Spec) -> float:
     """Return ``value`` as a float, or raise :class:`ParameterError` naming ``key``."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"{key}: expected a number, got {value!r}")
-    value = float(value)
+        raise ParameterError(f"{key}: expected a number, got {short_repr(value)}")
+    try:
+        value = float(value)
+    except OverflowError:
+        digits = int(value.bit_length() * math.log10(2)) + 1
+        raise ParameterError(f"{key}: must be finite, got an integer of about {digits} "
+                             "digits") from None
     if not math.isfinite(value):
         raise ParameterError(f"{key}: must be finite, got {value}")
     low_ok = value > spec.minimum if spec.min_exclusive else value >= spec.minimum
     if not low_ok:
         op = ">" if spec.min_exclusive else ">="
-        raise ParameterError(f"{key}: must be {op} {spec.minimum:g} {spec.unit}, got {value:g}")
+        raise ParameterError(f"{key}: must be {op} {with_unit(spec.minimum, spec.unit)}, "
+                             f"got {value:g}")
     high_ok = value < spec.maximum if spec.max_exclusive else value <= spec.maximum
     if not high_ok:
         op = "<" if spec.max_exclusive else "<="
-        raise ParameterError(f"{key}: must be {op} {spec.maximum:g} {spec.unit}, got {value:g}")
+        raise ParameterError(f"{key}: must be {op} {with_unit(spec.maximum, spec.unit)}, "
+                             f"got {value:g}")
     if spec.integer and value != int(value):
         raise ParameterError(f"{key}: must be a whole number, got {value:g}")
     return value
@@ -143,24 +172,37 @@ _DATASHEET = "Maxon RE40 48 V (148867) datasheet"
 
 @dataclass(frozen=True)
 class ChassisParams(ParamGroup):
-    """Chassis geometry and mass properties (paper Section II, Fig. 1)."""
+    """Chassis geometry and mass properties (paper Section II, Fig. 1).
+
+    The bounds hold any wheeled robot from a 0.1 kg desk toy to a 10 t vehicle; beyond them
+    the model's numbers (and the simulation's conditioning) are not those of a robot.
+    """
 
     prefix = "chassis"
 
     mass: float = positive(80.0, "kg", "chassis mass M (whole vehicle)",
-                           "ERRATA.md: the DTU vehicle weighs about 80 kg")
+                           "ERRATA.md: the DTU vehicle weighs about 80 kg",
+                           minimum=0.1, maximum=1e4, bounds="a 0.1 kg toy to a 10 t vehicle")
     inertia: float = positive(4.9333, "kg*m^2", "yaw moment of inertia I about the centre of mass",
-                              "uniform box l x b: M (l^2 + b^2) / 12")
+                              "uniform box l x b: M (l^2 + b^2) / 12",
+                              minimum=1e-6, maximum=1e6,
+                              bounds="M (l^2 + b^2) / 12 over the mass and size bounds")
     com_offset: float = param(0.15, "m",
                               "h: centre of mass ahead of the axle midpoint R (along X_R)",
-                              "centre of mass at the chassis centre: h = d_f - l/2")
+                              "centre of mass at the chassis centre: h = d_f - l/2",
+                              minimum=-20.0, maximum=20.0,
+                              bounds="|h| below chassis.length (checked), at most 20 m")
     track_width: float = positive(0.5, "m", "b: distance between the wheels (eq. 2)",
-                                  "design value for an 80 kg AGV")
+                                  "design value for an 80 kg AGV", minimum=0.01, maximum=10.0,
+                                  bounds="1 cm to 10 m: any wheeled robot")
     wheel_radius: float = positive(0.1, "m", "r: wheel radius (eq. 1-3)",
-                                   "design value for an 80 kg AGV")
-    length: float = positive(0.7, "m", "l: chassis length (Fig. 1)", "design value")
+                                   "design value for an 80 kg AGV", minimum=1e-3, maximum=5.0,
+                                   bounds="1 mm to 5 m: any wheel")
+    length: float = positive(0.7, "m", "l: chassis length (Fig. 1)", "design value",
+                             minimum=0.01, maximum=20.0, bounds="1 cm to 20 m: any robot")
     front_distance: float = non_negative(0.5, "m", "d_f: distance from the wheel axis to the front",
-                                         "design value")
+                                         "design value", maximum=20.0,
+                                         bounds="within chassis.length (checked)")
 
     def check_consistency(self) -> None:
         if self.front_distance > self.length:
@@ -175,39 +217,61 @@ class ChassisParams(ParamGroup):
 
 @dataclass(frozen=True)
 class MotorParams(ParamGroup):
-    """One DC motor with its gear (the same on both sides; Fig. 2, eq. 5-6)."""
+    """One DC motor with its gear (the same on both sides; Fig. 2, eq. 5-6).
+
+    The bounds hold any brushed DC drive from a 1 W micromotor to a 100 kW traction motor.
+    The lower bounds of ``armature_inductance`` and the upper one of ``armature_resistance``
+    keep the electrical time constant ``L_a / R_a >= 1 ns``: the plant's exact (matrix
+    exponential) discretisation stays accurate to about 1e-7 at any step up to 1 s there.
+    """
 
     prefix = "motor"
 
     gear_ratio: float = positive(
         90.0, "1", "N: motor turns per wheel turn (omega_m = N omega)",
-        "sized to the top speed: no-load 48 V / K_e / N = 8.8 rad/s = 0.88 m/s at the wheel")
-    torque_constant: float = positive(0.0603, "N*m/A", "K_t = T_m / i_a", _DATASHEET)
+        "sized to the top speed: no-load 48 V / K_e / N = 8.8 rad/s = 0.88 m/s at the wheel",
+        minimum=0.1, maximum=1e4, bounds="an overdrive of 10:1 to a 10000:1 gear train")
+    torque_constant: float = positive(0.0603, "N*m/A", "K_t = T_m / i_a", _DATASHEET,
+                                      minimum=1e-4, maximum=100.0,
+                                      bounds="micromotors (1 mN m/A) to traction motors")
     back_emf_constant: float = positive(0.0604386, "V*s/rad", "K_e = e / omega_m",
-                                        _DATASHEET + ": speed constant 158 rpm/V")
-    armature_resistance: float = positive(1.16, "ohm", "R_a", _DATASHEET)
-    armature_inductance: float = positive(0.33e-3, "H", "L_a", _DATASHEET)
+                                        _DATASHEET + ": speed constant 158 rpm/V",
+                                        minimum=1e-4, maximum=100.0,
+                                        bounds="as K_t, which it equals in SI units (checked "
+                                        "within a factor 2)")
+    armature_resistance: float = positive(1.16, "ohm", "R_a", _DATASHEET, minimum=1e-3,
+                                          maximum=1e3, bounds="1 mohm to 1 kohm")
+    armature_inductance: float = positive(0.33e-3, "H", "L_a", _DATASHEET, minimum=1e-6,
+                                          maximum=10.0,
+                                          bounds="1 uH (L_a / R_a >= 1 ns) to 10 H")
     rotor_inertia: float = positive(
         1.4635e-5, "kg*m^2", "J_r: rotor, gear and wheel inertia referred to the motor shaft",
-        _DATASHEET + ": rotor 1.34e-5, plus a 2 kg wheel disc (0.01 kg m^2) / N^2")
+        _DATASHEET + ": rotor 1.34e-5, plus a 2 kg wheel disc (0.01 kg m^2) / N^2",
+        minimum=1e-9, maximum=10.0, bounds="a 6 mm micromotor to a large traction motor")
     viscous_friction: float = non_negative(
         1.0e-6, "N*m*s/rad", "b_m: viscous friction at the motor shaft",
-        "assumed: 0.8 mN m of the no-load friction at 7580 rpm")
+        "assumed: 0.8 mN m of the no-load friction at 7580 rpm", maximum=10.0,
+        bounds="at most 10 N m per rad/s")
     coulomb_friction: float = non_negative(
         3.37e-3, "N*m", "tau_c: Coulomb friction at the motor shaft",
-        _DATASHEET + ": K_t * no-load current 69 mA - b_m * no-load speed")
+        _DATASHEET + ": K_t * no-load current 69 mA - b_m * no-load speed", maximum=1e3,
+        bounds="at most 1 kN m at the shaft")
     stiction_torque: float = non_negative(
         5.0e-3, "N*m",
         "T_s: breakaway torque; a shaft at rest stays at rest below it (Karnopp stick-slip)",
-        "assumed 1.5 x tau_c (Armstrong-Helouvry et al. 1994, ref. [20])")
+        "assumed 1.5 x tau_c (Armstrong-Helouvry et al. 1994, ref. [20])", maximum=1e3,
+        bounds="0 or at least tau_c (checked), at most 1 kN m")
     current_limit: float = non_negative(
         6.0, "A", "armature current saturation |i| <= i_max (0: no limit)",
-        "assumed drive peak limit, about 2 x the 3.12 A nominal current")
+        "assumed drive peak limit, about 2 x the 3.12 A nominal current", maximum=1e4,
+        bounds="at most 10 kA")
     supply_voltage: float = positive(48.0, "V", "motor supply: commands are clamped to +-this",
-                                     _DATASHEET + ": nominal voltage")
+                                     _DATASHEET + ": nominal voltage", minimum=0.1,
+                                     maximum=1e4, bounds="0.1 V to 10 kV")
     dead_zone: float = non_negative(
         0.5, "V", "start dead zone of the drive: |u| below it gives 0 V at the armature",
-        "assumed H-bridge dead band, about 1 % of the supply")
+        "assumed H-bridge dead band, about 1 % of the supply", maximum=1e4,
+        bounds="below the supply (checked)")
 
     def check_consistency(self) -> None:
         if self.dead_zone >= self.supply_voltage:
@@ -218,6 +282,12 @@ class MotorParams(ParamGroup):
             raise ParameterError(
                 f"motor.stiction_torque ({self.stiction_torque:g} N*m) must be 0 (off) or at least "
                 f"motor.coulomb_friction ({self.coulomb_friction:g} N*m)")
+        ratio = self.torque_constant / self.back_emf_constant
+        if not 0.5 <= ratio <= 2.0:
+            raise ParameterError(
+                f"motor.torque_constant ({self.torque_constant:g} N*m/A) and "
+                f"motor.back_emf_constant ({self.back_emf_constant:g} V*s/rad) are one constant "
+                f"in SI units: they may differ by a factor of 2 at most")
 
 
 @dataclass(frozen=True)
@@ -294,9 +364,32 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+MAX_PARAMS_FILE_BYTES = 1 << 20  # a params file is text of a few kB; 1 MiB is plenty
+MAX_YAML_DEPTH = 64  # nesting of mappings and sequences (ROS params files use a few levels)
+
+
 class _Yaml12FloatLoader(yaml.SafeLoader):
     """SafeLoader that reads ``1e-6`` as a float, as ROS's params parser does (YAML 1.1 reads
-    it as a string)."""
+    it as a string), and refuses what rcl's parser refuses or what could not end: aliases (rcl:
+    "Will not support aliasing"; they make alias bombs) and nesting deeper than
+    ``MAX_YAML_DEPTH``."""
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(
+                None, None, "aliases (*name) are not supported in ROS params files",
+                event.start_mark)
+        depth = getattr(self, "_wmr_depth", 0)
+        if depth >= MAX_YAML_DEPTH:
+            raise yaml.composer.ComposerError(
+                None, None, f"nested more than {MAX_YAML_DEPTH} levels deep",
+                self.peek_event().start_mark)
+        self._wmr_depth = depth + 1
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._wmr_depth = depth
 
 
 _Yaml12FloatLoader.add_implicit_resolver(
@@ -309,38 +402,152 @@ _Yaml12FloatLoader.add_implicit_resolver(
     list("-+0123456789."))
 
 
+def yaml_error_line(exc: Exception) -> str:
+    """One line for a YAML error: ``line L, column C: problem``."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    problem = getattr(exc, "problem", None) or getattr(exc, "context", None) or str(exc)
+    problem = " ".join(str(problem).split())[:120]
+    if mark is None:
+        return problem
+    return f"line {mark.line + 1}, column {mark.column + 1}: {problem}"
+
+
 def load_yaml(text: str) -> Any:
-    """Parse YAML as plain data (never objects), floats as in YAML 1.2."""
-    return yaml.load(text, Loader=_Yaml12FloatLoader)  # noqa: S506 - a SafeLoader subclass
+    """Parse YAML as plain data (never objects), floats as in YAML 1.2. Raises
+    ``yaml.YAMLError`` for anything that is not such data (also too deep or too large)."""
+    try:
+        return yaml.load(text, Loader=_Yaml12FloatLoader)  # noqa: S506 - a SafeLoader subclass
+    except (RecursionError, ValueError) as exc:  # ValueError: an integer of > 4300 digits
+        raise yaml.YAMLError(" ".join(str(exc).split())[:120]) from None
+
+
+def read_text_file(path: str | Path, max_bytes: int = MAX_PARAMS_FILE_BYTES) -> str:
+    """A small regular text file's contents, or :class:`ParameterError` naming the file (not a
+    regular file, larger than ``max_bytes``, not UTF-8, unreadable)."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            info = os.fstat(f.fileno())
+            if not stat.S_ISREG(info.st_mode):
+                raise ParameterError(f"{path}: not a regular file")
+            if info.st_size > max_bytes:
+                raise ParameterError(f"{path}: {info.st_size} bytes is too large for a params "
+                                     f"file (at most {max_bytes})")
+            data = f.read(max_bytes + 1)
+    except IsADirectoryError:
+        raise ParameterError(f"{path}: is a directory, not a params file") from None
+    except OSError as exc:
+        raise ParameterError(f"{path}: cannot read: {exc.strerror}") from None
+    if len(data) > max_bytes:
+        raise ParameterError(f"{path}: too large for a params file (at most {max_bytes} bytes)")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"{path}: not a text file (invalid UTF-8 at byte {exc.start})"
+                             ) from None
+
+
+_NAME_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+_SECTION_TOKEN = re.compile(r"(?:[A-Za-z_][A-Za-z0-9_]*|\*\*?)\Z")
+INT64 = 2 ** 63
+
+
+def namespace_problem(namespace: str) -> str | None:
+    """Why ``namespace`` is not a valid ROS namespace (rcl's rules: tokens of letters, digits
+    and underscores, not starting with a digit, separated by single ``/``), or None. ``""``
+    and ``"/"`` are the root; a relative name gets a leading ``/``."""
+    if namespace in ("", "/"):
+        return None
+    if len(namespace) > 200:
+        return f"namespace is longer than 200 characters ({len(namespace)})"
+    body = namespace[1:] if namespace.startswith("/") else namespace
+    for token in body.split("/"):
+        if not token:
+            return f"invalid namespace {short_repr(namespace)}: empty name between '/'"
+        if not _NAME_TOKEN.match(token):
+            return (f"invalid namespace {short_repr(namespace)}: {short_repr(token)} must be "
+                    "letters, digits and '_', not starting with a digit")
+    return None
+
+
+def ros_value_problem(value: Any) -> str | None:
+    """Why ``value`` cannot be a ROS parameter value (what rcl's params parser and rclpy
+    accept: a bool, an int64, a float, a string, or a non-empty list of one of these types),
+    or None."""
+    def scalar(v: Any) -> str | None:
+        if isinstance(v, bool):
+            return "bool"
+        if isinstance(v, int):
+            return "int" if -INT64 <= v < INT64 else None
+        if isinstance(v, (float, str)):
+            return type(v).__name__
+        return None
+
+    if isinstance(value, list):
+        if not value:
+            return "an empty list has no type"
+        kinds = {scalar(v) for v in value}
+        if None in kinds:
+            return "list items must be bools, 64-bit integers, floats or strings"
+        if len(kinds) > 1:
+            return f"list items must all have one type, got {', '.join(sorted(kinds))}"
+        return None
+    if value is None:
+        return "no value"
+    if isinstance(value, int) and not isinstance(value, bool) and scalar(value) is None:
+        return "integer out of the 64-bit range"
+    if scalar(value) is None:
+        return f"not a ROS parameter value ({type(value).__name__})"
+    return None
+
+
+def _check_sections(path: Path, doc: Mapping[Any, Any], where: str = "") -> None:
+    """Every section of a ROS params file: node names, ``ros__parameters``, and values."""
+    for key, body in doc.items():
+        name = f"{where}/{key}" if where else str(key)
+        if not isinstance(key, str) or not all(
+                _SECTION_TOKEN.match(t) for t in key.strip("/").split("/")):
+            raise ParameterError(f"{path}: invalid node name {short_repr(key)}")
+        if not isinstance(body, dict):
+            raise ParameterError(f"{path}: section {short_repr(name)} has no 'ros__parameters'")
+        if "ros__parameters" not in body:
+            _check_sections(path, body, name)  # a namespace: ns: {node: {ros__parameters}}
+            continue
+        if len(body) > 1:
+            raise ParameterError(f"{path}: section {short_repr(name)} has keys besides "
+                                 "'ros__parameters'")
+        params = body["ros__parameters"] or {}
+        if not isinstance(params, dict):
+            raise ParameterError(f"{path}: {name}.ros__parameters must be a mapping")
+        for pkey, value in flatten(params).items():
+            problem = ros_value_problem(value)
+            if problem:
+                raise ParameterError(f"{path}: {name}: {pkey}: {problem}")
 
 
 def read_ros_params(path: str | Path, node_name: str = "/**") -> dict[str, Any]:
     """Flat parameters that a ROS params file gives ``node_name`` (``/**`` first, then the node).
 
-    The file is parsed as data only (a ``yaml.SafeLoader``); errors name the file and the problem.
+    The file is parsed as data only (a ``yaml.SafeLoader``) and checked as a whole as rcl would
+    (every section, every value), so what passes here also passes ``--params-file``; errors are
+    one line naming the file (and the line and column, or the section and key).
     """
     path = Path(path)
     try:
-        doc = load_yaml(path.read_text())
-    except OSError as exc:
-        raise ParameterError(f"{path}: cannot read: {exc.strerror}") from exc
+        doc = load_yaml(read_text_file(path))
     except yaml.YAMLError as exc:
-        raise ParameterError(f"{path}: not valid YAML: {exc}") from exc
+        raise ParameterError(f"{path}: not valid YAML: {yaml_error_line(exc)}") from None
     if doc is None:
         return {}
     if not isinstance(doc, dict):
         raise ParameterError(f"{path}: expected a mapping of node names to 'ros__parameters'")
+    _check_sections(path, doc)
     out: dict[str, Any] = {}
     for section in ("/**", node_name.lstrip("/"), "/" + node_name.lstrip("/")):
         body = doc.get(section)
         if body is None:
             continue
-        if not isinstance(body, dict) or "ros__parameters" not in body:
-            raise ParameterError(f"{path}: section {section!r} has no 'ros__parameters'")
-        params = body["ros__parameters"] or {}
-        if not isinstance(params, dict):
-            raise ParameterError(f"{path}: {section}.ros__parameters must be a mapping")
-        out.update(flatten(params))
+        out.update(flatten(body["ros__parameters"] or {}))
     return out
 
 

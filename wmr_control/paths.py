@@ -21,6 +21,7 @@ After a finite path's end (line excepted) the carrot stays at the last point wit
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, NamedTuple
@@ -63,26 +64,100 @@ class CarrotPoint(NamedTuple):
         return self.omega / v if v > 1e-9 else 0.0
 
 
+MAX_SPEED = 10.0  # m/s: ten times a fast indoor robot; every path's carrot stays below it
+MIN_SPEED = 1e-3  # m/s: a path's speed parameter is at least 1 mm/s
+MAX_ACCELERATION = 100.0  # m/s^2 (about 10 g): the carrot's peak acceleration on smooth paths
+MAX_EXTENT = 1e6  # m: |x|, |y| of any waypoint (and the size of any closed path, 1000 km)
+MAX_WAYPOINTS = 100_000
+MAX_LENGTH = 1e7  # m: total length of a waypoint path
+MAX_POLYLINE_POINTS = 20_000  # what ``polyline`` returns at most (the spacing grows if needed)
+MIN_PERIOD = 1.0  # s: shortest cycle of a periodic path
+MAX_PERIOD = 1e6  # s: about 12 days
+
+
+def _speed(default: float, description: str = "carrot speed") -> Any:
+    return positive(default, "m/s", description, "design value", minimum=MIN_SPEED,
+                    maximum=MAX_SPEED, bounds="1 mm/s to 10 m/s (ten times a fast robot)")
+
+
+def _size(default: float, description: str, source: str = "design value") -> Any:
+    return positive(default, "m", description, source, minimum=0.01, maximum=1000.0,
+                    bounds="1 cm to 1 km")
+
+
+def _period(default: float, description: str, source: str) -> Any:
+    return positive(default, "s", description, source, minimum=MIN_PERIOD, maximum=MAX_PERIOD,
+                    bounds="1 s to 1e6 s; the carrot's peak speed and acceleration are checked")
+
+
 class Path(ParamGroup):
-    """A time-parametrised path. Subclasses are frozen dataclasses of their parameters."""
+    """A time-parametrised path. Subclasses are frozen dataclasses of their parameters.
+
+    ``duration`` is the path's natural run time from its own fields (one lap, one cycle set);
+    ``peak_speed`` and ``peak_acceleration`` bound the carrot over the whole path, analytically
+    (cheap), and validation keeps them below ``MAX_SPEED`` and ``MAX_ACCELERATION``.
+    """
 
     name: ClassVar[str] = ""
-    default_duration: ClassVar[float] = 0.0
+
+    @property
+    def duration(self) -> float:
+        """The path's own run time [s] (from its parameters)."""
+        raise NotImplementedError
+
+    @property
+    def default_duration(self) -> float:
+        """Alias of :attr:`duration` (the run time ``wmr simulate`` uses without --duration)."""
+        return self.duration
+
+    @property
+    def peak_speed(self) -> float:
+        """The carrot's largest speed on the path [m/s]."""
+        raise NotImplementedError
+
+    @property
+    def peak_acceleration(self) -> float:
+        """The carrot's largest acceleration between corners [m/s^2]."""
+        return 0.0
+
+    def check_consistency(self) -> None:
+        if self.peak_speed > MAX_SPEED * (1 + 1e-12):
+            raise ParameterError(
+                f"{self.name}: the carrot's peak speed would be {self.peak_speed:.3g} m/s, above "
+                f"{MAX_SPEED:g} m/s ({self._speed_hint()})")
+        if self.peak_acceleration > MAX_ACCELERATION:
+            raise ParameterError(
+                f"{self.name}: the carrot's peak acceleration would be "
+                f"{self.peak_acceleration:.3g} m/s^2, above {MAX_ACCELERATION:g} m/s^2 "
+                f"({self._speed_hint()})")
+
+    def _speed_hint(self) -> str:
+        return "lower the speed or enlarge the path"
 
     def sample(self, t: float) -> CarrotPoint:
         raise NotImplementedError
 
-    def polyline(self, t_end: float, spacing: float = 0.005) -> np.ndarray:
+    def polyline(self, t_end: float, spacing: float = 0.005,
+                 max_points: int = MAX_POLYLINE_POINTS) -> np.ndarray:
         """Geometric path traced over ``[0, t_end]`` as an (n, 2) array, points ``spacing`` m apart
-        or closer (corners included)."""
-        speed = max(self.max_speed(t_end), 1e-6)
-        n = int(math.ceil(t_end * speed / spacing)) + 1
-        times = np.union1d(np.linspace(0.0, t_end, max(n, 2)), self.corner_times(t_end))
+        or closer (corners included), but never more than ``max_points`` points: the spacing
+        grows as needed (and corners beyond the cap are dropped evenly)."""
+        if not (t_end >= 0.0 and math.isfinite(t_end)):
+            raise ValueError(f"polyline: t_end must be finite and >= 0, got {t_end}")
+        max_points = max(int(max_points), 2)
+        corners = self.corner_times(t_end)
+        if len(corners) > max_points // 2:
+            corners = corners[np.linspace(0, len(corners) - 1, max_points // 2).astype(int)]
+        budget = max_points - len(corners)
+        speed = max(self.peak_speed, 1e-6)
+        wanted = t_end * speed / spacing if spacing > 0 else math.inf
+        n = int(min(math.ceil(wanted), budget - 1)) + 1 if math.isfinite(wanted) else budget
+        times = np.union1d(np.linspace(0.0, t_end, max(min(n, budget), 2)), corners)
         return np.array([(p.x, p.y) for p in map(self.sample, times)])
 
     def max_speed(self, t_end: float) -> float:
-        times = np.linspace(0.0, t_end, 2001)
-        return max(math.hypot(p.vx, p.vy) for p in map(self.sample, times))
+        """The carrot's largest speed [m/s] (over the whole path: an upper bound on any span)."""
+        return self.peak_speed
 
     def corner_times(self, t_end: float) -> np.ndarray:
         """Times of velocity discontinuities in ``[0, t_end]``."""
@@ -92,9 +167,19 @@ class Path(ParamGroup):
 @dataclass(frozen=True)
 class Line(Path):
     name = prefix = "line"
-    default_duration = 20.0
-    speed: float = positive(0.5, "m/s", "carrot speed", "design value")
-    heading: float = param(0.0, "rad", "direction of the line", "design value")
+    speed: float = _speed(0.5)
+    heading: float = param(0.0, "rad", "direction of the line", "design value",
+                           minimum=-2 * math.pi, maximum=2 * math.pi,
+                           bounds="one turn either way")
+
+    @property
+    def duration(self) -> float:
+        """20 s (a line has no end of its own)."""
+        return 20.0
+
+    @property
+    def peak_speed(self) -> float:
+        return self.speed
 
     def sample(self, t: float) -> CarrotPoint:
         c, s = math.cos(self.heading), math.sin(self.heading)
@@ -105,9 +190,21 @@ class Line(Path):
 @dataclass(frozen=True)
 class Circle(Path):
     name = prefix = "circle"
-    default_duration = 2 * math.pi * 2.0 / 0.5
-    radius: float = positive(2.0, "m", "circle radius", "design value")
-    speed: float = positive(0.5, "m/s", "carrot speed", "design value")
+    radius: float = _size(2.0, "circle radius")
+    speed: float = _speed(0.5)
+
+    @property
+    def duration(self) -> float:
+        """One lap: ``2 pi R / v``."""
+        return 2 * math.pi * self.radius / self.speed
+
+    @property
+    def peak_speed(self) -> float:
+        return self.speed
+
+    @property
+    def peak_acceleration(self) -> float:
+        return self.speed ** 2 / self.radius
 
     def sample(self, t: float) -> CarrotPoint:
         w = self.speed / self.radius
@@ -116,36 +213,70 @@ class Circle(Path):
                            self.speed * math.cos(a), self.speed * math.sin(a), w)
 
 
+def _coordinate(value: Any, index: int, axis: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ParameterError(f"waypoints.points: waypoint {index}: {axis} is not a number")
+    try:
+        value = float(value)
+    except OverflowError:
+        value = math.inf
+    if not math.isfinite(value):
+        raise ParameterError(f"waypoints.points: waypoint {index}: {axis} must be finite")
+    if abs(value) > MAX_EXTENT:
+        raise ParameterError(f"waypoints.points: waypoint {index}: |{axis}| = {abs(value):g} m "
+                             f"is beyond {MAX_EXTENT:g} m")
+    return value
+
+
 @dataclass(frozen=True)
 class Waypoints(Path):
-    """Constant-speed polyline through ``points`` (a tuple of (x, y)); ``closed`` returns home."""
+    """Constant-speed polyline through ``points`` (a tuple of (x, y)); ``closed`` returns home.
+
+    Coordinates are bounded (``|x|, |y| <= MAX_EXTENT``), so are the number of points and the
+    total length; sampling looks the segment up by bisection (no per-metre arrays)."""
 
     name = prefix = "waypoints"
-    default_duration = 0.0
-    speed: float = positive(0.5, "m/s", "carrot speed", "design value")
+    speed: float = _speed(0.5)
     points: tuple[tuple[float, float], ...] = ((0.0, 0.0), (1.0, 0.0))
     closed: bool = False
 
     def __post_init__(self) -> None:
-        pts = tuple((float(x), float(y)) for x, y in self.points)
+        if len(self.points) > MAX_WAYPOINTS:
+            raise ParameterError(f"waypoints.points: {len(self.points)} waypoints, at most "
+                                 f"{MAX_WAYPOINTS}")
+        pts = []
+        for k, point in enumerate(self.points):
+            try:
+                x, y = point
+            except (TypeError, ValueError):
+                raise ParameterError(f"waypoints.points: waypoint {k} is not an (x, y) pair"
+                                     ) from None
+            pts.append((_coordinate(x, k, "x"), _coordinate(y, k, "y")))
         if len(pts) < 2:
             raise ParameterError("waypoints.points: need at least two waypoints")
-        if not all(math.isfinite(c) for p in pts for c in p):
-            raise ParameterError("waypoints.points: waypoints must be finite")
         if self.closed and pts[0] != pts[-1]:
-            pts = pts + (pts[0],)
-        object.__setattr__(self, "points", pts)
+            pts.append(pts[0])
+        object.__setattr__(self, "points", tuple(pts))
         object.__setattr__(self, "closed", bool(self.closed))
-        super().__post_init__()
         seg = np.diff(np.array(pts), axis=0)
         lengths = np.hypot(seg[:, 0], seg[:, 1])
         if np.any(lengths <= 0):
             raise ParameterError("waypoints.points: consecutive waypoints must differ")
+        total = float(np.sum(lengths))
+        if total > MAX_LENGTH:
+            raise ParameterError(f"waypoints.points: the path is {total:g} m long, at most "
+                                 f"{MAX_LENGTH:g} m")
+        super().__post_init__()
         object.__setattr__(self, "_times", np.concatenate(([0.0], np.cumsum(lengths))) / self.speed)
 
     @property
     def duration(self) -> float:
+        """Length / speed."""
         return float(self._times[-1])  # type: ignore[attr-defined]
+
+    @property
+    def peak_speed(self) -> float:
+        return self.speed
 
     def sample(self, t: float) -> CarrotPoint:
         times = self._times  # type: ignore[attr-defined]
@@ -168,9 +299,17 @@ class Waypoints(Path):
 @dataclass(frozen=True)
 class Square(Path):
     name = prefix = "square"
-    default_duration = 4 * 4.0 / 0.5
-    side: float = positive(4.0, "m", "side length", "design value")
-    speed: float = positive(0.5, "m/s", "carrot speed", "design value")
+    side: float = _size(4.0, "side length")
+    speed: float = _speed(0.5)
+
+    @property
+    def duration(self) -> float:
+        """One lap: ``4 s / v``."""
+        return 4 * self.side / self.speed
+
+    @property
+    def peak_speed(self) -> float:
+        return self.speed
 
     @property
     def _polygon(self) -> Waypoints:
@@ -187,14 +326,38 @@ class Square(Path):
 @dataclass(frozen=True)
 class Mixed(Path):
     name = prefix = "mixed"
-    default_duration = 40.0
-    speed: float = positive(0.4, "m/s", "forward speed v along x", "design value")
-    amplitude: float = positive(1.5, "m", "lateral amplitude A", "design value")
-    period: float = positive(20.0, "s", "period P: sharp turns at t = P/4 + k P/2",
-                             "paper Fig. 7: sharper near t = 5, 15, 25, 35 s")
+    speed: float = _speed(0.4, "forward speed v along x")
+    amplitude: float = _size(1.5, "lateral amplitude A")
+    period: float = _period(20.0, "period P: sharp turns at t = P/4 + k P/2",
+                            "paper Fig. 7: sharper near t = 5, 15, 25, 35 s")
     sharpness: float = param(0.98, "1", "k in (0, 1): 0 is a sine, 1 a triangle wave",
                              "design value: turn radius 0.47 m at the peaks",
-                             minimum=0.0, maximum=1.0, min_exclusive=True, max_exclusive=True)
+                             minimum=0.0, maximum=0.9999, min_exclusive=True,
+                             bounds="(0, 0.9999]: at k -> 1 the turns' speed grows without end")
+
+    @property
+    def duration(self) -> float:
+        """Two periods (the paper's 40 s at ``P = 20 s``)."""
+        return 2 * self.period
+
+    def _peak_lateral(self) -> tuple[float, float]:
+        """(peak |vy|, peak |ay|), both at the turns (``sin(w t) = +-1``)."""
+        w = 2 * math.pi / self.period
+        k = self.sharpness
+        scale = self.amplitude / math.asin(k)
+        root = math.sqrt(1 - k * k)
+        return scale * k * w / root, scale * k * w * w / root
+
+    @property
+    def peak_speed(self) -> float:
+        return math.hypot(self.speed, self._peak_lateral()[0])
+
+    @property
+    def peak_acceleration(self) -> float:
+        return self._peak_lateral()[1]
+
+    def _speed_hint(self) -> str:
+        return "lower the speed or the amplitude, a longer period or a smaller sharpness"
 
     def sample(self, t: float) -> CarrotPoint:
         w = 2 * math.pi / self.period
@@ -212,9 +375,27 @@ class Mixed(Path):
 @dataclass(frozen=True)
 class Lemniscate(Path):
     name = prefix = "lemniscate"
-    default_duration = 360.0
-    size: float = positive(2.5, "m", "half-width a of the figure eight", "design value")
-    period: float = positive(45.0, "s", "time of one cycle", "paper Fig. 8: 8 cycles in 360 s")
+    size: float = _size(2.5, "half-width a of the figure eight")
+    period: float = _period(45.0, "time of one cycle", "paper Fig. 8: 8 cycles in 360 s")
+
+    @property
+    def duration(self) -> float:
+        """Eight cycles (the paper's 360 s at ``P = 45 s``)."""
+        return 8 * self.period
+
+    @property
+    def peak_speed(self) -> float:
+        """``a w sqrt(2)``, at the crossing (``|v|^2 = a^2 w^2 (cos^2 + cos^2 2)``)."""
+        return self.size * 2 * math.pi / self.period * math.sqrt(2)
+
+    @property
+    def peak_acceleration(self) -> float:
+        """``|a|^2 = a^2 w^4 s^2 (1 + 16 c^2)``, largest at ``s^2 = 17/32``."""
+        w = 2 * math.pi / self.period
+        return self.size * w * w * math.sqrt(17 / 32 * (17 - 16 * 17 / 32))
+
+    def _speed_hint(self) -> str:
+        return "a longer period or a smaller size"
 
     def sample(self, t: float) -> CarrotPoint:
         w = 2 * math.pi / self.period
@@ -249,6 +430,15 @@ def path_from_points(points: Sequence[Sequence[float]], speed: float,
     """A waypoint path (for a planner's nav_msgs/Path, later)."""
     return Waypoints(speed=speed, points=tuple((float(p[0]), float(p[1])) for p in points),
                      closed=closed)
+
+
+def check_path_keys(values: Mapping[str, Any]) -> None:
+    """Validate the keys of every path named in ``values`` (``circle.radius`` is checked even
+    when another trajectory runs): ParameterError for the first bad one."""
+    for name in PATHS:
+        own = {k: v for k, v in values.items() if k.split(".", 1)[0] == name}
+        if own:
+            make_path(name, own)
 
 
 def path_fields(name: str) -> list[str]:

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
-from .params import ParamGroup, non_negative, positive
+from .params import MotorParams, ParameterError, ParamGroup, non_negative, positive
 
 
 @dataclass(frozen=True)
@@ -22,19 +23,38 @@ class PidParams(ParamGroup):
     prefix = "pid"
 
     kp: float = non_negative(12.0, "V*s/rad", "proportional gain on the wheel-speed error",
-                             "design value: about 100 rad/s wheel-speed crossover")
+                             "design value: about 100 rad/s wheel-speed crossover",
+                             maximum=1e4, bounds="at most 1e4 V s/rad (1000 x the default)")
     ki: float = non_negative(500.0, "V/rad", "integral gain (eq. 15: Ki_u = ki * period)",
-                             "design value: PI zero ki/kp = 42 rad/s, at the mechanical pole")
+                             "design value: PI zero ki/kp = 42 rad/s, at the mechanical pole",
+                             maximum=1e6, bounds="at most 1e6 V/rad (2000 x the default)")
     kd: float = non_negative(0.0, "V*s^2/rad", "derivative gain (eq. 15: Kd_u = kd / period)",
-                             "not needed for a first-order wheel-speed plant")
+                             "not needed for a first-order wheel-speed plant", maximum=100.0,
+                             bounds="at most 100 V s^2/rad")
     period: float = positive(0.005, "s", "inner-loop sample time T", "design value: 200 Hz",
-                             maximum=1.0)
+                             minimum=1e-5, maximum=1.0, bounds="100 kHz to 1 Hz")
     voltage_limit: float = non_negative(0.0, "V", "output clamp; 0 = motor.supply_voltage",
-                                        "ERRATA eq. 15: clamp to the supply")
+                                        "ERRATA eq. 15: clamp to the supply", maximum=1e4,
+                                        bounds="at most motor.supply_voltage (checked by "
+                                        "check_voltage_limit)")
+
+    def check_against(self, motor: MotorParams) -> None:
+        """Cross-check with the motor: ``voltage_limit`` may not exceed the supply (the drive
+        cannot give more; a larger clamp would promise what never happens)."""
+        if self.voltage_limit > motor.supply_voltage:
+            raise ParameterError(
+                f"{self.key('voltage_limit')} ({self.voltage_limit:g} V) must not exceed "
+                f"{motor.key('supply_voltage')} ({motor.supply_voltage:g} V); 0 means the supply")
 
     def output_limit(self, supply_voltage: float) -> float:
         """The clamp actually used: ``voltage_limit``, never above the supply."""
         return min(self.voltage_limit, supply_voltage) if self.voltage_limit else supply_voltage
+
+
+def check_voltage_limit(settings: Any) -> None:
+    """``ParamBinding`` check for a node holding ``settings.pid`` (PidParams) and
+    ``settings.motor`` (MotorParams): ParameterError if the clamp exceeds the supply."""
+    settings.pid.check_against(settings.motor)
 
 
 class VelocityPid:

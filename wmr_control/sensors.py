@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,10 +17,12 @@ class NoiseParams(ParamGroup):
     prefix = "noise"
 
     position_std: float = non_negative(0.0, "m", "odometry x and y noise (standard deviation)",
-                                       "off by default")
-    heading_std: float = non_negative(0.0, "rad", "odometry heading noise", "off by default")
+                                       "off by default", maximum=10.0, bounds="at most 10 m")
+    heading_std: float = non_negative(0.0, "rad", "odometry heading noise", "off by default",
+                                      maximum=math.pi, bounds="at most pi")
     wheel_speed_std: float = non_negative(0.0, "rad/s", "joint_states velocity noise",
-                                          "off by default")
+                                          "off by default", maximum=1e3,
+                                          bounds="at most 1000 rad/s")
     seed: float = param(0, "1", "random seed (the same seed gives the same noise)",
                         "default 0", minimum=0, maximum=2**32 - 1, integer=True)
 

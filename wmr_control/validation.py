@@ -26,10 +26,12 @@ class InputChecks(ParamGroup):
     input_timeout: float = positive(0.25, "s", "an input older than this is stale: the node "
                                     "commands zero until fresh data returns",
                                     "like diff_drive_controller's cmd_vel_timeout (0.5 s), "
-                                    "shorter for a 200 Hz loop")
+                                    "shorter for a 200 Hz loop", minimum=1e-3, maximum=3600.0,
+                                    bounds="1 ms (the watchdog timer runs at half of it) to 1 h")
     stamp_tolerance: float = non_negative(1.0, "s", "refuse messages stamped more than this "
                                           "ahead of or behind the node's clock (0: no check)",
-                                          "design value")
+                                          "design value", maximum=3600.0,
+                                          bounds="at most 1 h")
 
 
 def finite(*values: float) -> bool:
