@@ -208,8 +208,7 @@ def test_killed_controller_cuts_the_motors_and_the_loop_recovers(context):
         nodes[3] = restarted
         ex.add_node(restarted)
         spin_for(ex, 4.0)
-        c = nodes[1].path.sample((nodes[1].get_clock().now().nanoseconds
-                                  - nodes[1].origin_ns) * 1e-9)
+        c = nodes[1].sample(nodes[1].get_clock().now().nanoseconds)
         p = plant.plant.state.pose
         assert np.hypot(c.x - p.x, c.y - p.y) < 0.1  # caught up again
     finally:

@@ -34,6 +34,14 @@ class LockstepGate(Generic[Out]):
         assert a is not None and b is not None
         return "compute", a[1], b[1]
 
+    def went_back(self, stamp: int) -> bool:
+        """Whether ``stamp`` is before the last answered one: lockstep time went back (the
+        simulation restarted)."""
+        return self.answered_stamp is not None and stamp < self.answered_stamp
+
+    def reset(self) -> None:
+        self.__init__()
+
     def answered(self, stamp: int, answer: Out) -> None:
         self.answered_stamp = stamp
         self.answer = answer
@@ -42,8 +50,10 @@ class LockstepGate(Generic[Out]):
 def due(stamp_ns: int, last_ns: int | None, period_ns: int) -> bool:
     """Lockstep: whether a block running every ``period_ns`` computes at ``stamp_ns`` (holding
     its output in between), given the stamp it last computed at; the batch loop's
-    ``tick % every == 0`` for stamps on the step grid."""
-    return last_ns is None or stamp_ns // period_ns > last_ns // period_ns
+    ``tick % every == 0`` for stamps on the step grid. A stamp before the last one (time went
+    back: a restarted simulation) is due: a held output never outlives its time."""
+    return (last_ns is None or stamp_ns < last_ns
+            or stamp_ns // period_ns > last_ns // period_ns)
 
 
 JITTER_MARGIN = 0.25  # share of a period that a real-time sample may come early
@@ -51,5 +61,8 @@ JITTER_MARGIN = 0.25  # share of a period that a real-time sample may come early
 
 def due_realtime(stamp_ns: int, last_ns: int | None, period_ns: int) -> bool:
     """Real time: compute when at least a period (less a jitter margin) has passed since the
-    last computation, so samples with jittery stamps are neither doubled nor skipped."""
-    return last_ns is None or stamp_ns - last_ns >= (1.0 - JITTER_MARGIN) * period_ns
+    last computation, so samples with jittery stamps are neither doubled nor skipped. A stamp
+    before the last computed one is due too, so one sample stamped in the future cannot hold
+    back the samples after it."""
+    return (last_ns is None or stamp_ns < last_ns
+            or stamp_ns - last_ns >= (1.0 - JITTER_MARGIN) * period_ns)

@@ -42,6 +42,9 @@ def wheel_pair(names: Sequence[str], values: Sequence[float], field: str
                ) -> tuple[tuple[float, float] | None, str | None]:
     """``((right, left), None)`` from a JointState field, or ``(None, reason)``."""
     names = list(names)
+    repeated = sorted({j for j in names if names.count(j) > 1})
+    if repeated:
+        return None, f"joint names repeat {repeated}"
     missing = [j for j in (LEFT_JOINT, RIGHT_JOINT) if j not in names]
     if missing:
         return None, f"no {' or '.join(missing)} in joint names {names}"
@@ -71,15 +74,13 @@ def frame_problem(frame_id: str, expected: str) -> str | None:
     return None
 
 
-def older_than(stamp_ns: int, reference_ns: int, timeout_s: float) -> bool:
-    """Whether a sample stamped ``stamp_ns`` is more than ``timeout_s`` older than
-    ``reference_ns`` (the stamp of the sample it would be combined with)."""
-    return (reference_ns - stamp_ns) * 1e-9 > timeout_s
-
-
 class Watchdog:
-    """Remembers when an input last arrived; ``stale(now)`` once it is older than the timeout.
-    Times are integers in nanoseconds of the node's clock."""
+    """Remembers when an input last *arrived*; ``stale(now)`` once it is older than the timeout.
+
+    Times are integers in nanoseconds of the clock arrivals are measured on (a steady clock in
+    real time, simulated time otherwise), never message stamps: no stamp can keep an old input
+    alive. A clock that went back before the last arrival also counts as stale.
+    """
 
     def __init__(self, timeout_s: float) -> None:
         self.timeout_ns = round(timeout_s * 1e9)
@@ -88,5 +89,26 @@ class Watchdog:
     def feed(self, now_ns: int) -> None:
         self.last_ns = now_ns
 
+    def reset(self) -> None:
+        """Forget the last arrival (nothing has arrived since)."""
+        self.last_ns = None
+
     def stale(self, now_ns: int) -> bool:
-        return self.last_ns is None or now_ns - self.last_ns > self.timeout_ns
+        return (self.last_ns is None or now_ns - self.last_ns > self.timeout_ns
+                or now_ns < self.last_ns)
+
+
+class ClockWatch:
+    """Notices a clock going backwards (a restarted ``/clock``, a replayed bag, a stepped system
+    clock): ``went_back(now)`` is True once for each reading earlier than the latest one by
+    more than ``slack_ns``, and the clock is followed from there on."""
+
+    def __init__(self, slack_ns: int = 0) -> None:
+        self.slack_ns = slack_ns
+        self.latest_ns: int | None = None
+
+    def went_back(self, now_ns: int) -> bool:
+        back = self.latest_ns is not None and now_ns < self.latest_ns - self.slack_ns
+        if back or self.latest_ns is None or now_ns > self.latest_ns:
+            self.latest_ns = now_ns
+        return back

@@ -4,11 +4,20 @@ Publishes ``carrot`` (nav_msgs/Odometry in ``odom``: position, heading of travel
 ``child_frame_id = odom`` so the twist is in ``odom`` too) at ``rate``, and the whole geometric
 path on ``path`` (nav_msgs/Path, transient local, for RViz). A nav_msgs/Path received on
 ``plan`` replaces the trajectory: the carrot then runs along it at ``speed`` (a planner can
-drive the robot, the paper's future work). In lockstep it answers every ``/clock`` tick.
+drive the robot, the paper's future work); one in another frame than ``frame`` is refused. In
+lockstep it answers every ``/clock`` tick.
+
+Path time: in simulated time the path starts at time 0, so a restarted carrot carries on where
+the path's clock is. In real time a (re)started carrot waits (at most ``RESUME_WAIT_S``) for the
+robot's ``odom``: a robot at the path's start starts the path; a robot elsewhere on it resumes
+the path at the point nearest to it, with a log line. A clock that goes back restarts the path
+in simulated time (a restarted simulation) and keeps path time going in real time.
 """
 
 from __future__ import annotations
 
+import math
+import time
 from types import SimpleNamespace
 
 from geometry_msgs.msg import PoseStamped
@@ -19,15 +28,20 @@ from rosgraph_msgs.msg import Clock
 
 from ..node_params import CarrotTiming
 from ..params import ParameterError
+from ..path_clock import PathClock, carrot_at, nearest_time
 from ..paths import PATHS, CarrotPoint, Path, path_from_points
+from ..validation import ClockWatch, finite, frame_problem
 from .common import (
     DATA_QOS,
     LATCHED_QOS,
     Extra,
+    InputGuard,
     ParamBinding,
     carrot_msg,
     frame_name,
+    odometry_problem,
     one_of,
+    pose_of,
     run_node,
     to_ns,
     yaw_quaternion,
@@ -42,6 +56,8 @@ EXTRAS = {
 }
 PATH_SPACING = 0.02  # m between the poses of the published nav_msgs/Path
 MAX_PATH_POSES = 20000
+RESUME_WAIT_S = 0.5  # wall seconds a real-time carrot waits for odom before starting anyway
+AT_START_M = 0.1  # a robot this close to the path's start starts the path from the beginning
 
 
 class Carrot(Node):
@@ -51,11 +67,19 @@ class Carrot(Node):
         super().__init__("carrot", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
         s = self.params.settings
-        self.path: Path = self._configured_path(s)
-        self.origin_ns: int | None = None  # ROS time of path time 0 (before start_time)
+        self.configured: Path = self._configured_path(s)
+        self.path: Path = self.configured  # the configured path, or a received plan
+        self.clock = PathClock(s.timing.start_time)
+        self.clock_watch = ClockWatch()
+        self.guard = InputGuard(self)
+        self.simulated = bool(self.get_parameter("use_sim_time").value) or s.lockstep
+        self._created = time.monotonic()
+        self._awaiting_robot = not self.simulated  # real time: start where the robot is
         self.carrot_pub = self.create_publisher(Odometry, "carrot", DATA_QOS)
         self.path_pub = self.create_publisher(PathMsg, "path", LATCHED_QOS)
         self.create_subscription(PathMsg, "plan", self._on_plan, DATA_QOS)
+        if self._awaiting_robot:
+            self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
         self.timer = None
         if s.lockstep:
             self.create_subscription(Clock, "/clock", self._on_clock, DATA_QOS)
@@ -72,10 +96,11 @@ class Carrot(Node):
         self.timer = self.create_timer(1.0 / self.params.settings.timing.rate, self._on_timer)
 
     def _reconfigure(self, s: SimpleNamespace) -> None:
-        path = self._configured_path(s)
-        if path != self.path:
-            self.path = path
-            self.origin_ns = None  # restart the new path now
+        self.clock.start_time = s.timing.start_time
+        configured = self._configured_path(s)
+        if configured != self.configured:  # only the trajectory's own parameters replace a plan
+            self.configured = self.path = configured
+            self.clock.origin_ns = None  # restart the new path now
             self._publish_path()
         if not s.lockstep:
             self._start_timer()
@@ -83,51 +108,101 @@ class Carrot(Node):
     # Data flow --------------------------------------------------------------------------------
 
     def sample(self, now_ns: int) -> CarrotPoint:
-        """The carrot at ROS time ``now_ns``: path time counts from the origin + start_time."""
-        if self.origin_ns is None:
+        """The carrot at node time ``now_ns``: path time counts from the origin + start_time."""
+        if self.clock_watch.went_back(now_ns):
+            self._clock_went_back(now_ns)
+        if not self.clock.started:
             # In simulated time the path starts at time 0; in wall time when the node starts.
-            self.origin_ns = 0 if self.get_parameter("use_sim_time").value else now_ns
-        tau = (now_ns - self.origin_ns) * 1e-9 - self.params.settings.timing.start_time
-        if tau < 0.0:
-            start = self.path.sample(0.0)
-            return CarrotPoint(now_ns * 1e-9, start.x, start.y, 0.0, 0.0)
-        return self.path.sample(tau)._replace(t=now_ns * 1e-9)
+            self.clock.start(0 if self.simulated else now_ns)
+        return carrot_at(self.path, self.clock.tau(now_ns), now_ns * 1e-9)
+
+    def _clock_went_back(self, now_ns: int) -> None:
+        latest = self.clock_watch.latest_ns
+        if self.simulated:  # a restarted simulation: the path starts again with its time
+            self.clock.origin_ns = None if self.path is self.configured else now_ns
+            what = "restarting the path"
+        else:
+            self.clock.shift(now_ns - (latest if latest is not None else now_ns))
+            what = "path time carries on"
+        self.get_logger().warn(f"the clock went back to {now_ns * 1e-9:.3f} s: {what}")
 
     def _emit(self, stamp) -> None:
         self.carrot_pub.publish(carrot_msg(stamp, self.params.settings.frame,
                                            self.sample(to_ns(stamp))))
 
     def _on_timer(self) -> None:
+        if self._awaiting_robot:
+            if time.monotonic() - self._created < RESUME_WAIT_S:
+                return  # no carrot yet: where the robot is decides where the path starts
+            self._awaiting_robot = False
+            self.get_logger().info("no odom yet: starting the path from its beginning")
         self._emit(self.get_clock().now().to_msg())
 
     def _on_clock(self, msg: Clock) -> None:
         self._emit(msg.clock)
 
+    def _on_odom(self, msg: Odometry) -> None:
+        """Real time, first odom: start the path, or resume it where the robot is."""
+        if not self._awaiting_robot:
+            return
+        if not self.guard.accept("odom", odometry_problem(msg),
+                                 frame_problem(msg.header.frame_id, self.params.settings.frame)):
+            return
+        self._awaiting_robot = False
+        now_ns = self.get_clock().now().nanoseconds
+        robot = pose_of(msg)
+        start = self.path.sample(0.0)
+        if math.hypot(robot.x - start.x, robot.y - start.y) <= AT_START_M:
+            self.clock.start(now_ns)
+            return
+        tau = nearest_time(self.path, self._duration(), robot.x, robot.y, robot.theta)
+        self.clock.resume(tau, now_ns)
+        c = self.path.sample(tau)
+        self.get_logger().info(
+            f"robot at ({robot.x:.2f}, {robot.y:.2f}) m, away from the path's start: resuming "
+            f"{self.params.settings.trajectory} at path time {tau:.2f} s, ({c.x:.2f}, "
+            f"{c.y:.2f}) m")
+
     def _on_plan(self, msg: PathMsg) -> None:
+        frame = self.params.settings.frame
+        frames = {msg.header.frame_id} | {p.header.frame_id for p in msg.poses
+                                          if p.header.frame_id}
+        wrong = sorted(f for f in frames if f != frame)
         points = [(p.pose.position.x, p.pose.position.y) for p in msg.poses]
         try:
-            self.path = path_from_points(points, self.params.settings.timing.speed)
+            if wrong:
+                raise ParameterError(f"frame '{wrong[0]}' is not '{frame}'")
+            if not all(finite(*p) for p in points):
+                raise ParameterError("a pose is not finite")
+            path = path_from_points(points, self.params.settings.timing.speed)
         except ParameterError as exc:
             self.get_logger().warn(f"plan rejected: {exc}")
             return
-        self.origin_ns = to_ns(self.get_clock().now().to_msg())
+        self.path = path
+        self._awaiting_robot = False
+        self.clock.resume(0.0, self.get_clock().now().nanoseconds)
         self.get_logger().info(f"following a plan of {len(points)} poses "
                                f"({self.path.duration:.1f} s at "
                                f"{self.params.settings.timing.speed:g} m/s)")
         self._publish_path()
 
+    def _duration(self) -> float:
+        return getattr(self.path, "duration", None) or self.path.default_duration
+
     def _publish_path(self) -> None:
-        duration = getattr(self.path, "duration", None) or self.path.default_duration
-        line = self.path.polyline(duration, PATH_SPACING)
+        line = self.path.polyline(self._duration(), PATH_SPACING)
         step = max(1, len(line) // MAX_PATH_POSES)
+        line = line[::step]
         msg = PathMsg()
         msg.header.frame_id = self.params.settings.frame
         msg.header.stamp = self.get_clock().now().to_msg()
-        for x, y in line[::step]:
+        for k, (x, y) in enumerate(line):
+            a, b = line[max(k - 1, 0)], line[min(k + 1, len(line) - 1)]
             pose = PoseStamped()
             pose.header = msg.header
             pose.pose.position.x, pose.pose.position.y = float(x), float(y)
-            pose.pose.orientation = yaw_quaternion(0.0)
+            # the path's tangent heading (central difference of the polyline)
+            pose.pose.orientation = yaw_quaternion(math.atan2(b[1] - a[1], b[0] - a[0]))
             msg.poses.append(pose)
         self.path_pub.publish(msg)
 

@@ -25,11 +25,11 @@ from ..plant import Pose, body_velocity
 from ..series import error_flags
 from ..sync import LockstepGate, due, due_realtime
 from ..validation import (
+    ClockWatch,
     InputChecks,
     Watchdog,
     finite,
     frame_problem,
-    older_than,
     stamp_problem,
 )
 from .common import (
@@ -38,6 +38,7 @@ from .common import (
     Extra,
     InputGuard,
     ParamBinding,
+    arrival_ns,
     carrot_of,
     frame_name,
     odometry_problem,
@@ -85,10 +86,13 @@ class FblController(Node):
         self._computed_ns: int | None = None
         self.gate: LockstepGate[tuple] = LockstepGate()
         self.guard = InputGuard(self)
-        self.odom_watch = Watchdog(s.checks.input_timeout)  # node clock, at each odom
+        self.odom_watch = Watchdog(s.checks.input_timeout)  # arrival times (arrival_ns)
+        self.carrot_watch = Watchdog(s.checks.input_timeout)
+        self.clock_watch = ClockWatch()
         self.singular_count = 0  # samples where eq. 13 was regularised
         self.limited_count = 0  # samples where the references were scaled to the limit
         self.stale_count = 0  # samples answered with zero because an input was stale
+        self.resets = 0  # times the clock went back and the state was dropped
         self.ref_pub = self.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
         self.error_pub = self.create_publisher(Vector3Stamped, "tracking_error", DATA_QOS)
         self.cmd_pub = (self.create_publisher(TwistStamped, "cmd_vel", DATA_QOS)
@@ -99,7 +103,25 @@ class FblController(Node):
             self.create_timer(0.5 * s.checks.input_timeout, self._watchdog)
 
     def _reconfigure(self, s) -> None:
-        self.odom_watch.timeout_ns = round(s.checks.input_timeout * 1e9)
+        for watch in (self.odom_watch, self.carrot_watch):
+            watch.timeout_ns = round(s.checks.input_timeout * 1e9)
+
+    def reset(self, why: str) -> None:
+        """Time went back (a restarted simulation or clock, a replayed bag): drop every input
+        and output kept from the old time, so nothing computed then is sent for the new one."""
+        self.resets += 1
+        self.carrot = None
+        self.output = None
+        self._computed_ns = None
+        self.gate.reset()
+        self.odom_watch.reset()
+        self.carrot_watch.reset()
+        self.get_logger().warn(f"{why}: controller state reset")
+
+    def _check_clock(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        if self.clock_watch.went_back(now):
+            self.reset(f"the clock went back to {now * 1e-9:.3f} s")
 
     def compute(self, pose: Pose, carrot: CarrotPoint) -> FblOutput:
         """The selected outer loop (eq. 13 by default) with the current parameters."""
@@ -128,6 +150,7 @@ class FblController(Node):
     # Data flow --------------------------------------------------------------------------------
 
     def _valid(self, topic: str, msg: Odometry) -> bool:
+        self._check_clock()
         s = self.params.settings
         return self.guard.accept(
             topic, odometry_problem(msg), frame_problem(msg.header.frame_id, s.odom_frame),
@@ -143,11 +166,12 @@ class FblController(Node):
         if s.lockstep:
             self._lockstep(0, stamp, pose)
             return
-        self.odom_watch.feed(self.get_clock().now().nanoseconds)
+        now = arrival_ns(self)
+        self.odom_watch.feed(now)
         if self.carrot is None or not due_realtime(stamp, self._computed_ns, self.period_ns):
             return
         self._computed_ns = stamp
-        if older_than(round(self.carrot.t * 1e9), stamp, s.checks.input_timeout):
+        if self.carrot_watch.stale(now):
             self.stale_count += 1
             self.get_logger().warn("carrot is stale: commanding zero wheel speed until it "
                                    "returns", throttle_duration_sec=2.0)
@@ -160,13 +184,15 @@ class FblController(Node):
         if not self._valid("carrot", msg):
             return
         self.carrot = carrot_of(msg)
+        self.carrot_watch.feed(arrival_ns(self))
         if self.params.settings.lockstep:
             self._lockstep(1, to_ns(msg.header.stamp), self.carrot)
 
     def _watchdog(self) -> None:
         """No odom for ``input_timeout``: keep commanding zero wheel speed until it returns."""
+        self._check_clock()
         now = self.get_clock().now()
-        if self.odom_watch.last_ns is None or not self.odom_watch.stale(now.nanoseconds):
+        if self.odom_watch.last_ns is None or not self.odom_watch.stale(arrival_ns(self)):
             return
         self.stale_count += 1
         self.get_logger().warn("odom is stale: commanding zero wheel speed until it returns",
@@ -174,6 +200,8 @@ class FblController(Node):
         self._publish(now.to_msg(), ZERO)
 
     def _lockstep(self, slot: int, stamp: int, value: Pose | CarrotPoint) -> None:
+        if self.gate.went_back(stamp):
+            self.reset(f"lockstep time went back to {stamp * 1e-9:.3f} s")
         verdict, pose, carrot = self.gate.offer(slot, stamp, value)
         if verdict == "repeat":
             for pub, sent in zip(self._output_publishers(), self.gate.answer, strict=True):

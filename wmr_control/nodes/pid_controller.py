@@ -17,7 +17,7 @@ from sensor_msgs.msg import JointState
 from ..params import with_prefix
 from ..pid import PidParams, WheelSpeedPid
 from ..sync import LockstepGate, due_realtime
-from ..validation import InputChecks, Watchdog, older_than, stamp_problem, wheel_pair
+from ..validation import ClockWatch, InputChecks, Watchdog, stamp_problem, wheel_pair
 from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
@@ -25,6 +25,7 @@ from .common import (
     Extra,
     InputGuard,
     ParamBinding,
+    arrival_ns,
     robot_of,
     run_node,
     stamp_of,
@@ -53,10 +54,12 @@ class PidController(Node):
         s = self.params.settings
         self.pid = WheelSpeedPid(s.pid, s.pid.output_limit(s.motor.supply_voltage))
         self.measured: tuple[float, float] | None = None  # (right, left) [rad/s]
-        self.measured_ns = 0  # its stamp
         self._computed_ns: int | None = None
         self.guard = InputGuard(self)
-        self.reference_watch = Watchdog(s.checks.input_timeout)  # node clock, at each reference
+        self.reference_watch = Watchdog(s.checks.input_timeout)  # arrival times (arrival_ns)
+        self.measured_watch = Watchdog(s.checks.input_timeout)
+        self.clock_watch = ClockWatch()
+        self.resets = 0  # times the clock went back and the state was dropped
         self.saturated_count = 0  # samples with a voltage at the limit
         self.stale_count = 0  # samples answered with 0 V because an input was stale
         self.gate: LockstepGate[JointState] = LockstepGate()
@@ -68,11 +71,33 @@ class PidController(Node):
 
     def _reconfigure(self, s: SimpleNamespace) -> None:
         self.pid.configure(s.pid, s.pid.output_limit(robot_of(s).motor.supply_voltage))
-        self.reference_watch.timeout_ns = round(s.checks.input_timeout * 1e9)
+        for watch in (self.reference_watch, self.measured_watch):
+            watch.timeout_ns = round(s.checks.input_timeout * 1e9)
+
+    def reset(self, why: str) -> None:
+        """Time went back (a restarted simulation or clock, a replayed bag): 0 V, and nothing
+        kept from the old time (PID memory, measurement, lockstep answer) is used again."""
+        self.resets += 1
+        self.measured = None
+        self._computed_ns = None
+        self.gate.reset()
+        self.reference_watch.reset()
+        self.measured_watch.reset()
+        if self.params.settings.lockstep:  # the plant waits for the answer to its new step
+            self.pid.reset()
+            self.get_logger().warn(f"{why}: PID reset")
+        else:
+            self._stop(self.get_clock().now().to_msg(), why)
+
+    def _check_clock(self) -> None:
+        now = self.get_clock().now().nanoseconds
+        if self.clock_watch.went_back(now):
+            self.reset(f"the clock went back to {now * 1e-9:.3f} s")
 
     # Data flow --------------------------------------------------------------------------------
 
     def _valid(self, topic: str, msg: JointState) -> tuple[float, float] | None:
+        self._check_clock()
         values, problem = wheel_pair(msg.name, msg.velocity, "velocity")
         stamp = stamp_problem(to_ns(msg.header.stamp), self.get_clock().now().nanoseconds,
                               self.params.settings.checks.stamp_tolerance)
@@ -87,12 +112,13 @@ class PidController(Node):
         if s.lockstep:
             self._lockstep(0, stamp, reference)
             return
-        self.reference_watch.feed(self.get_clock().now().nanoseconds)
+        now = arrival_ns(self)
+        self.reference_watch.feed(now)
         if self.measured is None or not due_realtime(stamp, self._computed_ns,
                                                      round(s.pid.period * 1e9)):
             return
         self._computed_ns = stamp
-        if older_than(self.measured_ns, stamp, s.checks.input_timeout):
+        if self.measured_watch.stale(now):
             self._stop(msg.header.stamp, "joint_states is stale")
             return
         self._send(msg.header.stamp, reference, self.measured)
@@ -103,15 +129,17 @@ class PidController(Node):
         measured = self._valid("joint_states", msg)
         if measured is None:
             return
-        self.measured, self.measured_ns = measured, to_ns(msg.header.stamp)
+        self.measured = measured
+        self.measured_watch.feed(arrival_ns(self))
         if self.params.settings.lockstep:
-            self._lockstep(1, self.measured_ns, measured)
+            self._lockstep(1, to_ns(msg.header.stamp), measured)
 
     def _watchdog(self) -> None:
         """No reference for ``input_timeout``: 0 V and a reset PID until one returns."""
+        self._check_clock()
         now = self.get_clock().now()
         if self.reference_watch.last_ns is None or not self.reference_watch.stale(
-                now.nanoseconds):
+                arrival_ns(self)):
             return
         self._stop(now.to_msg(), "wheel_speed_ref is stale")
 
@@ -123,6 +151,8 @@ class PidController(Node):
         self.voltage_pub.publish(wheel_msg(stamp, effort=(0.0, 0.0)))
 
     def _lockstep(self, slot: int, stamp: int, values: tuple[float, float]) -> None:
+        if self.gate.went_back(stamp):
+            self.reset(f"lockstep time went back to {stamp * 1e-9:.3f} s")
         verdict, reference, measured = self.gate.offer(slot, stamp, values)
         if verdict == "repeat":
             self.voltage_pub.publish(self.gate.answer)

@@ -4,7 +4,11 @@ Subscribes ``motor_voltage`` (sensor_msgs/JointState, effort = volts per wheel j
 ``odom`` (nav_msgs/Odometry, ``odom`` -> ``base_link``, twist in ``base_link``) and
 ``joint_states`` (position, velocity, effort = wheel torque) at ``publish_rate``.
 
-Time: by default the plant steps on a wall timer and stamps with ROS time. With
+Time: by default the plant steps on a wall timer and stamps with ROS time: each state with
+the ROS time of its instant, so stamps are monotonic and equal to when it is published (a stall
+of the process makes simulated time slip, never the stamps; a stepped ROS clock re-anchors
+them). The watchdog judges ``motor_voltage`` by when it arrived (steady clock), not by its
+stamp. With
 ``publish_clock`` it owns ``/clock`` (simulated time, ``real_time_factor`` times wall speed);
 with ``lockstep`` it advances one publish period only when the ``motor_voltage`` answering the
 current step (stamped with its time) has arrived, as fast as the controllers allow.
@@ -49,7 +53,8 @@ EXTRAS = {
     "odom_frame": Extra("odom", "frame of the odometry pose (REP-105)", frame_name),
     "base_frame": Extra("base_link", "robot body frame (REP-105)", frame_name),
 }
-MAX_CATCH_UP = 50  # physics steps one timer tick may integrate before time slips
+MAX_CATCH_UP = 50  # physics steps one timer tick may integrate; further behind, time slips
+CLOCK_JUMP_NS = 50_000_000  # ROS time this far off the steady clock: the ROS clock was stepped
 REPUBLISH_PERIOD = 0.25  # s of wall time between re-sends of an unanswered lockstep step
 VARIANCE_FLOOR = 1e-12  # a simulated sensor is exact, but a zero covariance upsets filters
 UNKNOWN_VARIANCE = 1e6  # z, roll, pitch of a planar robot
@@ -69,8 +74,9 @@ class SimPlant(Node):
         self.noise = SensorNoise(s.noise)
         self.voltage = (0.0, 0.0)  # (right, left) [V], held until the next command
         self.guard = InputGuard(self)
-        self.command_watch = Watchdog(s.checks.input_timeout)  # on the plant's own stamps
+        self.command_watch = Watchdog(s.checks.input_timeout)  # on arrival times
         self.stale_commands = 0  # ticks that applied 0 V because motor_voltage was stale
+        self.slips = 0  # stalls after which simulated time slipped
         self.sim_ns = 0  # simulated time [ns]
         self.lockstep = s.lockstep
         self.owns_clock = s.publish_clock or s.lockstep
@@ -110,9 +116,7 @@ class SimPlant(Node):
         # Simulated time follows the wall clock (times the speed) from here on, whatever the
         # timer's jitter: each tick integrates the steps that have ended, each with the latest
         # voltage, and publishes the state as soon as it reaches a publish instant.
-        self._wall_origin = time.monotonic_ns()
-        self._ros_origin = self.get_clock().now().nanoseconds
-        self._sim_origin = self.sim_ns
+        self._anchor()
         self.timer = self.create_timer(min(1.0 / r.physics_rate, 0.5 / r.publish_rate),
                                        self._tick)
         if not self.frozen:
@@ -130,6 +134,18 @@ class SimPlant(Node):
             self.noise = SensorNoise(s.noise)
         if not self.lockstep:
             self._start_timer()
+
+    def _anchor(self) -> None:
+        """Simulated time now (``sim_ns``) is steady time now and, on the wall clock, ROS time
+        now: the origin of the next instants and of their stamps."""
+        self._wall_origin = time.monotonic_ns()
+        self._ros_origin = self.get_clock().now().nanoseconds
+        self._sim_origin = self.sim_ns
+
+    def _arrival_ns(self) -> int:
+        """When a message arrives: simulated time when this node owns /clock, else the steady
+        clock (a stepped system clock cannot make an old command fresh)."""
+        return self.sim_ns if self.owns_clock else time.monotonic_ns()
 
     # Data flow --------------------------------------------------------------------------------
 
@@ -156,7 +172,7 @@ class SimPlant(Node):
             return
         if not self.lockstep:
             self.voltage = volts
-            self.command_watch.feed(self._stamp_ns())
+            self.command_watch.feed(self._arrival_ns())
             return
         if to_ns(msg.header.stamp) != self.sim_ns:
             return  # an answer to another (older) step
@@ -169,25 +185,37 @@ class SimPlant(Node):
         if self.frozen:
             return
         step_ns = round(self.plant.dt * 1e9)
-        if self.command_watch.stale(self._stamp_ns()) and self.voltage != (0.0, 0.0):
+        if self.command_watch.stale(self._arrival_ns()) and self.voltage != (0.0, 0.0):
             # watchdog (cmd_vel_timeout of diff_drive_controller): no fresh command, no power
             self.voltage = (0.0, 0.0)
             self.stale_commands += 1
             self.get_logger().warn("motor_voltage is stale: applying 0 V until it returns",
                                    throttle_duration_sec=2.0)
-        target = self._sim_origin + (time.monotonic_ns() - self._wall_origin) * self._speed
-        steps = 0
-        while self.sim_ns + step_ns <= target and steps < MAX_CATCH_UP:
+        wall = time.monotonic_ns()
+        if not self.owns_clock:
+            jump = self.get_clock().now().nanoseconds - (self._ros_origin + wall
+                                                         - self._wall_origin)
+            if abs(jump) > CLOCK_JUMP_NS:
+                self.get_logger().warn(f"the ROS clock was stepped by {jump * 1e-9:+.3f} s: "
+                                       "stamps follow it from here on")
+                self._anchor()
+        target = self._sim_origin + (wall - self._wall_origin) * self._speed
+        behind = target - self.sim_ns
+        if behind > MAX_CATCH_UP * step_ns:
+            # a stall (a frozen or starved process): simulated time slips by its length, and
+            # the stamps go on from now, so the graph keeps trusting them
+            self.slips += 1
+            self.get_logger().warn(f"cannot keep up (stalled for {behind * 1e-9:.3g} s of "
+                                   "simulated time): simulated time slips",
+                                   throttle_duration_sec=5.0)
+            self._anchor()
+            return
+        while self.sim_ns + step_ns <= target:
             self.plant.step(*self.voltage)
             self.sim_ns += step_ns
             self._ticks += 1
-            steps += 1
             if self._ticks % self.steps_per_publish == 0:
                 self._publish(self._stamp_ns())
-        if steps == MAX_CATCH_UP:
-            self._sim_origin, self._wall_origin = self.sim_ns, time.monotonic_ns()
-            self.get_logger().warn("cannot keep up: simulated time slips",
-                                   throttle_duration_sec=5.0)
 
     def _stamp_ns(self) -> int:
         """The time the current state stands for: simulated time when this node owns /clock,

@@ -1,0 +1,294 @@
+"""The graph stays safe through stalls, restarts, odd stamps and time going backwards (issue 9):
+in-process nodes on an isolated domain, plain pytest."""
+
+import math
+import threading
+import time
+
+import pytest
+import rclpy
+from geometry_msgs.msg import Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
+from ros_helpers import Collector, spin_until
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from wmr_control.nodes.carrot import Carrot
+from wmr_control.nodes.common import (
+    DATA_QOS,
+    odometry_problem,
+    stamp_of,
+    to_ns,
+    to_sec,
+    wheel_msg,
+    yaw_quaternion,
+)
+from wmr_control.nodes.fbl_controller import FblController
+from wmr_control.nodes.pid_controller import PidController
+from wmr_control.nodes.sim_plant import SimPlant
+from wmr_control.path_clock import PathClock, nearest_time
+from wmr_control.paths import make_path
+from wmr_control.sync import LockstepGate, due, due_realtime
+from wmr_control.validation import ClockWatch, Watchdog, wheel_pair
+
+SIM = [Parameter("use_sim_time", value=True)]
+LOCKSTEP = [Parameter("lockstep", value=True)]
+
+
+# The core -----------------------------------------------------------------------------------
+
+def test_duplicate_joint_names_are_refused():
+    values, problem = wheel_pair(["left_wheel_joint", "right_wheel_joint", "left_wheel_joint"],
+                                 [1.0, 2.0, 3.0], "velocity")
+    assert values is None and "repeat" in problem and "left_wheel_joint" in problem
+
+
+def test_a_stamp_before_the_last_one_is_due():
+    period = 5_000_000
+    assert not due_realtime(10_001_000_000, 10_000_000_000, period)  # too soon
+    assert due_realtime(10_000_000_000, 10_900_000_000, period)  # after a future one
+    assert due(0, 100 * period, period)  # lockstep time went back
+    assert not due(100 * period + 1, 100 * period, period)
+
+
+def test_watchdog_judges_arrivals_and_a_clock_that_went_back():
+    watch = Watchdog(0.25)
+    watch.feed(10_000_000_000)
+    assert not watch.stale(10_100_000_000)
+    assert watch.stale(10_300_000_000)
+    assert watch.stale(5_000_000_000)  # the clock went back: nothing is fresh
+    watch.reset()
+    assert watch.last_ns is None
+
+
+def test_clock_watch_reports_each_jump_back_once():
+    clock = ClockWatch()
+    assert [clock.went_back(t) for t in (5, 6, 6, 2, 3, 1, 10)] == [
+        False, False, False, True, False, True, False]
+
+
+def test_lockstep_gate_notices_time_going_back():
+    gate = LockstepGate()
+    gate.answered(2_000, "answer")
+    assert gate.went_back(1_000) and not gate.went_back(2_000)
+    gate.reset()
+    assert gate.answered_stamp is None and not gate.went_back(0)
+
+
+def test_path_clock_resumes_and_shifts():
+    clock = PathClock(start_time=1.0)
+    clock.resume(12.5, 100_000_000_000)
+    assert clock.tau(100_000_000_000) == pytest.approx(12.5)
+    clock.shift(-3_000_000_000)  # the clock was stepped back 3 s: path time goes on
+    assert clock.tau(97_000_000_000) == pytest.approx(12.5)
+
+
+@pytest.mark.parametrize("tau", [3.0, 20.0, 33.0])
+def test_nearest_time_finds_the_robot_on_a_self_crossing_path(tau):
+    path = make_path("lemniscate")
+    c = path.sample(tau)
+    assert nearest_time(path, 45.0, c.x + 0.01, c.y, c.heading) == pytest.approx(tau, abs=0.1)
+
+
+# Graphs -------------------------------------------------------------------------------------
+
+class Graph:
+    """sim_plant spun by its own thread (like its own process, and the test can freeze it
+    alone), the rest of the graph and the test's probe node by the test's thread."""
+
+    def __init__(self, context, plant_params=(), follower_params=(), trajectory="lemniscate"):
+        self.context = context
+        self.plant = SimPlant(context=context, held=True,
+                              parameter_overrides=list(plant_params))
+        carrot = [Parameter("trajectory", value=trajectory), *follower_params]
+        self.carrot = Carrot(context=context, parameter_overrides=carrot)
+        self.fbl = FblController(context=context, parameter_overrides=list(follower_params))
+        self.pid = PidController(context=context, parameter_overrides=list(follower_params))
+        self.watcher = rclpy.create_node("probe", context=context)  # the test's own node
+        self.plant_ex = EventsExecutor(context=context)
+        self.plant_ex.add_node(self.plant)
+        self.ex = EventsExecutor(context=context)
+        for n in (self.carrot, self.fbl, self.pid, self.watcher):
+            self.ex.add_node(n)
+        self.frozen = threading.Event()
+        self.plant_lock = threading.Lock()
+        self.running = True
+        self.thread = threading.Thread(target=self._spin_plant, daemon=True)
+        self.thread.start()
+        self.spin(until=lambda: self.plant.count_subscribers("motor_voltage") >= 1
+                  and self.pid.count_subscribers("joint_states") >= 1)
+        with self.plant_lock:
+            self.plant.release()
+
+    def _spin_plant(self):
+        while self.running:
+            if self.frozen.is_set():
+                time.sleep(0.001)  # a frozen process: nothing runs
+                continue
+            with self.plant_lock:
+                self.plant_ex.spin_once(timeout_sec=0.005)
+
+    def spin(self, seconds=None, until=None, timeout=10.0):
+        end = time.monotonic() + (seconds if seconds is not None else timeout)
+        while time.monotonic() < end:
+            if until is not None and until():
+                return True
+            self.ex.spin_once(timeout_sec=0.005)
+        return until() if until is not None else True
+
+    def restart(self, name, factory):
+        """Destroy node ``name`` (a kill) and start ``factory()`` in its place."""
+        if name == "plant":
+            with self.plant_lock:
+                self.plant_ex.remove_node(self.plant)
+                self.plant.destroy_node()
+                self.plant = factory()
+                self.plant_ex.add_node(self.plant)
+            return self.plant
+        old = getattr(self, name)
+        self.ex.remove_node(old)
+        old.destroy_node()
+        setattr(self, name, factory())
+        self.ex.add_node(getattr(self, name))
+        return getattr(self, name)
+
+    def close(self):
+        self.running = False
+        self.thread.join(timeout=5)
+        for n in (self.plant, self.carrot, self.fbl, self.pid, self.watcher):
+            n.destroy_node()
+
+
+@pytest.fixture
+def graph(context):
+    g = Graph(context, trajectory="line")  # the robot starts on it, heading along it
+    yield g
+    g.close()
+
+
+def test_a_stalled_plant_keeps_its_stamps_and_the_graph_recovers(graph):
+    """sim_plant frozen for 0.5 s: simulated time slips, stamps stay monotonic and equal to the
+    publishing time, and the loop tracks again within 1 s of the stall's end."""
+    received = []  # (stamp, arrival) of every odom
+    errors = []  # (arrival, e_l) of every tracking_error
+    graph.watcher.create_subscription(
+        Odometry, "odom", lambda m: received.append((to_ns(m.header.stamp),
+                                                     graph.watcher.get_clock().now().nanoseconds)),
+        DATA_QOS)
+    graph.watcher.create_subscription(
+        Vector3Stamped, "tracking_error",
+        lambda m: errors.append((time.monotonic(), m.vector.x)), DATA_QOS)
+    graph.spin(2.0)
+    assert errors and abs(errors[-1][1]) < 0.01  # tracking before the stall
+    graph.frozen.set()
+    graph.spin(0.5)
+    graph.frozen.clear()
+    stall_end = time.monotonic()
+    graph.spin(2.0)
+    assert graph.plant.slips >= 1
+    stamps = [s for s, _ in received]
+    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False)), "stamps went back"
+    # stamped when published: no older than the steps one tick may catch up on (0.25 s)
+    assert max(abs(s - r) for s, r in received[-200:]) < 250_000_000
+    settled = [e for t, e in errors if stall_end + 1.0 < t]
+    assert len(settled) > 100, "the controllers stopped answering after the stall"
+    assert max(abs(e) for e in settled) < 0.01
+
+
+def test_a_future_stamp_does_not_hold_back_the_samples_after_it(graph):
+    refs, volts = Collector(graph.watcher, JointState, "wheel_speed_ref"), Collector(
+        graph.watcher, JointState, "motor_voltage")
+    odom_pub = graph.watcher.create_publisher(Odometry, "odom", DATA_QOS)
+    ref_pub = graph.watcher.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
+    assert graph.spin(until=lambda: len(volts.messages) > 100)
+    refs.messages.clear()
+    graph.spin(0.3)
+    healthy = len(refs.messages)  # answers in 0.3 s before the odd sample
+    now = graph.watcher.get_clock().now().nanoseconds
+    future = stamp_of(now + 900_000_000)  # inside stamp_tolerance (1 s)
+    odd = Odometry()
+    odd.header.stamp, odd.header.frame_id, odd.child_frame_id = future, "odom", "base_link"
+    pose = graph.plant.plant.state.pose
+    odd.pose.pose.position.x, odd.pose.pose.position.y = pose.x, pose.y
+    odd.pose.pose.orientation = yaw_quaternion(pose.theta)
+    assert odometry_problem(odd) is None
+    odom_pub.publish(odd)
+    ref_pub.publish(wheel_msg(future, velocity=(1.0, 1.0)))
+    refs.messages.clear()
+    volts.messages.clear()
+    stale_before = graph.pid.stale_count + graph.fbl.stale_count
+    graph.spin(0.3)
+    normal = lambda msgs: [m for m in msgs if to_ns(m.header.stamp) < now + 500_000_000]  # noqa
+    assert len(normal(refs.messages)) > 0.7 * healthy, "wheel_speed_ref stalled"
+    assert len(normal(volts.messages)) > 0.7 * healthy, "motor_voltage stalled"
+    assert graph.pid.stale_count + graph.fbl.stale_count == stale_before  # no 0 V, no zero refs
+
+
+def test_a_restarted_carrot_resumes_where_the_robot_is(graph):
+    graph.spin(3.0)
+    robot = graph.plant.plant.state.pose
+    start = make_path("line").sample(0.0)
+    assert math.hypot(robot.x - start.x, robot.y - start.y) > 0.5  # the robot is on its way
+    carrots = Collector(graph.watcher, Odometry, "carrot")
+    graph.restart("carrot", lambda: Carrot(context=graph.context, parameter_overrides=[
+        Parameter("trajectory", value="line")]))
+    assert graph.spin(until=lambda: carrots.messages, timeout=3.0)
+    first = carrots.messages[0].pose.pose.position
+    robot = graph.plant.plant.state.pose
+    assert math.hypot(first.x - robot.x, first.y - robot.y) < 0.1
+
+
+def test_a_restarted_lockstep_simulation_resets_every_controller(context):
+    """sim_plant restarted: simulated time starts again at 0. The controllers drop what they
+    kept from the old time, so the new run equals the first one exactly."""
+    g = Graph(context, plant_params=LOCKSTEP, follower_params=LOCKSTEP + SIM)
+    try:
+        assert g.spin(until=lambda: g.plant.sim_time >= 1.0, timeout=20.0)
+        with g.plant_lock:
+            g.plant.hold()
+        first = g.plant.plant.state.pose
+        g.restart("plant", lambda: SimPlant(context=context, parameter_overrides=LOCKSTEP))
+        assert g.spin(until=lambda: g.plant.sim_time >= 1.0, timeout=20.0)
+        with g.plant_lock:
+            g.plant.hold()
+        assert g.fbl.resets >= 1 and g.pid.resets >= 1
+        again = g.plant.plant.state.pose
+        assert again.x == pytest.approx(first.x, abs=1e-9)
+        assert again.y == pytest.approx(first.y, abs=1e-9)
+        assert again.theta == pytest.approx(first.theta, abs=1e-9)
+    finally:
+        g.close()
+
+
+def test_pid_sends_zero_volts_when_its_clock_goes_back(context):
+    pid = PidController(context=context, parameter_overrides=SIM)
+    feeder = rclpy.create_node("feeder", context=context)
+    clock = feeder.create_publisher(Clock, "/clock", 10)
+    ref = feeder.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
+    js = feeder.create_publisher(JointState, "joint_states", DATA_QOS)
+    volts = Collector(feeder, JointState, "motor_voltage")
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(pid)
+    ex.add_node(feeder)
+    try:
+        def feed(t):
+            clock.publish(Clock(clock=stamp_of(round(t * 1e9))))
+            spin_until(ex, lambda: abs(to_sec(pid.get_clock().now().to_msg()) - t) < 1e-9,
+                       timeout=2.0)
+            js.publish(wheel_msg(stamp_of(round(t * 1e9)), velocity=(0.0, 0.0)))
+            ref.publish(wheel_msg(stamp_of(round(t * 1e9)), velocity=(3.0, 3.0)))
+
+        for k in range(10):
+            feed(20.0 + 0.005 * k)
+        assert spin_until(ex, lambda: volts.messages and volts.messages[-1].effort[0] > 0)
+        volts.messages.clear()
+        clock.publish(Clock(clock=stamp_of(1_000_000_000)))  # a restarted /clock
+        assert spin_until(ex, lambda: pid.resets == 1)
+        assert spin_until(ex, lambda: any(m.effort[0] == m.effort[1] == 0.0
+                                          for m in volts.messages))
+    finally:
+        pid.destroy_node()
+        feeder.destroy_node()
