@@ -2,47 +2,35 @@
 
     ros2 launch wmr_control wmr_sim.launch.py trajectory:=mixed
     ros2 launch wmr_control wmr_sim.launch.py lockstep:=true namespace:=robot1
+    ros2 launch wmr_control wmr_sim.launch.py params_file:=my.yaml trajectory:=circle
 
-Parameters come from the installed config/robot.yaml ('/**': the robot, read by every node)
-and config/wmr_control.yaml (each node's defaults), then from ``params_file`` (applied last;
-by default wmr_control.yaml again). With ``lockstep:=true`` sim_plant owns /clock, advances
-only when the controllers have answered, and every node runs on simulated time.
+Each node reads the installed config/robot.yaml ('/**': the robot), config/wmr_control.yaml
+(each node's defaults), then ``params_file`` if given, then the launch arguments, which win.
+With ``lockstep:=true`` sim_plant owns /clock, advances only when the controllers have
+answered, and every node runs on simulated time. What each node gets, in which order, is
+decided by wmr_control.launch_plan (tested without launch_ros); this file only applies it.
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
-from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
-from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
 
-NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller")
+from wmr_control import launch_plan
+
+
+def _nodes(context) -> list:
+    args = {a.name: LaunchConfiguration(a.name).perform(context) for a in launch_plan.ARGUMENTS}
+    share = FindPackageShare("wmr_control").perform(context)
+    return [Node(package="wmr_control", executable=node.name, name=node.name,
+                 namespace=node.namespace, parameters=node.parameters,
+                 output="screen", emulate_tty=True)
+            for node in launch_plan.plan(args, share)]
 
 
 def generate_launch_description() -> LaunchDescription:
-    share = FindPackageShare("wmr_control")
-    node_defaults = PathJoinSubstitution([share, "config", "wmr_control.yaml"])
-    lockstep = ParameterValue(LaunchConfiguration("lockstep"), value_type=bool)
-    actions = [
-        DeclareLaunchArgument("trajectory", default_value="lemniscate",
-                              description="line, circle, square, mixed or lemniscate"),
-        DeclareLaunchArgument("lockstep", default_value="false",
-                              description="simulated time, one step per controller answer"),
-        DeclareLaunchArgument("namespace", default_value="", description="namespace of the robot"),
-        DeclareLaunchArgument("params_file", default_value=node_defaults,
-                              description="a ROS params file applied last"),
-    ]
-    for name in NODES:
-        extra = {"lockstep": lockstep}
-        if name != "sim_plant":  # sim_plant owns the clock; the others follow it
-            extra["use_sim_time"] = lockstep
-        if name == "carrot":
-            extra["trajectory"] = LaunchConfiguration("trajectory")
-        actions.append(Node(
-            package="wmr_control", executable=name, name=name,
-            namespace=LaunchConfiguration("namespace"),
-            parameters=[PathJoinSubstitution([share, "config", "robot.yaml"]), node_defaults,
-                        extra, LaunchConfiguration("params_file")],
-            output="screen", emulate_tty=True,
-        ))
-    return LaunchDescription(actions)
+    return LaunchDescription(
+        [DeclareLaunchArgument(a.name, default_value=a.default, description=a.description)
+         for a in launch_plan.ARGUMENTS]
+        + [OpaqueFunction(function=_nodes)])

@@ -1,0 +1,120 @@
+"""What launch/wmr_sim.launch.py starts: its launch arguments, and for each node the parameter
+sources it gets, in order. Pure (no launch, launch_ros or rclpy import), so the ordering is
+testable without ROS; the launch file only turns this plan into ``Node`` actions.
+
+Parameter sources of a node, lowest priority first:
+
+1. ``config/robot.yaml`` (``/**``: the robot, read by every node);
+2. ``config/wmr_control.yaml`` (each node's defaults);
+3. ``params_file``, if given (the user's file);
+4. the launch arguments, last: ``lockstep`` for every node, ``use_sim_time: true`` for the
+   nodes that follow sim_plant's clock in lockstep (sim_plant owns the clock and never takes
+   it), and ``trajectory`` for carrot when given.
+
+launch_ros writes (4) as a params file keyed by the node's full name (``/<ns>/<node>``) and
+passes it last. rcl applies the entries of all files in the order in which a node key first
+appeared, later values of a key replacing earlier ones; so (4) wins over every entry of (1)-(3)
+keyed ``/**``, ``<node>`` or the full name (the forms ``ros2 param dump`` and these files use).
+
+``lockstep`` always comes from its launch argument (default false), whatever the files say: all
+four nodes and ``use_sim_time`` must agree on it. ``trajectory`` given overrides the files; left
+empty, the files decide (wmr_control.yaml: lemniscate).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from .paths import PATHS
+
+NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller")
+CLOCK_OWNER = "sim_plant"
+
+
+@dataclass(frozen=True)
+class Argument:
+    """A launch argument of wmr_sim.launch.py."""
+
+    name: str
+    default: str
+    description: str
+
+
+ARGUMENTS = (
+    Argument("trajectory", "", f"{', '.join(PATHS)}; empty: from the parameter files "
+             "(wmr_control.yaml: lemniscate). Overrides params_file"),
+    Argument("lockstep", "false", "true: simulated time, one step per controller answer (every "
+             "node; overrides params_file)"),
+    Argument("namespace", "", "namespace of the robot"),
+    Argument("params_file", "", "a ROS params file applied after the package's defaults and "
+             "before the launch arguments"),
+)
+
+
+class LaunchArgumentError(ValueError):
+    """A launch argument's value is refused (the message names it)."""
+
+
+@dataclass(frozen=True)
+class NodePlan:
+    """One node to start: executable and node name, namespace, ordered parameter sources
+    (file paths and one dict of explicit overrides, last)."""
+
+    name: str
+    namespace: str
+    parameters: list[str | dict[str, Any]]
+
+
+def parse_bool(name: str, text: str) -> bool:
+    """A boolean launch argument: true/false or 1/0 (any case), as launch's conditions read it."""
+    value = text.strip().lower()
+    if value in ("true", "1"):
+        return True
+    if value in ("false", "0"):
+        return False
+    raise LaunchArgumentError(f"launch argument {name}: expected true or false, got {text!r}")
+
+
+def check_arguments(args: Mapping[str, str]) -> dict[str, Any]:
+    """Validated launch arguments (strings as launch gives them) -> typed values."""
+    unknown = sorted(set(args) - {a.name for a in ARGUMENTS})
+    if unknown:
+        raise LaunchArgumentError(f"unknown launch argument(s): {', '.join(unknown)}")
+    values = {a.name: args.get(a.name, a.default) for a in ARGUMENTS}
+    trajectory = values["trajectory"].strip()
+    if trajectory and trajectory not in PATHS:
+        raise LaunchArgumentError(f"launch argument trajectory: unknown trajectory "
+                                  f"{trajectory!r} (choose from {', '.join(PATHS)})")
+    params_file = values["params_file"].strip()
+    if params_file and not os.path.isfile(params_file):
+        raise LaunchArgumentError(f"launch argument params_file: no such file: {params_file}")
+    return {"trajectory": trajectory, "lockstep": parse_bool("lockstep", values["lockstep"]),
+            "namespace": values["namespace"].strip(), "params_file": params_file}
+
+
+def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str | dict[str, Any]]:
+    """The parameter sources of ``node``, lowest priority first (see the module docstring);
+    ``share`` is the package's share folder (config/ in it)."""
+    if node not in NODES:
+        raise ValueError(f"unknown node {node!r} (choose from {', '.join(NODES)})")
+    values = check_arguments(args)
+    sources: list[str | dict[str, Any]] = [os.path.join(share, "config", "robot.yaml"),
+                                           os.path.join(share, "config", "wmr_control.yaml")]
+    if values["params_file"]:
+        sources.append(values["params_file"])
+    overrides: dict[str, Any] = {"lockstep": values["lockstep"]}
+    if node != CLOCK_OWNER and values["lockstep"]:
+        overrides["use_sim_time"] = True
+    if node == "carrot" and values["trajectory"]:
+        overrides["trajectory"] = values["trajectory"]
+    sources.append(overrides)
+    return sources
+
+
+def plan(args: Mapping[str, str], share: str) -> list[NodePlan]:
+    """Every node of the graph with its namespace and parameter sources."""
+    namespace = check_arguments(args)["namespace"]
+    return [NodePlan(name, namespace, node_parameters(name, args, share)) for name in NODES]
