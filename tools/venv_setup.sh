@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# The set-up behind tools/venv.sh, run by it as a child process (so that sourcing venv.sh sets
+# no shell option, function or variable in the caller): make sure .venv exists with the pinned
+# requirements and this package (editable), and that the package is registered in the venv's
+# ament index (tools/ament_register.py). Idempotent and cheap when done: reinstalls only when
+# requirements.txt or setup.py change, re-registers when they change or when files appear in or
+# leave config/, launch/ or resource/. Usage: venv_setup.sh REPOSITORY_ROOT. Exit 0 when ready;
+# otherwise one "wmr: error: ..." line on stderr and exit 1.
+set -euo pipefail
+root="${1:?usage: venv_setup.sh REPOSITORY_ROOT}"
+venv="$root/.venv"
+py="${WMR_PYTHON:-python3.11}"
+
+die() { echo "wmr: error: $*" >&2; exit 1; }
+trap 'echo "wmr: error: setting up $venv failed: \`$BASH_COMMAND\` exited $?" >&2' ERR
+
+stamp="$(cat "$root/requirements.txt" "$root/setup.py" | sha256sum | cut -c1-16)"
+# What the ament registration depends on: the install, the registering script, the file names.
+ament_stamp="$( { echo "$stamp"; cat "$root/tools/ament_register.py"
+                  printf '%s\n' "$root"/config/* "$root"/launch/* "$root"/resource/*; } \
+                | sha256sum | cut -c1-16)"
+
+installed() {
+  [ -x "$venv/bin/python" ] && [ "$(cat "$venv/.wmr-stamp" 2>/dev/null)" = "$stamp" ]
+}
+registered() {
+  [ "$(cat "$venv/.wmr-ament-stamp" 2>/dev/null)" = "$ament_stamp" ] \
+    && [ -f "$venv/share/ament_index/resource_index/packages/wmr_control" ]
+}
+
+installed && registered && exit 0
+
+if ! installed; then
+  command -v "$py" >/dev/null 2>&1 || die "$py not found. The ROS 2 Jazzy wheels are built for \
+CPython 3.11 only: install it (Debian/Ubuntu: apt-get install python3.11 python3.11-venv) or \
+point WMR_PYTHON at a python3.11 binary."
+  "$py" -c 'import sys, venv; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null \
+    || die "$py is not a CPython 3.11 with the venv module (found: $("$py" --version 2>&1)). \
+Set WMR_PYTHON to a python3.11 binary."
+fi
+
+exec 9>"$root/.venv.lock"
+flock 9   # another shell may be setting up the same venv: wait, then look again
+if ! installed; then
+  echo "wmr: setting up $venv (first use, or requirements changed) ..." >&2
+  [ -x "$venv/bin/python" ] || "$py" -m venv "$venv"
+  "$venv/bin/python" -m pip install -qq --disable-pip-version-check -r "$root/requirements.txt"
+  "$venv/bin/python" -m pip install -qq --disable-pip-version-check --no-deps \
+    --no-build-isolation -e "$root"
+  echo "$stamp" > "$venv/.wmr-stamp"
+  echo "wmr: venv ready" >&2
+fi
+if ! registered; then
+  "$venv/bin/python" "$root/tools/ament_register.py" "$root" "$venv" || exit 1  # said why
+  echo "$ament_stamp" > "$venv/.wmr-ament-stamp"
+fi
