@@ -309,6 +309,7 @@ def test_carrot_follows_a_received_plan(context):
     try:
         assert spin_until(ex, lambda: len(paths.messages) == 1)  # transient local: the default
         plan = PathMsg()
+        plan.header.frame_id = "odom"
         for x, y in ((5.0, 5.0), (8.0, 5.0), (8.0, 9.0)):
             pose = PoseStamped()
             pose.pose.position.x, pose.pose.position.y = x, y

@@ -190,9 +190,7 @@ class Carrot(Node):
         return getattr(self.path, "duration", None) or self.path.default_duration
 
     def _publish_path(self) -> None:
-        line = self.path.polyline(self._duration(), PATH_SPACING)
-        step = max(1, len(line) // MAX_PATH_POSES)
-        line = line[::step]
+        line = self.path.polyline(self._duration(), PATH_SPACING, max_points=MAX_PATH_POSES)
         msg = PathMsg()
         msg.header.frame_id = self.params.settings.frame
         msg.header.stamp = self.get_clock().now().to_msg()

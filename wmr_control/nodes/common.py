@@ -13,6 +13,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import rclpy
+import yaml
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
@@ -20,11 +21,20 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParam
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
-from ..params import ChassisParams, MotorParams, ParameterError, ParamGroup, RobotParams, spec_of
+from ..params import (
+    ChassisParams,
+    MotorParams,
+    ParameterError,
+    ParamGroup,
+    RobotParams,
+    load_yaml,
+    spec_of,
+)
 from ..params import numeric_fields as _numeric_fields
 from ..paths import CarrotPoint
 from ..plant import Pose, yaw_from_quaternion
@@ -52,18 +62,44 @@ class Extra:
     read_only: bool = False
 
 
-def _descriptor(spec: Any, source: str) -> ParameterDescriptor:
+def _descriptor(spec: Any, source: str, with_range: bool = True) -> ParameterDescriptor:
     lo, hi = spec.minimum, spec.maximum
     bounds = []
     if math.isfinite(lo):
         bounds.append(f"{'>' if spec.min_exclusive else '>='} {lo:g}")
     if math.isfinite(hi):
         bounds.append(f"{'<' if spec.max_exclusive else '<='} {hi:g}")
-    text = f"{spec.description} [{spec.unit}]" + (f"; {', '.join(bounds)}" if bounds else "")
+    unit = f" [{spec.unit}]" if spec.unit != "1" else ""
+    text = f"{spec.description}{unit}" + (f"; {', '.join(bounds)}" if bounds else "")
     desc = ParameterDescriptor(description=f"{text}. Default: {source}", dynamic_typing=True)
-    if math.isfinite(lo) and math.isfinite(hi) and not spec.integer:
+    # A FloatingPointRange is inclusive at both ends: advertise one only where the bounds are
+    # (an exclusive bound is stated in the description and enforced by the validation).
+    if with_range and _inclusive_range(spec):
         desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
     return desc
+
+
+def _inclusive_range(spec: Any) -> bool:
+    return (math.isfinite(spec.minimum) and math.isfinite(spec.maximum) and not spec.integer
+            and not spec.min_exclusive and not spec.max_exclusive)
+
+
+def as_double(param: Parameter) -> Parameter:
+    """A number given for a double parameter, as a double: an integer (``ros2 param set ... -20``)
+    or a string that reads as a float in YAML 1.2 (``ros2 param dump`` writes ``1e-06``, which
+    ``ros2 param load``'s YAML 1.1 reads back as a string). Anything else is left to validation."""
+    value = param.value
+    if isinstance(value, int) and not isinstance(value, bool):
+        return Parameter(param.name, Parameter.Type.DOUBLE, float(value))
+    if isinstance(value, str):
+        try:
+            number = load_yaml(value)
+        except yaml.YAMLError:
+            return param
+        if isinstance(number, float) or (isinstance(number, int)
+                                         and not isinstance(number, bool)):
+            return Parameter(param.name, Parameter.Type.DOUBLE, float(number))
+    return param
 
 
 class ParamBinding:
@@ -85,18 +121,37 @@ class ParamBinding:
         self._check = check
         self._on_apply = on_apply
         self._names: set[str] = set()
+        self._doubles: set[str] = set()
         for cls in self._groups.values():
             for f in _numeric_fields(cls):
                 name = cls.key(f.name)
-                node.declare_parameter(name, f.default, _descriptor(spec_of(f), spec_of(f).source))
+                # declared without its range, so a bad initial value gets our message below
+                node.declare_parameter(name, f.default, _descriptor(spec_of(f), spec_of(f).source,
+                                                                    with_range=False))
                 self._names.add(name)
+                if not spec_of(f).integer:
+                    self._doubles.add(name)
         for name, extra in self._extras.items():
+            # "read at start" is enforced below rather than by a read-only descriptor, so
+            # setting the value it already has (``ros2 param load`` of a dump) is accepted
             node.declare_parameter(name, extra.default, ParameterDescriptor(
-                description=extra.description, read_only=extra.read_only))
+                description=extra.description))
             self._names.add(name)
+        # initial values from a params file or overrides: stored as doubles too
+        retyped = [as_double(node.get_parameter(n)) for n in sorted(self._doubles)]
+        retyped = [p for p in retyped if p.type_ == Parameter.Type.DOUBLE
+                   and not isinstance(node.get_parameter(p.name).value, float)]
+        if retyped:
+            node.set_parameters(retyped)
         self._values = {n: node.get_parameter(n).value for n in self._names}
         self.settings = self._build(self._values)
+        for cls in self._groups.values():  # valid: now advertise the ranges
+            for f in _numeric_fields(cls):
+                if _inclusive_range(spec_of(f)):
+                    node.set_descriptor(cls.key(f.name), _descriptor(spec_of(f),
+                                                                     spec_of(f).source))
         self._pending: tuple[dict[str, Any], SimpleNamespace] | None = None
+        node.add_pre_set_parameters_callback(self._coerce)
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._apply)
 
@@ -118,18 +173,35 @@ class ParamBinding:
             self._check(out)
         return out
 
+    def _coerce(self, params: list[Parameter]) -> list[Parameter]:
+        """Before anything is stored: numbers for double parameters become doubles, so a
+        parameter's type never changes."""
+        return [as_double(p) if p.name in self._doubles else p for p in params]
+
+    @property
+    def specs(self) -> dict[str, Any]:
+        """The numeric parameters' specs by ROS name."""
+        return {k: v for cls in self._groups.values() for k, v in cls.specs().items()}
+
     def _validate(self, params: list[Any]) -> SetParametersResult:
         ours = {p.name: p.value for p in params if p.name in self._names}
+        self._pending = None
         if not ours:
             return SetParametersResult(successful=True)
-        candidate = {**self._values, **ours}
         try:
-            settings = self._build(candidate)
+            self._pending = self._candidate(ours)
         except (ParameterError, TypeError, ValueError) as exc:
-            self._pending = None
             return SetParametersResult(successful=False, reason=str(exc))
-        self._pending = (candidate, settings)
         return SetParametersResult(successful=True)
+
+    def _candidate(self, ours: dict[str, Any]) -> tuple[dict[str, Any], SimpleNamespace]:
+        """The values and settings after ``ours``; ParameterError says why they are refused."""
+        fixed = [n for n, v in ours.items() if n in self._extras
+                 and self._extras[n].read_only and v != self._values[n]]
+        if fixed:
+            raise ParameterError(f"{fixed[0]} is read at start: restart the node to change it")
+        candidate = {**self._values, **ours}
+        return candidate, self._build(candidate)
 
     def _apply(self, params: list[Any]) -> None:
         if self._pending is None or not any(p.name in self._names for p in params):
@@ -190,6 +262,16 @@ def odometry_problem(msg: Odometry) -> str | None:
     if abs(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w - 1.0) > 1e-3:
         return "orientation is not a unit quaternion"
     return None
+
+
+def arrival_ns(node: Node) -> int:
+    """When a message arrives, for watchdogs: the node's clock in simulated time, else the
+    steady clock (a stepped system clock can neither make an old input fresh nor a fresh one
+    stale)."""
+    clock = node.get_clock()
+    if getattr(clock, "ros_time_is_active", False):
+        return clock.now().nanoseconds
+    return time.monotonic_ns()
 
 
 # Messages ------------------------------------------------------------------------------------
@@ -257,12 +339,13 @@ SPIN_SLICE_S = 0.1
 
 
 class StopRequest:
-    """Catches SIGINT / SIGTERM while active (a context manager; previous handlers come back
-    after); the spin loop checks ``signal`` between slices. Raising from a signal handler would
-    surface inside whatever callback is running. Also where SIGINT was inherited as ignored (a
-    background job), so launch and shells can stop us."""
+    """Catches SIGINT / SIGTERM / SIGHUP (a closed terminal) while active (a context manager;
+    previous handlers come back after); the spin loop checks ``signal`` between slices.
+    Raising from a signal handler would surface inside whatever callback is running. Also
+    where SIGINT was inherited as ignored (a background job), so launch and shells can stop
+    us."""
 
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
     def __init__(self) -> None:
         self.signal: int | None = None

@@ -15,7 +15,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from ..params import with_prefix
-from ..pid import PidParams, WheelSpeedPid
+from ..pid import PidParams, WheelSpeedPid, check_voltage_limit
 from ..sync import LockstepGate, due_realtime
 from ..validation import ClockWatch, InputChecks, Watchdog, stamp_problem, wheel_pair
 from .common import (
@@ -50,7 +50,8 @@ class PidController(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__("pid_controller", **kwargs)
-        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
+        self.params = ParamBinding(self, GROUPS, EXTRAS, check=check_voltage_limit,
+                                   on_apply=self._reconfigure)
         s = self.params.settings
         self.pid = WheelSpeedPid(s.pid, s.pid.output_limit(s.motor.supply_voltage))
         self.measured: tuple[float, float] | None = None  # (right, left) [rad/s]
