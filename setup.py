@@ -24,7 +24,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "wmr = wmr_control.cli:main",
+            "wmr = wmr_control.entry:main",
             "sim_plant = wmr_control.nodes.sim_plant:main",
             "carrot = wmr_control.nodes.carrot:main",
             "fbl_controller = wmr_control.nodes.fbl_controller:main",

@@ -361,16 +361,36 @@ def test_cmd_vel_carries_the_references_as_v_and_omega(context):
         feeder.destroy_node()
 
 
-def test_bringup_command_stops_cleanly_on_sigint():
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "bringup", "--lockstep",
-                             "--duration", "200"], stdout=subprocess.PIPE,
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGHUP])
+def test_bringup_command_stops_cleanly_on_a_signal(signum, tmp_path):
+    """Ctrl-C, or the terminal closing: 0 V, the metrics and the CSV of what ran, exit 130."""
+    csv = tmp_path / "run.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.entry", "bringup", "--lockstep",
+                             "--duration", "200", "--csv", str(csv)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
-    time.sleep(6.0)
-    proc.send_signal(signal.SIGINT)
+    progress = proc.stderr.readline()  # "bringup: ..." once the run is set up
+    while progress and "%" not in progress:  # the first progress line: the graph is running
+        progress = proc.stderr.readline()
+    assert "%" in progress, "bringup ended before it ran"
+    proc.send_signal(signum)
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
     assert "interrupted after" in err and "Traceback" not in err and "FATAL" not in err
     assert "cross_track_rms_m" in out
+    assert len(csv.read_text().splitlines()) > 100
+
+
+@pytest.mark.parametrize("delay", [0.3, 0.8])
+def test_an_early_ctrl_c_ends_quietly(delay):
+    """SIGINT while the modules load or the nodes start: exit 130 and no traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.entry", "bringup", "--lockstep",
+                             "--duration", "5", "--quiet"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    time.sleep(delay)  # not synchronisation: the point is to interrupt at an arbitrary moment
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, (out, err)
+    assert "Traceback" not in err, err
 
 
 @pytest.mark.parametrize("controller", ["kanayama", "pure_pursuit"])

@@ -133,9 +133,20 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
                                controller)
     robot = loop_config(values).robot
     context = rclpy.Context()
-    # No rclpy signal handlers: Ctrl-C arrives as KeyboardInterrupt and the context stays
-    # valid for the last 0 V command.
-    rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+    # No rclpy signal handlers: a stop request (Ctrl-C, SIGTERM, SIGHUP) is a flag checked
+    # between spin slices, from the first node on, and the context stays valid for the last
+    # 0 V command.
+    with StopRequest() as stop:
+        rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+        return _run(context, stop, trajectory, duration, values, overrides, robot, lockstep,
+                    sim_clock, namespace, progress, record)
+
+
+def _run(context: Any, stop: StopRequest, trajectory: str, duration: float,
+         values: Mapping[str, Any], overrides: Mapping[str, list[Parameter]],
+         robot: RobotParams, lockstep: bool, sim_clock: bool, namespace: str,
+         progress: Callable[[float], None] | None,
+         record: Mapping[str, Any] | None) -> BringupResult:
     nodes: list[Node] = []
     try:
         kw = {"context": context, "namespace": namespace}
@@ -154,12 +165,11 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
         executor = EventsExecutor(context=context)
         for node in nodes:
             executor.add_node(node)
-        _wait_until_connected(executor, plant, simulated, lockstep, record is not None)
-        plant.release()
+        _wait_until_connected(executor, plant, simulated, lockstep, record is not None, stop)
         start = time.monotonic()
-        stop = StopRequest()
         try:
-            with stop:
+            if stop.signal is None:
+                plant.release()
                 _spin(executor, context, plant, duration, simulated, stop, progress)
         finally:
             wall = time.monotonic() - start
@@ -187,8 +197,9 @@ CONNECT_TIMEOUT_S = 15.0
 
 
 def _wait_until_connected(executor: Any, plant: SimPlant, simulated: bool, lockstep: bool,
-                          recording: bool) -> None:
-    """Spin until every topic of the graph has its publisher and all its subscribers."""
+                          recording: bool, stop: StopRequest) -> None:
+    """Spin until every topic of the graph has its publisher and all its subscribers (or a
+    stop request)."""
     extra = 1 if recording else 0
     expected = {"odom": 2, "joint_states": 2, "carrot": 2, "wheel_speed_ref": 2,
                 "motor_voltage": 2, "tracking_error": 1}
@@ -201,7 +212,7 @@ def _wait_until_connected(executor: Any, plant: SimPlant, simulated: bool, locks
                    for t, n in topics.items())
 
     end = time.monotonic() + CONNECT_TIMEOUT_S
-    while not connected():
+    while not connected() and stop.signal is None:
         if time.monotonic() > end:
             missing = [t for t, n in topics.items() if plant.count_subscribers(t) < n
                        or plant.count_publishers(t) < 1]
