@@ -1,11 +1,19 @@
 #!/usr/bin/env python3
-"""Record throughput: the highest message rate `wmr record` keeps without loss.
+"""Record throughput: the highest message rate `wmr record` keeps without loss, and what a
+recorder killed with SIGKILL loses.
 
-For JointState and Odometry in turn, a publisher in this process sends numbered messages at a
-set rate for a few seconds to a recorder in its own process (`wmr record`, MCAP); the bag is
-then read back and every number checked. Prints, per rate, sent / recorded / lost.
+Throughput: for JointState and Odometry in turn, a publisher in this process sends numbered
+messages at a set rate for a few seconds to a recorder in its own process (`wmr record`, MCAP);
+the bag is then read back and every number checked. Prints, per rate, sent / recorded / lost.
+
+SIGKILL: the same publisher sends JointStates at 1 kHz and 10 kHz; right after the last one
+the recorder (MCAP, then sqlite3) is killed with SIGKILL, the bag is rebuilt with
+`wmr reindex` and read back. Prints, per storage and rate, sent / kept / lost and the loss in
+seconds of messages (the claim: at most about one second).
 
 Run: .venv/bin/python bench/record.py [--seconds 2] [--rates 1000 2000 5000 10000 20000]
+                                      [--kill-seconds 4] [--kill-rates 1000 10000]
+                                      [--only throughput|sigkill]
 """
 
 from __future__ import annotations
@@ -25,7 +33,7 @@ from rclpy.experimental import EventsExecutor
 from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import JointState
 
-from wmr_control.bag import typestore
+from wmr_control.bag import MessageStream, reindex_bag, typestore
 from wmr_control.nodes.common import DATA_QOS
 
 KINDS = {
@@ -76,11 +84,44 @@ def measure(kind: str, rate: float, seconds: float, context, node, executor) -> 
         return len(messages), len(got & set(range(len(messages))))
 
 
+def killed(storage: str, rate: float, seconds: float, node, executor) -> tuple[int, int, int]:
+    """Sent, kept, and the number after the last kept one when the recorder is killed with
+    SIGKILL right after the last message (what it lost mid-stream is that minus kept)."""
+    _, topic, make, number = KINDS["JointState"]
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = Path(tmp) / "bag"
+        proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o",
+                                 str(bag), "-s", storage, topic], stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL, start_new_session=True)
+        pub = node.create_publisher(JointState, topic, DATA_QOS)
+        end = time.monotonic() + 30
+        while pub.get_subscription_count() == 0 and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        time.sleep(0.5)
+        messages = [make(k) for k in range(int(rate * seconds))]
+        start = time.monotonic()
+        for k, msg in enumerate(messages):
+            due = start + k / rate
+            while time.monotonic() < due:
+                pass
+            pub.publish(msg)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+        node.destroy_publisher(pub)
+        reindex_bag(bag)
+        got = [number(m) for *_, m in MessageStream(bag)]
+        assert got == sorted(set(got)), "kept out of order or twice"
+        return len(messages), len(got), got[-1] + 1 if got else 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=2.0)
     parser.add_argument("--rates", type=float, nargs="+",
                         default=[1000, 2000, 5000, 10000, 20000])
+    parser.add_argument("--kill-seconds", type=float, default=4.0)
+    parser.add_argument("--kill-rates", type=float, nargs="+", default=[1000, 10000])
+    parser.add_argument("--only", choices=("throughput", "sigkill"))
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(30 + os.getpid() % 60))
@@ -89,9 +130,15 @@ def main() -> int:
     node = rclpy.create_node("bench_publisher", context=context)
     executor = EventsExecutor(context=context)
     executor.add_node(node)
-    best = {}
+    best: dict[str, float] = {}
     try:
-        for kind in KINDS:
+        for storage in ("mcap", "sqlite3") if args.only != "throughput" else ():
+            for rate in args.kill_rates:
+                sent, kept, upto = killed(storage, rate, args.kill_seconds, node, executor)
+                print(f"SIGKILL {storage:7s} {rate:6.0f} msg/s: sent {sent}, kept {kept}; "
+                      f"lost at the kill {sent - upto} ({(sent - upto) / rate:.2f} s of "
+                      f"messages), before it {upto - kept}")
+        for kind in KINDS if args.only != "sigkill" else ():
             for rate in args.rates:
                 sent, kept = measure(kind, rate, args.seconds, context, node, executor)
                 lost = sent - kept
@@ -103,7 +150,7 @@ def main() -> int:
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)
-    for kind in KINDS:
+    for kind in KINDS if args.only != "sigkill" else ():
         print(f"highest rate without loss, {kind}: {best.get(kind, 0):.0f} msg/s "
               f"(of those tried: {', '.join(f'{r:g}' for r in args.rates)})")
     return 0

@@ -259,7 +259,7 @@ def test_bad_bags_get_one_line_errors(tmp_path, capsys, lockstep_bag):
     for source, words in ((tmp_path / "missing", "no such bag"),
                           (tmp_path, "not a rosbag2 bag"),
                           (foreign, "not a wmr_control run"),
-                          (truncated, "truncated")):
+                          (truncated, "no MCAP footer): run `wmr reindex")):
         assert wmr(["analyze", str(source)]) == 2
         err = capsys.readouterr().err
         assert words in err and err.count("\n") == 1, err

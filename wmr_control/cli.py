@@ -194,6 +194,8 @@ def delegate(name: str, argv: Sequence[str]) -> int:
 
     if name == "record":
         from .nodes.record import main as node_main
+    elif name == "reindex":
+        from .bag import reindex_main as node_main
     else:
         from .nodes.replay import main as node_main
     try:
@@ -288,6 +290,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="record the graph into a rosbag2 bag (wmr record --help)")
     sub.add_parser("replay", add_help=False,
                    help="publish a bag again, or regression-test fbl_controller (--help)")
+    sub.add_parser("reindex", add_help=False,
+                   help="rebuild a bag's metadata.yaml from its storage file (--help)")
 
     p = sub.add_parser("params", help="print the effective robot parameters as a ROS params file")
     common(p)
@@ -311,7 +315,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .bag import BagError
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] in ("record", "replay"):
+    if argv and argv[0] in ("record", "replay", "reindex"):
         return delegate(argv[0], argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -4,15 +4,20 @@
 
 Subscribes serialized (``raw=True``) to each topic once a publisher of it appears (default:
 everything the graph publishes, plus /clock when present) and writes each message as it comes,
-stamped with the node's clock (simulated time with ``use_sim_time``). The bag is what Jazzy's
-``ros2 bag record`` writes: metadata version 9, the publishers' offered QoS and the type
-description hash per topic. Ctrl-C or SIGTERM closes the bag: everything received is in it.
+stamped with the node's clock. With ``use_sim_time`` the stamps are the latest ``/clock``
+received; messages that come before the first ``/clock`` are held and stamped then (with their
+header stamp where they have one, never 0), so a replay keeps the run's timing. The bag is what
+Jazzy's ``ros2 bag record`` writes: metadata version 9, the publishers' offered QoS and the type
+description hash per topic. Everything received is on disk within half a second (``kill -9``
+or a power cut loses at most that; ``wmr reindex`` then rebuilds the metadata); Ctrl-C or
+SIGTERM closes the bag with everything received. A full or read-only disk stops the recording
+with one line (exit status 2) and the bag closed with what it held.
 """
 
 from __future__ import annotations
 
-import argparse
 import importlib
+import signal
 import sys
 from collections.abc import Mapping, Sequence
 from datetime import datetime
@@ -22,12 +27,25 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
+from rclpy.validate_topic_name import validate_topic_name
+from rosgraph_msgs.msg import Clock as ClockMsg
 
-from ..bag import CLOCK_TOPIC, GRAPH_TOPICS, STORAGES, BagError, BagRecorder, QosSpec
+from ..bag import (
+    CLOCK_TOPIC,
+    GRAPH_TOPICS,
+    STORAGES,
+    BagError,
+    BagRecorder,
+    OneLineParser,
+    QosSpec,
+    leading_stamp_ns,
+)
 from .common import run_node
 
 DISCOVERY_PERIOD_S = 0.2  # wall time between looks for new topics
+FLUSH_CHECK_S = 0.1  # wall time between checks that the bag's flush is due
 QUEUE_DEPTH = 1000  # subscription history: room for bursts while the executor is busy
+PENDING_LIMIT = 100_000  # messages held while waiting for the first /clock
 
 
 def message_class(msgtype: str) -> type:
@@ -50,6 +68,21 @@ def type_hash_text(info: Any) -> str | None:
     return f"RIHS{h.version:02d}_{bytes(h.value).hex()}" if h.version > 0 else None
 
 
+def check_topic_name(name: str) -> str:
+    """A valid ROS topic name, else :class:`BagError` naming it."""
+    try:
+        validate_topic_name(name)
+    except Exception as exc:  # rclpy's InvalidTopicNameException, with a caret drawing
+        reason = str(exc).splitlines()[0].removeprefix("Invalid topic name: ")
+        raise BagError(f"invalid topic name {name!r}: {reason.rstrip(':')}") from None
+    return name
+
+
+def clock_stamp_ns(raw: bytes) -> int | None:
+    """The time in a serialized rosgraph_msgs/Clock, or None."""
+    return leading_stamp_ns("rosgraph_msgs/msg/Clock", raw)
+
+
 class Recorder(Node):
     """Writes the chosen topics into a new bag while it spins."""
 
@@ -59,12 +92,35 @@ class Recorder(Node):
                  overwrite: bool = False, custom_data: Mapping[str, str] | None = None,
                  **kwargs: Any) -> None:
         super().__init__("record", **kwargs)
-        self.bag = BagRecorder(output, storage, overwrite, custom_data)
         names = list(topics) if topics else [*GRAPH_TOPICS, CLOCK_TOPIC]
-        self.wanted = {self.resolve_topic_name(t) for t in names}
+        wanted = set()
+        for t in names:
+            try:
+                wanted.add(self.resolve_topic_name(check_topic_name(t)))
+            except BagError:
+                self.destroy_node()
+                raise
+            except Exception as exc:  # rclpy's RCLError for names it cannot expand
+                self.destroy_node()
+                raise BagError(f"invalid topic name {t!r}: {str(exc).splitlines()[0]}") from None
+        self.wanted = wanted
+        try:
+            self.bag = BagRecorder(output, storage, overwrite, custom_data)
+        except BagError:
+            self.destroy_node()
+            raise
+        self.failure: str | None = None  # why recording stopped early (one line)
         self._subscriptions_by_topic: dict[str, Any] = {}
-        self.create_timer(DISCOVERY_PERIOD_S, self.discover,
-                          clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.clock_ns: int | None = None  # latest /clock (simulated time only)
+        self.pending: list[tuple[str, str, bytes]] = []  # before the first /clock
+        self.dropped_pending = 0
+        if self.sim_time:
+            self.create_subscription(ClockMsg, CLOCK_TOPIC, self._on_clock, QoSProfile(
+                depth=10, reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(DISCOVERY_PERIOD_S, self.discover, clock=steady)
+        self.create_timer(FLUSH_CHECK_S, self._flush_if_due, clock=steady)
         self.discover()
         self.get_logger().info(f"recording into {self.bag.path} ({storage})")
 
@@ -82,6 +138,9 @@ class Recorder(Node):
                 self.bag.add_topic(topic, msgtype, [qos_spec(i.qos_profile) for i in infos],
                                    type_hash_text(infos[0]))
             except (BagError, ImportError, AttributeError, ValueError) as exc:
+                if self.bag.closed:  # the disk failed
+                    self._stop(str(exc))
+                    return
                 self.get_logger().warn(f"not recording {topic}: {exc}")
                 self.wanted.discard(topic)
                 continue
@@ -102,25 +161,87 @@ class Recorder(Node):
 
     def _writer_for(self, topic: str):
         clock = self.get_clock()
+        msgtype = self.bag.topic_type(topic)
 
         def write(data: bytes) -> None:
-            if not self.bag.closed:
-                self.bag.write(topic, clock.now().nanoseconds, data)
+            if self.bag.closed:
+                return
+            if not self.sim_time:
+                self._write(topic, clock.now().nanoseconds, data)
+            elif self.clock_ns is not None:
+                self._write(topic, self.clock_ns, data)
+            elif len(self.pending) < PENDING_LIMIT:
+                self.pending.append((topic, msgtype, data))
+            else:
+                self.dropped_pending += 1
+                self.get_logger().warn(f"no /clock yet (use_sim_time): {self.dropped_pending} "
+                                       "messages dropped", throttle_duration_sec=2.0)
 
         return write
+
+    def _on_clock(self, raw: bytes) -> None:
+        stamp = clock_stamp_ns(raw)
+        if stamp is None:
+            return
+        first = self.clock_ns is None
+        self.clock_ns = stamp
+        if first and self.pending:
+            self._write_pending(stamp)
+
+    def _write_pending(self, clock_ns: int | None) -> None:
+        """The messages held before the first /clock: at their header stamp (not after
+        ``clock_ns``), or at ``clock_ns``; without either they cannot be placed in time."""
+        pending, self.pending = self.pending, []
+        unplaced = 0
+        for topic, msgtype, data in pending:
+            stamp = leading_stamp_ns(msgtype, data)
+            if stamp is not None and stamp > 0:
+                stamp = min(stamp, clock_ns) if clock_ns is not None else stamp
+            else:
+                stamp = clock_ns
+            if stamp is None:
+                unplaced += 1
+                continue
+            self._write(topic, stamp, data)
+        if unplaced:
+            self.get_logger().warn(f"{unplaced} messages without a header came before any "
+                                   "/clock: not recorded")
+
+    def _write(self, topic: str, t_ns: int, data: bytes) -> None:
+        if self.bag.closed:
+            return
+        try:
+            self.bag.write(topic, t_ns, data)
+        except BagError as exc:
+            self._stop(str(exc))
+
+    def _flush_if_due(self) -> None:
+        try:
+            self.bag.flush_if_due()
+        except BagError as exc:
+            self._stop(str(exc))
+
+    def _stop(self, failure: str) -> None:
+        """Recording cannot go on (the bag is closed already): stop the process's spin."""
+        if self.failure is None:
+            self.failure = failure
+            signal.raise_signal(signal.SIGINT)
 
     def shutdown(self) -> None:
         self.close()
 
     def close(self) -> None:
         """Finish the bag (metadata written): it opens from here on."""
+        if self.pending:
+            self._write_pending(self.clock_ns)
         if not self.bag.closed:
             self.bag.close()
             total = sum(self.bag.counts.values())
             self.get_logger().info(f"closed {self.bag.path}: {total} messages")
 
     def destroy_node(self) -> None:
-        self.close()
+        if hasattr(self, "bag"):
+            self.close()
         super().destroy_node()
 
 
@@ -128,8 +249,8 @@ def default_bag_name() -> str:
     return datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
 
 
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="record", description=__doc__.splitlines()[0])
+def parser(prog: str = "record") -> OneLineParser:
+    p = OneLineParser(prog=prog, description=__doc__.splitlines()[0])
     p.add_argument("topics", nargs="*", metavar="TOPIC",
                    help=f"topics to record (default: {' '.join(GRAPH_TOPICS)} {CLOCK_TOPIC})")
     p.add_argument("-o", "--output", help="bag directory (default: rosbag2_<date>-<time>)")
@@ -140,14 +261,27 @@ def parser() -> argparse.ArgumentParser:
 
 def main(args: list[str] | None = None) -> int:
     argv = list(sys.argv if args is None else args)
-    options = parser().parse_args(remove_ros_args(argv)[1:])
+    prog = argv[0].rsplit("/", 1)[-1] if argv and argv[0].startswith("wmr ") else "record"
+    options = parser(prog).parse_args(remove_ros_args(argv)[1:])
     output = options.output or default_bag_name()
+    made: list[Recorder] = []
+
+    def make() -> Recorder:
+        made.append(Recorder(output, options.topics or None, options.storage,
+                             options.overwrite))
+        return made[-1]
+
     try:
-        return run_node(lambda: Recorder(output, options.topics or None, options.storage,
-                                         options.overwrite), argv)
+        for topic in options.topics:
+            check_topic_name(topic)
+        status = run_node(make, argv)
     except BagError as exc:
-        print(f"record: error: {exc}", file=sys.stderr)
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
+    if made and made[0].failure is not None:
+        print(f"{prog}: error: {made[0].failure}", file=sys.stderr)
+        return 2
+    return status
 
 
 if __name__ == "__main__":
