@@ -452,3 +452,16 @@ def test_messages_before_the_first_clock_keep_the_run_timing(context, tmp_path):
         t0 + k * 10**7 for k in range(5)]
     assert times["/cmd_vel"] == [t0]  # no header: placed at the first /clock
     assert min(t for ts in times.values() for t in ts) > 0
+
+
+def test_overwrite_replaces_a_killed_bag_but_nothing_else(tmp_path):
+    killed = small_bag(tmp_path / "killed", n=10, close=False)  # no metadata.yaml
+    BagRecorder(killed, overwrite=True).close()
+    assert bag_topics(killed) == {}
+    notes = tmp_path / "notes"
+    notes.mkdir()
+    (notes / "run.mcap").write_bytes(b"mine")
+    (notes / "keep.txt").write_text("mine")
+    with pytest.raises(BagError, match="not a bag"):
+        BagRecorder(notes, overwrite=True)
+    assert (notes / "keep.txt").exists() and (notes / "run.mcap").exists()

@@ -161,7 +161,7 @@ def prepare_output(path: str | Path, overwrite: bool) -> Path:
         return path
     if not overwrite:
         raise BagError(f"{path} exists already (use --overwrite to replace it)")
-    if path.is_dir() and ((path / "metadata.yaml").exists() or not any(path.iterdir())):
+    if path.is_dir() and ((path / "metadata.yaml").exists() or _only_bag_files(path)):
         try:
             shutil.rmtree(path)
         except OSError as exc:
@@ -273,6 +273,13 @@ class BagRecorder:
                     f"({again}): run `wmr reindex {self.path}` once that is fixed")
         return (f"{self.path}: {reason}: recording stopped; the bag holds the "
                 f"{summary.message_count} messages written until then")
+
+
+def _only_bag_files(path: Path) -> bool:
+    """An empty folder, or one that holds only what a killed recorder leaves."""
+    return all(p.is_file() and (p.suffix in (".mcap", ".db3") or p.name.endswith("-journal")
+                                or p.name in (RESERVE_NAME, "metadata.yaml.tmp"))
+               for p in path.iterdir())
 
 
 def _os_reason(exc: OSError) -> str:
@@ -584,7 +591,9 @@ def reindex_main(args: Sequence[str] | None = None) -> int:
     reindex`` does (an MCAP file whose recorder was killed is finished first)."""
     argv = list(sys.argv if args is None else args)
     p = OneLineParser(prog=argv[0] if argv else "reindex",
-                      description=(reindex_main.__doc__ or "").splitlines()[0])
+                      description="Rebuild a bag's metadata.yaml from its storage file, as "
+                      "`ros2 bag reindex` does; an MCAP file whose recorder was killed is "
+                      "finished first (its last incomplete record dropped).")
     p.add_argument("bag", help="rosbag2 directory (holding one .mcap or .db3 file)")
     options = p.parse_args(argv[1:])
     try:
