@@ -87,7 +87,9 @@ def measure(kind: str, rate: float, seconds: float, context, node, executor) -> 
 def killed(storage: str, rate: float, seconds: float, node, executor) -> tuple[int, int, int]:
     """Sent, kept, and the number after the last kept one when the recorder is killed with
     SIGKILL right after the last message (what it lost mid-stream is that minus kept)."""
-    _, topic, make, number = KINDS["JointState"]
+    _, _, make, number = KINDS["JointState"]
+    # a topic of its own: a killed recorder stays a matched (dead) reader for a while
+    topic = f"killed_{storage}_{rate:.0f}"
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "bag"
         proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o",

@@ -107,11 +107,12 @@ def tmpfs(tmp_path):
 def test_recorder_killed_with_sigkill_loses_at_most_a_second(context, tmp_path, capfd, storage):
     rate, seconds = 1000.0, 2.0
     bag = tmp_path / "killed"
+    topic = f"/killed_{storage}"  # its own: a killed reader stays matched for a while
     proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o", str(bag),
-                             "-s", storage, "joint_states"], stdout=subprocess.DEVNULL,
+                             "-s", storage, topic], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     source = rclpy.create_node("source", context=context)
-    pub = source.create_publisher(JointState, "joint_states", DATA_QOS)
+    pub = source.create_publisher(JointState, topic, DATA_QOS)
     ex = EventsExecutor(context=context)
     ex.add_node(source)
     try:
@@ -135,7 +136,7 @@ def test_recorder_killed_with_sigkill_loses_at_most_a_second(context, tmp_path, 
     err = capfd.readouterr().err
     assert f"run `wmr reindex {bag}`" in err and err.count("\n") == 1, err
     assert wmr(["reindex", str(bag)]) == 0
-    kept = numbers_rosbags(bag)
+    kept = numbers_rosbags(bag, topic)
     assert kept == list(range(len(kept)))  # what is kept is the start, without a gap
     assert sent - len(kept) <= rate * 1.0, f"lost {sent - len(kept)} of {sent}"
     files = list(bag.glob("*.mcap")) + list(bag.glob("*.db3"))
@@ -211,10 +212,10 @@ def test_full_disk_keeps_what_was_written_readable(tmpfs):
 def test_record_cli_on_a_full_tmpfs_stops_with_one_line(context, tmpfs):
     bag = tmpfs / "bag"
     proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o", str(bag),
-                             "joint_states"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                             "/full_disk"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     source = rclpy.create_node("source", context=context)
-    pub = source.create_publisher(JointState, "joint_states", DATA_QOS)
+    pub = source.create_publisher(JointState, "/full_disk", DATA_QOS)
     ex = EventsExecutor(context=context)
     ex.add_node(source)
     big = JointState(name=["x" * 2000])
