@@ -80,3 +80,35 @@ def test_console_script_unknown_trajectory_exits_2():
     proc = subprocess.run(cmd + ["simulate", "--trajectory", "spiral"], capture_output=True,
                           text=True, timeout=60)
     assert proc.returncode == 2 and "invalid choice" in proc.stderr
+
+
+def test_plot_goes_to_exactly_the_path_given(tmp_path, capsys):
+    target = tmp_path / "figure"  # no suffix: still this file, a PNG
+    assert main(["simulate", "--trajectory", "line", "--duration", "0.5", "--plot",
+                 str(target)]) == 0
+    assert f"plot written to {target}\n" in capsys.readouterr().out
+    assert target.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["figure"]
+
+
+def test_json_is_strict_json_even_with_undefined_metrics(tmp_path, capsys):
+    csv, js = tmp_path / "ol.csv", tmp_path / "m.json"
+    assert main(["simulate", "--open-loop", "24,24", "--duration", "0.5", "--csv",
+                 str(csv)]) == 0
+    assert main(["analyze", str(csv), "--json", str(js)]) == 0  # no carrot: e_l is NaN
+
+    def refuse(token):
+        raise AssertionError(f"{token} is not JSON")
+    doc = json.loads(js.read_text(), parse_constant=refuse)
+    assert doc["metrics"]["e_l_rms_m"] is None
+
+
+def test_a_failed_output_leaves_no_partial_file(tmp_path, capsys):
+    csv = tmp_path / "run.csv"
+    csv.write_text("previous\n")
+    assert main(["simulate", "--trajectory", "line", "--duration", "0.5", "--csv", str(csv),
+                 "--plot", str(tmp_path)]) == 2  # refused before the run: nothing written
+    assert csv.read_text() == "previous\n"
+    assert main(["simulate", "--trajectory", "line", "--duration", "1e9", "--csv",
+                 str(tmp_path / "new.csv")]) == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv"]

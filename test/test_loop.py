@@ -62,3 +62,39 @@ def test_loop_config_validation():
     with pytest.raises(ParameterError, match="unknown parameter"):
         loop_config({"pid.kq": 1.0})
     assert loop_config({"initial.theta": math.pi}).initial.theta == math.pi
+
+
+def test_a_state_that_stops_being_finite_is_an_error_not_a_result(monkeypatch):
+    from wmr_control.loop import SimulationError
+    from wmr_control.plant import DynamicPlant
+
+    step = DynamicPlant.step
+
+    def failing_step(self, u_r, u_l):
+        step(self, u_r, u_l)
+        if self.state.time > 0.5:
+            self.state.current_r = math.nan  # what a broken discretisation gave
+    monkeypatch.setattr(DynamicPlant, "step", failing_step)
+    with pytest.raises(SimulationError, match=r"t = 0\.5\d* s"):
+        run_closed_loop(make_path("circle"), LoopConfig(), 2.0)
+
+
+@pytest.mark.parametrize("values, duration, words", [
+    ({}, math.inf, "finite, positive"),
+    ({}, math.nan, "finite, positive"),
+    ({}, 0.0, "finite, positive"),
+    ({}, 1e12, "control steps"),
+    ({"sim.physics_dt": 1e-6, "pid.period": 1e-4, "fbl.rate": 1e4}, 30.0, "plant steps"),
+])
+def test_a_runs_cost_is_bounded_up_front(values, duration, words):
+    with pytest.raises(ParameterError, match=words):
+        run_closed_loop(make_path("line"), loop_config(values), duration)
+
+
+def test_the_largest_allowed_run_is_accepted_by_the_cost_check():
+    from wmr_control.loop import MAX_SAMPLES, check_run_cost
+
+    config = LoopConfig()
+    check_run_cost(config, MAX_SAMPLES * config.pid.period)
+    with pytest.raises(ParameterError):
+        check_run_cost(config, (MAX_SAMPLES + 1) * config.pid.period)

@@ -1,17 +1,25 @@
 """The one parameter set: defaults, sources, validation, ROS params files."""
 
+import math
+import re
 from pathlib import Path
 
 import pytest
 import yaml
 
 from wmr_control.params import (
+    ChassisParams,
+    MotorParams,
     ParameterError,
     RobotParams,
     annotated_robot_yaml,
+    check_value,
     load_robot,
+    numeric_fields,
     parse_assignment,
     read_ros_params,
+    spec_of,
+    with_prefix,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -120,3 +128,233 @@ def test_parse_assignment():
         parse_assignment("chassis.mass")
     with pytest.raises(ParameterError):
         parse_assignment("chassis.mass=")
+
+
+# Every accepted value is safe -----------------------------------------------------------------
+
+def _all_groups():
+    from wmr_control.loop import CONTROLLER_GROUPS
+    from wmr_control.node_params import CarrotTiming, PlantRates, StartPose
+    from wmr_control.paths import PATHS
+    from wmr_control.sensors import NoiseParams
+    from wmr_control.validation import InputChecks
+
+    return [ChassisParams, MotorParams, *CONTROLLER_GROUPS.values(), *PATHS.values(), PlantRates,
+            StartPose, CarrotTiming, NoiseParams, InputChecks]
+
+
+def _bound_cases():
+    for cls in _all_groups():
+        for f in numeric_fields(cls):
+            yield pytest.param(cls, f, id=f"{cls.__name__}.{f.name}")
+
+
+@pytest.mark.parametrize("cls, f", list(_bound_cases()))
+def test_every_parameter_is_bounded_with_a_reason(cls, f):
+    spec = spec_of(f)
+    assert math.isfinite(spec.minimum) and math.isfinite(spec.maximum), "unbounded"
+    assert spec.bounds or spec.integer, "no reason given for the bounds"
+    key = cls.key(f.name)
+    low = math.nextafter(spec.minimum, -math.inf) if not spec.min_exclusive else spec.minimum
+    high = math.nextafter(spec.maximum, math.inf) if not spec.max_exclusive else spec.maximum
+    for outside in (low, high, spec.minimum - 1e300, spec.maximum + 1e300):
+        with pytest.raises(ParameterError, match=re.escape(key) + ": must be"):
+            check_value(key, outside, spec)
+
+
+def test_messages_show_a_dimensionless_bound_without_its_unit():
+    with pytest.raises(ParameterError) as err:
+        RobotParams().replace({"motor.gear_ratio": 1e5})
+    assert str(err.value) == "motor.gear_ratio: must be <= 10000, got 100000"
+    with pytest.raises(ParameterError, match=r"must be <= 5 m, got 1e\+300$"):
+        RobotParams().replace({"chassis.wheel_radius": 1e300})
+
+
+def test_huge_integers_and_long_values_give_short_messages():
+    with pytest.raises(ParameterError, match="must be finite") as err:
+        RobotParams().replace({"chassis.mass": 10 ** 5000})
+    assert len(str(err.value)) < 100
+    with pytest.raises(ParameterError, match="expected a number") as err:
+        RobotParams().replace({"chassis.mass": [[1] * 1000] * 1000})
+    assert len(str(err.value)) < 120
+
+
+def _ends(cls):
+    """(key, value) at each accepted end of every parameter of ``cls``."""
+    for f in numeric_fields(cls):
+        spec = spec_of(f)
+        lo = math.nextafter(spec.minimum, math.inf) if spec.min_exclusive else spec.minimum
+        hi = math.nextafter(spec.maximum, -math.inf) if spec.max_exclusive else spec.maximum
+        yield cls.key(f.name), "min", lo
+        yield cls.key(f.name), "max", hi
+
+
+#: what an end needs of the other parameters to pass the cross-checks (None: no batch run can
+#: have it; the reason is the expected refusal)
+COMPANIONS = {
+    ("chassis.com_offset", "min"): {"chassis.length": 20.0},
+    ("chassis.com_offset", "max"): {"chassis.length": 20.0},
+    ("chassis.length", "min"): {"chassis.front_distance": 0.0, "chassis.com_offset": 0.0},
+    ("chassis.front_distance", "max"): {"chassis.length": 20.0},
+    ("motor.torque_constant", "min"): {"motor.back_emf_constant": 1e-4},
+    ("motor.torque_constant", "max"): {"motor.back_emf_constant": 100.0},
+    ("motor.back_emf_constant", "min"): {"motor.torque_constant": 1e-4},
+    ("motor.back_emf_constant", "max"): {"motor.torque_constant": 100.0},
+    ("motor.coulomb_friction", "max"): {"motor.stiction_torque": 1e3},
+    ("motor.supply_voltage", "min"): {"motor.dead_zone": 0.0},
+    ("motor.dead_zone", "max"): {"motor.supply_voltage": 1e4},
+    ("pid.voltage_limit", "max"): {"motor.supply_voltage": 1e4},
+    ("fbl.k_l", "min"): {"fbl.rate": 1e4, "pid.period": 1e-4, "sim.physics_dt": 1e-4},
+    ("fbl.k_theta", "min"): {"fbl.rate": 1e4, "pid.period": 1e-4, "sim.physics_dt": 1e-4},
+    ("fbl.rate", "min"): "k_theta",  # needs |K_theta| < 2 rate: see the test
+    ("fbl.rate", "max"): {"pid.period": 1e-4, "sim.physics_dt": 1e-4},
+    ("fbl.min_distance", "max"): {"fbl.rho": 0.0},
+    ("pid.period", "min"): {"fbl.rate": 1e4, "sim.physics_dt": 1e-5},
+    ("pid.period", "max"): None,  # above 1 / fbl.rate < 1/30 s: only a pid_controller node
+    ("sim.physics_dt", "min"): {"pid.period": 1e-4, "fbl.rate": 1e4},
+    ("sim.physics_dt", "max"): None,  # above pid.period: only a sim_plant node (physics_rate)
+}
+
+
+def _extreme_cases():
+    from wmr_control.loop import CONTROLLER_GROUPS
+
+    for cls in [ChassisParams, MotorParams, *CONTROLLER_GROUPS.values()]:
+        for key, end, value in _ends(cls):
+            yield pytest.param(key, end, value, id=f"{key}={end}")
+
+
+@pytest.mark.parametrize("key, end, value", list(_extreme_cases()))
+def test_each_parameter_at_its_ends_simulates_finitely(key, end, value):
+    import numpy as np
+
+    from wmr_control.controllers import CONTROLLERS
+    from wmr_control.loop import loop_config, run_closed_loop
+    from wmr_control.paths import make_path
+
+    extra = COMPANIONS.get((key, end), {})
+    if extra is None:
+        with pytest.raises(ParameterError, match="whole multiple"):
+            loop_config({key: value})
+        return
+    if extra == "k_theta":  # the slowest outer loop with gains it can run
+        rate = value
+        extra = {"fbl.k_theta": -rate, "fbl.k_l": -rate, "pid.period": 1 / rate,
+                 "sim.physics_dt": 1 / rate}
+    group = key.split(".", 1)[0]
+    controller = group if group in CONTROLLERS else "fbl"
+    config = loop_config({key: value, **extra}, controller=controller)
+    duration = 0.05 if config.sim.physics_dt < 1e-5 else 0.5
+    result = run_closed_loop(make_path("circle"), config, duration)
+    assert all(np.all(np.isfinite(v)) for v in result.series.values())
+    assert np.isfinite(result.energy_j)
+
+
+def test_voltage_limit_is_checked_against_the_supply():
+    from types import SimpleNamespace
+
+    from wmr_control.loop import loop_config
+    from wmr_control.pid import PidParams, check_voltage_limit
+
+    motor = MotorParams()
+    with pytest.raises(ParameterError, match=r"pid\.voltage_limit \(100 V\) must not exceed "
+                                             r"motor\.supply_voltage \(48 V\)"):
+        loop_config({"pid.voltage_limit": 100.0})
+    check_voltage_limit(SimpleNamespace(pid=PidParams(voltage_limit=48.0), motor=motor))
+    node_pid = with_prefix(PidParams, "")(voltage_limit=60.0)  # pid_controller's bare names
+    with pytest.raises(ParameterError, match=r"^voltage_limit \(60 V\)"):
+        check_voltage_limit(SimpleNamespace(pid=node_pid, motor=motor))
+    assert loop_config({"pid.voltage_limit": 24.0}).pid.output_limit(48.0) == 24.0
+
+
+# Params files are read as rcl reads them ------------------------------------------------------
+
+RCL_CASES = {
+    "mixed_list": '/**:\n  ros__parameters:\n    foo: [1, "a"]\n',
+    "int_and_float": "node:\n  ros__parameters:\n    foo: [1, 2.0]\n",
+    "alias": "node:\n  ros__parameters:\n    a: &x 1.0\n    b: *x\n",
+    "value_before_parameters": "node:\n  foo: 1\n",
+    "key_beside_parameters": "node:\n  ros__parameters:\n    a: 1\n  other: 2\n",
+    "list_at_top": "- 1\n",
+    "bad_node_name": "'bad node':\n  ros__parameters:\n    a: 1\n",
+    "fine": "/**:\n  ros__parameters:\n    chassis: {mass: 70.0}\n    names: [a, b]\n"
+            "sim_plant:\n  ros__parameters:\n    lockstep: true\n",
+    "namespaced": "/ns:\n  node:\n    ros__parameters:\n      foo: 1\n",
+    "wildcard_node": "/**/carrot:\n  ros__parameters:\n    rate: 100.0\n",
+}
+
+
+def _rcl_accepts(path: Path) -> bool:
+    import rclpy
+
+    ctx = rclpy.Context()
+    try:
+        rclpy.init(args=["--ros-args", "--params-file", str(path)], context=ctx)
+        return True
+    except Exception:  # noqa: BLE001 - rclpy's RCLError: rcl refused the file
+        return False
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize("name", sorted(RCL_CASES))
+def test_params_files_refused_exactly_where_rcl_refuses_them(tmp_path, name):
+    f = tmp_path / f"{name}.yaml"
+    f.write_text(RCL_CASES[name])
+    try:
+        read_ros_params(f)
+        ours = True
+    except ParameterError as exc:
+        ours = False
+        assert str(exc).startswith(str(f)) and "\n" not in str(exc)
+    assert ours == _rcl_accepts(f)
+
+
+@pytest.mark.parametrize("text, words", [
+    ("[" * 100_000, "nested more than"),
+    ("a: &a [x, x]\nb: &b [*a, *a]\nc: [*b, *b]\n", "aliases"),
+    ("/**:\n  ros__parameters:\n    chassis: {mass: 1\n    x: [\n", "line 4, column 6"),
+])
+def test_params_file_yaml_errors_are_one_short_line(tmp_path, text, words):
+    f = tmp_path / "p.yaml"
+    f.write_text(text)
+    with pytest.raises(ParameterError) as err:
+        read_ros_params(f)
+    message = str(err.value)
+    assert message.startswith(f"{f}: not valid YAML: ") and words in message
+    assert "\n" not in message and len(message) < 200 + len(str(f))
+
+
+def test_params_files_must_be_small_regular_text(tmp_path):
+    with pytest.raises(ParameterError, match="^/dev/zero: not a regular file$"):
+        read_ros_params("/dev/zero")
+    big = tmp_path / "big.yaml"
+    big.write_text("#" * (2 << 20))
+    with pytest.raises(ParameterError, match="big.yaml: .*too large"):
+        read_ros_params(big)
+    binary = tmp_path / "bin.yaml"
+    binary.write_bytes(b"/**:\n  ros__parameters:\n    a: \xff\xfe\n")
+    with pytest.raises(ParameterError, match=r"bin\.yaml: not a text file \(invalid UTF-8 at "
+                                             r"byte 31\)"):
+        read_ros_params(binary)
+    with pytest.raises(ParameterError, match="is a directory"):
+        read_ros_params(tmp_path)
+
+
+@pytest.mark.parametrize("namespace", ["", "/", "robot", "/robot1", "/a_b/c2", "bad ns", "1abc",
+                                       "//", "/a/", "/~", "a{b}", "/a" * 100, "/a" * 130,
+                                       "_x/y"])
+def test_namespace_check_agrees_with_rclpy(namespace):
+    from rclpy.exceptions import InvalidNamespaceException
+    from rclpy.validate_namespace import validate_namespace
+
+    from wmr_control.params import namespace_problem
+
+    full = namespace if namespace.startswith("/") else "/" + namespace
+    try:
+        validate_namespace(full)
+        valid = True
+    except InvalidNamespaceException:
+        valid = False
+    problem = namespace_problem(namespace)
+    assert (problem is None) == valid, problem

@@ -5,8 +5,17 @@ import math
 import numpy as np
 import pytest
 
-from wmr_control.params import ParameterError
-from wmr_control.paths import PATHS, Lemniscate, Mixed, make_path, path_from_points
+from wmr_control.params import ParameterError, numeric_fields, spec_of
+from wmr_control.paths import (
+    MAX_POLYLINE_POINTS,
+    PATHS,
+    Lemniscate,
+    Mixed,
+    Waypoints,
+    check_path_keys,
+    make_path,
+    path_from_points,
+)
 
 
 @pytest.mark.parametrize("name", sorted(PATHS))
@@ -101,3 +110,117 @@ def test_make_path_errors():
     assert make_path("circle", {"circle.radius": 3}).radius == 3.0
     with pytest.raises(ParameterError, match="differ"):
         path_from_points([(0, 0), (0, 0)], 1.0)
+
+
+# Durations, peaks and bounded work -----------------------------------------------------------
+
+@pytest.mark.parametrize("name, overrides, duration", [
+    ("circle", {"circle.radius": 3.0}, 2 * math.pi * 3.0 / 0.5),
+    ("circle", {"circle.speed": 1.0}, 2 * math.pi * 2.0 / 1.0),
+    ("square", {"square.side": 2.0, "square.speed": 1.0}, 8.0),
+    ("lemniscate", {"lemniscate.period": 30.0}, 240.0),
+    ("mixed", {"mixed.period": 10.0}, 20.0),
+])
+def test_duration_comes_from_the_paths_own_fields(name, overrides, duration):
+    path = make_path(name, overrides)
+    assert path.duration == pytest.approx(duration) and path.default_duration == path.duration
+    if name != "mixed":  # closed paths end where they started: one lap, eight cycles
+        end = path.sample(path.duration)
+        assert (end.x, end.y) == pytest.approx((0.0, 0.0), abs=1e-9)
+
+
+@pytest.mark.parametrize("name, overrides", [
+    ("line", {}), ("circle", {"circle.radius": 0.3, "circle.speed": 2.0}), ("square", {}),
+    ("mixed", {}), ("mixed", {"mixed.sharpness": 0.5, "mixed.period": 7.0}), ("lemniscate", {}),
+    ("lemniscate", {"lemniscate.size": 7.0, "lemniscate.period": 9.0}),
+])
+def test_peak_speed_and_acceleration_are_the_sampled_maxima(name, overrides):
+    path = make_path(name, overrides)
+    h = 1e-5
+    times = np.linspace(0.0, min(path.duration, 100.0), 20001)
+    speeds = np.array([path.sample(t).speed for t in times])
+    assert speeds.max() <= path.peak_speed * (1 + 1e-12)
+    assert speeds.max() >= path.peak_speed * (1 - 1e-3)
+    corners = path.corner_times(path.duration)
+    acc = [0.0]
+    for t in times[1:-1]:
+        if len(corners) and np.min(np.abs(corners - t)) < 2 * h:
+            continue
+        a, b = path.sample(t - h), path.sample(t + h)
+        acc.append(math.hypot((b.vx - a.vx) / (2 * h), (b.vy - a.vy) / (2 * h)))
+    assert max(acc) <= path.peak_acceleration * (1 + 1e-4) + 1e-6
+    assert max(acc) >= path.peak_acceleration * (1 - 1e-3)
+
+
+@pytest.mark.parametrize("name, overrides, words", [
+    ("lemniscate", {"lemniscate.period": 1.5}, "peak speed"),
+    ("circle", {"circle.speed": 10.0, "circle.radius": 0.5}, "peak acceleration"),
+    ("mixed", {"mixed.sharpness": 0.9999, "mixed.period": 5.0}, "peak acceleration"),
+    ("mixed", {"mixed.amplitude": 1000.0, "mixed.period": 100.0}, "peak speed"),
+    ("lemniscate", {"lemniscate.period": 1e-300}, "lemniscate.period"),
+    ("circle", {"circle.speed": 1e300}, "circle.speed"),
+    ("lemniscate", {"lemniscate.size": 1e300}, "lemniscate.size"),
+])
+def test_carrots_beyond_any_robot_are_refused(name, overrides, words):
+    with pytest.raises(ParameterError, match=words):
+        make_path(name, overrides)
+
+
+def _path_ends():
+    from wmr_control.paths import PATHS
+
+    for name, cls in PATHS.items():
+        for f in numeric_fields(cls):
+            spec = spec_of(f)
+            lo = math.nextafter(spec.minimum, math.inf) if spec.min_exclusive else spec.minimum
+            hi = math.nextafter(spec.maximum, -math.inf) if spec.max_exclusive else spec.maximum
+            for value in (lo, hi):
+                yield pytest.param(name, cls.key(f.name), value, id=f"{cls.key(f.name)}={value:g}")
+
+
+@pytest.mark.parametrize("name, key, value", list(_path_ends()))
+def test_each_path_parameter_at_its_ends_gives_finite_bounded_work(name, key, value):
+    try:
+        path = make_path(name, {key: value})
+    except ParameterError as exc:  # an end the cross-checks refuse alone: it says why
+        assert "peak" in str(exc)
+        return
+    for t in np.linspace(0.0, path.duration, 50):
+        p = path.sample(t)
+        assert all(math.isfinite(v) for v in p)
+    line = path.polyline(path.duration)
+    assert 2 <= len(line) <= MAX_POLYLINE_POINTS and np.all(np.isfinite(line))
+    assert math.isfinite(path.max_speed(path.duration))
+
+
+def test_polyline_never_exceeds_its_cap():
+    plan = path_from_points([(0, 0), (1e5, 0)], speed=0.5)  # the carrot node's 700 MB plan
+    line = plan.polyline(plan.duration, 0.02)
+    assert len(line) <= MAX_POLYLINE_POINTS
+    assert line[0].tolist() == [0.0, 0.0] and line[-1].tolist() == [1e5, 0.0]
+    assert np.max(np.diff(line[:, 0])) <= 2 * 1e5 / MAX_POLYLINE_POINTS  # spacing grew
+    many = path_from_points([(k % 2, k) for k in range(50_000)], speed=1.0)
+    assert len(many.polyline(many.duration, max_points=1000)) <= 1000
+    lem = make_path("lemniscate", {"lemniscate.period": 1e6})  # 8e6 s, 4e4 m of path
+    assert len(lem.polyline(lem.duration)) <= MAX_POLYLINE_POINTS
+
+
+@pytest.mark.parametrize("points, words", [
+    ([(0, 0), (1e308, 1e308)], "beyond"),
+    ([(0, 0), (float("inf"), 0)], "finite"),
+    ([(0, 0), (0, 1e6 + 1)], "beyond"),
+    ([(0, 0), (1e6, 0), (-1e6, 0)] * 3, "long"),
+    ([(0, 0), ("a", 0)], "not a number"),
+    ([(0, 0), (1, 2, 3)], "pair"),
+])
+def test_waypoints_are_bounded(points, words):
+    with pytest.raises(ParameterError, match=words):
+        path_from_points(points, 1.0) if not any(isinstance(c, str) or len(p) != 2
+                                                 for p in points for c in p) else (
+            Waypoints(points=tuple(points)))
+
+
+def test_other_trajectories_keys_are_checked():
+    check_path_keys({"line.speed": 0.3, "circle.radius": 3.0})
+    with pytest.raises(ParameterError, match="circle.radius"):
+        check_path_keys({"line.speed": 0.3, "circle.radius": -5})

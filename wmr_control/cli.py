@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import math
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path as FilePath
@@ -18,21 +20,25 @@ from .loop import (
     CONTROLLER_GROUPS,
     LoopConfig,
     RunResult,
+    check_run_cost,
     loop_config,
     print_progress,
     run_closed_loop,
     run_open_loop,
 )
 from .metrics import format_metrics, tracking_metrics
+from .node_params import PlantRates
 from .params import (
     ParameterError,
     RobotParams,
     annotated_robot_yaml,
+    check_value,
     load_robot,
+    namespace_problem,
     parse_assignment,
     read_ros_params,
 )
-from .paths import PATHS, Path, make_path
+from .paths import PATHS, Path, check_path_keys, make_path
 from .series import read_csv, write_csv
 
 PROGRESS_FROM_S = 60.0  # simulated seconds from which a run reports progress
@@ -58,8 +64,97 @@ def _voltages(text: str) -> tuple[float, float]:
     try:
         u_r, u_l = (float(v) for v in text.split(","))
     except ValueError:
-        raise CliError(f"--open-loop expects U_R,U_L in volts, got {text!r}") from None
+        raise CliError(f"--open-loop expects U_R,U_L in volts, got {text[:60]!r}") from None
+    if not (math.isfinite(u_r) and math.isfinite(u_l)):
+        raise CliError(f"--open-loop voltages must be finite, got {text[:60]!r}")
     return u_r, u_l
+
+
+def _config(args: argparse.Namespace, values: dict[str, Any], **kw: Any) -> LoopConfig:
+    """The run's configuration from every key given (path keys of every trajectory included,
+    so a bad ``circle.radius`` is refused even when ``--trajectory line`` runs)."""
+    config = loop_config(values, **kw)
+    check_path_keys(values)
+    return config
+
+
+# Output files: checked before the run, written whole or not at all --------------------------
+
+def _check_outputs(*paths: str | None) -> None:
+    """Refuse output paths that cannot be written, before anything runs."""
+    for path in paths:
+        if path is None:
+            continue
+        target = FilePath(path)
+        if not path or target.is_dir():
+            raise CliError(f"{path}: is a directory, not a file to write")
+        parent = target.parent
+        if not parent.is_dir():
+            raise CliError(f"{path}: no such directory {str(parent)!r}")
+
+
+def write_output(path: str, data: bytes) -> None:
+    """Write ``data`` to exactly ``path``: a regular file is replaced atomically (a temporary
+    file in the same directory, then a rename), so a failed write leaves the old file or none;
+    a device or FIFO (``/dev/stdout``) is written in place. Errors name the path."""
+    target = FilePath(path)
+    try:
+        if target.exists() and not target.is_file():
+            if target.is_dir():
+                raise CliError(f"{path}: is a directory, not a file to write")
+            with open(target, "wb") as f:
+                f.write(data)
+            return
+        tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+        try:
+            with open(tmp, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, target)
+        finally:
+            tmp.unlink(missing_ok=True)
+    except OSError as exc:
+        raise CliError(f"{path}: {exc.strerror or exc}") from None
+
+
+def _csv_bytes(series: dict[str, Any]) -> bytes:
+    buf = io.BytesIO()
+    write_csv(buf, series)  # type: ignore[arg-type]  # numpy.savetxt takes a binary file
+    return buf.getvalue()
+
+
+def json_safe(value: Any) -> Any:
+    """``value`` with every non-finite float as ``None`` (JSON has no NaN or Infinity)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    return value
+
+
+def _json_bytes(doc: dict[str, Any]) -> bytes:
+    return (json.dumps(json_safe(doc), indent=2, allow_nan=False) + "\n").encode()
+
+
+PLOT_FORMATS = ("png", "pdf", "svg", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
+
+
+def _write_plot(path: str, series: Any, polyline: Any, title: str) -> None:
+    """The figure written to exactly ``path`` (PNG unless its suffix names another format)."""
+    import matplotlib
+
+    from .plots import plot_run
+
+    suffix = FilePath(path).suffix.lower().lstrip(".")
+    fmt = suffix if suffix in PLOT_FORMATS else "png"
+    buf = io.BytesIO()
+    with matplotlib.rc_context({"savefig.format": fmt}):
+        plot_run(series, polyline, buf, title)
+    write_output(path, buf.getvalue())
+    print(f"plot written to {path}")
 
 
 def cmd_params(args: argparse.Namespace) -> int:
@@ -73,20 +168,26 @@ def _path_and_duration(args: argparse.Namespace, values: dict[str, Any]) -> tupl
     path's own)."""
     path = make_path(args.trajectory, {k: v for k, v in values.items()
                                        if k.startswith(args.trajectory + ".")})
-    duration = args.duration if args.duration is not None else path.default_duration
-    if not duration > 0:
-        raise CliError(f"--duration must be positive, got {duration}")
+    duration = args.duration if args.duration is not None else path.duration
     return path, duration
+
+
+def _checked_duration(config: LoopConfig, duration: float, given: float | None,
+                      trajectory: str) -> None:
+    name = "--duration" if given is not None else f"the {trajectory} path's own duration"
+    check_run_cost(config, duration, name)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     values = {**_file_values(args.params_file), **_assignments(args.set)}
-    config = loop_config(values, plant=args.plant, controller=args.controller)
+    config = _config(args, values, plant=args.plant, controller=args.controller)
+    _check_outputs(args.csv, args.json, args.plot)
     if args.open_loop is not None:
         return _open_loop(args, config)
     if args.trajectory is None:
         raise CliError("simulate needs --trajectory (or --open-loop U_R,U_L)")
     path, duration = _path_and_duration(args, values)
+    _checked_duration(config, duration, args.duration, args.trajectory)
     quiet = args.quiet or duration < PROGRESS_FROM_S
     if not quiet:
         print(f"simulating {args.trajectory} for {duration:g} s ({args.plant} plant)",
@@ -97,41 +198,53 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     _report(args, config, result, metrics, duration,
             {"trajectory": args.trajectory, "controller": config.controller})
     if args.plot:
-        from .plots import plot_run
-
-        plot_run(result.series, polyline, args.plot,
-                 f"{args.trajectory}: K_l = {config.fbl.k_l:g}, K_theta = {config.fbl.k_theta:g}")
-        print(f"plot written to {args.plot}")
+        fbl = config.fbl
+        _write_plot(args.plot, result.series, polyline,
+                    f"{args.trajectory}: K_l = {fbl.k_l:g}, K_theta = {fbl.k_theta:g}")
     return 0
 
 
 def cmd_bringup(args: argparse.Namespace) -> int:
-    from .nodes.bringup import run_bringup  # imports rclpy: only for this command
-
+    problem = namespace_problem(args.namespace)
+    if problem:
+        raise CliError(f"--namespace: {problem}")
+    if args.real_time_factor is not None:
+        check_value("--real-time-factor", args.real_time_factor,
+                    PlantRates.specs()["real_time_factor"])
     values = {**_file_values(args.params_file), **_assignments(args.set)}
-    config = loop_config(values, controller=args.controller)
+    config = _config(args, values, controller=args.controller)
     path, duration = _path_and_duration(args, values)
+    _checked_duration(config, duration, args.duration, args.trajectory)
+    _check_outputs(args.csv, args.json, args.plot)
     if args.real_time_factor is not None and args.lockstep:
         raise CliError("--lockstep runs as fast as it can: drop --real-time-factor")
+    from .nodes.bringup import run_bringup  # imports rclpy: only for this command, once valid
     ros_args = ["--ros-args", "--params-file", args.params_file] if args.params_file else None
     quiet = args.quiet or duration < PROGRESS_FROM_S
     mode = ("lockstep" if args.lockstep else
-            f"/clock x{args.real_time_factor:g}" if args.real_time_factor else "wall clock")
+            f"/clock x{args.real_time_factor:g}" if args.real_time_factor is not None
+            else "wall clock")
     if not quiet:
         print(f"bringup: {args.trajectory} for {duration:g} s ({mode})", file=sys.stderr)
     record = None
     if args.record:
         record = {"output": args.record, "storage": args.storage, "overwrite": args.overwrite,
                   "custom_data": {PARAMETERS_KEY: yaml.safe_dump(run_parameters(config))}}
-    result = run_bringup(args.trajectory, duration, values, lockstep=args.lockstep,
-                         real_time_factor=args.real_time_factor, namespace=args.namespace,
-                         args=ros_args, progress=None if quiet else print_progress,
-                         record=record, controller=args.controller)
+    try:
+        result = run_bringup(args.trajectory, duration, values, lockstep=args.lockstep,
+                             real_time_factor=args.real_time_factor, namespace=args.namespace,
+                             args=ros_args, progress=None if quiet else print_progress,
+                             record=record, controller=args.controller)
+    except RuntimeError as exc:  # rclpy's RCLError, a graph that did not connect
+        raise CliError(f"ROS: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+                       ) from None
     if result.interrupted:
         print(f"wmr: interrupted after {result.sim_time:.3g} s: metrics of what ran",
               file=sys.stderr)
         duration = float(result.series["t"][-1]) if len(result.series["t"]) else 0.0
     if len(result.series["t"]) < 2:
+        if result.interrupted:
+            return 130  # stopped before the graph ran: nothing to report
         raise CliError("the graph produced no data (are all four nodes running?)")
     polyline = path.polyline(duration)
     metrics = tracking_metrics(result.series, config.robot, config.fbl.wheel_speed_limit)
@@ -139,10 +252,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
     _report(args, config, run, metrics, duration,
             {"trajectory": args.trajectory, "mode": mode, "graph": "bringup"})
     if args.plot:
-        from .plots import plot_run
-
-        plot_run(result.series, polyline, args.plot, f"{args.trajectory} (ROS graph, {mode})")
-        print(f"plot written to {args.plot}")
+        _write_plot(args.plot, result.series, polyline, f"{args.trajectory} (ROS graph, {mode})")
     if args.record:
         print(f"bag written to {args.record}")
     return 130 if result.interrupted else 0
@@ -165,7 +275,8 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         values.update(yaml.safe_load(recorded) if recorded else {})
     values.update({**_file_values(args.params_file), **_assignments(args.set)})
     controller = str(values.pop("controller", "fbl"))
-    config = loop_config(values, controller=controller)
+    config = _config(args, values, controller=controller)
+    _check_outputs(args.csv, args.json, args.plot)
     if source.is_dir() or not source.exists():
         series = bag_series(source, config.robot, args.namespace)
     else:
@@ -174,16 +285,13 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     print(f"{source}: {metrics['duration_s']:g} s, {metrics['samples']} samples")
     print(format_metrics(metrics))
     if args.json:
-        FilePath(args.json).write_text(json.dumps({"source": str(source), "metrics": metrics},
-                                                  indent=2) + "\n")
+        write_output(args.json, _json_bytes({"source": str(source), "metrics": metrics}))
     if args.csv:
-        write_csv(args.csv, series)
+        write_output(args.csv, _csv_bytes(series))
     if args.plot:
         from .metrics import carrot_trace
-        from .plots import plot_run
 
-        plot_run(series, carrot_trace(series), args.plot, str(source))
-        print(f"plot written to {args.plot}")
+        _write_plot(args.plot, series, carrot_trace(series), str(source))
     return 0
 
 
@@ -208,7 +316,7 @@ def delegate(name: str, argv: Sequence[str]) -> int:
 def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
     if args.trajectory is not None:
         raise CliError("--open-loop runs the plant alone: drop --trajectory")
-    if args.duration is None or not args.duration > 0:
+    if args.duration is None:
         raise CliError("--open-loop needs a positive --duration")
     u_r, u_l = _voltages(args.open_loop)
     result = run_open_loop(config, u_r, u_l, args.duration)
@@ -220,7 +328,11 @@ def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
           f"theta = {s['theta'][-1]:.6g} rad")
     print(f"energy_j  {result.energy_j:.6g}")
     if args.csv:
-        write_csv(args.csv, s)
+        write_output(args.csv, _csv_bytes(s))
+    if args.json:
+        write_output(args.json, _json_bytes({"run": {"open_loop": [u_r, u_l],
+                                                     "duration_s": args.duration,
+                                                     "plant_energy_j": result.energy_j}}))
     return 0
 
 
@@ -232,13 +344,14 @@ def _report(args: argparse.Namespace, config: LoopConfig, result: RunResult,
           f"{result.wall_time:.2f} s wall ({rtf:.3g}x real time)")
     print(format_metrics(metrics))
     if args.csv:
-        write_csv(args.csv, result.series)
+        write_output(args.csv, _csv_bytes(result.series))
+        print(f"time series written to {args.csv}")
     if args.json:
-        energy = result.energy_j if math.isfinite(result.energy_j) else None
         doc = {"run": {**run, "plant": config.plant, "duration_s": duration,
-                       "wall_time_s": result.wall_time, "plant_energy_j": energy},
+                       "wall_time_s": result.wall_time, "plant_energy_j": result.energy_j},
                "metrics": metrics}
-        FilePath(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+        write_output(args.json, _json_bytes(doc))
+        print(f"metrics written to {args.json}")
 
 
 def outputs(p: argparse.ArgumentParser, csv_help: str) -> None:

@@ -29,6 +29,7 @@ from .params import (
     numeric_fields,
     param,
     positive,
+    short_repr,
     spec_of,
 )
 from .paths import MAX_EXTENT, PATHS, CarrotPoint, Path
@@ -226,7 +227,7 @@ class ClosedLoop:
         return row
 
 
-MAX_SAMPLES = 1_000_000  # control steps a run keeps (in memory: 160 MB of rows)
+MAX_SAMPLES = 1_000_000  # control steps a run keeps (in memory: 160 MB of rows, plus one)
 MAX_PLANT_STEPS = 20_000_000  # plant steps a run may take: about 1.5 min of computing
 
 
@@ -242,12 +243,12 @@ def check_run_cost(config: LoopConfig, duration: float, name: str = "--duration"
         raise ParameterError(f"{name} must be a finite, positive number of seconds, got "
                              f"{duration}")
     period = config.pid.period
-    samples = duration / period + 1
+    samples = duration / period
     if samples > MAX_SAMPLES:
         raise ParameterError(
             f"{name} {duration:g} s is {samples:.3g} control steps at pid.period {period:g} s; a "
             f"run keeps every step in memory and may have at most {MAX_SAMPLES:g} "
-            f"({(MAX_SAMPLES - 1) * period:g} s at this period)")
+            f"({MAX_SAMPLES * period:g} s at this period)")
     if config.plant == "dynamic":
         dt = config.sim.physics_dt
         steps = duration / dt
@@ -353,7 +354,7 @@ def loop_config(values: Mapping[str, Any], plant: str = "dynamic",
         elif head in groups:
             groups[head][key] = value
         elif head not in PATHS:
-            raise ParameterError(f"unknown parameter {key!r}")
+            raise ParameterError(f"unknown parameter {short_repr(key)}")
     return LoopConfig(
         robot=(robot or RobotParams()).replace(robot_values),
         **{g: cls().replace(groups[g]) for g, cls in CONTROLLER_GROUPS.items()},

@@ -112,9 +112,15 @@ def tracking_metrics(series: Mapping[str, np.ndarray], robot: RobotParams,
     t = np.asarray(series["t"], dtype=float)
     m = robot.motor
     dt = np.diff(t, append=t[-1] + (t[-1] - t[-2] if len(t) > 1 else 0.0))
-    line = carrot_trace(series) if polyline is None else polyline
-    xt = cross_track_distances(line, np.column_stack([series["x"], series["y"]]))
-    lag, heading = along_path(series)
+    # Samples without a carrot (an open-loop run: NaN references) have no path to compare
+    # with; with none at all the path metrics are NaN ("undefined", null in JSON).
+    has_ref = np.isfinite(np.asarray(series["x_ref"], float)) & np.isfinite(
+        np.asarray(series["y_ref"], float))
+    tracked = series if has_ref.all() else {k: np.asarray(v)[has_ref] for k, v in series.items()}
+    line = carrot_trace(tracked) if polyline is None else polyline
+    robot_xy = np.column_stack([tracked["x"], tracked["y"]])
+    xt = cross_track_distances(line, robot_xy) if len(line) and len(robot_xy) else np.empty(0)
+    lag, heading = along_path(tracked)
     u_peak = np.maximum(np.abs(series["u_r"]), np.abs(series["u_l"]))
     ref_peak = np.maximum(np.abs(series["omega_r_ref"]), np.abs(series["omega_l_ref"]))
     power = np.zeros_like(t)

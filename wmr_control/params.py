@@ -152,7 +152,7 @@ class ParamGroup:
         changes = {}
         for key, value in overrides.items():
             if key not in known:
-                raise ParameterError(f"unknown parameter {key!r}")
+                raise ParameterError(f"unknown parameter {short_repr(key)}")
             changes[known[key]] = value
         return dataclasses.replace(self, **changes)  # type: ignore[type-var]
 
@@ -190,8 +190,8 @@ class ChassisParams(ParamGroup):
     com_offset: float = param(0.15, "m",
                               "h: centre of mass ahead of the axle midpoint R (along X_R)",
                               "centre of mass at the chassis centre: h = d_f - l/2",
-                              minimum=-20.0, maximum=20.0,
-                              bounds="|h| below chassis.length (checked), at most 20 m")
+                              minimum=-10.0, maximum=10.0,
+                              bounds="|h| below chassis.length (checked), at most 10 m")
     track_width: float = positive(0.5, "m", "b: distance between the wheels (eq. 2)",
                                   "design value for an 80 kg AGV", minimum=0.01, maximum=10.0,
                                   bounds="1 cm to 10 m: any wheeled robot")
@@ -270,7 +270,7 @@ class MotorParams(ParamGroup):
                                      maximum=1e4, bounds="0.1 V to 10 kV")
     dead_zone: float = non_negative(
         0.5, "V", "start dead zone of the drive: |u| below it gives 0 V at the armature",
-        "assumed H-bridge dead band, about 1 % of the supply", maximum=1e4,
+        "assumed H-bridge dead band, about 1 % of the supply", maximum=1e4, max_exclusive=True,
         bounds="below the supply (checked)")
 
     def check_consistency(self) -> None:
@@ -312,7 +312,7 @@ class RobotParams:
         for key, value in overrides.items():
             group = key.split(".", 1)[0]
             if group not in by_group:
-                raise ParameterError(f"unknown parameter {key!r}")
+                raise ParameterError(f"unknown parameter {short_repr(key)}")
             by_group[group][key] = value
         return RobotParams(self.chassis.replace(by_group["chassis"]),
                            self.motor.replace(by_group["motor"]))
@@ -458,15 +458,16 @@ def namespace_problem(namespace: str) -> str | None:
     and ``"/"`` are the root; a relative name gets a leading ``/``."""
     if namespace in ("", "/"):
         return None
-    if len(namespace) > 200:
+    if len(namespace) > 200:  # rcl allows 245; the graph's topic names need the rest
         return f"namespace is longer than 200 characters ({len(namespace)})"
     body = namespace[1:] if namespace.startswith("/") else namespace
     for token in body.split("/"):
         if not token:
             return f"invalid namespace {short_repr(namespace)}: empty name between '/'"
         if not _NAME_TOKEN.match(token):
-            return (f"invalid namespace {short_repr(namespace)}: {short_repr(token)} must be "
-                    "letters, digits and '_', not starting with a digit")
+            which = "" if token == namespace else f" (in {short_repr(namespace)})"
+            return (f"invalid namespace {short_repr(token)}{which}: a name is letters, digits "
+                    "and '_', not starting with a digit")
     return None
 
 

@@ -333,7 +333,8 @@ class Mixed(Path):
     sharpness: float = param(0.98, "1", "k in (0, 1): 0 is a sine, 1 a triangle wave",
                              "design value: turn radius 0.47 m at the peaks",
                              minimum=0.0, maximum=0.9999, min_exclusive=True,
-                             bounds="(0, 0.9999]: at k -> 1 the turns' speed grows without end")
+                             bounds="(0, 0.9999]: at k -> 1 the turns become corners (unbounded "
+                             "acceleration)")
 
     @property
     def duration(self) -> float:
@@ -341,12 +342,13 @@ class Mixed(Path):
         return 2 * self.period
 
     def _peak_lateral(self) -> tuple[float, float]:
-        """(peak |vy|, peak |ay|), both at the turns (``sin(w t) = +-1``)."""
+        """(peak |vy|, peak |ay|): ``|vy| = S k w sqrt((1 - s^2) / (1 - k^2 s^2))`` is largest
+        on the flanks (``s = 0``), ``|ay| = S k w^2 (1 - k^2) |s| / (1 - k^2 s^2)^1.5`` at the
+        turns (``s = +-1``); ``S = A / asin k``, ``s = sin(w t)``."""
         w = 2 * math.pi / self.period
         k = self.sharpness
         scale = self.amplitude / math.asin(k)
-        root = math.sqrt(1 - k * k)
-        return scale * k * w / root, scale * k * w * w / root
+        return scale * k * w, scale * k * w * w / math.sqrt(1 - k * k)
 
     @property
     def peak_speed(self) -> float:
