@@ -29,6 +29,7 @@ setup(
             "carrot = wmr_control.nodes.carrot:main",
             "fbl_controller = wmr_control.nodes.fbl_controller:main",
             "pid_controller = wmr_control.nodes.pid_controller:main",
+            "markers = wmr_control.nodes.markers:main",
             "record = wmr_control.nodes.record:main",
             "replay = wmr_control.nodes.replay:main",
         ],

@@ -1,6 +1,16 @@
 """Small helpers for the in-process ROS tests."""
 
+import threading
 import time
+
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
+
+from wmr_control.nodes.carrot import Carrot
+from wmr_control.nodes.fbl_controller import FblController
+from wmr_control.nodes.pid_controller import PidController
+from wmr_control.nodes.sim_plant import SimPlant
 
 
 def spin_for(executor, seconds):
@@ -24,3 +34,70 @@ class Collector:
     def __init__(self, node, msg_type, topic, qos=10):
         self.messages = []
         node.create_subscription(msg_type, topic, self.messages.append, qos)
+
+
+class Graph:
+    """sim_plant spun by its own thread (like its own process, and the test can freeze it
+    alone), the rest of the graph and the test's probe node by the test's thread."""
+
+    def __init__(self, context, plant_params=(), follower_params=(), trajectory="lemniscate"):
+        self.context = context
+        self.plant = SimPlant(context=context, held=True,
+                              parameter_overrides=list(plant_params))
+        carrot = [Parameter("trajectory", value=trajectory), *follower_params]
+        self.carrot = Carrot(context=context, parameter_overrides=carrot)
+        self.fbl = FblController(context=context, parameter_overrides=list(follower_params))
+        self.pid = PidController(context=context, parameter_overrides=list(follower_params))
+        self.watcher = rclpy.create_node("probe", context=context)  # the test's own node
+        self.plant_ex = EventsExecutor(context=context)
+        self.plant_ex.add_node(self.plant)
+        self.ex = EventsExecutor(context=context)
+        for n in (self.carrot, self.fbl, self.pid, self.watcher):
+            self.ex.add_node(n)
+        self.frozen = threading.Event()
+        self.plant_lock = threading.Lock()
+        self.running = True
+        self.thread = threading.Thread(target=self._spin_plant, daemon=True)
+        self.thread.start()
+        self.spin(until=lambda: self.plant.count_subscribers("motor_voltage") >= 1
+                  and self.pid.count_subscribers("joint_states") >= 1)
+        with self.plant_lock:
+            self.plant.release()
+
+    def _spin_plant(self):
+        while self.running:
+            if self.frozen.is_set():
+                time.sleep(0.001)  # a frozen process: nothing runs
+                continue
+            with self.plant_lock:
+                self.plant_ex.spin_once(timeout_sec=0.005)
+
+    def spin(self, seconds=None, until=None, timeout=10.0):
+        end = time.monotonic() + (seconds if seconds is not None else timeout)
+        while time.monotonic() < end:
+            if until is not None and until():
+                return True
+            self.ex.spin_once(timeout_sec=0.005)
+        return until() if until is not None else True
+
+    def restart(self, name, factory):
+        """Destroy node ``name`` (a kill) and start ``factory()`` in its place."""
+        if name == "plant":
+            with self.plant_lock:
+                self.plant_ex.remove_node(self.plant)
+                self.plant.destroy_node()
+                self.plant = factory()
+                self.plant_ex.add_node(self.plant)
+            return self.plant
+        old = getattr(self, name)
+        self.ex.remove_node(old)
+        old.destroy_node()
+        setattr(self, name, factory())
+        self.ex.add_node(getattr(self, name))
+        return getattr(self, name)
+
+    def close(self):
+        self.running = False
+        self.thread.join(timeout=5)
+        for n in (self.plant, self.carrot, self.fbl, self.pid, self.watcher):
+            n.destroy_node()

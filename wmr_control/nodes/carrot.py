@@ -4,13 +4,16 @@ Publishes ``carrot`` (nav_msgs/Odometry in ``odom``: position, heading of travel
 ``child_frame_id = odom`` so the twist is in ``odom`` too) at ``rate``, and the whole geometric
 path on ``path`` (nav_msgs/Path, transient local, for RViz). A nav_msgs/Path received on
 ``plan`` replaces the trajectory: the carrot then runs along it at ``speed`` (a planner can
-drive the robot, the paper's future work); one in another frame than ``frame`` is refused. In
-lockstep it answers every ``/clock`` tick.
+drive the robot, the paper's future work); one in another frame than ``frame`` is refused. A
+``goal_pose`` (geometry_msgs/PoseStamped, RViz's 2D Goal Pose) gives a path from the robot's
+pose (``odom``) to it, arriving with the goal's heading (``goal.py``). In lockstep it answers
+every ``/clock`` tick.
 
 Path time: in simulated time the path starts at time 0, so a restarted carrot carries on where
-the path's clock is. In real time a (re)started carrot waits (at most ``RESUME_WAIT_S``) for the
-robot's ``odom``: a robot at the path's start starts the path; a robot elsewhere on it resumes
-the path at the point nearest to it, with a log line. A clock that goes back restarts the path
+the path's clock is. In real time a (re)started carrot waits for the robot's first ``odom``
+(``RESUME_WAIT_S``, or up to ``PLANT_WAIT_S`` while odom has a publisher not yet running): a
+robot at the path's start starts the path; a robot elsewhere on it resumes the path at the
+point nearest to it, with a log line. A clock that goes back restarts the path
 in simulated time (a restarted simulation) and keeps path time going in real time.
 """
 
@@ -26,14 +29,17 @@ from nav_msgs.msg import Path as PathMsg
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
+from ..goal import goal_path
 from ..node_params import CarrotTiming
 from ..params import ParameterError
 from ..path_clock import PathClock, carrot_at, nearest_time
 from ..paths import PATHS, CarrotPoint, Path, path_from_points
+from ..plant import Pose
 from ..validation import ClockWatch, finite, frame_problem
 from .common import (
     DATA_QOS,
     LATCHED_QOS,
+    TF_FRAME_PREFIX,
     Extra,
     InputGuard,
     ParamBinding,
@@ -43,7 +49,9 @@ from .common import (
     one_of,
     pose_of,
     run_node,
+    tf_frame,
     to_ns,
+    yaw_of,
     yaw_quaternion,
 )
 
@@ -51,12 +59,14 @@ GROUPS = {"timing": CarrotTiming, **PATHS}
 EXTRAS = {
     "trajectory": Extra("lemniscate", f"reference path: {', '.join(PATHS)}", one_of(*PATHS)),
     "frame": Extra("odom", "frame of the carrot and the path", frame_name),
+    "tf_frame_prefix": TF_FRAME_PREFIX,
     "lockstep": Extra(False, "publish once per /clock tick instead of on a timer; read at start",
                       read_only=True),
 }
 PATH_SPACING = 0.02  # m between the poses of the published nav_msgs/Path
 MAX_PATH_POSES = 20000
 RESUME_WAIT_S = 0.5  # wall seconds a real-time carrot waits for odom before starting anyway
+PLANT_WAIT_S = 20.0  # ... or while odom has a publisher that has not started yet (held)
 AT_START_M = 0.1  # a robot this close to the path's start starts the path from the beginning
 
 
@@ -78,14 +88,20 @@ class Carrot(Node):
         self.carrot_pub = self.create_publisher(Odometry, "carrot", DATA_QOS)
         self.path_pub = self.create_publisher(PathMsg, "path", LATCHED_QOS)
         self.create_subscription(PathMsg, "plan", self._on_plan, DATA_QOS)
-        if self._awaiting_robot:
-            self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
+        self.robot: Pose | None = None  # the latest odom pose (for a goal)
+        self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
+        self.create_subscription(PoseStamped, "goal_pose", self._on_goal, DATA_QOS)
         self.timer = None
         if s.lockstep:
             self.create_subscription(Clock, "/clock", self._on_clock, DATA_QOS)
         else:
             self._start_timer()
         self._publish_path()
+
+    @property
+    def frame(self) -> str:
+        """The frame of the carrot and the paths, with the tf frame prefix."""
+        return tf_frame(self, self.params.settings.frame)
 
     def _configured_path(self, s: SimpleNamespace) -> Path:
         return getattr(s, s.trajectory)
@@ -127,12 +143,14 @@ class Carrot(Node):
         self.get_logger().warn(f"the clock went back to {now_ns * 1e-9:.3f} s: {what}")
 
     def _emit(self, stamp) -> None:
-        self.carrot_pub.publish(carrot_msg(stamp, self.params.settings.frame,
+        self.carrot_pub.publish(carrot_msg(stamp, self.frame,
                                            self.sample(to_ns(stamp))))
 
     def _on_timer(self) -> None:
         if self._awaiting_robot:
-            if time.monotonic() - self._created < RESUME_WAIT_S:
+            waited = time.monotonic() - self._created
+            if waited < RESUME_WAIT_S or (waited < PLANT_WAIT_S and self.count_publishers(
+                    self.resolve_topic_name("odom"))):
                 return  # no carrot yet: where the robot is decides where the path starts
             self._awaiting_robot = False
             self.get_logger().info("no odom yet: starting the path from its beginning")
@@ -142,15 +160,16 @@ class Carrot(Node):
         self._emit(msg.clock)
 
     def _on_odom(self, msg: Odometry) -> None:
-        """Real time, first odom: start the path, or resume it where the robot is."""
-        if not self._awaiting_robot:
-            return
+        """The robot's pose (for a goal); in real time, the first one starts the path, or
+        resumes it where the robot is."""
         if not self.guard.accept("odom", odometry_problem(msg),
-                                 frame_problem(msg.header.frame_id, self.params.settings.frame)):
+                                 frame_problem(msg.header.frame_id, self.frame)):
+            return
+        self.robot = robot = pose_of(msg)
+        if not self._awaiting_robot:
             return
         self._awaiting_robot = False
         now_ns = self.get_clock().now().nanoseconds
-        robot = pose_of(msg)
         start = self.path.sample(0.0)
         if math.hypot(robot.x - start.x, robot.y - start.y) <= AT_START_M:
             self.clock.start(now_ns)
@@ -163,8 +182,36 @@ class Carrot(Node):
             f"{self.params.settings.trajectory} at path time {tau:.2f} s, ({c.x:.2f}, "
             f"{c.y:.2f}) m")
 
+    def _on_goal(self, msg: PoseStamped) -> None:
+        """RViz's 2D Goal Pose: a path from the robot's pose to the goal (goal.py), followed at
+        ``speed`` like a plan."""
+        p, q = msg.pose.position, msg.pose.orientation
+        try:
+            if msg.header.frame_id != self.frame:
+                raise ParameterError(f"frame '{msg.header.frame_id}' is not '{self.frame}'")
+            if not finite(p.x, p.y, q.x, q.y, q.z, q.w) or abs(
+                    q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w - 1.0) > 1e-3:
+                raise ParameterError("pose is not finite or not a unit quaternion")
+            if self.robot is None:
+                raise ParameterError("no odom yet: the robot's pose is unknown")
+            goal = Pose(p.x, p.y, yaw_of(q))
+            path = goal_path(self.robot, goal, self.params.settings.timing.speed)
+        except ParameterError as exc:
+            self.get_logger().warn(f"goal_pose rejected: {exc}")
+            return
+        self._follow(path, f"a path to the goal ({goal.x:.2f}, {goal.y:.2f}) m, "
+                     f"{goal.theta:.2f} rad")
+
+    def _follow(self, path: Path, what: str) -> None:
+        self.path = path
+        self._awaiting_robot = False
+        self.clock.resume(0.0, self.get_clock().now().nanoseconds)
+        self.get_logger().info(f"following {what} ({path.duration:.1f} s at "
+                               f"{self.params.settings.timing.speed:g} m/s)")
+        self._publish_path()
+
     def _on_plan(self, msg: PathMsg) -> None:
-        frame = self.params.settings.frame
+        frame = self.frame
         frames = {msg.header.frame_id} | {p.header.frame_id for p in msg.poses
                                           if p.header.frame_id}
         wrong = sorted(f for f in frames if f != frame)
@@ -178,13 +225,7 @@ class Carrot(Node):
         except ParameterError as exc:
             self.get_logger().warn(f"plan rejected: {exc}")
             return
-        self.path = path
-        self._awaiting_robot = False
-        self.clock.resume(0.0, self.get_clock().now().nanoseconds)
-        self.get_logger().info(f"following a plan of {len(points)} poses "
-                               f"({self.path.duration:.1f} s at "
-                               f"{self.params.settings.timing.speed:g} m/s)")
-        self._publish_path()
+        self._follow(path, f"a plan of {len(points)} poses")
 
     def _duration(self) -> float:
         return getattr(self.path, "duration", None) or self.path.default_duration
@@ -192,7 +233,7 @@ class Carrot(Node):
     def _publish_path(self) -> None:
         line = self.path.polyline(self._duration(), PATH_SPACING, max_points=MAX_PATH_POSES)
         msg = PathMsg()
-        msg.header.frame_id = self.params.settings.frame
+        msg.header.frame_id = self.frame
         msg.header.stamp = self.get_clock().now().to_msg()
         for k, (x, y) in enumerate(line):
             a, b = line[max(k - 1, 0)], line[min(k + 1, len(line) - 1)]

@@ -224,6 +224,25 @@ def one_of(*choices: str) -> Callable[[str], str]:
     return check
 
 
+def frame_prefix(value: str) -> str:
+    if value in ("", "~"):
+        return value
+    return frame_name(value.strip("/"))
+
+
+TF_FRAME_PREFIX = Extra("~", "prefix of the frames this node names, as diff_drive_controller's "
+                        "tf_frame_prefix: '~' is the node's namespace (robot1/odom), '' none",
+                        frame_prefix)
+
+
+def tf_frame(node: Node, name: str) -> str:
+    """``name`` with the node's ``tf_frame_prefix`` (``~``: its namespace) before it, so two
+    robots in two namespaces never share a frame."""
+    prefix = node.params.settings.tf_frame_prefix
+    prefix = (node.get_namespace() if prefix == "~" else prefix).strip("/")
+    return f"{prefix}/{name}" if prefix else name
+
+
 def frame_name(value: str) -> str:
     if not value or value.startswith("/") or " " in value:
         raise ParameterError(f"invalid frame id {value!r}")
@@ -372,7 +391,13 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     while the context is still valid (so, e.g., a last zero voltage can go out)."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     with StopRequest() as stop:
-        return _spin(factory, stop)
+        status = _spin(factory, stop)
+    # The node is gone: a second Ctrl-C (a terminal's and launch's) must not end the process
+    # with a KeyboardInterrupt on its way out.
+    if threading.current_thread() is threading.main_thread():
+        for s in StopRequest.SIGNALS:
+            signal.signal(s, signal.SIG_IGN)
+    return status
 
 
 def _spin(factory: Callable[[], Node], stop: StopRequest) -> int:

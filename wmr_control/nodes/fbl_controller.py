@@ -35,6 +35,7 @@ from ..validation import (
 from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
+    TF_FRAME_PREFIX,
     Extra,
     InputGuard,
     ParamBinding,
@@ -47,6 +48,7 @@ from .common import (
     robot_of,
     run_node,
     stamp_of,
+    tf_frame,
     to_ns,
     to_sec,
     wheel_msg,
@@ -61,6 +63,7 @@ EXTRAS = {
                              read_only=True),
     "base_frame": Extra("base_link", "frame of cmd_vel", frame_name),
     "odom_frame": Extra("odom", "frame odom and carrot must be in (REP-105)", frame_name),
+    "tf_frame_prefix": TF_FRAME_PREFIX,
     "lockstep": Extra(False, "answer only pairs of odom and carrot with equal stamps (simulated "
                       "time); read at start", read_only=True),
 }
@@ -153,7 +156,8 @@ class FblController(Node):
         self._check_clock()
         s = self.params.settings
         return self.guard.accept(
-            topic, odometry_problem(msg), frame_problem(msg.header.frame_id, s.odom_frame),
+            topic, odometry_problem(msg), frame_problem(msg.header.frame_id,
+                                                          tf_frame(self, s.odom_frame)),
             stamp_problem(to_ns(msg.header.stamp), self.get_clock().now().nanoseconds,
                           s.checks.stamp_tolerance))
 
@@ -220,7 +224,7 @@ class FblController(Node):
         ref = wheel_msg(stamp, velocity=(out.omega_r_ref, out.omega_l_ref))
         err = Vector3Stamped()
         err.header.stamp = stamp
-        err.header.frame_id = s.base_frame
+        err.header.frame_id = tf_frame(self, s.base_frame)
         err.vector.x, err.vector.y = out.e_l, out.e_theta
         err.vector.z = error_flags(out.singular, out.limited)
         sent = [ref, err]
@@ -228,7 +232,7 @@ class FblController(Node):
             v, omega = body_velocity(robot_of(s), out.omega_r_ref, out.omega_l_ref)
             cmd = TwistStamped()
             cmd.header.stamp = stamp
-            cmd.header.frame_id = s.base_frame
+            cmd.header.frame_id = tf_frame(self, s.base_frame)
             cmd.twist.linear.x, cmd.twist.angular.z = v, omega
             sent.append(cmd)
         for pub, m in zip(self._output_publishers(), sent, strict=True):

@@ -19,19 +19,25 @@ from __future__ import annotations
 import time
 from types import SimpleNamespace
 
+from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
 
 from ..node_params import PlantRates, StartPose
 from ..plant import DynamicPlant, Pose, body_velocity
 from ..sensors import NoiseParams, SensorNoise
-from ..validation import InputChecks, Watchdog, stamp_problem, wheel_pair
+from ..urdf import robot_urdf
+from ..validation import InputChecks, Watchdog, finite, frame_problem, stamp_problem, wheel_pair
 from .common import (
     DATA_QOS,
+    LATCHED_QOS,
     ROBOT_GROUPS,
+    TF_FRAME_PREFIX,
     Extra,
     InputGuard,
     ParamBinding,
@@ -39,8 +45,10 @@ from .common import (
     robot_of,
     run_node,
     stamp_of,
+    tf_frame,
     to_ns,
     wheel_msg,
+    yaw_of,
     yaw_quaternion,
 )
 
@@ -52,7 +60,12 @@ EXTRAS = {
                       "publish_clock); read at start", read_only=True),
     "odom_frame": Extra("odom", "frame of the odometry pose (REP-105)", frame_name),
     "base_frame": Extra("base_link", "robot body frame (REP-105)", frame_name),
+    "tf_frame_prefix": TF_FRAME_PREFIX,
+    "publish_tf": Extra(True, "broadcast odom_frame -> base_frame on /tf at every odom (as "
+                        "diff_drive_controller's enable_odom_tf)"),
 }
+TF_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)  # as tf2_ros's TransformBroadcaster
 MAX_CATCH_UP = 50  # physics steps one timer tick may integrate; further behind, time slips
 CLOCK_JUMP_NS = 50_000_000  # ROS time this far off the steady clock: the ROS clock was stepped
 REPUBLISH_PERIOD = 0.25  # s of wall time between re-sends of an unanswered lockstep step
@@ -87,7 +100,12 @@ class SimPlant(Node):
         self.joint_pub = self.create_publisher(JointState, "joint_states", DATA_QOS)
         self.clock_pub = (self.create_publisher(Clock, "/clock", QoSProfile(depth=10))
                           if self.owns_clock else None)
+        self.tf_pub = self.create_publisher(TFMessage, "/tf", TF_QOS)
+        self.description_pub = self.create_publisher(String, "robot_description", LATCHED_QOS)
+        self._publish_description()
         self.create_subscription(JointState, "motor_voltage", self._on_voltage, DATA_QOS)
+        self.create_subscription(PoseWithCovarianceStamped, "initialpose", self._on_initial_pose,
+                                 DATA_QOS)
         self.timer = None
         if self.lockstep:
             self.create_timer(REPUBLISH_PERIOD, self._republish)
@@ -122,9 +140,16 @@ class SimPlant(Node):
         if not self.frozen:
             self._publish(self._stamp_ns())
 
+    def _publish_description(self) -> None:
+        """The URDF of the simulated robot (robot_state_publisher's robot_description)."""
+        self._chassis = self.params.settings.chassis
+        self.description_pub.publish(String(data=robot_urdf(robot_of(self.params.settings))))
+
     def _reconfigure(self, s: SimpleNamespace) -> None:
         """Apply accepted parameters: a new start pose resets the robot there."""
         self.plant.reconfigure(robot_of(s), 1.0 / s.rates.physics_rate)
+        if s.chassis != self._chassis:
+            self._publish_description()
         self.command_watch.timeout_ns = round(s.checks.input_timeout * 1e9)
         start = Pose(s.initial.x, s.initial.y, s.initial.theta)
         if start != self.start:
@@ -181,6 +206,21 @@ class SimPlant(Node):
         self.sim_ns += round(self.steps_per_publish * self.plant.dt * 1e9)
         self._publish(self.sim_ns)
 
+    def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
+        """RViz's 2D Pose Estimate: the robot is put there at rest; the controllers carry on."""
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        problem = None if finite(p.x, p.y, q.x, q.y, q.z, q.w) and abs(
+            q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w - 1.0) <= 1e-3 else (
+            "pose is not finite or not a unit quaternion")
+        frame = tf_frame(self, self.params.settings.odom_frame)
+        if not self.guard.accept("initialpose", problem, frame_problem(msg.header.frame_id,
+                                                                       frame)):
+            return
+        pose = Pose(p.x, p.y, yaw_of(q))
+        self.plant = DynamicPlant(self.plant.robot, self.plant.dt, pose)
+        self.get_logger().info(f"initialpose: robot placed at ({pose.x:.3f}, {pose.y:.3f}) m, "
+                               f"{pose.theta:.3f} rad, at rest")
+
     def _tick(self) -> None:
         if self.frozen:
             return
@@ -234,6 +274,8 @@ class SimPlant(Node):
         odom, joints = self._messages(stamp)
         self.odom_pub.publish(odom)
         self.joint_pub.publish(joints)
+        if self.params.settings.publish_tf:
+            self.tf_pub.publish(odom_transform(odom))
         self._last = (clock, odom, joints)
 
     def _republish(self) -> None:
@@ -256,8 +298,8 @@ class SimPlant(Node):
 
         odom = Odometry()
         odom.header.stamp = stamp
-        odom.header.frame_id = s.odom_frame
-        odom.child_frame_id = s.base_frame
+        odom.header.frame_id = tf_frame(self, s.odom_frame)
+        odom.child_frame_id = tf_frame(self, s.base_frame)
         odom.pose.pose.position.x, odom.pose.pose.position.y = x, y
         odom.pose.pose.orientation = yaw_quaternion(theta)
         odom.twist.twist.linear.x = v
@@ -275,6 +317,17 @@ class SimPlant(Node):
         joints = wheel_msg(stamp, position=(st.wheel_angle_r, st.wheel_angle_l),
                            velocity=(omega_r, omega_l), effort=self.plant.wheel_torques)
         return odom, joints
+
+
+def odom_transform(odom: Odometry) -> TFMessage:
+    """``odom_frame`` -> ``base_frame`` with the odometry's stamp and pose (tf2, REP-105)."""
+    t = TransformStamped()
+    t.header = odom.header
+    t.child_frame_id = odom.child_frame_id
+    p = odom.pose.pose.position
+    t.transform.translation.x, t.transform.translation.y = p.x, p.y
+    t.transform.rotation = odom.pose.pose.orientation
+    return TFMessage(transforms=[t])
 
 
 def _diagonal(*values: float) -> list[float]:

@@ -1,0 +1,225 @@
+"""Seen like any ROS robot (issue 11): /tf, robot_description, markers, the path's headings and
+RViz's 2D Pose Estimate and 2D Goal Pose, with messages actually received."""
+
+import io
+import math
+
+import pytest
+import rclpy
+import yourdfpy
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from nav_msgs.msg import Path as PathMsg
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from ros_helpers import Collector, Graph, spin_until
+from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import MarkerArray
+
+from wmr_control.nodes.carrot import Carrot
+from wmr_control.nodes.common import LATCHED_QOS, carrot_msg, stamp_of, yaw_of, yaw_quaternion
+from wmr_control.nodes.markers import Markers
+from wmr_control.nodes.sim_plant import TF_QOS, SimPlant
+from wmr_control.paths import CarrotPoint
+
+LOCKSTEP = [Parameter("lockstep", value=True)]
+SIM = [Parameter("use_sim_time", value=True)]
+
+
+@pytest.fixture
+def probe(context):
+    node = rclpy.create_node("probe", context=context)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    yield node, ex
+    node.destroy_node()
+
+
+def started(context, ex, cls, **kwargs):
+    node = cls(context=context, **kwargs)
+    ex.add_node(node)
+    return node
+
+
+def test_tf_carries_the_odometry(context, probe):
+    node, ex = probe
+    tfs, odoms = Collector(node, TFMessage, "/tf", TF_QOS), Collector(node, Odometry, "odom")
+    plant = started(context, ex, SimPlant, parameter_overrides=[
+        Parameter("initial.x", value=1.0), Parameter("initial.theta", value=0.5)])
+    try:
+        assert spin_until(ex, lambda: len(tfs.messages) > 5 and len(odoms.messages) > 5)
+        info = node.get_publishers_info_by_topic("/tf")[0]
+        assert info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+        assert info.qos_profile.durability == DurabilityPolicy.VOLATILE
+        by_stamp = {(o.header.stamp.sec, o.header.stamp.nanosec): o for o in odoms.messages}
+        paired = 0
+        for msg in tfs.messages:
+            (t,) = msg.transforms
+            o = by_stamp.get((t.header.stamp.sec, t.header.stamp.nanosec))
+            if o is None:
+                continue
+            paired += 1
+            assert (t.header.frame_id, t.child_frame_id) == ("odom", "base_link")
+            assert t.transform.translation.x == o.pose.pose.position.x
+            assert t.transform.translation.y == o.pose.pose.position.y
+            assert t.transform.rotation == o.pose.pose.orientation
+        assert paired >= 5
+        assert tfs.messages[0].transforms[0].transform.translation.x == pytest.approx(1.0)
+    finally:
+        plant.destroy_node()
+
+
+def test_frames_get_the_namespace_as_prefix(context, probe):
+    node, ex = probe
+    tfs = Collector(node, TFMessage, "/tf", TF_QOS)
+    odoms = Collector(node, Odometry, "/robot1/odom")
+    plant = started(context, ex, SimPlant, namespace="robot1")
+    plain = started(context, ex, SimPlant, namespace="robot2",
+                    parameter_overrides=[Parameter("tf_frame_prefix", value="")])
+    try:
+        assert spin_until(ex, lambda: odoms.messages and len(tfs.messages) > 10)
+        assert (odoms.messages[0].header.frame_id,
+                odoms.messages[0].child_frame_id) == ("robot1/odom", "robot1/base_link")
+        pairs = {(m.transforms[0].header.frame_id, m.transforms[0].child_frame_id)
+                 for m in tfs.messages}
+        assert pairs == {("robot1/odom", "robot1/base_link"), ("odom", "base_link")}
+    finally:
+        plant.destroy_node()
+        plain.destroy_node()
+
+
+def test_robot_description_is_the_simulated_robot(context, probe):
+    node, ex = probe
+    plant = started(context, ex, SimPlant,
+                    parameter_overrides=[Parameter("chassis.track_width", value=0.6)])
+    try:
+        descriptions = Collector(node, String, "robot_description", LATCHED_QOS)  # late joiner
+        assert spin_until(ex, lambda: descriptions.messages)
+        urdf = yourdfpy.URDF.load(io.StringIO(descriptions.messages[-1].data),
+                                  load_meshes=False)
+        joints = {j.name: j for j in urdf.robot.joints}
+        assert joints["left_wheel_joint"].origin[1, 3] == pytest.approx(0.3)
+        plant.set_parameters([Parameter("chassis.track_width", value=0.7)])
+        assert spin_until(ex, lambda: len(descriptions.messages) == 2)
+        urdf = yourdfpy.URDF.load(io.StringIO(descriptions.messages[-1].data),
+                                  load_meshes=False)
+        assert {j.name: j for j in urdf.robot.joints}["right_wheel_joint"].origin[1, 3] == (
+            pytest.approx(-0.35))
+    finally:
+        plant.destroy_node()
+
+
+def test_markers_show_the_run_in_odom(context, probe):
+    node, ex = probe
+    markers = started(context, ex, Markers, parameter_overrides=[
+        Parameter("rate", value=20.0)])
+    arrays = Collector(node, MarkerArray, "markers")
+    odom_pub = node.create_publisher(Odometry, "odom", 10)
+    carrot_pub = node.create_publisher(Odometry, "carrot", 10)
+    error_pub = node.create_publisher(Vector3Stamped, "tracking_error", 10)
+    try:
+        assert spin_until(ex, lambda: markers.count_publishers("odom") >= 1
+                          and node.count_subscribers("tracking_error") >= 1)
+        for k in range(5):
+            odom = Odometry()
+            odom.header.frame_id, odom.child_frame_id = "odom", "base_link"
+            odom.pose.pose.position.x = 0.1 * k
+            odom.pose.pose.orientation = yaw_quaternion(0.0)
+            odom_pub.publish(odom)
+            carrot_pub.publish(carrot_msg(stamp_of(0), "odom",
+                                          CarrotPoint(0.0, 0.1 * k + 0.05, 0.0, 0.5, 0.0)))
+            err = Vector3Stamped()
+            err.vector.x, err.vector.y = 0.0012, 0.01
+            error_pub.publish(err)
+            spin_until(ex, lambda: False, timeout=0.02)
+        assert spin_until(ex, lambda: arrays.messages and len(arrays.messages[-1].markers) == 5)
+        last = {m.ns: m for m in arrays.messages[-1].markers}
+        assert set(last) == {"footprint", "trail", "carrot", "segment", "errors"}
+        assert all(m.header.frame_id == "odom" for m in last.values())
+        front = max(p.x for p in last["footprint"].points)
+        assert front == pytest.approx(0.4 + 0.5)  # robot at x = 0.4, front_distance 0.5
+        assert last["carrot"].pose.position.x == pytest.approx(0.45)
+        assert len(last["trail"].points) == 5
+        assert "+1.2 mm" in last["errors"].text
+    finally:
+        markers.destroy_node()
+
+
+def test_path_poses_carry_the_tangent_heading(context, probe):
+    node, ex = probe
+    paths = Collector(node, PathMsg, "path", LATCHED_QOS)
+    carrot = started(context, ex, Carrot, parameter_overrides=[
+        Parameter("trajectory", value="circle")])
+    try:
+        assert spin_until(ex, lambda: paths.messages)
+        poses = paths.messages[-1].poses
+        for pose in poses[1:-1:50]:
+            p = pose.pose.position
+            # counter-clockwise about (0, R): the tangent is perpendicular to the radius
+            expected = math.atan2(p.y - 2.0, p.x) + math.pi / 2
+            err = math.remainder(yaw_of(pose.pose.orientation) - expected, 2 * math.pi)
+            assert abs(err) < 0.02
+    finally:
+        carrot.destroy_node()
+
+
+def test_initial_pose_places_the_robot_and_refuses_other_frames(context, probe):
+    node, ex = probe
+    odoms = Collector(node, Odometry, "odom")
+    pub = node.create_publisher(PoseWithCovarianceStamped, "initialpose", 10)
+    plant = started(context, ex, SimPlant)
+    try:
+        assert spin_until(ex, lambda: plant.count_subscribers("initialpose") >= 1
+                          and odoms.messages)
+        wrong = PoseWithCovarianceStamped()
+        wrong.header.frame_id = "map"
+        wrong.pose.pose.position.x = 9.0
+        wrong.pose.pose.orientation.w = 1.0
+        pub.publish(wrong)
+        assert spin_until(ex, lambda: plant.guard.dropped.get("initialpose") == 1)
+        msg = PoseWithCovarianceStamped()
+        msg.header.frame_id = "odom"
+        msg.pose.pose.position.x, msg.pose.pose.position.y = 2.0, -1.0
+        msg.pose.pose.orientation = yaw_quaternion(1.0)
+        pub.publish(msg)
+        assert spin_until(ex, lambda: odoms.messages[-1].pose.pose.position.x == 2.0)
+        last = odoms.messages[-1]
+        assert last.pose.pose.position.y == -1.0
+        assert yaw_of(last.pose.pose.orientation) == pytest.approx(1.0)
+        assert last.twist.twist.linear.x == 0.0
+    finally:
+        plant.destroy_node()
+
+
+def test_goal_pose_drives_the_robot_to_the_goal(context):
+    """Lockstep graph: a goal 1.5 m ahead and 1 m left, facing +y. The robot ends at it,
+    within the carrot gap rho (0.05 m) + 2 cm, with the goal's heading within 0.1 rad."""
+    g = Graph(context, plant_params=LOCKSTEP, follower_params=LOCKSTEP + SIM,
+              trajectory="line")
+    try:
+        pub = g.watcher.create_publisher(PoseStamped, "goal_pose", 10)
+        assert g.spin(until=lambda: g.carrot.robot is not None, timeout=10.0)
+        with g.plant_lock:
+            g.plant.hold()
+        wrong = PoseStamped()
+        wrong.header.frame_id = "map"
+        wrong.pose.orientation.w = 1.0
+        pub.publish(wrong)
+        goal = PoseStamped()
+        goal.header.frame_id = "odom"
+        goal.pose.position.x, goal.pose.position.y = 1.5, 1.0
+        goal.pose.orientation = yaw_quaternion(math.pi / 2)
+        pub.publish(goal)
+        assert g.spin(until=lambda: getattr(g.carrot.path, "points", ((0, 0),))[-1]
+                      == (1.5, 1.0), timeout=5.0)
+        end = g.plant.sim_time + g.carrot.path.duration + 4.0
+        with g.plant_lock:
+            g.plant.release()
+        assert g.spin(until=lambda: g.plant.sim_time >= end, timeout=60.0)
+        pose = g.plant.plant.state.pose
+        assert math.hypot(pose.x - 1.5, pose.y - 1.0) < 0.05 + 0.02
+        assert abs(math.remainder(pose.theta - math.pi / 2, 2 * math.pi)) < 0.1
+    finally:
+        g.close()

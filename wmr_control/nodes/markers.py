@@ -1,0 +1,134 @@
+"""``markers``: the run as RViz / Foxglove markers (visualization_msgs/MarkerArray on
+``markers``, in ``odom_frame``, at ``rate`` Hz): the robot's footprint at its pose, the carrot,
+the robot -> carrot segment, a trail of recent poses, and a text with ``e_l`` and ``e_theta``.
+
+A presentation node: it only listens to ``odom``, ``carrot`` and ``tracking_error``, so the
+control loop never waits for it (run it in its own process, or leave it out).
+"""
+
+from __future__ import annotations
+
+import math
+
+from geometry_msgs.msg import Point, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from ..plant import Pose
+from ..validation import finite, frame_problem
+from ..visual import MarkerParams, Trail, footprint
+from .common import (
+    DATA_QOS,
+    ROBOT_GROUPS,
+    TF_FRAME_PREFIX,
+    Extra,
+    InputGuard,
+    ParamBinding,
+    frame_name,
+    odometry_problem,
+    pose_of,
+    run_node,
+    tf_frame,
+)
+
+GROUPS = {"chassis": ROBOT_GROUPS["chassis"], "markers": MarkerParams}
+EXTRAS = {
+    "odom_frame": Extra("odom", "frame of odom, carrot and the markers (REP-105)", frame_name),
+    "tf_frame_prefix": TF_FRAME_PREFIX,
+}
+COLORS = {"footprint": (0.2, 0.4, 1.0), "carrot": (1.0, 0.5, 0.0), "segment": (0.6, 0.6, 0.6),
+          "trail": (0.1, 0.8, 0.2), "errors": (1.0, 1.0, 1.0)}
+
+
+class Markers(Node):
+    """Subscribes to the graph's signals; publishes what they look like."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("markers", **kwargs)
+        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
+        s = self.params.settings
+        self.guard = InputGuard(self)
+        self.pose: Pose | None = None
+        self.carrot: tuple[float, float] | None = None
+        self.errors: tuple[float, float] | None = None  # e_l [m], e_theta [rad]
+        self.trail = Trail(int(s.markers.trail_length), s.markers.trail_spacing)
+        self.pub = self.create_publisher(MarkerArray, "markers", DATA_QOS)
+        self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
+        self.create_subscription(Odometry, "carrot", self._on_carrot, DATA_QOS)
+        self.create_subscription(Vector3Stamped, "tracking_error", self._on_errors, DATA_QOS)
+        self.timer = self.create_timer(1.0 / s.markers.rate, self.publish)
+
+    def _reconfigure(self, s) -> None:
+        self.trail = Trail(int(s.markers.trail_length), s.markers.trail_spacing)
+        self.destroy_timer(self.timer)
+        self.timer = self.create_timer(1.0 / s.markers.rate, self.publish)
+
+    def _valid(self, topic: str, msg: Odometry) -> bool:
+        frame = tf_frame(self, self.params.settings.odom_frame)
+        return self.guard.accept(topic, odometry_problem(msg),
+                                 frame_problem(msg.header.frame_id, frame))
+
+    def _on_odom(self, msg: Odometry) -> None:
+        if self._valid("odom", msg):
+            self.pose = pose_of(msg)
+            self.trail.add(self.pose.x, self.pose.y)
+
+    def _on_carrot(self, msg: Odometry) -> None:
+        if self._valid("carrot", msg):
+            p = msg.pose.pose.position
+            self.carrot = (p.x, p.y)
+
+    def _on_errors(self, msg: Vector3Stamped) -> None:
+        if self.guard.accept("tracking_error", None if finite(msg.vector.x, msg.vector.y)
+                             else "not finite"):
+            self.errors = (msg.vector.x, msg.vector.y)
+
+    def publish(self) -> None:
+        if self.pose is None:
+            return
+        self.pub.publish(MarkerArray(markers=self.markers()))
+
+    def markers(self) -> list[Marker]:
+        """The markers of the current state (pose known)."""
+        pose = self.pose
+        assert pose is not None
+        out = [self._marker("footprint", Marker.LINE_STRIP, 0.02,
+                            footprint(self.params.settings.chassis, pose)),
+               self._marker("trail", Marker.LINE_STRIP, 0.01, list(self.trail.points))]
+        if self.carrot is not None:
+            sphere = self._marker("carrot", Marker.SPHERE, 0.08, [])
+            sphere.pose.position.x, sphere.pose.position.y = self.carrot
+            sphere.scale.y = sphere.scale.z = 0.08
+            out += [sphere, self._marker("segment", Marker.LINE_LIST, 0.01,
+                                         [(pose.x, pose.y), self.carrot])]
+        if self.errors is not None:
+            text = self._marker("errors", Marker.TEXT_VIEW_FACING, 0.1, [])
+            text.pose.position.x, text.pose.position.y = pose.x, pose.y
+            text.pose.position.z = 0.5
+            e_l, e_theta = self.errors
+            text.text = f"e_l = {1e3 * e_l:+.1f} mm, e_theta = {math.degrees(e_theta):+.2f} deg"
+            out.append(text)
+        return out
+
+    def _marker(self, name: str, kind: int, width: float,
+                points: list[tuple[float, float]]) -> Marker:
+        m = Marker()
+        m.header.frame_id = tf_frame(self, self.params.settings.odom_frame)
+        m.header.stamp = self.get_clock().now().to_msg()
+        m.ns, m.id, m.type, m.action = name, 0, kind, Marker.ADD
+        m.pose.orientation.w = 1.0
+        m.scale.x = width
+        r, g, b = COLORS[name]
+        m.color = ColorRGBA(r=r, g=g, b=b, a=1.0)
+        m.points = [Point(x=float(x), y=float(y), z=0.0) for x, y in points]
+        return m
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(Markers, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
