@@ -302,10 +302,12 @@ def test_bit_flipped_storage_is_caught(run_bag, tmp_path, capfd):
     data[len(data) // 2] ^= 0x04  # inside a chunk's messages
     mcap.write_bytes(bytes(data))
     capfd.readouterr()
-    for args in (["analyze", str(bag)], ["replay", str(bag), "--check-fbl", "--lockstep"]):
+    for args in (["analyze", str(bag)], ["replay", str(bag), "--check-fbl", "--lockstep"],
+                 ["replay", str(bag), "--rate", "100"]):
         assert wmr(args) == 2, args
         out = capfd.readouterr()
-        assert "PASS" not in out.out and "damaged" in out.err and out.err.count("\n") == 1, out
+        errors = [line for line in out.err.splitlines() if "error" in line]
+        assert "PASS" not in out.out and len(errors) == 1 and "damaged" in errors[0], out
 
 
 # Bad inputs: one line naming the culprit, exit status 2 ------------------------------------
