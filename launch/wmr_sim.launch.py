@@ -1,4 +1,5 @@
-"""The wmr_control graph as four processes: sim_plant, carrot, fbl_controller, pid_controller.
+"""The wmr_control graph as processes: sim_plant, carrot, fbl_controller, pid_controller and
+markers (what RViz shows of the run).
 
     ros2 launch wmr_control wmr_sim.launch.py trajectory:=mixed
     ros2 launch wmr_control wmr_sim.launch.py lockstep:=true namespace:=robot1

@@ -1,7 +1,9 @@
 """Small helpers for the in-process ROS tests."""
 
+import re
 import threading
 import time
+from pathlib import Path
 
 import rclpy
 from rclpy.experimental import EventsExecutor
@@ -11,6 +13,11 @@ from wmr_control.nodes.carrot import Carrot
 from wmr_control.nodes.fbl_controller import FblController
 from wmr_control.nodes.pid_controller import PidController
 from wmr_control.nodes.sim_plant import SimPlant
+
+REPO = Path(__file__).resolve().parents[1]
+# setup.py's console scripts: what pip puts in .venv/bin and colcon in lib/wmr_control
+EXECUTABLES = tuple(re.findall(r'"(\w+) = wmr_control[\w.]*:\w+"',
+                              (REPO / "setup.py").read_text()))
 
 
 def spin_for(executor, seconds):

@@ -5,9 +5,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-
-EXECUTABLES = ("wmr", "sim_plant", "carrot", "fbl_controller", "pid_controller", "record",
-               "replay")
+from ros_helpers import EXECUTABLES
 
 
 @pytest.fixture

@@ -15,14 +15,12 @@ from pathlib import Path
 
 import pytest
 import yaml
+from ros_helpers import EXECUTABLES
 
 from wmr_control import launch_plan
 
 REPO = Path(__file__).resolve().parents[1]
 VENV = REPO / ".venv"
-# The console scripts of setup.py (test_colcon.py checks the same list in a colcon install).
-EXECUTABLES = ("wmr", "sim_plant", "carrot", "fbl_controller", "pid_controller", "record",
-               "replay")
 EXPORTS = {"PATH", "AMENT_PREFIX_PATH", "WMR_ROOT", "WMR_VENV"}
 
 
@@ -285,19 +283,23 @@ def test_launch_arguments_come_after_every_file(params_file):
         "carrot": files + [{"lockstep": True, "use_sim_time": True, "trajectory": "mixed"}],
         "fbl_controller": files + [{"lockstep": True, "use_sim_time": True}],
         "pid_controller": files + [{"lockstep": True, "use_sim_time": True}],
+        "markers": files + [{"use_sim_time": True}],  # watches the loop: no lockstep of its own
     }
 
 
 def test_without_arguments_the_files_decide_but_lockstep_is_off():
-    for name in launch_plan.NODES:
+    for name in launch_plan.CONTROL_NODES:
         assert launch_plan.node_parameters(name, {}, SHARE) == DEFAULTS + [{"lockstep": False}]
+    assert launch_plan.node_parameters("markers", {}, SHARE) == DEFAULTS + [{}]
 
 
 def test_plan_gives_every_node_its_namespace():
     plans = launch_plan.plan({"namespace": "robot1", "lockstep": "False"}, SHARE)
     assert [(p.name, p.namespace) for p in plans] == [
-        (n, "robot1") for n in ("sim_plant", "carrot", "fbl_controller", "pid_controller")]
-    assert all(p.parameters[-1] == {"lockstep": False} for p in plans)
+        (n, "robot1") for n in ("sim_plant", "carrot", "fbl_controller", "pid_controller",
+                                "markers")]
+    assert all(p.parameters[-1] == {"lockstep": False} for p in plans
+               if p.name in launch_plan.CONTROL_NODES)
 
 
 @pytest.mark.parametrize(("args", "words"), [

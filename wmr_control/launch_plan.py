@@ -7,8 +7,8 @@ Parameter sources of a node, lowest priority first:
 1. ``config/robot.yaml`` (``/**``: the robot, read by every node);
 2. ``config/wmr_control.yaml`` (each node's defaults);
 3. ``params_file``, if given (the user's file);
-4. the launch arguments, last: ``lockstep`` for every node, ``use_sim_time: true`` for the
-   nodes that follow sim_plant's clock in lockstep (sim_plant owns the clock and never takes
+4. the launch arguments, last: ``lockstep`` for the four nodes of the loop (``markers`` only
+   watches), ``use_sim_time: true`` for the nodes that follow sim_plant's clock in lockstep (sim_plant owns the clock and never takes
    it), and ``trajectory`` for carrot when given.
 
 launch_ros writes (4) as a params file keyed by the node's full name (``/<ns>/<node>``) and
@@ -30,7 +30,8 @@ from typing import Any
 
 from .paths import PATHS
 
-NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller")
+CONTROL_NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller")
+NODES = (*CONTROL_NODES, "markers")  # markers: RViz's view of the run, outside the loop
 CLOCK_OWNER = "sim_plant"
 
 
@@ -105,7 +106,8 @@ def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str 
                                            os.path.join(share, "config", "wmr_control.yaml")]
     if values["params_file"]:
         sources.append(values["params_file"])
-    overrides: dict[str, Any] = {"lockstep": values["lockstep"]}
+    overrides: dict[str, Any] = ({"lockstep": values["lockstep"]} if node in CONTROL_NODES
+                                 else {})
     if node != CLOCK_OWNER and values["lockstep"]:
         overrides["use_sim_time"] = True
     if node == "carrot" and values["trajectory"]:
