@@ -5,12 +5,14 @@ import math
 import numpy as np
 import pytest
 
+from wmr_control.params import ParameterError, RobotParams
 from wmr_control.plant import (
     DynamicPlant,
     KinematicPlant,
     Pose,
     arc_step,
     chassis_forces,
+    discrete_system,
     mass_matrix,
 )
 
@@ -229,3 +231,30 @@ def test_kinematic_plant_follows_eq_3(robot):
     plant.advance(1.0, -1.0, math.pi / 2 / (2 * robot.chassis.wheel_radius
                                             / robot.chassis.track_width))
     assert plant.state.pose.theta == pytest.approx(math.pi / 2)
+
+
+@pytest.mark.parametrize("overrides", [
+    {"motor.armature_inductance": 1e-6, "motor.armature_resistance": 1e3},  # L/R = 1 ns
+    {"motor.armature_inductance": 1e-6, "motor.armature_resistance": 1e3,
+     "motor.rotor_inertia": 1e-9, "motor.viscous_friction": 10.0},
+    {"motor.armature_inductance": 10.0, "motor.armature_resistance": 1e-3},  # L/R = 1e4 s
+])
+@pytest.mark.parametrize("dt", [1e-6, 0.005, 1.0])
+def test_zero_order_hold_stays_exact_at_the_bounds(overrides, dt):
+    """At the electrical time constant's bounds and any step, Phi and Gamma keep the motor's
+    equilibrium (i, w) under a constant voltage: A z + B u = 0 => Phi z + Gamma u = z."""
+    robot = RobotParams().replace({**overrides, "motor.coulomb_friction": 0.0,
+                                   "motor.stiction_torque": 0.0})
+    m = robot.motor
+    phi, gamma = (np.array(x) for x in discrete_system(robot, dt, False, False, False, False))
+    u = np.array([24.0, -12.0, 0.0, 0.0])
+    w = m.torque_constant * u[:2] / (m.armature_resistance * m.viscous_friction
+                                     + m.torque_constant * m.back_emf_constant)
+    z = np.concatenate([m.viscous_friction * w / m.torque_constant, w])
+    assert phi @ z + gamma @ u == pytest.approx(z, rel=1e-6, abs=1e-9 * np.max(np.abs(z)))
+
+
+@pytest.mark.parametrize("inductance", [1e-20, 1e-300])
+def test_inductances_that_break_the_discretisation_are_refused(inductance):
+    with pytest.raises(ParameterError, match="motor.armature_inductance: must be >= 1e-06 H"):
+        RobotParams().replace({"motor.armature_inductance": inductance})

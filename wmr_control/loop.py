@@ -228,7 +228,8 @@ class ClosedLoop:
 
 
 MAX_SAMPLES = 1_000_000  # control steps a run keeps (in memory: 160 MB of rows, plus one)
-MAX_PLANT_STEPS = 20_000_000  # plant steps a run may take: about 1.5 min of computing
+MAX_PLANT_STEPS = 10_000_000  # plant steps a run may take: about a minute of computing (up to
+# about 30 times more where motors keep changing mode: those steps are refined, see plant.py)
 
 
 class SimulationError(ValueError):
@@ -255,7 +256,7 @@ def check_run_cost(config: LoopConfig, duration: float, name: str = "--duration"
         if steps > MAX_PLANT_STEPS:
             raise ParameterError(
                 f"{name} {duration:g} s is {steps:.3g} plant steps at sim.physics_dt {dt:g} s; a "
-                f"run may take at most {MAX_PLANT_STEPS:g} (about 1.5 min of computing): "
+                f"run may take at most {MAX_PLANT_STEPS:g} (about a minute of computing): "
                 f"shorten it or use a larger sim.physics_dt")
 
 
