@@ -72,78 +72,6 @@ def executable(name: str) -> str:
     return str(Path(sys.executable).with_name(name))
 
 
-def kill_and_restart(kill_at: float = 6.0, down_for: float = 2.0, after: float = 6.0) -> dict:
-    """Four processes on the lemniscate; pid_controller SIGKILLed and restarted."""
-    env = dict(os.environ)
-    procs = {n: subprocess.Popen([executable(n)], env=env, stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.DEVNULL, start_new_session=True)
-             for n in ("sim_plant", "carrot", "fbl_controller", "pid_controller")}
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    node = rclpy.create_node("fault_monitor", context=context)
-    samples: list[tuple[float, float, float, float]] = []  # wall, speed, gap, stamp
-    carrot = {}
-
-    def on_carrot(msg):
-        carrot["c"] = carrot_of(msg)
-
-    def on_odom(msg):
-        if "c" not in carrot:
-            return
-        p, c = pose_of(msg), carrot["c"].at(to_sec(msg.header.stamp))
-        samples.append((time.monotonic(), msg.twist.twist.linear.x,
-                        math.hypot(c.x - p.x, c.y - p.y), to_sec(msg.header.stamp)))
-
-    node.create_subscription(Odometry, "odom", on_odom, DATA_QOS)
-    node.create_subscription(Odometry, "carrot", on_carrot, DATA_QOS)
-    ex = EventsExecutor(context=context)
-    ex.add_node(node)
-
-    def spin(seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.02)
-
-    try:
-        end = time.monotonic() + 30
-        while (not samples or samples[-1][2] > 0.06) and time.monotonic() < end:
-            spin(0.1)  # started and tracking
-        spin(kill_at)
-        t_kill = time.monotonic()
-        procs["pid_controller"].send_signal(signal.SIGKILL)
-        procs["pid_controller"].wait()
-        spin(down_for)
-        t_restart = time.monotonic()
-        procs["pid_controller"] = subprocess.Popen(
-            [executable("pid_controller")], env=env, stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL, start_new_session=True)
-        spin(after)
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        for p in procs.values():
-            p.send_signal(signal.SIGINT)
-        for p in procs.values():
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-    arr = np.array(samples)
-    down = arr[(arr[:, 0] > t_kill) & (arr[:, 0] < t_restart)]
-    stopped = down[np.abs(down[:, 1]) < 0.01]
-    after_restart = arr[arr[:, 0] > t_restart]
-    recovered = after_restart[after_restart[:, 2] < 0.06]
-    finite = bool(np.all(np.isfinite(arr)))
-    return {"finite": finite,
-            "stopped_after_s": float(stopped[0, 0] - t_kill) if len(stopped) else math.nan,
-            "distance_to_carrot_at_restart_m": float(after_restart[0, 2]) if len(
-                after_restart) else math.nan,
-            "recovered_after_s": float(recovered[0, 0] - t_restart) if len(recovered)
-            else math.nan,
-            "distance_after_recovery_max_m": float(after_restart[-100:, 2].max())
-            if len(after_restart) > 100 else math.nan}
-
-
 class GraphMonitor:
     """A node watching four graph processes: odom (stamp, arrival, speed, distance to the
     carrot at that stamp), wheel_speed_ref arrivals, motor_voltage."""
@@ -225,6 +153,36 @@ def stop_all(procs: dict[str, subprocess.Popen]) -> None:
 def recovered_after(samples: list, since: float, gap: float = 0.06) -> float:
     after = [s for s in samples if s[0] > since and s[3] < gap]
     return after[0][0] - since if after else math.nan
+
+
+def kill_and_restart(kill_at: float = 6.0, down_for: float = 2.0, after: float = 6.0) -> dict:
+    """Four processes on the lemniscate; pid_controller SIGKILLed and restarted."""
+    procs = {n: start(n) for n in NODES}
+    mon = GraphMonitor()
+    try:
+        mon.wait_tracking()
+        mon.spin(kill_at)
+        t_kill = time.monotonic()
+        procs["pid_controller"].send_signal(signal.SIGKILL)
+        procs["pid_controller"].wait()
+        mon.spin(down_for)
+        t_restart = time.monotonic()
+        procs["pid_controller"] = start("pid_controller")
+        mon.spin(after)
+    finally:
+        mon.close()
+        stop_all(procs)
+    arr = np.array(mon.odom)  # arrival, stamp, speed, gap
+    down = arr[(arr[:, 0] > t_kill) & (arr[:, 0] < t_restart)]
+    stopped = down[np.abs(down[:, 2]) < 0.01]
+    after_restart = arr[arr[:, 0] > t_restart]
+    return {"finite": bool(np.all(np.isfinite(arr))),
+            "stopped_after_s": float(stopped[0, 0] - t_kill) if len(stopped) else math.nan,
+            "distance_to_carrot_at_restart_m": float(after_restart[0, 3]) if len(
+                after_restart) else math.nan,
+            "recovered_after_s": recovered_after(mon.odom, t_restart),
+            "distance_after_recovery_max_m": float(after_restart[-100:, 3].max())
+            if len(after_restart) > 100 else math.nan}
 
 
 def stall(freeze_s: float = 0.5) -> dict:
