@@ -84,7 +84,7 @@ def test_a_state_that_stops_being_finite_is_an_error_not_a_result(monkeypatch):
     ({}, math.nan, "finite, positive"),
     ({}, 0.0, "finite, positive"),
     ({}, 1e12, "control steps"),
-    ({"sim.physics_dt": 1e-6, "pid.period": 1e-4, "fbl.rate": 1e4}, 30.0, "plant steps"),
+    ({"sim.physics_dt": 1e-5}, 200.0, "plant steps"),
 ])
 def test_a_runs_cost_is_bounded_up_front(values, duration, words):
     with pytest.raises(ParameterError, match=words):

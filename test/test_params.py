@@ -244,7 +244,7 @@ def test_each_parameter_at_its_ends_simulates_finitely(key, end, value):
     group = key.split(".", 1)[0]
     controller = group if group in CONTROLLERS else "fbl"
     config = loop_config({key: value, **extra}, controller=controller)
-    duration = 0.05 if config.sim.physics_dt < 1e-5 else 0.5
+    duration = 0.1 if config.sim.physics_dt < 1e-4 else 0.5
     result = run_closed_loop(make_path("circle"), config, duration)
     assert all(np.all(np.isfinite(v)) for v in result.series.values())
     assert np.isfinite(result.energy_j)
@@ -358,3 +358,57 @@ def test_namespace_check_agrees_with_rclpy(namespace):
         valid = False
     problem = namespace_problem(namespace)
     assert (problem is None) == valid, problem
+
+
+def _within(spec, fraction: float) -> float:
+    """A value inside ``spec``'s range at ``fraction`` of the way, on a log scale where the
+    range is positive (so tiny and huge values are drawn alike)."""
+    lo, hi = spec.minimum, spec.maximum
+    if lo > 0:
+        value = math.exp(math.log(lo) + fraction * (math.log(hi) - math.log(lo)))
+    else:
+        value = lo + fraction * (hi - lo)
+    return min(max(value, math.nextafter(lo, math.inf)), math.nextafter(hi, -math.inf))
+
+
+def _robot_fractions():
+    from hypothesis import strategies as st
+
+    keys = [cls.key(f.name) for cls in (ChassisParams, MotorParams) for f in numeric_fields(cls)]
+    ends = st.sampled_from([0.0, 1.0])
+    return st.fixed_dictionaries({k: st.one_of(ends, st.floats(0.0, 1.0)) for k in keys})
+
+
+def test_accepted_robots_simulate_finitely():
+    """Property: any robot that passes validation (many parameters near their ends at once,
+    the dependent ones placed inside what the cross-checks allow) simulates finitely."""
+    import numpy as np
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from wmr_control.loop import loop_config, run_closed_loop
+    from wmr_control.paths import PATHS, make_path
+
+    specs = RobotParams.specs()
+
+    @settings(max_examples=30, deadline=None, derandomize=True)
+    @given(_robot_fractions(), st.sampled_from(sorted(PATHS)))
+    def check(fractions, trajectory):
+        v = {k: _within(specs[k], f) for k, f in fractions.items()}
+        length = v["chassis.length"]
+        v["chassis.com_offset"] = (2 * fractions["chassis.com_offset"] - 1) * 0.99 * length
+        v["chassis.front_distance"] = fractions["chassis.front_distance"] * length
+        v["motor.back_emf_constant"] = min(max(v["motor.torque_constant"] * (
+            0.5 + 1.5 * fractions["motor.back_emf_constant"]), 1e-4), 100.0)
+        v["motor.dead_zone"] = 0.99 * fractions["motor.dead_zone"] * v["motor.supply_voltage"]
+        v["motor.stiction_torque"] = min((1 + fractions["motor.stiction_torque"]) * v[
+            "motor.coulomb_friction"], 1e3) if fractions["motor.stiction_torque"] > 0.5 else 0.0
+        config = loop_config(v)  # accepted by construction
+        result = run_closed_loop(make_path(trajectory), config, 0.3)
+        assert all(np.all(np.isfinite(s)) for s in result.series.values())
+        assert math.isfinite(result.energy_j)
+        runs.append(trajectory)
+
+    runs: list[str] = []
+    check()
+    assert len(runs) >= 30

@@ -51,8 +51,9 @@ class SimParams(ParamGroup):
 
     physics_dt: float = positive(0.005, "s", "plant integration step (divides pid.period)",
                                  "exact for the linear motor part; bench/simulate checks it",
-                                 minimum=1e-6, maximum=1.0,
-                                 bounds="1 us to 1 s (at most pid.period, checked)")
+                                 minimum=1e-5, maximum=1.0,
+                                 bounds="10 us (sim_plant's physics_rate <= 100 kHz) to 1 s "
+                                 "(at most pid.period, checked)")
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,8 @@ class PidParams(ParamGroup):
                              "not needed for a first-order wheel-speed plant", maximum=100.0,
                              bounds="at most 100 V s^2/rad")
     period: float = positive(0.005, "s", "inner-loop sample time T", "design value: 200 Hz",
-                             minimum=1e-5, maximum=1.0, bounds="100 kHz to 1 Hz")
+                             minimum=1e-4, maximum=1.0,
+                             bounds="10 kHz (as fbl.rate and sim_plant's publish_rate) to 1 Hz")
     voltage_limit: float = non_negative(0.0, "V", "output clamp; 0 = motor.supply_voltage",
                                         "ERRATA eq. 15: clamp to the supply", maximum=1e4,
                                         bounds="at most motor.supply_voltage (checked by "
