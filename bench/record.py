@@ -84,36 +84,47 @@ def measure(kind: str, rate: float, seconds: float, context, node, executor) -> 
         return len(messages), len(got & set(range(len(messages))))
 
 
-def killed(storage: str, rate: float, seconds: float, node, executor) -> tuple[int, int, int]:
+def killed(storage: str, rate: float, seconds: float) -> tuple[int, int, int]:
     """Sent, kept, and the number after the last kept one when the recorder is killed with
-    SIGKILL right after the last message (what it lost mid-stream is that minus kept)."""
+    SIGKILL right after the last message (what it lost mid-stream is that minus kept).
+
+    The publisher is a participant of its own each time: one that knew an earlier killed
+    recorder keeps sending discovery traffic to it, and matching the next one takes seconds."""
     _, _, make, number = KINDS["JointState"]
-    # a topic of its own: a killed recorder stays a matched (dead) reader for a while
     topic = f"killed_{storage}_{rate:.0f}"
-    with tempfile.TemporaryDirectory() as tmp:
-        bag = Path(tmp) / "bag"
-        proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o",
-                                 str(bag), "-s", storage, topic], stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL, start_new_session=True)
-        pub = node.create_publisher(JointState, topic, DATA_QOS)
-        end = time.monotonic() + 30
-        while pub.get_subscription_count() == 0 and time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
-        time.sleep(0.5)
-        messages = [make(k) for k in range(int(rate * seconds))]
-        start = time.monotonic()
-        for k, msg in enumerate(messages):
-            due = start + k / rate
-            while time.monotonic() < due:
-                pass
-            pub.publish(msg)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=30)
-        node.destroy_publisher(pub)
-        reindex_bag(bag)
-        got = [number(m) for *_, m in MessageStream(bag)]
-        assert got == sorted(set(got)), "kept out of order or twice"
-        return len(messages), len(got), got[-1] + 1 if got else 0
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("bench_killer", context=context)
+    executor = EventsExecutor(context=context)
+    executor.add_node(node)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            bag = Path(tmp) / "bag"
+            proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o",
+                                     str(bag), "-s", storage, topic],
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                    start_new_session=True)
+            pub = node.create_publisher(JointState, topic, DATA_QOS)
+            end = time.monotonic() + 30
+            while pub.get_subscription_count() == 0 and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            time.sleep(0.5)
+            messages = [make(k) for k in range(int(rate * seconds))]
+            start = time.monotonic()
+            for k, msg in enumerate(messages):
+                due = start + k / rate
+                while time.monotonic() < due:
+                    pass
+                pub.publish(msg)
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+            reindex_bag(bag)
+            got = [number(m) for *_, m in MessageStream(bag)]
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert got == sorted(set(got)), "kept out of order or twice"
+    return len(messages), len(got), got[-1] + 1 if got else 0
 
 
 def main() -> int:
@@ -136,7 +147,7 @@ def main() -> int:
     try:
         for storage in ("mcap", "sqlite3") if args.only != "throughput" else ():
             for rate in args.kill_rates:
-                sent, kept, upto = killed(storage, rate, args.kill_seconds, node, executor)
+                sent, kept, upto = killed(storage, rate, args.kill_seconds)
                 print(f"SIGKILL {storage:7s} {rate:6.0f} msg/s: sent {sent}, kept {kept}; "
                       f"lost at the kill {sent - upto} ({(sent - upto) / rate:.2f} s of "
                       f"messages), before it {upto - kept}")
