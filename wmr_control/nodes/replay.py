@@ -233,7 +233,10 @@ def check_fbl(bag: str, lockstep: bool, values: Mapping[str, Any] | None = None,
     nodes: list[Node] = []
     player = None
     try:
-        fbl = FblController(context=context, namespace=ns, parameter_overrides=overrides)
+        # the recorded frames carry the recorded graph's namespace as prefix, not ours
+        recorded_ns = topics["odom"].rsplit("/", 1)[0].strip("/")
+        fbl = FblController(context=context, namespace=ns, parameter_overrides=[
+            *overrides, Parameter("tf_frame_prefix", value=recorded_ns)])
         player = Player(bag, topics=[topics["odom"], topics["carrot"]], context=context,
                         namespace=ns,
                         remap={topics["odom"]: f"{ns}/odom", topics["carrot"]: f"{ns}/carrot"})
