@@ -30,6 +30,7 @@ setup(
             "fbl_controller = wmr_control.nodes.fbl_controller:main",
             "pid_controller = wmr_control.nodes.pid_controller:main",
             "markers = wmr_control.nodes.markers:main",
+            "diff_drive = wmr_control.nodes.diff_drive:main",
             "record = wmr_control.nodes.record:main",
             "replay = wmr_control.nodes.replay:main",
         ],

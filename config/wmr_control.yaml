@@ -23,6 +23,10 @@ sim_plant:
     noise.wheel_speed_std: 0.0
     # random seed (the same seed gives the same noise) [1]
     noise.seed: 0.0
+    # per sample, a random extra wheel turn (standard deviation) added to the published wheel angles [rad]
+    slip.wheel_std: 0.0
+    # random seed of the slip [1]
+    slip.seed: 0.0
     # an input older than this is stale: the node commands zero until fresh data returns [s]
     input_timeout: 0.25
     # refuse messages stamped more than this ahead of or behind the node's clock (0: no check) [s]
@@ -35,6 +39,10 @@ sim_plant:
     odom_frame: "odom"
     # robot body frame (REP-105)
     base_frame: "base_link"
+    # prefix of the frames this node names, as diff_drive_controller's tf_frame_prefix: '~' is the node's namespace (robot1/odom), '' none
+    tf_frame_prefix: "~"
+    # broadcast odom_frame -> base_frame on /tf at every odom (as diff_drive_controller's enable_odom_tf)
+    publish_tf: true
 carrot:
   ros__parameters:
     # carrot publishing rate [Hz]
@@ -43,6 +51,12 @@ carrot:
     start_time: 0.0
     # carrot speed along a nav_msgs/Path received on 'plan' [m/s]
     speed: 0.5
+    # largest distance from the path's end [m]
+    goal.xy_tolerance: 0.1
+    # largest |v| of a robot at rest [m/s]
+    goal.stopped_speed: 0.01
+    # largest |omega| of a robot at rest [rad/s]
+    goal.stopped_turn_rate: 0.05
     # carrot speed [m/s]
     line.speed: 0.5
     # direction of the line [rad]
@@ -71,6 +85,8 @@ carrot:
     trajectory: "lemniscate"
     # frame of the carrot and the path
     frame: "odom"
+    # prefix of the frames this node names, as diff_drive_controller's tf_frame_prefix: '~' is the node's namespace (robot1/odom), '' none
+    tf_frame_prefix: "~"
     # publish once per /clock tick instead of on a timer; read at start
     lockstep: false
 fbl_controller:
@@ -121,6 +137,8 @@ fbl_controller:
     base_frame: "base_link"
     # frame odom and carrot must be in (REP-105)
     odom_frame: "odom"
+    # prefix of the frames this node names, as diff_drive_controller's tf_frame_prefix: '~' is the node's namespace (robot1/odom), '' none
+    tf_frame_prefix: "~"
     # answer only pairs of odom and carrot with equal stamps (simulated time); read at start
     lockstep: false
 pid_controller:
@@ -140,4 +158,64 @@ pid_controller:
     # refuse messages stamped more than this ahead of or behind the node's clock (0: no check) [s]
     stamp_tolerance: 1.0
     # answer only pairs of wheel_speed_ref and joint_states with equal stamps (simulated time); read at start
+    lockstep: false
+markers:
+  ros__parameters:
+    # marker publishing rate [Hz]
+    rate: 5.0
+    # poses kept in the trail [poses]
+    trail_length: 500.0
+    # distance between trail poses [m]
+    trail_spacing: 0.01
+    # frame of odom, carrot and the markers (REP-105)
+    odom_frame: "odom"
+    # prefix of the frames this node names, as diff_drive_controller's tf_frame_prefix: '~' is the node's namespace (robot1/odom), '' none
+    tf_frame_prefix: "~"
+diff_drive:
+  ros__parameters:
+    # largest rate of wheel_speed_ref (one per joint_states sample at most) [Hz]
+    rate: 200.0
+    # no fresh cmd_vel for this long: slow down to zero within the limits; also the oldest stamp accepted [s]
+    cmd_vel_timeout: 0.5
+    # largest |wheel-speed reference| (both axes are scaled to keep the curvature) [rad/s]
+    wheel_speed_limit: 8.0
+    # largest forward speed [m/s]
+    linear.x.max_velocity: 0.8
+    # largest reverse speed (negative) [m/s]
+    linear.x.min_velocity: -0.8
+    # largest acceleration while speeding up (0: no limit) [m/s^2]
+    linear.x.max_acceleration: 1.0
+    # largest deceleration while slowing down (0: no limit) [m/s^2]
+    linear.x.max_deceleration: 1.0
+    # largest change of the acceleration (0: no limit) [m/s^3]
+    linear.x.max_jerk: 5.0
+    # largest turn rate to the left [rad/s]
+    angular.z.max_velocity: 3.0
+    # largest turn rate to the right (negative) [rad/s]
+    angular.z.min_velocity: -3.0
+    # largest angular acceleration while turning faster (0: no limit) [rad/s^2]
+    angular.z.max_acceleration: 4.0
+    # largest angular deceleration while turning slower (0: no limit) [rad/s^2]
+    angular.z.max_deceleration: 4.0
+    # largest change of the angular acceleration (0: no limit) [rad/s^3]
+    angular.z.max_jerk: 20.0
+    # x and y variance added per metre travelled [m^2/m]
+    odom.position_variance_rate: 0.0001
+    # heading variance added per metre travelled [rad^2/m]
+    odom.heading_variance_rate: 0.0004
+    # an input older than this is stale: the node commands zero until fresh data returns [s]
+    input_timeout: 0.25
+    # refuse messages stamped more than this ahead of or behind the node's clock (0: no check) [s]
+    stamp_tolerance: 1.0
+    # cmd_vel is geometry_msgs/TwistStamped (false: geometry_msgs/Twist, as Nav2 and teleop_twist_keyboard send by default); read at start
+    use_stamped_cmd_vel: true
+    # publish the limited command on ~/cmd_vel_out (TwistStamped); read at start
+    publish_limited_velocity: false
+    # frame of cmd_vel and child frame of wheel_odom
+    base_frame: "base_link"
+    # frame of the wheel_odom pose (REP-105)
+    odom_frame: "odom"
+    # prefix of the frames this node names, as diff_drive_controller's tf_frame_prefix: '~' is the node's namespace (robot1/odom), '' none
+    tf_frame_prefix: "~"
+    # answer every joint_states step (simulated time); read at start
     lockstep: false

@@ -108,3 +108,55 @@ class Graph:
         self.thread.join(timeout=5)
         for n in (self.plant, self.carrot, self.fbl, self.pid, self.watcher):
             n.destroy_node()
+
+
+class BaseGraph:
+    """The simulated diff-drive base: sim_plant on its own thread (as in :class:`Graph`),
+    pid_controller, diff_drive and the test's probe on the test's thread. ``lockstep``: the
+    three in lockstep on sim_plant's /clock (the probe on it too)."""
+
+    def __init__(self, context, plant_params=(), drive_params=(), lockstep=False):
+        from wmr_control.nodes.diff_drive import DiffDrive
+
+        self.context = context
+        sim = [Parameter("use_sim_time", value=True)] if lockstep else []
+        mode = [Parameter("lockstep", value=True)] if lockstep else []
+        self.plant = SimPlant(context=context, held=True,
+                              parameter_overrides=[*mode, *plant_params])
+        self.pid = PidController(context=context, parameter_overrides=[*mode, *sim])
+        self.drive = DiffDrive(context=context, parameter_overrides=[*mode, *sim,
+                                                                     *drive_params])
+        self.watcher = rclpy.create_node("probe", context=context, parameter_overrides=sim)
+        self.plant_ex = EventsExecutor(context=context)
+        self.plant_ex.add_node(self.plant)
+        self.ex = EventsExecutor(context=context)
+        for n in (self.pid, self.drive, self.watcher):
+            self.ex.add_node(n)
+        self.plant_lock = threading.Lock()
+        self.running = True
+        self.thread = threading.Thread(target=self._spin_plant, daemon=True)
+        self.thread.start()
+        self.spin(until=lambda: self.plant.count_subscribers("motor_voltage") >= 1
+                  and self.plant.count_subscribers("joint_states") >= 2
+                  and self.pid.count_publishers("wheel_speed_ref") >= 1)
+        with self.plant_lock:
+            self.plant.release()
+
+    def _spin_plant(self):
+        while self.running:
+            with self.plant_lock:
+                self.plant_ex.spin_once(timeout_sec=0.005)
+
+    def spin(self, seconds=None, until=None, timeout=10.0):
+        end = time.monotonic() + (seconds if seconds is not None else timeout)
+        while time.monotonic() < end:
+            if until is not None and until():
+                return True
+            self.ex.spin_once(timeout_sec=0.005)
+        return until() if until is not None else True
+
+    def close(self):
+        self.running = False
+        self.thread.join(timeout=5)
+        for n in (self.plant, self.pid, self.drive, self.watcher):
+            n.destroy_node()

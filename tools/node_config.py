@@ -9,12 +9,19 @@ import math
 import sys
 from pathlib import Path
 
-from wmr_control.nodes import carrot, fbl_controller, markers, pid_controller, sim_plant
+from wmr_control.nodes import (
+    carrot,
+    diff_drive,
+    fbl_controller,
+    markers,
+    pid_controller,
+    sim_plant,
+)
 from wmr_control.nodes.common import ROBOT_GROUPS
 from wmr_control.params import numeric_fields, spec_of
 
 NODES = {"sim_plant": sim_plant, "carrot": carrot, "fbl_controller": fbl_controller,
-         "pid_controller": pid_controller, "markers": markers}
+         "pid_controller": pid_controller, "markers": markers, "diff_drive": diff_drive}
 TARGET = Path(__file__).resolve().parents[1] / "config" / "wmr_control.yaml"
 
 

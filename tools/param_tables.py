@@ -31,14 +31,14 @@ def table(title, groups):
 
 
 def node_tables() -> list[str]:
-    from wmr_control.nodes import carrot, fbl_controller, pid_controller, sim_plant
+    from wmr_control.nodes import carrot, diff_drive, fbl_controller, pid_controller, sim_plant
     from wmr_control.nodes import markers as marker_node
     from wmr_control.nodes.common import ROBOT_GROUPS
 
     lines = []
     for name, module in (("sim_plant", sim_plant), ("carrot", carrot),
                          ("fbl_controller", fbl_controller), ("pid_controller", pid_controller),
-                         ("markers", marker_node)):
+                         ("markers", marker_node), ("diff_drive", diff_drive)):
         groups = list(module.GROUPS.values())
         robot = any(g in ROBOT_GROUPS.values() for g in groups)
         title = f"`{name}`" + (" (and the robot set `chassis.*`, `motor.*`)" if robot else "")

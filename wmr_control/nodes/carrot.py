@@ -15,6 +15,12 @@ the path's clock is. In real time a (re)started carrot waits for the robot's fir
 robot at the path's start starts the path; a robot elsewhere on it resumes the path at the
 point nearest to it, with a log line. A clock that goes back restarts the path
 in simulated time (a restarted simulation) and keeps path time going in real time.
+
+``~/reset`` (std_srvs/Trigger) restarts the current path (``start_time`` waited again).
+``goal_reached`` (std_msgs/Bool, transient local) turns true once the path is done and the
+robot (``odom``) is within ``goal.xy_tolerance`` of its end and at rest (``goal.*``), false
+again with a new path or a reset; ``/diagnostics`` reports the progress (share of the path's
+duration done), the publishing rate and drops.
 """
 
 from __future__ import annotations
@@ -28,22 +34,28 @@ from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
 
 from ..goal import goal_path
+from ..health import WARN, Problem
 from ..node_params import CarrotTiming
 from ..params import ParameterError
 from ..path_clock import PathClock, carrot_at, nearest_time
 from ..paths import PATHS, CarrotPoint, Path, path_from_points
 from ..plant import Pose
+from ..progress import GoalTolerance, goal_reached, progress
 from ..validation import ClockWatch, finite, frame_problem
 from .common import (
     DATA_QOS,
     LATCHED_QOS,
     TF_FRAME_PREFIX,
+    Diagnostics,
     Extra,
     InputGuard,
     ParamBinding,
     carrot_msg,
+    dropped_values,
     frame_name,
     odometry_problem,
     one_of,
@@ -55,7 +67,7 @@ from .common import (
     yaw_quaternion,
 )
 
-GROUPS = {"timing": CarrotTiming, **PATHS}
+GROUPS = {"timing": CarrotTiming, "goal": GoalTolerance, **PATHS}
 EXTRAS = {
     "trajectory": Extra("lemniscate", f"reference path: {', '.join(PATHS)}", one_of(*PATHS)),
     "frame": Extra("odom", "frame of the carrot and the path", frame_name),
@@ -91,11 +103,18 @@ class Carrot(Node):
         self.robot: Pose | None = None  # the latest odom pose (for a goal)
         self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
         self.create_subscription(PoseStamped, "goal_pose", self._on_goal, DATA_QOS)
+        self.goal_pub = self.create_publisher(Bool, "goal_reached", LATCHED_QOS)
+        self.reached: bool | None = None
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.resets = 0  # ~/reset calls served
         self.timer = None
         if s.lockstep:
             self.create_subscription(Clock, "/clock", self._on_clock, DATA_QOS)
         else:
             self._start_timer()
+        self.health = Diagnostics(self, "path", self._health, s.timing.rate,
+                                  rate_name="carrot")
+        self._set_reached(False)
         self._publish_path()
 
     @property
@@ -117,9 +136,64 @@ class Carrot(Node):
         if configured != self.configured:  # only the trajectory's own parameters replace a plan
             self.configured = self.path = configured
             self.clock.origin_ns = None  # restart the new path now
+            self._set_reached(False)
             self._publish_path()
         if not s.lockstep:
             self._start_timer()
+        self.health.rate.configured = s.timing.rate
+
+    # Progress ---------------------------------------------------------------------------------
+
+    def progress(self) -> float:
+        """Share of the path done now (path time over the path's duration)."""
+        return progress(self.clock.tau(self.get_clock().now().nanoseconds), self._duration())
+
+    def _set_reached(self, reached: bool) -> None:
+        if reached != self.reached:
+            self.reached = reached
+            self.goal_pub.publish(Bool(data=reached))
+            if reached:
+                self.get_logger().info("goal reached: the robot is at the end of the path")
+
+    def _check_goal(self, msg: Odometry) -> None:
+        done = self.progress() if self.clock.started else 0.0
+        if done < 1.0:  # cheap on every odom sample until the path is done
+            self._set_reached(False)
+            return
+        end = self.path.sample(self._duration())
+        twist = msg.twist.twist
+        self._set_reached(goal_reached(self.params.settings.goal, done, (end.x, end.y),
+                                       (self.robot.x, self.robot.y), twist.linear.x,
+                                       twist.angular.z))
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        """``~/reset``: the current path starts again now (``start_time`` waited again)."""
+        self._awaiting_robot = False
+        self.clock.resume(-self.params.settings.timing.start_time,
+                          self.get_clock().now().nanoseconds)
+        self.resets += 1
+        self._set_reached(False)
+        response.success = True
+        response.message = f"path restarted ({self._duration():.1f} s)"
+        self.get_logger().info(f"~/reset: {response.message}")
+        return response
+
+    def _health(self, now_ns: int) -> tuple[list[Problem | None], dict[str, object]]:
+        s = self.params.settings
+        problems: list[Problem | None] = []
+        if self._awaiting_robot:
+            problems.append(Problem(WARN, "waiting for odom before starting the path"))
+        elif not s.lockstep:
+            problems.append(self.health.rate_check())
+        elif not self.health.achieved:
+            problems.append(Problem(WARN, "lockstep: no /clock tick"))
+        done = self.progress() if self.clock.started else 0.0
+        values = {"path": s.trajectory if self.path is self.configured else "received",
+                  "progress": done, "path duration [s]": self._duration(),
+                  "goal reached": bool(self.reached), "resets": self.resets,
+                  **dropped_values(self.guard)}
+        return problems, values
 
     # Data flow --------------------------------------------------------------------------------
 
@@ -145,6 +219,7 @@ class Carrot(Node):
     def _emit(self, stamp) -> None:
         self.carrot_pub.publish(carrot_msg(stamp, self.frame,
                                            self.sample(to_ns(stamp))))
+        self.health.rate.count += 1
 
     def _on_timer(self) -> None:
         if self._awaiting_robot:
@@ -166,6 +241,7 @@ class Carrot(Node):
                                  frame_problem(msg.header.frame_id, self.frame)):
             return
         self.robot = robot = pose_of(msg)
+        self._check_goal(msg)
         if not self._awaiting_robot:
             return
         self._awaiting_robot = False
@@ -206,6 +282,7 @@ class Carrot(Node):
         self.path = path
         self._awaiting_robot = False
         self.clock.resume(0.0, self.get_clock().now().nanoseconds)
+        self._set_reached(False)
         self.get_logger().info(f"following {what} ({path.duration:.1f} s at "
                                f"{self.params.settings.timing.speed:g} m/s)")
         self._publish_path()

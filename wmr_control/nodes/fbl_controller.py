@@ -19,6 +19,7 @@ from sensor_msgs.msg import JointState
 
 from ..controllers import CONTROLLERS
 from ..fbl import FblOutput, FblParams
+from ..health import ERROR, Problem
 from ..params import with_prefix
 from ..paths import CarrotPoint
 from ..plant import Pose, body_velocity
@@ -36,11 +37,13 @@ from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
     TF_FRAME_PREFIX,
+    Diagnostics,
     Extra,
     InputGuard,
     ParamBinding,
     arrival_ns,
     carrot_of,
+    dropped_values,
     frame_name,
     odometry_problem,
     one_of,
@@ -51,6 +54,7 @@ from .common import (
     tf_frame,
     to_ns,
     to_sec,
+    watchdog_problem,
     wheel_msg,
 )
 
@@ -104,10 +108,36 @@ class FblController(Node):
         self.create_subscription(Odometry, "carrot", self._on_carrot, DATA_QOS)
         if not s.lockstep:  # in lockstep time waits for us: nothing can go stale
             self.create_timer(0.5 * s.checks.input_timeout, self._watchdog)
+        self.health = Diagnostics(self, "tracking", self._health, s.fbl.rate,
+                                  rate_name="wheel_speed_ref")
 
     def _reconfigure(self, s) -> None:
         for watch in (self.odom_watch, self.carrot_watch):
             watch.timeout_ns = round(s.checks.input_timeout * 1e9)
+        self.health.rate.configured = s.fbl.rate
+
+    def _health(self, now_ns: int) -> tuple[list[Problem | None], dict[str, object]]:
+        s = self.params.settings
+        problems: list[Problem | None] = []
+        if s.lockstep:
+            if not self.health.achieved:
+                problems.append(Problem(ERROR, "lockstep: no step answered"))
+        else:
+            problems += [watchdog_problem(topic, watch, now_ns, ERROR, "commanding zero")
+                         for topic, watch in (("odom", self.odom_watch),
+                                              ("carrot", self.carrot_watch))]
+            if not any(problems):
+                problems.append(self.health.rate_check())
+        stale = not s.lockstep and (self.odom_watch.stale(now_ns)
+                                    or self.carrot_watch.stale(now_ns))
+        out = self.output
+        values = {"controller": s.controller, "watchdog active (zero command)": stale,
+                  "e_l [m]": out.e_l if out else "n/a",
+                  "e_theta [rad]": out.e_theta if out else "n/a",
+                  "singular samples": self.singular_count, "limited samples": self.limited_count,
+                  "stale samples": self.stale_count, "resets": self.resets,
+                  **dropped_values(self.guard)}
+        return problems, values
 
     def reset(self, why: str) -> None:
         """Time went back (a restarted simulation or clock, a replayed bag): drop every input
@@ -221,6 +251,7 @@ class FblController(Node):
 
     def _publish(self, stamp, out: FblOutput) -> tuple:
         s = self.params.settings
+        self.health.rate.count += 1
         ref = wheel_msg(stamp, velocity=(out.omega_r_ref, out.omega_l_ref))
         err = Vector3Stamped()
         err.header.stamp = stamp

@@ -16,6 +16,7 @@ from rclpy.node import Node
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
+from ..health import WARN, Problem
 from ..plant import Pose
 from ..validation import finite, frame_problem
 from ..visual import MarkerParams, Trail, footprint
@@ -23,9 +24,11 @@ from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
     TF_FRAME_PREFIX,
+    Diagnostics,
     Extra,
     InputGuard,
     ParamBinding,
+    dropped_values,
     frame_name,
     odometry_problem,
     pose_of,
@@ -59,11 +62,21 @@ class Markers(Node):
         self.create_subscription(Odometry, "carrot", self._on_carrot, DATA_QOS)
         self.create_subscription(Vector3Stamped, "tracking_error", self._on_errors, DATA_QOS)
         self.timer = self.create_timer(1.0 / s.markers.rate, self.publish)
+        self.health = Diagnostics(self, "markers", self._health, s.markers.rate,
+                                  rate_name="markers")
+
+    def _health(self, now_ns: int) -> tuple[list[Problem | None], dict[str, object]]:
+        problems = [Problem(WARN, "no odom yet: nothing to show") if self.pose is None
+                    else self.health.rate_check()]
+        return problems, {"carrot seen": self.carrot is not None,
+                          "tracking_error seen": self.errors is not None,
+                          **dropped_values(self.guard)}
 
     def _reconfigure(self, s) -> None:
         self.trail = Trail(int(s.markers.trail_length), s.markers.trail_spacing)
         self.destroy_timer(self.timer)
         self.timer = self.create_timer(1.0 / s.markers.rate, self.publish)
+        self.health.rate.configured = s.markers.rate
 
     def _valid(self, topic: str, msg: Odometry) -> bool:
         frame = tf_frame(self, self.params.settings.odom_frame)
@@ -89,6 +102,7 @@ class Markers(Node):
         if self.pose is None:
             return
         self.pub.publish(MarkerArray(markers=self.markers()))
+        self.health.rate.count += 1
 
     def markers(self) -> list[Marker]:
         """The markers of the current state (pose known)."""

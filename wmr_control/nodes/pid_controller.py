@@ -14,6 +14,7 @@ from types import SimpleNamespace
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from ..health import ERROR, Problem
 from ..params import with_prefix
 from ..pid import PidParams, WheelSpeedPid, check_voltage_limit
 from ..sync import LockstepGate, due_realtime
@@ -22,14 +23,17 @@ from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
     WHEEL_JOINTS,
+    Diagnostics,
     Extra,
     InputGuard,
     ParamBinding,
     arrival_ns,
+    dropped_values,
     robot_of,
     run_node,
     stamp_of,
     to_ns,
+    watchdog_problem,
     wheel_msg,
 )
 
@@ -69,11 +73,33 @@ class PidController(Node):
         self.create_subscription(JointState, "joint_states", self._on_joints, DATA_QOS)
         if not s.lockstep:  # in lockstep time waits for us: nothing can go stale
             self.create_timer(0.5 * s.checks.input_timeout, self._watchdog)
+        self.health = Diagnostics(self, "wheel speed control", self._health, 1.0 / s.pid.period,
+                                  rate_name="motor_voltage")
 
     def _reconfigure(self, s: SimpleNamespace) -> None:
         self.pid.configure(s.pid, s.pid.output_limit(robot_of(s).motor.supply_voltage))
         for watch in (self.reference_watch, self.measured_watch):
             watch.timeout_ns = round(s.checks.input_timeout * 1e9)
+        self.health.rate.configured = 1.0 / s.pid.period
+
+    def _health(self, now_ns: int) -> tuple[list[Problem | None], dict[str, object]]:
+        problems: list[Problem | None] = []
+        if self.params.settings.lockstep:
+            if not self.health.achieved:
+                problems.append(Problem(ERROR, "lockstep: no step answered"))
+        else:
+            problems += [watchdog_problem("wheel_speed_ref", self.reference_watch, now_ns, ERROR,
+                                          "0 V"),
+                         watchdog_problem("joint_states", self.measured_watch, now_ns, ERROR,
+                                          "0 V")]
+            if not any(problems):
+                problems.append(self.health.rate_check())
+        stale = not self.params.settings.lockstep and (
+            self.reference_watch.stale(now_ns) or self.measured_watch.stale(now_ns))
+        values = {"watchdog active (0 V)": stale, "saturated samples": self.saturated_count,
+                  "stale samples": self.stale_count, "resets": self.resets,
+                  **dropped_values(self.guard)}
+        return problems, values
 
     def reset(self, why: str) -> None:
         """Time went back (a restarted simulation or clock, a replayed bag): 0 V, and nothing
@@ -163,6 +189,7 @@ class PidController(Node):
     def _send(self, stamp, reference: tuple[float, float],
               measured: tuple[float, float]) -> JointState:
         u_r, u_l = self.pid.update(*reference, *measured)  # eq. 15 per wheel
+        self.health.rate.count += 1
         if self.pid.right.saturated or self.pid.left.saturated:
             self.saturated_count += 1
         msg = wheel_msg(stamp, effort=(u_r, u_l))

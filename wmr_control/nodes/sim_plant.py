@@ -12,6 +12,10 @@ stamp. With
 ``publish_clock`` it owns ``/clock`` (simulated time, ``real_time_factor`` times wall speed);
 with ``lockstep`` it advances one publish period only when the ``motor_voltage`` answering the
 current step (stamped with its time) has arrived, as fast as the controllers allow.
+
+``~/reset`` (std_srvs/Trigger) puts the robot back at its ``initial.*`` pose at rest; the
+``slip.*`` parameters make the published wheel angles drift from the motion (wheel slip, for
+wheel odometry); ``/diagnostics`` reports the publish rate, the watchdog, stalls and drops.
 """
 
 from __future__ import annotations
@@ -26,9 +30,12 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 
+from ..health import WARN, Problem
 from ..node_params import PlantRates, StartPose
+from ..odometry import SlipParams, WheelSlip
 from ..plant import DynamicPlant, Pose, body_velocity
 from ..sensors import NoiseParams, SensorNoise
 from ..urdf import robot_urdf
@@ -38,22 +45,25 @@ from .common import (
     LATCHED_QOS,
     ROBOT_GROUPS,
     TF_FRAME_PREFIX,
+    Diagnostics,
     Extra,
     InputGuard,
     ParamBinding,
+    dropped_values,
     frame_name,
     robot_of,
     run_node,
     stamp_of,
     tf_frame,
     to_ns,
+    watchdog_problem,
     wheel_msg,
     yaw_of,
     yaw_quaternion,
 )
 
 GROUPS = {**ROBOT_GROUPS, "rates": PlantRates, "initial": StartPose, "noise": NoiseParams,
-          "checks": InputChecks}
+          "slip": SlipParams, "checks": InputChecks}
 EXTRAS = {
     "publish_clock": Extra(False, "publish /clock (simulated time); read at start", read_only=True),
     "lockstep": Extra(False, "advance only when the controllers answered the step (implies "
@@ -85,6 +95,7 @@ class SimPlant(Node):
         self.start = Pose(s.initial.x, s.initial.y, s.initial.theta)
         self.plant = DynamicPlant(robot_of(s), 1.0 / s.rates.physics_rate, self.start)
         self.noise = SensorNoise(s.noise)
+        self.slip = WheelSlip(s.slip)
         self.voltage = (0.0, 0.0)  # (right, left) [V], held until the next command
         self.guard = InputGuard(self)
         self.command_watch = Watchdog(s.checks.input_timeout)  # on arrival times
@@ -106,6 +117,11 @@ class SimPlant(Node):
         self.create_subscription(JointState, "motor_voltage", self._on_voltage, DATA_QOS)
         self.create_subscription(PoseWithCovarianceStamped, "initialpose", self._on_initial_pose,
                                  DATA_QOS)
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.resets = 0  # ~/reset calls served
+        self._slips_reported = 0
+        self.health = Diagnostics(self, "simulation", self._health, s.rates.publish_rate,
+                                  now_ns=self._arrival_ns, rate_name="odom")
         self.timer = None
         if self.lockstep:
             self.create_timer(REPUBLISH_PERIOD, self._republish)
@@ -157,6 +173,9 @@ class SimPlant(Node):
             self.plant = DynamicPlant(robot_of(s), 1.0 / s.rates.physics_rate, start)
         if s.noise != self.noise.params:
             self.noise = SensorNoise(s.noise)
+        if s.slip != self.slip.params:
+            self.slip = WheelSlip(s.slip)
+        self.health.rate.configured = s.rates.publish_rate
         if not self.lockstep:
             self._start_timer()
 
@@ -221,6 +240,46 @@ class SimPlant(Node):
         self.get_logger().info(f"initialpose: robot placed at ({pose.x:.3f}, {pose.y:.3f}) m, "
                                f"{pose.theta:.3f} rad, at rest")
 
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        """``~/reset``: the robot back at its ``initial.*`` pose, at rest, no current, 0 V
+        held until the next command; the wheel angles go on from where they are (an encoder
+        does not reset when the robot is carried back)."""
+        old = self.plant.state
+        self.plant = DynamicPlant(self.plant.robot, self.plant.dt, self.start)
+        self.plant.state.wheel_angle_r = old.wheel_angle_r
+        self.plant.state.wheel_angle_l = old.wheel_angle_l
+        self.voltage = (0.0, 0.0)
+        self.resets += 1
+        p = self.start
+        response.success = True
+        response.message = (f"robot at ({p.x:g}, {p.y:g}) m, {p.theta:g} rad, at rest "
+                            f"(reset {self.resets})")
+        self.get_logger().info(f"~/reset: {response.message}")
+        return response
+
+    def _health(self, now_ns: int) -> tuple[list[Problem | None], dict[str, object]]:
+        slipped = self.slips - self._slips_reported
+        self._slips_reported = self.slips
+        problems: list[Problem | None] = []
+        if self.frozen:
+            problems.append(Problem(WARN, "held: simulated time stands still"))
+        elif self.lockstep:
+            if not self.health.achieved:
+                problems.append(Problem(WARN, "lockstep: waiting for motor_voltage"))
+        else:
+            problems.append(watchdog_problem("motor_voltage", self.command_watch, now_ns, WARN,
+                                             "applying 0 V"))
+            problems.append(self.health.rate_check())
+        if slipped:
+            problems.append(Problem(WARN, f"simulated time slipped {slipped} times (stalls)"))
+        stale = not self.lockstep and self.command_watch.stale(now_ns)
+        values = {"simulated time [s]": self.sim_time, "mode": (
+            "lockstep" if self.lockstep else "/clock" if self.owns_clock else "wall clock"),
+            "motor_voltage watchdog active": stale, "stale commands": self.stale_commands,
+            "slips": self.slips, "resets": self.resets, **dropped_values(self.guard)}
+        return problems, values
+
     def _tick(self) -> None:
         if self.frozen:
             return
@@ -272,6 +331,7 @@ class SimPlant(Node):
             clock = Clock(clock=stamp)
             self.clock_pub.publish(clock)
         odom, joints = self._messages(stamp)
+        self.health.rate.count += 1
         self.odom_pub.publish(odom)
         self.joint_pub.publish(joints)
         if self.params.settings.publish_tf:
@@ -314,7 +374,8 @@ class SimPlant(Node):
             max((c.wheel_radius / 2) ** 2 * wheel_var, VARIANCE_FLOOR), UNKNOWN_VARIANCE,
             UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
             max((c.wheel_radius / c.track_width) ** 2 * wheel_var, VARIANCE_FLOOR))
-        joints = wheel_msg(stamp, position=(st.wheel_angle_r, st.wheel_angle_l),
+        slip_r, slip_l = self.slip.sample()
+        joints = wheel_msg(stamp, position=(st.wheel_angle_r + slip_r, st.wheel_angle_l + slip_l),
                            velocity=(omega_r, omega_l), effort=self.plant.wheel_torques)
         return odom, joints
 

@@ -1,0 +1,339 @@
+"""The simulated diff-drive base (issue 13): the limiter and the wheel odometry in the core,
+then sim_plant + pid_controller + diff_drive in-process on an isolated domain, driven on
+cmd_vel by the test's probe, every check on messages actually received."""
+
+import math
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
+from ros_helpers import BaseGraph, Collector
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from wmr_control.nodes.common import DATA_QOS, pose_of, to_ns
+from wmr_control.odometry import WheelOdometry, relative_drift
+from wmr_control.params import ChassisParams
+from wmr_control.plant import Pose, arc_step
+from wmr_control.speed_limiter import (
+    AngularLimits,
+    AxisLimiter,
+    LinearLimits,
+    TwistLimiter,
+    wheel_speeds,
+)
+from wmr_control.validation import wheel_pair
+
+R, B = ChassisParams().wheel_radius, ChassisParams().track_width
+DT = 0.005
+EPS = 1e-9
+
+
+def limiter(**wheel) -> TwistLimiter:
+    return TwistLimiter(LinearLimits(), AngularLimits(), R, B, wheel.get("limit", 8.0))
+
+
+def check_steps(v: np.ndarray, limits, dt: float, skip: np.ndarray | None = None) -> None:
+    """Every step of the velocity sequence ``v`` (starting at rest) within the limits: the
+    acceleration (speeding up / slowing down) and the jerk; ``skip``: steps not checked (and
+    the jerk of the step after them)."""
+    v = np.concatenate(([0.0], v))
+    a = np.diff(v) / dt
+    jerk = np.diff(np.concatenate(([0.0], a))) / dt
+    assert np.all(v <= limits.max_velocity + EPS) and np.all(v >= limits.min_velocity - EPS)
+    speeding = np.abs(v[1:]) > np.abs(v[:-1])
+    crossing = v[1:] * v[:-1] < 0
+    def off(x):  # 0 switches a limit off
+        return x if x > 0 else np.inf
+
+    bound = np.where(speeding, off(limits.max_acceleration), off(limits.max_deceleration))
+    ok_a = np.abs(a) <= bound * (1 + 1e-9) + EPS
+    ok_j = np.abs(jerk) <= off(limits.max_jerk) * (1 + 1e-9) + EPS
+    if skip is not None:
+        ok_a |= skip
+        ok_j |= skip | np.concatenate(([False], skip[:-1]))
+        crossing &= ~skip
+    assert not crossing.any()  # through zero, never across it in one step
+    assert ok_a.all(), np.flatnonzero(~ok_a)[:5]
+    assert ok_j.all(), np.flatnonzero(~ok_j)[:5]
+
+
+# The limiter (core) -------------------------------------------------------------------------
+
+def s_curve_time(dv: float, acc: float, jerk: float) -> float:
+    """Time of the jerk-limited change ``dv`` from rest to rest in acceleration."""
+    if dv <= acc * acc / jerk:  # triangular acceleration: the peak is never reached
+        return 2.0 * math.sqrt(dv / jerk)
+    return dv / acc + acc / jerk
+
+
+@pytest.mark.parametrize(("axis", "target"), [("linear", 0.5), ("angular", 0.5),
+                                              ("angular", 2.5), ("linear", -0.7)])
+def test_a_step_follows_the_analytic_s_curve(axis, target):
+    limits = LinearLimits() if axis == "linear" else AngularLimits()
+    lim = AxisLimiter(limits)
+    v = np.array([lim.step(target, DT) for _ in range(1000)])
+    check_steps(v, limits, DT)
+    reached = int(np.argmax(np.abs(v - target) < 1e-12)) * DT + DT
+    expected = s_curve_time(abs(target), limits.max_acceleration, limits.max_jerk)
+    assert abs(reached - expected) <= 2 * DT  # the discrete ramp: within two steps
+    assert np.all(np.abs(v) <= abs(target) + 1e-12)  # no overshoot
+    # the middle of a long change is at the acceleration limit
+    if abs(target) > limits.max_acceleration ** 2 / limits.max_jerk:
+        a = np.diff(v) / DT
+        assert np.max(np.abs(a)) == pytest.approx(limits.max_acceleration, rel=1e-9)
+
+
+def test_every_step_of_random_commands_is_within_the_limits():
+    rng = np.random.default_rng(1)
+    lim = limiter()
+    out = []
+    for _ in range(60):  # a new command every 0.05 to 1 s, reversals included
+        v, w = rng.uniform(-1.2, 1.2), rng.uniform(-4, 4)
+        for _ in range(rng.integers(10, 200)):
+            out.append(lim.step(v, w, DT))
+    vs = np.array([o.v for o in out])
+    ws = np.array([o.omega for o in out])
+    clamped = np.array([o.clamped for o in out])
+    assert 0 < clamped.sum() < 0.05 * len(out)  # transients between turns only
+    check_steps(vs, LinearLimits(), DT, skip=clamped)  # the others: every step
+    check_steps(ws, AngularLimits(), DT, skip=clamped)
+    wheels = np.array([(o.omega_r, o.omega_l) for o in out])
+    assert np.max(np.abs(wheels)) <= 8.0 * (1 + 1e-12)  # the motors' limit on top, always
+
+
+def test_a_command_from_rest_never_reaches_the_wheel_limit_on_its_way():
+    for v, w in ((0.6, 2.0), (-0.8, 3.0), (0.3, -3.0), (0.8, 0.0)):
+        lim = limiter()
+        out = [lim.step(v, w, DT) for _ in range(600)]
+        assert not any(o.clamped for o in out)
+        check_steps(np.array([o.v for o in out]), LinearLimits(), DT)
+        check_steps(np.array([o.omega for o in out]), AngularLimits(), DT)
+        tv, tw, _ = lim.target(v, w)
+        assert (out[-1].v, out[-1].omega) == pytest.approx((tv, tw))
+
+
+def test_separate_acceleration_and_deceleration():
+    limits = LinearLimits(max_acceleration=0.5, max_deceleration=2.0, max_jerk=0.0)
+    lim = AxisLimiter(limits)
+    up = [lim.step(0.5, DT) for _ in range(200)]  # 1 s at 0.5 m/s^2
+    assert up[-1] == pytest.approx(0.5)
+    assert np.diff(up[:50]) / DT == pytest.approx(np.full(49, 0.5))
+    down = [lim.step(-0.2, DT) for _ in range(200)]  # 2 m/s^2 to 0, then 0.5 m/s^2
+    k = int(np.argmax(np.array(down) <= 0.0))
+    assert k == pytest.approx(0.5 / 2.0 / DT, abs=1)
+    assert (down[k + 10] - down[k + 9]) / DT == pytest.approx(-0.5)
+    check_steps(np.array(up + down), limits, DT)
+
+
+def test_the_wheel_limit_keeps_the_curvature():
+    lim = limiter()
+    v, w, limited = lim.target(2.0, 2.0)  # far beyond both the speed and the wheel limit
+    assert limited and v / w == pytest.approx(1.0)
+    assert max(map(abs, wheel_speeds(R, B, v, w))) == pytest.approx(8.0)
+    for _ in range(2000):
+        out = lim.step(2.0, 2.0, DT)
+    assert out.v / out.omega == pytest.approx(1.0) and out.limited
+    assert max(abs(out.omega_r), abs(out.omega_l)) == pytest.approx(8.0)
+
+
+def test_inverse_kinematics_inverts_eq_1_2():
+    from wmr_control.params import RobotParams
+    from wmr_control.plant import body_velocity
+
+    omega_r, omega_l = wheel_speeds(R, B, 0.4, -1.3)
+    assert body_velocity(RobotParams(), omega_r, omega_l) == pytest.approx((0.4, -1.3))
+
+
+# Wheel odometry (core) ----------------------------------------------------------------------
+
+def test_wheel_odometry_follows_exact_arcs():
+    odo = WheelOdometry(R, B)
+    truth = Pose()
+    phi_r = phi_l = 0.0
+    odo.update(0, phi_r, phi_l)
+    for k in range(1, 401):
+        w_r, w_l = 3.0 + math.sin(k / 50), 2.0
+        v, omega = R * (w_r + w_l) / 2, R * (w_r - w_l) / B
+        truth = arc_step(truth, v, omega, DT)
+        phi_r, phi_l = phi_r + w_r * DT, phi_l + w_l * DT
+        odo.update(round(k * DT * 1e9), phi_r, phi_l)
+    assert (odo.pose.x, odo.pose.y, odo.pose.theta) == pytest.approx(
+        (truth.x, truth.y, truth.theta), abs=1e-12)
+    assert odo.v == pytest.approx(v) and odo.omega == pytest.approx(omega)
+
+
+def test_wheel_odometry_ignores_an_encoder_jump():
+    odo = WheelOdometry(R, B)
+    odo.update(0, 100.0, 100.0)
+    assert not odo.update(5_000_000, 0.0, 0.0)  # 100 rad in 5 ms: re-anchored
+    assert odo.pose == Pose() and odo.resets == 1
+
+
+def test_relative_drift_aligns_the_start():
+    truth = np.array([[1.0, 2.0, math.pi / 2], [1.0, 3.0, math.pi / 2]])
+    odom = np.array([[0.0, 0.0, 0.0], [1.1, 0.0, 0.0]])  # 10 % too far
+    d = relative_drift(truth, odom)
+    assert d["wheel_odom_drift_m"] == pytest.approx(0.1)
+    assert d["wheel_odom_drift_per_m"] == pytest.approx(0.1)
+
+
+# The base in a graph ------------------------------------------------------------------------
+
+class Driver:
+    """Publishes a command on cmd_vel every ``period`` of the probe's clock (like teleop at
+    10 Hz), stamped now; ``command = None`` stops publishing."""
+
+    def __init__(self, graph, stamped=True, period=0.1, frame=""):
+        self.graph, self.stamped, self.frame = graph, stamped, frame
+        node = graph.watcher
+        self.pub = node.create_publisher(TwistStamped if stamped else Twist, "cmd_vel", DATA_QOS)
+        self.command = None
+        self.timer = node.create_timer(period, self.send)
+
+    def send(self):
+        if self.command is None:
+            return
+        v, w = self.command
+        twist = Twist()
+        twist.linear.x, twist.angular.z = float(v), float(w)
+        if not self.stamped:
+            self.pub.publish(twist)
+            return
+        msg = TwistStamped(twist=twist)
+        msg.header.stamp = self.graph.watcher.get_clock().now().to_msg()
+        msg.header.frame_id = self.frame
+        self.pub.publish(msg)
+
+
+def fit_circle(xy: np.ndarray) -> tuple[float, float, float]:
+    """Least-squares circle (Kasa): centre and radius."""
+    x, y = xy[:, 0], xy[:, 1]
+    a = np.column_stack((x, y, np.ones_like(x)))
+    c = np.linalg.lstsq(a, x * x + y * y, rcond=None)[0]
+    cx, cy = c[0] / 2, c[1] / 2
+    return cx, cy, math.sqrt(c[2] + cx * cx + cy * cy)
+
+
+@pytest.fixture
+def base(context):
+    g = BaseGraph(context)
+    yield g
+    g.close()
+
+
+@pytest.fixture
+def lockstep_base(context):
+    g = BaseGraph(context, lockstep=True, plant_params=[Parameter("slip.wheel_std", value=0.0)])
+    yield g
+    g.close()
+
+
+def test_a_constant_command_drives_a_circle_of_radius_v_over_omega(base):
+    odoms = Collector(base.watcher, Odometry, "odom", DATA_QOS)
+    drive = Driver(base)
+    drive.command = (0.3, 1.0)  # R = 0.3 m
+    assert base.spin(until=lambda: len(odoms.messages) > 0)
+    start = len(odoms.messages)
+    base.spin(until=lambda: len(odoms.messages) > start + 200 * 3.0, timeout=10)
+    settled = odoms.messages[start + 200 * 1:]  # after 1 s (the limits reach v, omega in 0.7 s)
+    xy = np.array([(m.pose.pose.position.x, m.pose.pose.position.y) for m in settled])
+    _, _, radius = fit_circle(xy)
+    assert radius == pytest.approx(0.3, rel=0.02)
+    twist = np.array([(m.twist.twist.linear.x, m.twist.twist.angular.z) for m in settled])
+    assert np.median(twist[:, 0]) / np.median(twist[:, 1]) == pytest.approx(0.3, rel=0.02)
+
+
+def test_unstamped_mode_drives_and_the_timeout_brings_the_robot_to_rest(context):
+    g = BaseGraph(context, drive_params=[Parameter("use_stamped_cmd_vel", value=False)])
+    try:
+        odoms = Collector(g.watcher, Odometry, "odom", DATA_QOS)
+        drive = Driver(g, stamped=False)
+        drive.command = (0.4, 0.0)
+        assert g.spin(until=lambda: odoms.messages and odoms.messages[-1].twist.twist.linear.x
+                      > 0.39, timeout=5)
+        drive.command = None  # the teleop stops sending
+        stopped_at = len(odoms.messages)
+        # 0.5 s timeout, then 0.4 m/s down at 1 m/s^2 (jerk 5 m/s^3): at rest in about 1.1 s
+        assert g.spin(until=lambda: len(odoms.messages) > stopped_at + 200 * 2.0, timeout=6)
+        after = odoms.messages[stopped_at:]
+        v = np.array([m.twist.twist.linear.x for m in after])
+        t = np.array([to_ns(m.header.stamp) for m in after]) * 1e-9
+        t -= t[0]
+        assert np.all(v[t < 0.4] > 0.35)  # still driving within the timeout
+        assert np.max(np.abs(v[t > 1.5])) < 1e-3  # at rest
+        assert np.all(np.diff(v[(t > 0.6) & (t < 1.5)]) <= 1e-4)  # slowing down all the way
+        assert g.drive.timeout_count > 0
+    finally:
+        g.close()
+
+
+def run_lockstep(graph, command, seconds, collect=("wheel_speed_ref",)):
+    """Drive the lockstep base with ``command`` for ``seconds`` of simulated time."""
+    got = {t: Collector(graph.watcher, {"wheel_speed_ref": JointState, "odom": Odometry,
+                                        "wheel_odom": Odometry}[t], t, DATA_QOS)
+           for t in collect}
+    drive = Driver(graph, period=0.05)
+    ticks = []
+    graph.watcher.create_subscription(Clock, "/clock", ticks.append, DATA_QOS)
+    assert graph.spin(until=lambda: ticks, timeout=5)
+    drive.command = command
+    assert graph.spin(until=lambda: graph.plant.sim_time >= seconds, timeout=30)
+    return got
+
+
+def unique_by_stamp(messages):
+    out = {}
+    for m in messages:
+        out.setdefault(to_ns(m.header.stamp), m)
+    return [out[k] for k in sorted(out)]
+
+
+def test_a_step_command_respects_the_limits_on_every_step(lockstep_base):
+    got = run_lockstep(lockstep_base, (0.6, 2.0), 2.0)
+    refs = unique_by_stamp(got["wheel_speed_ref"].messages)
+    stamps = np.array([to_ns(m.header.stamp) for m in refs])
+    assert np.all(np.diff(stamps) == 5_000_000)  # every step answered, 5 ms apart
+    wheels = np.array([wheel_pair(m.name, m.velocity, "velocity")[0] for m in refs])
+    v = R * (wheels[:, 0] + wheels[:, 1]) / 2  # eq. 1-2 from the references received
+    w = R * (wheels[:, 0] - wheels[:, 1]) / B
+    first = int(np.argmax(np.abs(v) > 0))
+    v, w = v[first:], w[first:]
+    check_steps(v, LinearLimits(), DT)
+    check_steps(w, AngularLimits(), DT)
+    scale = 8.0 / ((0.6 + B / 2 * 2.0) / R)  # the wheel limit, curvature kept
+    assert (v[-1], w[-1]) == pytest.approx((0.6 * scale, 2.0 * scale))  # reached
+    a = np.diff(v) / DT
+    assert np.max(a) == pytest.approx(1.0, rel=1e-6)  # at the limit on the way
+
+
+def test_wheel_odometry_equals_the_truth_on_a_straight_run(lockstep_base):
+    got = run_lockstep(lockstep_base, (0.5, 0.0), 2.0, collect=("odom", "wheel_odom"))
+    truth = {to_ns(m.header.stamp): pose_of(m) for m in got["odom"].messages}
+    wheel = {to_ns(m.header.stamp): pose_of(m) for m in got["wheel_odom"].messages}
+    common = sorted(set(truth) & set(wheel))
+    assert len(common) > 300
+    assert truth[common[-1]].x > 0.5
+    for k in common:
+        assert (wheel[k].x, wheel[k].y, wheel[k].theta) == pytest.approx(
+            (truth[k].x, truth[k].y, truth[k].theta), abs=1e-9)
+    cov = got["wheel_odom"].messages[-1].pose.covariance
+    assert cov[0] == pytest.approx(1e-4 * truth[common[-1]].x, rel=1e-6)  # grows with distance
+
+
+def test_wheel_odometry_drifts_once_the_wheels_slip(context):
+    g = BaseGraph(context, lockstep=True,
+                  plant_params=[Parameter("slip.wheel_std", value=2e-3),
+                                Parameter("slip.seed", value=3.0)])
+    try:
+        got = run_lockstep(g, (0.5, 0.0), 2.0, collect=("odom", "wheel_odom"))
+    finally:
+        g.close()
+    truth = {to_ns(m.header.stamp): pose_of(m) for m in got["odom"].messages}
+    wheel = {to_ns(m.header.stamp): pose_of(m) for m in got["wheel_odom"].messages}
+    common = sorted(set(truth) & set(wheel))
+    drift = relative_drift(np.array([[truth[k].x, truth[k].y, truth[k].theta] for k in common]),
+                           np.array([[wheel[k].x, wheel[k].y, wheel[k].theta] for k in common]))
+    assert drift["wheel_odom_drift_m"] > 1e-3  # 400 samples of 2 mrad: millimetres
