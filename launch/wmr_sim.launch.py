@@ -1,9 +1,11 @@
 """The wmr_control graph as processes: sim_plant, carrot, fbl_controller, pid_controller and
-markers (what RViz shows of the run).
+markers (what RViz shows of the run); with ``base:=true`` the simulated diff-drive base
+instead: sim_plant, pid_controller, diff_drive (cmd_vel in) and markers.
 
     ros2 launch wmr_control wmr_sim.launch.py trajectory:=mixed
     ros2 launch wmr_control wmr_sim.launch.py lockstep:=true namespace:=robot1
     ros2 launch wmr_control wmr_sim.launch.py params_file:=my.yaml trajectory:=circle
+    ros2 launch wmr_control wmr_sim.launch.py base:=true
 
 Each node reads the installed config/robot.yaml ('/**': the robot), config/wmr_control.yaml
 (each node's defaults), then ``params_file`` if given, then the launch arguments, which win.

@@ -302,6 +302,28 @@ def test_plan_gives_every_node_its_namespace():
                if p.name in launch_plan.CONTROL_NODES)
 
 
+def test_base_mode_starts_the_base_instead_of_the_tracking_graph(params_file):
+    plans = launch_plan.plan({"base": "true", "lockstep": "true", "params_file": params_file},
+                             SHARE)
+    files = DEFAULTS + [params_file]
+    assert {p.name: p.parameters for p in plans} == {
+        "sim_plant": files + [{"lockstep": True}],
+        "pid_controller": files + [{"lockstep": True, "use_sim_time": True}],
+        "diff_drive": files + [{"lockstep": True, "use_sim_time": True}],
+        "markers": files + [{"use_sim_time": True}],
+    }
+    assert [p.name for p in launch_plan.plan({"base": "false"}, SHARE)] == list(
+        launch_plan.NODES)
+    with pytest.raises(launch_plan.LaunchArgumentError, match="base: expected true or false"):
+        launch_plan.plan({"base": "yes please"}, SHARE)
+
+
+def test_launch_file_in_base_mode(monkeypatch):
+    _, nodes = launched_nodes(monkeypatch, {"base": "true"})
+    assert sorted(nodes) == sorted(launch_plan.BASE_NODES)
+    assert nodes["diff_drive"]["executable"] == "diff_drive"
+
+
 @pytest.mark.parametrize(("args", "words"), [
     ({"lockstep": "maybe"}, "lockstep: expected true or false, got 'maybe'"),
     ({"trajectory": "zigzag"}, "trajectory: unknown trajectory 'zigzag'"),

@@ -7,9 +7,12 @@ Parameter sources of a node, lowest priority first:
 1. ``config/robot.yaml`` (``/**``: the robot, read by every node);
 2. ``config/wmr_control.yaml`` (each node's defaults);
 3. ``params_file``, if given (the user's file);
-4. the launch arguments, last: ``lockstep`` for the four nodes of the loop (``markers`` only
-   watches), ``use_sim_time: true`` for the nodes that follow sim_plant's clock in lockstep (sim_plant owns the clock and never takes
-   it), and ``trajectory`` for carrot when given.
+4. the launch arguments, last: ``lockstep`` for the nodes of the loop (``markers`` only
+   watches), ``use_sim_time: true`` for the nodes that follow sim_plant's clock in lockstep
+   (sim_plant owns the clock and never takes it), and ``trajectory`` for carrot when given.
+
+``base:=true`` starts the simulated differential-drive base instead of the tracking graph:
+``sim_plant``, ``pid_controller`` and ``diff_drive`` (cmd_vel in), plus ``markers``.
 
 launch_ros writes (4) as a params file keyed by the node's full name (``/<ns>/<node>``) and
 passes it last. rcl applies the entries of all files in the order in which a node key first
@@ -30,8 +33,10 @@ from typing import Any
 
 from .paths import PATHS
 
-CONTROL_NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller")
-NODES = (*CONTROL_NODES, "markers")  # markers: RViz's view of the run, outside the loop
+CONTROL_NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller", "diff_drive")
+NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller",
+         "markers")  # the tracking graph; markers: RViz's view of the run, outside the loop
+BASE_NODES = ("sim_plant", "pid_controller", "diff_drive", "markers")  # base:=true
 CLOCK_OWNER = "sim_plant"
 
 
@@ -52,6 +57,8 @@ ARGUMENTS = (
     Argument("namespace", "", "namespace of the robot"),
     Argument("params_file", "", "a ROS params file applied after the package's defaults and "
              "before the launch arguments"),
+    Argument("base", "false", "true: the simulated diff-drive base (sim_plant, pid_controller, "
+             "diff_drive: drive it on cmd_vel) instead of carrot and fbl_controller"),
 )
 
 
@@ -93,14 +100,16 @@ def check_arguments(args: Mapping[str, str]) -> dict[str, Any]:
     if params_file and not os.path.isfile(params_file):
         raise LaunchArgumentError(f"launch argument params_file: no such file: {params_file}")
     return {"trajectory": trajectory, "lockstep": parse_bool("lockstep", values["lockstep"]),
-            "namespace": values["namespace"].strip(), "params_file": params_file}
+            "namespace": values["namespace"].strip(), "params_file": params_file,
+            "base": parse_bool("base", values["base"])}
 
 
 def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str | dict[str, Any]]:
     """The parameter sources of ``node``, lowest priority first (see the module docstring);
     ``share`` is the package's share folder (config/ in it)."""
-    if node not in NODES:
-        raise ValueError(f"unknown node {node!r} (choose from {', '.join(NODES)})")
+    known = dict.fromkeys((*NODES, *BASE_NODES))
+    if node not in known:
+        raise ValueError(f"unknown node {node!r} (choose from {', '.join(known)})")
     values = check_arguments(args)
     sources: list[str | dict[str, Any]] = [os.path.join(share, "config", "robot.yaml"),
                                            os.path.join(share, "config", "wmr_control.yaml")]
@@ -117,6 +126,9 @@ def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str 
 
 
 def plan(args: Mapping[str, str], share: str) -> list[NodePlan]:
-    """Every node of the graph with its namespace and parameter sources."""
-    namespace = check_arguments(args)["namespace"]
-    return [NodePlan(name, namespace, node_parameters(name, args, share)) for name in NODES]
+    """Every node of the graph (the base's with ``base:=true``) with its namespace and
+    parameter sources."""
+    values = check_arguments(args)
+    names = BASE_NODES if values["base"] else NODES
+    return [NodePlan(name, values["namespace"], node_parameters(name, args, share))
+            for name in names]
