@@ -337,3 +337,46 @@ def test_wheel_odometry_drifts_once_the_wheels_slip(context):
     drift = relative_drift(np.array([[truth[k].x, truth[k].y, truth[k].theta] for k in common]),
                            np.array([[wheel[k].x, wheel[k].y, wheel[k].theta] for k in common]))
     assert drift["wheel_odom_drift_m"] > 1e-3  # 400 samples of 2 mrad: millimetres
+
+
+def test_wmr_bringup_base_is_driven_on_cmd_vel(context, tmp_path):
+    """`wmr bringup --base` in its own process, driven by this test's TwistStamped (no
+    frame, as `ros2 topic pub` sends it) at 10 Hz: it drives, and its wheel odometry agrees
+    with the truth."""
+    import json
+    import subprocess
+    import sys
+
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+
+    out = tmp_path / "base.json"
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.entry", "bringup", "--base",
+                             "--duration", "4", "--json", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    node = rclpy.create_node("teleop", context=context)
+    pub = node.create_publisher(TwistStamped, "cmd_vel", DATA_QOS)
+
+    def send():
+        msg = TwistStamped()
+        msg.header.stamp = node.get_clock().now().to_msg()
+        msg.twist.linear.x, msg.twist.angular.z = 0.4, 0.5
+        pub.publish(msg)
+
+    node.create_timer(0.1, send)
+    ex = EventsExecutor(context=context)
+    ex.add_node(node)
+    try:
+        from ros_helpers import spin_until
+
+        assert spin_until(ex, lambda: proc.poll() is not None, timeout=60)
+        stdout, stderr = proc.communicate(timeout=10)
+    finally:
+        proc.kill()
+        node.destroy_node()
+    assert proc.returncode == 0, stderr
+    assert "drive it with geometry_msgs/TwistStamped" in stderr
+    metrics = json.loads(out.read_text())["metrics"]
+    assert metrics["distance_m"] > 0.4  # 0.4 m/s for most of 4 s
+    assert metrics["wheel_odom_drift_max_m"] < 1e-6
+    assert metrics["final_theta_rad"] != 0.0

@@ -205,6 +205,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_bringup(args: argparse.Namespace) -> int:
+    if args.base:  # the simulated diff-drive base, driven on cmd_vel (nodes/bringup.py)
+        from .nodes.bringup import cmd_base
+
+        return cmd_base(args)
     problem = namespace_problem(args.namespace)
     if problem:
         raise CliError(f"--namespace: {problem}")
@@ -389,6 +393,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap",
                    help="bag storage with --record")
     p.add_argument("--overwrite", action="store_true", help="replace an existing bag")
+    p.add_argument("--base", action="store_true",
+                   help="the simulated diff-drive base instead (sim_plant, pid_controller, "
+                   "diff_drive): drive it on cmd_vel until Ctrl-C or --duration")
     common(p)
     p.set_defaults(func=cmd_bringup)
 

@@ -1,5 +1,6 @@
 """``wmr bringup``: the four nodes in one process (one executor), plus a monitor that turns the
-messages it receives into the run's time series and metrics.
+messages it receives into the run's time series and metrics; ``wmr bringup --base``: the
+simulated diff-drive base (sim_plant, pid_controller, diff_drive) driven on cmd_vel.
 
 Keys are those of ``wmr simulate`` (``chassis.mass``, ``fbl.k_l``, ``pid.kp``,
 ``lemniscate.size``, ``initial.x``, ``sim.physics_dt``) and go to the nodes that own them, so a
@@ -8,6 +9,7 @@ lockstep bringup and a batch run of the same keys compute the same thing.
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -25,11 +27,12 @@ from sensor_msgs.msg import JointState
 
 from ..controllers import CONTROLLERS
 from ..loop import loop_config
+from ..node_params import PlantRates
 from ..params import RobotParams
 from ..paths import PATHS, make_path
 from ..series import SIGNAL_TOPICS, SeriesBuilder
 from .carrot import Carrot
-from .common import DATA_QOS, StopRequest
+from .common import DATA_QOS, StopRequest, pose_of, to_ns
 from .fbl_controller import FblController
 from .pid_controller import PidController
 from .record import Recorder
@@ -235,3 +238,204 @@ def _spin(executor, context, plant: SimPlant, duration: float, simulated: bool,
             reported += 1
             progress(reported / 10)
         executor.spin_once(timeout_sec=0.05)
+
+
+# wmr bringup --base ---------------------------------------------------------------------------
+
+#: ``--set`` keys of the base and the node that owns them (the name it declares).
+BASE_KEYS: dict[str, tuple[str, ...]] = {
+    "chassis.": ("sim_plant", "pid_controller", "diff_drive"),
+    "motor.": ("sim_plant", "pid_controller"),
+    "pid.": ("pid_controller",),
+    "initial.": ("sim_plant",), "noise.": ("sim_plant",), "slip.": ("sim_plant",),
+    "linear.x.": ("diff_drive",), "angular.z.": ("diff_drive",), "odom.": ("diff_drive",),
+    "cmd_vel_timeout": ("diff_drive",), "wheel_speed_limit": ("diff_drive",),
+    "use_stamped_cmd_vel": ("diff_drive",),
+}
+BASE_NODES = ("sim_plant", "pid_controller", "diff_drive")
+
+
+def base_overrides(values: Mapping[str, Any], lockstep: bool, sim_clock: bool,
+                   real_time_factor: float = 1.0) -> dict[str, list[Parameter]]:
+    """Parameter overrides per node of the base from ``--set`` keys; ValueError names an
+    unknown key (the values are validated by the nodes themselves)."""
+    per_node: dict[str, dict[str, Any]] = {
+        "sim_plant": {"lockstep": lockstep, "publish_clock": sim_clock or lockstep,
+                      "real_time_factor": real_time_factor},
+        "pid_controller": {"lockstep": lockstep}, "diff_drive": {"lockstep": lockstep}}
+    for key, value in values.items():
+        owners = next((nodes for prefix, nodes in BASE_KEYS.items()
+                       if key == prefix or (prefix.endswith(".") and key.startswith(prefix))),
+                      None)
+        if owners is None:
+            known = ", ".join(k + ("*" if k.endswith(".") else "") for k in BASE_KEYS)
+            raise ValueError(f"unknown parameter {key!r} for --base (keys: {known})")
+        for node in owners:
+            per_node[node][key[len("pid."):] if key.startswith("pid.") else key] = value
+    if sim_clock or lockstep:
+        for name in ("pid_controller", "diff_drive"):
+            per_node[name]["use_sim_time"] = True
+    return {name: [Parameter(k, value=_ros_value(v)) for k, v in params.items()]
+            for name, params in per_node.items()}
+
+
+class PoseMonitor(Node):
+    """Keeps the truth (``odom``) and the wheel odometry (``wheel_odom``) by stamp."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("wmr_base_monitor", **kwargs)
+        self.poses: dict[str, dict[int, tuple[float, float, float]]] = {"odom": {},
+                                                                       "wheel_odom": {}}
+        for topic in self.poses:
+            self.create_subscription(Odometry, topic, self._keeper(topic), DATA_QOS)
+
+    def _keeper(self, topic: str) -> Callable[[Odometry], None]:
+        store = self.poses[topic]
+
+        def keep(msg: Odometry) -> None:
+            p = pose_of(msg)
+            store[to_ns(msg.header.stamp)] = (p.x, p.y, p.theta)
+
+        return keep
+
+
+@dataclass
+class BaseResult:
+    truth: np.ndarray  # (n, 3) odom poses at the stamps wheel_odom has too
+    wheel_odom: np.ndarray  # (n, 3)
+    wall_time: float
+    sim_time: float
+    interrupted: bool
+
+
+def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
+             lockstep: bool = False, real_time_factor: float | None = None, namespace: str = "",
+             args: list[str] | None = None,
+             started: Callable[[], None] | None = None) -> BaseResult:
+    """sim_plant + pid_controller + diff_drive in this process until ``duration`` seconds of
+    graph time have passed (None: until a stop request), driven on ``cmd_vel`` from outside."""
+    from .diff_drive import DiffDrive
+
+    sim_clock = real_time_factor is not None
+    overrides = base_overrides(dict(values or {}), lockstep, sim_clock, real_time_factor or 1.0)
+    context = rclpy.Context()
+    with StopRequest() as stop:
+        rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+        nodes: list[Node] = []
+        try:
+            kw = {"context": context, "namespace": namespace}
+            plant = SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw)
+            nodes.append(plant)
+            pid = PidController(parameter_overrides=overrides["pid_controller"], **kw)
+            nodes += [pid, DiffDrive(parameter_overrides=overrides["diff_drive"], **kw)]
+            monitor = PoseMonitor(**kw)
+            nodes.append(monitor)
+            executor = EventsExecutor(context=context)
+            for node in nodes:
+                executor.add_node(node)
+            topics = {plant.resolve_topic_name(t): n for t, n in (
+                ("joint_states", 2), ("motor_voltage", 1), ("odom", 1))}
+            end = time.monotonic() + CONNECT_TIMEOUT_S
+            while stop.signal is None and not all(plant.count_subscribers(t) >= n
+                                                  for t, n in topics.items()):
+                if time.monotonic() > end:
+                    raise RuntimeError(f"the base did not connect in {CONNECT_TIMEOUT_S:g} s")
+                executor.spin_once(timeout_sec=0.02)
+            start = time.monotonic()
+            try:
+                if stop.signal is None:
+                    plant.release()
+                    if started is not None:
+                        started()
+                while context.ok() and stop.signal is None:
+                    now = plant.sim_time if (lockstep or sim_clock) else time.monotonic() - start
+                    if duration is not None and now >= duration - 1e-9:
+                        break
+                    executor.spin_once(timeout_sec=0.05)
+            finally:
+                wall = time.monotonic() - start
+                plant.hold()
+                pid.shutdown()  # 0 V to the motors
+                executor.spin_once(timeout_sec=0.02)
+                executor.shutdown()
+            truth, odom = monitor.poses["odom"], monitor.poses["wheel_odom"]
+            common = sorted(set(truth) & set(odom))
+            return BaseResult(np.array([truth[k] for k in common]).reshape(-1, 3),
+                              np.array([odom[k] for k in common]).reshape(-1, 3), wall,
+                              plant.sim_time, stop.signal is not None)
+        finally:
+            for node in nodes:
+                node.destroy_node()
+            rclpy.try_shutdown(context=context)
+
+
+def cmd_base(args: Any) -> int:
+    """``wmr bringup --base``: the simulated diff-drive base, driven on cmd_vel until Ctrl-C
+    (or ``--duration``); then the distance driven and the wheel odometry's drift."""
+    from ..cli import CliError, _assignments, _check_outputs, _json_bytes, write_output
+    from ..odometry import relative_drift
+    from ..params import ParameterError, check_value, namespace_problem
+
+    problem = namespace_problem(args.namespace)
+    if problem:
+        raise CliError(f"--namespace: {problem}")
+    for option in ("csv", "plot", "record"):
+        if getattr(args, option, None):
+            raise CliError(f"--{option} is not available with --base (no carrot, no tracking "
+                           "series): record the base with `wmr record` beside it")
+    if args.real_time_factor is not None:
+        check_value("--real-time-factor", args.real_time_factor,
+                    PlantRates.specs()["real_time_factor"])
+        if args.lockstep:
+            raise CliError("--lockstep runs as fast as it can: drop --real-time-factor")
+    if args.duration is not None and not (args.duration > 0 and np.isfinite(args.duration)):
+        raise CliError(f"--duration must be a positive number of seconds, got {args.duration}")
+    _check_outputs(args.json)
+    values = _assignments(args.set)
+    try:
+        base_overrides(values, args.lockstep, False)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    ros_args = ["--ros-args", "--params-file", args.params_file] if args.params_file else None
+    mode = ("lockstep" if args.lockstep else f"/clock x{args.real_time_factor:g}"
+            if args.real_time_factor is not None else "wall clock")
+    ns = args.namespace.strip("/")
+    topic = f"/{ns}/cmd_vel" if ns else "/cmd_vel"
+    stamped = str(values.get("use_stamped_cmd_vel", True)).lower() not in ("false", "0")
+    kind = "geometry_msgs/TwistStamped (frame base_link or empty)" if stamped else (
+        "geometry_msgs/Twist")
+    until = f"for {args.duration:g} s" if args.duration is not None else "until Ctrl-C"
+
+    def started() -> None:
+        print(f"base: sim_plant + pid_controller + diff_drive ({mode}) {until}: drive it "
+              f"with {kind} on {topic}", file=sys.stderr, flush=True)
+
+    try:
+        result = run_base(args.duration, values, args.lockstep, args.real_time_factor,
+                          args.namespace, ros_args, started)
+    except ParameterError as exc:
+        raise CliError(f"invalid parameters: {exc}") from None
+    except RuntimeError as exc:
+        raise CliError(f"ROS: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+                       ) from None
+    truth, odom = result.truth, result.wheel_odom
+    if len(truth) < 2:
+        if result.interrupted:
+            return 130
+        raise CliError("the base produced no odometry (are its three nodes running?)")
+    metrics = {"duration_s": result.sim_time if mode != "wall clock" else result.wall_time,
+               "distance_m": float(np.sum(np.hypot(np.diff(truth[:, 0]),
+                                                   np.diff(truth[:, 1])))),
+               "final_x_m": float(truth[-1, 0]), "final_y_m": float(truth[-1, 1]),
+               "final_theta_rad": float(truth[-1, 2]), **relative_drift(truth, odom)}
+    print(f"base ({mode}): {metrics['distance_m']:.3f} m driven in "
+          f"{metrics['duration_s']:.3g} s, now at ({metrics['final_x_m']:.3f}, "
+          f"{metrics['final_y_m']:.3f}) m, {metrics['final_theta_rad']:.3f} rad")
+    print(f"wheel odometry drift {1e3 * metrics['wheel_odom_drift_m']:.3f} mm (largest "
+          f"{1e3 * metrics['wheel_odom_drift_max_m']:.3f} mm), heading "
+          f"{metrics['wheel_odom_heading_drift_rad']:.2e} rad")
+    if args.json:
+        write_output(args.json, _json_bytes({"run": {"graph": "base", "mode": mode},
+                                             "metrics": metrics}))
+        print(f"metrics written to {args.json}")
+    return 130 if result.interrupted else 0
