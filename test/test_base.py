@@ -380,3 +380,32 @@ def test_wmr_bringup_base_is_driven_on_cmd_vel(context, tmp_path):
     assert metrics["distance_m"] > 0.4  # 0.4 m/s for most of 4 s
     assert metrics["wheel_odom_drift_max_m"] < 1e-6
     assert metrics["final_theta_rad"] != 0.0
+
+
+def test_wmr_analyze_reports_the_wheel_odometry_drift_of_a_recorded_base_run(context, tmp_path):
+    import json
+
+    from wmr_control.cli import main as cli_main
+    from wmr_control.nodes.record import Recorder
+
+    g = BaseGraph(context, plant_params=[Parameter("slip.wheel_std", value=2e-3)])
+    bag = tmp_path / "base_bag"
+    try:
+        rec = Recorder(str(bag), ["odom", "wheel_odom", "cmd_vel"], context=context)
+        g.ex.add_node(rec)
+        odoms = Collector(g.watcher, Odometry, "wheel_odom", DATA_QOS)
+        Driver(g).command = (0.5, 0.0)
+        assert g.spin(until=lambda: len(rec._subscriptions_by_topic) == 3, timeout=5)
+        n = len(odoms.messages)
+        assert g.spin(until=lambda: len(odoms.messages) > n + 300, timeout=10)
+        rec.close()
+        g.ex.remove_node(rec)
+        rec.destroy_node()
+    finally:
+        g.close()
+    out = tmp_path / "drift.json"
+    assert cli_main(["analyze", str(bag), "--json", str(out)]) == 0
+    metrics = json.loads(out.read_text())["metrics"]
+    assert metrics["wheel_odom_samples"] > 250
+    assert metrics["distance_m"] > 0.5
+    assert 1e-4 < metrics["wheel_odom_drift_m"] < 0.5  # the slip shows, finitely

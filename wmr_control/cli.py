@@ -281,11 +281,24 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     controller = str(values.pop("controller", "fbl"))
     config = _config(args, values, controller=controller)
     _check_outputs(args.csv, args.json, args.plot)
+    drift = None
     if source.is_dir() or not source.exists():
+        from .drift import bag_drift, has_topic  # wheel odometry against the truth (issue 13)
+
+        drift = bag_drift(source, args.namespace) if source.is_dir() else None
+        if drift is not None and not has_topic(source, "carrot", args.namespace):
+            if args.csv or args.plot:
+                raise CliError("a base run (no carrot) has no tracking series: --json only")
+            print(f"{source}: a base run (no carrot): wheel odometry against the truth")
+            print(format_metrics(drift))
+            if args.json:
+                write_output(args.json, _json_bytes({"source": str(source), "metrics": drift}))
+            return 0
         series = bag_series(source, config.robot, args.namespace)
     else:
         series = read_csv(source)
-    metrics = tracking_metrics(series, config.robot, config.fbl.wheel_speed_limit)
+    metrics = {**tracking_metrics(series, config.robot, config.fbl.wheel_speed_limit),
+               **(drift or {})}
     print(f"{source}: {metrics['duration_s']:g} s, {metrics['samples']} samples")
     print(format_metrics(metrics))
     if args.json:
