@@ -75,6 +75,8 @@ def numbers_sqlite(path):
 
 
 def small_bag(path, storage="mcap", n=3000, spacing_ns=1_000_000, close=True):
+    """A bag of n numbered JointStates, flushed every 1000; as a killed recorder leaves it
+    unless ``close``."""
     rec = BagRecorder(path, storage)
     rec.add_topic("/joint_states", "sensor_msgs/msg/JointState", [QosSpec()])
     for k in range(n):
@@ -83,6 +85,9 @@ def small_bag(path, storage="mcap", n=3000, spacing_ns=1_000_000, close=True):
             rec.flush()
     if close:
         rec.close()
+    else:  # what a killed recorder leaves: its files as they are, the lock released
+        rec._writer.abort()
+        rec._unlock()
     return Path(path)
 
 
@@ -468,3 +473,17 @@ def test_overwrite_replaces_a_killed_bag_but_nothing_else(tmp_path):
     with pytest.raises(BagError, match="not a bag"):
         BagRecorder(notes, overwrite=True)
     assert (notes / "keep.txt").exists() and (notes / "run.mcap").exists()
+
+
+def test_reindex_refuses_a_bag_being_recorded(tmp_path, capfd):
+    bag = tmp_path / "live"
+    rec = BagRecorder(bag)
+    rec.add_topic("/joint_states", "sensor_msgs/msg/JointState", [QosSpec()])
+    rec.write("/joint_states", 1, serialize_message(joints(0)))
+    rec.flush()
+    assert wmr(["reindex", str(bag)]) == 2
+    assert "is being recorded" in capfd.readouterr().err
+    assert not (bag / "metadata.yaml").exists()
+    rec.write("/joint_states", 2, serialize_message(joints(1)))
+    rec.close()  # the recorder finishes undisturbed
+    assert numbers_rosbags(bag) == [0, 1]

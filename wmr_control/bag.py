@@ -45,8 +45,10 @@ from .bag_storage import (
     DurableWriter,
     StorageError,
     StorageSummary,
+    lock_bag,
     reindex,
     storage_file,
+    unlock_bag,
 )
 from .params import RobotParams
 from .series import SIGNAL_TOPICS, SeriesBuilder
@@ -189,10 +191,14 @@ class BagRecorder:
             self._writer.set_custom_data(key, value)
         try:
             self._writer.open()
+            self._lock: int | None = lock_bag(self.path)
             _write_reserve(self.path / RESERVE_NAME)
         except OSError as exc:
             self._writer.abort()
             raise BagError(f"cannot create the bag {self.path}: {_os_reason(exc)}") from None
+        except StorageError as exc:
+            self._writer.abort()
+            raise BagError(str(exc)) from None
         self._connections: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
         self.kept = 0  # messages known to be on disk
@@ -256,6 +262,13 @@ class BagRecorder:
             self._writer.close()
         except OSError as exc:
             raise BagError(self._rescue(exc)) from None
+        finally:
+            self._unlock()
+
+    def _unlock(self) -> None:
+        if self._lock is not None:
+            unlock_bag(self._lock)
+            self._lock = None
 
     def _fail(self, exc: OSError) -> None:
         """A write failed: finish the bag with what is on disk, then raise."""
@@ -266,6 +279,7 @@ class BagRecorder:
     def _rescue(self, exc: OSError) -> str:
         reason = _os_reason(exc)
         self._writer.abort()
+        self._unlock()
         try:
             summary = reindex(self.path)
         except (StorageError, OSError) as again:

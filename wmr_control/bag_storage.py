@@ -13,6 +13,7 @@ rollback journal making a half-written transaction vanish at the next open.
 
 from __future__ import annotations
 
+import fcntl
 import mmap
 import os
 import sqlite3
@@ -717,14 +718,38 @@ def storage_file(bag: Path) -> Path:
     return files[0]
 
 
+def lock_bag(bag: Path) -> int:
+    """Hold the bag directory's lock while writing it (released when the writer's process
+    ends, however it ends); a descriptor to pass to :func:`unlock_bag`."""
+    fd = os.open(bag, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise StorageError(f"{bag} is being recorded (a running recorder holds it)") from None
+    return fd
+
+
+def unlock_bag(fd: int) -> None:
+    os.close(fd)  # closing the descriptor releases the lock
+
+
 def reindex(bag: str | Path) -> StorageSummary:
     """Rebuild ``metadata.yaml`` of ``bag`` from its storage file (finishing an MCAP file
     first when its writer died); keeps the custom_data of an existing metadata.yaml when the
-    storage file has none."""
+    storage file has none. Refused while a recorder holds the bag."""
     bag = Path(bag)
     if not bag.is_dir():
         raise StorageError(f"{bag}: no such bag directory")
     path = storage_file(bag)
+    lock = lock_bag(bag)
+    try:
+        return _reindex(bag, path)
+    finally:
+        unlock_bag(lock)
+
+
+def _reindex(bag: Path, path: Path) -> StorageSummary:
     try:
         if path.suffix == ".mcap":
             scan = recover_mcap(path)
