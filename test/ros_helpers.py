@@ -159,4 +159,5 @@ class BaseGraph:
         self.running = False
         self.thread.join(timeout=5)
         for n in (self.plant, self.pid, self.drive, self.watcher):
-            n.destroy_node()
+            if n is not None:
+                n.destroy_node()

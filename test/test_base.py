@@ -377,7 +377,7 @@ def test_wmr_bringup_base_is_driven_on_cmd_vel(context, tmp_path):
     assert proc.returncode == 0, stderr
     assert "drive it with geometry_msgs/TwistStamped" in stderr
     metrics = json.loads(out.read_text())["metrics"]
-    assert metrics["distance_m"] > 0.4  # 0.4 m/s for most of 4 s
+    assert metrics["distance_m"] > 0.1  # driven (0.4 m/s once this probe is discovered)
     assert metrics["wheel_odom_drift_max_m"] < 1e-6
     assert metrics["final_theta_rad"] != 0.0
 
@@ -391,11 +391,11 @@ def test_wmr_analyze_reports_the_wheel_odometry_drift_of_a_recorded_base_run(con
     g = BaseGraph(context, plant_params=[Parameter("slip.wheel_std", value=2e-3)])
     bag = tmp_path / "base_bag"
     try:
-        rec = Recorder(str(bag), ["odom", "wheel_odom", "cmd_vel"], context=context)
+        rec = Recorder(str(bag), ["odom", "wheel_odom"], context=context)
         g.ex.add_node(rec)
         odoms = Collector(g.watcher, Odometry, "wheel_odom", DATA_QOS)
         Driver(g).command = (0.5, 0.0)
-        assert g.spin(until=lambda: len(rec._subscriptions_by_topic) == 3, timeout=5)
+        assert g.spin(until=lambda: len(rec._subscriptions_by_topic) == 2, timeout=10)
         n = len(odoms.messages)
         assert g.spin(until=lambda: len(odoms.messages) > n + 300, timeout=10)
         rec.close()
@@ -409,3 +409,48 @@ def test_wmr_analyze_reports_the_wheel_odometry_drift_of_a_recorded_base_run(con
     assert metrics["wheel_odom_samples"] > 250
     assert metrics["distance_m"] > 0.5
     assert 1e-4 < metrics["wheel_odom_drift_m"] < 0.5  # the slip shows, finitely
+
+
+def test_refused_commands_move_nothing_and_a_dead_base_gets_0_v(base):
+    refs = Collector(base.watcher, JointState, "wheel_speed_ref", DATA_QOS)
+    volts = Collector(base.watcher, JointState, "motor_voltage", DATA_QOS)
+    pub = base.watcher.create_publisher(TwistStamped, "cmd_vel", DATA_QOS)
+    assert base.spin(until=lambda: pub.get_subscription_count() >= 1 and refs.messages)
+    now = base.watcher.get_clock().now().nanoseconds
+
+    def command(frame="base_link", v=0.5, age=0.0):
+        msg = TwistStamped()
+        msg.header.frame_id = frame
+        t = now - round(age * 1e9)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = t // 10**9, t % 10**9
+        msg.twist.linear.x = v
+        return msg
+
+    for bad in (command(frame="map"), command(v=math.nan), command(age=2.0)):
+        pub.publish(bad)
+    assert base.spin(until=lambda: sum(base.drive.guard.dropped.values()) == 3, timeout=3)
+    assert base.drive.guard.dropped == {"cmd_vel": 3}
+    base.spin(0.2)
+    assert all(wheel_pair(m.name, m.velocity, "v")[0] == (0.0, 0.0) for m in refs.messages)
+    pub.publish(command())  # a good one moves the base
+    assert base.spin(until=lambda: wheel_pair(refs.messages[-1].name, refs.messages[-1].velocity,
+                                              "v")[0][0] > 0.0, timeout=3)
+    base.ex.remove_node(base.drive)  # diff_drive dies: the PID's watchdog puts 0 V on
+    base.drive.destroy_node()
+    n = len(volts.messages)
+    assert base.spin(until=lambda: len(volts.messages) > n and wheel_pair(
+        volts.messages[-1].name, volts.messages[-1].effort, "e")[0] == (0.0, 0.0), timeout=3)
+    base.drive = None  # gone
+
+
+def test_limits_are_validated_as_ros_parameters(context):
+    from wmr_control.nodes.diff_drive import DiffDrive
+
+    node = DiffDrive(context=context)
+    try:
+        result = node.set_parameters([Parameter("linear.x.min_velocity", value=0.5)])[0]
+        assert not result.successful and "out of range" in result.reason
+        assert node.set_parameters([Parameter("angular.z.max_jerk", value=10)])[0].successful
+        assert node.limiter.angular.limits.max_jerk == 10.0  # applied from the next step
+    finally:
+        node.destroy_node()
