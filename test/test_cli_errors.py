@@ -64,7 +64,7 @@ CASES: list[tuple[str, list[str], list[str]]] = [
     ("lemniscate_period_0.1", ["simulate", "--trajectory", "lemniscate", "--set",
                                "lemniscate.period=0.1"], ["lemniscate.period"]),
     ("lemniscate_too_fast", ["simulate", "--trajectory", "lemniscate", "--set",
-                             "lemniscate.period=1.5"], ["lemniscate", "peak speed"]),
+                             "lemniscate.period=1.5"], ["lemniscate.period = 1.5", "peak speed"]),
     # wrong results with exit 0 before
     ("inductance_1e-300", ["simulate", "--trajectory", "circle", "--set",
                            "motor.armature_inductance=1e-300"], ["motor.armature_inductance"]),

@@ -121,13 +121,14 @@ class Path(ParamGroup):
         return 0.0
 
     def check_consistency(self) -> None:
+        keys = ", ".join(f"{k} = {v:g}" for k, v in self.to_dict().items())
         if self.peak_speed > MAX_SPEED * (1 + 1e-12):
             raise ParameterError(
-                f"{self.name}: the carrot's peak speed would be {self.peak_speed:.3g} m/s, above "
+                f"{keys}: the carrot's peak speed would be {self.peak_speed:.3g} m/s, above "
                 f"{MAX_SPEED:g} m/s ({self._speed_hint()})")
         if self.peak_acceleration > MAX_ACCELERATION:
             raise ParameterError(
-                f"{self.name}: the carrot's peak acceleration would be "
+                f"{keys}: the carrot's peak acceleration would be "
                 f"{self.peak_acceleration:.3g} m/s^2, above {MAX_ACCELERATION:g} m/s^2 "
                 f"({self._speed_hint()})")
 
