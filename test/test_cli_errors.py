@@ -51,6 +51,8 @@ CASES: list[tuple[str, list[str], list[str]]] = [
     ("params_file_too_large", ["simulate", "--trajectory", "line", "--params-file",
                                "{d}/large.yaml"], ["large.yaml", "too large"]),
     ("params_file_directory", ["params", "--params-file", "{d}"], ["is a directory"]),
+    ("params_file_empty_name", ["bringup", "--lockstep", "--duration", "0.1", "--params-file",
+                                ""], ["--params-file"]),
     ("duration_1e12", ["simulate", "--trajectory", "line", "--duration", "1e12"],
      ["--duration", "steps"]),
     ("bringup_duration_1e12", ["bringup", "--lockstep", "--duration", "1e12"],

@@ -54,8 +54,10 @@ def _assignments(items: Sequence[str]) -> dict[str, Any]:
 
 def _file_values(params_file: str | None) -> dict[str, Any]:
     """The simulation keys of a params file's ``/**`` section (other ROS keys are ignored)."""
-    if not params_file:
+    if params_file is None:
         return {}
+    if not params_file:
+        raise CliError("--params-file: empty file name")
     ours = set(RobotParams.GROUPS) | set(CONTROLLER_GROUPS) | set(PATHS)
     return {k: v for k, v in read_ros_params(params_file).items() if k.split(".", 1)[0] in ours}
 
@@ -158,6 +160,8 @@ def _write_plot(path: str, series: Any, polyline: Any, title: str) -> None:
 
 
 def cmd_params(args: argparse.Namespace) -> int:
+    if args.params_file == "":
+        raise CliError("--params-file: empty file name")
     robot = load_robot(args.params_file, _assignments(args.set))
     sys.stdout.write(annotated_robot_yaml(robot))
     return 0
@@ -223,7 +227,8 @@ def cmd_bringup(args: argparse.Namespace) -> int:
     if args.real_time_factor is not None and args.lockstep:
         raise CliError("--lockstep runs as fast as it can: drop --real-time-factor")
     from .nodes.bringup import run_bringup  # imports rclpy: only for this command, once valid
-    ros_args = ["--ros-args", "--params-file", args.params_file] if args.params_file else None
+    ros_args = (["--ros-args", "--params-file", args.params_file]
+                if args.params_file is not None else None)
     quiet = args.quiet or duration < PROGRESS_FROM_S
     mode = ("lockstep" if args.lockstep else
             f"/clock x{args.real_time_factor:g}" if args.real_time_factor is not None
