@@ -380,7 +380,7 @@ def test_bringup_command_stops_cleanly_on_a_signal(signum, tmp_path):
     assert len(csv.read_text().splitlines()) > 100
 
 
-@pytest.mark.parametrize("delay", [0.3, 0.8])
+@pytest.mark.parametrize("delay", [0.1, 0.3, 0.5, 0.8, 1.5])
 def test_an_early_ctrl_c_ends_quietly(delay):
     """SIGINT while the modules load or the nodes start: exit 130 and no traceback."""
     proc = subprocess.Popen([sys.executable, "-m", "wmr_control.entry", "bringup", "--lockstep",
