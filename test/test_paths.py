@@ -224,3 +224,32 @@ def test_other_trajectories_keys_are_checked():
     check_path_keys({"line.speed": 0.3, "circle.radius": 3.0})
     with pytest.raises(ParameterError, match="circle.radius"):
         check_path_keys({"line.speed": 0.3, "circle.radius": -5})
+
+
+def test_mixed_turn_radius_at_the_peaks_is_what_its_source_says():
+    """v^2 / |a_y| at a peak from central differences of the sampled velocity (not the
+    closed form the class uses) is 0.30 m at the defaults, as sharpness's source text says."""
+    path, dt = Mixed(), 1e-5
+    t = path.period / 4
+    ay = (path.sample(t + dt).vy - path.sample(t - dt).vy) / (2 * dt)
+    radius = path.sample(t).vx ** 2 / abs(ay)
+    assert radius == pytest.approx(0.30, abs=0.005)
+    source = spec_of({f.name: f for f in numeric_fields(Mixed)}["sharpness"]).source
+    assert f"{radius:.2f} m" in source
+
+
+def test_square_builds_its_polygon_once(monkeypatch):
+    import wmr_control.paths as paths
+
+    built = []
+
+    class Counting(paths.Waypoints):
+        def __post_init__(self):
+            built.append(1)
+            super().__post_init__()
+
+    monkeypatch.setattr(paths, "Waypoints", Counting)
+    square = make_path("square", {"square.side": 2.0})
+    points = [square.sample(t) for t in np.linspace(0.0, square.duration, 50)]
+    assert len(built) == 1
+    assert (points[-1].x, points[-1].y) == pytest.approx((0.0, 0.0), abs=1e-9)

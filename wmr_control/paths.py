@@ -20,6 +20,7 @@ After a finite path's end (line excepted) the carrot stays at the last point wit
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 from collections.abc import Mapping, Sequence
@@ -312,16 +313,17 @@ class Square(Path):
     def peak_speed(self) -> float:
         return self.speed
 
-    @property
-    def _polygon(self) -> Waypoints:
+    @functools.cached_property
+    def polygon(self) -> Waypoints:
+        """The square as a closed waypoint path (built once per Square)."""
         s = self.side
         return Waypoints(speed=self.speed, points=((0, 0), (s, 0), (s, s), (0, s)), closed=True)
 
     def sample(self, t: float) -> CarrotPoint:
-        return self._polygon.sample(t)
+        return self.polygon.sample(t)
 
     def corner_times(self, t_end: float) -> np.ndarray:
-        return self._polygon.corner_times(t_end)
+        return self.polygon.corner_times(t_end)
 
 
 @dataclass(frozen=True)
@@ -332,7 +334,8 @@ class Mixed(Path):
     period: float = _period(20.0, "period P: sharp turns at t = P/4 + k P/2",
                             "paper Fig. 7: sharper near t = 5, 15, 25, 35 s")
     sharpness: float = param(0.98, "1", "k in (0, 1): 0 is a sine, 1 a triangle wave",
-                             "design value: turn radius 0.47 m at the peaks",
+                             "design value: turn radius v^2 / |a_y| = 0.30 m at the "
+                             "peaks (defaults)",
                              minimum=0.0, maximum=0.9999, min_exclusive=True,
                              bounds="(0, 0.9999]: at k -> 1 the turns become corners (unbounded "
                              "acceleration)")
