@@ -3,11 +3,15 @@ RViz's 2D Pose Estimate and 2D Goal Pose, with messages actually received."""
 
 import io
 import math
+import sqlite3
 
+import numpy as np
 import pytest
 import rclpy
+import yaml
 import yourdfpy
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, Vector3Stamped
+from mcap.reader import make_reader
 from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
 from rclpy.executors import SingleThreadedExecutor
@@ -18,10 +22,13 @@ from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
+from wmr_control.bag import bag_series, raw_messages, typestore
+from wmr_control.nodes.bringup import run_bringup
 from wmr_control.nodes.carrot import Carrot
 from wmr_control.nodes.common import LATCHED_QOS, carrot_msg, stamp_of, yaw_of, yaw_quaternion
 from wmr_control.nodes.markers import Markers
 from wmr_control.nodes.sim_plant import TF_QOS, SimPlant
+from wmr_control.params import RobotParams
 from wmr_control.paths import CarrotPoint
 
 LOCKSTEP = [Parameter("lockstep", value=True)]
@@ -223,3 +230,50 @@ def test_goal_pose_drives_the_robot_to_the_goal(context):
         assert abs(math.remainder(pose.theta - math.pi / 2, 2 * math.pi)) < 0.1
     finally:
         g.close()
+
+
+TF_HASH = "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087"
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_a_recorded_run_keeps_tf_and_the_model_as_jazzy_writes_them(tmp_path, storage):
+    """The bag of `wmr bringup --record` holds /tf and robot_description (Foxglove and RViz
+    show the robot), says `jazzy`, and MCAP channels carry their type hash; read directly."""
+    bag = tmp_path / "run"
+    result = run_bringup("line", 1.0, lockstep=True,
+                         record={"output": str(bag), "storage": storage})
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["ros_distro"] == "jazzy"
+    topics = {t["topic_metadata"]["name"]: t for t in meta["topics_with_message_count"]}
+    assert topics["/tf"]["topic_metadata"]["type_description_hash"] == TF_HASH
+    assert topics["/robot_description"]["message_count"] == 1
+    (storage_file,) = [f for f in bag.iterdir() if f.name != "metadata.yaml"
+                       and not f.name.startswith(".")]
+    if storage == "mcap":
+        with storage_file.open("rb") as f:
+            summary = make_reader(f).get_summary()
+        channels = {c.topic: c.metadata for c in summary.channels.values()}
+        for topic, meta_topic in topics.items():
+            assert channels[topic]["topic_type_hash"] == (
+                meta_topic["topic_metadata"]["type_description_hash"]), topic
+    else:
+        with sqlite3.connect(storage_file) as db:
+            assert db.execute("SELECT ros_distro FROM schema").fetchone() == ("jazzy",)
+    # /tf read back equals odom, stamp by stamp (rosbags' reader and typestore)
+    store = typestore()
+    odom, tf = {}, {}
+    for topic, msgtype, _, raw in raw_messages(bag, ["/odom", "/tf"]):
+        msg = store.deserialize_cdr(raw, msgtype)
+        if topic == "/odom":
+            odom[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = msg.pose.pose
+        else:
+            (t,) = msg.transforms
+            tf[(t.header.stamp.sec, t.header.stamp.nanosec)] = t.transform
+    assert len(tf) == len(odom) > 150
+    for stamp, pose in odom.items():
+        assert (tf[stamp].translation.x, tf[stamp].translation.y) == (pose.position.x,
+                                                                    pose.position.y)
+        assert tf[stamp].rotation.z == pose.orientation.z
+    # analyze is unchanged by them: the bag gives the series the monitor received
+    series = bag_series(bag, RobotParams())
+    assert np.array_equal(series["x"], result.series["x"][: len(series["x"])])

@@ -53,9 +53,10 @@ from .bag_storage import (
 from .params import RobotParams
 from .series import SIGNAL_TOPICS, SeriesBuilder
 
-#: What the graph publishes (relative names), recorded by default, and /clock when present.
+#: What the graph publishes (relative names; /tf is global), recorded by default, and /clock
+#: when present: the signals, and what Foxglove or RViz need to show the robot (/tf, its model).
 GRAPH_TOPICS = ("odom", "joint_states", "motor_voltage", "carrot", "path", "wheel_speed_ref",
-                "tracking_error", "cmd_vel")
+                "tracking_error", "cmd_vel", "wheel_odom", "robot_description", "markers", "/tf")
 CLOCK_TOPIC = "/clock"
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 PARAMETERS_KEY = "wmr_control.parameters"  # custom_data entry: the run's parameters (YAML)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import fcntl
 import mmap
 import os
+import re
 import sqlite3
 import struct
 from binascii import crc32
@@ -38,6 +39,7 @@ from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 FLUSH_PERIOD_S = 0.5  # longest time a received message stays in memory only
 CHUNK_BYTES = 1 << 20  # a chunk is also written when it reaches this size
 CUSTOM_DATA_RECORD = "wmr_control.custom_data"  # MCAP metadata record / sqlite3 table
+ROS_DISTRO = "jazzy"  # what `ros2 bag record` on Jazzy writes (rosbags writes "rosbags")
 RESERVE_NAME = ".wmr_reserve"  # room kept for the summary and metadata.yaml on a full disk
 RESERVE_BYTES = 256 * 1024
 
@@ -263,9 +265,11 @@ class DurableMcapWriter:
         schema_id = next(s.id for s in self.schemas if s.name == connection.msgtype)
         ext = connection.ext
         assert isinstance(ext, ConnectionExtRosbag2)
+        # the channel metadata of rosbag2's MCAP storage: QoS and the type hash
         channel = McapChannel(connection.id, schema_id, connection.topic,
                               ext.serialization_format,
-                              {"offered_qos_profiles": offered_qos_profiles})
+                              {"offered_qos_profiles": offered_qos_profiles,
+                               "topic_type_hash": connection.digest or ""})
         self.file.append(channel.record())
         self.channels.append(channel)
         self.counts[connection.id] = 0
@@ -304,7 +308,7 @@ class DurableMcapWriter:
     def close(self, version: int, metadata: str) -> None:
         """Last chunk, rosbag2's metadata record, summary and footer: a complete file."""
         self.write_chunk()
-        self._append_metadata("rosbag2", {"serialized_metadata": metadata})
+        self._append_metadata("rosbag2", {"serialized_metadata": as_jazzy(metadata)})
         start = self.start_time if self.chunk_indexes else 0
         self.file.append(_summary(self.file.size, self.schemas, self.channels,
                                   self.chunk_indexes, self.metadata, self.counts, start,
@@ -325,6 +329,7 @@ class DurableSqlite3Writer(Sqlite3Writer):
         self.conn.execute("PRAGMA synchronous = FULL")
         self.conn.execute(f'CREATE TABLE "{CUSTOM_DATA_RECORD}" (key TEXT PRIMARY KEY, '
                           "value TEXT NOT NULL)")
+        self.conn.execute("UPDATE schema SET ros_distro = ?", (ROS_DISTRO,))
         self.conn.commit()
         _sync_dir(path)
 
@@ -335,6 +340,14 @@ class DurableSqlite3Writer(Sqlite3Writer):
 
     def flush(self) -> None:
         self.conn.commit()
+
+    def close(self, version: int, metadata: str) -> None:
+        super().close(version, as_jazzy(metadata))
+
+
+def as_jazzy(metadata: str) -> str:
+    """rosbags' metadata text with Jazzy's ``ros_distro``."""
+    return re.sub(r"(?m)^(\s*ros_distro:) rosbags$", rf"\1 {ROS_DISTRO}", metadata)
 
 
 class DurableWriter(Writer):
@@ -351,6 +364,14 @@ class DurableWriter(Writer):
     def flush(self) -> None:
         if self.storage is not None:
             self.storage.flush()  # type: ignore[attr-defined]
+
+    def close(self) -> None:
+        super().close()
+        text = self.metapath.read_text("utf8")
+        if as_jazzy(text) != text:
+            tmp = self.metapath.with_suffix(".yaml.tmp")
+            tmp.write_text(as_jazzy(text), "utf8")
+            tmp.replace(self.metapath)
 
 
 # Reading storage files back ------------------------------------------------------------------
@@ -692,7 +713,7 @@ def metadata_document(summary: StorageSummary) -> dict[str, Any]:
         "files": [{"path": summary.file.name, "starting_time": {"nanoseconds_since_epoch": start},
                    "duration": {"nanoseconds": duration}, "message_count": count}],
         "custom_data": summary.custom_data or None,
-        "ros_distro": "rosbags",
+        "ros_distro": ROS_DISTRO,
     }}
 
 

@@ -25,6 +25,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
+from ..bag import BagError
 from ..controllers import CONTROLLERS
 from ..loop import loop_config
 from ..node_params import PlantRates
@@ -162,9 +163,11 @@ def _run(context: Any, stop: StopRequest, trajectory: str, duration: float,
         monitor = Monitor(robot, **kw)  # keys rows by message stamps: needs no /clock
         nodes.append(monitor)
         simulated = lockstep or sim_clock
+        recorder = None
         if record is not None:
-            nodes.append(Recorder(**record, parameter_overrides=[
-                Parameter("use_sim_time", value=simulated)], **kw))
+            recorder = Recorder(**record, parameter_overrides=[
+                Parameter("use_sim_time", value=simulated)], **kw)
+            nodes.append(recorder)
         executor = EventsExecutor(context=context)
         for node in nodes:
             executor.add_node(node)
@@ -184,6 +187,8 @@ def _run(context: Any, stop: StopRequest, trajectory: str, duration: float,
             pid.shutdown()  # 0 V to the motors
             executor.spin_once(timeout_sec=0.02)
             executor.shutdown()
+        if recorder is not None and recorder.failure is not None:
+            raise BagError(recorder.failure)  # a full disk stopped the run: one line, exit 2
         series = monitor.builder.series()
         if not (lockstep or sim_clock) and len(series["t"]):
             series["t"] = series["t"] - series["t"][0]  # wall-clock stamps: time since start
