@@ -4,6 +4,8 @@ RViz's 2D Pose Estimate and 2D Goal Pose, with messages actually received."""
 import io
 import math
 import sqlite3
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -108,6 +110,10 @@ def test_robot_description_is_the_simulated_robot(context, probe):
                                   load_meshes=False)
         joints = {j.name: j for j in urdf.robot.joints}
         assert joints["left_wheel_joint"].origin[1, 3] == pytest.approx(0.3)
+        cli = subprocess.run([sys.executable, "-m", "wmr_control.entry", "urdf", "--set",
+                              "chassis.track_width=0.6"], capture_output=True, text=True,
+                             timeout=60)
+        assert cli.stdout == descriptions.messages[-1].data  # `wmr urdf`: the same model
         plant.set_parameters([Parameter("chassis.track_width", value=0.7)])
         assert spin_until(ex, lambda: len(descriptions.messages) == 2)
         urdf = yourdfpy.URDF.load(io.StringIO(descriptions.messages[-1].data),

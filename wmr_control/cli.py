@@ -160,11 +160,21 @@ def _write_plot(path: str, series: Any, polyline: Any, title: str) -> None:
 
 
 def cmd_params(args: argparse.Namespace) -> int:
+    sys.stdout.write(annotated_robot_yaml(_robot(args)))
+    return 0
+
+
+def cmd_urdf(args: argparse.Namespace) -> int:
+    from .urdf import robot_urdf
+
+    sys.stdout.write(robot_urdf(_robot(args), prefix=args.prefix))
+    return 0
+
+
+def _robot(args: argparse.Namespace) -> RobotParams:
     if args.params_file == "":
         raise CliError("--params-file: empty file name")
-    robot = load_robot(args.params_file, _assignments(args.set))
-    sys.stdout.write(annotated_robot_yaml(robot))
-    return 0
+    return load_robot(args.params_file, _assignments(args.set))
 
 
 def _path_and_duration(args: argparse.Namespace, values: dict[str, Any]) -> tuple[Path, float]:
@@ -434,6 +444,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("params", help="print the effective robot parameters as a ROS params file")
     common(p)
     p.set_defaults(func=cmd_params)
+
+    p = sub.add_parser("urdf", help="print the robot model (URDF) of the effective parameters, "
+                       "as sim_plant publishes it on robot_description")
+    p.add_argument("--prefix", default="", help="before every link name, e.g. robot1/")
+    common(p)
+    p.set_defaults(func=cmd_urdf)
 
     p = sub.add_parser("simulate", help="run the closed loop (or the plant alone) without ROS")
     p.add_argument("--trajectory", choices=sorted(PATHS), help="reference path")
