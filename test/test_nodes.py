@@ -38,6 +38,8 @@ from wmr_control.nodes.sim_plant import SimPlant
 from wmr_control.params import ParameterError
 from wmr_control.paths import CarrotPoint, make_path
 from wmr_control.plant import Pose
+from wmr_control.validation import wheel_pair
+from wmr_control.wheels import WheelPair
 
 # The whole loop -----------------------------------------------------------------------------
 
@@ -205,8 +207,9 @@ def test_sim_plant_messages_follow_rep_103_105(context):
         assert (o.header.frame_id, o.child_frame_id) == ("odom", "base_link")
         assert o.twist.twist.linear.x > 0 and o.pose.covariance[0] > 0
         assert list(j.name) == list(WHEEL_JOINTS)
-        omega_l, omega_r = j.velocity
-        assert omega_r > omega_l > 0 and len(j.position) == len(j.effort) == 2
+        speeds = WheelPair.from_joint_order(j.velocity)
+        assert speeds == wheel_pair(j.name, j.velocity, "velocity")[0]
+        assert speeds.right > speeds.left > 0 and len(j.position) == len(j.effort) == 2
     finally:
         plant.destroy_node()
         listener.destroy_node()
@@ -351,11 +354,11 @@ def test_cmd_vel_carries_the_references_as_v_and_omega(context):
         odom.pose.pose.orientation = yaw_quaternion(0.0)
         odom_pub.publish(odom)
         assert spin_until(ex, lambda: refs.messages and cmds.messages)
-        omega_l, omega_r = refs.messages[0].velocity
+        ref = WheelPair.from_joint_order(refs.messages[0].velocity)
         cmd = cmds.messages[0]
         assert cmd.header.stamp == stamp and cmd.header.frame_id == "base_link"
-        assert cmd.twist.linear.x == pytest.approx(0.1 / 2 * (omega_r + omega_l))  # eq. 1
-        assert cmd.twist.angular.z == pytest.approx(0.1 / 0.5 * (omega_r - omega_l))  # eq. 2
+        assert cmd.twist.linear.x == pytest.approx(0.1 / 2 * (ref.right + ref.left))  # eq. 1
+        assert cmd.twist.angular.z == pytest.approx(0.1 / 0.5 * (ref.right - ref.left))  # eq. 2
     finally:
         fbl.destroy_node()
         feeder.destroy_node()

@@ -59,3 +59,43 @@ def test_wheel_pair_and_nan():
     assert u_r == -u_l and u_r > 0
     with pytest.raises(ValueError, match="finite"):
         pair.update(float("nan"), 0.0, 0.0, 0.0)
+
+
+def test_lowering_the_limit_clamps_the_held_output_at_once():
+    """configure() with a lower limit: u(k-1) is clamped then, so the very next output (a
+    zero error: du = 0) is within the new limit and a later error builds from the new limit."""
+    pid = VelocityPid(kp=0.0, ki=50.0, kd=0.0, period=0.01, limit=24.0)  # du = ki T e
+    for _ in range(100):
+        pid.update(100.0)
+    assert pid.u == 24.0
+    pid.configure(0.0, 50.0, 0.0, 0.01, 12.0)
+    assert pid.u == 12.0 and pid.saturated
+    assert pid.update(0.0) == 12.0
+    assert pid.update(-2.0) == pytest.approx(12.0 - 0.5 * 2.0)  # from 12 V, not from 24 V
+
+
+def test_one_wheel_pair_type_from_the_core_to_the_joint_state():
+    """WheelPair is (right, left) by name everywhere; JointState arrays are left first."""
+    from wmr_control.nodes.common import wheel_msg
+    from wmr_control.params import RobotParams
+    from wmr_control.plant import DynamicPlant
+    from wmr_control.sensors import NoiseParams, SensorNoise
+    from wmr_control.validation import wheel_pair
+    from wmr_control.wheels import WheelPair
+
+    u = WheelSpeedPid(PidParams(), 48.0).update(5.0, -5.0, 0.0, 0.0)
+    assert isinstance(u, WheelPair) and u.right > 0 > u.left
+    plant = DynamicPlant(RobotParams())
+    plant.advance(20.0, 10.0, 0.5)
+    speeds = plant.wheel_speeds
+    assert isinstance(speeds, WheelPair) and speeds.right > speeds.left > 0
+    assert isinstance(plant.wheel_torques, WheelPair)
+    msg = wheel_msg(None, velocity=speeds)
+    assert list(msg.velocity) == [speeds.left, speeds.right]
+    assert list(msg.name) == ["left_wheel_joint", "right_wheel_joint"]
+    assert wheel_pair(msg.name, msg.velocity, "velocity")[0] == speeds
+    assert WheelPair.from_joint_order(msg.velocity) == speeds
+    assert SensorNoise(NoiseParams()).wheel_speeds(speeds) == speeds
+    noisy = SensorNoise(NoiseParams(wheel_speed_std=1e-3, seed=4)).wheel_speeds(speeds)
+    assert isinstance(noisy, WheelPair) and noisy.right == pytest.approx(speeds.right, abs=0.01)
+    assert noisy.left == pytest.approx(speeds.left, abs=0.01) and noisy != speeds

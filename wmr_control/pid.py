@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .params import MotorParams, ParameterError, ParamGroup, non_negative, positive
+from .wheels import WheelPair
 
 
 @dataclass(frozen=True)
@@ -66,11 +67,14 @@ class VelocityPid:
         self.reset()
 
     def configure(self, kp: float, ki: float, kd: float, period: float, limit: float) -> None:
-        """Set gains (continuous form) and the output limit; the state is kept."""
+        """Set gains (continuous form) and the output limit; the state is kept, with the held
+        output ``u(k-1)`` clamped to a lowered limit at once (the next ``u(k)`` builds on it)."""
         self.q0 = kp + ki * period + kd / period  # Kp_u + Ki_u + Kd_u
         self.q1 = kp + 2 * kd / period  # Kp_u + 2 Kd_u
         self.q2 = kd / period  # Kd_u
         self.limit = limit
+        if hasattr(self, "u"):
+            self.u = min(max(self.u, -limit), limit)
 
     def reset(self, output: float = 0.0) -> None:
         self.e1 = 0.0  # e(k-1)
@@ -109,6 +113,7 @@ class WheelSpeedPid:
         self.left.reset()
 
     def update(self, omega_r_ref: float, omega_l_ref: float, omega_r: float,
-               omega_l: float) -> tuple[float, float]:
+               omega_l: float) -> WheelPair:
         """``e_w = omega_ref - omega`` per wheel (Section III-C) -> ``(u_r, u_l)`` [V]."""
-        return (self.right.update(omega_r_ref - omega_r), self.left.update(omega_l_ref - omega_l))
+        return WheelPair(self.right.update(omega_r_ref - omega_r),
+                         self.left.update(omega_l_ref - omega_l))

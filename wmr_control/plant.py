@@ -30,6 +30,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .params import RobotParams
+from .wheels import WheelPair
 
 
 @dataclass(slots=True)
@@ -113,10 +114,10 @@ class _PlantOutputs:
     state: PlantState
 
     @property
-    def wheel_speeds(self) -> tuple[float, float]:
+    def wheel_speeds(self) -> WheelPair:
         """(omega_r, omega_l) at the wheels [rad/s]."""
         n = self.robot.motor.gear_ratio
-        return self.state.motor_speed_r / n, self.state.motor_speed_l / n
+        return WheelPair(self.state.motor_speed_r / n, self.state.motor_speed_l / n)
 
 
 class DynamicPlant(_PlantOutputs):
@@ -153,10 +154,10 @@ class DynamicPlant(_PlantOutputs):
     # Outputs ---------------------------------------------------------------------------------
 
     @property
-    def wheel_torques(self) -> tuple[float, float]:
+    def wheel_torques(self) -> WheelPair:
         """Motor torque at the wheels, ``N K_t i`` [N m] (JointState effort)."""
         k = self.robot.motor.gear_ratio * self.robot.motor.torque_constant
-        return k * self.state.current_r, k * self.state.current_l
+        return WheelPair(k * self.state.current_r, k * self.state.current_l)
 
     @property
     def energy(self) -> float:
@@ -392,8 +393,8 @@ class KinematicPlant(_PlantOutputs):
         self.state = PlantState(pose=pose or Pose())
 
     @property
-    def wheel_torques(self) -> tuple[float, float]:
-        return 0.0, 0.0
+    def wheel_torques(self) -> WheelPair:
+        return WheelPair(0.0, 0.0)
 
     @property
     def energy(self) -> float:

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .params import ParamGroup, non_negative, param
+from .wheels import WheelPair
 
 
 @dataclass(frozen=True)
@@ -41,9 +42,10 @@ class SensorNoise:
         dx, dy, dth = self._rng.normal(0.0, 1.0, 3)
         return x + p.position_std * dx, y + p.position_std * dy, theta + p.heading_std * dth
 
-    def wheel_speeds(self, omega_l: float, omega_r: float) -> tuple[float, float]:
+    def wheel_speeds(self, speeds: WheelPair) -> WheelPair:
+        """Wheel speeds [rad/s] with their noise (the left wheel's drawn first)."""
         std = self.params.wheel_speed_std
         if not std:
-            return omega_l, omega_r
+            return speeds
         dl, dr = self._rng.normal(0.0, std, 2)
-        return omega_l + dl, omega_r + dr
+        return WheelPair(speeds.right + dr, speeds.left + dl)

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from .params import ParamGroup, non_negative, positive
+from .wheels import WheelPair
 
 LEFT_JOINT, RIGHT_JOINT = "left_wheel_joint", "right_wheel_joint"
 
@@ -39,8 +40,8 @@ def finite(*values: float) -> bool:
 
 
 def wheel_pair(names: Sequence[str], values: Sequence[float], field: str
-               ) -> tuple[tuple[float, float] | None, str | None]:
-    """``((right, left), None)`` from a JointState field, or ``(None, reason)``."""
+               ) -> tuple[WheelPair | None, str | None]:
+    """``(WheelPair(right, left), None)`` from a JointState field, or ``(None, reason)``."""
     names = list(names)
     repeated = sorted({j for j in names if names.count(j) > 1})
     if repeated:
@@ -53,7 +54,7 @@ def wheel_pair(names: Sequence[str], values: Sequence[float], field: str
     right, left = values[names.index(RIGHT_JOINT)], values[names.index(LEFT_JOINT)]
     if not finite(right, left):
         return None, f"{field} is not finite ({right}, {left})"
-    return (float(right), float(left)), None
+    return WheelPair(float(right), float(left)), None
 
 
 def stamp_problem(stamp_ns: int, now_ns: int, tolerance_s: float) -> str | None:

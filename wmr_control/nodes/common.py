@@ -42,6 +42,7 @@ from ..params import numeric_fields as _numeric_fields
 from ..paths import CarrotPoint
 from ..plant import Pose, yaw_from_quaternion
 from ..validation import LEFT_JOINT, RIGHT_JOINT, finite
+from ..wheels import WheelPair
 
 WHEEL_JOINTS = (LEFT_JOINT, RIGHT_JOINT)
 
@@ -425,13 +426,14 @@ def carrot_of(msg: Odometry) -> CarrotPoint:
 def wheel_msg(stamp: Time, position: tuple[float, float] | None = None,
               velocity: tuple[float, float] | None = None,
               effort: tuple[float, float] | None = None) -> JointState:
-    """A JointState for the two wheels (left joint first); each field given as (right, left)."""
+    """A JointState for the two wheels (left joint first); each field a WheelPair (or a plain
+    (right, left) pair)."""
     msg = JointState()
     msg.header.stamp = stamp
     msg.name = list(WHEEL_JOINTS)
     for name, pair in (("position", position), ("velocity", velocity), ("effort", effort)):
         if pair is not None:
-            setattr(msg, name, [float(pair[1]), float(pair[0])])
+            setattr(msg, name, WheelPair(*pair).joint_order())
     return msg
 
 

@@ -352,8 +352,7 @@ class SimPlant(Node):
         s = self.params.settings
         st = self.plant.state
         x, y, theta = self.noise.pose(st.pose.x, st.pose.y, st.pose.theta)
-        omega_r, omega_l = self.plant.wheel_speeds
-        omega_l, omega_r = self.noise.wheel_speeds(omega_l, omega_r)
+        omega_r, omega_l = self.noise.wheel_speeds(self.plant.wheel_speeds)
         v, theta_dot = body_velocity(self.plant.robot, omega_r, omega_l)
 
         odom = Odometry()
