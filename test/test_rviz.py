@@ -192,6 +192,13 @@ def test_initial_pose_places_the_robot_and_refuses_other_frames(context, probe):
         wrong.pose.pose.orientation.w = 1.0
         pub.publish(wrong)
         assert spin_until(ex, lambda: plant.guard.dropped.get("initialpose") == 1)
+        broken = PoseWithCovarianceStamped()
+        broken.header.frame_id = "odom"
+        broken.pose.pose.position.x = float("nan")
+        broken.pose.pose.orientation.w = 1.0
+        pub.publish(broken)
+        assert spin_until(ex, lambda: plant.guard.dropped.get("initialpose") == 2)
+        assert math.isfinite(plant.plant.state.pose.x) and plant.plant.state.pose.x == 0.0
         msg = PoseWithCovarianceStamped()
         msg.header.frame_id = "odom"
         msg.pose.pose.position.x, msg.pose.pose.position.y = 2.0, -1.0
