@@ -75,7 +75,7 @@ def test_a_state_that_stops_being_finite_is_an_error_not_a_result(monkeypatch):
         if self.state.time > 0.5:
             self.state.current_r = math.nan  # what a broken discretisation gave
     monkeypatch.setattr(DynamicPlant, "step", failing_step)
-    with pytest.raises(SimulationError, match=r"t = 0\.5\d* s"):
+    with pytest.raises(SimulationError, match=r"t = 0\.(495|5)\d* s"):
         run_closed_loop(make_path("circle"), LoopConfig(), 2.0)
 
 

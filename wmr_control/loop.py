@@ -32,6 +32,7 @@ from .params import (
     short_repr,
     spec_of,
 )
+from .path_clock import carrot_at, time_ahead
 from .paths import MAX_EXTENT, PATHS, CarrotPoint, Path
 from .pid import PidParams, WheelSpeedPid
 from .plant import DynamicPlant, KinematicPlant, Pose
@@ -58,7 +59,8 @@ class SimParams(ParamGroup):
 
 @dataclass(frozen=True)
 class InitialPose(ParamGroup):
-    """Start pose; NaN fields mean "on the path's start, along its tangent"."""
+    """Start pose; NaN fields mean "on the path's start, along its tangent". ``lead``: where
+    the carrot starts, that far ahead along the path (``path_clock.time_ahead``)."""
 
     prefix = "initial"
 
@@ -69,6 +71,15 @@ class InitialPose(ParamGroup):
     theta: float = param(math.nan, "rad", "initial heading", "default: the path's tangent",
                          minimum=-2 * math.pi, maximum=2 * math.pi,
                          bounds="one turn either way")
+    lead: float = param(0.05, "m", "the carrot starts this far ahead of the path's start (arc "
+                        "length): e_l(0) = 0, e_theta(0) = 0 for a robot on the start at "
+                        "lead = fbl.rho; 0 is the paper's start (robot on the carrot, e_l(0) = "
+                        "-rho)", "fbl.rho's default (the carrot node's lead)", minimum=0.0,
+                        maximum=10.0, bounds="0 to 10 m")
+    ramp: float = param(1.0, "s", "the carrot starts at rest and reaches the path's timing "
+                        "after this time, uniformly accelerated (path_clock.warp); 0: it starts "
+                        "at the path's speed, as in the paper", "design value: no saturated "
+                        "voltage at the start", minimum=0.0, maximum=60.0, bounds="0 to 60 s")
 
     def __post_init__(self) -> None:
         for f in numeric_fields(self):
@@ -82,10 +93,18 @@ class InitialPose(ParamGroup):
         return Pose(*(0.0 if math.isnan(v) else v for v in (self.x, self.y, self.theta)))
 
     def resolve(self, path: Path) -> Pose:
+        """Unset fields from the path: its start, heading at the carrot's start point ``lead``
+        ahead (the tangent on a straight start; on a curve of curvature kappa the chord,
+        asin(lead kappa / 2) off the tangent), so ``e_theta(0) = 0`` as well as ``e_l(0) = 0``."""
         start = path.sample(0.0)
+        if math.isnan(self.theta):
+            ahead = path.sample(time_ahead(path, 0.0, self.lead, path.duration))
+            dx, dy = ahead.x - start.x, ahead.y - start.y
+            theta = math.atan2(dy, dx) if math.hypot(dx, dy) > 1e-9 else start.heading
+        else:
+            theta = self.theta
         return Pose(start.x if math.isnan(self.x) else self.x,
-                    start.y if math.isnan(self.y) else self.y,
-                    start.heading if math.isnan(self.theta) else self.theta)
+                    start.y if math.isnan(self.y) else self.y, theta)
 
 
 @dataclass(frozen=True)
@@ -174,6 +193,9 @@ class ClosedLoop:
         self.plant = make_plant(plant_config, config.initial.resolve(path))
         self.pid = WheelSpeedPid(config.pid, config.pid.output_limit(robot.motor.supply_voltage))
         self.fbl_every = ratio(config.fbl.period, config.pid.period, "1 / fbl.rate", "pid.period")
+        #: path time of the carrot at t = 0: ``initial.lead`` ahead of the start (the carrot node's
+        #: ``lead`` does the same)
+        self.lead_time = time_ahead(path, 0.0, config.initial.lead, path.duration)
         self.tick = 0
         self.t = 0.0
         self.fbl_out: FblOutput | None = None
@@ -191,7 +213,7 @@ class ClosedLoop:
         w_r, w_l = self.plant.wheel_speeds
         if f.noise.position_std or f.noise.heading_std or f.noise.wheel_speed_std:
             p = Pose(*self._noise.pose(p.x, p.y, p.theta))
-            w_l, w_r = self._noise.wheel_speeds(w_l, w_r)
+            w_r, w_l = self._noise.wheel_speeds(self.plant.wheel_speeds)
         self._seen = (p, w_r, w_l)
         return self._seen
 
@@ -201,7 +223,7 @@ class ClosedLoop:
         t = self.tick * cfg.pid.period
         self.t = t
         state = self.plant.state
-        carrot: CarrotPoint = self.path.sample(t)
+        carrot: CarrotPoint = carrot_at(self.path, t, t, self.lead_time, cfg.initial.ramp)
         seen_pose, seen_r, seen_l = self._measure()
         if self.fbl_out is None or self.tick % self.fbl_every == 0:
             self.fbl_out = outer_loop(cfg, seen_pose, carrot)

@@ -3,6 +3,12 @@ a carrot that (re)starts next to a robot already on its way should resume.
 
 ``tau = (now - origin) - start_time``; before ``tau = 0`` the carrot waits at the path's start.
 The node passes its clock's time in; nothing here reads a clock.
+
+The start: by default the carrot starts ``lead`` metres (arc length) ahead of the robot along
+the path, ``lead`` = ``fbl.rho``'s default, so a robot on the path's start, heading along the
+tangent, starts with ``e_l = 0`` and ``e_theta = 0`` (no reverse, no saturation at t = 0);
+``lead = 0`` is the paper's start (robot on the carrot, ``e_l(0) = -rho``). :func:`time_ahead`
+turns the lead into path time.
 """
 
 from __future__ import annotations
@@ -47,12 +53,62 @@ class PathClock:
         return (now_ns - self.origin_ns) * 1e-9 - self.start_time
 
 
-def carrot_at(path: Path, tau: float, t: float) -> CarrotPoint:
-    """The carrot at path time ``tau``, stamped ``t``: at rest on the start before ``tau = 0``."""
+LEAD_STEPS = 256  # path samples per lead searched (bounded work)
+
+
+def time_ahead(path: Path, tau: float, distance: float, t_end: float) -> float:
+    """The first path time after ``tau`` (at most ``t_end``, the path's end) whose point is
+    ``distance`` [m] from the point at ``tau``: the carrot's start ``lead`` ahead. A distance,
+    not an arc length, so that ``e_l(0) = d - rho = 0`` exactly for ``lead = rho`` (the two
+    differ by ``lead^3 kappa^2 / 24``: 1.3 um for 5 cm on a 2 m circle). Samples
+    ``LEAD_STEPS`` per lead at the path's peak speed, then bisection in the crossing step."""
+    if distance <= 0.0 or tau >= t_end:
+        return min(tau, t_end)
+    x0, y0 = path.sample(tau)[1:3]
+
+    def away(t: float) -> float:
+        c = path.sample(t)
+        return math.hypot(c.x - x0, c.y - y0) - distance
+
+    dt = distance / max(path.peak_speed, 1e-9) / LEAD_STEPS
+    t = tau
+    for _ in range(100 * LEAD_STEPS):  # the carrot may be slower than its peak
+        t_next = min(t + dt, t_end)
+        if away(t_next) >= 0.0:
+            lo, hi = t, t_next
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (lo, mid) if away(mid) >= 0.0 else (mid, hi)
+            return hi
+        t = t_next
+        if t >= t_end:
+            break
+    return t
+
+
+def warp(tau: float, ramp: float) -> tuple[float, float]:
+    """(path time since the start, its rate) at ``tau`` seconds after the carrot set off: over
+    the first ``ramp`` seconds the carrot accelerates uniformly from rest to the path's own
+    timing (``s = tau^2 / (2 ramp)``, rate ``tau / ramp``), then keeps it (``s = tau - ramp/2``)."""
+    if ramp <= 0.0 or tau >= ramp:
+        return tau - 0.5 * max(ramp, 0.0), 1.0
+    return 0.5 * tau * tau / ramp, tau / ramp
+
+
+def carrot_at(path: Path, tau: float, t: float, offset: float = 0.0, ramp: float = 0.0
+              ) -> CarrotPoint:
+    """The carrot ``tau`` seconds after it set off from path time ``offset``, stamped ``t``:
+    before ``tau = 0`` at rest at ``offset``'s point; for ``tau < ramp`` speeding up
+    (:func:`warp`: position at the warped path time, velocity and heading rate scaled by the
+    rate, the curvature kept)."""
     if tau < 0.0:
-        start = path.sample(0.0)
+        start = path.sample(offset)
         return CarrotPoint(t, start.x, start.y, 0.0, 0.0)
-    return path.sample(tau)._replace(t=t)
+    s, rate = warp(tau, ramp)
+    p = path.sample(offset + s)
+    if rate == 1.0:
+        return p._replace(t=t)
+    return CarrotPoint(t, p.x, p.y, p.vx * rate, p.vy * rate, p.omega * rate)
 
 
 def nearest_time(path: Path, t_end: float, x: float, y: float, heading: float) -> float:
