@@ -24,9 +24,10 @@ from .loop import (
     loop_config,
     print_progress,
     run_closed_loop,
+    run_metrics,
     run_open_loop,
 )
-from .metrics import format_metrics, tracking_metrics
+from .metrics import format_metrics
 from .node_params import PlantRates
 from .params import (
     ParameterError,
@@ -208,7 +209,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
               file=sys.stderr)
     result = run_closed_loop(path, config, duration, None if quiet else print_progress)
     polyline = path.polyline(duration)
-    metrics = tracking_metrics(result.series, config.robot, config.fbl.wheel_speed_limit)
+    metrics = run_metrics(result.series, config)
     _report(args, config, result, metrics, duration,
             {"trajectory": args.trajectory, "controller": config.controller})
     if args.plot:
@@ -266,7 +267,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
             return 130  # stopped before the graph ran: nothing to report
         raise CliError("the graph produced no data (are all four nodes running?)")
     polyline = path.polyline(duration)
-    metrics = tracking_metrics(result.series, config.robot, config.fbl.wheel_speed_limit)
+    metrics = run_metrics(result.series, config)
     run = RunResult(result.series, float("nan"), result.wall_time)
     _report(args, config, run, metrics, duration,
             {"trajectory": args.trajectory, "mode": mode, "graph": "bringup"})
@@ -312,7 +313,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         series = bag_series(source, config.robot, args.namespace)
     else:
         series = read_csv(source)
-    metrics = {**tracking_metrics(series, config.robot, config.fbl.wheel_speed_limit),
+    metrics = {**run_metrics(series, config),
                **(drift or {})}
     print(f"{source}: {metrics['duration_s']:g} s, {metrics['samples']} samples")
     print(format_metrics(metrics))

@@ -20,6 +20,7 @@ import numpy as np
 
 from .controllers import CONTROLLERS, CarrotParams, KanayamaParams, PurePursuitParams
 from .fbl import FblOutput, FblParams
+from .metrics import tracking_metrics
 from .params import (
     ParameterError,
     ParamGroup,
@@ -354,6 +355,15 @@ def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float) -
         plant.advance(u_r, u_l, period)
     return RunResult({c: data[:, j] for j, c in enumerate(COLUMNS)}, plant.energy,
                      time.perf_counter() - start)
+
+
+def run_metrics(series: Mapping[str, np.ndarray], config: LoopConfig,
+                polyline: np.ndarray | None = None) -> dict[str, float]:
+    """``metrics.tracking_metrics`` with the run's own limits: the wheel-speed limit and the
+    PID's voltage clamp (``pid.voltage_limit``, never above the supply)."""
+    return tracking_metrics(series, config.robot, config.fbl.wheel_speed_limit, polyline,
+                            voltage_limit=config.pid.output_limit(
+                                config.robot.motor.supply_voltage))
 
 
 def print_progress(fraction: float) -> None:
