@@ -141,10 +141,9 @@ class DynamicPlant(_PlantOutputs):
             raise ValueError(f"plant step must be positive, got {dt}")
         self.robot = robot
         self.dt = dt
-        m, c = robot.motor, robot.chassis
+        m = robot.motor
         self._mass_matrix = mass_matrix(robot)
-        self._quad = c.mass * c.com_offset * c.wheel_radius ** 3 / (
-            c.track_width ** 2 * m.gear_ratio ** 3)
+        self._quad = quadratic_coefficient(robot)
         self._breakaway = max(m.stiction_torque, m.coulomb_friction)
         self._sticks = self._breakaway > 0.0
         self._systems: dict[tuple, tuple] = {}
@@ -181,70 +180,93 @@ class DynamicPlant(_PlantOutputs):
         ua_l = apply_dead_zone(_finite("u_l", u_l), m.supply_voltage, m.dead_zone)
         self.state = self._advance(self.state, ua_r, ua_l, self.dt, self.refinement_depth)
 
-    def _advance(self, s: PlantState, ua_r: float, ua_l: float, h: float,
+    def _advance(self, s: PlantState, ua_r: float, ua_l: float, span: float,
                  depth: int) -> PlantState:
-        new, event = self._integrate(s, ua_r, ua_l, h)
+        """``span`` [s] from ``s``: one step, or ``refinement`` sub-steps if a mode changed."""
+        new, event = self._integrate(s, ua_r, ua_l, span)
         if not event or depth == 0:
             return new
-        sub = h / self.refinement
+        sub = span / self.refinement
         for _ in range(self.refinement):
             s = self._advance(s, ua_r, ua_l, sub, depth - 1)
         return s
 
     def _integrate(self, s: PlantState, ua_r: float, ua_l: float,
-                   h: float) -> tuple[PlantState, bool]:
-        """One zero-order-hold step of ``h`` from ``s``; also says whether a motor changed mode."""
-        m = self.robot.motor
+                   span: float) -> tuple[PlantState, bool]:
+        """One zero-order-hold step of ``span`` [s] from ``s``; also says whether a motor
+        changed mode (stuck, saturated) or is about to break away within it."""
         w_r0, w_l0 = s.motor_speed_r, s.motor_speed_l
-        i_r0, i_l0 = s.current_r, s.current_l
-        q_r = self._quad * (w_l0 * w_l0 - w_r0 * w_l0)  # eq. 5-6 quadratic terms (ERRATA)
-        q_l = self._quad * (w_r0 * w_r0 - w_r0 * w_l0)
-        stuck_r, stuck_l, f_r, f_l = self._friction(s.stuck_r, s.stuck_l, w_r0, w_l0, i_r0, i_l0,
-                                                    q_r, q_l)
+        q_r, q_l = self._quadratic(w_r0, w_l0)  # eq. 5-6 quadratic terms (ERRATA)
+        stuck_r, stuck_l, f_r, f_l = self._friction(s.stuck_r, s.stuck_l, w_r0, w_l0,
+                                                    s.current_r, s.current_l, q_r, q_l)
         inputs = (ua_r, ua_l, q_r - f_r, q_l - f_l)
-
-        # Current saturation: the drive holds |i| at its limit whenever the free response would
-        # exceed it (decided per motor; a second pass when the other motor's change matters).
-        limit = m.current_limit
-        sat_r = sat_l = False
-        z = (i_r0, i_l0, w_r0, w_l0)
-        nxt = self._discrete_step(h, z, inputs, False, False, stuck_r, stuck_l)
-        if limit > 0.0:
-            for _ in range(2):
-                new_r = sat_r or abs(nxt[0]) > limit
-                new_l = sat_l or abs(nxt[1]) > limit
-                if (new_r, new_l) == (sat_r, sat_l):
-                    break
-                sat_r, sat_l = new_r, new_l
-                z = (math.copysign(limit, nxt[0]) if sat_r else i_r0,
-                     math.copysign(limit, nxt[1]) if sat_l else i_l0, w_r0, w_l0)
-                nxt = self._discrete_step(h, z, inputs, sat_r, sat_l, stuck_r, stuck_l)
-        i_r1, i_l1, w_r1, w_l1 = nxt
-
-        # Stick-slip: a shaft whose speed crosses zero stops and is held until breakaway.
+        start, (i_r1, i_l1, w_r1, w_l1), (sat_r, sat_l) = self._saturation_pass(
+            s, inputs, stuck_r, stuck_l, span)
         if self._sticks:
-            if stuck_r or (w_r0 != 0.0 and w_r1 * w_r0 < 0.0):
-                w_r1, stuck_r = 0.0, True
-            if stuck_l or (w_l0 != 0.0 and w_l1 * w_l0 < 0.0):
-                w_l1, stuck_l = 0.0, True
+            w_r1, stuck_r = self._stick_pass(w_r0, w_r1, stuck_r)
+            w_l1, stuck_l = self._stick_pass(w_l0, w_l1, stuck_l)
         event = (stuck_r, stuck_l, sat_r, sat_l) != (s.stuck_r, s.stuck_l, s.sat_r, s.sat_l)
         if not event and (stuck_r or stuck_l):
-            # A shaft about to break away within this step is an event too.
-            q_r1 = self._quad * (w_l1 * w_l1 - w_r1 * w_l1)
-            q_l1 = self._quad * (w_r1 * w_r1 - w_r1 * w_l1)
-            after = self._friction(stuck_r, stuck_l, w_r1, w_l1, i_r1, i_l1, q_r1, q_l1)
-            event = after[:2] != (stuck_r, stuck_l)
+            event = self._breaks_away(stuck_r, stuck_l, w_r1, w_l1, i_r1, i_l1)
 
-        energy, drawn = self._energy_step(ua_r, ua_l, z, (i_r1, i_l1), (w_r0 + w_r1, w_l0 + w_l1),
-                                          sat_r, sat_l, h)
-        n = m.gear_ratio
+        energy, drawn = self._energy_step(ua_r, ua_l, start, (i_r1, i_l1),
+                                          (w_r0 + w_r1, w_l0 + w_l1), sat_r, sat_l, span)
+        n = self.robot.motor.gear_ratio
         omega_r = 0.5 * (w_r0 + w_r1) / n
         omega_l = 0.5 * (w_l0 + w_l1) / n
         v, theta_dot = body_velocity(self.robot, omega_r, omega_l)
-        new = PlantState(arc_step(s.pose, v, theta_dot, h), s.wheel_angle_r + omega_r * h,
-                         s.wheel_angle_l + omega_l * h, w_r1, w_l1, i_r1, i_l1, stuck_r, stuck_l,
-                         sat_r, sat_l, s.energy + energy, s.energy_drawn + drawn, s.time + h)
+        new = PlantState(arc_step(s.pose, v, theta_dot, span), s.wheel_angle_r + omega_r * span,
+                         s.wheel_angle_l + omega_l * span, w_r1, w_l1, i_r1, i_l1, stuck_r,
+                         stuck_l, sat_r, sat_l, s.energy + energy, s.energy_drawn + drawn,
+                         s.time + span)
         return new, event
+
+    def _quadratic(self, w_r: float, w_l: float) -> tuple[float, float]:
+        """:func:`quadratic_torques` with the coefficient computed once."""
+        c = self._quad
+        return c * (w_l * w_l - w_r * w_l), c * (w_r * w_r - w_r * w_l)
+
+    def _saturation_pass(self, s: PlantState, inputs: tuple[float, ...], stuck_r: bool,
+                         stuck_l: bool, span: float
+                         ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[bool, bool]]:
+        """Current saturation: (start state, end state, (sat_r, sat_l)) of one step.
+
+        A motor whose free response would exceed ``i_max`` is held at ``+-i_max`` (the drive's
+        current loop) for the whole step. Holding it from the start of the step is exact
+        enough because that step is a mode change, so it is redone in sub-steps until the
+        entry is placed to within ``dt / refinement**2``. Flags only ever turn on, and
+        saturating one motor changes the other's response through the inertia coupling, so
+        this is redone until nothing changes: at most one pass per motor, three in all, and
+        the result always has both motors consistent (an unsaturated motor within the limit).
+        """
+        limit = self.robot.motor.current_limit
+        start = (s.current_r, s.current_l, s.motor_speed_r, s.motor_speed_l)
+        sat = (False, False)
+        end = self._discrete_step(span, start, inputs, False, False, stuck_r, stuck_l)
+        while limit > 0.0:
+            new = (sat[0] or abs(end[0]) > limit, sat[1] or abs(end[1]) > limit)
+            if new == sat:
+                break
+            sat = new
+            start = (math.copysign(limit, end[0]) if sat[0] else s.current_r,
+                     math.copysign(limit, end[1]) if sat[1] else s.current_l,
+                     s.motor_speed_r, s.motor_speed_l)
+            end = self._discrete_step(span, start, inputs, *sat, stuck_r, stuck_l)
+        return start, end, sat
+
+    @staticmethod
+    def _stick_pass(w0: float, w1: float, stuck: bool) -> tuple[float, bool]:
+        """Stick-slip for one shaft: (speed, stuck) at the end of the step. A shaft whose
+        speed crosses zero in the step stops there and is held (Karnopp) until breakaway."""
+        if stuck or (w0 != 0.0 and w1 * w0 < 0.0):
+            return 0.0, True
+        return w1, False
+
+    def _breaks_away(self, stuck_r: bool, stuck_l: bool, w_r: float, w_l: float, i_r: float,
+                     i_l: float) -> bool:
+        """Whether a stuck shaft breaks away at the end of the step (an event too)."""
+        after = self._friction(stuck_r, stuck_l, w_r, w_l, i_r, i_l, *self._quadratic(w_r, w_l))
+        return after[:2] != (stuck_r, stuck_l)
 
     def _friction(self, stuck_r: bool, stuck_l: bool, w_r: float, w_l: float, i_r: float,
                   i_l: float, q_r: float, q_l: float) -> tuple[bool, bool, float, float]:
@@ -280,27 +302,21 @@ class DynamicPlant(_PlantOutputs):
                     friction[j] = hold
         return stuck[0], stuck[1], friction[0], friction[1]
 
-    def _discrete_step(self, h: float, z: tuple[float, ...], w: tuple[float, ...], sat_r: bool,
-                       sat_l: bool, stuck_r: bool, stuck_l: bool) -> tuple[float, ...]:
-        key = (h, sat_r, sat_l, stuck_r, stuck_l)
-        system = self._systems.get(key)
-        if system is None:
-            system = self._systems[key] = discrete_system(self.robot, *key)
-        (p0, p1, p2, p3), (g0, g1, g2, g3) = system
-        z0, z1, z2, z3 = z
-        w0, w1, w2, w3 = w
-        return (p0[0] * z0 + p0[1] * z1 + p0[2] * z2 + p0[3] * z3
-                + g0[0] * w0 + g0[1] * w1 + g0[2] * w2 + g0[3] * w3,
-                p1[0] * z0 + p1[1] * z1 + p1[2] * z2 + p1[3] * z3
-                + g1[0] * w0 + g1[1] * w1 + g1[2] * w2 + g1[3] * w3,
-                p2[0] * z0 + p2[1] * z1 + p2[2] * z2 + p2[3] * z3
-                + g2[0] * w0 + g2[1] * w1 + g2[2] * w2 + g2[3] * w3,
-                p3[0] * z0 + p3[1] * z1 + p3[2] * z2 + p3[3] * z3
-                + g3[0] * w0 + g3[1] * w1 + g3[2] * w2 + g3[3] * w3)
+    def _discrete_step(self, span: float, z: tuple[float, ...], u: tuple[float, ...],
+                       sat_r: bool, sat_l: bool, stuck_r: bool,
+                       stuck_l: bool) -> tuple[float, ...]:
+        """``Phi z + Gamma u`` for the state ``z = [i_r, i_l, w_r, w_l]`` and the inputs
+        ``u = [u_r, u_l, g_r, g_l]`` of the mode's discrete system (cached per mode)."""
+        key = (span, sat_r, sat_l, stuck_r, stuck_l)
+        rows = self._systems.get(key)
+        if rows is None:
+            phi, gamma = discrete_system(self.robot, *key)
+            rows = self._systems[key] = tuple(p + g for p, g in zip(phi, gamma, strict=True))
+        return _times(rows, (*z, *u))
 
     def _energy_step(self, ua_r: float, ua_l: float, z0: tuple[float, ...],
                      i1: tuple[float, float], w_sum: tuple[float, float], sat_r: bool,
-                     sat_l: bool, h: float) -> tuple[float, float]:
+                     sat_l: bool, span: float) -> tuple[float, float]:
         """(net, drawn) electrical energy of one step [J]."""
         m = self.robot.motor
         net = drawn = 0.0
@@ -309,7 +325,7 @@ class DynamicPlant(_PlantOutputs):
             # At the current limit the drive lowers the armature voltage to R i + K_e w.
             u = (m.armature_resistance * i_mean + m.back_emf_constant * 0.5 * w_sum[j]
                  if saturated else ua)
-            p = u * i_mean * h
+            p = u * i_mean * span
             net += p
             drawn += max(p, 0.0)
         return net, drawn
@@ -332,6 +348,26 @@ def chassis_forces(robot: RobotParams, omega_r: float, omega_l: float, omega_r_d
     f_l = ((m / 4 - rot) * r * omega_r_dot + (m / 4 + rot) * r * omega_l_dot
            - quad * (omega_r * omega_r - omega_r * omega_l))
     return f_r, f_l
+
+
+def _times(rows: Matrix, x: tuple[float, ...]) -> tuple[float, ...]:
+    """The 4x8 matrix ``[Phi | Gamma]`` times ``[z; u]`` (eight terms per row, in order)."""
+    x0, x1, x2, x3, x4, x5, x6, x7 = x
+    return tuple([r[0] * x0 + r[1] * x1 + r[2] * x2 + r[3] * x3
+                  + r[4] * x4 + r[5] * x5 + r[6] * x6 + r[7] * x7 for r in rows])
+
+
+def quadratic_coefficient(robot: RobotParams) -> float:
+    """``c = M h r^3 / (b^2 N^3)`` of eq. 5-6's quadratic shaft torques [kg m^2]."""
+    ch, n = robot.chassis, robot.motor.gear_ratio
+    return ch.mass * ch.com_offset * ch.wheel_radius ** 3 / (ch.track_width ** 2 * n ** 3)
+
+
+def quadratic_torques(robot: RobotParams, w_r: float, w_l: float) -> WheelPair:
+    """Eq. 5-6's quadratic shaft torques (ERRATA) [N m] for motor speeds ``w`` [rad/s]:
+    ``q_r = c (w_l^2 - w_r w_l)``, ``q_l = c (w_r^2 - w_r w_l)`` (what the plant applies)."""
+    c = quadratic_coefficient(robot)
+    return WheelPair(c * (w_l * w_l - w_r * w_l), c * (w_r * w_r - w_r * w_l))
 
 
 def mass_matrix(robot: RobotParams) -> tuple[tuple[float, float], tuple[float, float]]:
