@@ -108,6 +108,27 @@ CASES: list[tuple[str, list[str], list[str]]] = [
     ("open_loop_infinite", ["simulate", "--open-loop", "1e400,0", "--duration", "1"],
      ["--open-loop"]),
     ("params_command", ["params", "--set", "motor.gear_ratio=1e300"], ["motor.gear_ratio"]),
+    # wmr sweep and wmr tune specs (issue 14)
+    ("grid_reversed", ["sweep", "--grid", "fbl.k_l=1:0:3"], ["--grid", "fbl.k_l=1:0:3", "LO"]),
+    ("grid_count", ["sweep", "--grid", "fbl.k_l=-80:-10:2.5"], ["--grid", "N"]),
+    ("grid_unknown_key", ["sweep", "--grid", "fbl.k_x=-80:-10:3"], ["fbl.k_x"]),
+    ("grid_out_of_bounds", ["sweep", "--grid", "fbl.k_l=-10:10:3"], ["fbl.k_l"]),
+    ("random_distribution", ["sweep", "--random", "chassis.mass=gauss:80:8"],
+     ["--random", "gauss"]),
+    ("random_std", ["sweep", "--random", "chassis.mass=normal:80:-1"], ["--random", "STD"]),
+    ("random_unknown_key", ["sweep", "--random", "chassis.mas=normal:80:8", "--runs", "3"],
+     ["chassis.mas"]),
+    ("random_runs", ["sweep", "--random", "chassis.mass=normal:80:8", "--runs", "0"], ["--runs"]),
+    ("grid_and_random", ["sweep", "--grid", "fbl.k_l=-80:-10:3", "--random",
+                         "chassis.mass=normal:80:8"], ["--grid", "--random"]),
+    ("sweep_metric", ["sweep", "--grid", "fbl.k_l=-80:-10:3", "--metric", "speed"],
+     ["--metric", "speed"]),
+    ("tune_not_a_gain", ["tune", "--bounds", "chassis.mass=50:100", "--output", "{d}/t.yaml"],
+     ["--bounds", "chassis.mass"]),
+    ("tune_bound_outside", ["tune", "--bounds", "fbl.k_l=-10:10", "--output", "{d}/t.yaml"],
+     ["fbl.k_l"]),
+    ("tune_budget", ["tune", "--bounds", "fbl.k_l=-80:-10", "--budget", "3", "--output",
+                     "{d}/t.yaml"], ["--budget"]),
 ]
 
 

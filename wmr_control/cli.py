@@ -463,6 +463,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress on long runs")
     common(p)
     p.set_defaults(func=cmd_simulate)
+
+    from .sweep_cli import add_commands  # wmr sweep, wmr tune (issue 14)
+
+    add_commands(sub, common)
     return parser
 
 

@@ -1,0 +1,112 @@
+"""``wmr sweep`` (issue 14): rows equal ``wmr simulate`` runs, seeded samples, a Dask cluster,
+Ctrl-C keeping the finished rows."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wmr_control.cli import main
+from wmr_control.sweep import (
+    METRIC_COLUMNS,
+    SweepSpec,
+    parse_grid,
+    parse_random,
+    points,
+    read_rows,
+    run_sweep,
+)
+
+GRID = ["--grid", "fbl.k_l=-80:-20:2", "--grid", "fbl.k_theta=-90:-30:2"]
+RUN = ["--trajectory", "mixed", "--duration", "3"]
+
+
+def test_grid_rows_equal_wmr_simulate_runs(tmp_path: Path, capsys) -> None:
+    csv_path, plot = tmp_path / "rows.csv", tmp_path / "grid.png"
+    assert main(["sweep", *RUN, *GRID, "--set", "chassis.mass=90", "--workers", "2",
+                 "--csv", str(csv_path), "--plot", str(plot)]) == 0
+    rows = read_rows(io.StringIO(csv_path.read_text()))
+    assert [(r["fbl.k_l"], r["fbl.k_theta"]) for r in rows] == [
+        (-80.0, -90.0), (-80.0, -30.0), (-20.0, -90.0), (-20.0, -30.0)]
+    assert plot.stat().st_size > 10_000 and plot.read_bytes()[:4] == b"\x89PNG"
+    for row in rows:
+        out = tmp_path / f"run{row['run']}.json"
+        assert main(["simulate", *RUN, "--set", "chassis.mass=90", "--set",
+                     f"fbl.k_l={row['fbl.k_l']!r}", "--set", f"fbl.k_theta={row['fbl.k_theta']!r}",
+                     "--json", str(out)]) == 0
+        metrics = json.loads(out.read_text())["metrics"]
+        assert row["status"] == "ok"
+        assert {k: row[k] for k in METRIC_COLUMNS} == metrics
+    # the gains matter: the four rows differ
+    assert len({r["e_theta_rms_rad"] for r in rows}) == 4
+    assert "best" in capsys.readouterr().out
+
+
+def test_random_sample_is_reproducible_by_seed() -> None:
+    dists = [parse_random("chassis.mass=normal:80:8"),
+             parse_random("motor.coulomb_friction=uniform:0:0.01")]
+    a, b, c = (points(random=dists, runs=50, seed=s) for s in (1, 1, 2))
+    assert a == b and a != c
+    rng = np.random.default_rng(1)  # the documented order: one key after the other
+    assert [p["chassis.mass"] for p in a] == list(rng.normal(80, 8, 50))
+    assert [p["motor.coulomb_friction"] for p in a] == list(rng.uniform(0, 0.01, 50))
+
+
+def test_random_sweep_same_seed_same_rows(tmp_path: Path) -> None:
+    argv = ["sweep", "--trajectory", "circle", "--duration", "2", "--random",
+            "chassis.mass=normal:80:8", "--random", "motor.coulomb_friction=uniform:0:0.01",
+            "--runs", "4", "--seed", "7", "--workers", "2", "--set", "motor.stiction_torque=0.01"]
+    first, again = tmp_path / "a.csv", tmp_path / "b.csv"
+    assert main([*argv, "--csv", str(first), "--plot", str(tmp_path / "r.png")]) == 0
+    assert main([*argv, "--csv", str(again)]) == 0
+    assert first.read_text() == again.read_text()
+    rows = read_rows(io.StringIO(first.read_text()))
+    assert [r["chassis.mass"] for r in rows] == list(np.random.default_rng(7).normal(80, 8, 4))
+    assert len({r["e_l_rms_m"] for r in rows}) == 4
+
+
+def test_sweep_on_a_local_dask_cluster_equals_the_local_one() -> None:
+    distributed = pytest.importorskip("distributed")
+    spec = SweepSpec("circle", duration=2.0, values={"pid.kp": 10.0})
+    pts = points([parse_grid("fbl.k_l=-60:-20:3")])
+    local = run_sweep(spec, pts, workers=1)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        out = io.StringIO()
+        remote = run_sweep(spec, pts, out, dask=client)
+    assert remote == local
+    assert read_rows(io.StringIO(out.getvalue()))[2]["e_l_rms_m"] == local[2]["e_l_rms_m"]
+
+
+def test_ctrl_c_keeps_the_finished_rows(tmp_path: Path) -> None:
+    csv_path = tmp_path / "rows.csv"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wmr_control.cli", "sweep", "--trajectory", "circle",
+         "--duration", "2", "--grid", "fbl.k_l=-80:-10:200", "--workers", "2", "--csv",
+         str(csv_path)], stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline:  # wait for a few finished rows, then interrupt
+        if csv_path.exists() and csv_path.read_text().count("\n") >= 4:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    rows = read_rows(io.StringIO(csv_path.read_text()))
+    assert 3 <= len(rows) < 200
+    assert all(r["status"] == "ok" and r["samples"] == 401 for r in rows)
+    runs = [r["run"] for r in rows]
+    assert runs == sorted(set(runs))
+    assert rows[0]["fbl.k_l"] == -80.0

@@ -1,0 +1,77 @@
+"""``wmr tune`` (issue 14): a tiny budget improves the cost over its start, and the params
+file it writes is read by ``wmr simulate --params-file`` and by the nodes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import rclpy
+
+from wmr_control.cli import main
+from wmr_control.params import read_ros_params
+from wmr_control.sweep import SweepSpec, pool, run_point
+from wmr_control.tune import PENALTY, Objective, Weights, cost_of, parse_bound, tune
+
+START = {"pid.kp": 1.0}  # a sluggish inner loop: millimetres of cross-track on the mixed path
+
+
+def test_tiny_budget_improves_the_cost_over_its_start() -> None:
+    spec = SweepSpec("mixed", duration=4.0, values=START)
+    with pool(2) as p:
+        result = tune(spec, [parse_bound("pid.kp=1:30")], budget=11, seed=0, workers=p.map)
+    assert result.runs <= 11
+    assert result.start == START
+    start_row = run_point(spec, START)
+    assert result.start_cost == cost_of(start_row, Weights()) > 1e-3
+    assert result.cost < result.start_cost / 10
+    tuned_row = run_point(spec, result.tuned)
+    assert cost_of(tuned_row, Weights()) == result.cost
+    assert 1.0 < result.tuned["pid.kp"] <= 30.0
+
+
+def test_diverging_run_gets_the_penalty() -> None:
+    # no integral action and a small proportional gain: the robot leaves the circle (18 mm)
+    spec = SweepSpec("circle", duration=6.0, values={"pid.ki": 0.0})
+    objective = Objective(spec, ("pid.kp",), Weights(diverge_m=0.01))
+    row = objective.row([1.0])
+    assert row["status"] == "ok" and row["cross_track_max_m"] > 0.01
+    assert objective([1.0]) >= PENALTY
+    assert objective([12.0]) < 0.01  # the default gain stays within the bound
+    assert cost_of({"status": "diverged: at t = 1 s"}, Weights()) >= PENALTY
+
+
+def test_cli_writes_a_params_file_simulate_and_the_nodes_load(tmp_path: Path, capsys) -> None:
+    out, doc = tmp_path / "tuned.yaml", tmp_path / "tune.json"
+    assert main(["tune", "--trajectory", "mixed", "--duration", "4", "--set", "pid.kp=1",
+                 "--bounds", "pid.kp=1:30", "--bounds", "fbl.k_l=-80:-10", "--budget", "21",
+                 "--popsize", "5", "--holdout", "circle", "--holdout-duration", "3",
+                 "--workers", "2", "--output", str(out), "--json", str(doc)]) == 0
+    text = capsys.readouterr().out
+    assert "held-out (circle) tuned" in text and "tuning (mixed) start" in text
+    result = json.loads(doc.read_text())
+    assert result["runs"] <= 21 and result["cost"] < result["start_cost"]
+    assert {r["path"] for r in result["comparison"]} == {"tuning (mixed)", "held-out (circle)"}
+    tuned = result["tuned"]
+    flat = read_ros_params(out)
+    assert flat["pid.kp"] == tuned["pid.kp"] and flat["fbl.k_l"] == tuned["fbl.k_l"]
+    # wmr simulate --params-file runs the tuned gains: the same cost
+    run_json = tmp_path / "run.json"
+    assert main(["simulate", "--trajectory", "mixed", "--duration", "4", "--params-file",
+                 str(out), "--json", str(run_json)]) == 0
+    metrics = json.loads(run_json.read_text())["metrics"]
+    assert cost_of({"status": "ok", **metrics}, Weights()) == result["cost"]
+    # the nodes started with --ros-args --params-file read their own keys
+    from wmr_control.nodes.fbl_controller import FblController
+    from wmr_control.nodes.pid_controller import PidController
+
+    context = rclpy.Context()
+    rclpy.init(args=["--ros-args", "--params-file", str(out)], context=context)
+    try:
+        fbl, pid = FblController(context=context), PidController(context=context)
+        assert fbl.get_parameter("k_l").value == tuned["fbl.k_l"]
+        assert pid.get_parameter("kp").value == tuned["pid.kp"]
+        fbl.destroy_node()
+        pid.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
