@@ -321,8 +321,12 @@ def test_carrot_follows_a_received_plan(context):
         assert spin_until(ex, lambda: len(paths.messages) == 2)
         assert paths.messages[-1].poses[0].pose.position.x == 5.0
         carrots.messages.clear()
-        assert spin_until(ex, lambda: len(carrots.messages) > 100)
-        first, last = carrots.messages[0], carrots.messages[-1]
+        assert spin_until(ex, lambda: len(carrots.messages) > 400)  # past the 1 s start ramp
+        start = carrots.messages[0]  # the carrot sets off lead (5 cm) ahead, at rest
+        assert start.pose.pose.position.x == pytest.approx(5.05, abs=0.01)
+        assert start.twist.twist.linear.x < 0.05
+        first = next(m for m in carrots.messages if m.twist.twist.linear.x > 1.0 - 1e-9)
+        last = carrots.messages[-1]
         dt = (to_ns(last.header.stamp) - to_ns(first.header.stamp)) * 1e-9
         moved = last.pose.pose.position.x - first.pose.pose.position.x
         assert moved == pytest.approx(1.0 * dt, rel=0.05)  # along +x at `speed`

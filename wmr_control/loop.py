@@ -33,7 +33,7 @@ from .params import (
     short_repr,
     spec_of,
 )
-from .path_clock import carrot_at, time_ahead
+from .path_clock import carrot_at, lead_param, ramp_param, time_ahead
 from .paths import MAX_EXTENT, PATHS, CarrotPoint, Path
 from .pid import PidParams, WheelSpeedPid
 from .plant import DynamicPlant, KinematicPlant, Pose
@@ -60,8 +60,9 @@ class SimParams(ParamGroup):
 
 @dataclass(frozen=True)
 class InitialPose(ParamGroup):
-    """Start pose; NaN fields mean "on the path's start, along its tangent". ``lead``: where
-    the carrot starts, that far ahead along the path (``path_clock.time_ahead``)."""
+    """Start pose; NaN fields mean "on the path's start, heading at the carrot" (see
+    :meth:`resolve`). ``lead`` and ``ramp``: how the carrot starts, as the carrot node's
+    (``path_clock.CarrotStart``)."""
 
     prefix = "initial"
 
@@ -69,18 +70,12 @@ class InitialPose(ParamGroup):
                      minimum=-MAX_EXTENT, maximum=MAX_EXTENT, bounds="within 1000 km")
     y: float = param(math.nan, "m", "initial y", "default: the path's start",
                      minimum=-MAX_EXTENT, maximum=MAX_EXTENT, bounds="within 1000 km")
-    theta: float = param(math.nan, "rad", "initial heading", "default: the path's tangent",
+    theta: float = param(math.nan, "rad", "initial heading", "default: at the carrot's start "
+                         "(the path's tangent where it starts straight)",
                          minimum=-2 * math.pi, maximum=2 * math.pi,
                          bounds="one turn either way")
-    lead: float = param(0.05, "m", "the carrot starts this far ahead of the path's start (arc "
-                        "length): e_l(0) = 0, e_theta(0) = 0 for a robot on the start at "
-                        "lead = fbl.rho; 0 is the paper's start (robot on the carrot, e_l(0) = "
-                        "-rho)", "fbl.rho's default (the carrot node's lead)", minimum=0.0,
-                        maximum=10.0, bounds="0 to 10 m")
-    ramp: float = param(1.0, "s", "the carrot starts at rest and reaches the path's timing "
-                        "after this time, uniformly accelerated (path_clock.warp); 0: it starts "
-                        "at the path's speed, as in the paper", "design value: no saturated "
-                        "voltage at the start", minimum=0.0, maximum=60.0, bounds="0 to 60 s")
+    lead: float = lead_param()
+    ramp: float = ramp_param()
 
     def __post_init__(self) -> None:
         for f in numeric_fields(self):

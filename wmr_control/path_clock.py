@@ -14,10 +14,39 @@ turns the lead into path time.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from .params import ParamGroup, param
 from .paths import CarrotPoint, Path
+
+
+def lead_param() -> Any:
+    """The ``lead`` field (the carrot node's ``lead``, ``wmr simulate``'s ``initial.lead``)."""
+    return param(0.05, "m", "the carrot starts this far ahead of the robot along the path: "
+                 "e_l(0) = 0 at lead = fbl.rho (set both together); 0 is the paper's start "
+                 "(robot on the carrot, e_l(0) = -rho)", "fbl.rho's default", minimum=0.0,
+                 maximum=10.0, bounds="0 to 10 m")
+
+
+def ramp_param() -> Any:
+    """The ``ramp`` field (the carrot node's ``ramp``, ``wmr simulate``'s ``initial.ramp``)."""
+    return param(1.0, "s", "the carrot starts at rest and reaches the path's timing after this "
+                 "time, uniformly accelerated (half of it late); 0: at the path's speed at "
+                 "once, as in the paper", "design value: no saturated voltage at the start",
+                 minimum=0.0, maximum=60.0, bounds="0 to 60 s")
+
+
+@dataclass(frozen=True)
+class CarrotStart(ParamGroup):
+    """How the carrot starts a path (or a plan, a goal, a resumed path) next to the robot."""
+
+    prefix = ""
+
+    lead: float = lead_param()
+    ramp: float = ramp_param()
 
 RESUME_SAMPLES = 4000  # path samples searched for the point nearest the robot
 HEADING_WEIGHT_M = 0.2  # m: how much a heading mismatch counts against a near point

@@ -65,6 +65,8 @@ def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
                       "publish_clock": sim_clock or lockstep,
                       "real_time_factor": real_time_factor},
         "carrot": {"trajectory": trajectory, "lockstep": lockstep,
+                   **{k.split(".", 1)[1]: v for k, v in values.items()
+                      if k in ("initial.lead", "initial.ramp")},  # the carrot's start
                    **({"rate": rates["publish_rate"]} if "publish_rate" in rates else {}),
                    **{k: v for k, v in values.items() if k.split(".", 1)[0] in PATHS}},
         "fbl_controller": {**robot, "lockstep": lockstep, "controller": controller,

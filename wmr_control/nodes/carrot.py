@@ -9,6 +9,13 @@ drive the robot, the paper's future work); one in another frame than ``frame`` i
 pose (``odom``) to it, arriving with the goal's heading (``goal.py``). In lockstep it answers
 every ``/clock`` tick.
 
+The start: the carrot starts ``lead`` (default 5 cm, ``fbl.rho``'s default: set them together)
+ahead of the robot along the path, at rest, and reaches the path's timing over ``ramp``
+(``path_clock.CarrotStart``): a robot on the path's start heading at it starts with ``e_l = 0``,
+``e_theta = 0``, no reverse and no saturation. ``lead = 0``, ``ramp = 0`` is the paper's start.
+A plan, a goal, a reset and a resumed path start the same way, ``lead`` ahead of the point of
+the path nearest the robot.
+
 Path time: in simulated time the path starts at time 0, so a restarted carrot carries on where
 the path's clock is. In real time a (re)started carrot waits for the robot's first ``odom``
 (``RESUME_WAIT_S``, or up to ``PLANT_WAIT_S`` while odom has a publisher not yet running): a
@@ -41,7 +48,7 @@ from ..goal import goal_path
 from ..health import WARN, Problem
 from ..node_params import CarrotTiming
 from ..params import ParameterError
-from ..path_clock import PathClock, carrot_at, nearest_time
+from ..path_clock import CarrotStart, PathClock, carrot_at, nearest_time, time_ahead, warp
 from ..paths import PATHS, CarrotPoint, Path, path_from_points
 from ..plant import Pose
 from ..progress import GoalTolerance, goal_reached, progress
@@ -67,7 +74,7 @@ from .common import (
     yaw_quaternion,
 )
 
-GROUPS = {"timing": CarrotTiming, "goal": GoalTolerance, **PATHS}
+GROUPS = {"timing": CarrotTiming, "start": CarrotStart, "goal": GoalTolerance, **PATHS}
 EXTRAS = {
     "trajectory": Extra("lemniscate", f"reference path: {', '.join(PATHS)}", one_of(*PATHS)),
     "frame": Extra("odom", "frame of the carrot and the path", frame_name),
@@ -92,6 +99,7 @@ class Carrot(Node):
         self.configured: Path = self._configured_path(s)
         self.path: Path = self.configured  # the configured path, or a received plan
         self.clock = PathClock(s.timing.start_time)
+        self.offset = self._lead_from(0.0)  # path time of the carrot when it sets off
         self.clock_watch = ClockWatch()
         self.guard = InputGuard(self)
         self.simulated = bool(self.get_parameter("use_sim_time").value) or s.lockstep
@@ -122,6 +130,15 @@ class Carrot(Node):
         """The frame of the carrot and the paths, with the tf frame prefix."""
         return tf_frame(self, self.params.settings.frame)
 
+    def _lead_from(self, tau: float) -> float:
+        """Path time ``lead`` ahead of path time ``tau`` on the current path."""
+        return time_ahead(self.path, tau, self.params.settings.start.lead, self._duration())
+
+    def _path_time(self, now_ns: int) -> float:
+        """Path time of the carrot now (the lead and the start ramp included)."""
+        tau = self.clock.tau(now_ns)
+        return self.offset + (warp(tau, self.params.settings.start.ramp)[0] if tau > 0 else 0.0)
+
     def _configured_path(self, s: SimpleNamespace) -> Path:
         return getattr(s, s.trajectory)
 
@@ -136,6 +153,7 @@ class Carrot(Node):
         if configured != self.configured:  # only the trajectory's own parameters replace a plan
             self.configured = self.path = configured
             self.clock.origin_ns = None  # restart the new path now
+            self.offset = self._lead_from(0.0)
             self._set_reached(False)
             self._publish_path()
         if not s.lockstep:
@@ -146,7 +164,7 @@ class Carrot(Node):
 
     def progress(self) -> float:
         """Share of the path done now (path time over the path's duration)."""
-        return progress(self.clock.tau(self.get_clock().now().nanoseconds), self._duration())
+        return progress(self._path_time(self.get_clock().now().nanoseconds), self._duration())
 
     def _set_reached(self, reached: bool) -> None:
         if reached != self.reached:
@@ -170,6 +188,7 @@ class Carrot(Node):
                   ) -> Trigger.Response:
         """``~/reset``: the current path starts again now (``start_time`` waited again)."""
         self._awaiting_robot = False
+        self.offset = self._lead_from(0.0)
         self.clock.resume(-self.params.settings.timing.start_time,
                           self.get_clock().now().nanoseconds)
         self.resets += 1
@@ -204,12 +223,15 @@ class Carrot(Node):
         if not self.clock.started:
             # In simulated time the path starts at time 0; in wall time when the node starts.
             self.clock.start(0 if self.simulated else now_ns)
-        return carrot_at(self.path, self.clock.tau(now_ns), now_ns * 1e-9)
+        return carrot_at(self.path, self.clock.tau(now_ns), now_ns * 1e-9, self.offset,
+                         self.params.settings.start.ramp)
 
     def _clock_went_back(self, now_ns: int) -> None:
         latest = self.clock_watch.latest_ns
         if self.simulated:  # a restarted simulation: the path starts again with its time
             self.clock.origin_ns = None if self.path is self.configured else now_ns
+            if self.path is self.configured:
+                self.offset = self._lead_from(0.0)
             what = "restarting the path"
         else:
             self.clock.shift(now_ns - (latest if latest is not None else now_ns))
@@ -251,7 +273,8 @@ class Carrot(Node):
             self.clock.start(now_ns)
             return
         tau = nearest_time(self.path, self._duration(), robot.x, robot.y, robot.theta)
-        self.clock.resume(tau, now_ns)
+        self.offset = self._lead_from(tau)
+        self.clock.resume(0.0, now_ns)  # sets off now, lead ahead of the robot
         c = self.path.sample(tau)
         self.get_logger().info(
             f"robot at ({robot.x:.2f}, {robot.y:.2f}) m, away from the path's start: resuming "
@@ -279,8 +302,14 @@ class Carrot(Node):
                      f"{goal.theta:.2f} rad")
 
     def _follow(self, path: Path, what: str) -> None:
+        """Run ``path`` from now: the carrot sets off ``lead`` ahead of the point nearest the
+        robot (the start of a goal's path, which begins at the robot), at rest, as at a start."""
         self.path = path
         self._awaiting_robot = False
+        robot = self.robot
+        tau = 0.0 if robot is None else nearest_time(path, self._duration(), robot.x, robot.y,
+                                                     robot.theta)
+        self.offset = self._lead_from(tau)
         self.clock.resume(0.0, self.get_clock().now().nanoseconds)
         self._set_reached(False)
         self.get_logger().info(f"following {what} ({path.duration:.1f} s at "
