@@ -44,8 +44,8 @@ from ..bag import (
     run_topics,
     topic_qos,
 )
-from ..controllers import CONTROLLERS
 from ..params import ParameterError
+from ..routing import GRAPH_ROUTES
 from ..validation import wheel_pair
 from .common import DATA_QOS, StopRequest, stamp_of, to_ns
 from .fbl_controller import FblController
@@ -202,15 +202,13 @@ def check_fbl(bag: str, lockstep: bool, values: Mapping[str, Any] | None = None,
     values = {**recorded_parameters(bag), **(values or {})}
     # the bag's stamps are its own time, not this process's clock: no stamp check
     overrides = [Parameter("lockstep", value=lockstep), Parameter("stamp_tolerance", value=0.0)]
+    route = GRAPH_ROUTES["fbl_controller"]  # the names the recording graph gave it
     for key, value in values.items():
-        head, _, leaf = key.partition(".")
         try:
             if key == "controller":
                 overrides.append(Parameter(key, value=str(value)))
-            elif head == "fbl":
-                overrides.append(Parameter(leaf, value=float(value)))
-            elif head in ("chassis", "motor", *CONTROLLERS):
-                overrides.append(Parameter(key, value=float(value)))
+            elif (name := route.name_for(key)) is not None:
+                overrides.append(Parameter(name, value=float(value)))
         except ValueError:
             raise BagError(f"{bag}: recorded parameter {key}: not a number ({value!r})") from None
     recorded: dict[int, tuple[float, float]] = {}
