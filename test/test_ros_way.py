@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import math
 import os
 import shutil
 import subprocess
@@ -18,6 +19,7 @@ import yaml
 from ros_helpers import EXECUTABLES
 
 from wmr_control import launch_plan
+from wmr_control.paths import make_path
 
 REPO = Path(__file__).resolve().parents[1]
 VENV = REPO / ".venv"
@@ -278,13 +280,28 @@ def test_launch_arguments_come_after_every_file(params_file):
     args = {"trajectory": "mixed", "lockstep": "true", "params_file": params_file}
     got = {name: launch_plan.node_parameters(name, args, SHARE) for name in launch_plan.NODES}
     files = DEFAULTS + [params_file]
+    mixed = make_path("mixed").sample(0.0)  # the robot on the start, heading along it
+    start = {"initial.x": 0.0, "initial.y": 0.0,
+             "initial.theta": pytest.approx(math.atan2(mixed.vy, mixed.vx), abs=1e-4)}
     assert got == {
-        "sim_plant": files + [{"lockstep": True}],  # owns the clock: never use_sim_time
+        "sim_plant": files + [{"lockstep": True, **start}],  # owns the clock: no use_sim_time
         "carrot": files + [{"lockstep": True, "use_sim_time": True, "trajectory": "mixed"}],
         "fbl_controller": files + [{"lockstep": True, "use_sim_time": True}],
         "pid_controller": files + [{"lockstep": True, "use_sim_time": True}],
         "markers": files + [{"use_sim_time": True}],  # watches the loop: no lockstep of its own
     }
+
+
+def test_the_launch_puts_the_robot_on_the_paths_start_unless_the_params_file_does(tmp_path):
+    """The lemniscate starts at 45 deg: sim_plant's default heading 0 would start it 45 deg off
+    (a jolt); a params_file placing the robot keeps its place."""
+    got = launch_plan.node_parameters("sim_plant", {"trajectory": "lemniscate"}, SHARE)[-1]
+    assert got["initial.theta"] == pytest.approx(math.pi / 4, abs=1e-4)
+    mine = tmp_path / "placed.yaml"
+    mine.write_text("sim_plant:\n  ros__parameters:\n    initial.x: 1.0\n")
+    got = launch_plan.node_parameters("sim_plant", {"trajectory": "lemniscate",
+                                                    "params_file": str(mine)}, SHARE)[-1]
+    assert "initial.theta" not in got
 
 
 def test_without_arguments_the_files_decide_but_lockstep_is_off():
@@ -474,7 +491,9 @@ def test_launch_file_applies_the_launch_arguments_last(monkeypatch, params_file)
     assert (carrot["package"], carrot["executable"]) == ("wmr_control", "carrot")
     assert carrot["parameters"] == DEFAULTS + [params_file, {
         "lockstep": True, "use_sim_time": True, "trajectory": "mixed"}]
-    assert nodes["sim_plant"]["parameters"][-1] == {"lockstep": True}
+    assert nodes["sim_plant"]["parameters"][-1] == {
+        "lockstep": True, **launch_plan.start_on_path(
+            launch_plan.check_arguments({"trajectory": "mixed"}), SHARE)}  # on the start
     assert declared == {a.name: a.default for a in launch_plan.ARGUMENTS}
 
 

@@ -9,7 +9,10 @@ Parameter sources of a node, lowest priority first:
 3. ``params_file``, if given (the user's file);
 4. the launch arguments, last: ``lockstep`` for the nodes of the loop (``markers`` only
    watches), ``use_sim_time: true`` for the nodes that follow sim_plant's clock in lockstep
-   (sim_plant owns the clock and never takes it), and ``trajectory`` for carrot when given.
+   (sim_plant owns the clock and never takes it), ``trajectory`` for carrot when given, and
+   sim_plant's start on the path (``initial.x``, ``initial.y``, ``initial.theta``: the path's
+   start heading at the carrot ``lead`` ahead, as ``wmr simulate`` and ``wmr bringup`` start;
+   the lemniscate starts at 45 deg) unless ``params_file`` places the robot (``initial.*``).
 
 ``base:=true`` starts the simulated differential-drive base instead of the tracking graph:
 ``sim_plant``, ``pid_controller`` and ``diff_drive`` (cmd_vel in), plus ``markers``.
@@ -31,7 +34,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from .paths import PATHS
+from .paths import PATHS, make_path
 
 CONTROL_NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller", "diff_drive")
 NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller",
@@ -121,8 +124,35 @@ def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str 
         overrides["use_sim_time"] = True
     if node == "carrot" and values["trajectory"]:
         overrides["trajectory"] = values["trajectory"]
+    if node == CLOCK_OWNER and not values["base"]:
+        overrides.update(start_on_path(values, share))
     sources.append(overrides)
     return sources
+
+
+def start_on_path(values: Mapping[str, Any], share: str) -> dict[str, float]:
+    """sim_plant's ``initial.*`` for the graph's trajectory (the launch argument, else the
+    carrot's ``trajectory`` in the files), from the carrot's path keys and ``lead`` in the
+    files; nothing when the user's params_file places the robot or no trajectory is known."""
+    from .loop import InitialPose  # numpy and the core: only when a plan is made
+    from .params import read_ros_params
+
+    files = [f for f in (os.path.join(share, "config", "wmr_control.yaml"),
+                         values["params_file"]) if f and os.path.isfile(f)]
+    carrot: dict[str, Any] = {}
+    for f in files:
+        carrot.update(read_ros_params(f, "carrot"))
+    if values["params_file"] and any(k.startswith("initial.") for k in read_ros_params(
+            values["params_file"], CLOCK_OWNER)):
+        return {}
+    trajectory = values["trajectory"] or carrot.get("trajectory", "")
+    if trajectory not in PATHS:
+        return {}
+    path = make_path(trajectory, {k: v for k, v in carrot.items()
+                                  if k.startswith(trajectory + ".")})
+    lead = carrot.get("lead", InitialPose().lead)
+    pose = InitialPose(lead=float(lead)).resolve(path)
+    return {"initial.x": pose.x, "initial.y": pose.y, "initial.theta": pose.theta}
 
 
 def plan(args: Mapping[str, str], share: str) -> list[NodePlan]:
