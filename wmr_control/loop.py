@@ -30,13 +30,13 @@ from .params import (
     numeric_fields,
     param,
     positive,
-    short_repr,
     spec_of,
 )
 from .path_clock import carrot_at, lead_param, ramp_param, time_ahead
 from .paths import MAX_EXTENT, PATHS, CarrotPoint, Path
 from .pid import PidParams, WheelSpeedPid
 from .plant import DynamicPlant, KinematicPlant, Pose
+from .routing import split_groups
 from .sensors import NoiseParams, SensorNoise
 
 #: One row per inner-loop step (wheel speeds at the wheel [rad/s], voltages [V], currents [A]).
@@ -374,16 +374,8 @@ def loop_config(values: Mapping[str, Any], plant: str = "dynamic",
                 robot: RobotParams | None = None, controller: str = "fbl") -> LoopConfig:
     """A validated :class:`LoopConfig` from dotted keys (robot, ``fbl.``, ``pid.``, ``sim.``,
     ``initial.``); path keys (``lemniscate.size``) are left to :func:`paths.make_path`."""
-    robot_values: dict[str, Any] = {}
-    groups: dict[str, dict[str, Any]] = {g: {} for g in CONTROLLER_GROUPS}
-    for key, value in values.items():
-        head = key.split(".", 1)[0]
-        if head in RobotParams.GROUPS:
-            robot_values[key] = value
-        elif head in groups:
-            groups[head][key] = value
-        elif head not in PATHS:
-            raise ParameterError(f"unknown parameter {short_repr(key)}")
+    groups = split_groups(values, (*RobotParams.GROUPS, *CONTROLLER_GROUPS), ignored=PATHS)
+    robot_values = {k: v for g in RobotParams.GROUPS for k, v in groups[g].items()}
     return LoopConfig(
         robot=(robot or RobotParams()).replace(robot_values),
         **{g: cls().replace(groups[g]) for g, cls in CONTROLLER_GROUPS.items()},
