@@ -60,6 +60,11 @@ class FblParams(ParamGroup):
         "bearing of the carrot seen from a robot on the path (removes the rho^2 kappa / 2 "
         "inward offset)", "0: the paper as it is", minimum=0.0, maximum=1.0,
         bounds="a share: [0, 1]")
+    chord_goal: float = param(
+        0.0, "1", "1: e_theta -> the chord angle of the path from the robot to the carrot, "
+        "(2/3)(theta_c - theta) - rho kappa / 6 (the improved law: exact on circles, to third "
+        "order where the curvature changes; replaces curvature_compensation)", "0: the paper",
+        minimum=0.0, maximum=1.0, integer=True, bounds="0 or 1")
 
     @property
     def period(self) -> float:
@@ -75,6 +80,9 @@ class FblParams(ParamGroup):
             raise ParameterError(
                 f"fbl.rho ({self.rho:g} m) must be 0 or at least fbl.min_distance "
                 f"({self.min_distance:g} m)")
+
+
+CHORD_ALPHA = 2.0 / 3.0  # weight of the heading difference in the chord goal (see fbl_law)
 
 
 class TrackingErrors(NamedTuple):
@@ -155,15 +163,41 @@ def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Po
     frak_b = r / (2 * d2) * (e_x * s - e_y * c)  # eq. 12
     # Right-hand side of eq. 13: K e - f_1R v_ref (f_1R of eq. 11), with an optional heading
     # offset: a robot on a path of curvature kappa sees a carrot rho ahead at asin(rho kappa / 2).
-    e_theta_goal = 0.0
-    if params.curvature_compensation:
-        chord = max(-1.0, min(1.0, 0.5 * params.rho * carrot.curvature))
-        e_theta_goal = params.curvature_compensation * math.asin(chord)
     p = params.k_l * err.e_l - (e_x * carrot.vx + e_y * carrot.vy) / d
-    q = params.k_theta * (err.e_theta - e_theta_goal) - (e_x * carrot.vy - e_y * carrot.vx) / d2
-    # f_2^-1 in closed form: row 1 of f_2 fixes the sum, row 2 then the difference.
     w_sum = -p * inv_a
-    w_diff = -(b / r) * (q + frak_b * w_sum)
+    if params.chord_goal and carrot.speed > 1e-9:
+        # The improved law: the output is y = e_theta - e_theta*, with e_theta* the angle from
+        # the robot's heading to the chord of the path between the robot and the carrot, for a
+        # robot on the path along its tangent. With the robot's heading theta, the carrot's
+        # heading theta_c and curvature kappa_c (chord length L = rho):
+        #   e_theta* = ALPHA wrap(theta_c - theta) + (1 - 2 ALPHA) asin(rho kappa_c / 2)
+        # with ALPHA = 2/3. On a circle theta_c - theta = 2 asin(rho kappa / 2), so e_theta* is
+        # asin(rho kappa / 2) exactly for any ALPHA. Where the curvature changes along the chord
+        # (kappa = kappa_0 + kappa_1 s), the chord's angle from the robot's tangent is
+        # kappa_0 rho / 2 + kappa_1 rho^2 / 6; the carrot's curvature alone (the
+        # curvature compensation) gives kappa_0 rho / 2 + kappa_1 rho^2 / 2, off by
+        # kappa_1 rho^2 / 3 (the lateral error rho kappa_1 rho^2 / 3 that remains with it);
+        # ALPHA = 2/3 weighs the two ends' tangents and the carrot's curvature so that the
+        # kappa_1 term is exact too (Simpson's rule): what is left is of third order in rho.
+        #   dy/dt = de_theta/dt - ALPHA (omega_c - dtheta/dt)         (kappa_c's rate dropped)
+        # so row 2 of f_2 carries (1 - ALPHA) r / b instead of r / b, and eq. 13 becomes
+        #   -B w_sum - (1 - ALPHA)(r / b) w_diff = K_theta y - f_1R,2 v_ref + ALPHA omega_c.
+        alpha = CHORD_ALPHA
+        delta = wrap_angle(carrot.heading - pose.theta)
+        half_chord = math.asin(max(-1.0, min(1.0, 0.5 * params.rho * carrot.curvature)))
+        goal = alpha * delta + (1.0 - 2.0 * alpha) * half_chord
+        q = (params.k_theta * wrap_angle(err.e_theta - goal)
+             - (e_x * carrot.vy - e_y * carrot.vx) / d2 + alpha * carrot.omega)
+        w_diff = -(b / ((1.0 - alpha) * r)) * (q + frak_b * w_sum)
+    else:
+        e_theta_goal = 0.0
+        if params.curvature_compensation:
+            chord = max(-1.0, min(1.0, 0.5 * params.rho * carrot.curvature))
+            e_theta_goal = params.curvature_compensation * math.asin(chord)
+        q = (params.k_theta * (err.e_theta - e_theta_goal)
+             - (e_x * carrot.vy - e_y * carrot.vx) / d2)
+        # f_2^-1 in closed form: row 1 of f_2 fixes the sum, row 2 then the difference.
+        w_diff = -(b / r) * (q + frak_b * w_sum)
     omega_r, omega_l = 0.5 * (w_sum + w_diff), 0.5 * (w_sum - w_diff)
     omega_r, omega_l, limited = limit_wheel_speeds(omega_r, omega_l, params.wheel_speed_limit)
     return FblOutput(omega_r, omega_l, err.e_l, err.e_theta, singular, limited)
