@@ -112,3 +112,23 @@ def test_a_failed_output_leaves_no_partial_file(tmp_path, capsys):
     assert main(["simulate", "--trajectory", "line", "--duration", "1e9", "--csv",
                  str(tmp_path / "new.csv")]) == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.csv"]
+
+
+@pytest.mark.parametrize("base", [False, True])
+def test_lockstep_refuses_a_pid_period_other_than_the_plants_publish_period(tmp_path, capfd,
+                                                                            base):
+    """In lockstep the PID steps once per joint_states: a params file giving pid_controller
+    a period that is not 1 / sim_plant's publish_rate is one line and exit 2 before any step
+    (pid.period via --set sets both and is accepted)."""
+    f = tmp_path / "p.yaml"
+    f.write_text("pid_controller:\n  ros__parameters:\n    period: 0.01\n")
+    mode = ["--base"] if base else ["--trajectory", "line"]
+    code = main(["bringup", *mode, "--lockstep", "--duration", "0.05", "--params-file", str(f)])
+    err = capfd.readouterr().err
+    assert code == 2
+    assert "period (0.01 s) must be 1 / sim_plant's publish_rate (200 Hz" in err
+    assert len([line for line in err.splitlines() if "error" in line]) == 1
+    assert "Traceback" not in err
+    if not base:
+        assert main(["bringup", *mode, "--lockstep", "--duration", "0.05", "--quiet",
+                     "--set", "pid.period=0.01", "--set", "fbl.rate=100"]) == 0

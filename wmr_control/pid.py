@@ -59,6 +59,19 @@ def check_voltage_limit(settings: Any) -> None:
     settings.pid.check_against(settings.motor)
 
 
+def check_lockstep_period(period: float, publish_rate: float) -> None:
+    """In lockstep the PID runs once per ``joint_states`` sample, i.e. every
+    ``1 / publish_rate`` of ``sim_plant``, whatever its ``period``; eq. 15's ``Ki_u = ki T``
+    and ``Kd_u = kd / T`` use ``period``, so the two must agree (``period * publish_rate =
+    1``): ParameterError naming both otherwise."""
+    if abs(period * publish_rate - 1.0) > 1e-9:
+        raise ParameterError(
+            f"in lockstep pid_controller runs once per joint_states sample: its period "
+            f"({period:g} s) must be 1 / sim_plant's publish_rate ({publish_rate:g} Hz -> "
+            f"{1.0 / publish_rate:g} s), or eq. 15's Ki*T and Kd/T use the wrong T (set "
+            "pid.period, which sets both, or both parameters alike)")
+
+
 class VelocityPid:
     """One channel of eq. 15 with output clamping to ``[-limit, limit]``."""
 

@@ -26,11 +26,12 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from ..bag import BagError
-from ..controllers import CONTROLLERS
 from ..loop import loop_config
 from ..node_params import PlantRates
 from ..params import RobotParams
-from ..paths import PATHS, make_path
+from ..paths import make_path
+from ..pid import check_lockstep_period
+from ..routing import BASE_ROUTES, GRAPH_ROUTES, Route, known_patterns, route_keys
 from ..series import SIGNAL_TOPICS, SeriesBuilder
 from .carrot import Carrot
 from .common import DATA_QOS, StopRequest, pose_of, to_ns
@@ -51,8 +52,8 @@ def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
     path), so a ``--params-file`` given as ROS arguments keeps the rest.
     """
     config = loop_config(values)  # raises ParameterError for a bad key or value
-    path = make_path(trajectory, {k: v for k, v in values.items() if k.startswith(trajectory)})
-    robot = {k: v for k, v in values.items() if k.split(".", 1)[0] in RobotParams.GROUPS}
+    path = make_path(trajectory, route_keys(values, {"path": Route(kept=(trajectory,))})["path"])
+    routed = route_keys(values, GRAPH_ROUTES)  # what each node declares of the keys
     start = config.initial.resolve(path)
     rates: dict[str, Any] = {}
     if "sim.physics_dt" in values:
@@ -60,23 +61,15 @@ def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
     if "pid.period" in values:
         rates["publish_rate"] = 1.0 / config.pid.period
     per_node: dict[str, dict[str, Any]] = {
-        "sim_plant": {**robot, **rates, "initial.x": start.x, "initial.y": start.y,
-                      "initial.theta": start.theta, "lockstep": lockstep,
+        "sim_plant": {**routed["sim_plant"], **rates, "initial.x": start.x,
+                      "initial.y": start.y, "initial.theta": start.theta, "lockstep": lockstep,
                       "publish_clock": sim_clock or lockstep,
                       "real_time_factor": real_time_factor},
-        "carrot": {"trajectory": trajectory, "lockstep": lockstep,
-                   **{k.split(".", 1)[1]: v for k, v in values.items()
-                      if k in ("initial.lead", "initial.ramp")},  # the carrot's start
-                   **({"rate": rates["publish_rate"]} if "publish_rate" in rates else {}),
-                   **{k: v for k, v in values.items() if k.split(".", 1)[0] in PATHS}},
-        "fbl_controller": {**robot, "lockstep": lockstep, "controller": controller,
-                           **{k.split(".", 1)[1]: v for k, v in values.items()
-                              if k.startswith("fbl.")},
-                           **{k: v for k, v in values.items()
-                              if k.split(".", 1)[0] in CONTROLLERS and not k.startswith("fbl.")}},
-        "pid_controller": {**robot, "lockstep": lockstep,
-                           **{k.split(".", 1)[1]: v for k, v in values.items()
-                              if k.startswith("pid.")}},
+        "carrot": {"trajectory": trajectory, "lockstep": lockstep, **routed["carrot"],
+                   **({"rate": rates["publish_rate"]} if "publish_rate" in rates else {})},
+        "fbl_controller": {**routed["fbl_controller"], "lockstep": lockstep,
+                           "controller": controller},
+        "pid_controller": {**routed["pid_controller"], "lockstep": lockstep},
     }
     if sim_clock or lockstep:
         for name in ("carrot", "fbl_controller", "pid_controller"):
@@ -162,6 +155,9 @@ def _run(context: Any, stop: StopRequest, trajectory: str, duration: float,
         nodes.append(FblController(parameter_overrides=overrides["fbl_controller"], **kw))
         pid = PidController(parameter_overrides=overrides["pid_controller"], **kw)
         nodes.append(pid)
+        if lockstep:
+            check_lockstep_period(pid.get_parameter("period").value,
+                                  plant.get_parameter("publish_rate").value)
         monitor = Monitor(robot, **kw)  # keys rows by message stamps: needs no /clock
         nodes.append(monitor)
         simulated = lockstep or sim_clock
@@ -249,16 +245,6 @@ def _spin(executor, context, plant: SimPlant, duration: float, simulated: bool,
 
 # wmr bringup --base ---------------------------------------------------------------------------
 
-#: ``--set`` keys of the base and the node that owns them (the name it declares).
-BASE_KEYS: dict[str, tuple[str, ...]] = {
-    "chassis.": ("sim_plant", "pid_controller", "diff_drive"),
-    "motor.": ("sim_plant", "pid_controller"),
-    "pid.": ("pid_controller",),
-    "initial.": ("sim_plant",), "noise.": ("sim_plant",), "slip.": ("sim_plant",),
-    "linear.x.": ("diff_drive",), "angular.z.": ("diff_drive",), "odom.": ("diff_drive",),
-    "cmd_vel_timeout": ("diff_drive",), "wheel_speed_limit": ("diff_drive",),
-    "use_stamped_cmd_vel": ("diff_drive",),
-}
 BASE_NODES = ("sim_plant", "pid_controller", "diff_drive")
 
 
@@ -270,15 +256,11 @@ def base_overrides(values: Mapping[str, Any], lockstep: bool, sim_clock: bool,
         "sim_plant": {"lockstep": lockstep, "publish_clock": sim_clock or lockstep,
                       "real_time_factor": real_time_factor},
         "pid_controller": {"lockstep": lockstep}, "diff_drive": {"lockstep": lockstep}}
-    for key, value in values.items():
-        owners = next((nodes for prefix, nodes in BASE_KEYS.items()
-                       if key == prefix or (prefix.endswith(".") and key.startswith(prefix))),
-                      None)
-        if owners is None:
-            known = ", ".join(k + ("*" if k.endswith(".") else "") for k in BASE_KEYS)
-            raise ValueError(f"unknown parameter {key!r} for --base (keys: {known})")
-        for node in owners:
-            per_node[node][key[len("pid."):] if key.startswith("pid.") else key] = value
+    known = ", ".join(known_patterns(BASE_ROUTES))
+    routed = route_keys(values, BASE_ROUTES, unknown=lambda key: ValueError(
+        f"unknown parameter {key!r} for --base (keys: {known})"))
+    for node, params in routed.items():
+        per_node[node].update(params)
     if sim_clock or lockstep:
         for name in ("pid_controller", "diff_drive"):
             per_node[name]["use_sim_time"] = True
@@ -335,6 +317,9 @@ def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
             nodes.append(plant)
             pid = PidController(parameter_overrides=overrides["pid_controller"], **kw)
             nodes += [pid, DiffDrive(parameter_overrides=overrides["diff_drive"], **kw)]
+            if lockstep:
+                check_lockstep_period(pid.get_parameter("period").value,
+                                      plant.get_parameter("publish_rate").value)
             monitor = PoseMonitor(**kw)
             nodes.append(monitor)
             executor = EventsExecutor(context=context)
