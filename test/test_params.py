@@ -86,10 +86,25 @@ def test_invalid_values_are_refused_naming_the_parameter(robot, key, value, word
 
 
 def test_zero_switches_effects_off(robot):
+    """Each effect at 0 is gone from the plant, not just stored as 0."""
+    from wmr_control.plant import DynamicPlant
+
     off = robot.replace({"motor.coulomb_friction": 0, "motor.stiction_torque": 0,
                          "motor.current_limit": 0, "motor.dead_zone": 0,
                          "motor.viscous_friction": 0})
-    assert off.motor.current_limit == 0.0
+    m = off.motor
+    small = 0.6 * robot.motor.dead_zone  # inside the default dead zone
+    held, free = DynamicPlant(robot, dt=0.001), DynamicPlant(off, dt=0.001)
+    held.advance(small, small, 0.01)
+    free.advance(small, small, 0.01)
+    assert held.state.current_r == 0.0 and free.state.current_r > 0.0  # no dead zone
+    free.advance(small, small, 2.0)
+    assert not (free.state.stuck_r or free.state.stuck_l)  # no stiction
+    # neither Coulomb nor viscous friction: the steady speed is u / K_e (back-EMF alone)
+    assert free.state.motor_speed_r == pytest.approx(small / m.back_emf_constant, rel=1e-6)
+    burst = DynamicPlant(off, dt=0.0005)
+    burst.advance(48.0, 48.0, 0.002)
+    assert abs(burst.state.current_r) > 2 * robot.motor.current_limit  # no current limit
 
 
 def test_params_file_errors_name_the_file(tmp_path):
