@@ -20,8 +20,11 @@ def test_cross_track_distance_to_a_circle():
     assert cross_track_distances(line, pts) == pytest.approx(expected, abs=2e-6)
 
 
-@pytest.mark.parametrize("name", ["lemniscate", "mixed"])
-def test_closed_loop_tracks_the_paper_experiments(name):
+@pytest.mark.parametrize("name, cross_track", [("lemniscate", 1.5e-3), ("mixed", 1.2e-3)])
+def test_closed_loop_tracks_the_paper_experiments(name, cross_track):
+    """20 s of each: RMS cross-track within ~20 % of what it measures (1.27 mm, 0.97 mm; the
+    README's 1.2 / 1.1 mm over the whole runs), |e_l| below 0.1 mm after the start (measured
+    17 um, 42 um) and no saturated voltage after it (peaks 25 V, 40 V of 48 V)."""
     path = make_path(name)
     config = LoopConfig()
     result = run_closed_loop(path, config, 20.0)
@@ -30,11 +33,12 @@ def test_closed_loop_tracks_the_paper_experiments(name):
     m = tracking_metrics(s, config.robot, config.fbl.wheel_speed_limit)
     exact = tracking_metrics(s, config.robot, config.fbl.wheel_speed_limit, path.polyline(20.0))
     # the carrot's 5 ms trace is as good a geometric path as the exact 5 mm polyline
-    assert m["cross_track_rms_m"] == pytest.approx(exact["cross_track_rms_m"], abs=2e-5)
-    assert m["cross_track_rms_m"] < 0.01
+    assert m["cross_track_rms_m"] == pytest.approx(exact["cross_track_rms_m"], abs=2e-6)
+    assert m["cross_track_rms_m"] < cross_track
     late = s["t"] > 2.0
-    assert np.max(np.abs(s["e_l"][late])) < 0.01
-    assert np.max(np.abs(s["u_r"])) <= config.robot.motor.supply_voltage
+    assert np.max(np.abs(s["e_l"][late])) < 1e-4
+    for u in (s["u_r"][late], s["u_l"][late]):
+        assert np.max(np.abs(u)) < config.robot.motor.supply_voltage  # never saturated
     # metrics' energy from the samples agrees with the plant's own count
     assert m["energy_j"] == pytest.approx(result.energy_j, rel=0.02)
 
@@ -53,6 +57,7 @@ def test_outer_loop_can_run_slower_than_the_inner_one():
     refs = s["omega_r_ref"][1:401]
     # references change only every fourth inner step
     changes = np.flatnonzero(np.diff(refs))
+    assert len(changes) >= 90  # 100 new references in 400 steps (some may repeat a value)
     assert np.all((changes + 1) % 4 == 3)
 
 

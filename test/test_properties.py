@@ -3,6 +3,7 @@ step give finite outputs within their limits."""
 
 import math
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -25,6 +26,16 @@ carrots = st.builds(CarrotPoint, st.just(0.0), coord, coord, speed, speed,
 near = st.tuples(small, small)  # carrot offsets right on the robot
 
 
+def assert_limited_as_flagged(out, limit):
+    """A limited pair is scaled exactly onto the limit (not below it); an unlimited one is
+    within it."""
+    peak = max(abs(out.omega_r_ref), abs(out.omega_l_ref))
+    if out.limited:
+        assert peak == pytest.approx(limit, rel=1e-12)
+    else:
+        assert peak <= limit
+
+
 @settings(max_examples=400, deadline=None)
 @given(poses, carrots, st.sampled_from(sorted(CONTROLLERS)))
 def test_outer_loops_are_finite_and_limited(pose, carrot, controller):
@@ -33,7 +44,7 @@ def test_outer_loops_are_finite_and_limited(pose, carrot, controller):
     own = config.fbl if controller == "fbl" else getattr(config, controller)
     out = law(own, config.fbl, 0.1, 0.5, pose, carrot)
     assert all(math.isfinite(v) for v in out[:4])
-    assert max(abs(out.omega_r_ref), abs(out.omega_l_ref)) <= config.fbl.wheel_speed_limit + 1e-9
+    assert_limited_as_flagged(out, config.fbl.wheel_speed_limit)
 
 
 @settings(max_examples=300, deadline=None)
@@ -43,7 +54,14 @@ def test_fbl_is_finite_with_the_carrot_on_the_robot(pose, offset, vx, vy):
     params = FblParams(rho=0.0)
     out = fbl_law(params, 0.1, 0.5, pose, carrot)
     assert all(math.isfinite(v) for v in out[:4])
-    assert max(abs(out.omega_r_ref), abs(out.omega_l_ref)) <= params.wheel_speed_limit + 1e-9
+    assert_limited_as_flagged(out, params.wheel_speed_limit)
+    free = fbl_law(params.replace({"fbl.wheel_speed_limit": 1e6}), 0.1, 0.5, pose, carrot)
+    if out.limited and not free.limited:  # scaled by one factor: the curvature is kept
+        k = params.wheel_speed_limit / max(abs(free.omega_r_ref), abs(free.omega_l_ref))
+        assert (out.omega_r_ref, out.omega_l_ref) == pytest.approx(
+            (k * free.omega_r_ref, k * free.omega_l_ref), rel=1e-9, abs=1e-12)
+    elif not free.limited:
+        assert (out.omega_r_ref, out.omega_l_ref) == (free.omega_r_ref, free.omega_l_ref)
 
 
 @settings(max_examples=200, deadline=None)
