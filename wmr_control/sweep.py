@@ -456,9 +456,16 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], grid: Sequence[GridAxis],
                 with np.errstate(all="ignore"):
                     z = np.nanmin(z.reshape(shape[0], shape[1], -1), axis=2)
             xs, ys = grid[1].values, grid[0].values
-            mesh = ax.pcolormesh(_edges(xs), _edges(ys), z, shading="flat", cmap="viridis")
-            fig.colorbar(mesh, ax=ax, label=metric + (" (best over the other axes)"
-                                                      if len(grid) > 2 else ""))
+            finite = z[np.isfinite(z)]
+            spread = len(finite) and finite.min() > 0 and finite.max() > 10 * finite.min()
+            norm = matplotlib.colors.LogNorm() if spread else None  # decades: a log scale
+            mesh = ax.pcolormesh(_edges(xs), _edges(ys), z, shading="flat", cmap="viridis",
+                                 norm=norm)
+            bar = fig.colorbar(mesh, ax=ax, label=metric + (" (best over the other axes)"
+                                                            if len(grid) > 2 else ""))
+            if not spread:
+                bar.formatter.set_useOffset(False)
+                bar.update_ticks()
             if np.isfinite(z).any():
                 iy, ix = np.unravel_index(np.nanargmin(z), z.shape)
                 ax.plot(xs[ix], ys[iy], "r*", ms=14, label=f"best: {z[iy, ix]:.4g}")

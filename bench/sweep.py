@@ -1,0 +1,92 @@
+"""Sweep throughput on 1 and 2 cores, and a tune run's budget and wall time (issue 14).
+
+Prints runs per second of ``wmr sweep``'s engine (``sweep.run_sweep``: a process pool of
+``--workers`` processes) on the same grid, the speed-up with 2, and one ``wmr tune`` of the
+paper's FBL gains (K_l, K_theta, rho) on the lemniscate (budget, wall time, paper vs tuned
+on it and on the held-out mixed path). ``--figure FILE`` also writes the README's sweep figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from wmr_control.sweep import SweepSpec, parse_grid, plot_sweep, points, pool, run_sweep  # noqa: E402
+from wmr_control.tune import Weights, compare, format_comparison, parse_bound, tune  # noqa: E402
+
+
+def cpu_seconds() -> float:
+    """CPU time of this process and its reaped children (the pool's workers)."""
+    own, children = (resource.getrusage(w) for w in (resource.RUSAGE_SELF,
+                                                        resource.RUSAGE_CHILDREN))
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def throughput(workers: int, spec: SweepSpec, pts: list) -> tuple[float, float, list]:
+    """Runs per wall second and per CPU second with ``workers`` processes pinned to as many
+    cores."""
+    cores = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, cores[:workers])  # the pool's processes inherit it
+    try:
+        start, cpu = time.perf_counter(), cpu_seconds()
+        rows = run_sweep(spec, pts, workers=workers)
+        wall, cpu = time.perf_counter() - start, cpu_seconds() - cpu
+        return len(pts) / wall, len(pts) / cpu, rows
+    finally:
+        os.sched_setaffinity(0, cores)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--runs-grid", type=int, default=8, help="values per grid axis")
+    ap.add_argument("--duration", type=float, default=60.0, help="s of each sweep run")
+    ap.add_argument("--budget", type=int, default=91, help="runs of the tune")
+    ap.add_argument("--tune-duration", type=float, default=90.0)
+    ap.add_argument("--figure", help="write the sweep's heat map here (docs/sweep.png)")
+    ap.add_argument("--no-tune", action="store_true", help="the throughput only")
+    args = ap.parse_args()
+
+    n = args.runs_grid
+    grid = [parse_grid(f"fbl.k_theta=-120:-10:{n}"), parse_grid(f"fbl.rho=0.01:0.15:{n}")]
+    spec = SweepSpec("lemniscate", duration=args.duration)
+    pts = points(grid)
+    print(f"sweep: {len(pts)} runs of the lemniscate, {args.duration:g} s each, grid "
+          f"{' x '.join(a.key for a in grid)} (load average before: {os.getloadavg()[0]:.2f})")
+    rates = {}
+    rows = []
+    for workers in (1, 2):
+        rates[workers], per_cpu, rows = throughput(workers, spec, pts)
+        print(f"  {workers} core{'s' if workers > 1 else ''}: {rates[workers]:.3g} runs/s "
+              f"({rates[workers] * args.duration:.0f} simulated s per wall s; "
+              f"{per_cpu:.3g} runs per CPU second)")
+    print(f"  speed-up with 2 cores: {rates[2] / rates[1]:.2f}x")
+    if args.figure:
+        plot_sweep(rows, grid, [], "cross_track_rms_settled_m", args.figure,
+                   f"lemniscate, {args.duration:g} s: settled RMS cross-track [m]")
+        print(f"  figure written to {args.figure}")
+
+    if args.no_tune:
+        return
+    tspec = SweepSpec("lemniscate", duration=args.tune_duration)
+    holdout = SweepSpec("mixed")
+    bounds = [parse_bound("fbl.k_l=-200:-5"), parse_bound("fbl.k_theta=-200:-5"),
+              parse_bound("fbl.rho=0.01:0.2")]
+    with pool(2) as p:
+        result = tune(tspec, bounds, args.budget, Weights(), popsize=5, seed=1, workers=p.map)
+        table = compare(tspec, holdout, result, Weights(), p.map)
+    print(f"tune: fbl.k_l, fbl.k_theta, fbl.rho on the lemniscate ({args.tune_duration:g} s), "
+          f"budget {args.budget}: {result.runs} runs in {result.wall_time:.1f} s on 2 cores "
+          f"({result.generations} generations)")
+    for key in result.keys:
+        print(f"  {key}: {result.start[key]:.4g} -> {result.tuned[key]:.4g}")
+    print(format_comparison(table))
+
+
+if __name__ == "__main__":
+    main()
