@@ -6,7 +6,8 @@
   the stamp of the feedback sample that caused it), p50 / p99 / max, deadlines missed (a voltage
   later than one publish period, or a sample never answered), CPU per node.
 * Lockstep throughput, simulated seconds per wall second: the four nodes in one process
-  (``wmr bringup --lockstep``) and as four processes.
+  (``wmr bringup --lockstep``) and as four processes, and the rclpy floor of that graph
+  measured in the same run (:func:`lockstep_floor`: the same hops, no computation).
 
 Run: .venv/bin/python bench/graph.py [--seconds 20] [--lockstep-seconds 60]
 """
@@ -20,17 +21,25 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import TransformStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from tf2_msgs.msg import TFMessage
 
 from wmr_control.nodes.bringup import run_bringup
 from wmr_control.nodes.common import DATA_QOS, to_ns
+from wmr_control.series import SIGNAL_TOPICS
 
 NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller")
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -147,20 +156,156 @@ def lockstep_four_processes(seconds: float) -> float:
     return sim / wall
 
 
+# The rclpy floor of the lockstep graph -------------------------------------------------------
+
+def _floor_messages() -> dict[str, Any]:
+    """One message of each kind the graph sends, filled as the nodes fill them (two wheel
+    joints, covariances), built once: the floor does no computation."""
+    names = ["wheel_right_joint", "wheel_left_joint"]
+    odom = Odometry()
+    odom.header.frame_id, odom.child_frame_id = "odom", "base_link"
+    odom.pose.covariance = [1e-12] * 36
+    odom.twist.covariance = [1e-12] * 36
+    carrot = Odometry()
+    carrot.header.frame_id, carrot.child_frame_id = "odom", "carrot"
+    joints = JointState(name=names, position=[0.0, 0.0], velocity=[0.0, 0.0],
+                        effort=[0.0, 0.0])
+    ref = JointState(name=names, velocity=[0.0, 0.0])
+    volts = JointState(name=names, effort=[0.0, 0.0])
+    error = Vector3Stamped()
+    error.header.frame_id = "base_link"
+    tf = TFMessage(transforms=[TransformStamped()])
+    tf.transforms[0].header.frame_id, tf.transforms[0].child_frame_id = "odom", "base_link"
+    return {"odom": odom, "carrot": carrot, "joints": joints, "ref": ref, "volts": volts,
+            "error": error, "tf": tf, "clock": Clock()}
+
+
+def lockstep_floor(seconds: float, rate: float = 200.0) -> float:
+    """Simulated seconds per wall second of the lockstep graph's hops alone: the same nodes
+    (a plant, a carrot, the two controllers and the monitor) in one process on an
+    EventsExecutor, the same topics, message types, QoS and /clock time sources, each block
+    answering a step as soon as both its inputs of that stamp are in, and no computation."""
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    m = _floor_messages()
+    period_ns = int(round(1e9 / rate))
+    sim_time = [Parameter("use_sim_time", value=True)]
+    plant = rclpy.create_node("sim_plant", context=context)
+    carrot = rclpy.create_node("carrot", context=context, parameter_overrides=sim_time)
+    fbl = rclpy.create_node("fbl_controller", context=context, parameter_overrides=sim_time)
+    pid = rclpy.create_node("pid_controller", context=context, parameter_overrides=sim_time)
+    monitor = rclpy.create_node("wmr_monitor", context=context)
+    nodes = [plant, carrot, fbl, pid, monitor]
+    clock_pub = plant.create_publisher(Clock, "/clock", QoSProfile(depth=10))
+    odom_pub = plant.create_publisher(Odometry, "odom", DATA_QOS)
+    joint_pub = plant.create_publisher(JointState, "joint_states", DATA_QOS)
+    tf_pub = plant.create_publisher(TFMessage, "/tf", QoSProfile(depth=100))
+    carrot_pub = carrot.create_publisher(Odometry, "carrot", DATA_QOS)
+    ref_pub = fbl.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
+    error_pub = fbl.create_publisher(Vector3Stamped, "tracking_error", DATA_QOS)
+    volt_pub = pid.create_publisher(JointState, "motor_voltage", DATA_QOS)
+    state = {"ns": 0, "fbl": [None, None], "pid": [None, None]}
+
+    def stamp(ns: int) -> Time:
+        return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+    def publish_step() -> None:
+        t = stamp(state["ns"])
+        m["clock"].clock = t
+        clock_pub.publish(m["clock"])
+        for key, pub in (("odom", odom_pub), ("joints", joint_pub)):
+            m[key].header.stamp = t
+            pub.publish(m[key])
+        m["tf"].transforms[0].header.stamp = t
+        tf_pub.publish(m["tf"])
+
+    def on_voltage(msg: JointState) -> None:
+        if to_ns(msg.header.stamp) == state["ns"]:
+            state["ns"] += period_ns
+            publish_step()
+
+    def on_clock(msg: Clock) -> None:
+        m["carrot"].header.stamp = msg.clock
+        carrot_pub.publish(m["carrot"])
+
+    def gate(name: str, slot: int, answer: Callable[[Time], None]) -> Callable[[Any], None]:
+        def offer(msg: Any) -> None:
+            seen = state[name]
+            seen[slot] = to_ns(msg.header.stamp)
+            if seen[0] == seen[1]:
+                seen[0] = seen[1] = None
+                answer(msg.header.stamp)
+        return offer
+
+    def fbl_answer(t: Time) -> None:
+        m["ref"].header.stamp = m["error"].header.stamp = t
+        ref_pub.publish(m["ref"])
+        error_pub.publish(m["error"])
+
+    def pid_answer(t: Time) -> None:
+        m["volts"].header.stamp = t
+        volt_pub.publish(m["volts"])
+
+    plant.create_subscription(JointState, "motor_voltage", on_voltage, DATA_QOS)
+    carrot.create_subscription(Clock, "/clock", on_clock, DATA_QOS)
+    carrot.create_subscription(Odometry, "odom", lambda msg: None, DATA_QOS)
+    fbl.create_subscription(Odometry, "odom", gate("fbl", 0, fbl_answer), DATA_QOS)
+    fbl.create_subscription(Odometry, "carrot", gate("fbl", 1, fbl_answer), DATA_QOS)
+    pid.create_subscription(JointState, "joint_states", gate("pid", 0, pid_answer), DATA_QOS)
+    pid.create_subscription(JointState, "wheel_speed_ref", gate("pid", 1, pid_answer),
+                            DATA_QOS)
+    types = {"odom": Odometry, "carrot": Odometry, "tracking_error": Vector3Stamped}
+    for topic in SIGNAL_TOPICS:
+        monitor.create_subscription(types.get(topic, JointState), topic, lambda msg: None,
+                                    DATA_QOS)
+    executor = EventsExecutor(context=context)
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        expected = {"/odom": 3, "/joint_states": 2, "/carrot": 2, "/wheel_speed_ref": 2,
+                    "/motor_voltage": 2, "/tracking_error": 1, "/clock": 4}
+        end = time.monotonic() + 15.0
+        while time.monotonic() < end and not all(plant.count_subscribers(t) >= n
+                                                 for t, n in expected.items()):
+            executor.spin_once(timeout_sec=0.02)
+        start = time.monotonic()
+        publish_step()
+        goal = int(seconds * 1e9)
+        while state["ns"] < goal and time.monotonic() < start + 30.0 + 10 * seconds:
+            executor.spin_once(timeout_sec=0.05)
+        wall = time.monotonic() - start
+    finally:
+        executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return state["ns"] * 1e-9 / wall
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=20.0, help="real-time measurement")
     parser.add_argument("--publish-rate", type=float, default=200.0)
     parser.add_argument("--lockstep-seconds", type=float, default=60.0,
                         help="simulated seconds per lockstep measurement")
+    parser.add_argument("--lockstep-only", action="store_true",
+                        help="the floor and the one-process lockstep run only")
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(30 + os.getpid() % 60))
-    real_time(args.seconds, args.publish_rate)
+    if not args.lockstep_only:
+        real_time(args.seconds, args.publish_rate)
+    floor = lockstep_floor(args.lockstep_seconds)
     one = lockstep_one_process(args.lockstep_seconds)
-    four = lockstep_four_processes(args.lockstep_seconds)
-    print(f"lockstep throughput (lemniscate, {args.lockstep_seconds:g} s simulated): "
-          f"one process {one:.1f} s/s, four processes {four:.1f} s/s")
+    print(f"lockstep throughput (lemniscate, {args.lockstep_seconds:g} s simulated), "
+          "simulated s per wall s:")
+    print(f"  rclpy floor (same hops and message types, no computation, one process, "
+          f"EventsExecutor, 200 Hz): {floor:.1f}")
+    print(f"  one process (wmr bringup --lockstep): {one:.1f} = {100 * one / floor:.0f} % of "
+          "the floor")
+    if not args.lockstep_only:
+        four = lockstep_four_processes(args.lockstep_seconds)
+        print(f"  four processes: {four:.1f}")
     return 0
 
 
