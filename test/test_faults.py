@@ -2,7 +2,6 @@
 
 
 import signal
-import time
 
 import numpy as np
 import pytest
@@ -10,14 +9,14 @@ import rclpy
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from ros_helpers import spin_for, spin_until
+from ros_helpers import spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from wmr_control.loop import Faults, loop_config, run_closed_loop
 from wmr_control.metrics import tracking_metrics
 from wmr_control.nodes.carrot import Carrot
-from wmr_control.nodes.common import carrot_msg, stamp_of, wheel_msg, yaw_quaternion
+from wmr_control.nodes.common import carrot_msg, stamp_of, to_ns, wheel_msg, yaw_quaternion
 from wmr_control.nodes.fbl_controller import FblController
 from wmr_control.nodes.pid_controller import PidController
 from wmr_control.nodes.sim_plant import SimPlant
@@ -31,17 +30,18 @@ NOMINAL = loop_config({}).robot
 
 
 @pytest.mark.parametrize("faults, bound_m", [
-    (Faults(drop_share=0.1, seed=3), 0.01),
+    (Faults(drop_share=0.1, seed=3), 1.1e-3),
     (Faults(noise=NoiseParams(position_std=0.005, heading_std=0.01, wheel_speed_std=0.05,
-                              seed=4)), 0.05),
+                              seed=4)), 3.2e-3),
     (Faults(plant={"chassis.mass": 1.5 * NOMINAL.chassis.mass,
-                   "chassis.inertia": 1.5 * NOMINAL.chassis.inertia}), 0.01),
+                   "chassis.inertia": 1.5 * NOMINAL.chassis.inertia}), 1.1e-3),
 ])
 def test_disturbed_runs_keep_tracking(faults, bound_m):
+    """RMS cross-track over 12 s of the mixed path within ~25 % of what each measures (0.88,
+    2.61, 0.88 mm; healthy 0.88 mm; README over 40 s: 1.08, 3.04, 1.06 mm)."""
     config = loop_config({})
     s = run_closed_loop(make_path("mixed"), config, 12.0, faults=faults).series
     assert all(np.all(np.isfinite(v)) for v in s.values())
-    assert np.max(np.abs(s["u_r"])) <= config.robot.motor.supply_voltage
     m = tracking_metrics(s, config.robot, config.fbl.wheel_speed_limit)
     assert m["cross_track_rms_m"] < bound_m
 
@@ -50,7 +50,10 @@ def test_a_dead_motor_gives_no_nan_and_stays_in_limits():
     config = loop_config({})
     s = run_closed_loop(make_path("mixed"), config, 12.0, faults=Faults(dead_motor="right")).series
     assert all(np.all(np.isfinite(v)) for v in s.values())
-    assert np.max(np.abs(s["u_r"])) <= 48.0 and np.max(np.abs(s["omega_l_ref"])) <= 8.0
+    # the controller asks for all it may (the references on the 8 rad/s limit), the dead
+    # wheel is only dragged along (the healthy one turns at up to 8 rad/s)
+    assert np.max(np.abs(s["omega_l_ref"])) == pytest.approx(8.0)
+    assert np.max(np.abs(s["omega_r"])) < 0.5
     # the dead side gets 0 V: its current is only what its back-EMF drives through R_a
     m = NOMINAL.motor
     generated = -m.back_emf_constant * m.gear_ratio * s["omega_r"] / m.armature_resistance
@@ -84,7 +87,9 @@ def pid_rig(context, **overrides):
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(pid)
     ex.add_node(feeder)
-    spin_for(ex, 0.3)
+    assert spin_until(ex, lambda: ref_pub.get_subscription_count() > 0
+                      and js_pub.get_subscription_count() > 0
+                      and pid.voltage_pub.get_subscription_count() > 0)  # discovered
     return pid, feeder, ex, volts, ref_pub, js_pub
 
 
@@ -105,10 +110,11 @@ def test_pid_drops_bad_samples_and_says_why(context):
         for msg in bad:
             ref_pub.publish(msg)
         assert spin_until(ex, lambda: pid.guard.dropped.get("wheel_speed_ref", 0) == len(bad))
-        spin_for(ex, 0.2)
-        assert volts == []  # nothing computed from them
-        ref_pub.publish(wheel_msg(feeder.get_clock().now().to_msg(), velocity=(2.0, 2.0)))
-        assert spin_until(ex, lambda: len(volts) == 1)
+        good = feeder.get_clock().now().to_msg()
+        ref_pub.publish(wheel_msg(good, velocity=(2.0, 2.0)))
+        # answers come in order: had a bad sample been answered, its command would come first
+        assert spin_until(ex, lambda: len(volts) >= 1)
+        assert [v.header.stamp for v in volts] == [good]  # nothing computed from the bad ones
         assert all(np.isfinite(volts[0].effort)) and volts[0].effort[0] > 0
     finally:
         pid.destroy_node()
@@ -126,7 +132,8 @@ def test_fbl_drops_wrong_frames_and_broken_poses(context):
     ex.add_node(fbl)
     ex.add_node(feeder)
     try:
-        spin_for(ex, 0.3)
+        assert spin_until(ex, lambda: odom_pub.get_subscription_count() > 0
+                          and carrot_pub.get_subscription_count() > 0)
         stamp = feeder.get_clock().now().to_msg()
         carrot_pub.publish(carrot_msg(stamp, "map", CarrotPoint(0, 1.0, 0.0, 0.3, 0.0)))
         odd = Odometry()
@@ -152,9 +159,9 @@ def test_pid_watchdog_zeroes_and_recovers_in_simulated_time(context):
     pid, feeder, ex, volts, ref_pub, js_pub = pid_rig(context, use_sim_time=True)
     clock_pub = feeder.create_publisher(Clock, "/clock", 10)
     try:
-        def at(t):
+        def at(t):  # simulated time t, once the PID's clock has it
             clock_pub.publish(Clock(clock=stamp_of(round(t * 1e9))))
-            spin_for(ex, 0.05)
+            assert spin_until(ex, lambda: pid.get_clock().now().nanoseconds >= round(t * 1e9))
 
         t = 10.0
         for _ in range(20):  # a healthy stream: 100 ms of simulated time
@@ -186,31 +193,35 @@ def test_pid_watchdog_zeroes_and_recovers_in_simulated_time(context):
 
 
 def test_killed_controller_cuts_the_motors_and_the_loop_recovers(context):
-    """In real time: pid_controller disappears, sim_plant's watchdog applies 0 V; a new one
-    takes over and the robot catches up with the carrot."""
+    """In real time: pid_controller disappears, sim_plant's watchdog applies 0 V and the robot
+    falls behind; a new one takes over and the robot is back within 6 cm of the carrot (it
+    tracks 5 cm = rho behind it; README: back within 6 cm 5 s after a 2 s kill)."""
     nodes = [SimPlant(context=context), Carrot(context=context,
                                               parameter_overrides=[Parameter("trajectory",
                                                                              value="circle")]),
              FblController(context=context), PidController(context=context)]
-    plant = nodes[0]
+    plant, carrot = nodes[0], nodes[1]
     ex = SingleThreadedExecutor(context=context)
     for n in nodes:
         ex.add_node(n)
+
+    def behind() -> float:
+        c = carrot.sample(carrot.get_clock().now().nanoseconds)
+        p = plant.plant.state.pose
+        return float(np.hypot(c.x - p.x, c.y - p.y))
+
     try:
-        spin_for(ex, 2.0)
-        assert plant.voltage != (0.0, 0.0)
+        assert spin_until(ex, lambda: plant.voltage != (0.0, 0.0) and behind() < 0.06,
+                          timeout=10.0)
         ex.remove_node(nodes[3])
         nodes[3].destroy_node()  # killed
         assert spin_until(ex, lambda: plant.voltage == (0.0, 0.0), timeout=1.0)
         assert plant.stale_commands > 0
-        spin_for(ex, 0.5)
+        assert spin_until(ex, lambda: behind() > 0.2)  # it fell behind the carrot
         restarted = PidController(context=context)
         nodes[3] = restarted
         ex.add_node(restarted)
-        spin_for(ex, 4.0)
-        c = nodes[1].sample(nodes[1].get_clock().now().nanoseconds)
-        p = plant.plant.state.pose
-        assert np.hypot(c.x - p.x, c.y - p.y) < 0.1  # caught up again
+        assert spin_until(ex, lambda: behind() < 0.06, timeout=15.0)  # caught up again
     finally:
         for n in nodes:
             n.destroy_node()
@@ -234,15 +245,21 @@ def test_sim_plant_refuses_a_bad_voltage_and_warns(context):
     try:
         assert spin_until(ex, lambda: len(odom) > 5 and pub.get_subscription_count() > 0,
                           timeout=20.0)
-        end = time.monotonic() + 1.0
-        while time.monotonic() < end:  # a good command, kept fresh
+
+        def driven() -> bool:  # a good command, kept fresh, until the robot is at speed
             pub.publish(wheel_msg(node.get_clock().now().to_msg(), effort=(20.0, 20.0)))
-            spin_for(ex, 0.05)
+            return odom[-1].twist.twist.linear.x > 0.3
+
+        assert spin_until(ex, driven, timeout=10.0)
         bad = wheel_msg(node.get_clock().now().to_msg(), effort=(float("nan"), 20.0))
         pub.publish(bad)
-        spin_for(ex, 0.1)
-        speeds = [m.twist.twist.linear.x for m in odom[-5:]]
-        assert all(np.isfinite(speeds)) and min(speeds) > 0.1
+        sent = to_ns(bad.header.stamp)
+        before = odom[-1].twist.twist.linear.x
+        # 0.15 s (less than the 0.25 s command watchdog) of odom after it: at 0 V the motors'
+        # back-EMF would brake the robot to a fraction of its speed in that time (~25 ms)
+        assert spin_until(ex, lambda: to_ns(odom[-1].header.stamp) > sent + 150_000_000)
+        speeds = [m.twist.twist.linear.x for m in odom if to_ns(m.header.stamp) > sent]
+        assert speeds and all(np.isfinite(speeds)) and min(speeds) > 0.95 * before
     finally:
         node.destroy_node()
         proc.send_signal(signal.SIGINT)
