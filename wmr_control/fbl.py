@@ -83,6 +83,8 @@ class FblParams(ParamGroup):
 
 
 CHORD_ALPHA = 2.0 / 3.0  # weight of the heading difference in the chord goal (see fbl_law)
+CHORD_MAX_TURN = 0.1  # rad: M, the smooth bound (M tanh(x / M)) on the heading difference
+# beyond an arc's, x = theta_c - theta - 2 asin(rho kappa_c / 2), that the chord goal follows
 
 
 class TrackingErrors(NamedTuple):
@@ -185,10 +187,19 @@ def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Po
         alpha = CHORD_ALPHA
         delta = wrap_angle(carrot.heading - pose.theta)
         half_chord = math.asin(max(-1.0, min(1.0, 0.5 * params.rho * carrot.curvature)))
+        expected = 2.0 * half_chord  # theta_c - theta for a robot on an arc of kappa_c
+        # Beyond an arc's heading difference the chord is no arc of the path (a corner: the
+        # carrot's heading has turned, the chord has not; or a robot far off the path's
+        # heading): the excess is saturated smoothly, M tanh(x / M), and its slope carried
+        # into row 2 (so the law stays the exact linearisation of the saturated goal).
+        excess = (delta - expected) / CHORD_MAX_TURN
+        squash = math.tanh(excess)
+        delta = expected + CHORD_MAX_TURN * squash
+        alpha_rate = alpha * (1.0 - squash * squash)
         goal = alpha * delta + (1.0 - 2.0 * alpha) * half_chord
         q = (params.k_theta * wrap_angle(err.e_theta - goal)
-             - (e_x * carrot.vy - e_y * carrot.vx) / d2 + alpha * carrot.omega)
-        w_diff = -(b / ((1.0 - alpha) * r)) * (q + frak_b * w_sum)
+             - (e_x * carrot.vy - e_y * carrot.vx) / d2 + alpha_rate * carrot.omega)
+        w_diff = -(b / ((1.0 - alpha_rate) * r)) * (q + frak_b * w_sum)
     else:
         e_theta_goal = 0.0
         if params.curvature_compensation:
