@@ -32,7 +32,14 @@ from .params import (
     positive,
     spec_of,
 )
-from .path_clock import carrot_at, lead_param, ramp_param, time_ahead
+from .path_clock import (
+    CornerParams,
+    CornerSchedule,
+    carrot_at,
+    lead_param,
+    ramp_param,
+    time_ahead,
+)
 from .paths import MAX_EXTENT, PATHS, CarrotPoint, Path
 from .pid import PidParams, WheelSpeedPid
 from .plant import DynamicPlant, KinematicPlant, Pose
@@ -117,6 +124,7 @@ class LoopConfig:
     carrot: CarrotParams = field(default_factory=CarrotParams)
     pure_pursuit: PurePursuitParams = field(default_factory=PurePursuitParams)
     kanayama: KanayamaParams = field(default_factory=KanayamaParams)
+    corner: CornerParams = field(default_factory=CornerParams)
 
     def __post_init__(self) -> None:
         if self.plant not in ("dynamic", "kinematic"):
@@ -192,6 +200,9 @@ class ClosedLoop:
         #: path time of the carrot at t = 0: ``initial.lead`` ahead of the start (the carrot node's
         #: ``lead`` does the same)
         self.lead_time = time_ahead(path, 0.0, config.initial.lead, path.duration)
+        #: the carrot slowing at corners (``corner.*``; the carrot node builds the same)
+        self.corners = (CornerSchedule(path, config.corner, path.duration)
+                        if config.corner.min_radius > 0 else None)
         self.tick = 0
         self.t = 0.0
         self.fbl_out: FblOutput | None = None
@@ -219,7 +230,8 @@ class ClosedLoop:
         t = self.tick * cfg.pid.period
         self.t = t
         state = self.plant.state
-        carrot: CarrotPoint = carrot_at(self.path, t, t, self.lead_time, cfg.initial.ramp)
+        carrot: CarrotPoint = carrot_at(self.path, t, t, self.lead_time, cfg.initial.ramp,
+                                        self.corners)
         seen_pose, seen_r, seen_l = self._measure()
         if self.fbl_out is None or self.tick % self.fbl_every == 0:
             self.fbl_out = outer_loop(cfg, seen_pose, carrot)
@@ -367,7 +379,8 @@ def print_progress(fraction: float) -> None:
 
 CONTROLLER_GROUPS: dict[str, type[ParamGroup]] = {
     "fbl": FblParams, "pid": PidParams, "sim": SimParams, "initial": InitialPose,
-    "carrot": CarrotParams, "pure_pursuit": PurePursuitParams, "kanayama": KanayamaParams}
+    "carrot": CarrotParams, "pure_pursuit": PurePursuitParams, "kanayama": KanayamaParams,
+    "corner": CornerParams}
 
 
 def loop_config(values: Mapping[str, Any], plant: str = "dynamic",

@@ -124,20 +124,34 @@ def warp(tau: float, ramp: float) -> tuple[float, float]:
     return 0.5 * tau * tau / ramp, tau / ramp
 
 
-def carrot_at(path: Path, tau: float, t: float, offset: float = 0.0, ramp: float = 0.0
-              ) -> CarrotPoint:
+def carrot_at(path: Path, tau: float, t: float, offset: float = 0.0, ramp: float = 0.0,
+              corners: CornerSchedule | None = None) -> CarrotPoint:
     """The carrot ``tau`` seconds after it set off from path time ``offset``, stamped ``t``:
     before ``tau = 0`` at rest at ``offset``'s point; for ``tau < ramp`` speeding up
     (:func:`warp`: position at the warped path time, velocity and heading rate scaled by the
-    rate, the curvature kept)."""
+    rate, the curvature kept); with ``corners``, slowed where the path turns fast
+    (:class:`CornerSchedule`, the rates multiplied)."""
     if tau < 0.0:
         start = path.sample(offset)
         return CarrotPoint(t, start.x, start.y, 0.0, 0.0)
-    s, rate = warp(tau, ramp)
-    p = path.sample(offset + s)
+    path_time, rate = path_time_at(tau, offset, ramp, corners)
+    p = path.sample(path_time)
     if rate == 1.0:
         return p._replace(t=t)
     return CarrotPoint(t, p.x, p.y, p.vx * rate, p.vy * rate, p.omega * rate)
+
+
+def path_time_at(tau: float, offset: float, ramp: float, corners: CornerSchedule | None = None
+                 ) -> tuple[float, float]:
+    """(path time, its rate) ``tau`` seconds after the carrot set off from path time
+    ``offset`` (see :func:`carrot_at`); ``offset`` before it sets off."""
+    if tau < 0.0:
+        return offset, 0.0
+    s, rate = warp(tau, ramp)
+    if corners is None:
+        return offset + s, rate
+    path_time, share = corners.path_time(corners.nominal_time(offset) + s)
+    return path_time, rate * share
 
 
 def nearest_time(path: Path, t_end: float, x: float, y: float, heading: float) -> float:
@@ -162,3 +176,87 @@ def nearest_time(path: Path, t_end: float, x: float, y: float, heading: float) -
         else:
             lo = a
     return float((lo + hi) / 2)
+
+
+@dataclass(frozen=True)
+class CornerParams(ParamGroup):
+    """The carrot slowing where the path turns fast (as Nav2's Regulated Pure Pursuit regulates
+    its speed by curvature): off by default."""
+
+    prefix = "corner"
+
+    min_radius: float = param(0.0, "m", "the carrot slows to min(1, R / min_radius) of the "
+                              "path's speed where the path's turn radius R, seen over "
+                              "+-window (window / the heading change weighted by a triangle), "
+                              "is below it; 0: off",
+                              "off (the paper's timing)", minimum=0.0, maximum=100.0,
+                              bounds="0 (off) to 100 m")
+    window: float = param(0.25, "m", "half the arc length over which the heading change is "
+                          "measured (a corner is seen this far before and after it)",
+                          "design value: about 2 rho + the robot's overshoot", minimum=0.01,
+                          maximum=10.0, bounds="1 cm to 10 m")
+    min_share: float = param(0.2, "1", "the slowest the carrot gets, as a share of the path's "
+                             "speed", "design value", minimum=0.01, maximum=1.0,
+                             bounds="(0, 1]: the carrot never stops")
+
+
+CORNER_STEP_M = 0.002  # m of path between the schedule's samples
+MAX_CORNER_SAMPLES = 2_000_000
+
+
+class CornerSchedule:
+    """Path time ``tau = S(u)`` from nominal time ``u`` (what the path's own timing would be)
+    with ``dS/du = share(tau)``, the carrot's speed share: ``min(1, R / min_radius)`` (at least
+    ``min_share``) with ``R = window / sum |dpsi| (1 - |s' - s| / window)``, the heading turns
+    ``dpsi`` of the path within ``window`` of arc length ``s`` weighted by a triangle (``1 /
+    kappa`` on a circle; a corner's turn ramps in and out, so the speed changes continuously).
+    A table over ``[0, t_end]``, linear between samples; past its end the path's own timing."""
+
+    def __init__(self, path: Path, params: CornerParams, t_end: float) -> None:
+        speed = max(path.peak_speed, 1e-9)
+        n = int(min(max(t_end * speed / CORNER_STEP_M, 2), MAX_CORNER_SAMPLES))
+        tau = np.linspace(0.0, t_end, n + 1)
+        pts = [path.sample(t) for t in tau]
+        xy = np.array([(p.x, p.y) for p in pts])
+        arc = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))))
+        step = np.diff(xy, axis=0)
+        moving = np.hypot(*step.T) > 0
+        heading = np.arctan2(step[:, 1], step[:, 0])
+        heading = np.unwrap(np.where(moving, heading, np.nan)[moving]) if moving.any() else (
+            np.zeros(0))
+        mid = 0.5 * (arc[:-1] + arc[1:])[moving]
+        if len(mid) < 2 or arc[-1] <= 0.0:
+            share = np.ones_like(tau)
+        else:
+            # the heading on a uniform arc grid, its turn per sample, and the turn seen
+            # through a triangle of half-width `window` (a corner's turn ramps in and out)
+            grid = np.arange(0.0, arc[-1] + CORNER_STEP_M, CORNER_STEP_M)
+            turn = np.abs(np.diff(np.interp(grid, mid, heading), prepend=heading[0]))
+            half = max(int(round(params.window / CORNER_STEP_M)), 1)
+            kernel = 1.0 - np.abs(np.arange(-half, half + 1)) / (half + 1)
+            seen = np.convolve(turn, kernel, mode="same")
+            radius = params.window / np.maximum(np.interp(arc, grid, seen), 1e-300)
+            share = np.clip(radius / params.min_radius, params.min_share, 1.0)
+        self.tau = tau
+        self.share = share
+        # du = dtau / share, trapezoid in 1 / share
+        inv = 1.0 / share
+        self.u = np.concatenate(([0.0], np.cumsum(0.5 * (inv[1:] + inv[:-1]) * np.diff(tau))))
+
+    def path_time(self, u: float) -> tuple[float, float]:
+        """(path time, its rate dtau/du) at nominal time ``u``."""
+        if u >= self.u[-1]:
+            return float(self.tau[-1] + (u - self.u[-1])), 1.0
+        if u <= 0.0:
+            return u, float(self.share[0])
+        return float(np.interp(u, self.u, self.tau)), float(np.interp(u, self.u, self.share))
+
+    def nominal_time(self, tau: float) -> float:
+        """Inverse of :meth:`path_time`."""
+        if tau >= self.tau[-1]:
+            return float(self.u[-1] + (tau - self.tau[-1]))
+        return float(np.interp(tau, self.tau, self.u)) if tau > 0.0 else tau
+
+    def extra_time(self, t_end: float) -> float:
+        """How much longer than the path's own timing the carrot takes to reach ``t_end``."""
+        return self.nominal_time(t_end) - t_end

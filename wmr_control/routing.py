@@ -90,7 +90,8 @@ ROBOT = RobotParams.GROUPS
 #: The tracking graph (``wmr bringup``): each node's keys among ``wmr simulate``'s.
 GRAPH_ROUTES: dict[str, Route] = {
     "sim_plant": Route(kept=ROBOT),
-    "carrot": Route(kept=tuple(PATHS), exact={"initial.lead": "lead", "initial.ramp": "ramp"}),
+    "carrot": Route(kept=(*PATHS, "corner"),
+                    exact={"initial.lead": "lead", "initial.ramp": "ramp"}),
     "fbl_controller": Route(kept=(*ROBOT, *(c for c in CONTROLLERS if c != "fbl")),
                             stripped=("fbl",)),
     "pid_controller": Route(kept=ROBOT, stripped=("pid",)),

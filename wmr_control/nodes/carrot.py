@@ -14,7 +14,8 @@ ahead of the robot along the path, at rest, and reaches the path's timing over `
 (``path_clock.CarrotStart``): a robot on the path's start heading at it starts with ``e_l = 0``,
 ``e_theta = 0``, no reverse and no saturation. ``lead = 0``, ``ramp = 0`` is the paper's start.
 A plan, a goal, a reset and a resumed path start the same way, ``lead`` ahead of the point of
-the path nearest the robot.
+the path nearest the robot. ``corner.min_radius > 0`` slows the carrot where the path turns
+fast (``path_clock.CornerSchedule``, as ``wmr simulate``'s ``corner.*``).
 
 Path time: in simulated time the path starts at time 0, so a restarted carrot carries on where
 the path's clock is. In real time a (re)started carrot waits for the robot's first ``odom``
@@ -48,7 +49,16 @@ from ..goal import goal_path
 from ..health import WARN, Problem
 from ..node_params import CarrotTiming
 from ..params import ParameterError
-from ..path_clock import CarrotStart, PathClock, carrot_at, nearest_time, time_ahead, warp
+from ..path_clock import (
+    CarrotStart,
+    CornerParams,
+    CornerSchedule,
+    PathClock,
+    carrot_at,
+    nearest_time,
+    path_time_at,
+    time_ahead,
+)
 from ..paths import PATHS, CarrotPoint, Path, path_from_points
 from ..plant import Pose
 from ..progress import GoalTolerance, goal_reached, progress
@@ -74,7 +84,8 @@ from .common import (
     yaw_quaternion,
 )
 
-GROUPS = {"timing": CarrotTiming, "start": CarrotStart, "goal": GoalTolerance, **PATHS}
+GROUPS = {"timing": CarrotTiming, "start": CarrotStart, "corner": CornerParams,
+          "goal": GoalTolerance, **PATHS}
 EXTRAS = {
     "trajectory": Extra("lemniscate", f"reference path: {', '.join(PATHS)}", one_of(*PATHS)),
     "frame": Extra("odom", "frame of the carrot and the path", frame_name),
@@ -135,9 +146,20 @@ class Carrot(Node):
         return time_ahead(self.path, tau, self.params.settings.start.lead, self._duration())
 
     def _path_time(self, now_ns: int) -> float:
-        """Path time of the carrot now (the lead and the start ramp included)."""
-        tau = self.clock.tau(now_ns)
-        return self.offset + (warp(tau, self.params.settings.start.ramp)[0] if tau > 0 else 0.0)
+        """Path time of the carrot now (the lead, the start ramp and the corners included)."""
+        return path_time_at(self.clock.tau(now_ns), self.offset,
+                            self.params.settings.start.ramp, self._corners())[0]
+
+    def _corners(self) -> CornerSchedule | None:
+        """The corner slowdown of the current path (``corner.*``), built once per path."""
+        corner = self.params.settings.corner
+        if corner.min_radius <= 0:
+            return None
+        built = getattr(self, "_corner_built", None)
+        if built is None or built[0] is not self.path or built[1] != corner:
+            built = self._corner_built = (self.path, corner,
+                                          CornerSchedule(self.path, corner, self._duration()))
+        return built[2]
 
     def _configured_path(self, s: SimpleNamespace) -> Path:
         return getattr(s, s.trajectory)
@@ -224,7 +246,7 @@ class Carrot(Node):
             # In simulated time the path starts at time 0; in wall time when the node starts.
             self.clock.start(0 if self.simulated else now_ns)
         return carrot_at(self.path, self.clock.tau(now_ns), now_ns * 1e-9, self.offset,
-                         self.params.settings.start.ramp)
+                         self.params.settings.start.ramp, self._corners())
 
     def _clock_went_back(self, now_ns: int) -> None:
         latest = self.clock_watch.latest_ns
