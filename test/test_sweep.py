@@ -110,3 +110,24 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path: Path) -> None:
     runs = [r["run"] for r in rows]
     assert runs == sorted(set(runs))
     assert rows[0]["fbl.k_l"] == -80.0
+
+
+def test_fault_options_run_the_faulted_loop() -> None:
+    from wmr_control.loop import Faults, loop_config, run_closed_loop
+    from wmr_control.metrics import tracking_metrics
+    from wmr_control.paths import make_path
+    from wmr_control.sensors import NoiseParams
+
+    spec = SweepSpec("mixed", duration=3.0, dead_motor="right", drop_share=0.1,
+                     plant_values={"chassis.mass": 120.0}, fault_seed=3)
+    [row] = run_sweep(spec, points([parse_grid("noise.position_std=0.004:0.004:1")]),
+                      workers=1)
+    config = loop_config({})
+    faults = Faults(dead_motor="right", drop_share=0.1, plant={"chassis.mass": 120.0}, seed=3,
+                    noise=NoiseParams(position_std=0.004))
+    series = run_closed_loop(make_path("mixed"), config, 3.0, faults=faults).series
+    expected = tracking_metrics(series, config.robot, config.fbl.wheel_speed_limit)
+    assert {k: row[k] for k in expected} == expected
+    healthy = run_sweep(SweepSpec("mixed", duration=3.0),
+                        points([parse_grid("noise.position_std=0:0:1")]), workers=1)[0]
+    assert row["cross_track_max_m"] > 10 * healthy["cross_track_max_m"]
