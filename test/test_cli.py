@@ -33,15 +33,33 @@ def test_simulate_writes_csv_json_and_plot(tmp_path, capsys):
     assert data.shape == (601, len(COLUMNS))  # 3 s at 5 ms, both ends
     assert np.all(np.isfinite(data))
     doc = json.loads(js.read_text())
-    assert doc["metrics"]["cross_track_rms_m"] < 0.01
+    assert doc["metrics"]["cross_track_rms_m"] < 0.7e-3  # measured 0.60 mm; README: 0.6 mm
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_simulate_kinematic_plant_and_overrides(capsys):
+def test_simulate_kinematic_plant_and_overrides(tmp_path, capsys):
+    """Every --set reaches the run: the CSV is the batch run of exactly those keys (and not
+    the default one), starting at initial.y, the carrot at line.speed."""
+    from wmr_control.loop import loop_config, run_closed_loop
+    from wmr_control.paths import make_path
+
+    csv = tmp_path / "k.csv"
     assert main(["simulate", "--trajectory", "line", "--duration", "2", "--plant", "kinematic",
                  "--set", "fbl.k_l=-10", "--set", "initial.y=0.3", "--set",
-                 "line.speed=0.3"]) == 0
+                 "line.speed=0.3", "--csv", str(csv)]) == 0
     assert "kinematic plant" in capsys.readouterr().out
+    data = np.loadtxt(csv, delimiter=",", skiprows=1)
+    column = {name: data[:, k] for k, name in enumerate(COLUMNS)}
+    assert column["y"][0] == 0.3
+    assert np.diff(column["x_ref"])[-1] == pytest.approx(0.3 * 0.005, rel=1e-9)
+    path = make_path("line", {"line.speed": 0.3})
+    same = run_closed_loop(path, loop_config({"fbl.k_l": -10, "initial.y": 0.3},
+                                             plant="kinematic"), 2.0).series
+    assert column["x"] == pytest.approx(same["x"], abs=1e-9)
+    assert column["y"] == pytest.approx(same["y"], abs=1e-9)
+    gains = run_closed_loop(path, loop_config({"initial.y": 0.3}, plant="kinematic"),
+                            2.0).series  # the default k_l: another run
+    assert np.max(np.abs(gains["y"] - same["y"])) > 1e-3
 
 
 def test_open_loop_step_response(tmp_path, capsys):
