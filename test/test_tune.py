@@ -75,3 +75,19 @@ def test_cli_writes_a_params_file_simulate_and_the_nodes_load(tmp_path: Path, ca
         pid.destroy_node()
     finally:
         rclpy.shutdown(context=context)
+
+
+def test_tune_on_a_local_dask_cluster_equals_the_local_one() -> None:
+    import pytest
+
+    distributed = pytest.importorskip("distributed")
+    from wmr_control.tune import DaskMap
+
+    spec = SweepSpec("mixed", duration=2.0, values=START)
+    bounds = [parse_bound("pid.kp=1:30")]
+    local = tune(spec, bounds, budget=11, seed=4, workers=map)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        remote = tune(spec, bounds, budget=11, seed=4, workers=DaskMap(client))
+    assert (remote.tuned, remote.cost, remote.runs) == (local.tuned, local.cost, local.runs)

@@ -330,14 +330,17 @@ def run_sweep(spec: SweepSpec, pts: Sequence[Mapping[str, float]],
     done: dict[int, dict[str, Any]] = {}
     rows: list[dict[str, Any]] = []
 
-    def emit(upto: int | None = None) -> None:
-        nonlocal rows
-        ready = sorted(done) if upto is None else []
-        if upto is not None:
+    def emit(in_order: bool) -> None:
+        """Write the finished rows that follow the written ones without a gap, or (at the
+        end, or on Ctrl-C) every finished row."""
+        if in_order:
+            ready = []
             k = len(rows)
             while k in done:
                 ready.append(k)
                 k += 1
+        else:
+            ready = sorted(done)
         for k in ready:
             row = {"run": k, **pts[k], **done.pop(k)}
             rows.append(row)
@@ -353,13 +356,13 @@ def run_sweep(spec: SweepSpec, pts: Sequence[Mapping[str, float]],
         for index, result in results:
             done[index] = result
             finished += 1
-            emit(upto=0)
+            emit(in_order=True)
             if progress is not None:
                 progress(finished)
     except KeyboardInterrupt:
-        emit()  # every finished row, in run order, gaps where runs did not finish
+        emit(in_order=False)  # every finished row, in run order, gaps where runs did not finish
         raise
-    emit()
+    emit(in_order=False)
     return sorted(rows, key=lambda r: r["run"])
 
 
