@@ -150,3 +150,47 @@ def test_gains_must_be_negative():
         FblParams(rate=20.0)  # Euler-discrete loop unstable above 2/60 s
     with pytest.raises(ParameterError, match="fbl.rate"):
         FblParams(rate=40.0, k_theta=-100.0)
+
+
+def test_fbl_law_solves_eq_13_with_the_tested_jacobians(monkeypatch):
+    """eq. 13 is f_2^-1 (K e - f_1R v_ref) with ``jacobians()`` (the one checked above against
+    the numeric derivative), and the law takes its Jacobian from there: a changed Jacobian
+    changes the law."""
+    import wmr_control.fbl as fbl
+
+    params = FblParams(wheel_speed_limit=1e6)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        pose = Pose(*rng.uniform(-1, 1, 2), rng.uniform(-math.pi, math.pi))
+        carrot = CarrotPoint(0, *rng.uniform(-2, 2, 2), *rng.uniform(-0.5, 0.5, 2))
+        err = tracking_errors(pose, carrot, params.rho)
+        if err.distance < 0.3 or abs(math.cos(err.e_theta)) < 0.2:
+            continue
+        f_1r, f_2 = jacobians(pose, carrot, R, B)
+        rhs = np.array([params.k_l * err.e_l, params.k_theta * err.e_theta]) - np.array(
+            f_1r) @ (carrot.vx, carrot.vy)
+        out = fbl_law(params, R, B, pose, carrot)
+        assert (out.omega_r_ref, out.omega_l_ref) == pytest.approx(
+            np.linalg.solve(np.array(f_2), rhs), rel=1e-9)
+    real = fbl.jacobians_at
+
+    def doubled_turn(*args):
+        f_1r, ((a, a2), (b_r, b_l)) = real(*args)
+        mean, half = 0.5 * (b_r + b_l), 0.5 * (b_l - b_r)
+        return f_1r, ((a, a2), (mean - 2 * half, mean + 2 * half))
+
+    monkeypatch.setattr(fbl, "jacobians_at", doubled_turn)
+    changed = fbl_law(params, R, B, pose, carrot)
+    assert changed.omega_r_ref - changed.omega_l_ref == pytest.approx(
+        0.5 * (out.omega_r_ref - out.omega_l_ref), rel=1e-9)
+
+
+def test_a_gap_below_the_minimum_distance_names_the_nodes_keys():
+    """The node's parameters are ``rho`` and ``min_distance`` (no ``fbl.`` prefix there)."""
+    from wmr_control.params import with_prefix
+
+    with pytest.raises(ParameterError, match=r"^fbl\.rho .* fbl\.min_distance"):
+        FblParams(rho=0.005)
+    node_group = with_prefix(FblParams, "")
+    with pytest.raises(ParameterError, match=r"^rho \(0\.005 m\) .* least min_distance"):
+        node_group(rho=0.005)

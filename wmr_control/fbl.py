@@ -78,8 +78,8 @@ class FblParams(ParamGroup):
                 f"{-0.5 * min(self.k_l, self.k_theta):g} Hz, or the discrete loop is unstable")
         if self.rho and self.rho < self.min_distance:
             raise ParameterError(
-                f"fbl.rho ({self.rho:g} m) must be 0 or at least fbl.min_distance "
-                f"({self.min_distance:g} m)")
+                f"{self.key('rho')} ({self.rho:g} m) must be 0 or at least "
+                f"{self.key('min_distance')} ({self.min_distance:g} m)")
 
 
 CHORD_ALPHA = 2.0 / 3.0  # weight of the heading difference in the chord goal (see fbl_law)
@@ -116,15 +116,23 @@ class FblOutput(NamedTuple):
     limited: bool  # the references were scaled to the wheel-speed limit
 
 
+Matrix2 = tuple[tuple[float, float], tuple[float, float]]
+
+
 def jacobians(pose: Pose, carrot: CarrotPoint, wheel_radius: float, track_width: float
-              ) -> tuple[tuple[tuple[float, float], tuple[float, float]],
-                         tuple[tuple[float, float], tuple[float, float]]]:
+              ) -> tuple[Matrix2, Matrix2]:
     """``(f_1R, f_2)`` of eq. 11-12 with the corrected denominators ``d`` and ``d^2``."""
-    e_x, e_y = carrot.x - pose.x, carrot.y - pose.y
+    return jacobians_at(carrot.x - pose.x, carrot.y - pose.y, pose.theta, wheel_radius,
+                        track_width)
+
+
+def jacobians_at(e_x: float, e_y: float, theta: float, wheel_radius: float,
+                 track_width: float) -> tuple[Matrix2, Matrix2]:
+    """:func:`jacobians` from the errors ``(e_x, e_y)`` of eq. 8 and the heading."""
     d2 = e_x * e_x + e_y * e_y
     d = math.sqrt(d2)
     r, b = wheel_radius, track_width
-    c, s = math.cos(pose.theta), math.sin(pose.theta)
+    c, s = math.cos(theta), math.sin(theta)
     frak_a = r / (2 * d) * (e_x * c + e_y * s)  # eq. 12
     frak_b = r / (2 * d2) * (e_x * s - e_y * c)
     f_1r = ((e_x / d, e_y / d), (-e_y / d2, e_x / d2))  # eq. 11
@@ -150,22 +158,23 @@ def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Po
         e_x, e_y = ux * d, uy * d
     else:
         e_x, e_y = err.e_x, err.e_y
-    d2 = d * d
-    # eq. 12: frak_A = r/(2d) (e_x cos th + e_y sin th) = (r/2) cos e_theta.
-    cos_e = math.cos(err.e_theta)
+    (f1_l, f1_t), f_2 = jacobians_at(e_x, e_y, pose.theta, r, b)  # eq. 11-12 (the tested ones)
+    frak_a = -f_2[0][0]  # eq. 12: r/(2d) (e_x cos th + e_y sin th) = (r/2) cos e_theta
+    frak_b = -0.5 * (f_2[1][0] + f_2[1][1])
+    turn = 0.5 * (f_2[1][1] - f_2[1][0])  # r / b
+    cos_e = 2.0 * frak_a / r
     c0 = params.min_cos
     if abs(cos_e) >= c0:
-        inv_a = 2.0 / (r * cos_e)
+        inv_a = 1.0 / frak_a
     else:
         # Abeam band: 1/cos is replaced by cos/c0^2, continuous at |cos| = c0 and 0 at abeam,
         # so the robot turns toward the carrot instead of driving off at full speed.
         singular = True
         inv_a = 2.0 * cos_e / (r * c0 * c0)
-    c, s = math.cos(pose.theta), math.sin(pose.theta)
-    frak_b = r / (2 * d2) * (e_x * s - e_y * c)  # eq. 12
     # Right-hand side of eq. 13: K e - f_1R v_ref (f_1R of eq. 11), with an optional heading
-    # offset: a robot on a path of curvature kappa sees a carrot rho ahead at asin(rho kappa / 2).
-    p = params.k_l * err.e_l - (e_x * carrot.vx + e_y * carrot.vy) / d
+    # goal (the variants below).
+    p = params.k_l * err.e_l - (f1_l[0] * carrot.vx + f1_l[1] * carrot.vy)
+    feed = f1_t[0] * carrot.vx + f1_t[1] * carrot.vy  # row 2 of f_1R v_ref
     w_sum = -p * inv_a
     if params.chord_goal and carrot.speed > 1e-9:
         # The improved law: the output is y = e_theta - e_theta*, with e_theta* the angle from
@@ -197,18 +206,16 @@ def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Po
         delta = expected + CHORD_MAX_TURN * squash
         alpha_rate = alpha * (1.0 - squash * squash)
         goal = alpha * delta + (1.0 - 2.0 * alpha) * half_chord
-        q = (params.k_theta * wrap_angle(err.e_theta - goal)
-             - (e_x * carrot.vy - e_y * carrot.vx) / d2 + alpha_rate * carrot.omega)
-        w_diff = -(b / ((1.0 - alpha_rate) * r)) * (q + frak_b * w_sum)
+        q = params.k_theta * wrap_angle(err.e_theta - goal) - feed + alpha_rate * carrot.omega
+        w_diff = -(q + frak_b * w_sum) / ((1.0 - alpha_rate) * turn)
     else:
         e_theta_goal = 0.0
         if params.curvature_compensation:
             chord = max(-1.0, min(1.0, 0.5 * params.rho * carrot.curvature))
             e_theta_goal = params.curvature_compensation * math.asin(chord)
-        q = (params.k_theta * (err.e_theta - e_theta_goal)
-             - (e_x * carrot.vy - e_y * carrot.vx) / d2)
+        q = params.k_theta * (err.e_theta - e_theta_goal) - feed
         # f_2^-1 in closed form: row 1 of f_2 fixes the sum, row 2 then the difference.
-        w_diff = -(b / r) * (q + frak_b * w_sum)
+        w_diff = -(q + frak_b * w_sum) / turn
     omega_r, omega_l = 0.5 * (w_sum + w_diff), 0.5 * (w_sum - w_diff)
     omega_r, omega_l, limited = limit_wheel_speeds(omega_r, omega_l, params.wheel_speed_limit)
     return FblOutput(omega_r, omega_l, err.e_l, err.e_theta, singular, limited)
