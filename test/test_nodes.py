@@ -177,7 +177,7 @@ def test_every_parameter_has_a_description(context):
              FblController(context=context), PidController(context=context)]
     try:
         for node in nodes:
-            names = [n for n in node._parameters if n != "use_sim_time"]
+            names = [n for n in node.list_parameters([], 10).names if n != "use_sim_time"]
             assert len(names) > 3
             for d in node.describe_parameters(names):
                 assert d.description, (node.get_name(), d.name)
@@ -199,10 +199,12 @@ def test_sim_plant_messages_follow_rep_103_105(context):
     ex.add_node(listener)
     try:
         assert spin_until(ex, lambda: len(odom.messages) > 2)
-        for _ in range(100):
+
+        def turning() -> bool:  # a fresh command on every check until the robot turns
             pub.publish(wheel_msg(listener.get_clock().now().to_msg(), effort=(30.0, 10.0)))
-            ex.spin_once(timeout_sec=0.01)
-        assert spin_until(ex, lambda: odom.messages[-1].twist.twist.angular.z > 0.1)
+            return odom.messages[-1].twist.twist.angular.z > 0.1
+
+        assert spin_until(ex, turning)
         o, j = odom.messages[-1], joints.messages[-1]
         assert (o.header.frame_id, o.child_frame_id) == ("odom", "base_link")
         assert o.twist.twist.linear.x > 0 and o.pose.covariance[0] > 0
@@ -223,7 +225,7 @@ def test_pid_shutdown_sends_zero_volts(context):
     ex.add_node(pid)
     ex.add_node(listener)
     try:
-        time.sleep(0.3)
+        assert spin_until(ex, lambda: pid.voltage_pub.get_subscription_count() > 0)
         pid.shutdown()
         assert spin_until(ex, lambda: len(volts.messages) > 0)
         assert list(volts.messages[-1].effort) == [0.0, 0.0]
@@ -247,10 +249,13 @@ def test_namespaced_graphs_do_not_cross_talk(context):
     for n in nodes + [listener]:
         ex.add_node(n)
     try:
-        end = time.monotonic() + 3.0
-        while time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.01)
-        last = {ns: c.messages[-1].pose.pose.position for ns, c in odoms.items()}
+        def position(ns):
+            return odoms[ns].messages[-1].pose.pose.position if odoms[ns].messages else None
+
+        assert spin_until(ex, lambda: position("robot1") is not None and position("robot2")
+                          is not None and position("robot1").x > 0.6
+                          and position("robot2").y > 0.15, timeout=15.0)
+        last = {ns: position(ns) for ns in odoms}
         # the line runs along +x; the circle (radius 2 about (0, 2)) has turned up by now
         assert abs(last["robot1"].y) < 0.01 and last["robot1"].x > 0.5
         assert last["robot2"].y > 0.1
@@ -273,13 +278,10 @@ def test_installed_sim_plant_publishes_odom_at_its_rate(colcon_install, context)
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(listener)
     try:
-        assert spin_until(ex, lambda: len(odom.messages) > 5, timeout=20.0)
-        first = len(odom.messages)
-        start = time.monotonic()
-        while time.monotonic() - start < 2.0:
-            ex.spin_once(timeout_sec=0.01)
-        rate = (len(odom.messages) - first) / (time.monotonic() - start)
-        assert rate == pytest.approx(50.0, rel=0.15)
+        assert spin_until(ex, lambda: len(odom.messages) > 25, timeout=20.0)
+        # the stamps say the rate, whatever the machine's load: 20 ms apart (not the default 5)
+        stamps = np.array([to_ns(m.header.stamp) for m in odom.messages[-20:]]) * 1e-9
+        assert np.median(np.diff(stamps)) == pytest.approx(1 / 50.0, rel=0.05)
     finally:
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=20)
@@ -295,9 +297,12 @@ def test_simulated_time_at_a_real_time_factor():
     assert result.sim_time == pytest.approx(4.0, abs=0.1)
     assert 1.6 < result.wall_time < 3.0  # 4 s of graph time at 2x
     assert s["t"][-1] == pytest.approx(4.0, abs=0.1)  # stamps are simulated time
-    # tracking: bounded (the latency grows with the factor, and with the machine's load: on an
-    # idle machine e_l stays below 1e-6 m here, see README)
-    assert np.all(np.isfinite(s["e_l"])) and np.max(np.abs(s["e_l"][s["t"] > 1.0])) < 0.15
+    # tracking once the carrot's start ramp is over: typically within 1e-6 m (measured: median
+    # 0.37 um, max 0.56 um), a late answer on a loaded machine can make a sample worse, not
+    # the run
+    late = np.abs(s["e_l"][s["t"] > 2.0])
+    assert np.all(np.isfinite(s["e_l"])) and len(late) > 300
+    assert np.median(late) < 1e-6 and np.max(late) < 1e-3
 
 
 def test_carrot_follows_a_received_plan(context):
