@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from wmr_control.controllers import CONTROLLERS
+from wmr_control.controllers import CONTROLLERS, outer_law
 from wmr_control.fbl import FblParams, fbl_law
 from wmr_control.loop import loop_config
 from wmr_control.params import RobotParams
@@ -40,9 +40,7 @@ def assert_limited_as_flagged(out, limit):
 @given(poses, carrots, st.sampled_from(sorted(CONTROLLERS)))
 def test_outer_loops_are_finite_and_limited(pose, carrot, controller):
     config = loop_config({}, controller=controller)
-    _, law = CONTROLLERS[controller]
-    own = config.fbl if controller == "fbl" else getattr(config, controller)
-    out = law(own, config.fbl, 0.1, 0.5, pose, carrot)
+    out = outer_law(controller, config, 0.1, 0.5, pose, carrot)
     assert all(math.isfinite(v) for v in out[:4])
     assert_limited_as_flagged(out, config.fbl.wheel_speed_limit)
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from .fbl import FblOutput, FblParams, fbl_law, limit_wheel_speeds, tracking_errors
 from .params import ParamGroup, non_negative, positive
@@ -118,10 +119,22 @@ def kanayama_law(p: KanayamaParams, fbl: FblParams, r: float, b: float, pose: Po
 
 OuterLaw = Callable[..., FblOutput]
 
-#: name -> (parameter group, law(params, fbl_params, r, b, pose, carrot))
+#: name -> (parameter group, law(params, fbl_params, r, b, pose, carrot)); the one table of
+#: the outer loops, dispatched by :func:`outer_law`
 CONTROLLERS: dict[str, tuple[type[ParamGroup], OuterLaw]] = {
-    "fbl": (FblParams, lambda p, fbl, r, b, pose, c: fbl_law(fbl, r, b, pose, c)),
+    "fbl": (FblParams, lambda p, fbl, r, b, pose, c: fbl_law(p, r, b, pose, c)),
     "carrot": (CarrotParams, carrot_law),
     "pure_pursuit": (PurePursuitParams, pure_pursuit_law),
     "kanayama": (KanayamaParams, kanayama_law),
 }
+
+
+def outer_law(controller: str, groups: Any, wheel_radius: float, track_width: float,
+              pose: Pose, carrot: CarrotPoint) -> FblOutput:
+    """The outer loop ``controller`` at one sample. ``groups`` holds each controller's
+    parameters as attributes named as in :data:`CONTROLLERS` (``fbl``, ``carrot``, ...): a
+    ``loop.LoopConfig`` or a node's settings. Every law also gets ``groups.fbl`` (the
+    wheel-speed limit)."""
+    _, law = CONTROLLERS[controller]
+    return law(getattr(groups, controller), groups.fbl, wheel_radius, track_width, pose,
+               carrot)

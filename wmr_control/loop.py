@@ -18,7 +18,13 @@ from typing import Any
 
 import numpy as np
 
-from .controllers import CONTROLLERS, CarrotParams, KanayamaParams, PurePursuitParams
+from .controllers import (
+    CONTROLLERS,
+    CarrotParams,
+    KanayamaParams,
+    PurePursuitParams,
+    outer_law,
+)
 from .fbl import FblOutput, FblParams
 from .metrics import tracking_metrics
 from .params import (
@@ -148,10 +154,8 @@ def ratio(long: float, short: float, long_name: str, short_name: str) -> int:
 
 def outer_loop(config: LoopConfig, pose: Pose, carrot: CarrotPoint) -> FblOutput:
     """The selected outer loop (``config.controller``) at one sample."""
-    _, law = CONTROLLERS[config.controller]
     c = config.robot.chassis
-    own = getattr(config, config.controller)
-    return law(own, config.fbl, c.wheel_radius, c.track_width, pose, carrot)
+    return outer_law(config.controller, config, c.wheel_radius, c.track_width, pose, carrot)
 
 
 def make_plant(config: LoopConfig, pose: Pose) -> DynamicPlant | KinematicPlant:

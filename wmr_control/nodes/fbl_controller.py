@@ -17,7 +17,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ..controllers import CONTROLLERS
+from ..controllers import CONTROLLERS, outer_law
 from ..fbl import FblOutput, FblParams
 from ..health import ERROR, Problem
 from ..params import with_prefix
@@ -160,9 +160,7 @@ class FblController(Node):
         """The selected outer loop (eq. 13 by default) with the current parameters."""
         s = self.params.settings
         c = robot_of(s).chassis
-        _, law = CONTROLLERS[s.controller]
-        own = s.fbl if s.controller == "fbl" else getattr(s, s.controller)
-        out = law(own, s.fbl, c.wheel_radius, c.track_width, pose, carrot)
+        out = outer_law(s.controller, s, c.wheel_radius, c.track_width, pose, carrot)
         if not finite(out.omega_r_ref, out.omega_l_ref, out.e_l, out.e_theta):
             self.get_logger().error(f"{s.controller} law gave a non-finite output for "
                                     f"{pose}, {carrot}: commanding zero")
