@@ -78,6 +78,16 @@ def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
             for name, params in per_node.items()}
 
 
+def clock_remap(namespace: str, simulated: bool) -> dict[str, Any]:
+    """Node arguments that keep a namespaced graph's simulated time its own: ``/clock`` is a
+    global topic, so two graphs in one domain (two robots) would each follow both plants'
+    clocks; in a namespace it becomes ``/<namespace>/clock`` for all of the graph's nodes."""
+    ns = namespace.strip("/")
+    if not (ns and simulated):
+        return {}
+    return {"cli_args": ["--ros-args", "-r", f"/clock:=/{ns}/clock"]}
+
+
 def _ros_value(v: Any) -> Any:
     return float(v) if isinstance(v, int) and not isinstance(v, bool) else v
 
@@ -148,7 +158,8 @@ def _run(context: Any, stop: StopRequest, trajectory: str, duration: float,
          record: Mapping[str, Any] | None) -> BringupResult:
     nodes: list[Node] = []
     try:
-        kw = {"context": context, "namespace": namespace}
+        kw = {"context": context, "namespace": namespace,
+              **clock_remap(namespace, lockstep or sim_clock)}
         plant = SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw)
         nodes.append(plant)
         nodes.append(Carrot(parameter_overrides=overrides["carrot"], **kw))
@@ -211,7 +222,7 @@ def _wait_until_connected(executor: Any, plant: SimPlant, simulated: bool, locks
                 "motor_voltage": 2, "tracking_error": 1}
     topics = {plant.resolve_topic_name(t): n + extra for t, n in expected.items()}
     if simulated:  # the time sources of the three followers, and the lockstep carrot
-        topics["/clock"] = 3 + (1 if lockstep else 0) + extra
+        topics[plant.resolve_topic_name("/clock")] = 3 + (1 if lockstep else 0) + extra
 
     def connected() -> bool:
         return all(plant.count_publishers(t) >= 1 and plant.count_subscribers(t) >= n
@@ -312,7 +323,8 @@ def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
         rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
         nodes: list[Node] = []
         try:
-            kw = {"context": context, "namespace": namespace}
+            kw = {"context": context, "namespace": namespace,
+                  **clock_remap(namespace, lockstep or sim_clock)}
             plant = SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw)
             nodes.append(plant)
             pid = PidController(parameter_overrides=overrides["pid_controller"], **kw)

@@ -1,0 +1,30 @@
+"""Two robots in one ROS domain, each in its own namespace, run as two graphs (two processes)
+at the same time: neither sees the other (topics, and simulated time: /clock is global)."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from wmr_control.loop import loop_config, run_closed_loop, run_metrics
+from wmr_control.paths import make_path
+
+
+def test_two_lockstep_graphs_in_two_namespaces_each_run_as_alone(tmp_path):
+    runs = {"robot1": "line", "robot2": "circle"}
+    procs = {ns: subprocess.Popen(
+        [sys.executable, "-m", "wmr_control.entry", "bringup", "--lockstep", "--namespace", ns,
+         "--trajectory", trajectory, "--duration", "4", "--quiet", "--json",
+         str(tmp_path / f"{ns}.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, env=os.environ) for ns, trajectory in runs.items()}
+    for ns, proc in procs.items():
+        out, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, (ns, err)
+    for ns, trajectory in runs.items():
+        got = json.loads((tmp_path / f"{ns}.json").read_text())["metrics"]
+        config = loop_config({})
+        batch = run_metrics(run_closed_loop(make_path(trajectory), config, 4.0).series, config)
+        for key in ("e_l_max_m", "e_theta_max_rad", "energy_j", "cross_track_max_m"):
+            assert got[key] == pytest.approx(batch[key], rel=1e-6, abs=1e-9), (ns, key)
