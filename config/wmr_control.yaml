@@ -51,6 +51,16 @@ carrot:
     start_time: 0.0
     # carrot speed along a nav_msgs/Path received on 'plan' [m/s]
     speed: 0.5
+    # the carrot starts this far ahead of the robot along the path: e_l(0) = 0 at lead = fbl.rho (set both together); 0 is the paper's start (robot on the carrot, e_l(0) = -rho) [m]
+    lead: 0.05
+    # the carrot starts at rest and reaches the path's timing after this time, uniformly accelerated (half of it late); 0: at the path's speed at once, as in the paper [s]
+    ramp: 1.0
+    # the carrot slows to min(1, R / min_radius) of the path's speed where the path's turn radius R, seen over +-window (window / the heading change weighted by a triangle), is below it; 0: off [m]
+    corner.min_radius: 0.0
+    # half the arc length over which the heading change is measured (a corner is seen this far before and after it) [m]
+    corner.window: 0.25
+    # the slowest the carrot gets, as a share of the path's speed [1]
+    corner.min_share: 0.2
     # largest distance from the path's end [m]
     goal.xy_tolerance: 0.1
     # largest |v| of a robot at rest [m/s]
@@ -107,6 +117,8 @@ fbl_controller:
     min_distance: 0.01
     # 0: the paper's law (e_theta -> 0); 1: e_theta -> asin(rho kappa / 2), the bearing of the carrot seen from a robot on the path (removes the rho^2 kappa / 2 inward offset) [1]
     curvature_compensation: 0.0
+    # 1: the improved law: e_theta -> the chord angle of the path from the robot to the carrot, (2/3)(theta_c - theta) - asin(rho kappa_c / 2) / 3 from the carrot's heading theta_c and curvature kappa_c (exact on circles, to third order in rho where the curvature changes; replaces curvature_compensation) [1]
+    chord_goal: 0.0
     # an input older than this is stale: the node commands zero until fresh data returns [s]
     input_timeout: 0.25
     # refuse messages stamped more than this ahead of or behind the node's clock (0: no check) [s]

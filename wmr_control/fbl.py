@@ -61,9 +61,10 @@ class FblParams(ParamGroup):
         "inward offset)", "0: the paper as it is", minimum=0.0, maximum=1.0,
         bounds="a share: [0, 1]")
     chord_goal: float = param(
-        0.0, "1", "1: e_theta -> the chord angle of the path from the robot to the carrot, "
-        "(2/3)(theta_c - theta) - rho kappa / 6 (the improved law: exact on circles, to third "
-        "order where the curvature changes; replaces curvature_compensation)", "0: the paper",
+        0.0, "1", "1: the improved law: e_theta -> the chord angle of the path from the robot to "
+        "the carrot, (2/3)(theta_c - theta) - asin(rho kappa_c / 2) / 3 from the carrot's "
+        "heading theta_c and curvature kappa_c (exact on circles, to third order in rho where the "
+        "curvature changes; replaces curvature_compensation)", "0: the paper",
         minimum=0.0, maximum=1.0, integer=True, bounds="0 or 1")
 
     @property
