@@ -1,10 +1,14 @@
 #!/usr/bin/env python3
-"""Every outer loop on every path, same plant, same PID inner loop, same limits.
+"""Every outer loop on every path, same plant, same PID inner loop, same limits, same start.
 
 Prints (and with --markdown writes) one table for the full dynamic plant and one for the ideal
-kinematic plant: RMS and max cross-track distance to the path, RMS along-path lag, max |heading
-error| against the path tangent, voltage saturation share and electrical energy. e_l is not
-used: only the FBL law is built on it. --plot draws the controllers on the mixed path.
+kinematic plant: RMS and max cross-track distance to the path over the whole run and settled
+(from ``metrics.SETTLE_S``), RMS along-path lag, max |heading error| against the path tangent,
+voltage saturation share and electrical energy; then the square with the corner strategy
+(``corner.min_radius``) and the time it costs. Cross-track is measured against the exact path
+(its polyline every 0.5 mm from path time 0, where the robot starts), not the carrot's 5 ms
+trace, so micrometres are micrometres. e_l is not used: only the FBL law is built on it.
+--plot draws the controllers on the mixed path.
 
 Run: .venv/bin/python bench/compare.py [--markdown FILE] [--plot FILE]
 """
@@ -17,48 +21,112 @@ from pathlib import Path
 
 import numpy as np
 
-from wmr_control.loop import loop_config, run_closed_loop
-from wmr_control.metrics import tracking_metrics
+from wmr_control.loop import loop_config, run_closed_loop, run_metrics
+from wmr_control.metrics import SETTLE_S
+from wmr_control.path_clock import CornerSchedule
 from wmr_control.paths import PATHS, make_path
 
 #: label -> (controller, keys)
 VARIANTS = {
     "fbl (paper)": ("fbl", {}),
     "fbl + curvature compensation": ("fbl", {"fbl.curvature_compensation": 1.0}),
+    "fbl improved (chord goal)": ("fbl", {"fbl.chord_goal": 1}),
     "follow-the-carrot": ("carrot", {}),
     "pure pursuit": ("pure_pursuit", {}),
     "kanayama": ("kanayama", {}),
 }
+BASELINES = ("follow-the-carrot", "pure pursuit", "kanayama")
+IMPROVED = "fbl improved (chord goal)"
 PATH_ORDER = ("line", "circle", "square", "mixed", "lemniscate")
+CORNERS = {"corner.min_radius": 1.0}  # the corner strategy's run on the square
+POLYLINE_SPACING = 0.0005  # m
+MAX_POLYLINE = 1_000_000
 
 
-def run_all(plant: str) -> dict[tuple[str, str], tuple[dict, dict]]:
-    results = {}
-    for name in PATH_ORDER:
-        path = make_path(name)
-        for label, (controller, keys) in VARIANTS.items():
-            config = loop_config(keys, plant=plant, controller=controller)
-            series = run_closed_loop(path, config, path.default_duration).series
-            metrics = tracking_metrics(series, config.robot, config.fbl.wheel_speed_limit)
-            results[(name, label)] = (metrics, series)
-    return results
+def run_one(name: str, controller: str, keys: dict, plant: str) -> tuple[dict, dict, float]:
+    """(metrics, series, extra time of the corner strategy) of one run."""
+    path = make_path(name)
+    config = loop_config(keys, plant=plant, controller=controller)
+    extra = (CornerSchedule(path, config.corner, path.duration).extra_time(path.duration)
+             if config.corner.min_radius > 0 else 0.0)
+    duration = path.duration + extra
+    series = run_closed_loop(path, config, duration).series
+    exact = path.polyline(path.duration, POLYLINE_SPACING, MAX_POLYLINE)
+    return run_metrics(series, config, exact), series, extra
+
+
+def run_all(plant: str) -> dict[tuple[str, str], tuple[dict, dict, float]]:
+    return {(name, label): run_one(name, controller, keys, plant)
+            for name in PATH_ORDER for label, (controller, keys) in VARIANTS.items()}
+
+
+def run_corners(plant: str) -> dict[str, tuple[dict, dict, float]]:
+    return {label: run_one("square", controller, {**keys, **CORNERS}, plant)
+            for label, (controller, keys) in VARIANTS.items()}
+
+
+def _um(m: dict, key: str) -> str:
+    return f"{m[f'cross_track_rms{key}_m'] * 1e6:.3g} / {m[f'cross_track_max{key}_m'] * 1e6:.3g}"
 
 
 def table(results: dict, plant: str) -> str:
     lines = [f"**{plant} plant**", "",
-             "| path | controller | cross-track RMS / max [mm] | lag RMS [mm] | "
-             "max heading error [deg] | voltage saturated | energy [J] |",
-             "|---|---|---|---|---|---|---|"]
+             "| path | controller | cross-track RMS / max [µm] | settled (from "
+             f"{SETTLE_S:g} s) [µm] | lag RMS [mm] | max heading error [deg] | "
+             "voltage saturated | energy [J] |",
+             "|---|---|---|---|---|---|---|---|"]
     for name in PATH_ORDER:
         for label in VARIANTS:
-            m, _ = results[(name, label)]
+            m, _, _ = results[(name, label)]
             energy = f"{m['energy_j']:.0f}" if plant == "dynamic" else "–"
+            bold = "**" if label == IMPROVED and name != "square" else ""
             lines.append(
-                f"| {name} | {label} | {m['cross_track_rms_m'] * 1e3:.3f} / "
-                f"{m['cross_track_max_m'] * 1e3:.2f} | {m['along_lag_rms_m'] * 1e3:.1f} | "
+                f"| {name} | {bold}{label}{bold} | {_um(m, '')} | {_um(m, '_settled')} | "
+                f"{m['along_lag_rms_m'] * 1e3:.1f} | "
                 f"{np.degrees(m['heading_error_max_rad']):.1f} | "
                 f"{m['voltage_saturation_share'] * 100:.2f} % | {energy} |")
     return "\n".join(lines) + "\n"
+
+
+def corner_table(corners: dict, plain: dict) -> str:
+    lines = [f"**square, corner strategy** (`corner.min_radius = {CORNERS['corner.min_radius']:g}`"
+             ", dynamic plant)", "",
+             "| controller | max cross-track without / with [mm] | RMS with [mm] | extra time "
+             "per lap | voltage saturated | energy [J] |", "|---|---|---|---|---|---|"]
+    for label in VARIANTS:
+        m, _, extra = corners[label]
+        before = plain[("square", label)][0]
+        lines.append(f"| {label} | {before['cross_track_max_m'] * 1e3:.1f} / "
+                     f"{m['cross_track_max_m'] * 1e3:.1f} | {m['cross_track_rms_m'] * 1e3:.2f} | "
+                     f"{extra:.1f} s | {m['voltage_saturation_share'] * 100:.2f} % | "
+                     f"{m['energy_j']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+def check_claims(results: dict, corners: dict) -> list[str]:
+    """The issue's claims, one line each (``ok`` or ``FAILS``)."""
+    out = []
+    for name in ("line", "circle", "mixed", "lemniscate"):
+        ours = results[(name, IMPROVED)][0]
+        base = [results[(name, b)][0] for b in BASELINES]
+        factor = 3.0 if name in ("mixed", "lemniscate") else 1.0
+        for key in ("cross_track_rms_m", "cross_track_rms_settled_m"):
+            best = min(m[key] for m in base)
+            ok = ours[key] <= best / factor if best > 1e-9 else ours[key] <= 1e-9
+            out.append(f"{'ok   ' if ok else 'FAILS'} {name} {key}: {ours[key] * 1e6:.3g} um "
+                       f"vs best baseline {best * 1e6:.3g} um (/{factor:g})")
+        sat_ok = ours["voltage_saturation_share"] <= min(m["voltage_saturation_share"]
+                                                         for m in base)
+        e_ok = ours["energy_j"] <= 1.05 * min(m["energy_j"] for m in base)
+        out.append(f"{'ok   ' if sat_ok and e_ok else 'FAILS'} {name}: saturation "
+                   f"{ours['voltage_saturation_share'] * 100:.2f} %, energy "
+                   f"{ours['energy_j']:.1f} J vs lowest baseline "
+                   f"{min(m['energy_j'] for m in base):.1f} J")
+    best = min(results[("square", b)][0]["cross_track_max_m"] for b in BASELINES)
+    ours = corners[IMPROVED][0]["cross_track_max_m"]
+    out.append(f"{'ok   ' if ours <= best / 2 else 'FAILS'} square with corners: "
+               f"{ours * 1e3:.1f} mm vs half the best baseline {best * 1e3 / 2:.1f} mm")
+    return out
 
 
 def plot(results: dict, out: str) -> None:
@@ -69,19 +137,20 @@ def plot(results: dict, out: str) -> None:
 
     fig, (ax, zoom) = plt.subplots(1, 2, figsize=(13, 5), layout="constrained",
                                    gridspec_kw={"width_ratios": [2.2, 1]})
-    _, first = results[("mixed", "fbl (paper)")]
-    ax.plot(first["x_ref"], first["y_ref"], "k-", lw=2.5, alpha=0.25, label="path")
-    zoom.plot(first["x_ref"], first["y_ref"], "k--", lw=1.2, label="path")
+    path = make_path("mixed")
+    line = path.polyline(path.duration, 0.001)
+    ax.plot(line[:, 0], line[:, 1], "k-", lw=2.5, alpha=0.25, label="path")
+    zoom.plot(line[:, 0], line[:, 1], "k--", lw=1.2, label="path")
     for label in VARIANTS:
-        _, s = results[("mixed", label)]
+        _, s, _ = results[("mixed", label)]
         for a in (ax, zoom):
-            a.plot(s["x"], s["y"], lw=1.0, label=label)
-    ax.set_title("mixed path (Fig. 6), full dynamic plant")
+            a.plot(s["x"], s["y"], lw=1.6 if label == IMPROVED else 1.0, label=label)
+    ax.set_title("mixed path (Fig. 6), full dynamic plant, the robot starting on the path")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_ylim(-2.2, 2.2)
     ax.legend(fontsize=8, loc="lower right")
-    peak = make_path("mixed").sample(15.0)  # the sharp turn at t = 15 s
+    peak = path.sample(15.0)  # the sharp turn at t = 15 s
     zoom.set_xlim(peak.x - 0.08, peak.x + 0.08)
     zoom.set_ylim(peak.y - 0.002, peak.y + 0.008)
     zoom.set_title("the sharp turn at t = 15 s (zoom)")
@@ -100,8 +169,11 @@ def main() -> int:
     assert set(PATH_ORDER) == set(PATHS)
     dynamic = run_all("dynamic")
     kinematic = run_all("kinematic")
-    text = table(dynamic, "dynamic") + "\n" + table(kinematic, "kinematic")
+    corners = run_corners("dynamic")
+    text = (table(dynamic, "dynamic") + "\n" + table(kinematic, "kinematic") + "\n"
+            + corner_table(corners, dynamic))
     print(text)
+    print("\n".join(check_claims(dynamic, corners)))
     if args.markdown:
         Path(args.markdown).write_text(text)
     if args.plot:
