@@ -22,6 +22,8 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import IO, Any
 
@@ -40,6 +42,10 @@ DISTRIBUTIONS = ("normal", "uniform", "loguniform")
 
 class SpecError(ParameterError):
     """A bad ``--grid`` / ``--random`` spec: one line naming it."""
+
+
+class SweepError(RuntimeError):
+    """A sweep that could not go on (a worker died): one line; the finished rows are kept."""
 
 
 # Specs ---------------------------------------------------------------------------------------
@@ -225,11 +231,23 @@ def _ignore_sigint() -> None:
 
 # Many runs -----------------------------------------------------------------------------------
 
-def pool(workers: int | None = None) -> Any:
-    """A process pool of ``workers`` (default: every core) whose workers leave Ctrl-C to the
-    parent; its ``map`` is what ``differential_evolution(workers=...)`` takes too."""
+def pool(workers: int | None = None) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes (default: every core) started by a fork server (clean
+    processes: nothing of the caller's threads, ROS contexts or clusters is inherited), whose
+    workers leave Ctrl-C to the parent. Its ``map`` is what ``differential_evolution(
+    workers=...)`` takes; a worker that dies raises ``BrokenProcessPool`` (never a hang)."""
     n = workers or os.cpu_count() or 1
-    return multiprocessing.get_context("fork").Pool(n, initializer=_ignore_sigint)
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(["wmr_control.sweep", "wmr_control.tune"])
+    return ProcessPoolExecutor(n, mp_context=context, initializer=_ignore_sigint)
+
+
+def stop_pool(executor: ProcessPoolExecutor) -> None:
+    """Drop the queued runs and end the running ones now (Ctrl-C, an error)."""
+    executor.shutdown(wait=False, cancel_futures=True)
+    for process in list((getattr(executor, "_processes", None) or {}).values()):
+        process.terminate()  # the executor has no public way to stop a running task (3.11)
+    executor.shutdown(wait=True)
 
 
 def _results_local(tasks: list[tuple[SweepSpec, int, dict[str, float]]], workers: int | None
@@ -238,13 +256,19 @@ def _results_local(tasks: list[tuple[SweepSpec, int, dict[str, float]]], workers
         for task in tasks:
             yield _task(task)
         return
-    p = pool(workers)
+    executor = pool(workers)
     try:
-        yield from p.imap_unordered(_task, tasks, chunksize=1)
-        p.close()
-    finally:
-        p.terminate()  # Ctrl-C or an error: the runs still going are dropped
-        p.join()
+        futures = [executor.submit(_task, task) for task in tasks]
+        for future in as_completed(futures):
+            try:
+                yield future.result()
+            except BrokenProcessPool:
+                raise SweepError("a worker process died (killed, or out of memory?): the "
+                                 "sweep stopped") from None
+    except BaseException:
+        stop_pool(executor)
+        raise
+    executor.shutdown(wait=True)
 
 
 def dask_client(address: Any) -> Any:
@@ -359,7 +383,7 @@ def run_sweep(spec: SweepSpec, pts: Sequence[Mapping[str, float]],
             emit(in_order=True)
             if progress is not None:
                 progress(finished)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SweepError):
         emit(in_order=False)  # every finished row, in run order, gaps where runs did not finish
         raise
     emit(in_order=False)

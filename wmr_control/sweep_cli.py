@@ -16,6 +16,7 @@ from .sweep import (
     METRIC_COLUMNS,
     Progress,
     SpecError,
+    SweepError,
     SweepSpec,
     format_summary,
     parse_grid,
@@ -25,6 +26,7 @@ from .sweep import (
     pool,
     prepare,
     run_sweep,
+    stop_pool,
     summary,
 )
 
@@ -78,6 +80,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             out.close()
             print(f"wmr: interrupted: the finished runs are in {args.csv}", file=sys.stderr)
         return 130
+    except SweepError as exc:
+        kept = f"; the finished runs are in {args.csv}" if args.csv else ""
+        raise SpecError(f"{exc}{kept}") from None
     finally:
         if out is not None and not out.closed:
             out.close()
@@ -140,7 +145,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         closer = client.close
     elif _workers(args) > 1:
         p = pool(_workers(args))
-        mapper, closer = p.map, p.terminate
+        mapper, closer = p.map, lambda: stop_pool(p)
     else:
         mapper = map
     try:
