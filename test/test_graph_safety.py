@@ -222,3 +222,43 @@ def test_pid_sends_zero_volts_when_its_clock_goes_back(context):
     finally:
         pid.destroy_node()
         feeder.destroy_node()
+
+
+def test_a_shortened_input_timeout_takes_effect(context):
+    """input_timeout lowered at run time: the watchdog checks at half the new value, so the
+    motors get 0 V soon after the references stop (not after the old timeout)."""
+    pid = PidController(context=context, parameter_overrides=[
+        Parameter("input_timeout", value=10.0)])
+    feeder = rclpy.create_node("feeder", context=context)
+    ref = feeder.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
+    js = feeder.create_publisher(JointState, "joint_states", DATA_QOS)
+    volts = Collector(feeder, JointState, "motor_voltage")
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(pid)
+    ex.add_node(feeder)
+    try:
+        assert spin_until(ex, lambda: pid.count_publishers("wheel_speed_ref") >= 1
+                          and feeder.count_subscribers("motor_voltage") >= 1)
+        assert pid.set_parameters([Parameter("input_timeout", value=0.25)])[0].successful
+
+        def fed():
+            now = feeder.get_clock().now().to_msg()
+            js.publish(wheel_msg(now, velocity=(0.0, 0.0)))
+            ref.publish(wheel_msg(now, velocity=(3.0, 3.0)))
+            return volts.messages and volts.messages[-1].effort[0] > 0
+
+        assert spin_until(ex, fed)
+        stopped = time.monotonic()
+        assert spin_until(ex, lambda: volts.messages[-1].effort[0] == 0.0, timeout=1.0)
+        assert time.monotonic() - stopped < 0.25 * 1.5 + 0.1
+    finally:
+        pid.destroy_node()
+        feeder.destroy_node()
+
+
+def test_a_large_joint_state_is_read_and_a_repeat_among_many_found():
+    names = [f"j{k}" for k in range(100_000)] + ["left_wheel_joint", "right_wheel_joint"]
+    values, problem = wheel_pair(names, [0.0] * len(names), "velocity")
+    assert values is not None and problem is None
+    values, problem = wheel_pair([*names, "j7"], [0.0] * (len(names) + 1), "velocity")
+    assert values is None and "'j7'" in problem

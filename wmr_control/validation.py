@@ -9,6 +9,7 @@ wrong frames are all refused before anything is computed from them.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -27,8 +28,9 @@ class InputChecks(ParamGroup):
     input_timeout: float = positive(0.25, "s", "an input older than this is stale: the node "
                                     "commands zero until fresh data returns",
                                     "like diff_drive_controller's cmd_vel_timeout (0.5 s), "
-                                    "shorter for a 200 Hz loop", minimum=1e-3, maximum=3600.0,
-                                    bounds="1 ms (the watchdog timer runs at half of it) to 1 h")
+                                    "shorter for a 200 Hz loop", minimum=1e-3, maximum=10.0,
+                                    bounds="1 ms (the watchdog timer runs at half of it) to 10 s "
+                                    "(longer holds a motor command too long)")
     stamp_tolerance: float = non_negative(1.0, "s", "refuse messages stamped more than this "
                                           "ahead of or behind the node's clock (0: no check)",
                                           "design value", maximum=3600.0,
@@ -43,9 +45,9 @@ def wheel_pair(names: Sequence[str], values: Sequence[float], field: str
                ) -> tuple[WheelPair | None, str | None]:
     """``(WheelPair(right, left), None)`` from a JointState field, or ``(None, reason)``."""
     names = list(names)
-    repeated = sorted({j for j in names if names.count(j) > 1})
-    if repeated:
-        return None, f"joint names repeat {repeated}"
+    if len(set(names)) != len(names):  # O(n): a huge message costs no more than its size
+        repeated = sorted(j for j, n in Counter(names).items() if n > 1)
+        return None, f"joint names repeat {repeated[:5]}"
     missing = [j for j in (LEFT_JOINT, RIGHT_JOINT) if j not in names]
     if missing:
         return None, f"no {' or '.join(missing)} in joint names {names}"

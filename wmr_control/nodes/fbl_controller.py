@@ -106,14 +106,19 @@ class FblController(Node):
                         if s.publish_cmd_vel else None)
         self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
         self.create_subscription(Odometry, "carrot", self._on_carrot, DATA_QOS)
+        self.watchdog_timer = None
         if not s.lockstep:  # in lockstep time waits for us: nothing can go stale
-            self.create_timer(0.5 * s.checks.input_timeout, self._watchdog)
+            self.watchdog_timer = self.create_timer(0.5 * s.checks.input_timeout,
+                                                    self._watchdog)
         self.health = Diagnostics(self, "tracking", self._health, s.fbl.rate,
                                   rate_name="wheel_speed_ref")
 
     def _reconfigure(self, s) -> None:
         for watch in (self.odom_watch, self.carrot_watch):
             watch.timeout_ns = round(s.checks.input_timeout * 1e9)
+        if self.watchdog_timer is not None:  # checks at half the (new) timeout
+            self.destroy_timer(self.watchdog_timer)
+            self.watchdog_timer = self.create_timer(0.5 * s.checks.input_timeout, self._watchdog)
         self.health.rate.configured = s.fbl.rate
 
     def _health(self, now_ns: int) -> tuple[list[Problem | None], dict[str, object]]:

@@ -71,8 +71,10 @@ class PidController(Node):
         self.voltage_pub = self.create_publisher(JointState, "motor_voltage", DATA_QOS)
         self.create_subscription(JointState, "wheel_speed_ref", self._on_reference, DATA_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joints, DATA_QOS)
+        self.watchdog_timer = None
         if not s.lockstep:  # in lockstep time waits for us: nothing can go stale
-            self.create_timer(0.5 * s.checks.input_timeout, self._watchdog)
+            self.watchdog_timer = self.create_timer(0.5 * s.checks.input_timeout,
+                                                    self._watchdog)
         self.health = Diagnostics(self, "wheel speed control", self._health, 1.0 / s.pid.period,
                                   rate_name="motor_voltage")
 
@@ -80,6 +82,9 @@ class PidController(Node):
         self.pid.configure(s.pid, s.pid.output_limit(robot_of(s).motor.supply_voltage))
         for watch in (self.reference_watch, self.measured_watch):
             watch.timeout_ns = round(s.checks.input_timeout * 1e9)
+        if self.watchdog_timer is not None:  # checks at half the (new) timeout
+            self.destroy_timer(self.watchdog_timer)
+            self.watchdog_timer = self.create_timer(0.5 * s.checks.input_timeout, self._watchdog)
         self.health.rate.configured = 1.0 / s.pid.period
 
     def _health(self, now_ns: int) -> tuple[list[Problem | None], dict[str, object]]:
