@@ -12,7 +12,7 @@ import rclpy
 import yaml
 from nav_msgs.msg import Odometry
 from rclpy.experimental import EventsExecutor
-from ros_helpers import spin_for
+from ros_helpers import spin_until
 from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -65,16 +65,15 @@ def test_recorded_messages_read_back_equal(context, tmp_path, storage):
     ex = EventsExecutor(context=context)
     ex.add_node(recorder)
     ex.add_node(source)
-    end = time.monotonic() + 10
-    while len(recorder.bag.counts) < 2 and time.monotonic() < end:
-        ex.spin_once(timeout_sec=0.05)
-    spin_for(ex, 0.3)  # subscriptions matched
+    assert spin_until(ex, lambda: len(recorder.bag.counts) == 2
+                      and odom_pub.get_subscription_count() > 0
+                      and joint_pub.get_subscription_count() > 0, timeout=10.0)  # matched
     n = 200
     for k in range(n):
         odom_pub.publish(odom_sample(k))
         joint_pub.publish(joint_sample(k))
         ex.spin_once(timeout_sec=0.001)
-    spin_for(ex, 0.5)
+    assert spin_until(ex, lambda: all(c == n for c in recorder.bag.counts.values()))
     expected_hash = source.get_publishers_info_by_topic("/odom")[0].topic_type_hash
     recorder.destroy_node()  # closes the bag
     source.destroy_node()
@@ -119,23 +118,25 @@ def test_recorder_subprocess_stopped_by_sigint_loses_nothing(context, tmp_path):
     pub = source.create_publisher(JointState, "joint_states", DATA_QOS)
     ex = EventsExecutor(context=context)
     ex.add_node(source)
-    end = time.monotonic() + 20
-    while source.count_subscribers("joint_states") == 0 and time.monotonic() < end:
-        spin_for(ex, 0.05)
-    assert source.count_subscribers("joint_states") == 1
-    spin_for(ex, 0.5)
-    sent = 0
-    start = time.monotonic()
-    interrupted = False
-    while time.monotonic() < start + 2.5:  # SIGINT arrives while messages still flow
-        pub.publish(joint_sample(sent))
-        sent += 1
-        if not interrupted and time.monotonic() > start + 2.0:
-            proc.send_signal(signal.SIGINT)
-            interrupted = True
-        time.sleep(0.002)
-    _, err = proc.communicate(timeout=20)
-    source.destroy_node()
+    try:
+        assert spin_until(ex, lambda: pub.get_subscription_count() == 1, timeout=20.0)
+        assert source.count_subscribers("joint_states") == 1
+        sent = 0
+        # SIGINT arrives while messages still flow: they go on until the recorder has exited
+        # (a stream at about 500 Hz: the sleep paces it, it synchronises nothing)
+        end = time.monotonic() + 30.0
+        while proc.poll() is None and time.monotonic() < end:
+            pub.publish(joint_sample(sent))
+            sent += 1
+            if sent == 800:
+                proc.send_signal(signal.SIGINT)
+            time.sleep(0.002)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()  # a failed test leaves no recorder behind
+            proc.communicate()
+        source.destroy_node()
     assert proc.returncode == 0, err
     assert "Traceback" not in err
     seq = [int(m.velocity[1] / 2.0) for _, m in read_back(bag)["/joint_states"]]
@@ -221,7 +222,7 @@ def test_replay_keeps_order_and_spacing(context, tmp_path, rate):
     ex.add_node(player)
     ex.add_node(listener)
     player.play(ex, rate=rate)
-    spin_for(ex, 0.3)
+    assert spin_until(ex, lambda: len(got) == 80)  # 60 odom and 20 joint_states
     player.destroy_node()
     listener.destroy_node()
     odoms = [(t, m) for t, m in got if isinstance(m, Odometry)]
