@@ -25,12 +25,12 @@ setup(
     entry_points={
         "console_scripts": [
             "wmr = wmr_control.entry:main",
-            "sim_plant = wmr_control.nodes.sim_plant:main",
-            "carrot = wmr_control.nodes.carrot:main",
-            "fbl_controller = wmr_control.nodes.fbl_controller:main",
-            "pid_controller = wmr_control.nodes.pid_controller:main",
-            "markers = wmr_control.nodes.markers:main",
-            "diff_drive = wmr_control.nodes.diff_drive:main",
+            "sim_plant = wmr_control.entry:sim_plant",
+            "carrot = wmr_control.entry:carrot",
+            "fbl_controller = wmr_control.entry:fbl_controller",
+            "pid_controller = wmr_control.entry:pid_controller",
+            "markers = wmr_control.entry:markers",
+            "diff_drive = wmr_control.entry:diff_drive",
             "record = wmr_control.nodes.record:main",
             "replay = wmr_control.nodes.replay:main",
         ],

@@ -2,7 +2,11 @@
 in-process nodes on an isolated domain, plain pytest."""
 
 import math
+import signal
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import pytest
 import rclpy
@@ -262,3 +266,41 @@ def test_a_large_joint_state_is_read_and_a_repeat_among_many_found():
     assert values is not None and problem is None
     values, problem = wheel_pair([*names, "j7"], [0.0] * (len(names) + 1), "velocity")
     assert values is None and "'j7'" in problem
+
+
+def handles_stops(pid: int) -> bool:
+    """Whether the process catches SIGHUP yet (/proc: SigCgt), as our entry does from its
+    first line and the interpreter never does by itself: our code runs."""
+    try:
+        status = open(f"/proc/{pid}/status").read()
+    except FileNotFoundError:
+        return False
+    caught = int(next(line.split()[1] for line in status.splitlines()
+                      if line.startswith("SigCgt:")), 16)
+    return bool(caught & (1 << (signal.SIGHUP - 1)))
+
+
+@pytest.mark.parametrize("inherited", ["default", "ignored"])
+@pytest.mark.parametrize("after", [0.0, 0.2, 0.6])
+def test_a_node_stopped_while_it_starts_ends_quietly(inherited, after):
+    """SIGINT as soon as the node executable's own code runs (and a little later, while rclpy
+    and the node load), also when SIGINT was inherited as ignored (a background job): the
+    node ends by itself, status 0, no traceback. (Before that, in the interpreter's own
+    start-up of some 50 ms, a stop is Python's.)"""
+    exe = str(Path(sys.executable).with_name("pid_controller"))
+    preexec = ((lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if inherited == "ignored"
+               else None)
+    proc = subprocess.Popen([exe], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=preexec, start_new_session=True)
+    try:
+        end = time.monotonic() + 20
+        while not handles_stops(proc.pid) and time.monotonic() < end and proc.poll() is None:
+            time.sleep(0.001)  # polling the process's state, not synchronising on time
+        time.sleep(after)  # an arbitrary moment of the start is the point
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err

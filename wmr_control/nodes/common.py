@@ -28,6 +28,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
+from ..entry import EarlyStop
 from ..health import Problem, RateMeter, key_values, rate_problem, summary
 from ..params import (
     ChassisParams,
@@ -461,6 +462,9 @@ class StopRequest:
     def __enter__(self) -> StopRequest:
         if threading.current_thread() is threading.main_thread():
             self._previous = {s: signal.signal(s, self) for s in self.SIGNALS}
+            for early in self._previous.values():  # a stop asked for while we loaded
+                if isinstance(early, EarlyStop) and early.signal is not None:
+                    self.signal = early.signal
         return self
 
     def __exit__(self, *exc: Any) -> None:
