@@ -487,3 +487,36 @@ def test_reindex_refuses_a_bag_being_recorded(tmp_path, capfd):
     rec.write("/joint_states", 2, serialize_message(joints(1)))
     rec.close()  # the recorder finishes undisturbed
     assert numbers_rosbags(bag) == [0, 1]
+
+
+@pytest.fixture(scope="module")
+def wall_clock_bag(tmp_path_factory):
+    bag = tmp_path_factory.mktemp("run") / "wall"
+    assert wmr(["bringup", "--duration", "1", "--quiet", "--record", str(bag)]) == 0
+    return bag
+
+
+def with_changed_gain(src, dst):
+    """The bag again, its recorded parameters saying fbl.k_theta = -30 (not what ran)."""
+    custom = custom_data(src)
+    params = yaml.safe_load(custom[PARAMETERS_KEY])
+    params["fbl.k_theta"] = -30.0
+    return copy_bag(src, dst, custom={**custom, PARAMETERS_KEY: yaml.safe_dump(params)})
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "wall clock"])
+def test_check_fbl_verdict_and_exit_status_from_the_cli(run_bag, wall_clock_bag, tmp_path,
+                                                        capfd, mode):
+    """`wmr replay --check-fbl`: PASS and exit 0 for the bag as recorded (every reference
+    reproduced exactly), FAIL and exit 1 once the recorded controller differs."""
+    bag, flags = (run_bag, ["--lockstep"]) if mode == "lockstep" else (wall_clock_bag, [])
+    capfd.readouterr()
+    assert wmr(["replay", str(bag), "--check-fbl", *flags]) == 0
+    out = capfd.readouterr().out
+    assert out.startswith("PASS: ") and " 0 not reproduced, largest difference 0 rad/s" in out
+    compared = int(out.split()[1])
+    assert compared > (150 if mode == "lockstep" else 100)  # 1 s at 200 Hz
+    changed = with_changed_gain(bag, tmp_path / "changed")
+    assert wmr(["replay", str(changed), "--check-fbl", *flags]) == 1
+    out = capfd.readouterr()
+    assert out.out.startswith("FAIL: ") and "Traceback" not in out.err
