@@ -195,13 +195,15 @@ def test_reindex_finishes_an_mcap_file_cut_anywhere(tmp_path):
 
 # Full and read-only disks -------------------------------------------------------------------
 
-def test_full_disk_keeps_what_was_written_readable(tmpfs):
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_full_disk_keeps_what_was_written_readable(tmpfs, storage):
     bag = tmpfs / "bag"
-    rec = BagRecorder(bag)
+    rec = BagRecorder(bag, storage)
     rec.add_topic("/joint_states", "sensor_msgs/msg/JointState", [QosSpec()])
     payload = serialize_message(JointState(name=["x" * 500]))
     written = 0
-    with pytest.raises(BagError, match="No space left on device") as info:
+    reason = "No space left on device" if storage == "mcap" else "disk is full"
+    with pytest.raises(BagError, match=reason) as info:
         for k in range(100_000):
             rec.write("/joint_states", 10**9 + k, payload)
             written += 1

@@ -14,6 +14,7 @@ import argparse
 import math
 import os
 import shutil
+import sqlite3
 import struct
 import sys
 import time
@@ -60,6 +61,9 @@ GRAPH_TOPICS = ("odom", "joint_states", "motor_voltage", "carrot", "path", "whee
 CLOCK_TOPIC = "/clock"
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 PARAMETERS_KEY = "wmr_control.parameters"  # custom_data entry: the run's parameters (YAML)
+#: What a storage write can raise: the file system's errors, and sqlite's own ("database or
+#: disk is full") for the sqlite3 storage.
+STORAGE_ERRORS = (OSError, sqlite3.Error)
 
 _ODOM, _JOINTS = "nav_msgs/msg/Odometry", "sensor_msgs/msg/JointState"
 _VECTOR = "geometry_msgs/msg/Vector3Stamped"
@@ -194,7 +198,7 @@ class BagRecorder:
             self._writer.open()
             self._lock: int | None = lock_bag(self.path)
             _write_reserve(self.path / RESERVE_NAME)
-        except OSError as exc:
+        except STORAGE_ERRORS as exc:
             self._writer.abort()
             raise BagError(f"cannot create the bag {self.path}: {_os_reason(exc)}") from None
         except StorageError as exc:
@@ -224,7 +228,7 @@ class BagRecorder:
             self._connections[topic] = self._writer.add_connection(
                 topic, msgtype, typestore=store,
                 offered_qos_profiles=[q.to_rosbags() for q in qos])
-        except OSError as exc:
+        except STORAGE_ERRORS as exc:
             self._fail(exc)
         self.counts[topic] = 0
 
@@ -234,7 +238,7 @@ class BagRecorder:
     def write(self, topic: str, t_ns: int, data: bytes) -> None:
         try:
             self._writer.write(self._connections[topic], t_ns, data)
-        except OSError as exc:
+        except STORAGE_ERRORS as exc:
             self._fail(exc)
         self.counts[topic] += 1
         if time.monotonic() >= self._next_flush:
@@ -248,7 +252,7 @@ class BagRecorder:
         """Put everything written so far on disk (readable after ``wmr reindex``)."""
         try:
             self._writer.flush()
-        except OSError as exc:
+        except STORAGE_ERRORS as exc:
             self._fail(exc)
         self.kept = sum(self.counts.values())
         self._next_flush = time.monotonic() + FLUSH_PERIOD_S
@@ -261,7 +265,7 @@ class BagRecorder:
         _remove_reserve(self.path)
         try:
             self._writer.close()
-        except OSError as exc:
+        except STORAGE_ERRORS as exc:
             raise BagError(self._rescue(exc)) from None
         finally:
             self._unlock()
@@ -271,19 +275,19 @@ class BagRecorder:
             unlock_bag(self._lock)
             self._lock = None
 
-    def _fail(self, exc: OSError) -> None:
+    def _fail(self, exc: Exception) -> None:
         """A write failed: finish the bag with what is on disk, then raise."""
         self.closed = True
         _remove_reserve(self.path)
         raise BagError(self._rescue(exc)) from None
 
-    def _rescue(self, exc: OSError) -> str:
+    def _rescue(self, exc: Exception) -> str:
         reason = _os_reason(exc)
         self._writer.abort()
         self._unlock()
         try:
             summary = reindex(self.path)
-        except (StorageError, OSError) as again:
+        except (StorageError, *STORAGE_ERRORS) as again:
             return (f"{self.path}: {reason}: recording stopped; the bag could not be finished "
                     f"({again}): run `wmr reindex {self.path}` once that is fixed")
         return (f"{self.path}: {reason}: recording stopped; the bag holds the "
@@ -297,8 +301,8 @@ def _only_bag_files(path: Path) -> bool:
                for p in path.iterdir())
 
 
-def _os_reason(exc: OSError) -> str:
-    return exc.strerror or str(exc) or type(exc).__name__
+def _os_reason(exc: Exception) -> str:
+    return getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
 
 
 def _write_reserve(path: Path) -> None:
