@@ -66,7 +66,11 @@ def run_corners(plant: str) -> dict[str, tuple[dict, dict, float]]:
 
 
 def _um(m: dict, key: str) -> str:
-    return f"{m[f'cross_track_rms{key}_m'] * 1e6:.3g} / {m[f'cross_track_max{key}_m'] * 1e6:.3g}"
+    def fmt(v: float) -> str:
+        um = v * 1e6
+        return "0" if um < 5e-4 else f"{um:.3g}" if um < 100 else f"{um:.0f}"
+
+    return f"{fmt(m[f'cross_track_rms{key}_m'])} / {fmt(m[f'cross_track_max{key}_m'])}"
 
 
 def table(results: dict, plant: str) -> str:
