@@ -8,11 +8,13 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import rclpy
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from ros_helpers import Collector, Graph, spin_until
 from rosgraph_msgs.msg import Clock
@@ -304,3 +306,47 @@ def test_a_node_stopped_while_it_starts_ends_quietly(inherited, after):
             proc.kill()
     assert proc.returncode == 0, err
     assert "Traceback" not in err
+
+
+FLOOD = """
+import math, sys, time, rclpy
+from sensor_msgs.msg import JointState
+from wmr_control.nodes.common import DATA_QOS, wheel_msg
+rclpy.init()
+node = rclpy.create_node("flood")
+pub = node.create_publisher(JointState, "motor_voltage", DATA_QOS)
+while pub.get_subscription_count() < 1:
+    rclpy.spin_once(node, timeout_sec=0.01)
+print("flooding", flush=True)
+end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < end:
+    pub.publish(wheel_msg(node.get_clock().now().to_msg(), effort=(math.nan, math.nan)))
+"""
+
+
+def test_a_flood_of_bad_commands_does_not_stall_the_plant(context):
+    """Tens of thousands of NaN motor_voltage messages a second: sim_plant keeps integrating and
+    publishing at its rate (it reads only the latest command per tick), refuses them, and
+    its watchdog holds the motors at 0 V."""
+    plant = SimPlant(context=context)
+    probe = rclpy.create_node("probe", context=context)
+    arrivals = []
+    probe.create_subscription(Odometry, "odom", lambda m: arrivals.append(time.monotonic()),
+                              DATA_QOS)
+    ex = EventsExecutor(context=context)  # as run_node spins the node
+    ex.add_node(plant)
+    ex.add_node(probe)
+    flood = subprocess.Popen([sys.executable, "-c", FLOOD, "2.0"], stdout=subprocess.PIPE,
+                             text=True)
+    try:
+        assert spin_until(ex, lambda: plant.guard.dropped.get("motor_voltage", 0) > 0,
+                          timeout=20.0)
+        arrivals.clear()
+        assert spin_until(ex, lambda: flood.poll() is not None, timeout=20.0)
+        gaps = np.diff(arrivals)
+        assert len(arrivals) > 100 and gaps.max() < 0.25  # never the 0.25 s of a stall
+        assert plant.slips == 0 and plant.voltage == (0.0, 0.0)
+    finally:
+        flood.kill()
+        plant.destroy_node()
+        probe.destroy_node()

@@ -27,6 +27,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -40,6 +41,7 @@ from ..plant import DynamicPlant, Pose, body_velocity
 from ..sensors import NoiseParams, SensorNoise
 from ..urdf import robot_urdf
 from ..validation import InputChecks, Watchdog, finite, frame_problem, stamp_problem, wheel_pair
+from ..wheels import WheelPair
 from .common import (
     DATA_QOS,
     LATCHED_QOS,
@@ -114,7 +116,15 @@ class SimPlant(Node):
         self.tf_pub = self.create_publisher(TFMessage, "/tf", TF_QOS)
         self.description_pub = self.create_publisher(String, "robot_description", LATCHED_QOS)
         self._publish_description()
-        self.create_subscription(JointState, "motor_voltage", self._on_voltage, DATA_QOS)
+        # In real time only the latest command counts: it is kept serialized as it arrives and
+        # read at the next tick, so a flood of messages costs next to nothing (a validated,
+        # deserialized message each would starve the integration). Lockstep reads each one.
+        self._latest_command: tuple[bytes, int] | None = None  # (serialized, arrival)
+        if self.lockstep:
+            self.create_subscription(JointState, "motor_voltage", self._on_voltage, DATA_QOS)
+        else:
+            self.create_subscription(JointState, "motor_voltage", self._on_voltage_bytes,
+                                     DATA_QOS, raw=True)
         self.create_subscription(PoseWithCovarianceStamped, "initialpose", self._on_initial_pose,
                                  DATA_QOS)
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -205,18 +215,41 @@ class SimPlant(Node):
         else:
             self._start_timer()
 
+    def _on_voltage_bytes(self, data: bytes) -> None:
+        if not self.frozen:
+            self._latest_command = (data, self._arrival_ns())
+
+    def _take_command(self) -> None:
+        """Real time: the latest command received since the last tick, if it is valid, is the
+        voltage from now on; the watchdog counts from when it arrived."""
+        if self._latest_command is None:
+            return
+        data, arrival = self._latest_command
+        self._latest_command = None
+        try:
+            msg = deserialize_message(data, JointState)
+        except Exception:  # bytes that are not a JointState (rmw checks the type, but still)
+            self.guard.reject("motor_voltage", "not a sensor_msgs/JointState")
+            return
+        volts = self._valid_voltage(msg)
+        if volts is not None:
+            self.voltage = volts
+            self.command_watch.feed(arrival)
+
+    def _valid_voltage(self, msg: JointState) -> WheelPair | None:
+        volts, problem = wheel_pair(msg.name, msg.effort, "effort")
+        tolerance = self.params.settings.checks.stamp_tolerance
+        if not self.guard.accept("motor_voltage", problem, stamp_problem(
+                to_ns(msg.header.stamp), self._stamp_ns(), tolerance)):
+            return None
+        return volts
+
     def _on_voltage(self, msg: JointState) -> None:
+        """Lockstep: the answer to the current step advances the simulation by one step."""
         if self.frozen:
             return
-        volts, problem = wheel_pair(msg.name, msg.effort, "effort")
-        stamp = to_ns(msg.header.stamp)
-        tolerance = self.params.settings.checks.stamp_tolerance
-        if not self.guard.accept("motor_voltage", problem,
-                                 stamp_problem(stamp, self._stamp_ns(), tolerance)):
-            return
-        if not self.lockstep:
-            self.voltage = volts
-            self.command_watch.feed(self._arrival_ns())
+        volts = self._valid_voltage(msg)
+        if volts is None:
             return
         if to_ns(msg.header.stamp) != self.sim_ns:
             return  # an answer to another (older) step
@@ -283,6 +316,7 @@ class SimPlant(Node):
     def _tick(self) -> None:
         if self.frozen:
             return
+        self._take_command()
         step_ns = round(self.plant.dt * 1e9)
         if self.command_watch.stale(self._arrival_ns()) and self.voltage != (0.0, 0.0):
             # watchdog (cmd_vel_timeout of diff_drive_controller): no fresh command, no power
