@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -21,11 +21,39 @@ from wmr_control.sweep import SweepSpec, parse_grid, plot_sweep, points, pool, r
 from wmr_control.tune import Weights, compare, format_comparison, parse_bound, tune  # noqa: E402
 
 
-def cpu_seconds() -> float:
-    """CPU time of this process and its reaped children (the pool's workers)."""
-    own, children = (resource.getrusage(w) for w in (resource.RUSAGE_SELF,
-                                                        resource.RUSAGE_CHILDREN))
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+class CpuMeter:
+    """CPU time of this process and of every process below it (the pool's workers are the
+    fork server's children), sampled every 0.1 s while a sweep runs (psutil, a dependency of
+    distributed)."""
+
+    def __init__(self) -> None:
+        import psutil
+
+        self.me = psutil.Process()
+        self.seen: dict[int, float] = {}
+        self.done = threading.Event()
+        self.thread = threading.Thread(target=self._sample, daemon=True)
+
+    def _sample(self) -> None:
+        while not self.done.wait(0.1):
+            for p in self.me.children(recursive=True):
+                try:
+                    t = p.cpu_times()
+                    self.seen[p.pid] = t.user + t.system
+                except Exception:  # noqa: BLE001 - a worker that just ended
+                    pass
+
+    def __enter__(self) -> CpuMeter:
+        t = self.me.cpu_times()
+        self.own = t.user + t.system
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.done.set()
+        self.thread.join()
+        t = self.me.cpu_times()
+        self.seconds = t.user + t.system - self.own + sum(self.seen.values())
 
 
 def throughput(workers: int, spec: SweepSpec, pts: list) -> tuple[float, float, list]:
@@ -34,10 +62,11 @@ def throughput(workers: int, spec: SweepSpec, pts: list) -> tuple[float, float, 
     cores = sorted(os.sched_getaffinity(0))
     os.sched_setaffinity(0, cores[:workers])  # the pool's processes inherit it
     try:
-        start, cpu = time.perf_counter(), cpu_seconds()
-        rows = run_sweep(spec, pts, workers=workers)
-        wall, cpu = time.perf_counter() - start, cpu_seconds() - cpu
-        return len(pts) / wall, len(pts) / cpu, rows
+        start = time.perf_counter()
+        with CpuMeter() as cpu:
+            rows = run_sweep(spec, pts, workers=workers)
+        wall = time.perf_counter() - start
+        return len(pts) / wall, len(pts) / cpu.seconds, rows
     finally:
         os.sched_setaffinity(0, cores)
 
@@ -65,7 +94,8 @@ def main() -> None:
         print(f"  {workers} core{'s' if workers > 1 else ''}: {rates[workers]:.3g} runs/s "
               f"({rates[workers] * args.duration:.0f} simulated s per wall s; "
               f"{per_cpu:.3g} runs per CPU second)")
-    print(f"  speed-up with 2 cores: {rates[2] / rates[1]:.2f}x")
+    print(f"  speed-up with 2 cores: {rates[2] / rates[1]:.2f}x (load average after: "
+          f"{os.getloadavg()[0]:.2f}; other processes' load takes cores from the pool)")
     if args.figure:
         plot_sweep(rows, grid, [], "cross_track_rms_settled_m", args.figure,
                    f"lemniscate, {args.duration:g} s: settled RMS cross-track [m]")
