@@ -10,7 +10,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path as FilePath
-from typing import Any
+from typing import Any, NoReturn
 
 import yaml
 
@@ -220,10 +220,23 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_bringup(args: argparse.Namespace) -> int:
+    if args.record == "":
+        raise CliError("--record: empty bag name")
+    if args.record:
+        from .bag import prepare_output
+
+        if os.path.exists(args.record) and not args.overwrite:
+            prepare_output(args.record, overwrite=False)  # refused before anything starts
     if args.base:  # the simulated diff-drive base, driven on cmd_vel (nodes/bringup.py)
+        tracking = [flag for flag, given in (
+            ("--trajectory", args.trajectory), ("--controller", args.controller != "fbl"),
+            ("--csv", args.csv), ("--plot", args.plot)) if given]
+        if tracking:
+            raise CliError(f"--base drives no path: drop {', '.join(tracking)}")
         from .nodes.bringup import cmd_base
 
         return cmd_base(args)
+    args.trajectory = args.trajectory or "lemniscate"
     problem = namespace_problem(args.namespace)
     if problem:
         raise CliError(f"--namespace: {problem}")
@@ -352,6 +365,10 @@ def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
     if args.duration is None:
         raise CliError("--open-loop needs a positive --duration")
     u_r, u_l = _voltages(args.open_loop)
+    supply = config.robot.motor.supply_voltage
+    if max(abs(u_r), abs(u_l)) > supply:
+        raise CliError(f"--open-loop voltages must lie within the supply of +-{supply:g} V "
+                       f"(motor.supply_voltage), got {args.open_loop[:60]!r}")
     result = run_open_loop(config, u_r, u_l, args.duration)
     s = result.series
     print(f"open loop u_r = {u_r:g} V, u_l = {u_l:g} V for {args.duration:g} s")
@@ -394,11 +411,19 @@ def outputs(p: argparse.ArgumentParser, csv_help: str) -> None:
     p.add_argument("--plot", metavar="FILE", help="write the paper-style figure (PNG)")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with errors as one line (``wmr: error: ...``), exit status 2, like
+    every other error of the command; ``--help`` still shows the usage."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"wmr: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="wmr",
         description="WMR trajectory tracking: FBL Follow-the-Carrot + PID (no ROS needed).")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
 
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -407,7 +432,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="a ROS params file (the '/**' section), e.g. config/robot.yaml")
 
     p = sub.add_parser("bringup", help="run the four ROS nodes in one process, print metrics")
-    p.add_argument("--trajectory", choices=sorted(PATHS), default="lemniscate")
+    p.add_argument("--trajectory", choices=sorted(PATHS),
+                   help="reference path (default: lemniscate)")
     p.add_argument("--duration", type=float, help="seconds of graph time (default: the path's)")
     p.add_argument("--lockstep", action="store_true",
                    help="simulated time, one step per controller answer, as fast as possible")
