@@ -199,6 +199,10 @@ def test_initial_pose_places_the_robot_and_refuses_other_frames(context, probe):
         pub.publish(broken)
         assert spin_until(ex, lambda: plant.guard.dropped.get("initialpose") == 2)
         assert math.isfinite(plant.plant.state.pose.x) and plant.plant.state.pose.x == 0.0
+        broken.pose.pose.position.x = 1e300  # finite, but no pose initial.x would accept
+        pub.publish(broken)
+        assert spin_until(ex, lambda: plant.guard.dropped.get("initialpose") == 3)
+        assert plant.plant.state.pose.x == 0.0
         msg = PoseWithCovarianceStamped()
         msg.header.frame_id = "odom"
         msg.pose.pose.position.x, msg.pose.pose.position.y = 2.0, -1.0

@@ -94,7 +94,7 @@ EXTRAS = {
                       read_only=True),
 }
 PATH_SPACING = 0.02  # m between the poses of the published nav_msgs/Path
-MAX_PATH_POSES = 20000
+MAX_PATH_POSES = 5000  # RViz needs no more; building 20 000 took 0.7 s of the carrot's time
 RESUME_WAIT_S = 0.5  # wall seconds a real-time carrot waits for odom before starting anyway
 PLANT_WAIT_S = 20.0  # ... or while odom has a publisher that has not started yet (held)
 AT_START_M = 0.1  # a robot this close to the path's start starts the path from the beginning

@@ -37,6 +37,7 @@ from tf2_msgs.msg import TFMessage
 from ..health import WARN, Problem
 from ..node_params import PlantRates, StartPose
 from ..odometry import SlipParams, WheelSlip
+from ..params import ParameterError
 from ..plant import DynamicPlant, Pose, body_velocity
 from ..sensors import NoiseParams, SensorNoise
 from ..urdf import robot_urdf
@@ -268,7 +269,12 @@ class SimPlant(Node):
         if not self.guard.accept("initialpose", problem, frame_problem(msg.header.frame_id,
                                                                        frame)):
             return
-        pose = Pose(p.x, p.y, yaw_of(q))
+        try:  # within the bounds of initial.* (a pose the plant can integrate)
+            start = StartPose(x=p.x, y=p.y, theta=yaw_of(q))
+        except ParameterError as exc:
+            self.guard.reject("initialpose", str(exc))
+            return
+        pose = Pose(start.x, start.y, start.theta)
         self.plant = DynamicPlant(self.plant.robot, self.plant.dt, pose)
         self.get_logger().info(f"initialpose: robot placed at ({pose.x:.3f}, {pose.y:.3f}) m, "
                                f"{pose.theta:.3f} rad, at rest")
