@@ -131,3 +131,29 @@ def test_fault_options_run_the_faulted_loop() -> None:
     healthy = run_sweep(SweepSpec("mixed", duration=3.0),
                         points([parse_grid("noise.position_std=0:0:1")]), workers=1)[0]
     assert row["cross_track_max_m"] > 10 * healthy["cross_track_max_m"]
+
+
+def test_a_killed_worker_stops_the_sweep_in_one_line_keeping_the_rows(tmp_path: Path) -> None:
+    psutil = pytest.importorskip("psutil")
+    csv_path = tmp_path / "rows.csv"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "wmr_control.cli", "sweep", "--trajectory", "circle",
+         "--duration", "2", "--grid", "fbl.k_l=-80:-10:200", "--workers", "2", "--quiet",
+         "--csv", str(csv_path)], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:  # a few rows in: the workers are running
+            if csv_path.exists() and csv_path.read_text().count("\n") >= 3:
+                break
+            time.sleep(0.05)
+        workers = [p for p in psutil.Process(proc.pid).children(recursive=True)
+                   if p.ppid() != proc.pid]  # the fork server's children
+        assert workers
+        workers[0].kill()
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 2, err
+    assert err.count("\n") == 1 and "a worker process died" in err and str(csv_path) in err
+    rows = read_rows(io.StringIO(csv_path.read_text()))
+    assert 2 <= len(rows) < 200 and all(r["status"] == "ok" for r in rows)
