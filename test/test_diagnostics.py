@@ -191,7 +191,10 @@ def test_carrot_reset_restarts_its_path(context):
         assert call(ex, probe, "/carrot/reset").success
         n = len(carrots.messages)
         assert spin_until(ex, lambda: len(carrots.messages) > n + 2)
-        assert carrots.messages[n + 1].pose.pose.position.x < 0.02  # the line starts again
+        # the line starts again: lead (5 cm) ahead of its start, at rest
+        restarted = carrots.messages[n + 1]
+        assert restarted.pose.pose.position.x == pytest.approx(0.05, abs=0.005)
+        assert restarted.twist.twist.linear.x < 0.05
         assert carrot.progress() < 0.01
     finally:
         for n in (carrot, probe):
