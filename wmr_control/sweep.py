@@ -506,6 +506,9 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], grid: Sequence[GridAxis],
         ok = [r for r in rows if r.get("status") == "ok"]
         m = np.array([r[metric] for r in ok])
         axes[0, 0].hist(m, bins=max(10, min(50, len(m) // 10)), color="tab:blue")
+        axes[0, 0].ticklabel_format(axis="x", useOffset=False)  # the values themselves
+        axes[0, 0].xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(4))
+        axes[0, 0].tick_params(axis="x", labelrotation=20)
         axes[0, 0].set_xlabel(metric)
         axes[0, 0].set_ylabel("runs")
         axes[0, 0].set_title(title or f"{len(ok)} runs")
@@ -513,6 +516,7 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], grid: Sequence[GridAxis],
             ax.scatter([r[d.key] for r in ok], m, s=8, alpha=0.6)
             ax.set_xlabel(f"{d.key} ({d.kind} {d.a:g}, {d.b:g})")
             ax.set_ylabel(metric)
+            ax.ticklabel_format(axis="y", useOffset=False)
             ax.grid(alpha=0.3)
     fig.savefig(out, dpi=90)
     plt.close(fig)
