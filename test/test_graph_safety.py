@@ -350,3 +350,32 @@ def test_a_flood_of_bad_commands_does_not_stall_the_plant(context):
         flood.kill()
         plant.destroy_node()
         probe.destroy_node()
+
+
+def test_pid_reports_a_period_that_is_not_the_lockstep_step(context):
+    """A hand-started lockstep graph with pid period 10 ms against 5 ms steps: eq. 15 would
+    use the wrong T; the node says so (log and diagnostics) as soon as two steps were answered."""
+    pid = PidController(context=context, parameter_overrides=[
+        *LOCKSTEP, *SIM, Parameter("period", value=0.01)])
+    feeder = rclpy.create_node("feeder", context=context)
+    clock = feeder.create_publisher(Clock, "/clock", 10)
+    ref = feeder.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
+    js = feeder.create_publisher(JointState, "joint_states", DATA_QOS)
+    volts = Collector(feeder, JointState, "motor_voltage")
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(pid)
+    ex.add_node(feeder)
+    try:
+        assert spin_until(ex, lambda: pid.count_publishers("joint_states") >= 1
+                          and feeder.count_subscribers("motor_voltage") >= 1)
+        for k, t in enumerate((1.000, 1.005)):
+            stamp = stamp_of(round(t * 1e9))
+            clock.publish(Clock(clock=stamp))
+            assert spin_until(ex, lambda t=t: pid.get_clock().now().nanoseconds == round(t * 1e9))
+            js.publish(wheel_msg(stamp, velocity=(0.0, 0.0)))
+            ref.publish(wheel_msg(stamp, velocity=(1.0, 1.0)))
+            assert spin_until(ex, lambda k=k: len(volts.messages) == k + 1)
+        assert pid.period_mismatch_ns == 5_000_000
+    finally:
+        pid.destroy_node()
+        feeder.destroy_node()

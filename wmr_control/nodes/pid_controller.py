@@ -65,6 +65,7 @@ class PidController(Node):
         self.measured_watch = Watchdog(s.checks.input_timeout)
         self.clock_watch = ClockWatch()
         self.resets = 0  # times the clock went back and the state was dropped
+        self.period_mismatch_ns: int | None = None  # lockstep step, when it is not ``period``
         self.saturated_count = 0  # samples with a voltage at the limit
         self.stale_count = 0  # samples answered with 0 V because an input was stale
         self.gate: LockstepGate[JointState] = LockstepGate()
@@ -92,6 +93,9 @@ class PidController(Node):
         if self.params.settings.lockstep:
             if not self.health.achieved:
                 problems.append(Problem(ERROR, "lockstep: no step answered"))
+            if self.period_mismatch_ns is not None:
+                problems.append(Problem(ERROR, f"period is not the lockstep step "
+                                               f"({self.period_mismatch_ns * 1e-6:g} ms)"))
         else:
             problems += [watchdog_problem("wheel_speed_ref", self.reference_watch, now_ns, ERROR,
                                           "0 V"),
@@ -189,7 +193,23 @@ class PidController(Node):
         if verdict == "repeat":
             self.voltage_pub.publish(self.gate.answer)
         elif verdict == "compute":
+            previous = self.gate.answered_stamp
+            if previous is not None and stamp > previous:
+                self._check_step(stamp - previous)
             self.gate.answered(stamp, self._send(stamp_of(stamp), reference, measured))
+
+    def _check_step(self, step_ns: int) -> None:
+        """Lockstep runs eq. 15 once per step: ``period`` must be that step, or Ki T and Kd / T
+        use the wrong T (bringup checks it up front; a hand-started graph is checked here)."""
+        period_ns = round(self.params.settings.pid.period * 1e9)
+        if step_ns == period_ns:
+            self.period_mismatch_ns = None
+            return
+        self.period_mismatch_ns = step_ns
+        self.get_logger().error(
+            f"lockstep steps are {step_ns * 1e-6:g} ms apart but period is "
+            f"{period_ns * 1e-6:g} ms: set period to 1 / sim_plant's publish_rate",
+            throttle_duration_sec=5.0)
 
     def _send(self, stamp, reference: tuple[float, float],
               measured: tuple[float, float]) -> JointState:
