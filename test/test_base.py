@@ -352,7 +352,7 @@ def test_wmr_bringup_base_is_driven_on_cmd_vel(context, tmp_path):
 
     out = tmp_path / "base.json"
     proc = subprocess.Popen([sys.executable, "-m", "wmr_control.entry", "bringup", "--base",
-                             "--duration", "4", "--json", str(out)],
+                             "--duration", "8", "--json", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     node = rclpy.create_node("teleop", context=context)
     pub = node.create_publisher(TwistStamped, "cmd_vel", DATA_QOS)
@@ -377,7 +377,8 @@ def test_wmr_bringup_base_is_driven_on_cmd_vel(context, tmp_path):
     assert proc.returncode == 0, stderr
     assert "drive it with geometry_msgs/TwistStamped" in stderr
     metrics = json.loads(out.read_text())["metrics"]
-    assert metrics["distance_m"] > 0.1  # driven (0.4 m/s once this probe is discovered)
+    # driven: 0.4 m/s once this probe is discovered (seconds on a loaded machine, of the 8 s)
+    assert metrics["distance_m"] > 0.1
     assert metrics["wheel_odom_drift_max_m"] < 1e-6
     assert metrics["final_theta_rad"] != 0.0
 

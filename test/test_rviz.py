@@ -257,13 +257,14 @@ def test_a_recorded_run_keeps_tf_and_the_model_as_jazzy_writes_them(tmp_path, st
     """The bag of `wmr bringup --record` holds /tf and robot_description (Foxglove and RViz
     show the robot), says `jazzy`, and MCAP channels carry their type hash; read directly."""
     bag = tmp_path / "run"
-    result = run_bringup("line", 1.0, lockstep=True,
+    # in a namespace of its own: /tf is global, and other robots of the domain use it too
+    result = run_bringup("line", 1.0, lockstep=True, namespace="rec",
                          record={"output": str(bag), "storage": storage})
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["ros_distro"] == "jazzy"
     topics = {t["topic_metadata"]["name"]: t for t in meta["topics_with_message_count"]}
     assert topics["/tf"]["topic_metadata"]["type_description_hash"] == TF_HASH
-    assert topics["/robot_description"]["message_count"] == 1
+    assert topics["/rec/robot_description"]["message_count"] == 1
     (storage_file,) = [f for f in bag.iterdir() if f.name != "metadata.yaml"
                        and not f.name.startswith(".")]
     if storage == "mcap":
@@ -279,18 +280,19 @@ def test_a_recorded_run_keeps_tf_and_the_model_as_jazzy_writes_them(tmp_path, st
     # /tf read back equals odom, stamp by stamp (rosbags' reader and typestore)
     store = typestore()
     odom, tf = {}, {}
-    for topic, msgtype, _, raw in raw_messages(bag, ["/odom", "/tf"]):
+    for topic, msgtype, _, raw in raw_messages(bag, ["/rec/odom", "/tf"]):
         msg = store.deserialize_cdr(raw, msgtype)
-        if topic == "/odom":
+        if topic == "/rec/odom":
             odom[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = msg.pose.pose
         else:
             (t,) = msg.transforms
-            tf[(t.header.stamp.sec, t.header.stamp.nanosec)] = t.transform
+            if (t.header.frame_id, t.child_frame_id) == ("rec/odom", "rec/base_link"):
+                tf[(t.header.stamp.sec, t.header.stamp.nanosec)] = t.transform
     assert len(tf) == len(odom) > 150
     for stamp, pose in odom.items():
         assert (tf[stamp].translation.x, tf[stamp].translation.y) == (pose.position.x,
                                                                     pose.position.y)
         assert tf[stamp].rotation.z == pose.orientation.z
     # analyze is unchanged by them: the bag gives the series the monitor received
-    series = bag_series(bag, RobotParams())
+    series = bag_series(bag, RobotParams(), namespace="/rec")
     assert np.array_equal(series["x"], result.series["x"][: len(series["x"])])
