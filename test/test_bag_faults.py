@@ -317,6 +317,29 @@ def test_bit_flipped_storage_is_caught(run_bag, tmp_path, capfd):
         assert "PASS" not in out.out and len(errors) == 1 and "damaged" in errors[0], out
 
 
+def test_a_bit_flipped_sqlite3_message_is_caught(tmp_path, capfd):
+    """sqlite3 has no checksum of its data: the CRC-32 this recorder keeps of every message
+    catches a flipped bit in one (a float that still deserializes gave wrong metrics, exit 0)."""
+    bag = tmp_path / "run"
+    assert wmr(["bringup", "--lockstep", "--duration", "1", "--quiet", "--record", str(bag),
+                "--storage", "sqlite3"]) == 0
+    db3 = next(bag.glob("*.db3"))
+    with sqlite3.connect(db3) as db:
+        (blob,) = db.execute("SELECT data FROM messages m JOIN topics t ON m.topic_id = t.id "
+                             "WHERE t.name = '/odom' LIMIT 1 OFFSET 50").fetchone()
+    data = bytearray(db3.read_bytes())
+    at = data.find(blob) + len(blob) // 2
+    assert at > len(blob) // 2  # the message's bytes are in the file as they are
+    data[at] ^= 0x40
+    db3.write_bytes(bytes(data))
+    capfd.readouterr()
+    for args in (["analyze", str(bag)], ["replay", str(bag), "--check-fbl", "--lockstep"]):
+        assert wmr(args) == 2, args
+        out = capfd.readouterr()
+        errors = [line for line in out.err.splitlines() if "error" in line]
+        assert "PASS" not in out.out and len(errors) == 1 and "CRC-32" in errors[0], out
+
+
 # Bad inputs: one line naming the culprit, exit status 2 ------------------------------------
 
 @pytest.fixture(scope="module")

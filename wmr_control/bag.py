@@ -48,6 +48,7 @@ from .bag_storage import (
     StorageSummary,
     lock_bag,
     reindex,
+    sqlite_damage,
     storage_file,
     unlock_bag,
 )
@@ -334,6 +335,9 @@ def _open(path: str | Path) -> Reader:
     if not path.is_dir():
         raise BagError(f"{path}: not a rosbag2 bag (a bag is a directory)")
     _check_metadata(path)
+    for db3 in sorted(path.glob("*.db3")):
+        if (damage := sqlite_damage(db3)) is not None:
+            raise BagError(f"{path}: the bag is damaged: {damage}")
     try:
         reader = Reader(path)
         reader.open()

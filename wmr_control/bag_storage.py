@@ -39,6 +39,7 @@ from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 FLUSH_PERIOD_S = 0.5  # longest time a received message stays in memory only
 CHUNK_BYTES = 1 << 20  # a chunk is also written when it reaches this size
 CUSTOM_DATA_RECORD = "wmr_control.custom_data"  # MCAP metadata record / sqlite3 table
+CRC_TABLE = "wmr_control.crc32"  # sqlite3: message id -> CRC-32 of its data
 ROS_DISTRO = "jazzy"  # what `ros2 bag record` on Jazzy writes (rosbags writes "rosbags")
 RESERVE_NAME = ".wmr_reserve"  # room kept for the summary and metadata.yaml on a full disk
 RESERVE_BYTES = 256 * 1024
@@ -321,14 +322,18 @@ class DurableMcapWriter:
 
 
 class DurableSqlite3Writer(Sqlite3Writer):
-    """rosbags' sqlite3 writer with a commit at every :meth:`flush` and the custom_data in a
-    table of its own from the start."""
+    """rosbags' sqlite3 writer with a commit at every :meth:`flush`, the custom_data in a
+    table of its own from the start, and a CRC-32 of every message in another (sqlite3 has no
+    checksum of its data, MCAP's chunks have one): readers that know it check it, rosbag2
+    ignores it."""
 
     def __init__(self, path: Path, compression: CompressionMode) -> None:
         super().__init__(path, compression)
         self.conn.execute("PRAGMA synchronous = FULL")
         self.conn.execute(f'CREATE TABLE "{CUSTOM_DATA_RECORD}" (key TEXT PRIMARY KEY, '
                           "value TEXT NOT NULL)")
+        self.conn.execute(f'CREATE TABLE "{CRC_TABLE}" (id INTEGER PRIMARY KEY, '
+                          "crc INTEGER NOT NULL)")
         self.conn.execute("UPDATE schema SET ros_distro = ?", (ROS_DISTRO,))
         self.conn.commit()
         _sync_dir(path)
@@ -338,11 +343,38 @@ class DurableSqlite3Writer(Sqlite3Writer):
                               list(items.items()))
         self.conn.commit()
 
+    def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
+        cursor = self.cursor.execute(
+            "INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)",
+            (connection.id, timestamp, data))
+        self.cursor.execute(f'INSERT INTO "{CRC_TABLE}" VALUES (?, ?)',
+                            (cursor.lastrowid, crc32(data)))
+
     def flush(self) -> None:
         self.conn.commit()
 
     def close(self, version: int, metadata: str) -> None:
         super().close(version, as_jazzy(metadata))
+
+
+def sqlite_damage(path: Path) -> str | None:
+    """Why the messages of a sqlite3 storage file written here do not match their CRC-32s,
+    or None (also for a file without the table: nothing to check)."""
+    try:
+        with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
+            if not db.execute("SELECT 1 FROM sqlite_master WHERE type = 'table' AND name = ?",
+                              (CRC_TABLE,)).fetchone():
+                return None
+            bad = total = 0
+            for data, crc in db.execute(f'SELECT m.data, c.crc FROM messages m LEFT JOIN '
+                                        f'"{CRC_TABLE}" c ON m.id = c.id'):
+                total += 1
+                bad += crc is None or crc32(data) != crc
+    except sqlite3.Error as exc:
+        return f"{path.name}: {exc}"
+    if bad:
+        return f"{bad} of {total} messages in {path.name} fail their CRC-32"
+    return None
 
 
 def as_jazzy(metadata: str) -> str:
