@@ -97,10 +97,16 @@ class Graph:
                 self.plant_ex.add_node(self.plant)
             return self.plant
         old = getattr(self, name)
-        self.ex.remove_node(old)
+        # a new executor: the old one may still hold events of the destroyed node's timers
+        nodes = [n for n in (self.carrot, self.fbl, self.pid, self.watcher) if n is not old]
+        for n in (*nodes, old):
+            self.ex.remove_node(n)
+        self.ex.shutdown()
         old.destroy_node()
         setattr(self, name, factory())
-        self.ex.add_node(getattr(self, name))
+        self.ex = EventsExecutor(context=self.context)
+        for n in (*nodes, getattr(self, name)):
+            self.ex.add_node(n)
         return getattr(self, name)
 
     def close(self):

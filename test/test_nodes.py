@@ -323,8 +323,9 @@ def test_carrot_follows_a_received_plan(context):
             pose.pose.position.x, pose.pose.position.y = x, y
             plan.poses.append(pose)
         plan_pub.publish(plan)
-        assert spin_until(ex, lambda: len(paths.messages) == 2)
-        assert paths.messages[-1].poses[0].pose.position.x == 5.0
+        # the plan's path comes (the configured one may come again first, e.g. as the
+        # subscription matches): the newest is the plan
+        assert spin_until(ex, lambda: paths.messages[-1].poses[0].pose.position.x == 5.0)
         carrots.messages.clear()
         assert spin_until(ex, lambda: len(carrots.messages) > 400)  # past the 1 s start ramp
         start = carrots.messages[0]  # the carrot sets off lead (5 cm) ahead, at rest
