@@ -54,28 +54,33 @@ def started(context, ex, cls, **kwargs):
 
 def test_tf_carries_the_odometry(context, probe):
     node, ex = probe
-    tfs, odoms = Collector(node, TFMessage, "/tf", TF_QOS), Collector(node, Odometry, "odom")
-    plant = started(context, ex, SimPlant, parameter_overrides=[
+    # a namespace of its own: /tf is global, other robots of the domain publish there too
+    tfs = Collector(node, TFMessage, "/tf", TF_QOS)
+    odoms = Collector(node, Odometry, "/tfcheck/odom")
+    plant = started(context, ex, SimPlant, namespace="tfcheck", parameter_overrides=[
         Parameter("initial.x", value=1.0), Parameter("initial.theta", value=0.5)])
     try:
-        assert spin_until(ex, lambda: len(tfs.messages) > 5 and len(odoms.messages) > 5)
+        mine = lambda: [m for m in tfs.messages  # noqa: E731
+                        if m.transforms[0].header.frame_id == "tfcheck/odom"]
+        assert spin_until(ex, lambda: len(mine()) > 5 and len(odoms.messages) > 5)
         info = node.get_publishers_info_by_topic("/tf")[0]
         assert info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
         assert info.qos_profile.durability == DurabilityPolicy.VOLATILE
         by_stamp = {(o.header.stamp.sec, o.header.stamp.nanosec): o for o in odoms.messages}
         paired = 0
-        for msg in tfs.messages:
+        for msg in mine():
             (t,) = msg.transforms
             o = by_stamp.get((t.header.stamp.sec, t.header.stamp.nanosec))
             if o is None:
                 continue
             paired += 1
-            assert (t.header.frame_id, t.child_frame_id) == ("odom", "base_link")
+            assert (t.header.frame_id, t.child_frame_id) == ("tfcheck/odom",
+                                                             "tfcheck/base_link")
             assert t.transform.translation.x == o.pose.pose.position.x
             assert t.transform.translation.y == o.pose.pose.position.y
             assert t.transform.rotation == o.pose.pose.orientation
         assert paired >= 5
-        assert tfs.messages[0].transforms[0].transform.translation.x == pytest.approx(1.0)
+        assert mine()[0].transforms[0].transform.translation.x == pytest.approx(1.0)
     finally:
         plant.destroy_node()
 
@@ -93,7 +98,9 @@ def test_frames_get_the_namespace_as_prefix(context, probe):
                 odoms.messages[0].child_frame_id) == ("robot1/odom", "robot1/base_link")
         pairs = {(m.transforms[0].header.frame_id, m.transforms[0].child_frame_id)
                  for m in tfs.messages}
-        assert pairs == {("robot1/odom", "robot1/base_link"), ("odom", "base_link")}
+        # (other robots of the domain may add pairs of their own)
+        assert {("robot1/odom", "robot1/base_link"), ("odom", "base_link")} <= pairs
+        assert not any(frame.startswith("robot2") for pair in pairs for frame in pair)
     finally:
         plant.destroy_node()
         plain.destroy_node()
@@ -101,10 +108,10 @@ def test_frames_get_the_namespace_as_prefix(context, probe):
 
 def test_robot_description_is_the_simulated_robot(context, probe):
     node, ex = probe
-    plant = started(context, ex, SimPlant,
+    plant = started(context, ex, SimPlant, namespace="desc",
                     parameter_overrides=[Parameter("chassis.track_width", value=0.6)])
     try:
-        descriptions = Collector(node, String, "robot_description", LATCHED_QOS)  # late joiner
+        descriptions = Collector(node, String, "/desc/robot_description", LATCHED_QOS)
         assert spin_until(ex, lambda: descriptions.messages)
         urdf = yourdfpy.URDF.load(io.StringIO(descriptions.messages[-1].data),
                                   load_meshes=False)
