@@ -26,7 +26,6 @@ from wmr_control.nodes.common import (
     odometry_problem,
     stamp_of,
     to_ns,
-    to_sec,
     wheel_msg,
     yaw_quaternion,
 )
@@ -199,67 +198,74 @@ def test_a_restarted_lockstep_simulation_resets_every_controller(context):
         g.close()
 
 
-def test_pid_sends_zero_volts_when_its_clock_goes_back(context):
-    pid = PidController(context=context, parameter_overrides=SIM)
-    feeder = rclpy.create_node("feeder", context=context)
-    clock = feeder.create_publisher(Clock, "/clock", 10)
-    ref = feeder.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
-    js = feeder.create_publisher(JointState, "joint_states", DATA_QOS)
-    volts = Collector(feeder, JointState, "motor_voltage")
-    ex = SingleThreadedExecutor(context=context)
-    ex.add_node(pid)
-    ex.add_node(feeder)
-    try:
-        def feed(t):
-            clock.publish(Clock(clock=stamp_of(round(t * 1e9))))
-            spin_until(ex, lambda: abs(to_sec(pid.get_clock().now().to_msg()) - t) < 1e-9,
-                       timeout=2.0)
-            js.publish(wheel_msg(stamp_of(round(t * 1e9)), velocity=(0.0, 0.0)))
-            ref.publish(wheel_msg(stamp_of(round(t * 1e9)), velocity=(3.0, 3.0)))
+class PidRig:
+    """pid_controller with a feeder node: /clock, wheel_speed_ref and joint_states in,
+    motor_voltage collected."""
 
+    def __init__(self, context, params):
+        self.pid = PidController(context=context, parameter_overrides=list(params))
+        self.feeder = rclpy.create_node("feeder", context=context)
+        self.clock = self.feeder.create_publisher(Clock, "/clock", 10)
+        self.ref = self.feeder.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
+        self.js = self.feeder.create_publisher(JointState, "joint_states", DATA_QOS)
+        self.volts = Collector(self.feeder, JointState, "motor_voltage")
+        self.ex = SingleThreadedExecutor(context=context)
+        self.ex.add_node(self.pid)
+        self.ex.add_node(self.feeder)
+        assert spin_until(self.ex, lambda: self.pid.count_publishers("joint_states") >= 1
+                          and self.feeder.count_subscribers("motor_voltage") >= 1)
+
+    def at(self, t):
+        """Simulated time ``t`` [s] on /clock, once the controller's clock shows it."""
+        self.clock.publish(Clock(clock=stamp_of(round(t * 1e9))))
+        assert spin_until(self.ex, lambda: self.pid.get_clock().now().nanoseconds
+                          == round(t * 1e9), timeout=2.0)
+
+    def feed(self, stamp, reference=(1.0, 1.0)):
+        self.js.publish(wheel_msg(stamp, velocity=(0.0, 0.0)))
+        self.ref.publish(wheel_msg(stamp, velocity=reference))
+
+    def close(self):
+        self.pid.destroy_node()
+        self.feeder.destroy_node()
+
+
+def test_pid_sends_zero_volts_when_its_clock_goes_back(context):
+    rig = PidRig(context, SIM)
+    try:
         for k in range(10):
-            feed(20.0 + 0.005 * k)
-        assert spin_until(ex, lambda: volts.messages and volts.messages[-1].effort[0] > 0)
-        volts.messages.clear()
-        clock.publish(Clock(clock=stamp_of(1_000_000_000)))  # a restarted /clock
-        assert spin_until(ex, lambda: pid.resets == 1)
-        assert spin_until(ex, lambda: any(m.effort[0] == m.effort[1] == 0.0
-                                          for m in volts.messages))
+            t = 20.0 + 0.005 * k
+            rig.at(t)
+            rig.feed(stamp_of(round(t * 1e9)), (3.0, 3.0))
+        volts = rig.volts.messages
+        assert spin_until(rig.ex, lambda: volts and volts[-1].effort[0] > 0)
+        volts.clear()
+        rig.clock.publish(Clock(clock=stamp_of(1_000_000_000)))  # a restarted /clock
+        assert spin_until(rig.ex, lambda: rig.pid.resets == 1)
+        assert spin_until(rig.ex, lambda: any(m.effort[0] == m.effort[1] == 0.0
+                                              for m in volts))
     finally:
-        pid.destroy_node()
-        feeder.destroy_node()
+        rig.close()
 
 
 def test_a_shortened_input_timeout_takes_effect(context):
     """input_timeout lowered at run time: the watchdog checks at half the new value, so the
     motors get 0 V soon after the references stop (not after the old timeout)."""
-    pid = PidController(context=context, parameter_overrides=[
-        Parameter("input_timeout", value=10.0)])
-    feeder = rclpy.create_node("feeder", context=context)
-    ref = feeder.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
-    js = feeder.create_publisher(JointState, "joint_states", DATA_QOS)
-    volts = Collector(feeder, JointState, "motor_voltage")
-    ex = SingleThreadedExecutor(context=context)
-    ex.add_node(pid)
-    ex.add_node(feeder)
+    rig = PidRig(context, [Parameter("input_timeout", value=10.0)])
     try:
-        assert spin_until(ex, lambda: pid.count_publishers("wheel_speed_ref") >= 1
-                          and feeder.count_subscribers("motor_voltage") >= 1)
-        assert pid.set_parameters([Parameter("input_timeout", value=0.25)])[0].successful
+        assert rig.pid.set_parameters([Parameter("input_timeout", value=0.25)])[0].successful
+        volts = rig.volts.messages
 
         def fed():
-            now = feeder.get_clock().now().to_msg()
-            js.publish(wheel_msg(now, velocity=(0.0, 0.0)))
-            ref.publish(wheel_msg(now, velocity=(3.0, 3.0)))
-            return volts.messages and volts.messages[-1].effort[0] > 0
+            rig.feed(rig.feeder.get_clock().now().to_msg(), (3.0, 3.0))
+            return volts and volts[-1].effort[0] > 0
 
-        assert spin_until(ex, fed)
+        assert spin_until(rig.ex, fed)
         stopped = time.monotonic()
-        assert spin_until(ex, lambda: volts.messages[-1].effort[0] == 0.0, timeout=1.0)
+        assert spin_until(rig.ex, lambda: volts[-1].effort[0] == 0.0, timeout=1.0)
         assert time.monotonic() - stopped < 0.25 * 1.5 + 0.1
     finally:
-        pid.destroy_node()
-        feeder.destroy_node()
+        rig.close()
 
 
 def test_a_large_joint_state_is_read_and_a_repeat_among_many_found():
@@ -355,27 +361,12 @@ def test_a_flood_of_bad_commands_does_not_stall_the_plant(context):
 def test_pid_reports_a_period_that_is_not_the_lockstep_step(context):
     """A hand-started lockstep graph with pid period 10 ms against 5 ms steps: eq. 15 would
     use the wrong T; the node says so (log and diagnostics) as soon as two steps were answered."""
-    pid = PidController(context=context, parameter_overrides=[
-        *LOCKSTEP, *SIM, Parameter("period", value=0.01)])
-    feeder = rclpy.create_node("feeder", context=context)
-    clock = feeder.create_publisher(Clock, "/clock", 10)
-    ref = feeder.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
-    js = feeder.create_publisher(JointState, "joint_states", DATA_QOS)
-    volts = Collector(feeder, JointState, "motor_voltage")
-    ex = SingleThreadedExecutor(context=context)
-    ex.add_node(pid)
-    ex.add_node(feeder)
+    rig = PidRig(context, [*LOCKSTEP, *SIM, Parameter("period", value=0.01)])
     try:
-        assert spin_until(ex, lambda: pid.count_publishers("joint_states") >= 1
-                          and feeder.count_subscribers("motor_voltage") >= 1)
         for k, t in enumerate((1.000, 1.005)):
-            stamp = stamp_of(round(t * 1e9))
-            clock.publish(Clock(clock=stamp))
-            assert spin_until(ex, lambda t=t: pid.get_clock().now().nanoseconds == round(t * 1e9))
-            js.publish(wheel_msg(stamp, velocity=(0.0, 0.0)))
-            ref.publish(wheel_msg(stamp, velocity=(1.0, 1.0)))
-            assert spin_until(ex, lambda k=k: len(volts.messages) == k + 1)
-        assert pid.period_mismatch_ns == 5_000_000
+            rig.at(t)
+            rig.feed(stamp_of(round(t * 1e9)))
+            assert spin_until(rig.ex, lambda k=k: len(rig.volts.messages) == k + 1)
+        assert rig.pid.period_mismatch_ns == 5_000_000
     finally:
-        pid.destroy_node()
-        feeder.destroy_node()
+        rig.close()
