@@ -43,7 +43,39 @@ class Collector:
         node.create_subscription(msg_type, topic, self.messages.append, qos)
 
 
-class Graph:
+class TwoExecutors:
+    """sim_plant spun by a thread of its own (like its own process; ``frozen`` stops it, as
+    SIGSTOP would), the rest by the test's thread (:meth:`spin`)."""
+
+    def _start_plant_thread(self):
+        self.frozen = threading.Event()
+        self.plant_lock = threading.Lock()
+        self.running = True
+        self.thread = threading.Thread(target=self._spin_plant, daemon=True)
+        self.thread.start()
+
+    def _spin_plant(self):
+        while self.running:
+            if self.frozen.is_set():
+                time.sleep(0.001)  # a frozen process: nothing runs
+                continue
+            with self.plant_lock:
+                self.plant_ex.spin_once(timeout_sec=0.005)
+
+    def spin(self, seconds=None, until=None, timeout=10.0):
+        end = time.monotonic() + (seconds if seconds is not None else timeout)
+        while time.monotonic() < end:
+            if until is not None and until():
+                return True
+            self.ex.spin_once(timeout_sec=0.005)
+        return until() if until is not None else True
+
+    def _stop_plant_thread(self):
+        self.running = False
+        self.thread.join(timeout=5)
+
+
+class Graph(TwoExecutors):
     """sim_plant spun by its own thread (like its own process, and the test can freeze it
     alone), the rest of the graph and the test's probe node by the test's thread."""
 
@@ -61,31 +93,11 @@ class Graph:
         self.ex = EventsExecutor(context=context)
         for n in (self.carrot, self.fbl, self.pid, self.watcher):
             self.ex.add_node(n)
-        self.frozen = threading.Event()
-        self.plant_lock = threading.Lock()
-        self.running = True
-        self.thread = threading.Thread(target=self._spin_plant, daemon=True)
-        self.thread.start()
+        self._start_plant_thread()
         self.spin(until=lambda: self.plant.count_subscribers("motor_voltage") >= 1
                   and self.pid.count_subscribers("joint_states") >= 1)
         with self.plant_lock:
             self.plant.release()
-
-    def _spin_plant(self):
-        while self.running:
-            if self.frozen.is_set():
-                time.sleep(0.001)  # a frozen process: nothing runs
-                continue
-            with self.plant_lock:
-                self.plant_ex.spin_once(timeout_sec=0.005)
-
-    def spin(self, seconds=None, until=None, timeout=10.0):
-        end = time.monotonic() + (seconds if seconds is not None else timeout)
-        while time.monotonic() < end:
-            if until is not None and until():
-                return True
-            self.ex.spin_once(timeout_sec=0.005)
-        return until() if until is not None else True
 
     def restart(self, name, factory):
         """Destroy node ``name`` (a kill) and start ``factory()`` in its place."""
@@ -110,13 +122,12 @@ class Graph:
         return getattr(self, name)
 
     def close(self):
-        self.running = False
-        self.thread.join(timeout=5)
+        self._stop_plant_thread()
         for n in (self.plant, self.carrot, self.fbl, self.pid, self.watcher):
             n.destroy_node()
 
 
-class BaseGraph:
+class BaseGraph(TwoExecutors):
     """The simulated diff-drive base: sim_plant on its own thread (as in :class:`Graph`),
     pid_controller, diff_drive and the test's probe on the test's thread. ``lockstep``: the
     three in lockstep on sim_plant's /clock (the probe on it too)."""
@@ -138,32 +149,15 @@ class BaseGraph:
         self.ex = EventsExecutor(context=context)
         for n in (self.pid, self.drive, self.watcher):
             self.ex.add_node(n)
-        self.plant_lock = threading.Lock()
-        self.running = True
-        self.thread = threading.Thread(target=self._spin_plant, daemon=True)
-        self.thread.start()
+        self._start_plant_thread()
         self.spin(until=lambda: self.plant.count_subscribers("motor_voltage") >= 1
                   and self.plant.count_subscribers("joint_states") >= 2
                   and self.pid.count_publishers("wheel_speed_ref") >= 1)
         with self.plant_lock:
             self.plant.release()
 
-    def _spin_plant(self):
-        while self.running:
-            with self.plant_lock:
-                self.plant_ex.spin_once(timeout_sec=0.005)
-
-    def spin(self, seconds=None, until=None, timeout=10.0):
-        end = time.monotonic() + (seconds if seconds is not None else timeout)
-        while time.monotonic() < end:
-            if until is not None and until():
-                return True
-            self.ex.spin_once(timeout_sec=0.005)
-        return until() if until is not None else True
-
     def close(self):
-        self.running = False
-        self.thread.join(timeout=5)
+        self._stop_plant_thread()
         for n in (self.plant, self.pid, self.drive, self.watcher):
             if n is not None:
                 n.destroy_node()
