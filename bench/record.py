@@ -53,25 +53,38 @@ def _odom(k: int) -> Odometry:
     return msg
 
 
+def start_recording(bag: Path, topic: str, msg_type: type, node, executor,
+                    storage: str = "mcap") -> tuple[subprocess.Popen, object]:
+    """`wmr record` of ``topic`` into ``bag`` in its own process, and our publisher once the
+    recorder has matched it."""
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o", str(bag),
+                             "-s", storage, topic], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    pub = node.create_publisher(msg_type, topic, DATA_QOS)
+    end = time.monotonic() + 30
+    while pub.get_subscription_count() == 0 and time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    time.sleep(0.5)  # a benchmark, not a test: let the match settle before timing
+    return proc, pub
+
+
+def publish_paced(pub, messages: list, rate: float) -> None:
+    """Publish ``messages`` at ``rate`` per second (busy-waiting for each instant)."""
+    start = time.monotonic()
+    for k, msg in enumerate(messages):
+        due = start + k / rate
+        while time.monotonic() < due:
+            pass
+        pub.publish(msg)
+
+
 def measure(kind: str, rate: float, seconds: float, context, node, executor) -> tuple[int, int]:
     msg_type, topic, make, number = KINDS[kind]
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "bag"
-        proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o",
-                                 str(bag), topic], stdout=subprocess.DEVNULL,
-                                stderr=subprocess.PIPE, text=True, start_new_session=True)
-        pub = node.create_publisher(msg_type, topic, DATA_QOS)
-        end = time.monotonic() + 30
-        while pub.get_subscription_count() == 0 and time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.05)
-        time.sleep(0.5)
+        proc, pub = start_recording(bag, topic, msg_type, node, executor)
         messages = [make(k) for k in range(int(rate * seconds))]
-        start = time.monotonic()
-        for k, msg in enumerate(messages):
-            due = start + k / rate
-            while time.monotonic() < due:
-                pass
-            pub.publish(msg)
+        publish_paced(pub, messages, rate)
         time.sleep(1.0)  # let the recorder take what is in flight
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=60)
@@ -100,22 +113,9 @@ def killed(storage: str, rate: float, seconds: float) -> tuple[int, int, int]:
     try:
         with tempfile.TemporaryDirectory() as tmp:
             bag = Path(tmp) / "bag"
-            proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o",
-                                     str(bag), "-s", storage, topic],
-                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                    start_new_session=True)
-            pub = node.create_publisher(JointState, topic, DATA_QOS)
-            end = time.monotonic() + 30
-            while pub.get_subscription_count() == 0 and time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.05)
-            time.sleep(0.5)
+            proc, pub = start_recording(bag, topic, JointState, node, executor, storage)
             messages = [make(k) for k in range(int(rate * seconds))]
-            start = time.monotonic()
-            for k, msg in enumerate(messages):
-                due = start + k / rate
-                while time.monotonic() < due:
-                    pass
-                pub.publish(msg)
+            publish_paced(pub, messages, rate)
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait(timeout=30)
             reindex_bag(bag)
