@@ -21,6 +21,7 @@ import numpy as np
 
 from .params import ParamGroup, param
 from .paths import CarrotPoint, Path
+from .plant import Pose
 
 
 def lead_param() -> Any:
@@ -48,6 +49,7 @@ class CarrotStart(ParamGroup):
     lead: float = lead_param()
     ramp: float = ramp_param()
 
+AT_START_M = 0.1  # a robot this close to the path's start starts the path from the beginning
 RESUME_SAMPLES = 4000  # path samples searched for the point nearest the robot
 HEADING_WEIGHT_M = 0.2  # m: how much a heading mismatch counts against a near point
 
@@ -260,3 +262,12 @@ class CornerSchedule:
     def extra_time(self, t_end: float) -> float:
         """How much longer than the path's own timing the carrot takes to reach ``t_end``."""
         return self.nominal_time(t_end) - t_end
+
+
+def resume_time(path: Path, t_end: float, robot: Pose) -> float | None:
+    """Where a (re)started carrot picks the path up for a robot already on its way: None for a
+    robot at the path's start (start it), else the path time nearest the robot."""
+    start = path.sample(0.0)
+    if math.hypot(robot.x - start.x, robot.y - start.y) <= AT_START_M:
+        return None
+    return nearest_time(path, t_end, robot.x, robot.y, robot.theta)

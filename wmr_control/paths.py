@@ -447,5 +447,16 @@ def check_path_keys(values: Mapping[str, Any]) -> None:
             make_path(name, own)
 
 
+def tangent_headings(points: np.ndarray) -> np.ndarray:
+    """The path's direction of travel at each point of an (n, 2) polyline [rad]: central
+    differences (one-sided at the ends)."""
+    if len(points) < 2:
+        return np.zeros(len(points))
+    ahead = np.vstack([points[1:], points[-1:]])
+    behind = np.vstack([points[:1], points[:-1]])
+    d = ahead - behind
+    return np.arctan2(d[:, 1], d[:, 0])
+
+
 def path_fields(name: str) -> list[str]:
     return [f"{name}.{f.name}" for f in numeric_fields(PATHS[name])]

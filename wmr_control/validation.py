@@ -71,6 +71,15 @@ def stamp_problem(stamp_ns: int, now_ns: int, tolerance_s: float) -> str | None:
     return None
 
 
+def pose_problem(x: float, y: float, qx: float, qy: float, qz: float, qw: float) -> str | None:
+    """Why a planar pose (position, orientation quaternion) cannot be used, or None."""
+    if not finite(x, y, qx, qy, qz, qw):
+        return "pose is not finite"
+    if abs(qx * qx + qy * qy + qz * qz + qw * qw - 1.0) > 1e-3:
+        return "orientation is not a unit quaternion"
+    return None
+
+
 def frame_problem(frame_id: str, expected: str) -> str | None:
     if frame_id != expected:
         return f"frame '{frame_id}' is not '{expected}'"

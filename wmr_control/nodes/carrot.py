@@ -33,7 +33,6 @@ duration done), the publishing rate and drops.
 
 from __future__ import annotations
 
-import math
 import time
 from types import SimpleNamespace
 
@@ -57,9 +56,10 @@ from ..path_clock import (
     carrot_at,
     nearest_time,
     path_time_at,
+    resume_time,
     time_ahead,
 )
-from ..paths import PATHS, CarrotPoint, Path, path_from_points
+from ..paths import PATHS, CarrotPoint, Path, path_from_points, tangent_headings
 from ..plant import Pose
 from ..progress import GoalTolerance, goal_reached, progress
 from ..validation import ClockWatch, finite, frame_problem
@@ -76,6 +76,7 @@ from .common import (
     frame_name,
     odometry_problem,
     one_of,
+    pose_msg_problem,
     pose_of,
     run_node,
     tf_frame,
@@ -97,7 +98,6 @@ PATH_SPACING = 0.02  # m between the poses of the published nav_msgs/Path
 MAX_PATH_POSES = 5000  # RViz needs no more; building 20 000 took 0.7 s of the carrot's time
 RESUME_WAIT_S = 0.5  # wall seconds a real-time carrot waits for odom before starting anyway
 PLANT_WAIT_S = 20.0  # ... or while odom has a publisher that has not started yet (held)
-AT_START_M = 0.1  # a robot this close to the path's start starts the path from the beginning
 
 
 class Carrot(Node):
@@ -290,11 +290,10 @@ class Carrot(Node):
             return
         self._awaiting_robot = False
         now_ns = self.get_clock().now().nanoseconds
-        start = self.path.sample(0.0)
-        if math.hypot(robot.x - start.x, robot.y - start.y) <= AT_START_M:
+        tau = resume_time(self.path, self._duration(), robot)
+        if tau is None:  # at the path's start: start it
             self.clock.start(now_ns)
             return
-        tau = nearest_time(self.path, self._duration(), robot.x, robot.y, robot.theta)
         self.offset = self._lead_from(tau)
         self.clock.resume(0.0, now_ns)  # sets off now, lead ahead of the robot
         c = self.path.sample(tau)
@@ -310,9 +309,8 @@ class Carrot(Node):
         try:
             if msg.header.frame_id != self.frame:
                 raise ParameterError(f"frame '{msg.header.frame_id}' is not '{self.frame}'")
-            if not finite(p.x, p.y, q.x, q.y, q.z, q.w) or abs(
-                    q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w - 1.0) > 1e-3:
-                raise ParameterError("pose is not finite or not a unit quaternion")
+            if (problem := pose_msg_problem(msg.pose)) is not None:
+                raise ParameterError(problem)
             if self.robot is None:
                 raise ParameterError("no odom yet: the robot's pose is unknown")
             goal = Pose(p.x, p.y, yaw_of(q))
@@ -363,13 +361,11 @@ class Carrot(Node):
         msg = PathMsg()
         msg.header.frame_id = self.frame
         msg.header.stamp = self.get_clock().now().to_msg()
-        for k, (x, y) in enumerate(line):
-            a, b = line[max(k - 1, 0)], line[min(k + 1, len(line) - 1)]
+        for (x, y), heading in zip(line, tangent_headings(line), strict=True):
             pose = PoseStamped()
             pose.header = msg.header
             pose.pose.position.x, pose.pose.position.y = float(x), float(y)
-            # the path's tangent heading (central difference of the polyline)
-            pose.pose.orientation = yaw_quaternion(math.atan2(b[1] - a[1], b[0] - a[0]))
+            pose.pose.orientation = yaw_quaternion(float(heading))
             msg.poses.append(pose)
         self.path_pub.publish(msg)
 

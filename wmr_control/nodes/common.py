@@ -42,7 +42,7 @@ from ..params import (
 from ..params import numeric_fields as _numeric_fields
 from ..paths import CarrotPoint
 from ..plant import Pose, yaw_from_quaternion
-from ..validation import LEFT_JOINT, RIGHT_JOINT, finite
+from ..validation import LEFT_JOINT, RIGHT_JOINT, finite, pose_problem
 from ..wheels import WheelPair
 
 WHEEL_JOINTS = (LEFT_JOINT, RIGHT_JOINT)
@@ -278,14 +278,18 @@ class InputGuard:
         return True
 
 
+def pose_msg_problem(pose: Any) -> str | None:
+    """Why a geometry_msgs/Pose cannot be used as a planar pose, or None."""
+    p, q = pose.position, pose.orientation
+    return pose_problem(p.x, p.y, q.x, q.y, q.z, q.w)
+
+
 def odometry_problem(msg: Odometry) -> str | None:
     """Why a nav_msgs/Odometry (robot or carrot) cannot be used, or None."""
-    p, q, v = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
-    if not finite(p.x, p.y, q.x, q.y, q.z, q.w, v.linear.x, v.linear.y, v.angular.z):
-        return "pose or twist is not finite"
-    if abs(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w - 1.0) > 1e-3:
-        return "orientation is not a unit quaternion"
-    return None
+    v = msg.twist.twist
+    if not finite(v.linear.x, v.linear.y, v.angular.z):
+        return "twist is not finite"
+    return pose_msg_problem(msg.pose.pose)
 
 
 def arrival_ns(node: Node) -> int:

@@ -41,7 +41,7 @@ from ..params import ParameterError
 from ..plant import DynamicPlant, Pose, body_velocity
 from ..sensors import NoiseParams, SensorNoise
 from ..urdf import robot_urdf
-from ..validation import InputChecks, Watchdog, finite, frame_problem, stamp_problem, wheel_pair
+from ..validation import InputChecks, Watchdog, frame_problem, stamp_problem, wheel_pair
 from ..wheels import WheelPair
 from .common import (
     DATA_QOS,
@@ -54,6 +54,7 @@ from .common import (
     ParamBinding,
     dropped_values,
     frame_name,
+    pose_msg_problem,
     robot_of,
     run_node,
     stamp_of,
@@ -262,9 +263,7 @@ class SimPlant(Node):
     def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
         """RViz's 2D Pose Estimate: the robot is put there at rest; the controllers carry on."""
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
-        problem = None if finite(p.x, p.y, q.x, q.y, q.z, q.w) and abs(
-            q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w - 1.0) <= 1e-3 else (
-            "pose is not finite or not a unit quaternion")
+        problem = pose_msg_problem(msg.pose.pose)
         frame = tf_frame(self, self.params.settings.odom_frame)
         if not self.guard.accept("initialpose", problem, frame_problem(msg.header.frame_id,
                                                                        frame)):
