@@ -64,3 +64,10 @@ def test_a_goal_where_the_robot_is_with_its_heading_is_refused():
     with pytest.raises(ParameterError, match="nothing to drive"):
         goal_path(Pose(1.0, 1.0, 0.5), Pose(1.0, 1.0, 0.5), 0.5)
     assert goal_path(Pose(1.0, 1.0, 0.5), Pose(1.0, 1.0, 2.0), 0.5).duration > 0  # a turn
+
+
+def test_a_goal_far_away_is_cheap_and_one_beyond_the_bounds_refused():
+    path = goal_path(Pose(0.0, 0.0, 0.0), Pose(9e5, -9e5, 2.0), 0.5)
+    assert len(path.points) < 500  # straight lines need no points between their ends
+    with pytest.raises(ParameterError, match="beyond"):
+        goal_path(Pose(0.0, 0.0, 0.0), Pose(1e300, 0.0, 0.0), 0.5)

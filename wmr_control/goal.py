@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from .params import ParameterError
-from .paths import Waypoints, path_from_points
+from .paths import MAX_EXTENT, Waypoints, path_from_points
 from .plant import Pose
 
 TURN_RADIUS_M = 0.5  # m: the arcs' radius (the robot follows them at the carrot's speed)
@@ -75,7 +75,8 @@ def _trace(start: Pose, word: Word, radius: float, spacing: float) -> np.ndarray
     for kind, length in zip(word[0], word[1], strict=True):
         if length * radius < 1e-12:
             continue  # a segment of no length
-        n = max(1, math.ceil(length * radius / spacing))
+        # a straight line needs only its end; an arc (at most one turn) its points
+        n = 1 if kind == "S" else max(1, math.ceil(length * radius / spacing))
         for _ in range(n):
             step = length / n
             if kind == "S":
@@ -114,6 +115,10 @@ def dubins_points(start: Pose, end: Pose, radius: float = TURN_RADIUS_M,
 
 def goal_path(start: Pose, goal: Pose, speed: float) -> Waypoints:
     """Waypoints from ``start`` to ``goal``: the Dubins path, then the straight approach."""
+    for name, pose in (("goal", goal), ("robot", start)):
+        if not max(abs(pose.x), abs(pose.y)) <= MAX_EXTENT:
+            raise ParameterError(f"{name} ({pose.x:.3g}, {pose.y:.3g}) m is beyond "
+                                 f"{MAX_EXTENT:g} m of the origin")
     distance = math.hypot(goal.x - start.x, goal.y - start.y)
     if distance < MIN_GOAL_DISTANCE and abs(math.remainder(goal.theta - start.theta,
                                                            2 * math.pi)) < 1e-3:
