@@ -28,7 +28,7 @@ import yaml
 from .controllers import CONTROLLERS
 from .loop import all_specs, loop_config
 from .params import ParameterError, check_value, nest, short_repr
-from .sweep import SpecError, SweepSpec, prepare, run_point
+from .sweep import MAX_RUNS, SpecError, SweepSpec, prepare, run_point
 
 PENALTY = 10.0  # m: the cost of an unstable or diverging run (plus its max cross-track)
 DIVERGE_M = 0.5  # m: a run whose cross-track exceeds this is diverging
@@ -147,6 +147,8 @@ def _group_values(config: Any) -> dict[str, float]:
 def check_budget(budget: int, popsize: int, n_keys: int) -> int:
     """The generations after the first (random) population that ``budget`` runs allow, the
     start's own run (re-evaluated for the report) included: at least 1."""
+    if budget > MAX_RUNS:
+        raise SpecError(f"--budget {budget} is more than {MAX_RUNS} runs (the bound of a sweep)")
     members = popsize * n_keys
     generations = (budget - 1) // members - 1
     if generations < 1:
