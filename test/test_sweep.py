@@ -22,6 +22,7 @@ from wmr_control.sweep import (
     parse_grid,
     parse_random,
     points,
+    pool,
     read_rows,
     run_sweep,
 )
@@ -157,3 +158,15 @@ def test_a_killed_worker_stops_the_sweep_in_one_line_keeping_the_rows(tmp_path: 
     assert err.count("\n") == 1 and "a worker process died" in err and str(csv_path) in err
     rows = read_rows(io.StringIO(csv_path.read_text()))
     assert 2 <= len(rows) < 200 and all(r["status"] == "ok" for r in rows)
+
+
+def _blas_threads(_: object) -> str | None:
+    return os.environ.get("OPENBLAS_NUM_THREADS")
+
+
+def test_pool_workers_use_one_blas_thread() -> None:
+    """Each worker is one process per core: its OpenBLAS must not start threads of its own
+    (they spun on the other workers' cores; bench/sweep.py: 1.57x on 2 cores instead of 1.94x)."""
+    expected = os.environ.get("OPENBLAS_NUM_THREADS", "1")  # a caller's own setting is kept
+    with pool(2) as executor:
+        assert list(executor.map(_blas_threads, range(2))) == [expected, expected]
