@@ -119,6 +119,8 @@ fbl_controller:
     curvature_compensation: 0.0
     # 1: the improved law: e_theta -> the chord angle of the path from the robot to the carrot, (2/3)(theta_c - theta) - asin(rho kappa_c / 2) / 3 from the carrot's heading theta_c and curvature kappa_c (exact on circles, to third order in rho where the curvature changes; replaces curvature_compensation) [1]
     chord_goal: 0.0
+    # carrot speed at and above which the heading goal of chord_goal or curvature_compensation is fully on; below it the goal is blended in proportionally from the paper's (e_theta -> 0) at rest, so the law is continuous in the carrot's speed and a start from rest turns while moving instead of spinning in place (0: a switch at rest) [m/s]
+    goal_blend_speed: 0.1
     # an input older than this is stale: the node commands zero until fresh data returns [s]
     input_timeout: 0.25
     # refuse messages stamped more than this ahead of or behind the node's clock (0: no check) [s]

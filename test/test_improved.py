@@ -66,3 +66,54 @@ def test_the_improved_law_beats_every_baseline_on_the_mixed_path():
 def test_the_papers_law_stays_the_default():
     fbl = loop_config({}).fbl
     assert fbl.curvature_compensation == 0.0 and fbl.chord_goal == 0
+
+
+def test_the_improved_law_starts_without_a_spin_and_within_five_percent_energy():
+    """The default circle (kappa = 0.5 / m) from the default start (robot heading at the carrot,
+    the carrot speeding up from rest): no reverse wheel-speed reference and no saturated
+    voltage in the first second, and energy within 5 % of follow-the-carrot's. Before the
+    chord goal was blended in with the carrot's speed, the wheels were commanded -1.8 rad/s and
+    the currents sat at the 6 A limit for 30 ms: +6.3 % energy."""
+    path = make_path("circle")
+    energy = {}
+    for controller, keys in (("fbl", {"fbl.chord_goal": 1}), ("carrot", {})):
+        config = loop_config(keys, controller=controller)
+        s = run_closed_loop(path, config, path.duration).series
+        energy[controller] = run_metrics(s, config)["energy_j"]
+        first = s["t"] < 1.0
+        assert min(s["omega_r_ref"][first].min(), s["omega_l_ref"][first].min()) >= 0.0
+        limit = config.robot.motor.supply_voltage
+        assert np.abs(np.r_[s["u_r"][first], s["u_l"][first]]).max() < limit
+    assert energy["fbl"] <= 1.05 * energy["carrot"]
+
+
+def test_the_chord_goal_is_continuous_in_the_carrot_speed():
+    """At rest the improved law is the paper's; it is blended in proportionally up to
+    fbl.goal_blend_speed and fully on from there (no switch at a speed of 1e-9 m/s)."""
+    from wmr_control.fbl import FblParams, fbl_law
+    from wmr_control.paths import CarrotPoint
+    from wmr_control.plant import Pose
+
+    r, b = 0.1, 0.4
+    pose = Pose(0.0, 0.0, 0.3)
+    paper = FblParams()
+    improved = FblParams(chord_goal=1)
+    blend = improved.goal_blend_speed
+
+    def carrot(speed: float) -> CarrotPoint:  # 5 cm ahead, heading 0.5 rad, kappa 2 / m
+        return CarrotPoint(0.0, 0.05, 0.02, speed * math.cos(0.5), speed * math.sin(0.5),
+                           2.0 * speed)
+
+    at_rest = fbl_law(paper, r, b, pose, carrot(0.0))
+    creeping = fbl_law(improved, r, b, pose, carrot(1e-6))
+    assert creeping.omega_r_ref == pytest.approx(at_rest.omega_r_ref, abs=1e-3)
+    assert creeping.omega_l_ref == pytest.approx(at_rest.omega_l_ref, abs=1e-3)
+    full = fbl_law(improved.replace({"fbl.goal_blend_speed": 0.0}), r, b, pose,
+                   carrot(blend))
+    assert fbl_law(improved, r, b, pose, carrot(blend)) == full
+    half = fbl_law(improved, r, b, pose, carrot(0.5 * blend))
+    paper_half = fbl_law(paper, r, b, pose, carrot(0.5 * blend))
+    unblended = fbl_law(improved.replace({"fbl.goal_blend_speed": 0.0}), r, b, pose,
+                        carrot(0.5 * blend))
+    assert min(paper_half.omega_r_ref, unblended.omega_r_ref) < half.omega_r_ref < max(
+        paper_half.omega_r_ref, unblended.omega_r_ref)

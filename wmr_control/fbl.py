@@ -66,6 +66,14 @@ class FblParams(ParamGroup):
         "heading theta_c and curvature kappa_c (exact on circles, to third order in rho where the "
         "curvature changes; replaces curvature_compensation)", "0: the paper",
         minimum=0.0, maximum=1.0, integer=True, bounds="0 or 1")
+    goal_blend_speed: float = non_negative(
+        0.1, "m/s", "carrot speed at and above which the heading goal of chord_goal or "
+        "curvature_compensation is fully on; below it the goal is blended in proportionally "
+        "from the paper's (e_theta -> 0) at rest, so the law is continuous in the carrot's "
+        "speed and a start from rest turns while moving instead of spinning in place (0: a "
+        "switch at rest)",
+        "design value: below every path's speed after the 1 s start ramp", maximum=10.0,
+        bounds="0 to 10 m/s")
 
     @property
     def period(self) -> float:
@@ -194,6 +202,9 @@ def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Po
         #   dy/dt = de_theta/dt - ALPHA (omega_c - dtheta/dt)         (kappa_c's rate dropped)
         # so row 2 of f_2 carries (1 - ALPHA) r / b instead of r / b, and eq. 13 becomes
         #   -B w_sum - (1 - ALPHA)(r / b) w_diff = K_theta y - f_1R,2 v_ref + ALPHA omega_c.
+        # Blended in with the carrot's speed: goal and alpha_rate scaled by the weight w of
+        # goal_weight (the paper's law at rest).
+        weight = goal_weight(params, carrot.speed)
         alpha = CHORD_ALPHA
         delta = wrap_angle(carrot.heading - pose.theta)
         half_chord = math.asin(max(-1.0, min(1.0, 0.5 * params.rho * carrot.curvature)))
@@ -205,21 +216,33 @@ def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Po
         excess = (delta - expected) / CHORD_MAX_TURN
         squash = math.tanh(excess)
         delta = expected + CHORD_MAX_TURN * squash
-        alpha_rate = alpha * (1.0 - squash * squash)
-        goal = alpha * delta + (1.0 - 2.0 * alpha) * half_chord
+        alpha_rate = weight * alpha * (1.0 - squash * squash)
+        goal = weight * (alpha * delta + (1.0 - 2.0 * alpha) * half_chord)
         q = params.k_theta * wrap_angle(err.e_theta - goal) - feed + alpha_rate * carrot.omega
         w_diff = -(q + frak_b * w_sum) / ((1.0 - alpha_rate) * turn)
     else:
         e_theta_goal = 0.0
         if params.curvature_compensation:
             chord = max(-1.0, min(1.0, 0.5 * params.rho * carrot.curvature))
-            e_theta_goal = params.curvature_compensation * math.asin(chord)
+            e_theta_goal = (params.curvature_compensation * goal_weight(params, carrot.speed)
+                            * math.asin(chord))
         q = params.k_theta * (err.e_theta - e_theta_goal) - feed
         # f_2^-1 in closed form: row 1 of f_2 fixes the sum, row 2 then the difference.
         w_diff = -(q + frak_b * w_sum) / turn
     omega_r, omega_l = 0.5 * (w_sum + w_diff), 0.5 * (w_sum - w_diff)
     omega_r, omega_l, limited = limit_wheel_speeds(omega_r, omega_l, params.wheel_speed_limit)
     return FblOutput(omega_r, omega_l, err.e_l, err.e_theta, singular, limited)
+
+
+def goal_weight(params: FblParams, speed: float) -> float:
+    """Share ``w = min(1, |v_c| / goal_blend_speed)`` of the variants' heading goal at carrot
+    speed ``speed`` (1 with no blend): the law is continuous in the carrot's speed, the
+    paper's at rest. From rest, a robot heading at the carrot would otherwise see the goal
+    step by asin(rho kappa / 2) (the chord goal: by (1 - ALPHA) of it) and spin at the current
+    limit for ~30 ms (circle of 2 m: +6 % energy). dw/dt is not fed forward: it lasts only the
+    start ramp, over which the goal's step becomes a ramp."""
+    blend = params.goal_blend_speed
+    return min(1.0, speed / blend) if blend > 0.0 else 1.0
 
 
 def limit_wheel_speeds(omega_r: float, omega_l: float, limit: float) -> tuple[float, float, bool]:
