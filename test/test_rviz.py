@@ -20,9 +20,10 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from ros_helpers import Collector, Graph, spin_until
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
-from visualization_msgs.msg import MarkerArray
+from visualization_msgs.msg import Marker, MarkerArray
 
 from wmr_control.bag import bag_series, raw_messages, typestore
 from wmr_control.nodes.bringup import run_bringup
@@ -163,6 +164,54 @@ def test_markers_show_the_run_in_odom(context, probe):
         assert last["carrot"].pose.position.x == pytest.approx(0.45)
         assert len(last["trail"].points) == 5
         assert "+1.2 mm" in last["errors"].text
+    finally:
+        markers.destroy_node()
+
+
+def test_markers_start_a_new_trail_when_the_clock_goes_back(context, probe):
+    """A restarted simulation (its /clock back at 1 s): one DELETEALL for RViz, then the new
+    run's trail alone, not joined to the old one."""
+    node, ex = probe
+    markers = started(context, ex, Markers, parameter_overrides=[
+        Parameter("rate", value=20.0), *SIM])
+    arrays = Collector(node, MarkerArray, "markers")
+    clock_pub = node.create_publisher(Clock, "/clock", 10)
+    odom_pub = node.create_publisher(Odometry, "odom", 10)
+
+    def clock(t: float) -> None:
+        clock_pub.publish(Clock(clock=stamp_of(round(t * 1e9))))
+        assert spin_until(ex, lambda: markers.get_clock().now().nanoseconds == round(t * 1e9))
+
+    def at(t: float, x: float) -> None:
+        """The clock at t, an odom at x, then the clock on by one marker period (it shows)."""
+        clock(t)
+        odom = Odometry()
+        odom.header.stamp = stamp_of(round(t * 1e9))
+        odom.header.frame_id, odom.child_frame_id = "odom", "base_link"
+        odom.pose.pose.position.x = x
+        odom.pose.pose.orientation = yaw_quaternion(0.0)
+        odom_pub.publish(odom)
+        assert spin_until(ex, lambda: markers.pose is not None and markers.pose.x == x)
+        clock(t + 0.06)
+        assert spin_until(ex, lambda: arrays.messages and trail()[-1:] == [x])
+
+    def trail() -> list:
+        shown = [m for m in arrays.messages[-1].markers if m.ns == "trail"]
+        return [p.x for p in shown[0].points] if shown else []
+
+    try:
+        assert spin_until(ex, lambda: markers.count_publishers("odom") >= 1
+                          and markers.count_publishers("/clock") >= 1)
+        for k in range(4):
+            at(10.0 + 0.1 * k, 0.1 * k)
+        assert trail() == pytest.approx([0.0, 0.1, 0.2, 0.3])
+        assert not any(m.action == Marker.DELETEALL for a in arrays.messages for m in a.markers)
+        at(1.0, 5.0)  # the clock went back: a new run, far away
+        cleared = [a for a in arrays.messages
+                   if any(m.action == Marker.DELETEALL for m in a.markers)]
+        assert len(cleared) == 1 and cleared[0].markers[0].header.frame_id == "odom"
+        at(1.1, 5.1)
+        assert trail() == pytest.approx([5.0, 5.1])
     finally:
         markers.destroy_node()
 

@@ -1,6 +1,8 @@
 """``markers``: the run as RViz / Foxglove markers (visualization_msgs/MarkerArray on
 ``markers``, in ``odom_frame``, at ``rate`` Hz): the robot's footprint at its pose, the carrot,
 the robot -> carrot segment, a trail of recent poses, and a text with ``e_l`` and ``e_theta``.
+When its clock goes back (a restarted simulation, a replayed bag) it forgets the old run and
+publishes a DELETEALL marker, so RViz does not join the new trail to the old one.
 
 A presentation node: it only listens to ``odom``, ``carrot`` and ``tracking_error``, so the
 control loop never waits for it (run it in its own process, or leave it out).
@@ -18,7 +20,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from ..health import WARN, Problem
 from ..plant import Pose
-from ..validation import finite, frame_problem
+from ..validation import ClockWatch, finite, frame_problem
 from ..visual import MarkerParams, Trail, footprint
 from .common import (
     DATA_QOS,
@@ -53,6 +55,7 @@ class Markers(Node):
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
         s = self.params.settings
         self.guard = InputGuard(self)
+        self.clock_watch = ClockWatch()
         self.pose: Pose | None = None
         self.carrot: tuple[float, float] | None = None
         self.errors: tuple[float, float] | None = None  # e_l [m], e_theta [rad]
@@ -83,7 +86,20 @@ class Markers(Node):
         return self.guard.accept(topic, odometry_problem(msg),
                                  frame_problem(msg.header.frame_id, frame))
 
+    def _clock_went_back(self) -> bool:
+        """Forget the run and clear RViz's markers once the node's clock has gone back."""
+        if not self.clock_watch.went_back(self.get_clock().now().nanoseconds):
+            return False
+        self.get_logger().info("clock went back: markers cleared, a new trail starts")
+        self.pose = self.carrot = self.errors = None
+        self.trail.clear()
+        clear = Marker(action=Marker.DELETEALL)
+        clear.header.frame_id = tf_frame(self, self.params.settings.odom_frame)
+        self.pub.publish(MarkerArray(markers=[clear]))
+        return True
+
     def _on_odom(self, msg: Odometry) -> None:
+        self._clock_went_back()
         if self._valid("odom", msg):
             self.pose = pose_of(msg)
             self.trail.add(self.pose.x, self.pose.y)
@@ -99,7 +115,7 @@ class Markers(Node):
             self.errors = (msg.vector.x, msg.vector.y)
 
     def publish(self) -> None:
-        if self.pose is None:
+        if self._clock_went_back() or self.pose is None:
             return
         self.pub.publish(MarkerArray(markers=self.markers()))
         self.health.rate.count += 1
