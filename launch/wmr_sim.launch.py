@@ -10,8 +10,10 @@ instead: sim_plant, pid_controller, diff_drive (cmd_vel in) and markers.
 Each node reads the installed config/robot.yaml ('/**': the robot), config/wmr_control.yaml
 (each node's defaults), then ``params_file`` if given, then the launch arguments, which win.
 With ``lockstep:=true`` sim_plant owns /clock, advances only when the controllers have
-answered, and every node runs on simulated time. What each node gets, in which order, is
-decided by wmr_control.launch_plan (tested without launch_ros); this file only applies it.
+answered, and every node runs on simulated time; with a namespace too, that clock is
+``/<namespace>/clock``, so two robots in one domain keep their own times. What each node
+gets, in which order, is decided by wmr_control.launch_plan (tested without launch_ros); this
+file only applies it.
 """
 
 from launch import LaunchDescription
@@ -28,7 +30,7 @@ def _nodes(context) -> list:
     share = FindPackageShare("wmr_control").perform(context)
     return [Node(package="wmr_control", executable=node.name, name=node.name,
                  namespace=node.namespace, parameters=node.parameters,
-                 output="screen", emulate_tty=True)
+                 remappings=list(node.remappings), output="screen", emulate_tty=True)
             for node in launch_plan.plan(args, share)]
 
 

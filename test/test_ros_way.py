@@ -509,5 +509,21 @@ def test_launch_file_builds_its_nodes_through_the_plan(monkeypatch):
     _, nodes = launched_nodes(monkeypatch, {"namespace": "robot1", "lockstep": "true"})
     assert len(calls) == 1 and calls[0][1] == SHARE
     expected = {p.name: p for p in real(calls[0][0], SHARE)}
-    assert {name: (kw["namespace"], kw["parameters"]) for name, kw in nodes.items()} == {
-        name: (p.namespace, p.parameters) for name, p in expected.items()}
+    assert {name: (kw["namespace"], kw["parameters"], kw["remappings"])
+            for name, kw in nodes.items()} == {
+        name: (p.namespace, p.parameters, [list(r) for r in p.remappings])
+        for name, p in expected.items()}
+
+
+@pytest.mark.parametrize(("args", "clock"), [
+    ({"namespace": "robot1", "lockstep": "true"}, "/robot1/clock"),
+    ({"namespace": "/robot1/", "lockstep": "true"}, "/robot1/clock"),
+    ({"namespace": "robot1"}, None),  # the wall clock: nothing to keep apart
+    ({"lockstep": "true"}, None),  # one graph: /clock
+])
+def test_a_namespaced_lockstep_launch_keeps_its_own_clock(monkeypatch, args, clock):
+    """Two robots launched in one domain in lockstep each follow their own plant's clock, as
+    two namespaced bringups do (test_namespaces)."""
+    _, nodes = launched_nodes(monkeypatch, args)
+    assert {name: kw["remappings"] for name, kw in nodes.items()} == {
+        name: [["/clock", clock]] if clock else [] for name in launch_plan.NODES}

@@ -77,6 +77,16 @@ class NodePlan:
     name: str
     namespace: str
     parameters: list[str | dict[str, Any]]
+    remappings: tuple[tuple[str, str], ...] = ()  # (from, to): the namespaced clock
+
+
+def clock_topic(namespace: str, simulated: bool) -> str | None:
+    """The clock topic of a graph in ``namespace`` on simulated time, when it is not
+    ``/clock``: ``/clock`` is global, so two namespaced graphs in one domain (two robots) would
+    each follow both plants' clocks; in a namespace it becomes ``/<namespace>/clock`` for all of
+    the graph's nodes (``wmr bringup`` does the same)."""
+    ns = namespace.strip("/")
+    return f"/{ns}/clock" if ns and simulated else None
 
 
 def parse_bool(name: str, text: str) -> bool:
@@ -156,9 +166,11 @@ def start_on_path(values: Mapping[str, Any], share: str) -> dict[str, float]:
 
 
 def plan(args: Mapping[str, str], share: str) -> list[NodePlan]:
-    """Every node of the graph (the base's with ``base:=true``) with its namespace and
-    parameter sources."""
+    """Every node of the graph (the base's with ``base:=true``) with its namespace, parameter
+    sources and, for a namespaced lockstep graph, its clock's remapping."""
     values = check_arguments(args)
     names = BASE_NODES if values["base"] else NODES
-    return [NodePlan(name, values["namespace"], node_parameters(name, args, share))
+    clock = clock_topic(values["namespace"], values["lockstep"])
+    remappings = (("/clock", clock),) if clock else ()
+    return [NodePlan(name, values["namespace"], node_parameters(name, args, share), remappings)
             for name in names]

@@ -26,6 +26,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from ..bag import BagError
+from ..launch_plan import clock_topic
 from ..loop import loop_config
 from ..node_params import PlantRates
 from ..params import RobotParams
@@ -82,10 +83,8 @@ def clock_remap(namespace: str, simulated: bool) -> dict[str, Any]:
     """Node arguments that keep a namespaced graph's simulated time its own: ``/clock`` is a
     global topic, so two graphs in one domain (two robots) would each follow both plants'
     clocks; in a namespace it becomes ``/<namespace>/clock`` for all of the graph's nodes."""
-    ns = namespace.strip("/")
-    if not (ns and simulated):
-        return {}
-    return {"cli_args": ["--ros-args", "-r", f"/clock:=/{ns}/clock"]}
+    clock = clock_topic(namespace, simulated)
+    return {"cli_args": ["--ros-args", "-r", f"/clock:={clock}"]} if clock else {}
 
 
 def _ros_value(v: Any) -> Any:
