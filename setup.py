@@ -16,7 +16,7 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.py")),
     ],
-    install_requires=["setuptools", "numpy", "scipy", "PyYAML", "matplotlib"],
+    install_requires=["setuptools", "numpy", "numba", "scipy", "PyYAML", "matplotlib"],
     zip_safe=True,
     maintainer="wmr_control maintainers",
     maintainer_email="wmr-control@example.com",

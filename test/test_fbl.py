@@ -180,6 +180,9 @@ def test_fbl_law_solves_eq_13_with_the_tested_jacobians(monkeypatch):
         return f_1r, ((a, a2), (mean - 2 * half, mean + 2 * half))
 
     monkeypatch.setattr(fbl, "jacobians_at", doubled_turn)
+    # the compiled law took jacobians_at in when it was compiled: its Python source looks the
+    # (changed) name up at each call
+    monkeypatch.setattr(fbl, "fbl_kernel", fbl.fbl_kernel.py_func)
     changed = fbl_law(params, R, B, pose, carrot)
     assert changed.omega_r_ref - changed.omega_l_ref == pytest.approx(
         0.5 * (out.omega_r_ref - out.omega_l_ref), rel=1e-9)

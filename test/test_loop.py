@@ -70,18 +70,57 @@ def test_loop_config_validation():
 
 
 def test_a_state_that_stops_being_finite_is_an_error_not_a_result(monkeypatch):
+    """The step-by-step loop (here: another outer loop than FBL) checks the plant's state."""
     from wmr_control.loop import SimulationError
     from wmr_control.plant import DynamicPlant
 
-    step = DynamicPlant.step
+    advance = DynamicPlant.advance
 
-    def failing_step(self, u_r, u_l):
-        step(self, u_r, u_l)
+    def failing_advance(self, u_r, u_l, duration):
+        advance(self, u_r, u_l, duration)
         if self.state.time > 0.5:
             self.state.current_r = math.nan  # what a broken discretisation gave
-    monkeypatch.setattr(DynamicPlant, "step", failing_step)
+    monkeypatch.setattr(DynamicPlant, "advance", failing_advance)
     with pytest.raises(SimulationError, match=r"t = 0\.(495|5)\d* s"):
+        run_closed_loop(make_path("circle"), loop_config({}, controller="carrot"), 2.0)
+
+
+def test_the_compiled_loop_stops_at_the_first_step_that_is_not_finite(monkeypatch):
+    """The compiled loop (FBL on the dynamic plant) says when and why: a carrot that is NaN
+    from t > 0.5 s makes the wheel-speed errors NaN at the first step after it."""
+    from wmr_control.loop import SimulationError
+    from wmr_control.paths import Circle
+
+    sample_many = Circle.sample_many
+
+    def broken_after_half_a_second(self, times):
+        out = sample_many(self, times)
+        out[np.arange(len(times)) * 0.005 > 0.5] = math.nan
+        return out
+    monkeypatch.setattr(Circle, "sample_many", broken_after_half_a_second)
+    with pytest.raises(SimulationError,
+                       match=r"t = 0\.505 s \(PID error must be finite, got nan\)"):
         run_closed_loop(make_path("circle"), LoopConfig(), 2.0)
+
+
+def test_the_compiled_loop_checks_the_plants_state():
+    """A state that turns non-finite within a step stops the compiled loop at that step."""
+    from wmr_control.loop import ClosedLoop, fbl_dynamic_loop
+    from wmr_control.plant import S_I_R, S_TIME, pack_state
+
+    loop = ClosedLoop(make_path("circle"), LoopConfig())
+    state = pack_state(loop.plant.state)
+    data = np.zeros((3, 20))
+    pid = np.array([loop.pid.right.q0, loop.pid.right.q1, loop.pid.right.q2, 48.0])
+    gains = np.array([-40.0, -60.0, 0.05, 0.01, 0.1, 0.0, 0.0, 0.1, 8.0, 0.1, 0.4])
+    carrot = np.array([[0.05, 0.0, 0.5, 0.0, 0.0]] * 3)
+    args = (carrot, 0.005, 1, gains, np.zeros(6), pid, np.zeros(6), 0)
+    plant = (loop.plant.params, loop.plant.systems, loop.plant.spans, np.zeros((3, 16)), 1)
+    assert fbl_dynamic_loop(data, 0, 3, *args, state, *plant) == (-1, 0, 0.0)
+    assert state[S_TIME] == pytest.approx(0.015)
+    state[S_I_R] = math.inf
+    k, why, _ = fbl_dynamic_loop(data, 0, 3, *args, state, *plant)
+    assert (k, why) == (0, 5)  # _NOT_FINITE at the first step
 
 
 @pytest.mark.parametrize("values, duration, words", [

@@ -20,8 +20,9 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from .jit import hypot, kernel
 from .params import ParameterError, ParamGroup, non_negative, param, positive
-from .paths import CarrotPoint
+from .paths import CarrotPoint, carrot_curvature, carrot_heading, carrot_speed
 from .plant import Pose, wrap_angle
 
 
@@ -108,10 +109,18 @@ class TrackingErrors(NamedTuple):
 
 def tracking_errors(pose: Pose, carrot: CarrotPoint, rho: float) -> TrackingErrors:
     """Eq. 8 with ``atan2`` (ERRATA.md)."""
-    e_x, e_y = carrot.x - pose.x, carrot.y - pose.y
-    d = math.hypot(e_x, e_y)
-    bearing = math.atan2(e_y, e_x) if d > 0.0 else pose.theta
-    return TrackingErrors(e_x, e_y, d, d - rho, wrap_angle(bearing - pose.theta))
+    return TrackingErrors(*_tracking_errors(pose.x, pose.y, pose.theta, carrot.x, carrot.y,
+                                            rho))
+
+
+@kernel
+def _tracking_errors(x: float, y: float, theta: float, c_x: float, c_y: float,
+                     rho: float) -> tuple[float, float, float, float, float]:
+    """:func:`tracking_errors` on plain numbers: (e_x, e_y, d, e_l, e_theta)."""
+    e_x, e_y = c_x - x, c_y - y
+    d = hypot(e_x, e_y)
+    bearing = math.atan2(e_y, e_x) if d > 0.0 else theta
+    return e_x, e_y, d, d - rho, wrap_angle(bearing - theta)
 
 
 class FblOutput(NamedTuple):
@@ -135,6 +144,7 @@ def jacobians(pose: Pose, carrot: CarrotPoint, wheel_radius: float, track_width:
                         track_width)
 
 
+@kernel
 def jacobians_at(e_x: float, e_y: float, theta: float, wheel_radius: float,
                  track_width: float) -> tuple[Matrix2, Matrix2]:
     """:func:`jacobians` from the errors ``(e_x, e_y)`` of eq. 8 and the heading."""
@@ -151,28 +161,46 @@ def jacobians_at(e_x: float, e_y: float, theta: float, wheel_radius: float,
 
 def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Pose,
             carrot: CarrotPoint) -> FblOutput:
-    """Eq. 13: ``omega_ref = f_2^-1 (K e - f_1R v_ref)``, regularised and limited."""
-    err = tracking_errors(pose, carrot, params.rho)
-    r, b = wheel_radius, track_width
+    """Eq. 13: ``omega_ref = f_2^-1 (K e - f_1R v_ref)``, regularised and limited (the
+    compiled :func:`fbl_kernel`, which the batch loop calls too)."""
+    p = params
+    return FblOutput(*fbl_kernel(
+        float(p.k_l), float(p.k_theta), float(p.rho), float(p.min_distance), float(p.min_cos),
+        float(p.curvature_compensation), float(p.chord_goal), float(p.goal_blend_speed),
+        float(p.wheel_speed_limit), float(wheel_radius), float(track_width), float(pose.x),
+        float(pose.y), float(pose.theta), float(carrot.x), float(carrot.y), float(carrot.vx),
+        float(carrot.vy), float(carrot.omega)))
+
+
+@kernel
+def fbl_kernel(k_l: float, k_theta: float, rho: float, min_distance: float, min_cos: float,
+               curvature_compensation: float, chord_goal: float, goal_blend_speed: float,
+               wheel_speed_limit: float, r: float, b: float, x: float, y: float, theta: float,
+               c_x: float, c_y: float, c_vx: float, c_vy: float, c_omega: float
+               ) -> tuple[float, float, float, float, bool, bool]:
+    """:func:`fbl_law` on plain numbers (FblParams' fields, the pose, the carrot): the fields of
+    FblOutput."""
+    e_x0, e_y0, distance, e_l, e_theta = _tracking_errors(x, y, theta, c_x, c_y, rho)
+    c_speed = carrot_speed(c_vx, c_vy)
     singular = False
-    d = err.distance
-    if d < params.min_distance:
+    d = distance
+    if d < min_distance:
         # Direction to the carrot is ill-defined: look along the line of sight, else the heading.
         singular = True
         if d > 0.0:
-            ux, uy = err.e_x / d, err.e_y / d
+            ux, uy = e_x0 / d, e_y0 / d
         else:
-            ux, uy = math.cos(pose.theta), math.sin(pose.theta)
-        d = params.min_distance
+            ux, uy = math.cos(theta), math.sin(theta)
+        d = min_distance
         e_x, e_y = ux * d, uy * d
     else:
-        e_x, e_y = err.e_x, err.e_y
-    (f1_l, f1_t), f_2 = jacobians_at(e_x, e_y, pose.theta, r, b)  # eq. 11-12 (the tested ones)
+        e_x, e_y = e_x0, e_y0
+    (f1_l, f1_t), f_2 = jacobians_at(e_x, e_y, theta, r, b)  # eq. 11-12 (the tested ones)
     frak_a = -f_2[0][0]  # eq. 12: r/(2d) (e_x cos th + e_y sin th) = (r/2) cos e_theta
     frak_b = -0.5 * (f_2[1][0] + f_2[1][1])
     turn = 0.5 * (f_2[1][1] - f_2[1][0])  # r / b
     cos_e = 2.0 * frak_a / r
-    c0 = params.min_cos
+    c0 = min_cos
     if abs(cos_e) >= c0:
         inv_a = 1.0 / frak_a
     else:
@@ -182,10 +210,10 @@ def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Po
         inv_a = 2.0 * cos_e / (r * c0 * c0)
     # Right-hand side of eq. 13: K e - f_1R v_ref (f_1R of eq. 11), with an optional heading
     # goal (the variants below).
-    p = params.k_l * err.e_l - (f1_l[0] * carrot.vx + f1_l[1] * carrot.vy)
-    feed = f1_t[0] * carrot.vx + f1_t[1] * carrot.vy  # row 2 of f_1R v_ref
+    p = k_l * e_l - (f1_l[0] * c_vx + f1_l[1] * c_vy)
+    feed = f1_t[0] * c_vx + f1_t[1] * c_vy  # row 2 of f_1R v_ref
     w_sum = -p * inv_a
-    if params.chord_goal and carrot.speed > 1e-9:
+    if chord_goal != 0.0 and c_speed > 1e-9:
         # The improved law: the output is y = e_theta - e_theta*, with e_theta* the angle from
         # the robot's heading to the chord of the path between the robot and the carrot, for a
         # robot on the path along its tangent. With the robot's heading theta, the carrot's
@@ -204,10 +232,11 @@ def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Po
         #   -B w_sum - (1 - ALPHA)(r / b) w_diff = K_theta y - f_1R,2 v_ref + ALPHA omega_c.
         # Blended in with the carrot's speed: goal and alpha_rate scaled by the weight w of
         # goal_weight (the paper's law at rest).
-        weight = goal_weight(params, carrot.speed)
+        weight = _goal_weight(goal_blend_speed, c_speed)
         alpha = CHORD_ALPHA
-        delta = wrap_angle(carrot.heading - pose.theta)
-        half_chord = math.asin(max(-1.0, min(1.0, 0.5 * params.rho * carrot.curvature)))
+        delta = wrap_angle(carrot_heading(c_vx, c_vy) - theta)
+        curvature = carrot_curvature(c_vx, c_vy, c_omega)
+        half_chord = math.asin(max(-1.0, min(1.0, 0.5 * rho * curvature)))
         expected = 2.0 * half_chord  # theta_c - theta for a robot on an arc of kappa_c
         # Beyond an arc's heading difference the chord is no arc of the path (a corner: the
         # carrot's heading has turned, the chord has not; or a robot far off the path's
@@ -218,20 +247,20 @@ def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Po
         delta = expected + CHORD_MAX_TURN * squash
         alpha_rate = weight * alpha * (1.0 - squash * squash)
         goal = weight * (alpha * delta + (1.0 - 2.0 * alpha) * half_chord)
-        q = params.k_theta * wrap_angle(err.e_theta - goal) - feed + alpha_rate * carrot.omega
+        q = k_theta * wrap_angle(e_theta - goal) - feed + alpha_rate * c_omega
         w_diff = -(q + frak_b * w_sum) / ((1.0 - alpha_rate) * turn)
     else:
         e_theta_goal = 0.0
-        if params.curvature_compensation:
-            chord = max(-1.0, min(1.0, 0.5 * params.rho * carrot.curvature))
-            e_theta_goal = (params.curvature_compensation * goal_weight(params, carrot.speed)
+        if curvature_compensation != 0.0:
+            chord = max(-1.0, min(1.0, 0.5 * rho * carrot_curvature(c_vx, c_vy, c_omega)))
+            e_theta_goal = (curvature_compensation * _goal_weight(goal_blend_speed, c_speed)
                             * math.asin(chord))
-        q = params.k_theta * (err.e_theta - e_theta_goal) - feed
+        q = k_theta * (e_theta - e_theta_goal) - feed
         # f_2^-1 in closed form: row 1 of f_2 fixes the sum, row 2 then the difference.
         w_diff = -(q + frak_b * w_sum) / turn
     omega_r, omega_l = 0.5 * (w_sum + w_diff), 0.5 * (w_sum - w_diff)
-    omega_r, omega_l, limited = limit_wheel_speeds(omega_r, omega_l, params.wheel_speed_limit)
-    return FblOutput(omega_r, omega_l, err.e_l, err.e_theta, singular, limited)
+    omega_r, omega_l, limited = limit_wheel_speeds(omega_r, omega_l, wheel_speed_limit)
+    return omega_r, omega_l, e_l, e_theta, singular, limited
 
 
 def goal_weight(params: FblParams, speed: float) -> float:
@@ -241,10 +270,16 @@ def goal_weight(params: FblParams, speed: float) -> float:
     step by asin(rho kappa / 2) (the chord goal: by (1 - ALPHA) of it) and spin at the current
     limit for ~30 ms (circle of 2 m: +6 % energy). dw/dt is not fed forward: it lasts only the
     start ramp, over which the goal's step becomes a ramp."""
-    blend = params.goal_blend_speed
+    return _goal_weight(float(params.goal_blend_speed), float(speed))
+
+
+@kernel
+def _goal_weight(blend: float, speed: float) -> float:
+    """:func:`goal_weight` for the blend speed ``blend`` [m/s]."""
     return min(1.0, speed / blend) if blend > 0.0 else 1.0
 
 
+@kernel
 def limit_wheel_speeds(omega_r: float, omega_l: float, limit: float) -> tuple[float, float, bool]:
     """Scale both references by one factor so that neither exceeds ``limit`` (keeps curvature)."""
     peak = max(abs(omega_r), abs(omega_l))

@@ -1,9 +1,15 @@
 """The closed loop of Fig. 4: carrot -> FBL (eq. 8-13) -> PID (eq. 15) -> plant (eq. 1-6).
 
 :class:`ClosedLoop` owns one instance of each block and advances them by one inner-loop period.
-``wmr simulate`` loops over :meth:`ClosedLoop.step`; the ROS nodes call the same blocks one each
-(``Path.sample``, ``fbl_law``, ``WheelSpeedPid.update``, ``DynamicPlant.advance``) with the same
-ordering: the controllers see the state at ``t`` and their output is held over ``[t, t + T)``.
+The ROS nodes call the same blocks one each (``Path.sample``, ``fbl_law``,
+``WheelSpeedPid.update``, ``DynamicPlant.advance``) with the same ordering: the controllers see
+the state at ``t`` and their output is held over ``[t, t + T)``.
+
+``wmr simulate`` (:func:`run_closed_loop`) runs the FBL law on the dynamic plant in the compiled
+loop :func:`fbl_dynamic_loop`, which calls the blocks' own compiled functions (``fbl_kernel``,
+``pid_step``, ``plant_advance``; the carrot, open loop, from ``carrots_at`` for all steps at
+once); everything else (the other outer loops, the kinematic plant, sensor noise, lost
+messages) loops over :meth:`ClosedLoop.step`, which calls the same functions one at a time.
 """
 
 from __future__ import annotations
@@ -25,7 +31,8 @@ from .controllers import (
     PurePursuitParams,
     outer_law,
 )
-from .fbl import FblOutput, FblParams
+from .fbl import FblOutput, FblParams, fbl_kernel
+from .jit import kernel
 from .metrics import tracking_metrics
 from .params import (
     ParameterError,
@@ -42,13 +49,30 @@ from .path_clock import (
     CornerParams,
     CornerSchedule,
     carrot_at,
+    carrots_at,
     lead_param,
     ramp_param,
     time_ahead,
 )
 from .paths import MAX_EXTENT, PATHS, CarrotPoint, Path
-from .pid import PidParams, WheelSpeedPid
-from .plant import DynamicPlant, KinematicPlant, Pose
+from .pid import PidParams, WheelSpeedPid, pid_step
+from .plant import (
+    P_GEAR,
+    S_I_L,
+    S_I_R,
+    S_THETA,
+    S_W_L,
+    S_W_R,
+    S_X,
+    S_Y,
+    DynamicPlant,
+    KinematicPlant,
+    Pose,
+    pack_state,
+    plant_advance,
+    state_finite,
+    unpack_state,
+)
 from .routing import split_groups
 from .sensors import NoiseParams, SensorNoise
 
@@ -214,6 +238,12 @@ class ClosedLoop:
         self._rng = np.random.default_rng(self.faults.seed)
         self._seen: tuple[Pose, float, float] | None = None  # the controllers' last sample
         self._command = (0.0, 0.0)  # what the plant applies (kept when a command is lost)
+        noise = self.faults.noise
+        #: whether :func:`run_closed_loop` runs this loop compiled (:func:`fbl_dynamic_loop`):
+        #: the FBL law on the dynamic plant without sensor noise or lost messages
+        self.compiled = (config.controller == "fbl" and isinstance(self.plant, DynamicPlant)
+                         and not self.faults.drop_share and not (
+                             noise.position_std or noise.heading_std or noise.wheel_speed_std))
 
     def _measure(self) -> tuple[Pose, float, float]:
         """What the controllers see: the state with sensor noise, or the last sample if lost."""
@@ -302,10 +332,7 @@ def _diverged(t: float, why: str = "") -> SimulationError:
 
 
 def _state_finite(plant: DynamicPlant | KinematicPlant) -> bool:
-    s = plant.state
-    p = s.pose
-    return math.isfinite(p.x + p.y + p.theta + s.motor_speed_r + s.motor_speed_l + s.current_r
-                         + s.current_l + s.energy + s.wheel_angle_r + s.wheel_angle_l)
+    return state_finite(pack_state(plant.state))
 
 
 @dataclass
@@ -330,6 +357,10 @@ def run_closed_loop(path: Path, config: LoopConfig, duration: float,
     data = np.empty((steps, len(COLUMNS)))
     start = time.perf_counter()
     every = max(steps // 10, 1)
+    if loop.compiled:
+        _run_compiled(loop, data, every, progress)
+        wall = time.perf_counter() - start
+        return RunResult({c: data[:, j] for j, c in enumerate(COLUMNS)}, loop.plant.energy, wall)
     for k in range(steps):
         try:
             row = loop.step()
@@ -342,6 +373,113 @@ def run_closed_loop(path: Path, config: LoopConfig, duration: float,
             progress((k + 1) / steps)
     wall = time.perf_counter() - start
     return RunResult({c: data[:, j] for j, c in enumerate(COLUMNS)}, loop.plant.energy, wall)
+
+
+# Why the compiled loop stopped (its second return value).
+_FINE, _PID_R, _PID_L, _COMMAND_R, _COMMAND_L, _NOT_FINITE = range(6)
+_WHY = {_PID_R: "PID error must be finite, got {}", _PID_L: "PID error must be finite, got {}",
+        _COMMAND_R: "u_r must be finite, got {}", _COMMAND_L: "u_l must be finite, got {}"}
+
+
+@kernel
+def fbl_dynamic_loop(data: np.ndarray, k0: int, k1: int, carrot: np.ndarray, period: float,
+                     fbl_every: int, gains: np.ndarray, fbl_out: np.ndarray, pid: np.ndarray,
+                     pid_state: np.ndarray, dead_motor: int, state: np.ndarray, plant: np.ndarray,
+                     systems: np.ndarray, spans: np.ndarray, work: np.ndarray,
+                     plant_steps: int) -> tuple[int, int, float]:
+    """Control steps ``k0 <= k < k1`` of :meth:`ClosedLoop.step` for the FBL law on the dynamic
+    plant, compiled, each step's row (``COLUMNS``) into ``data[k]``: the carrot ``carrot[k]``
+    (x, y, vx, vy, omega), :func:`fbl_kernel` every ``fbl_every`` steps (``gains``: its
+    parameters, wheel radius and track; ``fbl_out`` holds its output between calls),
+    :func:`pid_step` per wheel (``pid``: q0, q1, q2, limit; ``pid_state``: e1, e2, u right then
+    left), the command held over ``plant_steps`` steps of :func:`plant_advance` (``dead_motor``:
+    0, or 1 / 2 for a right / left motor at 0 V). Returns (-1, _FINE, 0) or the step at which
+    the run stopped being finite, why, and the offending value."""
+    n = plant[P_GEAR]
+    q0, q1, q2, limit = pid[0], pid[1], pid[2], pid[3]
+    for k in range(k0, k1):
+        t = k * period
+        c_x, c_y, c_vx, c_vy, c_omega = (carrot[k, 0], carrot[k, 1], carrot[k, 2],
+                                         carrot[k, 3], carrot[k, 4])
+        x, y, theta = state[S_X], state[S_Y], state[S_THETA]
+        omega_r, omega_l = state[S_W_R] / n, state[S_W_L] / n
+        if k % fbl_every == 0:
+            (fbl_out[0], fbl_out[1], fbl_out[2], fbl_out[3], singular, limited) = fbl_kernel(
+                gains[0], gains[1], gains[2], gains[3], gains[4], gains[5], gains[6], gains[7],
+                gains[8], gains[9], gains[10], x, y, theta, c_x, c_y, c_vx, c_vy, c_omega)
+            fbl_out[4] = 1.0 if singular else 0.0
+            fbl_out[5] = 1.0 if limited else 0.0
+        ref_r, ref_l = fbl_out[0], fbl_out[1]
+        error_r, error_l = ref_r - omega_r, ref_l - omega_l
+        if not math.isfinite(error_r):
+            return k, _PID_R, error_r
+        u_r, pid_state[0], pid_state[1] = pid_step(q0, q1, q2, limit, pid_state[0],
+                                                   pid_state[1], pid_state[2], error_r)
+        pid_state[2] = u_r
+        if not math.isfinite(error_l):
+            return k, _PID_L, error_l
+        u_l, pid_state[3], pid_state[4] = pid_step(q0, q1, q2, limit, pid_state[3],
+                                                   pid_state[4], pid_state[5], error_l)
+        pid_state[5] = u_l
+        cmd_r = 0.0 if dead_motor == 1 else u_r
+        cmd_l = 0.0 if dead_motor == 2 else u_l
+        row = data[k]
+        row[0], row[1], row[2], row[3] = t, x, y, theta
+        row[4], row[5], row[6], row[7] = c_x, c_y, c_vx, c_vy
+        row[8], row[9], row[10], row[11] = fbl_out[2], fbl_out[3], ref_r, ref_l
+        row[12], row[13], row[14], row[15] = omega_r, omega_l, u_r, u_l
+        row[16], row[17], row[18], row[19] = state[S_I_R], state[S_I_L], fbl_out[4], fbl_out[5]
+        if not math.isfinite(cmd_r):
+            return k, _COMMAND_R, cmd_r
+        if not math.isfinite(cmd_l):
+            return k, _COMMAND_L, cmd_l
+        plant_advance(state, cmd_r, cmd_l, plant_steps, plant, systems, spans, work)
+        total = 0.0
+        for j in range(len(row)):
+            total += row[j]
+        if not (math.isfinite(total) and state_finite(state)):
+            return k, _NOT_FINITE, total
+    return -1, _FINE, 0.0
+
+
+def _run_compiled(loop: ClosedLoop, data: np.ndarray, every: int,
+                  progress: Callable[[float], None] | None) -> None:
+    """All rows of ``loop``'s run by :func:`fbl_dynamic_loop`, in chunks of ``every`` steps
+    (``progress`` after each); the blocks' state is written back to ``loop`` at the end."""
+    cfg = loop.config
+    steps = len(data)
+    period = cfg.pid.period
+    times = np.arange(steps) * period
+    carrot = carrots_at(loop.path, times, loop.lead_time, cfg.initial.ramp, loop.corners)
+    f, c = cfg.fbl, cfg.robot.chassis
+    gains = np.array([f.k_l, f.k_theta, f.rho, f.min_distance, f.min_cos,
+                      f.curvature_compensation, f.chord_goal, f.goal_blend_speed,
+                      f.wheel_speed_limit, c.wheel_radius, c.track_width], dtype=np.float64)
+    right, left = loop.pid.right, loop.pid.left
+    pid = np.array([right.q0, right.q1, right.q2, right.limit], dtype=np.float64)
+    pid_state = np.array([right.e1, right.e2, right.u, left.e1, left.e2, left.u],
+                         dtype=np.float64)
+    fbl_out = np.zeros(6)
+    plant = loop.plant
+    plant_steps = round(period / plant.dt)
+    dead_motor = {"": 0, "right": 1, "left": 2}[loop.faults.dead_motor]
+    state = pack_state(plant.state)
+    for k0 in range(0, steps, every):
+        k1 = min(k0 + every, steps)
+        k, why, value = fbl_dynamic_loop(data, k0, k1, carrot, period, loop.fbl_every, gains,
+                                         fbl_out, pid, pid_state, dead_motor, state,
+                                         plant.params, plant.systems, plant.spans, plant._work,
+                                         plant_steps)
+        if k >= 0:
+            raise _diverged(k * period, _WHY[why].format(value) if why in _WHY else "")
+        if progress is not None and k1 % every == 0:
+            progress(k1 / steps)
+    plant.state = unpack_state(state)
+    right.e1, right.e2, right.u, left.e1, left.e2, left.u = pid_state.tolist()
+    loop.tick = steps
+    loop.t = (steps - 1) * period
+    loop.fbl_out = FblOutput(fbl_out[0], fbl_out[1], fbl_out[2], fbl_out[3], bool(fbl_out[4]),
+                             bool(fbl_out[5]))
 
 
 def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float) -> RunResult:

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from .jit import kernel
 from .params import ParamGroup, param
 from .paths import CarrotPoint, Path
 from .plant import Pose
@@ -117,6 +118,7 @@ def time_ahead(path: Path, tau: float, distance: float, t_end: float) -> float:
     return t
 
 
+@kernel
 def warp(tau: float, ramp: float) -> tuple[float, float]:
     """(path time since the start, its rate) at ``tau`` seconds after the carrot set off: over
     the first ``ramp`` seconds the carrot accelerates uniformly from rest to the path's own
@@ -124,6 +126,15 @@ def warp(tau: float, ramp: float) -> tuple[float, float]:
     if ramp <= 0.0 or tau >= ramp:
         return tau - 0.5 * max(ramp, 0.0), 1.0
     return 0.5 * tau * tau / ramp, tau / ramp
+
+
+@kernel
+def _warp_many(taus: np.ndarray, ramp: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`warp` at each of ``taus``."""
+    s, rate = np.empty(len(taus)), np.empty(len(taus))
+    for k in range(len(taus)):
+        s[k], rate[k] = warp(taus[k], ramp)
+    return s, rate
 
 
 def carrot_at(path: Path, tau: float, t: float, offset: float = 0.0, ramp: float = 0.0,
@@ -143,13 +154,36 @@ def carrot_at(path: Path, tau: float, t: float, offset: float = 0.0, ramp: float
     return CarrotPoint(t, p.x, p.y, p.vx * rate, p.vy * rate, p.omega * rate)
 
 
+def carrots_at(path: Path, taus: np.ndarray, offset: float = 0.0, ramp: float = 0.0,
+               corners: CornerSchedule | None = None) -> np.ndarray:
+    """:func:`carrot_at` for many ``taus >= 0`` at once: an (n, 5) array of x, y, vx, vy, omega
+    (the batch loop's open-loop carrot; the same path, warp and corner code)."""
+    taus = np.asarray(taus, dtype=np.float64)
+    if len(taus) and not taus.min() >= 0.0:
+        raise ValueError("carrots_at: every tau must be >= 0")
+    path_time, rate = path_times_at(taus, offset, ramp, corners)
+    out = path.sample_many(path_time)
+    out[:, 2:] *= rate[:, None]  # vx, vy, omega (x 1.0 where the rate is the path's own)
+    return out
+
+
+def path_times_at(taus: np.ndarray, offset: float, ramp: float,
+                  corners: CornerSchedule | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`path_time_at` for many ``taus >= 0``: (path times, rates)."""
+    s, rate = _warp_many(np.asarray(taus, dtype=np.float64), float(ramp))
+    if corners is None:
+        return offset + s, rate
+    path_time, share = corners.path_times(corners.nominal_time(offset) + s)
+    return path_time, rate * share
+
+
 def path_time_at(tau: float, offset: float, ramp: float, corners: CornerSchedule | None = None
                  ) -> tuple[float, float]:
     """(path time, its rate) ``tau`` seconds after the carrot set off from path time
     ``offset`` (see :func:`carrot_at`); ``offset`` before it sets off."""
     if tau < 0.0:
         return offset, 0.0
-    s, rate = warp(tau, ramp)
+    s, rate = warp(float(tau), float(ramp))
     if corners is None:
         return offset + s, rate
     path_time, share = corners.path_time(corners.nominal_time(offset) + s)
@@ -247,11 +281,17 @@ class CornerSchedule:
 
     def path_time(self, u: float) -> tuple[float, float]:
         """(path time, its rate dtau/du) at nominal time ``u``."""
-        if u >= self.u[-1]:
-            return float(self.tau[-1] + (u - self.u[-1])), 1.0
-        if u <= 0.0:
-            return u, float(self.share[0])
-        return float(np.interp(u, self.u, self.tau)), float(np.interp(u, self.u, self.share))
+        tau, share = self.path_times(np.array([u], dtype=np.float64))
+        return float(tau[0]), float(share[0])
+
+    def path_times(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`path_time` at each of the nominal times ``u``: (path times, rates)."""
+        after, before = u >= self.u[-1], u <= 0.0
+        tau = np.where(after, self.tau[-1] + (u - self.u[-1]),
+                       np.where(before, u, np.interp(u, self.u, self.tau)))
+        share = np.where(after, 1.0, np.where(before, self.share[0],
+                                              np.interp(u, self.u, self.share)))
+        return tau, share
 
     def nominal_time(self, tau: float) -> float:
         """Inverse of :meth:`path_time`."""

@@ -29,6 +29,7 @@ from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
+from .jit import hypot, kernel
 from .params import ParameterError, ParamGroup, numeric_fields, param, positive
 
 
@@ -45,7 +46,7 @@ class CarrotPoint(NamedTuple):
     @property
     def heading(self) -> float:
         """Direction of travel [rad] (0 when at rest)."""
-        return math.atan2(self.vy, self.vx)
+        return carrot_heading(self.vx, self.vy)
 
     def at(self, t: float) -> CarrotPoint:
         """The carrot moved on at its velocity to time ``t`` (first-order; for a carrot sample
@@ -56,13 +57,34 @@ class CarrotPoint(NamedTuple):
 
     @property
     def speed(self) -> float:
-        return math.hypot(self.vx, self.vy)
+        return carrot_speed(self.vx, self.vy)
 
     @property
     def curvature(self) -> float:
         """Signed curvature of the path at the carrot [1/m] (0 at rest)."""
-        v = self.speed
-        return self.omega / v if v > 1e-9 else 0.0
+        return carrot_curvature(self.vx, self.vy, self.omega)
+
+
+@kernel
+def carrot_heading(vx: float, vy: float) -> float:
+    """The carrot's direction of travel [rad] (0 at rest)."""
+    return math.atan2(vy, vx)
+
+
+@kernel
+def carrot_speed(vx: float, vy: float) -> float:
+    return hypot(vx, vy)
+
+
+@kernel
+def carrot_curvature(vx: float, vy: float, omega: float) -> float:
+    """Signed curvature [1/m] of a carrot moving at (vx, vy) turning at omega (0 at rest)."""
+    v = carrot_speed(vx, vy)
+    return omega / v if v > 1e-9 else 0.0
+
+
+#: a path sample's fields after t: x, y, vx, vy, omega (CarrotPoint's order)
+SAMPLE_FIELDS = 5
 
 
 MAX_SPEED = 10.0  # m/s: ten times a fast indoor robot; every path's carrot stays below it
@@ -139,6 +161,13 @@ class Path(ParamGroup):
     def sample(self, t: float) -> CarrotPoint:
         raise NotImplementedError
 
+    def sample_many(self, times: np.ndarray) -> np.ndarray:
+        """:meth:`sample` at each of ``times``: an (n, 5) array of x, y, vx, vy, omega (the
+        batch loop's carrot; paths compute it with the same compiled function as
+        :meth:`sample`)."""
+        return np.array([self.sample(float(t))[1:] for t in times]).reshape(len(times),
+                                                                             SAMPLE_FIELDS)
+
     def polyline(self, t_end: float, spacing: float = 0.005,
                  max_points: int = MAX_POLYLINE_POINTS) -> np.ndarray:
         """Geometric path traced over ``[0, t_end]`` as an (n, 2) array, points ``spacing`` m apart
@@ -184,9 +213,10 @@ class Line(Path):
         return self.speed
 
     def sample(self, t: float) -> CarrotPoint:
-        c, s = math.cos(self.heading), math.sin(self.heading)
-        v = self.speed
-        return CarrotPoint(t, v * t * c, v * t * s, v * c, v * s)
+        return CarrotPoint(t, *_line(self.speed, self.heading, float(t)))
+
+    def sample_many(self, times: np.ndarray) -> np.ndarray:
+        return _line_many(self.speed, self.heading, np.asarray(times, dtype=np.float64))
 
 
 @dataclass(frozen=True)
@@ -209,10 +239,10 @@ class Circle(Path):
         return self.speed ** 2 / self.radius
 
     def sample(self, t: float) -> CarrotPoint:
-        w = self.speed / self.radius
-        a = w * t
-        return CarrotPoint(t, self.radius * math.sin(a), self.radius * (1 - math.cos(a)),
-                           self.speed * math.cos(a), self.speed * math.sin(a), w)
+        return CarrotPoint(t, *_circle(self.radius, self.speed, float(t)))
+
+    def sample_many(self, times: np.ndarray) -> np.ndarray:
+        return _circle_many(self.radius, self.speed, np.asarray(times, dtype=np.float64))
 
 
 def _coordinate(value: Any, index: int, axis: str) -> float:
@@ -270,6 +300,7 @@ class Waypoints(Path):
                                  f"{MAX_LENGTH:g} m")
         super().__post_init__()
         object.__setattr__(self, "_times", np.concatenate(([0.0], np.cumsum(lengths))) / self.speed)
+        object.__setattr__(self, "_xy", np.array(pts, dtype=np.float64))
 
     @property
     def duration(self) -> float:
@@ -281,17 +312,11 @@ class Waypoints(Path):
         return self.speed
 
     def sample(self, t: float) -> CarrotPoint:
-        times = self._times  # type: ignore[attr-defined]
-        if t >= times[-1]:
-            x, y = self.points[-1]
-            return CarrotPoint(t, x, y, 0.0, 0.0)
-        t_clamped = max(t, 0.0)
-        k = min(int(np.searchsorted(times, t_clamped, side="right")) - 1, len(times) - 2)
-        (x0, y0), (x1, y1) = self.points[k], self.points[k + 1]
-        span = times[k + 1] - times[k]
-        s = (t_clamped - times[k]) / span
-        return CarrotPoint(t, x0 + s * (x1 - x0), y0 + s * (y1 - y0), (x1 - x0) / span,
-                           (y1 - y0) / span)
+        return CarrotPoint(t, *_polyline(self._times, self._xy, float(t)))  # type: ignore[attr-defined]
+
+    def sample_many(self, times: np.ndarray) -> np.ndarray:
+        return _polyline_many(self._times, self._xy,  # type: ignore[attr-defined]
+                              np.asarray(times, dtype=np.float64))
 
     def corner_times(self, t_end: float) -> np.ndarray:
         times = self._times  # type: ignore[attr-defined]
@@ -321,6 +346,9 @@ class Square(Path):
 
     def sample(self, t: float) -> CarrotPoint:
         return self.polygon.sample(t)
+
+    def sample_many(self, times: np.ndarray) -> np.ndarray:
+        return self.polygon.sample_many(times)
 
     def corner_times(self, t_end: float) -> np.ndarray:
         return self.polygon.corner_times(t_end)
@@ -366,16 +394,12 @@ class Mixed(Path):
         return "lower the speed or the amplitude, a longer period or a smaller sharpness"
 
     def sample(self, t: float) -> CarrotPoint:
-        w = 2 * math.pi / self.period
-        k = self.sharpness
-        s, c = math.sin(w * t), math.cos(w * t)
-        scale = self.amplitude / math.asin(k)
-        y = scale * math.asin(k * s)
-        g = 1 - (k * s) ** 2
-        vy = scale * k * w * c / math.sqrt(g)
-        ay = scale * k * w * w * s * (k * k - 1) / g ** 1.5
-        return CarrotPoint(t, self.speed * t, y, self.speed, vy, heading_rate(self.speed, vy,
-                                                                              0.0, ay))
+        return CarrotPoint(t, *_mixed(self.speed, self.amplitude, self.period, self.sharpness,
+                                      float(t)))
+
+    def sample_many(self, times: np.ndarray) -> np.ndarray:
+        return _mixed_many(self.speed, self.amplitude, self.period, self.sharpness,
+                           np.asarray(times, dtype=np.float64))
 
 
 @dataclass(frozen=True)
@@ -404,18 +428,118 @@ class Lemniscate(Path):
         return "a longer period or a smaller size"
 
     def sample(self, t: float) -> CarrotPoint:
-        w = 2 * math.pi / self.period
-        a = self.size
-        s, c = math.sin(w * t), math.cos(w * t)
-        vx, vy = a * w * c, a * w * (c * c - s * s)
-        ax, ay = -a * w * w * s, -4 * a * w * w * s * c
-        return CarrotPoint(t, a * s, a * s * c, vx, vy, heading_rate(vx, vy, ax, ay))
+        return CarrotPoint(t, *_lemniscate(self.size, self.period, float(t)))
+
+    def sample_many(self, times: np.ndarray) -> np.ndarray:
+        return _lemniscate_many(self.size, self.period, np.asarray(times, dtype=np.float64))
 
 
+# The paths' samples, compiled (``sample`` and ``sample_many`` of the classes above call them):
+# (x, y, vx, vy, omega) at path time t.
+Sample = tuple[float, float, float, float, float]
+
+
+@kernel
 def heading_rate(vx: float, vy: float, ax: float, ay: float) -> float:
     """d/dt atan2(vy, vx) [rad/s] from velocity and acceleration."""
     v2 = vx * vx + vy * vy
     return (vx * ay - vy * ax) / v2 if v2 > 1e-18 else 0.0
+
+
+@kernel
+def _line(speed: float, heading: float, t: float) -> Sample:
+    c, s = math.cos(heading), math.sin(heading)
+    v = speed
+    return v * t * c, v * t * s, v * c, v * s, 0.0
+
+
+@kernel
+def _circle(radius: float, speed: float, t: float) -> Sample:
+    w = speed / radius
+    a = w * t
+    return (radius * math.sin(a), radius * (1 - math.cos(a)), speed * math.cos(a),
+            speed * math.sin(a), w)
+
+
+@kernel
+def _polyline(times: np.ndarray, xy: np.ndarray, t: float) -> Sample:
+    """Constant speed along the polyline ``xy`` reached at ``times``; at rest at its end."""
+    n = len(times)
+    if t >= times[n - 1]:
+        return xy[n - 1, 0], xy[n - 1, 1], 0.0, 0.0, 0.0
+    t_clamped = max(t, 0.0)
+    k = min(np.searchsorted(times, t_clamped, side="right") - 1, n - 2)
+    x0, y0, x1, y1 = xy[k, 0], xy[k, 1], xy[k + 1, 0], xy[k + 1, 1]
+    span = times[k + 1] - times[k]
+    s = (t_clamped - times[k]) / span
+    return x0 + s * (x1 - x0), y0 + s * (y1 - y0), (x1 - x0) / span, (y1 - y0) / span, 0.0
+
+
+@kernel
+def _mixed(speed: float, amplitude: float, period: float, sharpness: float, t: float) -> Sample:
+    w = 2 * math.pi / period
+    k = sharpness
+    s, c = math.sin(w * t), math.cos(w * t)
+    scale = amplitude / math.asin(k)
+    y = scale * math.asin(k * s)
+    g = 1 - (k * s) ** 2
+    vy = scale * k * w * c / math.sqrt(g)
+    ay = scale * k * w * w * s * (k * k - 1) / g ** 1.5
+    return speed * t, y, speed, vy, heading_rate(speed, vy, 0.0, ay)
+
+
+@kernel
+def _lemniscate(size: float, period: float, t: float) -> Sample:
+    w = 2 * math.pi / period
+    a = size
+    s, c = math.sin(w * t), math.cos(w * t)
+    vx, vy = a * w * c, a * w * (c * c - s * s)
+    ax, ay = -a * w * w * s, -4 * a * w * w * s * c
+    return a * s, a * s * c, vx, vy, heading_rate(vx, vy, ax, ay)
+
+
+@kernel
+def _line_many(speed: float, heading: float, times: np.ndarray) -> np.ndarray:
+    out = np.empty((len(times), SAMPLE_FIELDS))
+    for k in range(len(times)):
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3], out[k, 4] = _line(speed, heading, times[k])
+    return out
+
+
+@kernel
+def _circle_many(radius: float, speed: float, times: np.ndarray) -> np.ndarray:
+    out = np.empty((len(times), SAMPLE_FIELDS))
+    for k in range(len(times)):
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3], out[k, 4] = _circle(radius, speed, times[k])
+    return out
+
+
+@kernel
+def _polyline_many(path_times: np.ndarray, xy: np.ndarray, times: np.ndarray) -> np.ndarray:
+    out = np.empty((len(times), SAMPLE_FIELDS))
+    for k in range(len(times)):
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3], out[k, 4] = _polyline(path_times, xy,
+                                                                          times[k])
+    return out
+
+
+@kernel
+def _mixed_many(speed: float, amplitude: float, period: float, sharpness: float,
+                times: np.ndarray) -> np.ndarray:
+    out = np.empty((len(times), SAMPLE_FIELDS))
+    for k in range(len(times)):
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3], out[k, 4] = _mixed(
+            speed, amplitude, period, sharpness, times[k])
+    return out
+
+
+@kernel
+def _lemniscate_many(size: float, period: float, times: np.ndarray) -> np.ndarray:
+    out = np.empty((len(times), SAMPLE_FIELDS))
+    for k in range(len(times)):
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3], out[k, 4] = _lemniscate(size, period,
+                                                                            times[k])
+    return out
 
 
 PATHS: dict[str, type[Path]] = {cls.name: cls for cls in (Line, Circle, Square, Mixed, Lemniscate)}

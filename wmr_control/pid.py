@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from .jit import kernel
 from .params import MotorParams, ParameterError, ParamGroup, non_negative, positive
 from .wheels import WheelPair
 
@@ -72,6 +73,16 @@ def check_lockstep_period(period: float, publish_rate: float) -> None:
             "pid.period, which sets both, or both parameters alike)")
 
 
+@kernel
+def pid_step(q0: float, q1: float, q2: float, limit: float, e1: float, e2: float, u: float,
+             error: float) -> tuple[float, float, float]:
+    """Eq. 15 in velocity form, one sample: ``(u(k), e(k), e(k-1))`` from the held output
+    ``u = u(k-1)``, the past errors ``e1 = e(k-1)``, ``e2 = e(k-2)`` and ``error = e(k)``; the
+    output clamped to ``[-limit, limit]`` (the clamped value is what is held: no wind-up)."""
+    du = q0 * error - q1 * e1 + q2 * e2  # eq. 15
+    return min(max(u + du, -limit), limit), error, e1
+
+
 class VelocityPid:
     """One channel of eq. 15 with output clamping to ``[-limit, limit]``."""
 
@@ -85,22 +96,21 @@ class VelocityPid:
         self.q0 = kp + ki * period + kd / period  # Kp_u + Ki_u + Kd_u
         self.q1 = kp + 2 * kd / period  # Kp_u + 2 Kd_u
         self.q2 = kd / period  # Kd_u
-        self.limit = limit
+        self.limit = float(limit)
         if hasattr(self, "u"):
             self.u = min(max(self.u, -limit), limit)
 
     def reset(self, output: float = 0.0) -> None:
         self.e1 = 0.0  # e(k-1)
         self.e2 = 0.0  # e(k-2)
-        self.u = output  # u(k-1), already clamped
+        self.u = float(output)  # u(k-1), already clamped
 
     def update(self, error: float) -> float:
         """One sample: the error ``e(k)`` in, the clamped ``u(k)`` out."""
         if not math.isfinite(error):
             raise ValueError(f"PID error must be finite, got {error}")
-        du = self.q0 * error - self.q1 * self.e1 + self.q2 * self.e2  # eq. 15
-        self.u = min(max(self.u + du, -self.limit), self.limit)
-        self.e2, self.e1 = self.e1, error
+        self.u, self.e1, self.e2 = pid_step(self.q0, self.q1, self.q2, self.limit, self.e1,
+                                            self.e2, self.u, float(error))
         return self.u
 
     @property

@@ -1,0 +1,136 @@
+"""The one decorator of the compiled blocks: numba's ``njit`` with its on-disk cache.
+
+Each block of the loop (the plant's step, the FBL law, the PID, the paths' samples) is written
+once, as a ``@kernel`` function; the Python classes the nodes use (``DynamicPlant``,
+``fbl_law``, ``WheelSpeedPid``, ``Path.sample``) call those same functions, and
+``loop.run_closed_loop``'s compiled loop calls them too. No fast twin exists that could drift.
+
+The cache: machine code is written next to the source (``wmr_control/__pycache__``, an editable
+install or a colcon install) and loaded by later processes (a few ms per function instead of the
+first compile). Where that directory is not writable numba falls back to a per-user cache
+(``~/.cache/numba`` or ``NUMBA_CACHE_DIR``); where neither is (a locked-down account), to a
+directory of its own under the system's temporary directory. ``NUMBA_DISABLE_JIT=1`` runs the
+same functions as plain Python (slow; for debugging).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import numba
+import numpy as np
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def _fallback_cache_dir() -> str:
+    """A cache directory of this user's own under the temporary directory."""
+    path = os.path.join(tempfile.gettempdir(), f"wmr_control-numba-{os.getuid()}")
+    os.makedirs(path, mode=0o700, exist_ok=True)
+    return path
+
+
+def kernel(fn: F) -> F:
+    """``fn`` compiled (nopython, cached on disk), callable from Python and from other kernels."""
+    try:
+        return numba.njit(cache=True)(fn)
+    except RuntimeError as exc:  # "cannot cache function ...: no locator available"
+        if "no locator" not in str(exc) or numba.config.CACHE_DIR:
+            raise
+        numba.config.CACHE_DIR = _fallback_cache_dir()
+        return numba.njit(cache=True)(fn)
+
+
+# CPython's own math where numba's differs in the last bit or is missing, so that the compiled
+# blocks give the numbers the pure-Python ones gave (bit for bit).
+
+_SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's split of a double into two 26-bit halves
+_DBL_MIN = 2.2250738585072014e-308
+
+
+@kernel
+def _product_error(a: float, b: float) -> float:
+    """``a b - fl(a b)`` exactly (Dekker; what CPython's fma gives)."""
+    p = a * b
+    c = _SPLIT * a
+    a_hi = c - (c - a)
+    a_lo = a - a_hi
+    c = _SPLIT * b
+    b_hi = c - (c - b)
+    b_lo = b - b_hi
+    return ((a_hi * b_hi - p) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo
+
+
+@kernel
+def hypot(x: float, y: float) -> float:
+    """``math.hypot`` as CPython computes it (its vector_norm: lossless scaling by a power of
+    two, exact squares, compensated sums and a differential correction; libm's hypot, which
+    numba calls, differs in the last bit now and then)."""
+    ax, ay = abs(x), abs(y)
+    top = 0.0
+    if ax > top:
+        top = ax
+    if ay > top:
+        top = ay
+    if math.isinf(top):
+        return top
+    if math.isnan(x) or math.isnan(y):
+        return math.nan
+    if top == 0.0:
+        return top
+    factor = 1.0
+    _, e = math.frexp(top)
+    if e < -1023:  # subnormal: ldexp(1.0, -e) would overflow
+        ax, ay, top, factor = ax / _DBL_MIN, ay / _DBL_MIN, top / _DBL_MIN, _DBL_MIN
+        _, e = math.frexp(top)
+    scale = math.ldexp(1.0, -e)
+    csum, frac1, frac2 = 1.0, 0.0, 0.0
+    for v in (ax * scale, ay * scale):
+        hi = v * v
+        lo = _product_error(v, v)
+        s = csum + hi
+        frac2 += (csum - s) + hi
+        csum = s
+        frac1 += lo
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    hi = -h * h
+    lo = _product_error(-h, h)
+    s = csum + hi
+    frac2 += (csum - s) + hi
+    csum = s
+    frac1 += lo
+    v = csum - 1.0 + (frac1 + frac2)
+    h += v / (2.0 * h)
+    return factor * (h / scale)
+
+
+@kernel
+def remainder(x: float, y: float) -> float:
+    """IEEE 754 remainder of ``x / y`` as CPython's ``math.remainder`` computes it (exact), but
+    NaN instead of an exception for an infinite ``x`` (a non-finite state is caught as such)."""
+    if math.isfinite(x) and math.isfinite(y):
+        if y == 0.0:
+            return math.nan
+        absx, absy = abs(x), abs(y)
+        m = np.fmod(absx, absy)  # exact (numba has no math.fmod)
+        c = absy - m
+        if m < c:
+            r = m
+        elif m > c:
+            r = -c
+        else:  # half-way
+            r = m - 2.0 * np.fmod(0.5 * (absx - m), absy)
+        return math.copysign(1.0, x) * r
+    if math.isnan(x):
+        return x
+    if math.isnan(y):
+        return y
+    if math.isinf(x):
+        return math.nan
+    return x
+
+
