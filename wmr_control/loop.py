@@ -386,13 +386,14 @@ def fbl_dynamic_loop(data: np.ndarray, k0: int, k1: int, carrot: np.ndarray, per
                      fbl_every: int, gains: np.ndarray, fbl_out: np.ndarray, pid: np.ndarray,
                      pid_state: np.ndarray, dead_motor: int, state: np.ndarray, plant: np.ndarray,
                      systems: np.ndarray, spans: np.ndarray, work: np.ndarray,
-                     plant_steps: int) -> tuple[int, int, float]:
+                     plant_steps: int, depth: int) -> tuple[int, int, float]:
     """Control steps ``k0 <= k < k1`` of :meth:`ClosedLoop.step` for the FBL law on the dynamic
     plant, compiled, each step's row (``COLUMNS``) into ``data[k]``: the carrot ``carrot[k]``
     (x, y, vx, vy, omega), :func:`fbl_kernel` every ``fbl_every`` steps (``gains``: its
     parameters, wheel radius and track; ``fbl_out`` holds its output between calls),
     :func:`pid_step` per wheel (``pid``: q0, q1, q2, limit; ``pid_state``: e1, e2, u right then
-    left), the command held over ``plant_steps`` steps of :func:`plant_advance` (``dead_motor``:
+    left), the command held over ``plant_steps`` steps of :func:`plant_advance` (refined
+    ``depth`` levels deep; ``dead_motor``:
     0, or 1 / 2 for a right / left motor at 0 V). Returns (-1, _FINE, 0) or the step at which
     the run stopped being finite, why, and the offending value."""
     n = plant[P_GEAR]
@@ -433,7 +434,7 @@ def fbl_dynamic_loop(data: np.ndarray, k0: int, k1: int, carrot: np.ndarray, per
             return k, _COMMAND_R, cmd_r
         if not math.isfinite(cmd_l):
             return k, _COMMAND_L, cmd_l
-        plant_advance(state, cmd_r, cmd_l, plant_steps, plant, systems, spans, work)
+        plant_advance(state, cmd_r, cmd_l, plant_steps, plant, systems, spans, work, depth)
         total = 0.0
         for j in range(len(row)):
             total += row[j]
@@ -469,7 +470,7 @@ def _run_compiled(loop: ClosedLoop, data: np.ndarray, every: int,
         k, why, value = fbl_dynamic_loop(data, k0, k1, carrot, period, loop.fbl_every, gains,
                                          fbl_out, pid, pid_state, dead_motor, state,
                                          plant.params, plant.systems, plant.spans, plant._work,
-                                         plant_steps)
+                                         plant_steps, plant.refinement_depth)
         if k >= 0:
             raise _diverged(k * period, _WHY[why].format(value) if why in _WHY else "")
         if progress is not None and k1 % every == 0:

@@ -322,15 +322,16 @@ def _integrate(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span: f
 
 @kernel
 def plant_step(s: np.ndarray, ua_r: float, ua_l: float, p: np.ndarray, systems: np.ndarray,
-               spans: np.ndarray, work: np.ndarray) -> None:
+               spans: np.ndarray, work: np.ndarray, depth: int) -> None:
     """One plant step ``spans[0]`` from ``s`` (in place) under armature voltages ``ua``; a step
-    in which a motor changes mode is redone as ``REFINEMENT`` sub-steps, twice nested
-    (``systems[level]``, ``spans[level]``; ``work``: three scratch state vectors)."""
-    if not _integrate(s, work[0], ua_r, ua_l, spans[0], p, systems[0]):
+    in which a motor changes mode is redone as ``REFINEMENT`` sub-steps, nested ``depth`` (at
+    most ``REFINEMENT_DEPTH``) times (``systems[level]``, ``spans[level]``; ``work``: a scratch
+    state vector per level)."""
+    if not _integrate(s, work[0], ua_r, ua_l, spans[0], p, systems[0]) or depth == 0:
         s[:] = work[0]
         return
     for _ in range(REFINEMENT):
-        if not _integrate(s, work[1], ua_r, ua_l, spans[1], p, systems[1]):
+        if not _integrate(s, work[1], ua_r, ua_l, spans[1], p, systems[1]) or depth == 1:
             s[:] = work[1]
             continue
         for _ in range(REFINEMENT):
@@ -340,13 +341,13 @@ def plant_step(s: np.ndarray, ua_r: float, ua_l: float, p: np.ndarray, systems: 
 
 @kernel
 def plant_advance(s: np.ndarray, u_r: float, u_l: float, steps: int, p: np.ndarray,
-                  systems: np.ndarray, spans: np.ndarray, work: np.ndarray) -> None:
+                  systems: np.ndarray, spans: np.ndarray, work: np.ndarray, depth: int) -> None:
     """``steps`` plant steps from ``s`` (in place) under motor voltage commands ``u`` [V]: the
-    supply clamp and dead zone, then :func:`plant_step`."""
+    supply clamp and dead zone, then :func:`plant_step` (refined ``depth`` levels deep)."""
     ua_r = apply_dead_zone(u_r, p[P_SUPPLY], p[P_DEAD_ZONE])
     ua_l = apply_dead_zone(u_l, p[P_SUPPLY], p[P_DEAD_ZONE])
     for _ in range(steps):
-        plant_step(s, ua_r, ua_l, p, systems, spans, work)
+        plant_step(s, ua_r, ua_l, p, systems, spans, work, depth)
 
 
 @kernel
@@ -365,7 +366,7 @@ class DynamicPlant(_PlantOutputs):
     compiled :func:`plant_advance` (the batch loop calls the same one).
     """
 
-    refinement = REFINEMENT
+    refinement = REFINEMENT  # fixed (the compiled step's); the depth may be lowered
     refinement_depth = REFINEMENT_DEPTH
 
     def __init__(self, robot: RobotParams, dt: float = 0.001, pose: Pose | None = None) -> None:
@@ -411,9 +412,12 @@ class DynamicPlant(_PlantOutputs):
         self._run(u_r, u_l, 1)
 
     def _run(self, u_r: float, u_l: float, steps: int) -> None:
+        if not 0 <= self.refinement_depth <= REFINEMENT_DEPTH:
+            raise ValueError(f"refinement_depth must be 0 to {REFINEMENT_DEPTH}, got "
+                             f"{self.refinement_depth}")
         state = pack_state(self.state)
         plant_advance(state, _finite("u_r", u_r), _finite("u_l", u_l), steps, self.params,
-                      self.systems, self.spans, self._work)
+                      self.systems, self.spans, self._work, self.refinement_depth)
         self.state = unpack_state(state)
 
 
