@@ -142,3 +142,34 @@ def test_the_largest_allowed_run_is_accepted_by_the_cost_check():
     check_run_cost(config, MAX_SAMPLES * config.pid.period)
     with pytest.raises(ParameterError):
         check_run_cost(config, (MAX_SAMPLES + 1) * config.pid.period)
+
+
+@pytest.mark.parametrize("path, values, faults", [
+    ("square", {"motor.current_limit": 0.5, "sim.physics_dt": 0.001}, None),
+    ("lemniscate", {"fbl.chord_goal": 1, "corner.min_radius": 1.0}, None),
+    ("circle", {"motor.dead_zone": 2.0}, {"dead_motor": "left", "plant": {"chassis.mass": 120}}),
+])
+def test_the_compiled_loop_gives_the_step_by_step_loops_rows(path, values, faults):
+    """run_closed_loop's compiled loop and ClosedLoop.step (what the nodes do, block by block:
+    Path.sample, fbl_law, WheelSpeedPid.update, DynamicPlant.advance) give the same rows and
+    energy, bit for bit, with current saturation, stick-slip and the dead zone all acting."""
+    from wmr_control.loop import COLUMNS, ClosedLoop, Faults
+
+    config = loop_config(values)
+    fault = Faults(**faults) if faults else None
+    compiled = run_closed_loop(make_path(path), config, 6.0, faults=fault)
+    loop = ClosedLoop(make_path(path), config, fault)
+    assert loop.compiled
+    rows, modes = [], set()
+    for _ in range(len(compiled.series["t"])):
+        rows.append(loop.step())
+        s = loop.plant.state
+        modes.update(name for name, on in (("saturated", s.sat_r or s.sat_l),
+                                           ("stuck", s.stuck_r or s.stuck_l)) if on)
+    stepped = np.array(rows)
+    for j, column in enumerate(COLUMNS):
+        np.testing.assert_array_equal(compiled.series[column], stepped[:, j], err_msg=column)
+    assert compiled.energy_j == loop.plant.energy
+    if path == "square":
+        assert modes == {"saturated", "stuck"}
+        assert np.any(np.abs(stepped[:, COLUMNS.index("u_r")]) <= config.robot.motor.dead_zone)

@@ -253,3 +253,20 @@ def test_square_builds_its_polygon_once(monkeypatch):
     points = [square.sample(t) for t in np.linspace(0.0, square.duration, 50)]
     assert len(built) == 1
     assert (points[-1].x, points[-1].y) == pytest.approx((0.0, 0.0), abs=1e-9)
+
+
+@pytest.mark.parametrize("name", [*PATHS, "waypoints"])
+def test_sampling_many_times_at_once_gives_each_sample(name):
+    """The batch loop's carrot (Path.sample_many, path_clock.carrots_at with the start ramp and
+    the corner slow-down) equals the node's, one sample at a time, bit for bit."""
+    from wmr_control.path_clock import CornerParams, CornerSchedule, carrot_at, carrots_at
+
+    path = (Waypoints(points=((0, 0), (1, 0), (1, 2), (-1, 1))) if name == "waypoints"
+            else make_path(name))
+    times = np.linspace(0.0, 1.2 * path.duration, 997)
+    one_by_one = np.array([path.sample(float(t))[1:] for t in times])
+    np.testing.assert_array_equal(path.sample_many(times), one_by_one)
+    corners = CornerSchedule(path, CornerParams(min_radius=1.0), path.duration)
+    for schedule in (None, corners):
+        expected = np.array([carrot_at(path, t, t, 0.3, 2.0, schedule)[1:] for t in times])
+        np.testing.assert_array_equal(carrots_at(path, times, 0.3, 2.0, schedule), expected)

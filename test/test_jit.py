@@ -1,0 +1,65 @@
+"""The compiled blocks' helpers (wmr_control/jit.py): CPython's math where numba's differs, and
+the kernel cache's last fallback."""
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+from wmr_control import jit
+
+
+def test_hypot_is_cpythons_to_the_last_bit():
+    rng = np.random.default_rng(7)
+    wide = rng.normal(size=(20000, 2)) * 10.0 ** rng.integers(-300, 300, size=(20000, 2))
+    edges = [(0.0, 5e-324), (1e-310, 3e-312), (0.0, 0.0), (-3.0, 4.0), (1e308, 1e308),
+             (math.inf, math.nan), (math.nan, 1.0), (-math.inf, 2.0)]
+    for x, y in [*rng.normal(size=(20000, 2)).tolist(), *wide.tolist(), *edges]:
+        got, expected = jit.hypot(x, y), math.hypot(x, y)
+        assert got == expected or (math.isnan(got) and math.isnan(expected)), (x, y)
+
+
+def test_remainder_is_cpythons_except_that_infinity_gives_nan():
+    rng = np.random.default_rng(8)
+    values = (rng.normal(size=20000) * 10.0 ** rng.integers(-5, 20, size=20000)).tolist()
+    for x in [*values, math.pi, -math.pi, 3 * math.pi, -5 * math.pi, 0.0, -0.0]:
+        got, expected = jit.remainder(x, math.tau), math.remainder(x, math.tau)
+        assert got == expected and math.copysign(1, got) == math.copysign(1, expected), x
+    assert math.isnan(jit.remainder(math.inf, math.tau))  # math.remainder raises
+    assert math.isnan(jit.remainder(math.nan, math.tau))
+
+
+def test_a_kernel_without_any_writable_cache_uses_one_of_its_own(monkeypatch, tmp_path):
+    """Neither the package's __pycache__ nor the user's cache writable: numba finds no cache
+    locator; the kernel then caches under the temporary directory, per user."""
+    monkeypatch.setattr(jit.tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(jit.numba.config, "CACHE_DIR", "")
+    seen = []
+
+    def njit(**options):
+        def decorate(fn):
+            if not jit.numba.config.CACHE_DIR:
+                raise RuntimeError("cannot cache function 'f': no locator available for file "
+                                   "'/ro/f.py'")
+            seen.append(jit.numba.config.CACHE_DIR)
+            return fn
+        return decorate
+    monkeypatch.setattr(jit.numba, "njit", njit)
+
+    def f():
+        return 1
+
+    assert jit.kernel(f) is f
+    assert seen == [str(tmp_path / f"wmr_control-numba-{os.getuid()}")]
+    assert (tmp_path / f"wmr_control-numba-{os.getuid()}").is_dir()
+
+
+def test_other_errors_of_the_compiler_are_not_hidden(monkeypatch):
+    def njit(**options):
+        def decorate(fn):
+            raise RuntimeError("something else")
+        return decorate
+    monkeypatch.setattr(jit.numba, "njit", njit)
+    with pytest.raises(RuntimeError, match="something else"):
+        jit.kernel(lambda: 1)
