@@ -342,13 +342,19 @@ def test_a_flood_of_bad_commands_does_not_stall_the_plant(context):
     ex = EventsExecutor(context=context)  # as run_node spins the node
     ex.add_node(plant)
     ex.add_node(probe)
-    flood = subprocess.Popen([sys.executable, "-c", FLOOD, "2.0"], stdout=subprocess.PIPE,
+    # flooding until killed (30 s at most): the plant's reader may be matched only seconds after
+    # the flood started (seen after another graph in this process), so a flood of fixed length
+    # could end before it reaches the plant
+    flood = subprocess.Popen([sys.executable, "-c", FLOOD, "30.0"], stdout=subprocess.PIPE,
                              text=True)
     try:
         assert spin_until(ex, lambda: plant.guard.dropped.get("motor_voltage", 0) > 0,
                           timeout=20.0)
         arrivals.clear()
-        assert spin_until(ex, lambda: flood.poll() is not None, timeout=20.0)
+        refused = plant.guard.dropped["motor_voltage"]
+        spin_until(ex, lambda: False, timeout=2.0)  # two seconds under the flood
+        assert flood.poll() is None  # it flooded all along
+        assert plant.guard.dropped["motor_voltage"] > refused + 100
         gaps = np.diff(arrivals)
         assert len(arrivals) > 100 and gaps.max() < 0.25  # never the 0.25 s of a stall
         assert plant.slips == 0 and plant.voltage == (0.0, 0.0)
