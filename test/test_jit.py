@@ -4,6 +4,7 @@ the kernel cache's last fallback."""
 import math
 import os
 
+import numba
 import numpy as np
 import pytest
 
@@ -34,23 +35,23 @@ def test_a_kernel_without_any_writable_cache_uses_one_of_its_own(monkeypatch, tm
     """Neither the package's __pycache__ nor the user's cache writable: numba finds no cache
     locator; the kernel then caches under the temporary directory, per user."""
     monkeypatch.setattr(jit.tempfile, "tempdir", str(tmp_path))
-    monkeypatch.setattr(jit.numba.config, "CACHE_DIR", "")
+    monkeypatch.setattr(numba.config, "CACHE_DIR", "")
     seen = []
 
     def njit(**options):
         def decorate(fn):
-            if not jit.numba.config.CACHE_DIR:
+            if not numba.config.CACHE_DIR:
                 raise RuntimeError("cannot cache function 'f': no locator available for file "
                                    "'/ro/f.py'")
-            seen.append(jit.numba.config.CACHE_DIR)
+            seen.append(numba.config.CACHE_DIR)
             return fn
         return decorate
-    monkeypatch.setattr(jit.numba, "njit", njit)
+    monkeypatch.setattr(numba, "njit", njit)
 
     def f():
         return 1
 
-    assert jit.kernel(f) is f
+    assert jit.compile_kernel(f) is f
     assert seen == [str(tmp_path / f"wmr_control-numba-{os.getuid()}")]
     assert (tmp_path / f"wmr_control-numba-{os.getuid()}").is_dir()
 
@@ -60,6 +61,24 @@ def test_other_errors_of_the_compiler_are_not_hidden(monkeypatch):
         def decorate(fn):
             raise RuntimeError("something else")
         return decorate
-    monkeypatch.setattr(jit.numba, "njit", njit)
+    monkeypatch.setattr(numba, "njit", njit)
     with pytest.raises(RuntimeError, match="something else"):
-        jit.kernel(lambda: 1)
+        jit.compile_kernel(lambda: 1)
+
+
+def test_a_process_that_runs_no_block_does_not_import_numba():
+    """Importing the package (every kernel defined) leaves numba out until a block runs; then
+    every kernel is numba's dispatcher wherever the package holds it."""
+    import subprocess
+    import sys
+
+    code = ("import sys, wmr_control.cli, wmr_control.nodes.sim_plant\n"
+            "print('numba' in sys.modules)\n"
+            "from wmr_control import fbl, loop, odometry, plant\n"
+            "plant.wrap_angle(4.0)\n"
+            "print('numba' in sys.modules)\n"
+            "print(type(odometry.wrap_angle).__name__, type(loop.fbl_kernel).__name__, "
+            "type(fbl.hypot).__name__)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["False", "True", "CPUDispatcher", "CPUDispatcher", "CPUDispatcher"]

@@ -10,18 +10,21 @@ install or a colcon install) and loaded by later processes (a few ms per functio
 first compile). Where that directory is not writable numba falls back to a per-user cache
 (``~/.cache/numba`` or ``NUMBA_CACHE_DIR``); where neither is (a locked-down account), to a
 directory of its own under the system's temporary directory. ``NUMBA_DISABLE_JIT=1`` runs the
-same functions as plain Python (slow; for debugging).
+same functions as plain Python (slow; for debugging). numba itself is imported at the first
+call of any kernel (:class:`_Pending`): a process that runs no block does not pay for it.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import os
+import sys
 import tempfile
+import threading
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
-import numba
 import numpy as np
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -34,8 +37,10 @@ def _fallback_cache_dir() -> str:
     return path
 
 
-def kernel(fn: F) -> F:
-    """``fn`` compiled (nopython, cached on disk), callable from Python and from other kernels."""
+def compile_kernel(fn: Callable[..., Any]) -> Any:
+    """numba's dispatcher of ``fn`` (nopython, cached on disk; compiled at its first call)."""
+    import numba
+
     try:
         return numba.njit(cache=True)(fn)
     except RuntimeError as exc:  # "cannot cache function ...: no locator available"
@@ -43,6 +48,67 @@ def kernel(fn: F) -> F:
             raise
         numba.config.CACHE_DIR = _fallback_cache_dir()
         return numba.njit(cache=True)(fn)
+
+
+class _Pending:
+    """A kernel before numba is imported. The first call of any kernel (or a look at a
+    dispatcher's attribute) imports numba and makes every kernel a dispatcher, bound in place
+    of this object wherever the package holds it, so that kernels find each other as numba
+    needs them to; a process that runs no block (``wmr --help``, a refused input) never
+    imports numba (0.2 s)."""
+
+    def __init__(self, fn: Callable[..., Any]) -> None:
+        functools.update_wrapper(self, fn)
+        self.fn = fn
+        self.dispatcher: Any = None
+
+    def __call__(self, *args: Any) -> Any:
+        return _dispatcher(self)(*args)
+
+    def __getattr__(self, name: str) -> Any:  # py_func, signatures, ...
+        if name in ("fn", "dispatcher") or name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(_dispatcher(self), name)
+
+
+_pending: list[_Pending] = []
+_compiled = False
+_lock = threading.Lock()
+
+
+def _dispatcher(k: _Pending) -> Any:
+    if k.dispatcher is None:
+        _compile_all()
+    return k.dispatcher
+
+
+def _compile_all() -> None:
+    """Every pending kernel a dispatcher, rebound in the package's modules."""
+    global _compiled
+    with _lock:
+        if _compiled:
+            return
+        for k in _pending:
+            k.dispatcher = compile_kernel(k.fn)
+        for name, module in list(sys.modules.items()):
+            if module is None or not (name == "wmr_control" or name.startswith("wmr_control.")):
+                continue
+            for attr, value in list(vars(module).items()):
+                if isinstance(value, _Pending):
+                    setattr(module, attr, value.dispatcher)
+        _pending.clear()
+        _compiled = True
+
+
+def kernel(fn: F) -> F:
+    """``fn`` compiled (nopython, cached on disk), callable from Python and from other kernels;
+    numba is imported at the first call of any kernel."""
+    with _lock:
+        if not _compiled:
+            pending = _Pending(fn)
+            _pending.append(pending)
+            return cast(F, pending)
+    return cast(F, compile_kernel(fn))
 
 
 # CPython's own math where numba's differs in the last bit or is missing, so that the compiled
