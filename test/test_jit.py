@@ -82,3 +82,21 @@ def test_a_process_that_runs_no_block_does_not_import_numba():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
     assert out == ["False", "True", "CPUDispatcher", "CPUDispatcher", "CPUDispatcher"]
+
+
+def test_warm_up_loads_the_blocks_a_node_calls():
+    """After warm_up (each node calls it as it is built) the blocks the nodes call from
+    Python have their machine code: none is loaded or compiled at a node's first sample."""
+    import subprocess
+    import sys
+
+    code = ("from wmr_control import fbl, paths, path_clock, pid, plant\n"
+            "from wmr_control.warm import warm_up\n"
+            "warm_up()\n"
+            "kernels = (plant.plant_advance, plant._arc, plant.wrap_angle, pid.pid_step,\n"
+            "           fbl.fbl_kernel, fbl._tracking_errors, fbl.limit_wheel_speeds,\n"
+            "           path_clock.warp, paths.carrot_speed, plant._body_velocity)\n"
+            "print(all(len(k.signatures) == 1 for k in kernels))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["True"]

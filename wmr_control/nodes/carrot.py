@@ -63,6 +63,7 @@ from ..paths import PATHS, CarrotPoint, Path, path_from_points, tangent_headings
 from ..plant import Pose
 from ..progress import GoalTolerance, goal_reached, progress
 from ..validation import ClockWatch, finite, frame_problem
+from ..warm import warm_up
 from .common import (
     DATA_QOS,
     LATCHED_QOS,
@@ -104,6 +105,7 @@ class Carrot(Node):
     """Publishes the carrot point of the chosen (or received) path at the node's time."""
 
     def __init__(self, **kwargs) -> None:
+        warm_up()  # the compiled blocks loaded now, not at the first sample
         super().__init__("carrot", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
         s = self.params.settings

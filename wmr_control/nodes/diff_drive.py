@@ -33,6 +33,7 @@ from ..odometry import OdometryParams, WheelOdometry
 from ..speed_limiter import AngularLimits, BaseParams, LinearLimits, TwistLimiter
 from ..sync import due, due_realtime
 from ..validation import ClockWatch, InputChecks, Watchdog, finite, wheel_pair
+from ..warm import warm_up
 from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
@@ -76,6 +77,7 @@ class DiffDrive(Node):
     """cmd_vel -> limits -> wheel_speed_ref; joint_states -> wheel_odom."""
 
     def __init__(self, **kwargs) -> None:
+        warm_up()  # the compiled blocks loaded now, not at the first sample
         super().__init__("diff_drive", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
         s = self.params.settings

@@ -33,6 +33,7 @@ from ..validation import (
     frame_problem,
     stamp_problem,
 )
+from ..warm import warm_up
 from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
@@ -85,6 +86,7 @@ class FblController(Node):
     """
 
     def __init__(self, **kwargs) -> None:
+        warm_up()  # the compiled blocks loaded now, not at the first sample
         super().__init__("fbl_controller", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
         s = self.params.settings

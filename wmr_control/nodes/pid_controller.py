@@ -19,6 +19,7 @@ from ..params import with_prefix
 from ..pid import PidParams, WheelSpeedPid, check_voltage_limit
 from ..sync import LockstepGate, due_realtime
 from ..validation import ClockWatch, InputChecks, Watchdog, stamp_problem, wheel_pair
+from ..warm import warm_up
 from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
@@ -53,6 +54,7 @@ class PidController(Node):
     """
 
     def __init__(self, **kwargs) -> None:
+        warm_up()  # the compiled blocks loaded now, not at the first sample
         super().__init__("pid_controller", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, check=check_voltage_limit,
                                    on_apply=self._reconfigure)

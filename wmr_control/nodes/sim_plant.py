@@ -42,6 +42,7 @@ from ..plant import DynamicPlant, Pose, body_velocity
 from ..sensors import NoiseParams, SensorNoise
 from ..urdf import robot_urdf
 from ..validation import InputChecks, Watchdog, frame_problem, stamp_problem, wheel_pair
+from ..warm import warm_up
 from ..wheels import WheelPair
 from .common import (
     DATA_QOS,
@@ -93,6 +94,7 @@ class SimPlant(Node):
     def __init__(self, held: bool = False, **kwargs) -> None:
         """``held``: wait for :meth:`release` before time starts (an in-process owner lets the
         rest of the graph connect first)."""
+        warm_up()  # the compiled blocks loaded now, not at the first sample
         super().__init__("sim_plant", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
         s = self.params.settings

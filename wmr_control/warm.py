@@ -1,0 +1,34 @@
+"""Every block's compiled code loaded up front (no ROS): nodes call :func:`warm_up` as they
+are built, so that numba's import and set-up, its disk cache or the first compile (about
+0.4 s cached, 10 s uncached) happen before their first sample instead of making it late."""
+
+from __future__ import annotations
+
+from .fbl import FblParams, fbl_law, limit_wheel_speeds, tracking_errors
+from .params import RobotParams
+from .path_clock import carrot_at
+from .paths import make_path
+from .pid import PidParams, WheelSpeedPid
+from .plant import DynamicPlant, Pose, arc_step, body_velocity, wrap_angle
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Run each block once on throw-away inputs (once per process)."""
+    global _warm
+    if _warm:
+        return
+    robot = RobotParams()
+    DynamicPlant(robot, 0.005).advance(1.0, -1.0, 0.005)
+    body_velocity(robot, 1.0, -1.0)
+    WheelSpeedPid(PidParams(), 12.0).update(1.0, -1.0, 0.0, 0.0)
+    carrot = carrot_at(make_path("line"), 0.5, 0.5, 0.0, 1.0)
+    pose = Pose(0.0, 0.1, 0.2)
+    fbl_law(FblParams(), 0.1, 0.4, pose, carrot)
+    tracking_errors(pose, carrot, 0.05)
+    limit_wheel_speeds(10.0, -10.0, 8.0)
+    _ = carrot.heading, carrot.speed, carrot.curvature
+    arc_step(pose, 0.1, 0.1, 0.01)
+    wrap_angle(4.0)
+    _warm = True
