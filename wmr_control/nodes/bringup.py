@@ -22,10 +22,12 @@ from nav_msgs.msg import Odometry
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from ..bag import BagError
+from ..cdr import read_joint_state, read_odometry, read_vector3_stamped
 from ..loop import loop_config
 from ..node_params import PlantRates
 from ..params import RobotParams
@@ -93,7 +95,10 @@ def _ros_value(v: Any) -> Any:
 
 
 class Monitor(Node):
-    """Subscribes to the graph's signals and keeps them for the run's time series."""
+    """Subscribes to the graph's signals and keeps them for the run's time series.
+
+    It takes the serialized messages and reads the few fields the series needs from them
+    (``cdr``): a full rclpy message per sample was most of the monitor's cost."""
 
     def __init__(self, robot: RobotParams, **kwargs) -> None:
         super().__init__("wmr_monitor", **kwargs)
@@ -103,15 +108,30 @@ class Monitor(Node):
 
         types = {"odom": Odometry, "carrot": Odometry, "tracking_error": Vector3Stamped}
         for topic in SIGNAL_TOPICS:
-            self.create_subscription(types.get(topic, JointState), topic,
-                                     self._recorder_for(topic, to_amps), DATA_QOS)
+            msg_type = types.get(topic, JointState)
+            self.create_subscription(msg_type, topic,
+                                     self._recorder_for(topic, msg_type, to_amps), DATA_QOS,
+                                     raw=True)
 
-    def _recorder_for(self, topic: str, to_amps: float) -> Callable[[Any], None]:
-        def record(msg: Any) -> None:
+    def _recorder_for(self, topic: str, msg_type: type, to_amps: float
+                      ) -> Callable[[bytes], None]:
+        read = CDR_READERS[msg_type]
+
+        def record(data: bytes) -> None:
             if self.recording:
+                try:
+                    msg = read(data)
+                except ValueError:
+                    msg = None
+                if msg is None:  # not classic CDR (or cut short): the usual way
+                    msg = deserialize_message(data, msg_type)
                 self.builder.add_message(topic, msg, to_amps)
 
         return record
+
+
+CDR_READERS: dict[type, Callable[[bytes], Any]] = {
+    Odometry: read_odometry, JointState: read_joint_state, Vector3Stamped: read_vector3_stamped}
 
 
 @dataclass

@@ -1,0 +1,142 @@
+"""The light CDR readers give the serialized message's fields bit for bit (against rclpy's and
+rosbags' serializers, both byte orders), and refuse what they cannot read."""
+
+import math
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+
+from wmr_control.bag import typestore
+from wmr_control.cdr import read_joint_state, read_odometry, read_vector3_stamped
+
+RNG = np.random.default_rng(7)
+FRAMES = ["", "o", "odom", "robot1/odom", "base_link_", "äö/x"]  # lengths that pad differently
+
+
+def _numbers(n: int) -> list[float]:
+    values = list(RNG.normal(0.0, 1e3, n) * 10.0 ** RNG.integers(-12, 12, n))
+    return [math.nextafter(v, math.inf) for v in values]  # the last bit matters
+
+
+def _odometry(frame: str, child: str) -> Odometry:
+    msg = Odometry()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = int(RNG.integers(-2**31, 2**31)), 999_999_999
+    msg.header.frame_id, msg.child_frame_id = frame, child
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    p.x, p.y, p.z, q.x, q.y, q.z, q.w = _numbers(7)
+    msg.pose.covariance = _numbers(36)
+    v = msg.twist.twist
+    v.linear.x, v.linear.y, v.linear.z, v.angular.x, v.angular.y, v.angular.z = _numbers(6)
+    msg.twist.covariance = _numbers(36)
+    return msg
+
+
+def _joint_state(frame: str, names: list[str], lengths: tuple[int, int, int]) -> JointState:
+    msg = JointState(name=names, position=_numbers(lengths[0]), velocity=_numbers(lengths[1]),
+                     effort=_numbers(lengths[2]))
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 3, 5
+    msg.header.frame_id = frame
+    return msg
+
+
+def _same_header(view, msg) -> None:
+    assert (view.header.stamp.sec, view.header.stamp.nanosec, view.header.frame_id) == (
+        msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id)
+
+
+def _odometry_matches(view, msg) -> None:
+    _same_header(view, msg)
+    assert view.child_frame_id == msg.child_frame_id
+    for part in ("position", "orientation"):
+        a, b = getattr(view.pose.pose, part), getattr(msg.pose.pose, part)
+        for axis in ("x", "y", "z") + (("w",) if part == "orientation" else ()):
+            assert getattr(a, axis) == getattr(b, axis)
+    for part in ("linear", "angular"):
+        a, b = getattr(view.twist.twist, part), getattr(msg.twist.twist, part)
+        assert (a.x, a.y, a.z) == (b.x, b.y, b.z)
+
+
+def _rosbags(value, store):
+    """The rosbags message of an rclpy message, field by field."""
+    if isinstance(value, (str, int, float)):
+        return value
+    if not hasattr(value, "get_fields_and_field_types"):  # a sequence
+        values = list(value)
+        return values if values and isinstance(values[0], str) else np.array(values, dtype=float)
+    cls = store.types[f"{type(value).__module__.split('.')[0]}/msg/{type(value).__name__}"]
+    return cls(**{f: _rosbags(getattr(value, f), store)
+                  for f in value.get_fields_and_field_types()})
+
+
+def _rosbags_bytes(msg, typename: str, little_endian: bool) -> bytes:
+    store = typestore()
+    return bytes(store.serialize_cdr(_rosbags(msg, store), typename,
+                                     little_endian=little_endian))
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("child", FRAMES[:4])
+def test_odometry_fields_bit_for_bit(frame, child):
+    msg = _odometry(frame, child)
+    _odometry_matches(read_odometry(serialize_message(msg)), msg)
+    for little in (True, False):
+        _odometry_matches(read_odometry(_rosbags_bytes(msg, "nav_msgs/msg/Odometry", little)),
+                          msg)
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("names, lengths", [
+    (["left_wheel_joint", "right_wheel_joint"], (2, 2, 2)),
+    (["right_wheel_joint", "left_wheel_joint"], (0, 2, 0)),  # empty sequences pad nothing
+    (["a", "bc", "def", "ghij", "klmno"], (5, 0, 5)),
+    ([], (0, 0, 0)),
+    (["j"], (3, 1, 0)),  # lengths that do not match the names are read as they are
+])
+def test_joint_state_fields_bit_for_bit(frame, names, lengths):
+    msg = _joint_state(frame, names, lengths)
+    for data in (serialize_message(msg),
+                 _rosbags_bytes(msg, "sensor_msgs/msg/JointState", True),
+                 _rosbags_bytes(msg, "sensor_msgs/msg/JointState", False)):
+        view = read_joint_state(data)
+        _same_header(view, msg)
+        assert view.name == list(msg.name)
+        for field in ("position", "velocity", "effort"):
+            assert list(getattr(view, field)) == list(getattr(msg, field))
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+def test_vector3_stamped_fields_bit_for_bit(frame):
+    msg = Vector3Stamped()
+    msg.header.frame_id = frame
+    msg.vector.x, msg.vector.y, msg.vector.z = _numbers(3)
+    for data in (serialize_message(msg),
+                 _rosbags_bytes(msg, "geometry_msgs/msg/Vector3Stamped", False)):
+        view = read_vector3_stamped(data)
+        _same_header(view, msg)
+        assert (view.vector.x, view.vector.y, view.vector.z) == (msg.vector.x, msg.vector.y,
+                                                                 msg.vector.z)
+
+
+def test_other_encapsulations_are_left_to_the_usual_deserializer():
+    data = bytearray(serialize_message(_odometry("odom", "base_link")))
+    data[1] = 0x07  # XCDR2, little endian: not read here
+    assert read_odometry(bytes(data)) is None
+    assert read_joint_state(bytes(data)) is None
+    assert read_vector3_stamped(b"") is None
+
+
+def test_bytes_cut_short_raise_value_error():
+    # rosbags' bytes end where the message does (rclpy's may carry a few bytes more)
+    odom = _rosbags_bytes(_odometry("odom", "base_link"), "nav_msgs/msg/Odometry", True)
+    joints = _rosbags_bytes(_joint_state("", ["left_wheel_joint", "right_wheel_joint"],
+                                         (2, 2, 2)), "sensor_msgs/msg/JointState", True)
+    for read, data in ((read_odometry, odom), (read_joint_state, joints)):
+        for cut in (6, 20, len(data) // 2, len(data) - 1):
+            with pytest.raises(ValueError):
+                read(data[:cut])
+    with pytest.raises(ValueError):  # a sequence announcing more elements than there are bytes
+        read_joint_state(joints[:20] + b"\xff\xff\xff\x0f" + joints[24:])  # names
