@@ -21,71 +21,51 @@ from types import SimpleNamespace as View
 #: Encapsulation identifier (first two bytes) -> struct byte order: CDR_BE, CDR_LE.
 _ORDER = {b"\x00\x00": ">", b"\x00\x01": "<"}
 _HEADER = 4  # encapsulation header; alignment counts from its end
-_STRUCTS = {e: (struct.Struct(e + "I"), struct.Struct(e + "iI")) for e in _ORDER.values()}
-
-
-def _order(data: bytes) -> str | None:
-    return _ORDER.get(bytes(data[:2]))
+#: Per byte order: a uint32, and the header's stamp (int32 sec, uint32 nanosec) with the
+#: length of its frame_id.
+_STRUCTS = {e: (struct.Struct(e + "I"), struct.Struct(e + "iII")) for e in _ORDER.values()}
 
 
 def _align(pos: int, size: int) -> int:
     return _HEADER + ((pos - _HEADER + size - 1) & -size)
 
 
-class _Reader:
-    """Reads primitives at CDR alignment from ``pos`` on."""
-
-    __slots__ = ("data", "pos", "e", "u32", "stamp")
-
-    def __init__(self, data: bytes, e: str) -> None:
-        self.data = data
-        self.pos = _HEADER
-        self.e = e
-        self.u32, self.stamp = _STRUCTS[e]
-
-    def uint32(self) -> int:
-        self.pos = _align(self.pos, 4)
-        (value,) = self.u32.unpack_from(self.data, self.pos)
-        self.pos += 4
-        return value
-
-    def string(self) -> str:
-        n = self.uint32()  # length with the terminating NUL
-        if n == 0 or self.pos + n > len(self.data):
-            raise ValueError("CDR string runs past the end")
-        text = bytes(self.data[self.pos:self.pos + n - 1]).decode("utf-8")
-        self.pos += n
-        return text
-
-    def doubles(self, count: int) -> tuple[float, ...]:
-        if count == 0:
-            return ()
-        self.pos = _align(self.pos, 8)
-        values = struct.unpack_from(f"{self.e}{count}d", self.data, self.pos)
-        self.pos += 8 * count
-        return values
-
-    def skip_doubles(self, count: int) -> None:
-        self.pos = _align(self.pos, 8) + 8 * count
-        if self.pos > len(self.data):
-            raise ValueError("CDR doubles run past the end")
-
-    def double_sequence(self) -> tuple[float, ...]:
-        n = self.uint32()
-        if 8 * n > len(self.data):
-            raise ValueError("CDR sequence runs past the end")
-        return self.doubles(n)
-
-    def header(self) -> View:
-        self.pos = _align(self.pos, 4)
-        sec, nanosec = self.stamp.unpack_from(self.data, self.pos)
-        self.pos += 8
-        return View(stamp=View(sec=sec, nanosec=nanosec), frame_id=self.string())
+def _string(data: bytes, pos: int, u32: struct.Struct) -> tuple[str, int]:
+    """The string at ``pos`` (aligned first) and the position after it."""
+    pos = _HEADER + ((pos - _HEADER + 3) & -4)
+    (n,) = u32.unpack_from(data, pos)  # length with the terminating NUL
+    end = pos + 4 + n
+    if n == 0 or end > len(data):
+        raise ValueError("CDR string runs past the end")
+    return data[pos + 4:end - 1].decode("utf-8"), end
 
 
-def _reader(data: bytes) -> _Reader | None:
-    e = _order(data)
-    return None if e is None else _Reader(data, e)
+def _doubles(data: bytes, pos: int, count: int, e: str) -> tuple[tuple[float, ...], int]:
+    if count == 0:
+        return (), pos
+    pos = _HEADER + ((pos - _HEADER + 7) & -8)
+    end = pos + 8 * count
+    if end > len(data):
+        raise ValueError("CDR doubles run past the end")
+    return struct.unpack_from(f"{e}{count}d", data, pos), end
+
+
+def _header(data: bytes) -> tuple[View, int, str, struct.Struct] | None:
+    """The header, the position after it, the byte order and its uint32; None for an
+    encapsulation other than classic CDR."""
+    e = _ORDER.get(bytes(data[:2]))
+    if e is None:
+        return None
+    u32, head = _STRUCTS[e]
+    try:
+        sec, nanosec, n = head.unpack_from(data, _HEADER)
+    except struct.error:
+        raise ValueError("CDR header cut short") from None
+    end = _HEADER + 12 + n
+    if n == 0 or end > len(data):
+        raise ValueError("CDR string runs past the end")
+    frame = data[_HEADER + 12:end - 1].decode("utf-8")
+    return View(stamp=View(sec=sec, nanosec=nanosec), frame_id=frame), end, e, u32
 
 
 def _xyz(values: tuple[float, ...]) -> View:
@@ -95,18 +75,18 @@ def _xyz(values: tuple[float, ...]) -> View:
 def read_odometry(data: bytes) -> View | None:
     """nav_msgs/Odometry: header, child_frame_id, pose.pose (position, orientation) and
     twist.twist (linear, angular); the covariances are skipped."""
-    r = _reader(data)
-    if r is None:
+    start = _header(data)
+    if start is None:
         return None
+    header, pos, e, u32 = start
     try:
-        header = r.header()
-        child = r.string()
-        p = r.doubles(7)  # position x y z, orientation x y z w
-        r.skip_doubles(36)
-        v = r.doubles(6)  # linear x y z, angular x y z
-        r.skip_doubles(36)  # (bytes cut short there too are refused)
-    except struct.error as exc:
-        raise ValueError(f"CDR Odometry too short: {exc}") from None
+        child, pos = _string(data, pos, u32)
+    except struct.error:
+        raise ValueError("CDR Odometry cut short") from None
+    p, pos = _doubles(data, pos, 7, e)  # position x y z, orientation x y z w
+    v, pos = _doubles(data, pos + 8 * 36, 6, e)  # after the pose covariance: linear, angular
+    if pos + 8 * 36 > len(data):  # the twist covariance
+        raise ValueError("CDR doubles run past the end")
     return View(header=header, child_frame_id=child,
                 pose=View(pose=View(position=_xyz(p[:3]),
                                     orientation=View(x=p[3], y=p[4], z=p[5], w=p[6]))),
@@ -115,29 +95,37 @@ def read_odometry(data: bytes) -> View | None:
 
 def read_joint_state(data: bytes) -> View | None:
     """sensor_msgs/JointState: header, name, position, velocity, effort."""
-    r = _reader(data)
-    if r is None:
+    start = _header(data)
+    if start is None:
         return None
+    header, pos, e, u32 = start
     try:
-        header = r.header()
-        count = r.uint32()
+        pos = _HEADER + ((pos - _HEADER + 3) & -4)
+        (count,) = u32.unpack_from(data, pos)
         if 5 * count > len(data):
             raise ValueError("CDR name sequence runs past the end")
-        names = [r.string() for _ in range(count)]
-        position, velocity, effort = (r.double_sequence() for _ in range(3))
-    except struct.error as exc:
-        raise ValueError(f"CDR JointState too short: {exc}") from None
-    return View(header=header, name=names, position=position, velocity=velocity, effort=effort)
+        pos += 4
+        names = []
+        for _ in range(count):
+            name, pos = _string(data, pos, u32)
+            names.append(name)
+        fields = []
+        for _ in range(3):  # position, velocity, effort
+            pos = _HEADER + ((pos - _HEADER + 3) & -4)
+            (count,) = u32.unpack_from(data, pos)
+            values, pos = _doubles(data, pos + 4, count, e)
+            fields.append(values)
+    except struct.error:
+        raise ValueError("CDR JointState cut short") from None
+    return View(header=header, name=names, position=fields[0], velocity=fields[1],
+                effort=fields[2])
 
 
 def read_vector3_stamped(data: bytes) -> View | None:
     """geometry_msgs/Vector3Stamped: header, vector."""
-    r = _reader(data)
-    if r is None:
+    start = _header(data)
+    if start is None:
         return None
-    try:
-        header = r.header()
-        vector = _xyz(r.doubles(3))
-    except struct.error as exc:
-        raise ValueError(f"CDR Vector3Stamped too short: {exc}") from None
-    return View(header=header, vector=vector)
+    header, pos, e, _ = start
+    vector, _ = _doubles(data, pos, 3, e)
+    return View(header=header, vector=_xyz(vector))

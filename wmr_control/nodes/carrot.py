@@ -69,6 +69,7 @@ from .common import (
     TF_FRAME_PREFIX,
     Diagnostics,
     Extra,
+    FrameNames,
     InputGuard,
     ParamBinding,
     carrot_msg,
@@ -79,7 +80,6 @@ from .common import (
     pose_msg_problem,
     pose_of,
     run_node,
-    tf_frame,
     to_ns,
     yaw_of,
     yaw_quaternion,
@@ -106,6 +106,7 @@ class Carrot(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("carrot", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
+        self.frames = FrameNames(self)
         s = self.params.settings
         self.configured: Path = self._configured_path(s)
         self.path: Path = self.configured  # the configured path, or a received plan
@@ -117,6 +118,7 @@ class Carrot(Node):
         self._created = time.monotonic()
         self._awaiting_robot = not self.simulated  # real time: start where the robot is
         self.carrot_pub = self.create_publisher(Odometry, "carrot", DATA_QOS)
+        self._carrot_msg: Odometry | None = None  # refilled at every sample (carrot_msg)
         self.path_pub = self.create_publisher(PathMsg, "path", LATCHED_QOS)
         self.create_subscription(PathMsg, "plan", self._on_plan, DATA_QOS)
         self.robot: Pose | None = None  # the latest odom pose (for a goal)
@@ -139,7 +141,7 @@ class Carrot(Node):
     @property
     def frame(self) -> str:
         """The frame of the carrot and the paths, with the tf frame prefix."""
-        return tf_frame(self, self.params.settings.frame)
+        return self.frames(self.params.settings.frame)
 
     def _lead_from(self, tau: float) -> float:
         """Path time ``lead`` ahead of path time ``tau`` on the current path."""
@@ -261,8 +263,9 @@ class Carrot(Node):
         self.get_logger().warn(f"the clock went back to {now_ns * 1e-9:.3f} s: {what}")
 
     def _emit(self, stamp) -> None:
-        self.carrot_pub.publish(carrot_msg(stamp, self.frame,
-                                           self.sample(to_ns(stamp))))
+        self._carrot_msg = carrot_msg(stamp, self.frame, self.sample(to_ns(stamp)),
+                                      self._carrot_msg)
+        self.carrot_pub.publish(self._carrot_msg)
         self.health.rate.count += 1
 
     def _on_timer(self) -> None:

@@ -248,6 +248,25 @@ def tf_frame(node: Node, name: str) -> str:
     return f"{prefix}/{name}" if prefix else name
 
 
+class FrameNames:
+    """:func:`tf_frame` of a node's frame parameters, worked out again only when its settings
+    change (they are a new object after every accepted parameter change)."""
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self._settings: SimpleNamespace | None = None
+        self._names: dict[str, str] = {}
+
+    def __call__(self, name: str) -> str:
+        settings = self._node.params.settings
+        if settings is not self._settings:
+            self._settings, self._names = settings, {}
+        frame = self._names.get(name)
+        if frame is None:
+            frame = self._names[name] = tf_frame(self._node, name)
+        return frame
+
+
 def frame_name(value: str) -> str:
     if not value or value.startswith("/") or " " in value:
         raise ParameterError(f"invalid frame id {value!r}")
@@ -397,7 +416,14 @@ def stamp_of(ns: int) -> Time:
 
 
 def yaw_quaternion(theta: float) -> Quaternion:
-    return Quaternion(x=0.0, y=0.0, z=math.sin(theta / 2), w=math.cos(theta / 2))
+    q = Quaternion()
+    set_yaw(q, theta)
+    return q
+
+
+def set_yaw(q: Quaternion, theta: float) -> None:
+    """Write the planar heading ``theta`` into the quaternion ``q`` (about z)."""
+    q.x, q.y, q.z, q.w = 0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2)
 
 
 def yaw_of(q: Quaternion) -> float:
@@ -409,15 +435,19 @@ def pose_of(msg: Odometry) -> Pose:
     return Pose(p.position.x, p.position.y, yaw_of(p.orientation))
 
 
-def carrot_msg(stamp: Time, frame: str, c: CarrotPoint) -> Odometry:
+def carrot_msg(stamp: Time, frame: str, c: CarrotPoint, msg: Odometry | None = None
+               ) -> Odometry:
     """The carrot as nav_msgs/Odometry: position, heading of travel, its velocity and heading
-    rate (angular.z) in ``frame`` (child_frame_id = ``frame`` too, so the twist is in ``odom``)."""
-    msg = Odometry()
+    rate (angular.z) in ``frame`` (child_frame_id = ``frame`` too, so the twist is in ``odom``).
+    ``msg``: an earlier carrot message to refill (publishing serializes it at once, so a
+    publisher can reuse one message instead of building ten nested ones per sample)."""
+    if msg is None:
+        msg = Odometry()
     msg.header.stamp = stamp
     msg.header.frame_id = frame
     msg.child_frame_id = frame
     msg.pose.pose.position.x, msg.pose.pose.position.y = c.x, c.y
-    msg.pose.pose.orientation = yaw_quaternion(c.heading)
+    set_yaw(msg.pose.pose.orientation, c.heading)
     msg.twist.twist.linear.x, msg.twist.twist.linear.y = c.vx, c.vy
     msg.twist.twist.angular.z = c.omega
     return msg
@@ -430,12 +460,15 @@ def carrot_of(msg: Odometry) -> CarrotPoint:
 
 def wheel_msg(stamp: Time, position: tuple[float, float] | None = None,
               velocity: tuple[float, float] | None = None,
-              effort: tuple[float, float] | None = None) -> JointState:
+              effort: tuple[float, float] | None = None, msg: JointState | None = None
+              ) -> JointState:
     """A JointState for the two wheels (left joint first); each field a WheelPair (or a plain
-    (right, left) pair)."""
-    msg = JointState()
+    (right, left) pair). ``msg``: one made here before with the same fields, to refill (see
+    :func:`carrot_msg`)."""
+    if msg is None:
+        msg = JointState()
+        msg.name = list(WHEEL_JOINTS)
     msg.header.stamp = stamp
-    msg.name = list(WHEEL_JOINTS)
     for name, pair in (("position", position), ("velocity", velocity), ("effort", effort)):
         if pair is not None:
             setattr(msg, name, WheelPair(*pair).joint_order())

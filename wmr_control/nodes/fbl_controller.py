@@ -39,6 +39,7 @@ from .common import (
     TF_FRAME_PREFIX,
     Diagnostics,
     Extra,
+    FrameNames,
     InputGuard,
     ParamBinding,
     arrival_ns,
@@ -51,7 +52,6 @@ from .common import (
     robot_of,
     run_node,
     stamp_of,
-    tf_frame,
     to_ns,
     to_sec,
     watchdog_problem,
@@ -87,6 +87,7 @@ class FblController(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("fbl_controller", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
+        self.frames = FrameNames(self)
         s = self.params.settings
         self.carrot: CarrotPoint | None = None
         self.output: FblOutput | None = None
@@ -102,6 +103,9 @@ class FblController(Node):
         self.resets = 0  # times the clock went back and the state was dropped
         self.ref_pub = self.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
         self.error_pub = self.create_publisher(Vector3Stamped, "tracking_error", DATA_QOS)
+        # refilled at every answer (a lockstep repeat re-sends them as they are)
+        self._ref_msg: JointState | None = None
+        self._error_msg = Vector3Stamped()
         self.cmd_pub = (self.create_publisher(TwistStamped, "cmd_vel", DATA_QOS)
                         if s.publish_cmd_vel else None)
         self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
@@ -156,8 +160,10 @@ class FblController(Node):
         self.carrot_watch.reset()
         self.get_logger().warn(f"{why}: controller state reset")
 
-    def _check_clock(self) -> None:
-        now = self.get_clock().now().nanoseconds
+    def _check_clock(self, now: int | None = None) -> None:
+        """Reset when the node's clock (``now``, read here if not given) went back."""
+        if now is None:
+            now = self.get_clock().now().nanoseconds
         if self.clock_watch.went_back(now):
             self.reset(f"the clock went back to {now * 1e-9:.3f} s")
 
@@ -186,13 +192,13 @@ class FblController(Node):
     # Data flow --------------------------------------------------------------------------------
 
     def _valid(self, topic: str, msg: Odometry) -> bool:
-        self._check_clock()
+        now = self.get_clock().now().nanoseconds
+        self._check_clock(now)
         s = self.params.settings
         return self.guard.accept(
             topic, odometry_problem(msg), frame_problem(msg.header.frame_id,
-                                                          tf_frame(self, s.odom_frame)),
-            stamp_problem(to_ns(msg.header.stamp), self.get_clock().now().nanoseconds,
-                          s.checks.stamp_tolerance))
+                                                          self.frames(s.odom_frame)),
+            stamp_problem(to_ns(msg.header.stamp), now, s.checks.stamp_tolerance))
 
     def _on_odom(self, msg: Odometry) -> None:
         if not self._valid("odom", msg):
@@ -255,10 +261,11 @@ class FblController(Node):
     def _publish(self, stamp, out: FblOutput) -> tuple:
         s = self.params.settings
         self.health.rate.count += 1
-        ref = wheel_msg(stamp, velocity=(out.omega_r_ref, out.omega_l_ref))
-        err = Vector3Stamped()
+        ref = self._ref_msg = wheel_msg(stamp, velocity=(out.omega_r_ref, out.omega_l_ref),
+                                        msg=self._ref_msg)
+        err = self._error_msg
         err.header.stamp = stamp
-        err.header.frame_id = tf_frame(self, s.base_frame)
+        err.header.frame_id = self.frames(s.base_frame)
         err.vector.x, err.vector.y = out.e_l, out.e_theta
         err.vector.z = error_flags(out.singular, out.limited)
         sent = [ref, err]
@@ -266,7 +273,7 @@ class FblController(Node):
             v, omega = body_velocity(robot_of(s), out.omega_r_ref, out.omega_l_ref)
             cmd = TwistStamped()
             cmd.header.stamp = stamp
-            cmd.header.frame_id = tf_frame(self, s.base_frame)
+            cmd.header.frame_id = self.frames(s.base_frame)
             cmd.twist.linear.x, cmd.twist.angular.z = v, omega
             sent.append(cmd)
         for pub, m in zip(self._output_publishers(), sent, strict=True):

@@ -70,6 +70,7 @@ class PidController(Node):
         self.stale_count = 0  # samples answered with 0 V because an input was stale
         self.gate: LockstepGate[JointState] = LockstepGate()
         self.voltage_pub = self.create_publisher(JointState, "motor_voltage", DATA_QOS)
+        self._voltage_msg: JointState | None = None  # refilled by every computed answer
         self.create_subscription(JointState, "wheel_speed_ref", self._on_reference, DATA_QOS)
         self.create_subscription(JointState, "joint_states", self._on_joints, DATA_QOS)
         self.watchdog_timer = None
@@ -125,17 +126,20 @@ class PidController(Node):
         else:
             self._stop(self.get_clock().now().to_msg(), why)
 
-    def _check_clock(self) -> None:
-        now = self.get_clock().now().nanoseconds
+    def _check_clock(self, now: int | None = None) -> None:
+        """Reset when the node's clock (``now``, read here if not given) went back."""
+        if now is None:
+            now = self.get_clock().now().nanoseconds
         if self.clock_watch.went_back(now):
             self.reset(f"the clock went back to {now * 1e-9:.3f} s")
 
     # Data flow --------------------------------------------------------------------------------
 
     def _valid(self, topic: str, msg: JointState) -> tuple[float, float] | None:
-        self._check_clock()
+        now = self.get_clock().now().nanoseconds
+        self._check_clock(now)
         values, problem = wheel_pair(msg.name, msg.velocity, "velocity")
-        stamp = stamp_problem(to_ns(msg.header.stamp), self.get_clock().now().nanoseconds,
+        stamp = stamp_problem(to_ns(msg.header.stamp), now,
                               self.params.settings.checks.stamp_tolerance)
         return values if self.guard.accept(topic, problem, stamp) else None
 
@@ -217,7 +221,7 @@ class PidController(Node):
         self.health.rate.count += 1
         if self.pid.right.saturated or self.pid.left.saturated:
             self.saturated_count += 1
-        msg = wheel_msg(stamp, effort=(u_r, u_l))
+        msg = self._voltage_msg = wheel_msg(stamp, effort=(u_r, u_l), msg=self._voltage_msg)
         self.voltage_pub.publish(msg)
         return msg
 

@@ -57,13 +57,13 @@ from .common import (
     pose_msg_problem,
     robot_of,
     run_node,
+    set_yaw,
     stamp_of,
     tf_frame,
     to_ns,
     watchdog_problem,
     wheel_msg,
     yaw_of,
-    yaw_quaternion,
 )
 
 GROUPS = {**ROBOT_GROUPS, "rates": PlantRates, "initial": StartPose, "noise": NoiseParams,
@@ -111,6 +111,12 @@ class SimPlant(Node):
         self._ticks = 0
         self.frozen = held  # hold() / release(): while frozen, time stands still
         self._last: tuple[Clock | None, Odometry, JointState] | None = None
+        # the messages published at every step, refilled each time (see _messages)
+        self._clock_msg = Clock()
+        self._odom_msg = Odometry()
+        self._joint_msg: JointState | None = None  # made by wheel_msg at the first step
+        self._tf_msg = TFMessage()
+        self._fixed_for: tuple | None = None  # (settings, robot) the fixed fields are of
         self.odom_pub = self.create_publisher(Odometry, "odom", DATA_QOS)
         self.joint_pub = self.create_publisher(JointState, "joint_states", DATA_QOS)
         self.clock_pub = (self.create_publisher(Clock, "/clock", QoSProfile(depth=10))
@@ -367,14 +373,15 @@ class SimPlant(Node):
         stamp = stamp_of(stamp_ns)
         clock = None
         if self.clock_pub is not None:
-            clock = Clock(clock=stamp)
+            clock = self._clock_msg
+            clock.clock = stamp
             self.clock_pub.publish(clock)
         odom, joints = self._messages(stamp)
         self.health.rate.count += 1
         self.odom_pub.publish(odom)
         self.joint_pub.publish(joints)
         if self.params.settings.publish_tf:
-            self.tf_pub.publish(odom_transform(odom))
+            self.tf_pub.publish(self._tf_msg)
         self._last = (clock, odom, joints)
 
     def _republish(self) -> None:
@@ -388,20 +395,37 @@ class SimPlant(Node):
         self.joint_pub.publish(joints)
 
     def _messages(self, stamp) -> tuple[Odometry, JointState]:
+        """The state as odom and joint_states (and the transform on /tf) stamped ``stamp``: the
+        same three messages refilled at every step (publishing serializes them at once)."""
         s = self.params.settings
         st = self.plant.state
         x, y, theta = self.noise.pose(st.pose.x, st.pose.y, st.pose.theta)
         omega_r, omega_l = self.noise.wheel_speeds(self.plant.wheel_speeds)
         v, theta_dot = body_velocity(self.plant.robot, omega_r, omega_l)
 
-        odom = Odometry()
+        if self._fixed_for != (s, self.plant.robot):
+            self._fix_fields(s)
+        odom = self._odom_msg
         odom.header.stamp = stamp
-        odom.header.frame_id = tf_frame(self, s.odom_frame)
-        odom.child_frame_id = tf_frame(self, s.base_frame)
-        odom.pose.pose.position.x, odom.pose.pose.position.y = x, y
-        odom.pose.pose.orientation = yaw_quaternion(theta)
+        pose = odom.pose.pose
+        pose.position.x, pose.position.y = x, y
+        set_yaw(pose.orientation, theta)
         odom.twist.twist.linear.x = v
         odom.twist.twist.angular.z = theta_dot
+        translation = self._tf_msg.transforms[0].transform.translation
+        translation.x, translation.y = x, y
+        slip_r, slip_l = self.slip.sample()
+        self._joint_msg = wheel_msg(
+            stamp, position=(st.wheel_angle_r + slip_r, st.wheel_angle_l + slip_l),
+            velocity=(omega_r, omega_l), effort=self.plant.wheel_torques, msg=self._joint_msg)
+        return odom, self._joint_msg
+
+    def _fix_fields(self, s: SimpleNamespace) -> None:
+        """The fields of the published messages that change only with the parameters: frames
+        and covariances (built again when the settings or the robot are new objects)."""
+        odom = self._odom_msg
+        odom.header.frame_id = tf_frame(self, s.odom_frame)
+        odom.child_frame_id = tf_frame(self, s.base_frame)
         n = s.noise
         c = self.plant.robot.chassis
         pos_var = max(n.position_std ** 2, VARIANCE_FLOOR)
@@ -412,14 +436,13 @@ class SimPlant(Node):
             max((c.wheel_radius / 2) ** 2 * wheel_var, VARIANCE_FLOOR), UNKNOWN_VARIANCE,
             UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
             max((c.wheel_radius / c.track_width) ** 2 * wheel_var, VARIANCE_FLOOR))
-        slip_r, slip_l = self.slip.sample()
-        joints = wheel_msg(stamp, position=(st.wheel_angle_r + slip_r, st.wheel_angle_l + slip_l),
-                           velocity=(omega_r, omega_l), effort=self.plant.wheel_torques)
-        return odom, joints
+        self._tf_msg = odom_transform(odom)  # shares odom's header and orientation
+        self._fixed_for = (s, self.plant.robot)
 
 
 def odom_transform(odom: Odometry) -> TFMessage:
-    """``odom_frame`` -> ``base_frame`` with the odometry's stamp and pose (tf2, REP-105)."""
+    """``odom_frame`` -> ``base_frame`` with the odometry's stamp and pose (tf2, REP-105): its
+    header and rotation are odom's own (the same objects)."""
     t = TransformStamped()
     t.header = odom.header
     t.child_frame_id = odom.child_frame_id
