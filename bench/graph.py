@@ -9,7 +9,8 @@
   (``wmr bringup --lockstep``) and as four processes, and the rclpy floor of that graph
   measured in the same run (:func:`lockstep_floor`: the same hops, no computation).
 
-Run: .venv/bin/python bench/graph.py [--seconds 20] [--lockstep-seconds 60]
+Run: .venv/bin/python bench/graph.py [--seconds 20] [--lockstep-seconds 60] [--repeat 3]
+[--lockstep-only]
 """
 
 from __future__ import annotations
@@ -33,11 +34,12 @@ from nav_msgs.msg import Odometry
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
+from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
 
-from wmr_control.nodes.bringup import run_bringup
+from wmr_control.nodes.bringup import SPIN_SLICE_S, run_bringup
 from wmr_control.nodes.common import DATA_QOS, to_ns
 from wmr_control.series import SIGNAL_TOPICS
 
@@ -180,11 +182,13 @@ def _floor_messages() -> dict[str, Any]:
             "error": error, "tf": tf, "clock": Clock()}
 
 
-def lockstep_floor(seconds: float, rate: float = 200.0) -> float:
+def lockstep_floor(seconds: float, rate: float = 200.0, raw_monitor: bool = False) -> float:
     """Simulated seconds per wall second of the lockstep graph's hops alone: the same nodes
     (a plant, a carrot, the two controllers and the monitor) in one process on an
-    EventsExecutor, the same topics, message types, QoS and /clock time sources, each block
-    answering a step as soon as both its inputs of that stamp are in, and no computation."""
+    EventsExecutor spun as bringup spins it, the same topics, message types, QoS and /clock
+    time sources, each block answering a step as soon as both its inputs of that stamp are in,
+    and no computation. ``raw_monitor``: the monitor takes the serialized messages (as
+    bringup's does) instead of rclpy messages."""
     context = rclpy.Context()
     rclpy.init(context=context)
     m = _floor_messages()
@@ -219,10 +223,15 @@ def lockstep_floor(seconds: float, rate: float = 200.0) -> float:
         m["tf"].transforms[0].header.stamp = t
         tf_pub.publish(m["tf"])
 
+    goal = int(seconds * 1e9)
+    done = Future()
+
     def on_voltage(msg: JointState) -> None:
-        if to_ns(msg.header.stamp) == state["ns"]:
+        if to_ns(msg.header.stamp) == state["ns"] and not done.done():
             state["ns"] += period_ns
             publish_step()
+            if state["ns"] >= goal:
+                done.set_result(None)
 
     def on_clock(msg: Clock) -> None:
         m["carrot"].header.stamp = msg.clock
@@ -257,7 +266,7 @@ def lockstep_floor(seconds: float, rate: float = 200.0) -> float:
     types = {"odom": Odometry, "carrot": Odometry, "tracking_error": Vector3Stamped}
     for topic in SIGNAL_TOPICS:
         monitor.create_subscription(types.get(topic, JointState), topic, lambda msg: None,
-                                    DATA_QOS)
+                                    DATA_QOS, raw=raw_monitor)
     executor = EventsExecutor(context=context)
     for node in nodes:
         executor.add_node(node)
@@ -270,9 +279,8 @@ def lockstep_floor(seconds: float, rate: float = 200.0) -> float:
             executor.spin_once(timeout_sec=0.02)
         start = time.monotonic()
         publish_step()
-        goal = int(seconds * 1e9)
-        while state["ns"] < goal and time.monotonic() < start + 30.0 + 10 * seconds:
-            executor.spin_once(timeout_sec=0.05)
+        while not done.done() and time.monotonic() < start + 30.0 + 10 * seconds:
+            executor.spin_until_future_complete(done, timeout_sec=SPIN_SLICE_S)
         wall = time.monotonic() - start
     finally:
         executor.shutdown()
@@ -290,19 +298,35 @@ def main() -> int:
                         help="simulated seconds per lockstep measurement")
     parser.add_argument("--lockstep-only", action="store_true",
                         help="the floor and the one-process lockstep run only")
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="pairs of floor and one-process runs, alternated (the machine's "
+                        "load changes between runs: each pair's ratio, then the median)")
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(30 + os.getpid() % 60))
     if not args.lockstep_only:
         real_time(args.seconds, args.publish_rate)
-    floor = lockstep_floor(args.lockstep_seconds)
-    one = lockstep_one_process(args.lockstep_seconds)
     print(f"lockstep throughput (lemniscate, {args.lockstep_seconds:g} s simulated), "
-          "simulated s per wall s:")
+          "simulated s per wall s; load average "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}:")
+    runs = []
+    for k in range(max(args.repeat, 1)):
+        floor = lockstep_floor(args.lockstep_seconds)
+        raw = lockstep_floor(args.lockstep_seconds, raw_monitor=True)
+        one = lockstep_one_process(args.lockstep_seconds)
+        runs.append((floor, raw, one, one / floor, one / raw))
+        print(f"  run {k + 1}: rclpy floor {floor:.2f} (monitor on serialized messages "
+              f"{raw:.2f}), wmr bringup --lockstep {one:.2f} = {100 * one / floor:.0f} % of "
+              f"the floor ({100 * one / raw:.0f} %)", flush=True)
+    floor, raw, one, ratio, raw_ratio = (float(np.median([r[i] for r in runs]))
+                                         for i in range(5))
     print(f"  rclpy floor (same hops and message types, no computation, one process, "
-          f"EventsExecutor, 200 Hz): {floor:.1f}")
-    print(f"  one process (wmr bringup --lockstep): {one:.1f} = {100 * one / floor:.0f} % of "
-          "the floor")
+          f"EventsExecutor, 200 Hz): {floor:.1f}; with the monitor on serialized messages "
+          f"(as bringup's): {raw:.1f} (medians of {len(runs)})")
+    print(f"  one process (wmr bringup --lockstep): {one:.1f}; median ratio "
+          f"{100 * ratio:.0f} % of the floor ({100 * raw_ratio:.0f} % of the floor with the "
+          f"monitor on serialized messages); load average now "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if not args.lockstep_only:
         four = lockstep_four_processes(args.lockstep_seconds)
         print(f"  four processes: {four:.1f}")

@@ -43,6 +43,7 @@ from .record import Recorder
 from .sim_plant import SimPlant
 
 DRAIN_S = 0.3  # wall seconds to let the last messages reach the monitor
+SPIN_SLICE_S = 0.05  # wall seconds between checks for a stop request in lockstep
 
 
 def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
@@ -264,6 +265,17 @@ def _spin(executor, context, plant: SimPlant, duration: float, simulated: bool,
     """Spin until ``duration`` of graph time (simulated, or wall) has passed, or a stop."""
     start = time.monotonic()
     reported = 0
+    if plant.lockstep:
+        # The plant holds time itself at the end; between wall-clock slices (a stop request,
+        # progress) the executor runs on in C++ instead of returning after every callback.
+        end = plant.hold_at(duration)
+        while context.ok() and stop.signal is None and not end.done():
+            executor.spin_until_future_complete(end, timeout_sec=SPIN_SLICE_S)
+            while (progress is not None and reported < 9  # 100 %: the run's own summary
+                   and plant.sim_time >= (reported + 1) * duration / 10):
+                reported += 1
+                progress(reported / 10)
+        return
     while context.ok() and stop.signal is None:
         now = plant.sim_time if simulated else time.monotonic() - start
         if now >= duration - 1e-9:  # the state at `duration` is out; its answer drains after

@@ -28,6 +28,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
@@ -110,6 +111,7 @@ class SimPlant(Node):
         self.owns_clock = s.publish_clock or s.lockstep
         self._ticks = 0
         self.frozen = held  # hold() / release(): while frozen, time stands still
+        self._hold_at: tuple[float, Future] | None = None  # hold_at()
         self._last: tuple[Clock | None, Odometry, JointState] | None = None
         # the messages published at every step, refilled each time (see _messages)
         self._clock_msg = Clock()
@@ -215,6 +217,15 @@ class SimPlant(Node):
         """Stop simulated time here (the owner of a run ends it; messages still flow)."""
         self.frozen = True
 
+    def hold_at(self, end: float) -> Future:
+        """Lockstep: hold time by itself once the state at ``end`` seconds (less 1 ns) is out;
+        the future is done then (an in-process owner spins until it is)."""
+        self._hold_at = (end - 1e-9, Future())
+        if self.sim_time >= self._hold_at[0]:
+            self.hold()
+            self._hold_at[1].set_result(self.sim_ns)
+        return self._hold_at[1]
+
     def release(self) -> None:
         """Start (or resume) simulated time and publish the current state."""
         self.frozen = False
@@ -265,6 +276,9 @@ class SimPlant(Node):
         self.plant.advance(*volts, self.steps_per_publish * self.plant.dt)
         self.sim_ns += round(self.steps_per_publish * self.plant.dt * 1e9)
         self._publish(self.sim_ns)
+        if self._hold_at is not None and self.sim_time >= self._hold_at[0]:
+            self.hold()  # the state at the end of the run is out
+            self._hold_at[1].set_result(self.sim_ns)
 
     def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
         """RViz's 2D Pose Estimate: the robot is put there at rest; the controllers carry on."""
