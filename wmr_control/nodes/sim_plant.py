@@ -417,7 +417,8 @@ class SimPlant(Node):
         omega_r, omega_l = self.noise.wheel_speeds(self.plant.wheel_speeds)
         v, theta_dot = body_velocity(self.plant.robot, omega_r, omega_l)
 
-        if self._fixed_for != (s, self.plant.robot):
+        fixed = self._fixed_for
+        if fixed is None or fixed[0] is not s or fixed[1] is not self.plant.robot:
             self._fix_fields(s)
         odom = self._odom_msg
         odom.header.stamp = stamp
@@ -436,7 +437,8 @@ class SimPlant(Node):
 
     def _fix_fields(self, s: SimpleNamespace) -> None:
         """The fields of the published messages that change only with the parameters: frames
-        and covariances (built again when the settings or the robot are new objects)."""
+        and covariances (built again whenever the settings or the robot are new objects: a
+        comparison of their values at every step would cost more than it saves)."""
         odom = self._odom_msg
         odom.header.frame_id = tf_frame(self, s.odom_frame)
         odom.child_frame_id = tf_frame(self, s.base_frame)
