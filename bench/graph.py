@@ -7,7 +7,10 @@
   later than one publish period, or a sample never answered), CPU per node.
 * Lockstep throughput, simulated seconds per wall second: the four nodes in one process
   (``wmr bringup --lockstep``) and as four processes, and the rclpy floor of that graph
-  measured in the same run (:func:`lockstep_floor`: the same hops, no computation).
+  measured in the same run (:func:`lockstep_floor`: the same hops, no computation), also with
+  its monitor taking serialized messages as bringup's does (the stricter floor). The floor and
+  bringup runs alternate ``--repeat`` times (the shared machine's load changes from run to
+  run): each run's ratio is printed, then the medians.
 
 Run: .venv/bin/python bench/graph.py [--seconds 20] [--lockstep-seconds 60] [--repeat 3]
 [--lockstep-only]
