@@ -22,10 +22,12 @@ from nav_msgs.msg import Odometry
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from ..bag import BagError
+from ..cdr import read_joint_state, read_odometry, read_vector3_stamped
 from ..launch_plan import clock_topic
 from ..loop import loop_config
 from ..node_params import PlantRates
@@ -42,6 +44,7 @@ from .record import Recorder
 from .sim_plant import SimPlant
 
 DRAIN_S = 0.3  # wall seconds to let the last messages reach the monitor
+SPIN_SLICE_S = 0.05  # wall seconds between checks for a stop request in lockstep
 
 
 def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
@@ -92,7 +95,10 @@ def _ros_value(v: Any) -> Any:
 
 
 class Monitor(Node):
-    """Subscribes to the graph's signals and keeps them for the run's time series."""
+    """Subscribes to the graph's signals and keeps them for the run's time series.
+
+    It takes the serialized messages and reads the few fields the series needs from them
+    (``cdr``): a full rclpy message per sample was most of the monitor's cost."""
 
     def __init__(self, robot: RobotParams, **kwargs) -> None:
         super().__init__("wmr_monitor", **kwargs)
@@ -102,15 +108,30 @@ class Monitor(Node):
 
         types = {"odom": Odometry, "carrot": Odometry, "tracking_error": Vector3Stamped}
         for topic in SIGNAL_TOPICS:
-            self.create_subscription(types.get(topic, JointState), topic,
-                                     self._recorder_for(topic, to_amps), DATA_QOS)
+            msg_type = types.get(topic, JointState)
+            self.create_subscription(msg_type, topic,
+                                     self._recorder_for(topic, msg_type, to_amps), DATA_QOS,
+                                     raw=True)
 
-    def _recorder_for(self, topic: str, to_amps: float) -> Callable[[Any], None]:
-        def record(msg: Any) -> None:
+    def _recorder_for(self, topic: str, msg_type: type, to_amps: float
+                      ) -> Callable[[bytes], None]:
+        read = CDR_READERS[msg_type]
+
+        def record(data: bytes) -> None:
             if self.recording:
+                try:
+                    msg = read(data)
+                except ValueError:
+                    msg = None
+                if msg is None:  # not classic CDR (or cut short): the usual way
+                    msg = deserialize_message(data, msg_type)
                 self.builder.add_message(topic, msg, to_amps)
 
         return record
+
+
+CDR_READERS: dict[type, Callable[[bytes], Any]] = {
+    Odometry: read_odometry, JointState: read_joint_state, Vector3Stamped: read_vector3_stamped}
 
 
 @dataclass
@@ -243,6 +264,17 @@ def _spin(executor, context, plant: SimPlant, duration: float, simulated: bool,
     """Spin until ``duration`` of graph time (simulated, or wall) has passed, or a stop."""
     start = time.monotonic()
     reported = 0
+    if plant.lockstep:
+        # The plant holds time itself at the end; between wall-clock slices (a stop request,
+        # progress) the executor runs on in C++ instead of returning after every callback.
+        end = plant.hold_at(duration)
+        while context.ok() and stop.signal is None and not end.done():
+            executor.spin_until_future_complete(end, timeout_sec=SPIN_SLICE_S)
+            while (progress is not None and reported < 9  # 100 %: the run's own summary
+                   and plant.sim_time >= (reported + 1) * duration / 10):
+                reported += 1
+                progress(reported / 10)
+        return
     while context.ok() and stop.signal is None:
         now = plant.sim_time if simulated else time.monotonic() - start
         if now >= duration - 1e-9:  # the state at `duration` is out; its answer drains after
