@@ -56,24 +56,28 @@ class CpuMeter:
         self.seconds = t.user + t.system - self.own + sum(self.seen.values())
 
 
-def throughput(workers: int, spec: SweepSpec, pts: list) -> tuple[float, float, list]:
+def throughput(workers: int, spec: SweepSpec, pts: list) -> tuple[float, float, float, list]:
     """Runs per wall second and per CPU second with ``workers`` processes pinned to as many
-    cores."""
+    cores, and the wall time to the first finished row (the pool's start-up plus one run)."""
     cores = sorted(os.sched_getaffinity(0))
     os.sched_setaffinity(0, cores[:workers])  # the pool's processes inherit it
+    first: list[float] = []
     try:
         start = time.perf_counter()
         with CpuMeter() as cpu:
-            rows = run_sweep(spec, pts, workers=workers)
+            rows = run_sweep(spec, pts, workers=workers, progress=lambda done: first.append(
+                time.perf_counter()) if not first else None)
         wall = time.perf_counter() - start
-        return len(pts) / wall, len(pts) / cpu.seconds, rows
+        return len(pts) / wall, len(pts) / cpu.seconds, first[0] - start, rows
     finally:
         os.sched_setaffinity(0, cores)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--runs-grid", type=int, default=8, help="values per grid axis")
+    ap.add_argument("--runs-grid", type=int, default=16,
+                    help="values per grid axis (16: 256 runs, enough to amortise the pool's "
+                    "~1 s start-up)")
     ap.add_argument("--duration", type=float, default=60.0, help="s of each sweep run")
     ap.add_argument("--budget", type=int, default=91, help="runs of the tune")
     ap.add_argument("--tune-duration", type=float, default=90.0)
@@ -90,10 +94,11 @@ def main() -> None:
     rates = {}
     rows = []
     for workers in (1, 2):
-        rates[workers], per_cpu, rows = throughput(workers, spec, pts)
+        rates[workers], per_cpu, first, rows = throughput(workers, spec, pts)
         print(f"  {workers} core{'s' if workers > 1 else ''}: {rates[workers]:.3g} runs/s "
               f"({rates[workers] * args.duration:.0f} simulated s per wall s; "
-              f"{per_cpu:.3g} runs per CPU second)")
+              f"{per_cpu:.3g} runs per CPU second; first row after {first:.2f} s"
+              f"{', in this process' if workers == 1 else ', the pool started'})")
     print(f"  speed-up with 2 cores: {rates[2] / rates[1]:.2f}x (load average after: "
           f"{os.getloadavg()[0]:.2f}; other processes' load takes cores from the pool)")
     if args.figure:

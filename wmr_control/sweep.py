@@ -234,13 +234,13 @@ def _ignore_sigint() -> None:
 def pool(workers: int | None = None) -> ProcessPoolExecutor:
     """A pool of ``workers`` processes (default: every core) started by a fork server (clean
     processes: nothing of the caller's threads, ROS contexts or clusters is inherited), whose
-    workers leave Ctrl-C to the parent and use one BLAS thread each (:mod:`worker_env`). Its
-    ``map`` is what ``differential_evolution(workers=...)`` takes; a worker that dies raises
+    workers leave Ctrl-C to the parent, use one BLAS thread each and start with the compiled
+    blocks loaded (:mod:`pool_preload`). Its ``map`` is what
+    ``differential_evolution(workers=...)`` takes; a worker that dies raises
     ``BrokenProcessPool`` (never a hang)."""
     n = workers or os.cpu_count() or 1
     context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(["wmr_control.worker_env", "wmr_control.sweep",
-                                    "wmr_control.tune"])
+    context.set_forkserver_preload(["wmr_control.pool_preload", "wmr_control.tune"])
     return ProcessPoolExecutor(n, mp_context=context, initializer=_ignore_sigint)
 
 
