@@ -155,7 +155,14 @@ def test_markers_show_the_run_in_odom(context, probe):
             err.vector.x, err.vector.y = 0.0012, 0.01
             error_pub.publish(err)
             spin_until(ex, lambda: False, timeout=0.02)
-        assert spin_until(ex, lambda: arrays.messages and len(arrays.messages[-1].markers) == 5)
+        def shows_the_last_pose() -> bool:  # published after the last odom and carrot
+            if not arrays.messages or len(arrays.messages[-1].markers) != 5:
+                return False
+            shown = {m.ns: m for m in arrays.messages[-1].markers}
+            return (len(shown["trail"].points) == 5
+                    and abs(shown["carrot"].pose.position.x - 0.45) < 1e-9)
+
+        assert spin_until(ex, shows_the_last_pose)
         last = {m.ns: m for m in arrays.messages[-1].markers}
         assert set(last) == {"footprint", "trail", "carrot", "segment", "errors"}
         assert all(m.header.frame_id == "odom" for m in last.values())
