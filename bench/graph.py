@@ -42,7 +42,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
 
-from wmr_control.nodes.bringup import SPIN_SLICE_S, run_bringup
+from wmr_control.nodes.bringup import run_bringup, spin_in_slices
 from wmr_control.nodes.common import DATA_QOS, to_ns
 from wmr_control.series import SIGNAL_TOPICS
 
@@ -282,8 +282,8 @@ def lockstep_floor(seconds: float, rate: float = 200.0, raw_monitor: bool = Fals
             executor.spin_once(timeout_sec=0.02)
         start = time.monotonic()
         publish_step()
-        while not done.done() and time.monotonic() < start + 30.0 + 10 * seconds:
-            executor.spin_until_future_complete(done, timeout_sec=SPIN_SLICE_S)
+        spin_in_slices(executor, plant, done,
+                       lambda: time.monotonic() < start + 30.0 + 10 * seconds)
         wall = time.monotonic() - start
     finally:
         executor.shutdown()

@@ -2,6 +2,7 @@
 
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -389,6 +390,8 @@ def test_bringup_command_stops_cleanly_on_a_signal(signum, tmp_path):
     out, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
     assert "interrupted after" in err and "Traceback" not in err and "FATAL" not in err
+    ran = float(re.search(r"interrupted after ([0-9.]+) s", err).group(1))
+    assert ran < 150.0, err  # stopped while running (a lockstep spin once missed it to the end)
     assert "cross_track_rms_m" in out
     assert len(csv.read_text().splitlines()) > 100
 

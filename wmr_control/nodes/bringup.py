@@ -19,11 +19,13 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock, ClockType
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
 from ..bag import BagError
@@ -259,6 +261,29 @@ def _wait_until_connected(executor: Any, plant: SimPlant, simulated: bool, locks
     executor.spin_once(timeout_sec=0.05)
 
 
+def spin_in_slices(executor: Any, node: Node, end: Future, carry_on: Callable[[], bool]) -> None:
+    """Spin ``executor`` until ``end`` is done or ``carry_on()`` (called every
+    ``SPIN_SLICE_S`` wall seconds) is false, the executor running on in C++ in between. The
+    events executor does not return at ``spin_until_future_complete``'s timeout while callbacks
+    keep coming (a lockstep graph is never idle: a Ctrl-C went unseen until the end of the
+    run), so a steady-clock timer on ``node`` ends each slice."""
+    current = [Future()]
+
+    def end_slice(*_: object) -> None:
+        if not current[0].done():
+            current[0].set_result(None)
+
+    end.add_done_callback(end_slice)
+    ticker = node.create_timer(SPIN_SLICE_S, end_slice,
+                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+    try:
+        while not end.done() and carry_on():
+            executor.spin_until_future_complete(current[0])
+            current[0] = Future()
+    finally:
+        node.destroy_timer(ticker)
+
+
 def _spin(executor, context, plant: SimPlant, duration: float, simulated: bool,
           stop: StopRequest, progress: Callable[[float], None] | None) -> None:
     """Spin until ``duration`` of graph time (simulated, or wall) has passed, or a stop."""
@@ -268,12 +293,16 @@ def _spin(executor, context, plant: SimPlant, duration: float, simulated: bool,
         # The plant holds time itself at the end; between wall-clock slices (a stop request,
         # progress) the executor runs on in C++ instead of returning after every callback.
         end = plant.hold_at(duration)
-        while context.ok() and stop.signal is None and not end.done():
-            executor.spin_until_future_complete(end, timeout_sec=SPIN_SLICE_S)
+
+        def carry_on() -> bool:
+            nonlocal reported
             while (progress is not None and reported < 9  # 100 %: the run's own summary
                    and plant.sim_time >= (reported + 1) * duration / 10):
                 reported += 1
                 progress(reported / 10)
+            return context.ok() and stop.signal is None
+
+        spin_in_slices(executor, plant, end, carry_on)
         return
     while context.ok() and stop.signal is None:
         now = plant.sim_time if simulated else time.monotonic() - start
