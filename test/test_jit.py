@@ -3,6 +3,8 @@ the kernel cache's last fallback."""
 
 import math
 import os
+import subprocess
+import sys
 
 import numba
 import numpy as np
@@ -100,3 +102,47 @@ def test_warm_up_loads_the_blocks_a_node_calls():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
     assert out == ["True"]
+
+
+def test_a_planted_fallback_cache_directory_is_not_used(monkeypatch, tmp_path):
+    """numba unpickles what the cache holds: a directory under the shared temporary directory
+    that is open to others (or not this user's) is refused for a fresh private one."""
+    monkeypatch.setattr(jit.tempfile, "tempdir", str(tmp_path))
+    usual = tmp_path / f"wmr_control-numba-{os.getuid()}"
+    assert jit._fallback_cache_dir() == str(usual)  # created, 0700
+    assert usual.stat().st_mode & 0o777 == 0o700
+    usual.chmod(0o777)  # as another user's planted one would be
+    other = jit._fallback_cache_dir()
+    assert other != str(usual) and os.stat(other).st_mode & 0o777 == 0o700
+
+
+KERNEL_MODULE = '''
+from wmr_control.jit import kernel
+
+@kernel
+def twice(x: float) -> float:
+    return 2.0 * x
+
+print(twice(21.0))
+'''
+
+
+def test_a_damaged_cache_file_is_compiled_again(tmp_path):
+    """A cache file cut short (a full disk, a kill mid-write) is a miss with a warning naming
+    it, and is rewritten: numba alone raised an UnpicklingError at every later run."""
+    (tmp_path / "blocks.py").write_text(KERNEL_MODULE)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
+
+    def run() -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-c", "import blocks"], cwd=tmp_path, env=env,
+                              capture_output=True, text=True, timeout=120)
+
+    first = run()
+    assert first.returncode == 0 and first.stdout.strip() == "42.0", first.stderr
+    (data,) = (tmp_path / "__pycache__").glob("blocks.twice-*.nbc")
+    data.write_bytes(data.read_bytes()[:40])
+    damaged = run()
+    assert damaged.returncode == 0 and damaged.stdout.strip() == "42.0", damaged.stderr
+    assert f"damaged numba cache file {data}" in damaged.stderr
+    again = run()
+    assert again.returncode == 0 and "damaged" not in again.stderr  # rewritten

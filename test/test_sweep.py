@@ -170,3 +170,30 @@ def test_pool_workers_use_one_blas_thread() -> None:
     expected = os.environ.get("OPENBLAS_NUM_THREADS", "1")  # a caller's own setting is kept
     with pool(2) as executor:
         assert list(executor.map(_blas_threads, range(2))) == [expected, expected]
+
+
+def _long_task(seconds: float) -> float:
+    time.sleep(seconds)  # a run that takes long, not synchronisation
+    return seconds
+
+
+def test_stop_pool_ends_the_running_runs() -> None:
+    """Ctrl-C or an error: the running runs are ended, not waited for (stop_pool read the
+    executor's processes after shutdown() had dropped them, and waited up to 30 s)."""
+    from wmr_control.sweep import stop_pool
+
+    executor = pool(2)
+    for _ in range(4):
+        executor.submit(_long_task, 60.0)
+    processes = []
+    deadline = time.monotonic() + 60.0
+    while len(processes) < 2 and time.monotonic() < deadline:  # both workers started
+        processes = list((executor._processes or {}).values())
+        time.sleep(0.05)
+    assert len(processes) == 2
+    start = time.monotonic()
+    stop_pool(executor)
+    for p in processes:
+        p.join(timeout=30.0)
+    assert time.monotonic() - start < 30.0  # well before the first run could end (60 s)
+    assert [p.exitcode for p in processes] == [-signal.SIGTERM] * 2  # ended, not finished

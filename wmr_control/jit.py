@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import stat
 import sys
 import tempfile
 import threading
@@ -31,15 +32,60 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 
 def _fallback_cache_dir() -> str:
-    """A cache directory of this user's own under the temporary directory."""
+    """A cache directory of this user's own under the temporary directory: the usual one if it
+    is a real directory owned by this user and closed to others (numba unpickles what it
+    finds there: a directory another user planted would run their code in this process),
+    else a fresh private one."""
     path = os.path.join(tempfile.gettempdir(), f"wmr_control-numba-{os.getuid()}")
-    os.makedirs(path, mode=0o700, exist_ok=True)
+    try:
+        os.mkdir(path, 0o700)
+    except FileExistsError:
+        pass
+    except OSError:
+        return tempfile.mkdtemp(prefix="wmr_control-numba-")
+    info = os.lstat(path)
+    if (not stat.S_ISDIR(info.st_mode) or info.st_uid != os.getuid()
+            or info.st_mode & 0o077):
+        return tempfile.mkdtemp(prefix="wmr_control-numba-")
     return path
+
+
+_cache_hardened = False
+
+
+def _harden_cache(numba: Any) -> None:
+    """A damaged cache file (cut short by a full disk or a kill mid-write, or overwritten) is
+    a cache miss, with a warning naming it: the function is compiled again and the file
+    rewritten. numba itself only forgives a missing file (OSError): a truncated one raised
+    an UnpicklingError at every later run."""
+    global _cache_hardened
+    if _cache_hardened:
+        return
+    import warnings
+
+    from numba.core import caching
+
+    load_data = caching.IndexDataCacheFile._load_data
+
+    def tolerant_load_data(self: Any, name: str) -> Any:
+        try:
+            return load_data(self, name)
+        except OSError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - unpickling garbage can raise anything
+            warnings.warn(f"wmr_control: damaged numba cache file {self._data_path(name)} "
+                          f"({type(exc).__name__}): compiling again", stacklevel=2)
+            raise OSError(str(exc)) from exc  # what IndexDataCacheFile.load treats as a miss
+
+    caching.IndexDataCacheFile._load_data = tolerant_load_data
+    _cache_hardened = True
 
 
 def compile_kernel(fn: Callable[..., Any]) -> Any:
     """numba's dispatcher of ``fn`` (nopython, cached on disk; compiled at its first call)."""
     import numba
+
+    _harden_cache(numba)
 
     try:
         return numba.njit(cache=True)(fn)

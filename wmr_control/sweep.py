@@ -246,9 +246,13 @@ def pool(workers: int | None = None) -> ProcessPoolExecutor:
 
 def stop_pool(executor: ProcessPoolExecutor) -> None:
     """Drop the queued runs and end the running ones now (Ctrl-C, an error)."""
+    # The executor has no public way to stop a running task (3.11), and shutdown() forgets its
+    # processes: take the list first (taken after it, nothing was stopped and a Ctrl-C waited
+    # for the running and queued runs, up to 30 s).
+    processes = list((getattr(executor, "_processes", None) or {}).values())
     executor.shutdown(wait=False, cancel_futures=True)
-    for process in list((getattr(executor, "_processes", None) or {}).values()):
-        process.terminate()  # the executor has no public way to stop a running task (3.11)
+    for process in processes:
+        process.terminate()
     executor.shutdown(wait=True)
 
 
