@@ -98,10 +98,16 @@ def test_warm_up_loads_the_blocks_a_node_calls():
             "kernels = (plant.plant_advance, plant._arc, plant.wrap_angle, pid.pid_step,\n"
             "           fbl.fbl_kernel, fbl._tracking_errors, fbl.limit_wheel_speeds,\n"
             "           path_clock.warp, paths.carrot_speed, plant._body_velocity)\n"
-            "print(all(len(k.signatures) == 1 for k in kernels))\n")
+            "print(all(len(k.signatures) == 1 for k in kernels))\n"
+            "def loaded():\n"
+            "    return sum(len(getattr(k, 'signatures', ())) for k in vars(paths).values())\n"
+            "before = loaded()\n"
+            "for name in paths.PATHS:  # the carrot may follow any path\n"
+            "    paths.make_path(name).sample(0.7)\n"
+            "print(loaded() == before)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
-    assert out == ["True"]
+    assert out == ["True", "True"]
 
 
 def test_a_planted_fallback_cache_directory_is_not_used(monkeypatch, tmp_path):

@@ -7,7 +7,7 @@ from __future__ import annotations
 from .fbl import FblParams, fbl_law, limit_wheel_speeds, tracking_errors
 from .params import RobotParams
 from .path_clock import carrot_at
-from .paths import make_path
+from .paths import PATHS, make_path
 from .pid import PidParams, WheelSpeedPid
 from .plant import DynamicPlant, Pose, arc_step, body_velocity, wrap_angle
 
@@ -23,6 +23,8 @@ def warm_up() -> None:
     DynamicPlant(robot, 0.005).advance(1.0, -1.0, 0.005)
     body_velocity(robot, 1.0, -1.0)
     WheelSpeedPid(PidParams(), 12.0).update(1.0, -1.0, 0.0, 0.0)
+    for name in PATHS:  # each path's own sample kernel (the carrot may follow any)
+        make_path(name).sample(0.5)
     carrot = carrot_at(make_path("line"), 0.5, 0.5, 0.0, 1.0)
     pose = Pose(0.0, 0.1, 0.2)
     fbl_law(FblParams(), 0.1, 0.4, pose, carrot)
