@@ -52,7 +52,7 @@ def test_lockstep_graph_matches_the_batch_simulation():
     assert len(ros["t"]) == len(batch["t"]) == 1601
     for column in ("t", "x", "y", "theta", "x_ref", "e_l", "omega_r_ref", "omega_l", "u_r",
                    "u_l", "i_l"):
-        assert ros[column] == pytest.approx(batch[column], abs=1e-6), column
+        assert ros[column] == pytest.approx(batch[column], abs=1e-8), column  # the README's
     late = ros["t"] > 1.0
     assert np.max(np.abs(ros["e_l"][late])) < 0.01  # and it tracks
 

@@ -346,6 +346,8 @@ def test_launch_file_in_base_mode(monkeypatch):
     ({"trajectory": "zigzag"}, "trajectory: unknown trajectory 'zigzag'"),
     ({"params_file": "/nonexistent/mine.yaml"}, "params_file: no such file"),
     ({"trajectroy": "mixed"}, "unknown launch argument(s): trajectroy"),
+    ({"namespace": "robot-1", "lockstep": "true"}, "launch argument namespace:"),
+    ({"namespace": "robot1//x"}, "launch argument namespace:"),
 ])
 def test_bad_launch_arguments_are_refused_by_name(args, words):
     with pytest.raises(launch_plan.LaunchArgumentError) as err:
@@ -517,7 +519,7 @@ def test_launch_file_builds_its_nodes_through_the_plan(monkeypatch):
 
 @pytest.mark.parametrize(("args", "clock"), [
     ({"namespace": "robot1", "lockstep": "true"}, "/robot1/clock"),
-    ({"namespace": "/robot1/", "lockstep": "true"}, "/robot1/clock"),
+    ({"namespace": "/robot1", "lockstep": "true"}, "/robot1/clock"),
     ({"namespace": "robot1"}, None),  # the wall clock: nothing to keep apart
     ({"lockstep": "true"}, None),  # one graph: /clock
 ])

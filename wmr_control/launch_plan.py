@@ -34,6 +34,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from .params import namespace_problem
 from .paths import PATHS, make_path
 
 CONTROL_NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller", "diff_drive")
@@ -109,6 +110,9 @@ def check_arguments(args: Mapping[str, str]) -> dict[str, Any]:
     if trajectory and trajectory not in PATHS:
         raise LaunchArgumentError(f"launch argument trajectory: unknown trajectory "
                                   f"{trajectory!r} (choose from {', '.join(PATHS)})")
+    problem = namespace_problem(values["namespace"].strip())
+    if problem:
+        raise LaunchArgumentError(f"launch argument namespace: {problem}")
     params_file = values["params_file"].strip()
     if params_file and not os.path.isfile(params_file):
         raise LaunchArgumentError(f"launch argument params_file: no such file: {params_file}")

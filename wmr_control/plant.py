@@ -35,6 +35,7 @@ from .jit import kernel, remainder
 from .params import RobotParams
 from .wheels import WheelPair
 
+MAX_ADVANCE_S = 3600.0  # s: the longest DynamicPlant.advance (a bound on one call's work)
 
 @dataclass(slots=True)
 class Pose:
@@ -401,7 +402,10 @@ class DynamicPlant(_PlantOutputs):
     # Integration -----------------------------------------------------------------------------
 
     def advance(self, u_r: float, u_l: float, duration: float) -> None:
-        """Hold the voltages for ``duration`` (a whole number of steps)."""
+        """Hold the voltages for ``duration`` (a whole number of steps, at most an hour)."""
+        if not (math.isfinite(duration) and 0.0 < duration <= MAX_ADVANCE_S):
+            raise ValueError(f"duration {duration} s: must be finite, positive and at most "
+                             f"{MAX_ADVANCE_S:g} s")
         steps = round(duration / self.dt)
         if steps < 1 or abs(steps * self.dt - duration) > 1e-9 * max(1.0, duration):
             raise ValueError(f"duration {duration} is not a multiple of the plant step {self.dt}")
