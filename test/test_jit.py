@@ -68,12 +68,15 @@ def test_other_errors_of_the_compiler_are_not_hidden(monkeypatch):
         jit.compile_kernel(lambda: 1)
 
 
+def printed_by(code: str) -> list[str]:
+    """The words ``code`` prints when run in a fresh interpreter."""
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True).stdout.split()
+
+
 def test_a_process_that_runs_no_block_does_not_import_numba():
     """Importing the package (every kernel defined) leaves numba out until a block runs; then
     every kernel is numba's dispatcher wherever the package holds it."""
-    import subprocess
-    import sys
-
     code = ("import sys, wmr_control.cli, wmr_control.nodes.sim_plant\n"
             "print('numba' in sys.modules)\n"
             "from wmr_control import fbl, loop, odometry, plant\n"
@@ -81,17 +84,13 @@ def test_a_process_that_runs_no_block_does_not_import_numba():
             "print('numba' in sys.modules)\n"
             "print(type(odometry.wrap_angle).__name__, type(loop.fbl_kernel).__name__, "
             "type(fbl.hypot).__name__)\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.split()
+    out = printed_by(code)
     assert out == ["False", "True", "CPUDispatcher", "CPUDispatcher", "CPUDispatcher"]
 
 
 def test_warm_up_loads_the_blocks_a_node_calls():
     """After warm_up (each node calls it as it is built) the blocks the nodes call from
     Python have their machine code: none is loaded or compiled at a node's first sample."""
-    import subprocess
-    import sys
-
     code = ("from wmr_control import fbl, paths, path_clock, pid, plant\n"
             "from wmr_control.warm import warm_up\n"
             "warm_up()\n"
@@ -105,8 +104,7 @@ def test_warm_up_loads_the_blocks_a_node_calls():
             "for name in paths.PATHS:  # the carrot may follow any path\n"
             "    paths.make_path(name).sample(0.7)\n"
             "print(loaded() == before)\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True).stdout.split()
+    out = printed_by(code)
     assert out == ["True", "True"]
 
 

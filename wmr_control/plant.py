@@ -199,20 +199,23 @@ def _friction(p: np.ndarray, stuck_r: bool, stuck_l: bool, w_r: float, w_l: floa
     f_r, f_l = tau_c * _sign(w_r), tau_c * _sign(w_l)
     for _ in range(2):  # releasing one shaft changes the other's holding torque
         if stuck_r:
-            hold = drive_r if stuck_l else drive_r - p[P_D01] * (drive_l - f_l) / p[P_D11]
-            if abs(hold) > breakaway:
-                stuck_r = False
-                f_r = tau_c * _sign(hold)
-            else:
-                f_r = hold
+            stuck_r, f_r = _hold_or_break_away(
+                drive_r if stuck_l else drive_r - p[P_D01] * (drive_l - f_l) / p[P_D11],
+                breakaway, tau_c)
         if stuck_l:
-            hold = drive_l if stuck_r else drive_l - p[P_D10] * (drive_r - f_r) / p[P_D00]
-            if abs(hold) > breakaway:
-                stuck_l = False
-                f_l = tau_c * _sign(hold)
-            else:
-                f_l = hold
+            stuck_l, f_l = _hold_or_break_away(
+                drive_l if stuck_r else drive_l - p[P_D10] * (drive_r - f_r) / p[P_D00],
+                breakaway, tau_c)
     return stuck_r, stuck_l, f_r, f_l
+
+
+@kernel
+def _hold_or_break_away(hold: float, breakaway: float, tau_c: float) -> tuple[bool, float]:
+    """A stuck shaft that needs ``hold`` to stay put: still stuck with friction ``hold``, or
+    broken away (above the stiction torque) with Coulomb friction against ``hold``."""
+    if abs(hold) > breakaway:
+        return False, tau_c * _sign(hold)
+    return True, hold
 
 
 @kernel
