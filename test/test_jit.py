@@ -150,3 +150,17 @@ def test_a_damaged_cache_file_is_compiled_again(tmp_path):
     assert f"damaged numba cache file {data}" in damaged.stderr
     again = run()
     assert again.returncode == 0 and "damaged" not in again.stderr  # rewritten
+
+
+def test_a_stop_during_a_compile_is_delivered_when_it_ends():
+    """LLVM calls back into Python while it compiles or loads a block, and a KeyboardInterrupt
+    raised in such a callback is dropped: a Ctrl-C is held until the compile ends."""
+    import signal
+
+    reached_the_end = False
+    with pytest.raises(KeyboardInterrupt):
+        with jit._stops_deferred():
+            signal.raise_signal(signal.SIGINT)
+            reached_the_end = True
+    assert reached_the_end
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
