@@ -411,7 +411,9 @@ def test_accepted_robots_simulate_finitely():
     def check(fractions, trajectory):
         v = {k: _within(specs[k], f) for k, f in fractions.items()}
         length = v["chassis.length"]
-        v["chassis.com_offset"] = (2 * fractions["chassis.com_offset"] - 1) * 0.99 * length
+        h_max = specs["chassis.com_offset"].maximum  # |h| below the length and its own bound
+        v["chassis.com_offset"] = (2 * fractions["chassis.com_offset"] - 1) * 0.99 * min(
+            length, h_max)
         v["chassis.front_distance"] = fractions["chassis.front_distance"] * length
         v["motor.back_emf_constant"] = min(max(v["motor.torque_constant"] * (
             0.5 + 1.5 * fractions["motor.back_emf_constant"]), 1e-4), 100.0)
