@@ -164,3 +164,31 @@ def test_a_stop_during_a_compile_is_delivered_when_it_ends():
             reached_the_end = True
     assert reached_the_end
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_the_cache_is_dropped_when_any_kernel_module_changes(tmp_path):
+    """numba checks a cached block against its own file only (the compiled loop inlines
+    fbl_kernel from fbl.py): any change to a module with a kernel drops the package's cache."""
+    (tmp_path / "law.py").write_text("@kernel\ndef f(x): return x\n")
+    (tmp_path / "notes.py").write_text("x = 1\n")
+    cache = tmp_path / "__pycache__"
+    cache.mkdir()
+
+    def plant_cache() -> list:
+        files = [cache / "loop.run-1.py311.nbi", cache / "loop.run-1.py311.1.nbc"]
+        for f in files:
+            f.write_bytes(b"old machine code")
+        return files
+
+    files = plant_cache()
+    jit._drop_stale_cache(str(tmp_path))  # no stamp yet: whatever was there may be stale
+    assert not any(f.exists() for f in files)
+    files = plant_cache()
+    jit._drop_stale_cache(str(tmp_path))
+    assert all(f.exists() for f in files)  # nothing changed: kept
+    (tmp_path / "notes.py").write_text("x = 2\n")  # no kernel in it
+    jit._drop_stale_cache(str(tmp_path))
+    assert all(f.exists() for f in files)
+    (tmp_path / "law.py").write_text("@kernel\ndef f(x): return 2 * x\n")
+    jit._drop_stale_cache(str(tmp_path))
+    assert not any(f.exists() for f in files)

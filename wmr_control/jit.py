@@ -169,12 +169,55 @@ def _dispatcher(k: _Pending) -> Any:
     return k.dispatcher
 
 
+def _package_digest(root: str) -> str:
+    """A digest of every module of the package that defines a kernel (their text)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    for folder, dirs, files in os.walk(root):
+        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
+        for name in sorted(f for f in files if f.endswith(".py")):
+            with open(os.path.join(folder, name), "rb") as source:
+                text = source.read()
+            if b"@kernel" in text:
+                digest.update(name.encode() + b"\0" + text)
+    return digest.hexdigest()
+
+
+def _drop_stale_cache(root: str) -> None:
+    """numba checks a cached function against its own file only: a block inlined from another
+    module (the compiled loop calls ``fbl_kernel``) kept its old machine code after that module
+    changed, so the batch loop and the nodes ran two versions of the law. The package's cache
+    is dropped whenever the text of any module with a kernel changed (a stamp of their digest
+    in ``__pycache__``); where that directory is not writable, nothing is done."""
+    stamp = os.path.join(root, "__pycache__", "wmr_kernels.digest")
+    digest = _package_digest(root)
+    try:
+        with open(stamp, encoding="ascii") as f:
+            if f.read().strip() == digest:
+                return
+    except OSError:
+        pass
+    try:
+        for folder, _, files in os.walk(root):
+            if os.path.basename(folder) == "__pycache__":
+                for name in files:
+                    if name.endswith((".nbi", ".nbc")):
+                        os.remove(os.path.join(folder, name))
+        os.makedirs(os.path.dirname(stamp), exist_ok=True)
+        with open(stamp, "w", encoding="ascii") as f:
+            f.write(digest + "\n")
+    except OSError:
+        pass  # a read-only install: its files do not change either
+
+
 def _compile_all() -> None:
     """Every pending kernel a dispatcher, rebound in the package's modules."""
     global _compiled
     with _lock:
         if _compiled:
             return
+        _drop_stale_cache(os.path.dirname(os.path.abspath(__file__)))
         for k in _pending:
             k.dispatcher = compile_kernel(k.fn)
         for name, module in list(sys.modules.items()):
