@@ -111,6 +111,8 @@ fbl_controller:
     rate: 200.0
     # largest |wheel-speed reference| [rad/s]
     wheel_speed_limit: 8.0
+    # share of the wheel-speed headroom that the catch-up (eq. 13's K_l e_l) may use beyond what steering (the carrot's feed-forward and K_theta e_theta) needs; the catch-up yields first, so the heading keeps its authority at the limit (0: off, the references are scaled together as one, which can lock a start with a heading error into a limit cycle) [1]
+    catch_up_share: 0.5
     # smallest |cos e_theta| used in f_2^-1 (abeam singularity) [1]
     min_cos: 0.1
     # smallest d used in eq. 9-12 (d -> 0 singularity) [m]

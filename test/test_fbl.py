@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from wmr_control.fbl import FblParams, fbl_law, jacobians, limit_wheel_speeds, tracking_errors
 from wmr_control.params import ParameterError
@@ -113,24 +115,29 @@ def test_carrot_on_the_robot_is_bounded():
         assert max(abs(out.omega_r_ref), abs(out.omega_l_ref)) <= params.wheel_speed_limit
 
 
-def test_recovers_from_the_singular_set():
-    """Starting abeam of a moving carrot, the law leaves the singular band and converges."""
+@pytest.mark.parametrize("share, seconds", [(0.0, 4.0), (0.5, 8.0)])
+def test_recovers_from_the_singular_set(share, seconds):
+    """Starting abeam of a moving carrot, the law leaves the singular band and converges. The
+    catch-up may use half the headroom (fbl.catch_up_share): a 0.5 m/s carrot is caught at
+    (0.8 - 0.5) / 2 m/s instead of 0.3 m/s, so the 1 m gap takes about twice as long."""
     from wmr_control.params import RobotParams
 
-    params = FblParams()
+    params = FblParams(catch_up_share=share)
     path = make_path("line")
     plant = KinematicPlant(RobotParams(), 0.005, Pose(0.0, -1.0, 0.0))
     singular = []
-    for k in range(800):
+    for k in range(round(seconds / 0.005)):
         out = fbl_law(params, R, B, plant.state.pose, path.sample(k * 0.005))
         singular.append(out.singular)
         plant.advance(out.omega_r_ref, out.omega_l_ref, 0.005)
-    final = tracking_errors(plant.state.pose, path.sample(4.0), params.rho)
+    final = tracking_errors(plant.state.pose, path.sample(seconds), params.rho)
     assert singular[0] and not any(singular[-100:])
     assert abs(final.e_l) < 1e-3 and abs(final.e_theta) < 1e-3
 
 
 def test_carrot_behind_reverses():
+    """The steering alone is beyond the limit (e_theta = pi): the references are scaled as
+    one, and the paper's law reverses toward the carrot."""
     out = fbl_law(FblParams(), R, B, Pose(0, 0, 0), CarrotPoint(0, -1.0, 0.0, 0.0, 0.0))
     assert out.omega_r_ref + out.omega_l_ref < 0
 
@@ -197,3 +204,65 @@ def test_a_gap_below_the_minimum_distance_names_the_nodes_keys():
     node_group = with_prefix(FblParams, "")
     with pytest.raises(ParameterError, match=r"^rho \(0\.005 m\) .* least min_distance"):
         node_group(rho=0.005)
+
+
+def _error_rates(pose, carrot, omega_r, omega_l):
+    """de_l/dt and de_theta/dt of eq. 10 (kinematic robot: wheels at their references)."""
+    f_1r, f_2 = jacobians(pose, carrot, R, B)
+    v = (carrot.vx, carrot.vy)
+    return tuple(f_1r[i][0] * v[0] + f_1r[i][1] * v[1] + f_2[i][0] * omega_r
+                 + f_2[i][1] * omega_l for i in range(2))
+
+
+def test_catch_up_yields_first_and_the_heading_keeps_eq_14():
+    """Robot 0.3 m behind a 0.5 m/s carrot with a small heading error: eq. 13 asks for
+    0.5 + 40 * 0.25 m/s, far beyond the 0.8 m/s the wheels allow. The catch-up alone is cut
+    (to half the headroom the steering leaves): de_theta/dt = K_theta e_theta still holds
+    exactly, de_l/dt is a share lambda in (0, 1) of K_l e_l, and the peak wheel speed is
+    the steering's plus half of what it leaves."""
+    params = FblParams()
+    pose = Pose(-0.3, 0.0, 0.01)
+    carrot = CarrotPoint(0.0, 0.0, 0.0, 0.5, 0.0)
+    out = fbl_law(params, R, B, pose, carrot)
+    assert out.limited and not out.singular
+    de_l, de_theta = _error_rates(pose, carrot, out.omega_r_ref, out.omega_l_ref)
+    assert de_theta == pytest.approx(params.k_theta * out.e_theta, rel=1e-9)
+    share = de_l / (params.k_l * out.e_l)
+    assert 0.0 < share < 1.0
+    steer = fbl_law(params.replace({"fbl.k_l": -1e-300}), R, B, pose, carrot)  # no catch-up
+    steer_peak = max(abs(steer.omega_r_ref), abs(steer.omega_l_ref))
+    peak = max(abs(out.omega_r_ref), abs(out.omega_l_ref))
+    assert peak == pytest.approx(steer_peak + 0.5 * (params.wheel_speed_limit - steer_peak),
+                                 rel=1e-12)
+    old = fbl_law(params.replace({"fbl.catch_up_share": 0.0}), R, B, pose, carrot)
+    de_l_old, de_theta_old = _error_rates(pose, carrot, old.omega_r_ref, old.omega_l_ref)
+    assert abs(de_theta_old - params.k_theta * out.e_theta) > 0.1  # one factor: the heading
+    # row is scaled too, and the carrot's motion no longer cancelled
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0), st.floats(-3.0, 3.0),
+       st.floats(-0.8, 0.8), st.floats(-0.8, 0.8), st.floats(0.05, 1.0))
+def test_limited_references_keep_the_heading_row_or_sit_on_the_limit(x, y, theta, vx, vy,
+                                                                      share):
+    """Every output of the default law: within the limit; unlimited, eq. 14 exactly (the
+    paper's law); limited, either the heading row exact with a catch-up share lambda in
+    [0, 1], or the steering alone over the limit and scaled onto it."""
+    params = FblParams(catch_up_share=share)
+    pose, carrot = Pose(x, y, theta), CarrotPoint(0.0, 0.0, 0.0, vx, vy)
+    out = fbl_law(params, R, B, pose, carrot)
+    assume(not out.singular)
+    peak = max(abs(out.omega_r_ref), abs(out.omega_l_ref))
+    limit = params.wheel_speed_limit
+    assert peak <= limit * (1 + 1e-12)
+    de_l, de_theta = _error_rates(pose, carrot, out.omega_r_ref, out.omega_l_ref)
+    scale = 1.0 + abs(params.k_theta * out.e_theta)
+    heading_exact = abs(de_theta - params.k_theta * out.e_theta) <= 1e-9 * scale
+    if not out.limited:
+        assert heading_exact
+        assert de_l == pytest.approx(params.k_l * out.e_l, rel=1e-9, abs=1e-12)
+    elif not heading_exact:
+        assert peak == pytest.approx(limit, rel=1e-12)
+    else:
+        lam = de_l / (params.k_l * out.e_l)
+        assert -1e-9 <= lam <= 1.0 + 1e-9

@@ -112,7 +112,7 @@ def test_the_compiled_loop_checks_the_plants_state():
     state = pack_state(loop.plant.state)
     data = np.zeros((3, 20))
     pid = np.array([loop.pid.right.q0, loop.pid.right.q1, loop.pid.right.q2, 48.0])
-    gains = np.array([-40.0, -60.0, 0.05, 0.01, 0.1, 0.0, 0.0, 0.1, 8.0, 0.1, 0.4])
+    gains = np.array([-40.0, -60.0, 0.05, 0.01, 0.1, 0.0, 0.0, 0.1, 8.0, 0.5, 0.1, 0.4])
     carrot = np.array([[0.05, 0.0, 0.5, 0.0, 0.0]] * 3)
     args = (carrot, 0.005, 1, gains, np.zeros(6), pid, np.zeros(6), 0)
     plant = (loop.plant.params, loop.plant.systems, loop.plant.spans, np.zeros((3, 16)), 1, 2)

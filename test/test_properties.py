@@ -26,14 +26,13 @@ carrots = st.builds(CarrotPoint, st.just(0.0), coord, coord, speed, speed,
 near = st.tuples(small, small)  # carrot offsets right on the robot
 
 
-def assert_limited_as_flagged(out, limit):
-    """A limited pair is scaled exactly onto the limit (not below it); an unlimited one is
-    within it."""
+def assert_limited_as_flagged(out, limit, on_the_limit=True):
+    """A pair is within the limit; a limited one scaled exactly onto it (``on_the_limit``:
+    the baselines and the uniform scaling; the FBL law's catch-up cut may end below it)."""
     peak = max(abs(out.omega_r_ref), abs(out.omega_l_ref))
-    if out.limited:
+    assert peak <= limit * (1 + 1e-12)
+    if out.limited and on_the_limit:
         assert peak == pytest.approx(limit, rel=1e-12)
-    else:
-        assert peak <= limit
 
 
 @settings(max_examples=400, deadline=None)
@@ -42,14 +41,14 @@ def test_outer_loops_are_finite_and_limited(pose, carrot, controller):
     config = loop_config({}, controller=controller)
     out = outer_law(controller, config, 0.1, 0.5, pose, carrot)
     assert all(math.isfinite(v) for v in out[:4])
-    assert_limited_as_flagged(out, config.fbl.wheel_speed_limit)
+    assert_limited_as_flagged(out, config.fbl.wheel_speed_limit, controller != "fbl")
 
 
 @settings(max_examples=300, deadline=None)
 @given(poses, near, speed, speed)
 def test_fbl_is_finite_with_the_carrot_on_the_robot(pose, offset, vx, vy):
     carrot = CarrotPoint(0.0, pose.x + offset[0], pose.y + offset[1], vx, vy)
-    params = FblParams(rho=0.0)
+    params = FblParams(rho=0.0, catch_up_share=0.0)  # the references scaled as one
     out = fbl_law(params, 0.1, 0.5, pose, carrot)
     assert all(math.isfinite(v) for v in out[:4])
     assert_limited_as_flagged(out, params.wheel_speed_limit)

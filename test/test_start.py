@@ -25,15 +25,21 @@ def test_no_reverse_and_no_saturation_in_the_first_second_with_defaults(name):
     assert not np.any(s["singular"]) and not np.any(s["ref_limited"])
 
 
-def test_the_papers_start_stays_available():
+@pytest.mark.parametrize("share", [0.0, 0.5])
+def test_the_papers_start_stays_available(share):
     """``initial.lead = 0`` and ``initial.ramp = 0``: robot on the carrot, e_l(0) = -rho, and the
-    law drives it backwards at the wheel-speed limit, as the paper's runs start."""
+    law drives it backwards, as the paper's runs start: at the wheel-speed limit with the
+    references scaled as one (share 0); with the catch-up yielding first, at the carrot's
+    feed-forward 5 rad/s plus half of the 3 rad/s headroom it leaves."""
     path = make_path("line")
-    config = loop_config({"initial.lead": 0.0, "initial.ramp": 0.0})
+    config = loop_config({"initial.lead": 0.0, "initial.ramp": 0.0,
+                          "fbl.catch_up_share": share})
     s = run_closed_loop(path, config, 1.0).series
     assert s["e_l"][0] == pytest.approx(-FblParams().rho)
-    assert np.min([s["omega_r_ref"], s["omega_l_ref"]]) == pytest.approx(
-        -config.fbl.wheel_speed_limit)
+    limit = config.fbl.wheel_speed_limit
+    steer = path.sample(0.0).speed / config.robot.chassis.wheel_radius
+    expected = limit if share == 0.0 else steer + share * (limit - steer)
+    assert np.min([s["omega_r_ref"], s["omega_l_ref"]]) == pytest.approx(-expected)
 
 
 def test_the_lead_is_the_distance_to_the_carrot():

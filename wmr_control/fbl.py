@@ -10,8 +10,11 @@ Corrections from ERRATA.md that this module follows:
   factor ``1/cos e_theta`` becomes ``cos e_theta / min_cos^2`` (continuous, zero abeam: the robot
   turns toward the carrot), and ``d`` is kept at least ``min_distance``. The law stays bounded, is
   unchanged outside these bands, and so recovers as soon as the geometry allows;
-* the wheel-speed references are scaled down together (same turn radius) to at most
-  ``wheel_speed_limit``.
+* the wheel-speed references stay within ``wheel_speed_limit``, the catch-up ``K_l e_l``
+  yielding first (:func:`limit_catch_up_first`, ``catch_up_share``): scaled down together
+  with the rest, as one factor (same turn radius), that choked the heading loop of a robot
+  left behind the carrot into a sustained limit cycle (docs/convergence.md). Where nothing
+  reaches the limit, the law is the paper's.
 """
 
 from __future__ import annotations
@@ -50,6 +53,14 @@ class FblParams(ParamGroup):
                                         "ERRATA.md: top speed about 0.8 m/s = 8 rad/s x r",
                                         maximum=1e6, bounds="at most 1e6 rad/s (in effect "
                                         "no limit)")
+    catch_up_share: float = param(
+        0.5, "1", "share of the wheel-speed headroom that the catch-up (eq. 13's K_l e_l) may "
+        "use beyond what steering (the carrot's feed-forward and K_theta e_theta) needs; the "
+        "catch-up yields first, so the heading keeps its authority at the limit (0: off, the "
+        "references are scaled together as one, which can lock a start with a heading error "
+        "into a limit cycle)", "design value: 0.25-0.75 converge from every start of the "
+        "region-of-attraction map (docs/convergence.md)", minimum=0.0, maximum=1.0,
+        bounds="a share: [0, 1]")
     min_cos: float = param(0.1, "1", "smallest |cos e_theta| used in f_2^-1 (abeam singularity)",
                            "design value", minimum=0.0, maximum=1.0, min_exclusive=True,
                            bounds="a cosine: (0, 1]")
@@ -167,15 +178,16 @@ def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Po
     return FblOutput(*fbl_kernel(
         float(p.k_l), float(p.k_theta), float(p.rho), float(p.min_distance), float(p.min_cos),
         float(p.curvature_compensation), float(p.chord_goal), float(p.goal_blend_speed),
-        float(p.wheel_speed_limit), float(wheel_radius), float(track_width), float(pose.x),
-        float(pose.y), float(pose.theta), float(carrot.x), float(carrot.y), float(carrot.vx),
-        float(carrot.vy), float(carrot.omega)))
+        float(p.wheel_speed_limit), float(p.catch_up_share), float(wheel_radius),
+        float(track_width), float(pose.x), float(pose.y), float(pose.theta), float(carrot.x),
+        float(carrot.y), float(carrot.vx), float(carrot.vy), float(carrot.omega)))
 
 
 @kernel
 def fbl_kernel(k_l: float, k_theta: float, rho: float, min_distance: float, min_cos: float,
                curvature_compensation: float, chord_goal: float, goal_blend_speed: float,
-               wheel_speed_limit: float, r: float, b: float, x: float, y: float, theta: float,
+               wheel_speed_limit: float, catch_up_share: float, r: float, b: float, x: float,
+               y: float, theta: float,
                c_x: float, c_y: float, c_vx: float, c_vy: float, c_omega: float
                ) -> tuple[float, float, float, float, bool, bool]:
     """:func:`fbl_law` on plain numbers (FblParams' fields, the pose, the carrot): the fields of
@@ -210,9 +222,11 @@ def fbl_kernel(k_l: float, k_theta: float, rho: float, min_distance: float, min_
         inv_a = 2.0 * cos_e / (r * c0 * c0)
     # Right-hand side of eq. 13: K e - f_1R v_ref (f_1R of eq. 11), with an optional heading
     # goal (the variants below).
-    p = k_l * e_l - (f1_l[0] * c_vx + f1_l[1] * c_vy)
+    catch_up = k_l * e_l  # row 1 of K e: closing the gap to the carrot
+    p = catch_up - (f1_l[0] * c_vx + f1_l[1] * c_vy)
     feed = f1_t[0] * c_vx + f1_t[1] * c_vy  # row 2 of f_1R v_ref
     w_sum = -p * inv_a
+    catch_sum = -catch_up * inv_a  # the catch-up's part of w_sum (the law is affine in it)
     if chord_goal != 0.0 and c_speed > 1e-9:
         # The improved law: the output is y = e_theta - e_theta*, with e_theta* the angle from
         # the robot's heading to the chord of the path between the robot and the carrot, for a
@@ -248,7 +262,8 @@ def fbl_kernel(k_l: float, k_theta: float, rho: float, min_distance: float, min_
         alpha_rate = weight * alpha * (1.0 - squash * squash)
         goal = weight * (alpha * delta + (1.0 - 2.0 * alpha) * half_chord)
         q = k_theta * wrap_angle(e_theta - goal) - feed + alpha_rate * c_omega
-        w_diff = -(q + frak_b * w_sum) / ((1.0 - alpha_rate) * turn)
+        row_2 = (1.0 - alpha_rate) * turn
+        w_diff = -(q + frak_b * w_sum) / row_2
     else:
         e_theta_goal = 0.0
         if curvature_compensation != 0.0:
@@ -257,9 +272,13 @@ def fbl_kernel(k_l: float, k_theta: float, rho: float, min_distance: float, min_
                             * math.asin(chord))
         q = k_theta * (e_theta - e_theta_goal) - feed
         # f_2^-1 in closed form: row 1 of f_2 fixes the sum, row 2 then the difference.
-        w_diff = -(q + frak_b * w_sum) / turn
+        row_2 = turn
+        w_diff = -(q + frak_b * w_sum) / row_2
     omega_r, omega_l = 0.5 * (w_sum + w_diff), 0.5 * (w_sum - w_diff)
-    omega_r, omega_l, limited = limit_wheel_speeds(omega_r, omega_l, wheel_speed_limit)
+    catch_diff = -frak_b * catch_sum / row_2  # the difference that keeps e_theta's row exact
+    omega_r, omega_l, limited = limit_catch_up_first(
+        omega_r, omega_l, 0.5 * (catch_sum + catch_diff), 0.5 * (catch_sum - catch_diff),
+        wheel_speed_limit, catch_up_share)
     return omega_r, omega_l, e_l, e_theta, singular, limited
 
 
@@ -277,6 +296,36 @@ def goal_weight(params: FblParams, speed: float) -> float:
 def _goal_weight(blend: float, speed: float) -> float:
     """:func:`goal_weight` for the blend speed ``blend`` [m/s]."""
     return min(1.0, speed / blend) if blend > 0.0 else 1.0
+
+
+@kernel
+def limit_catch_up_first(omega_r: float, omega_l: float, catch_r: float, catch_l: float,
+                         limit: float, share: float) -> tuple[float, float, bool]:
+    """Eq. 13's references within ``limit``, the catch-up yielding first (docs/convergence.md).
+
+    ``(catch_r, catch_l)`` is the part of ``(omega_r, omega_l)`` that the linear error's feedback
+    ``K_l e_l`` contributes; the rest, ``s``, steers (the carrot's feed-forward and the heading
+    feedback). With ``peak(s) < limit`` the catch-up is scaled by the largest ``lambda`` in [0, 1]
+    that keeps ``peak(s + lambda c) <= peak(s) + share (limit - peak(s))``: the heading loop
+    keeps the rest of the headroom, so both errors still obey eq. 14, ``de_theta/dt =
+    K_theta e_theta`` at once and ``de_l/dt = lambda K_l e_l`` (a slower catch-up). Where the
+    steering alone reaches the limit, and with ``share <= 0``, the references are scaled
+    together as before (:func:`limit_wheel_speeds`: the curvature kept)."""
+    if share <= 0.0:
+        return limit_wheel_speeds(omega_r, omega_l, limit)
+    steer_r, steer_l = omega_r - catch_r, omega_l - catch_l
+    steer_peak = max(abs(steer_r), abs(steer_l))
+    if steer_peak >= limit:
+        return limit_wheel_speeds(omega_r, omega_l, limit)
+    bound = steer_peak + share * (limit - steer_peak)
+    if max(abs(omega_r), abs(omega_l)) <= bound:
+        return omega_r, omega_l, False
+    lam = 1.0  # |steer + c| > bound >= |steer| implies c has the sign of the excess
+    if abs(omega_r) > bound:
+        lam = min(lam, (math.copysign(bound, catch_r) - steer_r) / catch_r)
+    if abs(omega_l) > bound:
+        lam = min(lam, (math.copysign(bound, catch_l) - steer_l) / catch_l)
+    return steer_r + lam * catch_r, steer_l + lam * catch_l, True
 
 
 @kernel

@@ -407,7 +407,8 @@ def fbl_dynamic_loop(data: np.ndarray, k0: int, k1: int, carrot: np.ndarray, per
         if k % fbl_every == 0:
             (fbl_out[0], fbl_out[1], fbl_out[2], fbl_out[3], singular, limited) = fbl_kernel(
                 gains[0], gains[1], gains[2], gains[3], gains[4], gains[5], gains[6], gains[7],
-                gains[8], gains[9], gains[10], x, y, theta, c_x, c_y, c_vx, c_vy, c_omega)
+                gains[8], gains[9], gains[10], gains[11], x, y, theta, c_x, c_y, c_vx, c_vy,
+                c_omega)
             fbl_out[4] = 1.0 if singular else 0.0
             fbl_out[5] = 1.0 if limited else 0.0
         ref_r, ref_l = fbl_out[0], fbl_out[1]
@@ -455,7 +456,8 @@ def _run_compiled(loop: ClosedLoop, data: np.ndarray, every: int,
     f, c = cfg.fbl, cfg.robot.chassis
     gains = np.array([f.k_l, f.k_theta, f.rho, f.min_distance, f.min_cos,
                       f.curvature_compensation, f.chord_goal, f.goal_blend_speed,
-                      f.wheel_speed_limit, c.wheel_radius, c.track_width], dtype=np.float64)
+                      f.wheel_speed_limit, f.catch_up_share, c.wheel_radius, c.track_width],
+                     dtype=np.float64)
     right, left = loop.pid.right, loop.pid.left
     pid = np.array([right.q0, right.q1, right.q2, right.limit], dtype=np.float64)
     pid_state = np.array([right.e1, right.e2, right.u, left.e1, left.e2, left.u],
