@@ -11,8 +11,12 @@ come out of any source of the same signals:
 * along-path lag: the arc length from the robot's projection on the path to the carrot, and
   the robot's heading error against the path tangent there (see :func:`along_path`);
 * saturation shares: the fraction of samples with a voltage at the PID's output clamp
-  (``pid.voltage_limit``, at most the supply), and with a wheel-speed reference at the FBL limit;
-* every figure above over the whole run and, suffixed ``_settled``, from ``SETTLE_S`` on;
+  (``pid.voltage_limit``, at most the supply), with a wheel-speed reference at the FBL limit,
+  and with references the limiter changed (the ``ref_limited`` flag: at the limit, or the
+  catch-up cut below it, ``fbl.limit_catch_up_first``);
+* the median of ``|e_l|`` (a steady figure that a few transient samples do not move);
+* every figure above over the whole run and, suffixed ``_settled``, from ``settle`` seconds on
+  (``SETTLE_S`` by default; ``wmr sweep --settle`` and ``wmr convergence`` set it);
 * electrical energy, one definition with the plant's (``plant.DynamicPlant.energy``): the
   energy the armatures take, ``sum_j int u_a,j i_j dt``. With ``u_a = R_a i + L_a di/dt +
   K_e N omega`` that is ``sum_j int (R_a i_j^2 + K_e N omega_j i_j) dt`` (copper loss plus
@@ -163,9 +167,11 @@ def _path_figures(series: Mapping[str, np.ndarray], xt: np.ndarray, lag: np.ndar
                   heading: np.ndarray, u_peak: np.ndarray, ref_peak: np.ndarray,
                   voltage_limit: float, wheel_speed_limit: float, suffix: str
                   ) -> dict[str, float]:
+    limited = series.get("ref_limited")
     return {
         f"e_l_rms{suffix}_m": _rms(series["e_l"]),
         f"e_l_max{suffix}_m": _max_abs(series["e_l"]),
+        f"e_l_median{suffix}_m": _median_abs(series["e_l"]),
         f"e_theta_rms{suffix}_rad": _rms(series["e_theta"]),
         f"e_theta_max{suffix}_rad": _max_abs(series["e_theta"]),
         f"cross_track_rms{suffix}_m": _rms(xt),
@@ -174,7 +180,13 @@ def _path_figures(series: Mapping[str, np.ndarray], xt: np.ndarray, lag: np.ndar
         f"heading_error_max{suffix}_rad": _max_abs(heading),
         f"voltage_saturation_share{suffix}": _share(u_peak >= voltage_limit * (1 - 1e-9)),
         f"reference_saturation_share{suffix}": _share(ref_peak >= wheel_speed_limit * (1 - 1e-9)),
+        f"reference_limited_share{suffix}": (
+            math.nan if limited is None else _share(np.asarray(limited, float) != 0.0)),
     }
+
+
+def _median_abs(x: np.ndarray) -> float:
+    return float(np.median(np.abs(x))) if len(x) else math.nan
 
 
 def _share(flags: np.ndarray) -> float:

@@ -30,7 +30,7 @@ from typing import IO, Any
 import numpy as np
 
 from .loop import Faults, SimulationError, check_run_cost, loop_config, run_closed_loop
-from .metrics import tracking_metrics
+from .metrics import SETTLE_S, tracking_metrics
 from .params import ParameterError, parse_assignment, short_repr
 from .paths import check_path_keys, make_path
 from .sensors import NoiseParams
@@ -173,6 +173,8 @@ class SweepSpec:
     drop_share: float = 0.0
     plant_values: Mapping[str, Any] = field(default_factory=dict)  # the plant's own robot keys
     fault_seed: int = 0
+    settle: float | None = None  # s: the ``_settled`` metrics start here (``--settle``;
+    # None: metrics.SETTLE_S)
 
 
 @dataclass(frozen=True)
@@ -197,6 +199,10 @@ def prepare(spec: SweepSpec, point: Mapping[str, float]) -> Prepared:
                                        if k.startswith(spec.trajectory + ".")})
     duration = spec.duration if spec.duration is not None else path.duration
     check_run_cost(config, duration, "--duration")
+    if spec.settle is not None and not (math.isfinite(spec.settle)
+                                        and 0.0 <= spec.settle < duration):
+        raise ParameterError(f"--settle must be at least 0 s and below the run's duration "
+                             f"({duration:g} s), got {spec.settle:g}")
     faults = None
     if noise or spec.dead_motor or spec.drop_share or spec.plant_values:
         if spec.plant_values:
@@ -216,7 +222,8 @@ def run_point(spec: SweepSpec, point: Mapping[str, float]) -> dict[str, Any]:
     except SimulationError as exc:
         return {"status": f"diverged: {exc}".split(": no result")[0]}
     metrics = tracking_metrics(result.series, run.config.robot,
-                               run.config.fbl.wheel_speed_limit)
+                               run.config.fbl.wheel_speed_limit,
+                               settle=SETTLE_S if spec.settle is None else spec.settle)
     return {"status": "ok", **metrics}
 
 

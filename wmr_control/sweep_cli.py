@@ -11,6 +11,7 @@ from collections.abc import Callable
 from typing import Any
 
 from .controllers import CONTROLLERS
+from .metrics import SETTLE_S
 from .paths import PATHS
 from .sweep import (
     METRIC_COLUMNS,
@@ -43,7 +44,8 @@ def _spec(args: argparse.Namespace, trajectory: str | None = None,
     return SweepSpec(trajectory or args.trajectory,
                      duration if trajectory else args.duration, values, args.plant,
                      args.controller, args.dead_motor or "", args.drop_share,
-                     _assignments(args.plant_set), args.fault_seed)
+                     _assignments(args.plant_set), args.fault_seed,
+                     getattr(args, "settle", None))
 
 
 def _workers(args: argparse.Namespace) -> int:
@@ -204,6 +206,9 @@ def add_commands(sub: Any, common: Callable[[argparse.ArgumentParser], None]) ->
     p.add_argument("--random", action="append", default=[], metavar="KEY=DIST:A:B",
                    help="normal:MEAN:STD, uniform:LO:HI or loguniform:LO:HI (repeatable)")
     p.add_argument("--runs", type=int, help="draws with --random (default 100)")
+    p.add_argument("--settle", type=float, metavar="S",
+                   help=f"the _settled metrics start at S seconds (default {SETTLE_S:g}; starts "
+                   "off the path need longer: see wmr convergence)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random sample")
     p.add_argument("--metric", default=DEFAULT_METRIC,
                    help=f"the metric of the summary and the figure (default {DEFAULT_METRIC})")
