@@ -9,12 +9,12 @@ sim_plant:
     publish_rate: 200.0
     # simulated seconds per wall second when sim_plant publishes /clock (not in lockstep) [1]
     real_time_factor: 1.0
-    # initial x [m]
+    # initial x [m]: the default path's start (bringup and the launch file place the robot there)
     initial.x: 0.0
-    # initial y [m]
+    # initial y [m]: the default path's start (bringup and the launch file place the robot there)
     initial.y: 0.0
-    # initial heading [rad]
-    initial.theta: 0.0
+    # initial heading [rad]: the default path's start (bringup and the launch file place the robot there)
+    initial.theta: 0.7853481533948642
     # odometry x and y noise (standard deviation) [m]
     noise.position_std: 0.0
     # odometry heading noise [rad]
@@ -111,7 +111,7 @@ fbl_controller:
     rate: 200.0
     # largest |wheel-speed reference| [rad/s]
     wheel_speed_limit: 8.0
-    # share of the wheel-speed headroom that the catch-up (eq. 13's K_l e_l) may use beyond what steering (the carrot's feed-forward and K_theta e_theta) needs; the catch-up yields first, so the heading keeps its authority at the limit (0: off, the references are scaled together as one, which can lock a start with a heading error into a limit cycle) [1]
+    # share of the wheel-speed headroom left by the carrot's own motion by which the catch-up (eq. 13's K_l e_l) may change a wheel's reference, either way; the rest stays for steering (0: off, the references are only scaled together, which can lock a start with a heading error into a limit cycle) [1]
     catch_up_share: 0.5
     # smallest |cos e_theta| used in f_2^-1 (abeam singularity) [1]
     min_cos: 0.1

@@ -59,7 +59,8 @@ def test_simulate_kinematic_plant_and_overrides(tmp_path, capsys):
     assert column["y"] == pytest.approx(same["y"], abs=1e-9)
     gains = run_closed_loop(path, loop_config({"initial.y": 0.3}, plant="kinematic"),
                             2.0).series  # the default k_l: another run
-    assert np.max(np.abs(gains["y"] - same["y"])) > 1e-3
+    assert np.max(np.abs(gains["y"] - same["y"])) > 1e-4  # 0.5 mm (the catch-up is cut at
+    # half the headroom either way) against the 1e-9 of the same run
 
 
 def test_open_loop_step_response(tmp_path, capsys):

@@ -25,8 +25,8 @@ def square_max_cross_track(keys: dict) -> tuple[float, float]:
 @pytest.mark.parametrize("law", [{}, {"fbl.chord_goal": 1}])
 def test_slowing_at_corners_keeps_the_square_within_half_the_best_baseline(law):
     without, _ = square_max_cross_track(law)
-    assert without > BOUND  # without slowing, every corner overshoots (41 mm; 62 mm before
-    # the catch-up yielded to the steering, fbl.catch_up_share)
+    assert without > BOUND  # without slowing, every corner overshoots (41 mm; 100 mm before
+    # the catch-up was bounded, fbl.catch_up_share)
     with_corners, extra = square_max_cross_track({**law, **CORNERS})
     assert with_corners <= BOUND
     assert 0.0 < extra < 10.0  # what it costs: about 6.3 s over the 32 s lap

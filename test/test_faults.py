@@ -9,17 +9,15 @@ import rclpy
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from ros_helpers import spin_until
+from ros_helpers import Graph, spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from wmr_control.loop import Faults, loop_config, run_closed_loop
 from wmr_control.metrics import tracking_metrics
-from wmr_control.nodes.carrot import Carrot
 from wmr_control.nodes.common import carrot_msg, stamp_of, to_ns, wheel_msg, yaw_quaternion
 from wmr_control.nodes.fbl_controller import FblController
 from wmr_control.nodes.pid_controller import PidController
-from wmr_control.nodes.sim_plant import SimPlant
 from wmr_control.params import ParameterError, read_ros_params
 from wmr_control.paths import CarrotPoint, make_path
 from wmr_control.sensors import NoiseParams
@@ -32,13 +30,14 @@ NOMINAL = loop_config({}).robot
 @pytest.mark.parametrize("faults, bound_m", [
     (Faults(drop_share=0.1, seed=3), 1.1e-3),
     (Faults(noise=NoiseParams(position_std=0.005, heading_std=0.01, wheel_speed_std=0.05,
-                              seed=4)), 3.2e-3),
+                              seed=4)), 2.3e-3),
     (Faults(plant={"chassis.mass": 1.5 * NOMINAL.chassis.mass,
                    "chassis.inertia": 1.5 * NOMINAL.chassis.inertia}), 1.1e-3),
 ])
 def test_disturbed_runs_keep_tracking(faults, bound_m):
-    """RMS cross-track over 12 s of the mixed path within ~25 % of what each measures (0.88,
-    2.61, 0.88 mm; healthy 0.88 mm; README over 40 s: 1.08, 3.04, 1.06 mm)."""
+    """RMS cross-track over 12 s of the mixed path within ~25 % of what each measures (0.89,
+    1.80, 0.88 mm; healthy 0.88 mm; README over 40 s). The noisy run was 2.61 mm with the
+    references scaled as one: the catch-up's bound clips the noise on e_l both ways alike."""
     config = loop_config({})
     s = run_closed_loop(make_path("mixed"), config, 12.0, faults=faults).series
     assert all(np.all(np.isfinite(v)) for v in s.values())
@@ -50,9 +49,10 @@ def test_a_dead_motor_gives_no_nan_and_stays_in_limits():
     config = loop_config({})
     s = run_closed_loop(make_path("mixed"), config, 12.0, faults=Faults(dead_motor="right")).series
     assert all(np.all(np.isfinite(v)) for v in s.values())
-    # the controller asks for all it may (the references on the 8 rad/s limit), the dead
-    # wheel is only dragged along (the healthy one turns at up to 8 rad/s)
-    assert np.max(np.abs(s["omega_l_ref"])) == pytest.approx(8.0)
+    # the controller asks for all it may of the dead wheel (its reference on the 8 rad/s
+    # limit), which is only dragged along by the healthy one
+    assert np.max(np.abs(s["omega_r_ref"])) == pytest.approx(8.0)
+    assert np.max(np.abs(s["omega_l_ref"])) <= 8.0
     assert np.max(np.abs(s["omega_r"])) < 0.5
     # the dead side gets 0 V: its current is only what its back-EMF drives through R_a
     m = NOMINAL.motor
@@ -195,36 +195,32 @@ def test_pid_watchdog_zeroes_and_recovers_in_simulated_time(context):
 def test_killed_controller_cuts_the_motors_and_the_loop_recovers(context):
     """In real time: pid_controller disappears, sim_plant's watchdog applies 0 V and the robot
     falls behind; a new one takes over and the robot is back within 6 cm of the carrot (it
-    tracks 5 cm = rho behind it; README: back within 6 cm 5 s after a 2 s kill)."""
-    nodes = [SimPlant(context=context), Carrot(context=context,
-                                              parameter_overrides=[Parameter("trajectory",
-                                                                             value="circle")]),
-             FblController(context=context), PidController(context=context)]
-    plant, carrot = nodes[0], nodes[1]
-    ex = SingleThreadedExecutor(context=context)
-    for n in nodes:
-        ex.add_node(n)
+    tracks 5 cm = rho behind it; README: back within 6 cm after a 2 s kill). sim_plant spins
+    on its own thread, as in its own process (ros_helpers.Graph)."""
+    graph = Graph(context, trajectory="circle")
+    plant = graph.plant
 
     def behind() -> float:
-        c = carrot.sample(carrot.get_clock().now().nanoseconds)
+        c = graph.carrot.sample(graph.carrot.get_clock().now().nanoseconds)
         p = plant.plant.state.pose
         return float(np.hypot(c.x - p.x, c.y - p.y))
 
     try:
-        assert spin_until(ex, lambda: plant.voltage != (0.0, 0.0) and behind() < 0.06,
+        assert graph.spin(until=lambda: plant.voltage != (0.0, 0.0) and behind() < 0.06,
                           timeout=10.0)
-        ex.remove_node(nodes[3])
-        nodes[3].destroy_node()  # killed
-        assert spin_until(ex, lambda: plant.voltage == (0.0, 0.0), timeout=1.0)
+        old = graph.pid
+        graph.ex.remove_node(old)
+        old.destroy_node()  # killed
+        assert graph.spin(until=lambda: plant.voltage == (0.0, 0.0), timeout=1.0)
         assert plant.stale_commands > 0
-        assert spin_until(ex, lambda: behind() > 0.2)  # it fell behind the carrot
-        restarted = PidController(context=context)
-        nodes[3] = restarted
-        ex.add_node(restarted)
-        assert spin_until(ex, lambda: behind() < 0.06, timeout=15.0)  # caught up again
+        assert graph.spin(until=lambda: behind() > 0.2)  # it fell behind the carrot
+        graph.pid = PidController(context=context)
+        graph.ex.add_node(graph.pid)
+        # caught up again: the gap closes at the catch-up rate, half the headroom the circle's
+        # outer wheel leaves (0.12 m/s)
+        assert graph.spin(until=lambda: behind() < 0.06, timeout=20.0)
     finally:
-        for n in nodes:
-            n.destroy_node()
+        graph.close()
 
 
 def test_sim_plant_refuses_a_bad_voltage_and_warns(context):

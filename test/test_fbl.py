@@ -135,11 +135,14 @@ def test_recovers_from_the_singular_set(share, seconds):
     assert abs(final.e_l) < 1e-3 and abs(final.e_theta) < 1e-3
 
 
-def test_carrot_behind_reverses():
-    """The steering alone is beyond the limit (e_theta = pi): the references are scaled as
-    one, and the paper's law reverses toward the carrot."""
-    out = fbl_law(FblParams(), R, B, Pose(0, 0, 0), CarrotPoint(0, -1.0, 0.0, 0.0, 0.0))
-    assert out.omega_r_ref + out.omega_l_ref < 0
+@pytest.mark.parametrize("share", [0.0, 0.5])
+def test_carrot_behind_reverses(share):
+    """The paper's law reverses toward a carrot behind, scaled onto the limit (its heading
+    feedback alone is beyond it at e_theta = pi)."""
+    params = FblParams(catch_up_share=share)
+    out = fbl_law(params, R, B, Pose(0, 0, 0), CarrotPoint(0, -1.0, 0.0, 0.0, 0.0))
+    assert out.limited and out.omega_r_ref + out.omega_l_ref < 0
+    assert max(abs(out.omega_r_ref), abs(out.omega_l_ref)) == params.wheel_speed_limit
 
 
 def test_limit_keeps_the_turn_radius():
@@ -214,30 +217,33 @@ def _error_rates(pose, carrot, omega_r, omega_l):
                  + f_2[i][1] * omega_l for i in range(2))
 
 
-def test_catch_up_yields_first_and_the_heading_keeps_eq_14():
+def test_the_catch_up_takes_its_share_of_the_headroom_and_the_heading_keeps_eq_14():
     """Robot 0.3 m behind a 0.5 m/s carrot with a small heading error: eq. 13 asks for
-    0.5 + 40 * 0.25 m/s, far beyond the 0.8 m/s the wheels allow. The catch-up alone is cut
-    (to half the headroom the steering leaves): de_theta/dt = K_theta e_theta still holds
-    exactly, de_l/dt is a share lambda in (0, 1) of K_l e_l, and the peak wheel speed is
-    the steering's plus half of what it leaves."""
+    0.5 + 40 * 0.25 m/s, far beyond the 0.8 m/s the wheels allow. The catch-up alone is cut,
+    to half the headroom the carrot's 5 rad/s leave (6.5 rad/s with the heading feedback left
+    out); then nothing exceeds the limit, so de_theta/dt = K_theta e_theta holds exactly and
+    de_l/dt is a share lambda in (0, 1) of K_l e_l. Scaled as one (share 0), the heading row
+    is scaled too."""
     params = FblParams()
-    pose = Pose(-0.3, 0.0, 0.01)
+    pose = Pose(-0.3, 0.0, 0.002)
     carrot = CarrotPoint(0.0, 0.0, 0.0, 0.5, 0.0)
     out = fbl_law(params, R, B, pose, carrot)
     assert out.limited and not out.singular
+    assert max(abs(out.omega_r_ref), abs(out.omega_l_ref)) < params.wheel_speed_limit
     de_l, de_theta = _error_rates(pose, carrot, out.omega_r_ref, out.omega_l_ref)
     assert de_theta == pytest.approx(params.k_theta * out.e_theta, rel=1e-9)
     share = de_l / (params.k_l * out.e_l)
     assert 0.0 < share < 1.0
-    steer = fbl_law(params.replace({"fbl.k_l": -1e-300}), R, B, pose, carrot)  # no catch-up
-    steer_peak = max(abs(steer.omega_r_ref), abs(steer.omega_l_ref))
-    peak = max(abs(out.omega_r_ref), abs(out.omega_l_ref))
-    assert peak == pytest.approx(steer_peak + 0.5 * (params.wheel_speed_limit - steer_peak),
-                                 rel=1e-12)
+    tiny = -1e-300  # a gain of (almost) nothing: that row's feedback left out
+    feed = fbl_law(params.replace({"fbl.k_l": tiny, "fbl.k_theta": tiny}), R, B, pose, carrot)
+    catch = fbl_law(params.replace({"fbl.k_theta": tiny}), R, B, pose, carrot)
+    feed_peak = max(abs(feed.omega_r_ref), abs(feed.omega_l_ref))
+    assert feed_peak == pytest.approx(0.5 / R, rel=1e-2)  # the carrot's 0.5 m/s (and its bearing)
+    assert max(abs(catch.omega_r_ref), abs(catch.omega_l_ref)) == pytest.approx(
+        feed_peak + 0.5 * (params.wheel_speed_limit - feed_peak), rel=1e-12)
     old = fbl_law(params.replace({"fbl.catch_up_share": 0.0}), R, B, pose, carrot)
-    de_l_old, de_theta_old = _error_rates(pose, carrot, old.omega_r_ref, old.omega_l_ref)
-    assert abs(de_theta_old - params.k_theta * out.e_theta) > 0.1  # one factor: the heading
-    # row is scaled too, and the carrot's motion no longer cancelled
+    _, de_theta_old = _error_rates(pose, carrot, old.omega_r_ref, old.omega_l_ref)
+    assert abs(de_theta_old - params.k_theta * out.e_theta) > 0.1
 
 
 @settings(max_examples=400, deadline=None)
@@ -245,9 +251,9 @@ def test_catch_up_yields_first_and_the_heading_keeps_eq_14():
        st.floats(-0.8, 0.8), st.floats(-0.8, 0.8), st.floats(0.05, 1.0))
 def test_limited_references_keep_the_heading_row_or_sit_on_the_limit(x, y, theta, vx, vy,
                                                                       share):
-    """Every output of the default law: within the limit; unlimited, eq. 14 exactly (the
-    paper's law); limited, either the heading row exact with a catch-up share lambda in
-    [0, 1], or the steering alone over the limit and scaled onto it."""
+    """Every output of the law: within the limit; unlimited, eq. 14 exactly (the paper's
+    law); limited, either the heading row exact with a catch-up share lambda in [0, 1] (only
+    the catch-up cut), or scaled as one onto the limit."""
     params = FblParams(catch_up_share=share)
     pose, carrot = Pose(x, y, theta), CarrotPoint(0.0, 0.0, 0.0, vx, vy)
     out = fbl_law(params, R, B, pose, carrot)

@@ -28,9 +28,9 @@ def test_no_reverse_and_no_saturation_in_the_first_second_with_defaults(name):
 @pytest.mark.parametrize("share", [0.0, 0.5])
 def test_the_papers_start_stays_available(share):
     """``initial.lead = 0`` and ``initial.ramp = 0``: robot on the carrot, e_l(0) = -rho, and the
-    law drives it backwards, as the paper's runs start: at the wheel-speed limit with the
-    references scaled as one (share 0); with the catch-up yielding first, at the carrot's
-    feed-forward 5 rad/s plus half of the 3 rad/s headroom it leaves."""
+    law slows it down, as the paper's runs start: backwards at the wheel-speed limit with the
+    references scaled as one (share 0); with the catch-up bounded, by half of the 3 rad/s
+    headroom the carrot's 5 rad/s leave (3.5 rad/s)."""
     path = make_path("line")
     config = loop_config({"initial.lead": 0.0, "initial.ramp": 0.0,
                           "fbl.catch_up_share": share})
@@ -38,8 +38,8 @@ def test_the_papers_start_stays_available(share):
     assert s["e_l"][0] == pytest.approx(-FblParams().rho)
     limit = config.fbl.wheel_speed_limit
     steer = path.sample(0.0).speed / config.robot.chassis.wheel_radius
-    expected = limit if share == 0.0 else steer + share * (limit - steer)
-    assert np.min([s["omega_r_ref"], s["omega_l_ref"]]) == pytest.approx(-expected)
+    expected = -limit if share == 0.0 else steer - share * (limit - steer)
+    assert np.min([s["omega_r_ref"], s["omega_l_ref"]]) == pytest.approx(expected)
 
 
 def test_the_lead_is_the_distance_to_the_carrot():

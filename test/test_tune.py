@@ -31,13 +31,14 @@ def test_tiny_budget_improves_the_cost_over_its_start() -> None:
 
 
 def test_diverging_run_gets_the_penalty() -> None:
-    # no integral action and a small proportional gain: the robot leaves the circle (18 mm)
+    # no integral action and a small proportional gain: the robot leaves the circle (103 mm;
+    # 39 mm with the default kp, whose wheels lag their references for want of an integral)
     spec = SweepSpec("circle", duration=6.0, values={"pid.ki": 0.0})
-    objective = Objective(spec, ("pid.kp",), Weights(diverge_m=0.01))
+    objective = Objective(spec, ("pid.kp",), Weights(diverge_m=0.05))
     row = objective.row([1.0])
-    assert row["status"] == "ok" and row["cross_track_max_m"] > 0.01
+    assert row["status"] == "ok" and row["cross_track_max_m"] > 0.05
     assert objective([1.0]) >= PENALTY
-    assert objective([12.0]) < 0.01  # the default gain stays within the bound
+    assert objective([12.0]) < 0.05  # the default gain stays within the bound: no penalty
     assert cost_of({"status": "diverged: at t = 1 s"}, Weights()) >= PENALTY
 
 

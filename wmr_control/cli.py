@@ -493,6 +493,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .sweep_cli import add_commands  # wmr sweep, wmr tune (issue 14)
 
     add_commands(sub, common)
+    from .convergence_cli import add_command  # wmr convergence (issue 27)
+
+    add_command(sub, common)
     return parser
 
 

@@ -10,11 +10,13 @@ Corrections from ERRATA.md that this module follows:
   factor ``1/cos e_theta`` becomes ``cos e_theta / min_cos^2`` (continuous, zero abeam: the robot
   turns toward the carrot), and ``d`` is kept at least ``min_distance``. The law stays bounded, is
   unchanged outside these bands, and so recovers as soon as the geometry allows;
-* the wheel-speed references stay within ``wheel_speed_limit``, the catch-up ``K_l e_l``
-  yielding first (:func:`limit_catch_up_first`, ``catch_up_share``): scaled down together
-  with the rest, as one factor (same turn radius), that choked the heading loop of a robot
-  left behind the carrot into a sustained limit cycle (docs/convergence.md). Where nothing
-  reaches the limit, the law is the paper's.
+* the wheel-speed references stay within ``wheel_speed_limit``: the catch-up ``K_l e_l`` may
+  change a wheel's reference by a share (``catch_up_share``) of the headroom the carrot's own
+  motion leaves, then the references are scaled down together (same turn radius) where they
+  still exceed the limit (:func:`limit_catch_up_first`). Scaled as one alone, the catch-up of
+  a robot left behind the carrot pinned a wheel at the limit and locked the heading loop into
+  a sustained limit cycle (docs/convergence.md). Where the catch-up stays within its share
+  and nothing reaches the limit, the law is the paper's.
 """
 
 from __future__ import annotations
@@ -54,12 +56,11 @@ class FblParams(ParamGroup):
                                         maximum=1e6, bounds="at most 1e6 rad/s (in effect "
                                         "no limit)")
     catch_up_share: float = param(
-        0.5, "1", "share of the wheel-speed headroom that the catch-up (eq. 13's K_l e_l) may "
-        "use beyond what steering (the carrot's feed-forward and K_theta e_theta) needs; the "
-        "catch-up yields first, so the heading keeps its authority at the limit (0: off, the "
-        "references are scaled together as one, which can lock a start with a heading error "
-        "into a limit cycle)", "design value: 0.25-0.75 converge from every start of the "
-        "region-of-attraction map (docs/convergence.md)", minimum=0.0, maximum=1.0,
+        0.5, "1", "share of the wheel-speed headroom left by the carrot's own motion by which "
+        "the catch-up (eq. 13's K_l e_l) may change a wheel's reference, either way; the rest "
+        "stays for steering (0: off, the references are only scaled together, which can lock "
+        "a start with a heading error into a limit cycle)", "design value: every start of the "
+        "region-of-attraction map converges (docs/convergence.md)", minimum=0.0, maximum=1.0,
         bounds="a share: [0, 1]")
     min_cos: float = param(0.1, "1", "smallest |cos e_theta| used in f_2^-1 (abeam singularity)",
                            "design value", minimum=0.0, maximum=1.0, min_exclusive=True,
@@ -261,7 +262,8 @@ def fbl_kernel(k_l: float, k_theta: float, rho: float, min_distance: float, min_
         delta = expected + CHORD_MAX_TURN * squash
         alpha_rate = weight * alpha * (1.0 - squash * squash)
         goal = weight * (alpha * delta + (1.0 - 2.0 * alpha) * half_chord)
-        q = k_theta * wrap_angle(e_theta - goal) - feed + alpha_rate * c_omega
+        heading_fb = k_theta * wrap_angle(e_theta - goal)
+        q = heading_fb - feed + alpha_rate * c_omega
         row_2 = (1.0 - alpha_rate) * turn
         w_diff = -(q + frak_b * w_sum) / row_2
     else:
@@ -270,15 +272,19 @@ def fbl_kernel(k_l: float, k_theta: float, rho: float, min_distance: float, min_
             chord = max(-1.0, min(1.0, 0.5 * rho * carrot_curvature(c_vx, c_vy, c_omega)))
             e_theta_goal = (curvature_compensation * _goal_weight(goal_blend_speed, c_speed)
                             * math.asin(chord))
-        q = k_theta * (e_theta - e_theta_goal) - feed
+        heading_fb = k_theta * (e_theta - e_theta_goal)
+        q = heading_fb - feed
         # f_2^-1 in closed form: row 1 of f_2 fixes the sum, row 2 then the difference.
         row_2 = turn
         w_diff = -(q + frak_b * w_sum) / row_2
     omega_r, omega_l = 0.5 * (w_sum + w_diff), 0.5 * (w_sum - w_diff)
-    catch_diff = -frak_b * catch_sum / row_2  # the difference that keeps e_theta's row exact
+    # The law is affine in both rows of K e: their parts of the references, each with the
+    # difference that keeps e_theta's row exact (w_diff depends on w_sum through B).
+    catch_diff = -frak_b * catch_sum / row_2
+    heading_diff = -heading_fb / row_2
     omega_r, omega_l, limited = limit_catch_up_first(
         omega_r, omega_l, 0.5 * (catch_sum + catch_diff), 0.5 * (catch_sum - catch_diff),
-        wheel_speed_limit, catch_up_share)
+        0.5 * heading_diff, -0.5 * heading_diff, wheel_speed_limit, catch_up_share)
     return omega_r, omega_l, e_l, e_theta, singular, limited
 
 
@@ -300,32 +306,30 @@ def _goal_weight(blend: float, speed: float) -> float:
 
 @kernel
 def limit_catch_up_first(omega_r: float, omega_l: float, catch_r: float, catch_l: float,
-                         limit: float, share: float) -> tuple[float, float, bool]:
-    """Eq. 13's references within ``limit``, the catch-up yielding first (docs/convergence.md).
+                         heading_r: float, heading_l: float, limit: float, share: float
+                         ) -> tuple[float, float, bool]:
+    """Eq. 13's references within ``limit``, the catch-up bounded first (docs/convergence.md).
 
-    ``(catch_r, catch_l)`` is the part of ``(omega_r, omega_l)`` that the linear error's feedback
-    ``K_l e_l`` contributes; the rest, ``s``, steers (the carrot's feed-forward and the heading
-    feedback). With ``peak(s) < limit`` the catch-up is scaled by the largest ``lambda`` in [0, 1]
-    that keeps ``peak(s + lambda c) <= peak(s) + share (limit - peak(s))``: the heading loop
-    keeps the rest of the headroom, so both errors still obey eq. 14, ``de_theta/dt =
-    K_theta e_theta`` at once and ``de_l/dt = lambda K_l e_l`` (a slower catch-up). Where the
-    steering alone reaches the limit, and with ``share <= 0``, the references are scaled
-    together as before (:func:`limit_wheel_speeds`: the curvature kept)."""
+    The references are ``f + c + h``: ``c = (catch_r, catch_l)`` is what the linear error's
+    feedback ``K_l e_l`` asks, ``h = (heading_r, heading_l)`` what the heading feedback
+    ``K_theta e_theta`` asks, and ``f`` the rest, the carrot's own motion (``f_1R v_ref``).
+    The catch-up is scaled by ``lambda = min(1, share (limit - peak(f)) / peak(c))``: it may
+    change a wheel's reference by at most that share of the headroom the carrot's motion
+    leaves (none where ``f`` alone is at the limit), either way, so the rest is kept for
+    steering and noise on ``e_l`` is clipped without a bias. Then, as before, ``f + lambda c +
+    h`` is scaled as one onto the limit where it exceeds it (the curvature kept). Unscaled,
+    both errors obey eq. 14: ``de_theta/dt = K_theta e_theta`` and ``de_l/dt = lambda K_l
+    e_l``. With ``share <= 0``: the paper's law scaled as one (:func:`limit_wheel_speeds`),
+    which locked a robot left behind the carrot into a limit cycle."""
     if share <= 0.0:
         return limit_wheel_speeds(omega_r, omega_l, limit)
-    steer_r, steer_l = omega_r - catch_r, omega_l - catch_l
-    steer_peak = max(abs(steer_r), abs(steer_l))
-    if steer_peak >= limit:
-        return limit_wheel_speeds(omega_r, omega_l, limit)
-    bound = steer_peak + share * (limit - steer_peak)
-    if max(abs(omega_r), abs(omega_l)) <= bound:
-        return omega_r, omega_l, False
-    lam = 1.0  # |steer + c| > bound >= |steer| implies c has the sign of the excess
-    if abs(omega_r) > bound:
-        lam = min(lam, (math.copysign(bound, catch_r) - steer_r) / catch_r)
-    if abs(omega_l) > bound:
-        lam = min(lam, (math.copysign(bound, catch_l) - steer_l) / catch_l)
-    return steer_r + lam * catch_r, steer_l + lam * catch_l, True
+    feed_r, feed_l = omega_r - catch_r - heading_r, omega_l - catch_l - heading_l
+    room = share * max(limit - max(abs(feed_r), abs(feed_l)), 0.0)
+    catch_peak = max(abs(catch_r), abs(catch_l))
+    lam = 1.0 if catch_peak <= room else room / catch_peak
+    omega_r, omega_l, scaled = limit_wheel_speeds(feed_r + lam * catch_r + heading_r,
+                                                  feed_l + lam * catch_l + heading_l, limit)
+    return omega_r, omega_l, scaled or lam < 1.0
 
 
 @kernel

@@ -222,6 +222,7 @@ class ClosedLoop:
         plant_config = config
         if self.faults.plant:
             plant_config = dataclasses.replace(config, robot=robot.replace(self.faults.plant))
+        self._plant_config = plant_config
         self.plant = make_plant(plant_config, config.initial.resolve(path))
         self.pid = WheelSpeedPid(config.pid, config.pid.output_limit(robot.motor.supply_voltage))
         self.fbl_every = ratio(config.fbl.period, config.pid.period, "1 / fbl.rate", "pid.period")
@@ -238,6 +239,10 @@ class ClosedLoop:
         self._rng = np.random.default_rng(self.faults.seed)
         self._seen: tuple[Pose, float, float] | None = None  # the controllers' last sample
         self._command = (0.0, 0.0)  # what the plant applies (kept when a command is lost)
+        #: disturbances (``disturbances.py``): the supply sagging to this voltage, a wheel
+        #: ("right" / "left") held still by hand
+        self.supply_cap = math.inf
+        self.held_wheel = ""
         noise = self.faults.noise
         #: whether :func:`run_closed_loop` runs this loop compiled (:func:`fbl_dynamic_loop`):
         #: the FBL law on the dynamic plant without sensor noise or lost messages
@@ -287,9 +292,23 @@ class ClosedLoop:
         row = (t, pose.x, pose.y, pose.theta, carrot.x, carrot.y, carrot.vx, carrot.vy, out.e_l,
                out.e_theta, out.omega_r_ref, out.omega_l_ref, omega_r, omega_l, u_r, u_l,
                state.current_r, state.current_l, float(out.singular), float(out.limited))
+        if self.supply_cap < math.inf:
+            cap = self.supply_cap
+            cmd = (min(max(cmd[0], -cap), cap), min(max(cmd[1], -cap), cap))
         self.plant.advance(cmd[0], cmd[1], cfg.pid.period)
+        if self.held_wheel and isinstance(self.plant, DynamicPlant):
+            held = self.plant.state
+            if self.held_wheel == "right":
+                held.motor_speed_r = 0.0
+            else:
+                held.motor_speed_l = 0.0
         self.tick += 1
         return row
+
+    def place(self, pose: Pose) -> None:
+        """The robot put down at ``pose``, at rest (RViz's 2D Pose Estimate, sim_plant's
+        ``initialpose`` and ``~/reset``): the controllers carry on."""
+        self.plant = make_plant(self._plant_config, pose)
 
 
 MAX_SAMPLES = 1_000_000  # control steps a run keeps (in memory: 160 MB of rows, plus one)

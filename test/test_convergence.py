@@ -1,0 +1,132 @@
+"""From any start the loop converges (issue 27): the start that locked the paper's law into a
+limit cycle, a grid of starts on every path for every variant, starts users make, and
+disturbances mid-run. Each run is the batch closed loop on the dynamic plant (motors, current
+limit, stiction); a start converges when its last 10 s of 60 s have a median |e_l| within 2x
+of the on-path start's and at most 1 % limited references (convergence.py)."""
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+from conftest import REPO
+
+from wmr_control.convergence import MapSpec, run_map, window_figures
+from wmr_control.disturbances import HeldWheel, Push, Restart, Sag, recovery, run_disturbed
+from wmr_control.loop import InitialPose, loop_config, run_closed_loop
+from wmr_control.paths import PATHS, make_path, path_from_points
+
+DURATION, WINDOW = 60.0, 10.0
+
+
+def last_window(trajectory: str, values: dict) -> tuple[float, float]:
+    s = run_closed_loop(make_path(trajectory), loop_config(values), DURATION).series
+    median, share, _ = window_figures(s, DURATION, WINDOW)
+    return median, share
+
+
+@pytest.mark.parametrize("share, cycles", [(0.5, False), (0.0, True)])
+def test_the_issues_start_converges_and_the_old_limit_cycles(share, cycles):
+    """wmr simulate --trajectory lemniscate --set initial.x=0 --set initial.y=0 --set
+    initial.theta=0: heading 0 where the path starts at 45 deg. With the references scaled
+    as one (share 0) the run locks into the cycle: 6.7 mm, 94 % limited, to the end."""
+    on_path, _ = last_window("lemniscate", {"fbl.catch_up_share": share})
+    median, limited = last_window("lemniscate", {"fbl.catch_up_share": share, "initial.x": 0.0,
+                                                 "initial.y": 0.0, "initial.theta": 0.0})
+    if cycles:
+        assert median > 100 * on_path and limited > 0.9
+    else:
+        assert median <= 2 * on_path and limited <= 0.01
+
+
+@pytest.mark.parametrize("variant", [{}, {"fbl.curvature_compensation": 1.0},
+                                     {"fbl.chord_goal": 1.0}], ids=["paper", "curvature",
+                                                                    "chord"])
+@pytest.mark.parametrize("trajectory", sorted(PATHS))
+def test_a_grid_of_starts_converges(trajectory, variant):
+    """Every 45 deg of heading error at the path's start and 0.5 m either side of it, and
+    0.5 m behind it: 24 starts per path and variant, each within 2x of the on-path median
+    |e_l| and at most 1 % limited over its last 10 s, settled (|e_l| within 1 mm and no
+    limit for good) well before that window begins."""
+    spec = MapSpec(trajectory, variant, headings=tuple(np.linspace(-math.pi, math.pi, 9)[:-1]),
+                   offsets=(-0.5, 0.0, 0.5), alongs=(0.0,), duration=DURATION, window=WINDOW)
+    reference, starts = run_map(spec, workers=1)
+    assert reference.status == "ok" and reference.limited_share == 0.0
+    failed = [(round(s.heading, 2), s.offset, s.e_l_median, s.limited_share)
+              for s in starts if not s.converged]
+    assert not failed
+    assert max(s.settled_at for s in starts) < DURATION - WINDOW - 10.0
+
+
+def test_the_same_grid_locks_the_old_limit_into_cycles():
+    """The test above can fail: with the references scaled as one, the lemniscate's starts at
+    the path's start point with a heading error cycle (6 of the 8 headings)."""
+    spec = MapSpec("lemniscate", {"fbl.catch_up_share": 0.0},
+                   headings=tuple(np.linspace(-math.pi, math.pi, 9)[:-1]), offsets=(0.0,),
+                   duration=DURATION, window=WINDOW)
+    _, starts = run_map(spec, workers=1)
+    assert sum(not s.converged for s in starts) >= 4
+
+
+def test_a_plan_far_from_the_robot_converges():
+    """A planner's path (waypoints, 52 s long) starting 3 m from the robot, which faces away
+    from it (with the references scaled as one, the robot never catches the carrot: 9.8 m
+    behind after 40 s, limited all along)."""
+    path = path_from_points([(3.0, 0.0), (8.0, 0.0), (8.0, 4.0), (25.0, 4.0)], 0.5)
+    on = loop_config({})
+    far = loop_config({"initial.x": 0.0, "initial.y": -1.0, "initial.theta": math.pi})
+    s_on = run_closed_loop(path, on, 40.0).series
+    s_far = run_closed_loop(path, far, 40.0).series
+    ref, _, _ = window_figures(s_on, 40.0, WINDOW)
+    median, limited, settled = window_figures(s_far, 40.0, WINDOW)
+    assert median <= 2 * ref and limited <= 0.01 and settled < 30.0
+
+
+EVENTS = {  # event, the recovery time claimed for it (docs/convergence.md)
+    "push 0.3 m aside": (Push(20.0, 0.3), 5.0),
+    "restart mid-path": (Restart(20.0), 15.0),
+    "a wheel held 0.5 s": (HeldWheel(20.0, 0.5), 3.0),
+    "supply at half for 1 s": (Sag(20.0, 1.0, 0.5), 1.5),
+}
+
+
+@pytest.mark.parametrize("trajectory", ["lemniscate", "circle"])
+@pytest.mark.parametrize("name", list(EVENTS))
+def test_disturbances_recover_to_the_undisturbed_figures(trajectory, name):
+    """After the event: |e_l| within 1 mm and the references unlimited for good within the
+    stated time, then 10 s whose median |e_l| is within 2x of the undisturbed run's over the
+    same 10 s, with no limited reference."""
+    event, claimed = EVENTS[name]
+    path, config = make_path(trajectory), loop_config({})
+    undisturbed = run_disturbed(path, config, 45.0, None)
+    disturbed = run_disturbed(path, config, 45.0, event)
+    assert np.max(np.abs(disturbed["e_l"][disturbed["t"] > event.t])) > 1e-3  # it did act
+    r = recovery(disturbed, undisturbed, event)
+    assert r.recovered_after <= claimed
+    assert r.e_l_median <= 2 * r.undisturbed_e_l_median + 1e-12
+    assert r.limited_share == 0.0
+
+
+def test_the_documented_params_files_put_the_robot_on_the_default_paths_start():
+    """`ros2 run wmr_control sim_plant --ros-args --params-file config/robot.yaml
+    --params-file config/wmr_control.yaml` starts where bringup and the launch file put the
+    robot: the carrot's default path's start, heading at the carrot."""
+    doc = yaml.safe_load((REPO / "config" / "wmr_control.yaml").read_text())
+    plant = doc["sim_plant"]["ros__parameters"]
+    carrot = doc["carrot"]["ros__parameters"]
+    start = InitialPose().resolve(make_path(carrot["trajectory"]))
+    assert (plant["initial.x"], plant["initial.y"], plant["initial.theta"]) == (
+        start.x, start.y, start.theta)
+
+
+def test_a_restart_far_behind_closes_the_gap_at_the_catch_up_rate():
+    """The line's carrot is 10 m ahead 20 s after the start: a restarted robot closes the gap
+    at half the headroom the carrot's 0.5 m/s leave, (0.8 - 0.5) / 2 = 0.15 m/s, so it is
+    back after about 10 / 0.15 = 67 s, and tracks as if undisturbed."""
+    path, config = make_path("line", {"line.speed": 0.5}), loop_config({})
+    event = Restart(20.0)
+    undisturbed = run_disturbed(path, config, 110.0, None)
+    disturbed = run_disturbed(path, config, 110.0, event)
+    r = recovery(disturbed, undisturbed, event)
+    assert 10.0 / 0.15 - 5.0 <= r.recovered_after <= 10.0 / 0.15 + 10.0
+    assert r.e_l_median <= 2 * r.undisturbed_e_l_median + 1e-12 and r.limited_share == 0.0
