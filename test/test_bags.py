@@ -12,6 +12,7 @@ import rclpy
 import yaml
 from nav_msgs.msg import Odometry
 from rclpy.experimental import EventsExecutor
+from rclpy.serialization import serialize_message
 from ros_helpers import spin_until
 from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
@@ -19,12 +20,22 @@ from sensor_msgs.msg import JointState
 
 from wmr_control.bag import BagError, BagRecorder, QosSpec, bag_series, typestore
 from wmr_control.cli import main as wmr
+from wmr_control.fbl import FblParams, fbl_law
 from wmr_control.loop import loop_config, run_closed_loop
 from wmr_control.metrics import tracking_metrics
-from wmr_control.nodes.common import DATA_QOS, stamp_of, to_ns, wheel_msg, yaw_quaternion
+from wmr_control.nodes.common import (
+    DATA_QOS,
+    carrot_msg,
+    stamp_of,
+    to_ns,
+    wheel_msg,
+    yaw_quaternion,
+)
 from wmr_control.nodes.record import Recorder
 from wmr_control.nodes.replay import Player, check_fbl
-from wmr_control.paths import make_path
+from wmr_control.params import RobotParams
+from wmr_control.paths import CarrotPoint, make_path
+from wmr_control.plant import Pose
 
 
 def odom_sample(k):
@@ -188,6 +199,112 @@ def test_check_fbl_reproduces_the_recorded_references(lockstep_bag):
     assert result.compared == 801 and result.missing == 0 and result.max_error == 0.0
     changed = check_fbl(str(lockstep_bag), lockstep=True, values={"fbl.k_theta": -30.0})
     assert not changed.passed(1e-6)  # a changed controller is caught
+
+
+# A wall-clock bag made by hand: what the controller must have answered is known without it.
+T0 = 1_000_000_000_000  # bag time and stamps start at 1000 s
+CARROT0 = CarrotPoint(0.0, 0.06, 0.0, 0.2, 0.0)  # 6 cm ahead of the robot, along x at 0.2 m/s
+TIMEOUT_NS = 250_000_000  # input_timeout's default
+
+
+def wall_clock_inputs():
+    """``(bag time, kind, stamp)``: odom every 10 ms (the robot at rest at the origin), the
+    carrot every 10 ms stamped 1 ms before it arrives, starting 5 ms after the first odom; no
+    carrot from 0.4 to 0.8 s (stale from 0.65 s), no odom from 1.2 to 1.6 s (stale from
+    1.45 s)."""
+    ms = 1_000_000
+    odom = [(T0 + k * 10 * ms, "odom") for k in range(200) if not 120 <= k < 160]
+    carrot = [(T0 + 5 * ms + k * 10 * ms, "carrot") for k in range(200) if not 40 <= k < 80]
+    return sorted(odom + carrot)
+
+
+def carrot_sample(t_ns):
+    """The carrot arriving at bag time ``t_ns``: stamped 1 ms before, where CARROT0 is then."""
+    t = (t_ns - 1_000_000) * 1e-9
+    return CarrotPoint(t, CARROT0.x + CARROT0.vx * (t - T0 * 1e-9), 0.0, CARROT0.vx, 0.0)
+
+
+def expected_refs(inputs, ticks):
+    """The references the documented controller sends, from the inputs alone: an odom sample
+    is answered with eq. 13 on the latest carrot moved on to its stamp, with zero once the
+    carrot arrived more than input_timeout ago; a watchdog tick with odom stale sends zero."""
+    refs, carrot, last_carrot, last_odom = {}, None, None, None
+    events = sorted([*inputs, *((t, "tick") for t in ticks)])
+    robot = RobotParams()
+    for t, kind in events:
+        if kind == "carrot":
+            carrot, last_carrot = carrot_sample(t), t
+        elif kind == "odom":
+            last_odom = t
+            if carrot is None:
+                continue
+            if t - last_carrot > TIMEOUT_NS:
+                refs[t] = (0.0, 0.0)
+            else:
+                out = fbl_law(FblParams(), robot.chassis.wheel_radius, robot.chassis.track_width,
+                              Pose(), carrot.at(t * 1e-9))
+                refs[t] = (out.omega_r_ref, out.omega_l_ref)
+        elif t - last_odom > TIMEOUT_NS:
+            refs[t] = (0.0, 0.0)
+    return refs
+
+
+def wall_clock_bag(path, refs, inputs, order=lambda items: items):
+    """A run bag of ``inputs`` and the references ``refs`` (stamp -> pair, written at their
+    stamp), stored in the order ``order`` gives (bag times unchanged)."""
+    rec = BagRecorder(path)
+    for topic, msgtype in (("/odom", "nav_msgs/msg/Odometry"),
+                           ("/carrot", "nav_msgs/msg/Odometry"),
+                           ("/wheel_speed_ref", "sensor_msgs/msg/JointState"),
+                           ("/joint_states", "sensor_msgs/msg/JointState"),
+                           ("/motor_voltage", "sensor_msgs/msg/JointState"),
+                           ("/tracking_error", "geometry_msgs/msg/Vector3Stamped")):
+        rec.add_topic(topic, msgtype, [QosSpec()])
+    items = []
+    for t, kind in inputs:
+        if kind == "odom":
+            msg = Odometry()
+            msg.header.stamp, msg.header.frame_id = stamp_of(t), "odom"
+            msg.child_frame_id = "base_link"
+            msg.pose.pose.orientation = yaw_quaternion(0.0)
+        else:
+            msg = carrot_msg(stamp_of(t - 1_000_000), "odom", carrot_sample(t))
+        items.append((f"/{kind}", t, serialize_message(msg)))
+    for stamp, pair in refs.items():
+        items.append(("/wheel_speed_ref", stamp + 100_000,
+                      serialize_message(wheel_msg(stamp_of(stamp), velocity=pair))))
+    for topic, t, raw in order(sorted(items, key=lambda i: i[1])):
+        rec.write(topic, t, raw)
+    rec.close()
+    return path
+
+
+WATCHDOG_TICKS = [T0 + 1_325_000_000 + k * 125_000_000 for k in range(4)]  # every 0.125 s
+
+
+def test_check_fbl_on_a_wall_clock_bag_judges_stale_inputs_by_bag_time(tmp_path):
+    """A run with a carrot gap (zero answers) and an odom gap (the watchdog's zeros, stamped
+    with no odom's stamp): PASS, the same verdict however the bag stores its messages, and
+    every kind of wrong reference is caught."""
+    inputs = wall_clock_inputs()
+    refs = expected_refs(inputs, WATCHDOG_TICKS)
+    zeros = [s for s, pair in refs.items() if pair == (0.0, 0.0)]
+    # odom 650-800 ms have a carrot older than 250 ms; ticks at 1450 and 1575 ms a stale odom
+    assert len(zeros) == 16 + 2 and len(refs) == 160 - 1 + 2
+    verdicts = [check_fbl(str(wall_clock_bag(tmp_path / name, refs, inputs, order)), False)
+                for name, order in (("stored", lambda i: i), ("reversed", lambda i: i[::-1]),
+                                    ("by_topic", lambda i: sorted(i, key=lambda m: m[0])))]
+    assert verdicts[0] == verdicts[1] == verdicts[2]
+    assert verdicts[0].compared == len(refs) and verdicts[0].missing == 0
+    assert verdicts[0].max_error < 1e-9  # float rounding of stamps; the CLI accepts 1e-6
+    again = check_fbl(str(tmp_path / "stored"), False)
+    assert again == verdicts[0]
+    t_fresh = T0 + 300_000_000  # carrot fresh at this odom: zero was not the controller's
+    for name, wrong in (("zero_while_fresh", {**refs, t_fresh: (0.0, 0.0)}),
+                        ("spurious_watchdog", {**refs, T0 + 305_000_000: (0.0, 0.0)}),
+                        ("moving_while_stale", {**refs, zeros[5]: (1.0, 1.0)})):
+        result = check_fbl(str(wall_clock_bag(tmp_path / name, wrong, inputs)), False)
+        assert not result.passed(1e-6), name
 
 
 # Replay -------------------------------------------------------------------------------------

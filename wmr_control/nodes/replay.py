@@ -8,9 +8,10 @@ Messages go out as recorded (serialized bytes, the recorded QoS), at bag time di
 ``--rate``; ``--clock`` also publishes /clock from bag time so ``use_sim_time`` nodes follow.
 Messages that do not deserialize are not published: they are counted, and a bag with any ends
 the replay with one line and exit status 2.
-``--check-fbl`` is a regression test for the outer loop: it replays ``odom`` and ``carrot`` into
-an ``fbl_controller`` (the parameters the bag was recorded with, when it has them) and compares
-the ``wheel_speed_ref`` it computes with the recorded one, stamp by stamp.
+``--check-fbl`` is a regression test for the outer loop: it feeds ``odom`` and ``carrot``, in bag
+time order and on a clock at bag time, to an ``fbl_controller`` (the parameters the bag was
+recorded with, when it has them) and compares the ``wheel_speed_ref`` it computes with the
+recorded one, stamp by stamp: the verdict depends on the bag's contents alone.
 """
 
 from __future__ import annotations
@@ -24,14 +25,16 @@ from dataclasses import dataclass
 from typing import Any
 
 import rclpy
+from nav_msgs.msg import Odometry
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
+from rclpy.time import Time
 from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 
 from ..bag import (
     BagError,
@@ -47,7 +50,7 @@ from ..bag import (
 from ..params import ParameterError
 from ..routing import GRAPH_ROUTES
 from ..validation import wheel_pair
-from .common import DATA_QOS, StopRequest, stamp_of, to_ns
+from .common import StopRequest, stamp_of, to_ns
 from .fbl_controller import FblController
 from .record import check_topic_name, message_class
 
@@ -190,14 +193,70 @@ class FblCheck:
         return self.compared > 0 and self.missing == 0 and self.max_error <= tolerance
 
 
-def check_fbl(bag: str, lockstep: bool, values: Mapping[str, Any] | None = None,
-              timeout: float = 1.0) -> FblCheck:
-    """Replay ``odom`` and ``carrot`` into a fresh ``fbl_controller`` and compare its
+class CheckedFbl(FblController):
+    """The controller under test, fed by hand (no transport in between, so nothing depends on
+    when or in which order messages would arrive) on a ROS clock the check sets (bag time, for
+    the watchdogs); its wheel-speed answers kept by stamp."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.answers: dict[int, tuple[float, float]] = {}
+        # as rclpy's TimeSource does for /clock, but with no subscription a graph could feed
+        self.get_clock()._set_ros_time_is_active(True)
+
+    def feed(self, t_ns: int, kind: str, msg: Odometry | None = None) -> None:
+        """At ``t_ns`` (bag time): an ``odom`` or ``carrot`` message arrives, or (``tick``) the
+        watchdog timer runs."""
+        self.get_clock().set_ros_time_override(Time(nanoseconds=t_ns))
+        if kind == "odom":
+            self._on_odom(msg)
+        elif kind == "carrot":
+            self._on_carrot(msg)
+        else:
+            self._watchdog()
+
+    def _publish(self, stamp: Any, out: Any) -> tuple:
+        self.answers[to_ns(stamp)] = (out.omega_r_ref, out.omega_l_ref)
+        return super()._publish(stamp, out)
+
+
+ARRIVAL_ORDER = {"carrot": 0, "odom": 1, "tick": 2}  # at equal bag times (ties)
+
+
+def check_inputs(odom: Sequence[tuple[int, int, Any]], carrot: Sequence[tuple[int, int, Any]],
+                 ref_stamps: Sequence[int], lockstep: bool) -> list[tuple[int, str, Any]]:
+    """What the controller is fed, ``(time, kind, message)``, from ``(bag time, stamp,
+    message)`` of the recorded inputs: sorted by bag time (the recorder's arrival), ties by
+    kind and stamp, so the order is the bag's contents, not the order the bag stores them
+    in. In real time, each recorded reference whose stamp is no odom's was the watchdog's
+    zero: a watchdog tick at that stamp lets the controller judge it again."""
+    events = [(t, ARRIVAL_ORDER[kind], stamp, kind, msg)
+              for kind, items in (("odom", odom), ("carrot", carrot)) for t, stamp, msg in items]
+    if not lockstep:
+        odom_stamps = {stamp for _, stamp, _ in odom}
+        events += [(s, ARRIVAL_ORDER["tick"], s, "tick", None)
+                   for s in set(ref_stamps) - odom_stamps]
+    events.sort(key=lambda e: e[:3])
+    return [(t, kind, msg) for t, _, _, kind, msg in events]
+
+
+def compare_refs(recorded: Mapping[int, tuple[float, float]],
+                 computed: Mapping[int, tuple[float, float]]) -> FblCheck:
+    """Every recorded reference against the one computed for its stamp."""
+    common = [s for s in recorded if s in computed]
+    error = max((max(abs(computed[s][0] - recorded[s][0]), abs(computed[s][1] - recorded[s][1]))
+                 for s in common), default=float("inf"))
+    return FblCheck(len(common), len(recorded) - len(common), error)
+
+
+def check_fbl(bag: str, lockstep: bool, values: Mapping[str, Any] | None = None) -> FblCheck:
+    """Feed the recorded ``odom`` and ``carrot`` to a fresh ``fbl_controller`` and compare its
     ``wheel_speed_ref`` with the recorded one at every recorded stamp.
 
-    Each odometry sample is published after the carrot samples recorded before it and then
-    answered before the next (lockstep pacing), so the check is exact and as fast as the
-    controller."""
+    The verdict is a function of the bag alone: the inputs go in in bag-time order
+    (:func:`check_inputs`) straight to the controller's callbacks, on a clock set to each
+    message's bag time (real time: a recorded gap makes an input stale here as it did in the
+    run); lockstep pairs by stamps."""
     topics = run_topics(bag)
     values = {**recorded_parameters(bag), **(values or {})}
     # the bag's stamps are its own time, not this process's clock: no stamp check
@@ -215,9 +274,9 @@ def check_fbl(bag: str, lockstep: bool, values: Mapping[str, Any] | None = None,
     refs = MessageStream(bag, [topics["wheel_speed_ref"]])
     invalid = 0
     for _, _, _, _, msg in refs:
-        values, problem = wheel_pair(msg.name, msg.velocity, "velocity")
+        pair, problem = wheel_pair(msg.name, msg.velocity, "velocity")
         if problem is None:
-            recorded[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = values
+            recorded[msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec] = pair
         else:
             invalid += 1
     if (damage := refs.damage()) is not None:
@@ -225,62 +284,36 @@ def check_fbl(bag: str, lockstep: bool, values: Mapping[str, Any] | None = None,
     if invalid:
         raise BagError(f"{bag}: {invalid} recorded {topics['wheel_speed_ref']} messages lack "
                        "the two wheel velocities: the bag is damaged, no verdict")
+    inputs = MessageStream(bag, [topics["odom"], topics["carrot"]])
+    kinds = {topics["odom"]: "odom", topics["carrot"]: "carrot"}
+    received: dict[str, list[tuple[int, int, Any]]] = {"odom": [], "carrot": []}
+    for topic, _, t_ns, raw, msg in inputs:
+        received[kinds[topic]].append((t_ns, to_ns(msg.header.stamp),
+                                       deserialize_message(raw, Odometry)))
+    if (damage := inputs.damage()) is not None:
+        raise BagError(f"{damage}: no verdict")
     context = rclpy.Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
-    ns = "/wmr_check_fbl"  # away from a graph that may be running
-    nodes: list[Node] = []
-    player = None
+    fbl = None
     try:
         # the recorded frames carry the recorded graph's namespace as prefix, not ours
         recorded_ns = topics["odom"].rsplit("/", 1)[0].strip("/")
-        fbl = FblController(context=context, namespace=ns, parameter_overrides=[
+        fbl = CheckedFbl(context=context, namespace="/wmr_check_fbl", parameter_overrides=[
             *overrides, Parameter("tf_frame_prefix", value=recorded_ns)])
-        player = Player(bag, topics=[topics["odom"], topics["carrot"]], context=context,
-                        namespace=ns,
-                        remap={topics["odom"]: f"{ns}/odom", topics["carrot"]: f"{ns}/carrot"})
-        listener = rclpy.create_node("check_listener", context=context, namespace=ns)
-        nodes = [fbl, player, listener]
-        computed: dict[int, tuple[float, float]] = {}
-
-        def on_ref(msg: JointState) -> None:
-            values, problem = wheel_pair(msg.name, msg.velocity, "velocity")
-            if problem is None:
-                computed[to_ns(msg.header.stamp)] = values
-
-        listener.create_subscription(JointState, f"{ns}/wheel_speed_ref", on_ref, DATA_QOS)
-        executor = EventsExecutor(context=context)
-        for node in nodes:
-            executor.add_node(node)
-        kinds = {topics["odom"]: "odom", topics["carrot"]: "carrot"}
-        published: dict[int, set[str]] = {}
         with StopRequest() as stop:
-            player._wait_for_subscribers(executor, lambda: stop.signal is not None)
-            for topic, msgtype, _, raw, msg in player.messages():
-                player.publish(topic, msgtype, 0, raw)
-                stamp = to_ns(msg.header.stamp)
-                seen = published.setdefault(stamp, set())
-                seen.add(kinds[topic])
-                # the sample that lets the controller answer: the pair (lockstep), or the odom
-                answerable = seen == {"odom", "carrot"} if lockstep else kinds[topic] == "odom"
-                end = time.monotonic() + timeout
-                while (answerable and stamp in recorded and stamp not in computed
-                       and time.monotonic() < end and stop.signal is None):
-                    executor.spin_once(timeout_sec=0.01)
-                executor.spin_once(timeout_sec=0)
+            for t_ns, kind, msg in check_inputs(received["odom"], received["carrot"],
+                                                list(recorded), lockstep):
+                fbl.feed(t_ns, kind, msg)
                 if stop.signal is not None:
                     break
+        computed = fbl.answers
     except ParameterError as exc:
         raise BagError(f"{bag}: the recorded parameters are refused: {exc}") from None
     finally:
-        for node in nodes:
-            node.destroy_node()
+        if fbl is not None:
+            fbl.destroy_node()
         rclpy.try_shutdown(context=context)
-    if player is not None and player.undecodable:
-        raise BagError(f"{player.stream.damage() if player.stream else bag}: no verdict")
-    common = [s for s in recorded if s in computed]
-    error = max((max(abs(computed[s][0] - recorded[s][0]), abs(computed[s][1] - recorded[s][1]))
-                 for s in common), default=float("inf"))
-    return FblCheck(len(common), len(recorded) - len(common), error)
+    return compare_refs(recorded, computed)
 
 
 # main() --------------------------------------------------------------------------------------
