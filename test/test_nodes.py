@@ -1,11 +1,11 @@
 """The ROS graph, in-process on an isolated domain (conftest), with plain pytest."""
 
-import math
 import os
 import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -235,35 +235,28 @@ def test_pid_shutdown_sends_zero_volts(context):
         listener.destroy_node()
 
 
-def test_namespaced_graphs_do_not_cross_talk(context):
-    """Two robots in one domain, each in its namespace, each follows its own carrot."""
-    nodes = []
-    for ns, trajectory in (("robot1", "line"), ("robot2", "circle")):
-        nodes += [SimPlant(context=context, namespace=ns),
-                  Carrot(context=context, namespace=ns,
-                         parameter_overrides=[Parameter("trajectory", value=trajectory)]),
-                  FblController(context=context, namespace=ns),
-                  PidController(context=context, namespace=ns)]
-    listener = rclpy.create_node("listener", context=context)
-    odoms = {ns: Collector(listener, Odometry, f"/{ns}/odom") for ns in ("robot1", "robot2")}
-    ex = SingleThreadedExecutor(context=context)
-    for n in nodes + [listener]:
-        ex.add_node(n)
-    try:
-        def position(ns):
-            return odoms[ns].messages[-1].pose.pose.position if odoms[ns].messages else None
+def test_namespaced_graphs_do_not_cross_talk():
+    """Two robots in one domain at the same time, each graph in its namespace (its /clock
+    too), in lockstep: each runs exactly as the batch simulation of its own path, so neither
+    took a message of the other (a carrot, odom or tick of the other robot would show)."""
+    runs = {"robot1": "line", "robot2": "circle"}
+    results: dict = {}
 
-        assert spin_until(ex, lambda: position("robot1") is not None and position("robot2")
-                          is not None and position("robot1").x > 0.6
-                          and position("robot2").y > 0.15, timeout=15.0)
-        last = {ns: position(ns) for ns in odoms}
-        # the line runs along +x; the circle (radius 2 about (0, 2)) has turned up by now
-        assert abs(last["robot1"].y) < 0.01 and last["robot1"].x > 0.5
-        assert last["robot2"].y > 0.1
-        assert math.hypot(last["robot2"].x, last["robot2"].y - 2.0) == pytest.approx(2.0, abs=0.05)
-    finally:
-        for n in nodes + [listener]:
-            n.destroy_node()
+    def run(ns):
+        results[ns] = run_bringup(runs[ns], 2.0, lockstep=True, namespace=ns).series
+
+    threads = [threading.Thread(target=run, args=(ns,)) for ns in runs]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert not any(t.is_alive() for t in threads) and set(results) == set(runs)
+    for ns, trajectory in runs.items():
+        batch = run_closed_loop(make_path(trajectory), loop_config({}), 2.0).series
+        for column in ("t", "x", "y", "theta", "omega_r_ref", "u_r"):
+            assert results[ns][column] == pytest.approx(batch[column], abs=1e-8), (ns, column)
+    # and they are different runs: the line stays on y = 0, the circle has turned up
+    assert np.max(np.abs(results["robot1"]["y"])) < 1e-6 and results["robot2"]["y"][-1] > 0.05
 
 
 # The installed executable -------------------------------------------------------------------
