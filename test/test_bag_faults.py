@@ -108,6 +108,7 @@ def tmpfs(tmp_path):
 
 # SIGKILL ------------------------------------------------------------------------------------
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_recorder_killed_with_sigkill_loses_at_most_a_second(context, tmp_path, capfd, storage):
     rate, seconds = 1000.0, 2.0

@@ -324,6 +324,7 @@ def synthetic_bag(path, n=60, spacing_ns=20_000_000):
     return path
 
 
+@pytest.mark.realtime
 @pytest.mark.parametrize("rate", [1.0, 2.0])
 def test_replay_keeps_order_and_spacing(context, tmp_path, rate):
     bag = synthetic_bag(tmp_path / "synthetic")

@@ -104,6 +104,7 @@ def graph(context):
     g.close()
 
 
+@pytest.mark.realtime
 def test_a_stalled_plant_keeps_its_stamps_and_the_graph_recovers(graph):
     """sim_plant frozen for 0.5 s: simulated time slips, stamps stay monotonic and equal to the
     publishing time, and the loop tracks again within 1 s of the stall's end."""
@@ -330,6 +331,7 @@ while time.monotonic() < end:
 """
 
 
+@pytest.mark.realtime
 def test_a_flood_of_bad_commands_does_not_stall_the_plant(context):
     """Tens of thousands of NaN motor_voltage messages a second: sim_plant keeps integrating and
     publishing at its rate (it reads only the latest command per tick), refuses them, and

@@ -18,6 +18,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from ros_helpers import Collector, spin_until
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from wmr_control.fbl import FblParams, fbl_law
@@ -63,6 +64,7 @@ def test_two_lockstep_runs_are_identical():
     assert all(np.array_equal(a[k], b[k]) for k in a)
 
 
+@pytest.mark.realtime
 def test_wall_clock_graph_tracks(context):
     result = run_bringup("circle", 3.0, lockstep=False)
     s = result.series
@@ -272,39 +274,47 @@ def test_installed_sim_plant_publishes_odom_at_its_rate(colcon_install, context)
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(listener)
     try:
-        assert spin_until(ex, lambda: len(odom.messages) > 25, timeout=20.0)
+        # a wait for the process to start (numba's cache, discovery), not a bound on anything
+        assert spin_until(ex, lambda: len(odom.messages) > 25, timeout=60.0)
         # the stamps say the rate, whatever the machine's load: 20 ms apart (not the default 5)
         stamps = np.array([to_ns(m.header.stamp) for m in odom.messages[-20:]]) * 1e-9
         assert np.median(np.diff(stamps)) == pytest.approx(1 / 50.0, rel=0.05)
     finally:
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=20)
+        _, err = proc.communicate(timeout=60)
         listener.destroy_node()
     assert proc.returncode == 0 and "Traceback" not in err
 
 
 # More of the graph --------------------------------------------------------------------------
 
+@pytest.mark.realtime
 def test_simulated_time_at_a_real_time_factor():
     result = run_bringup("circle", 4.0, lockstep=False, real_time_factor=2.0)
     s = result.series
     assert result.sim_time == pytest.approx(4.0, abs=0.1)
-    assert 1.6 < result.wall_time < 3.0  # 4 s of graph time at 2x
+    # at most 2x: 4 s of graph time take at least 2 s; a loaded machine makes simulated time
+    # slip (measured up to 4.5 s with both cores busy), never jump: 5 ms steps only
+    assert result.wall_time > 2.0 * 0.95
     assert s["t"][-1] == pytest.approx(4.0, abs=0.1)  # stamps are simulated time
-    # tracking once the carrot's start ramp is over: typically within 1e-6 m (measured: median
-    # 0.37 um, max 0.56 um), a late answer on a loaded machine can make a sample worse, not
-    # the run
-    late = np.abs(s["e_l"][s["t"] > 2.0])
-    assert np.all(np.isfinite(s["e_l"])) and len(late) > 300
-    assert np.median(late) < 1e-6 and np.max(late) < 1e-3
+    steps = np.diff(s["t"]) / 0.005
+    assert np.all(np.abs(steps - np.round(steps)) < 1e-6) and np.all(np.round(steps) >= 1)
+    # no tracking bound here: at 2x the graph's latency is two steps of simulated time when the
+    # machine is loaded, and the paper's gains can fall into a limit cycle (README, Simulated
+    # time); lockstep is the mode that tracks whatever the load
+    assert np.all(np.isfinite(s["e_l"]))
 
 
 def test_carrot_follows_a_received_plan(context):
-    carrot = Carrot(context=context, parameter_overrides=[Parameter("speed", value=1.0)])
+    """In lockstep on /clock ticks the test sends (not the wall clock): the carrot sets off
+    along the plan at rest, and runs along it at ``speed`` once the start ramp is over."""
+    sim = [Parameter("lockstep", value=True), Parameter("use_sim_time", value=True)]
+    carrot = Carrot(context=context, parameter_overrides=[Parameter("speed", value=1.0), *sim])
     client = rclpy.create_node("planner", context=context)
     carrots = Collector(client, Odometry, "carrot")
     paths = Collector(client, PathMsg, "path", LATCHED_QOS)  # as RViz subscribes
     plan_pub = client.create_publisher(PathMsg, "plan", 10)
+    clock_pub = client.create_publisher(Clock, "/clock", 10)
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(carrot)
     ex.add_node(client)
@@ -320,16 +330,21 @@ def test_carrot_follows_a_received_plan(context):
         # the plan's path comes (the configured one may come again first, e.g. as the
         # subscription matches): the newest is the plan
         assert spin_until(ex, lambda: paths.messages[-1].poses[0].pose.position.x == 5.0)
-        carrots.messages.clear()
-        assert spin_until(ex, lambda: len(carrots.messages) > 400)  # past the 1 s start ramp
+        assert spin_until(ex, lambda: carrot.count_subscribers("/clock") >= 1)
+        for k in range(1, 401):  # 2 s of 5 ms ticks, each answered before the next
+            stamp = k * 5_000_000
+            clock_pub.publish(Clock(clock=stamp_of(stamp)))
+            assert spin_until(ex, lambda s=stamp: carrots.messages
+                              and to_ns(carrots.messages[-1].header.stamp) == s)
         start = carrots.messages[0]  # the carrot sets off lead (5 cm) ahead, at rest
+        assert to_ns(start.header.stamp) == 5_000_000
         assert start.pose.pose.position.x == pytest.approx(5.05, abs=0.01)
         assert start.twist.twist.linear.x < 0.05
         first = next(m for m in carrots.messages if m.twist.twist.linear.x > 1.0 - 1e-9)
         last = carrots.messages[-1]
         dt = (to_ns(last.header.stamp) - to_ns(first.header.stamp)) * 1e-9
         moved = last.pose.pose.position.x - first.pose.pose.position.x
-        assert moved == pytest.approx(1.0 * dt, rel=0.05)  # along +x at `speed`
+        assert moved == pytest.approx(1.0 * dt, rel=1e-6)  # along +x at `speed`
         assert last.pose.pose.position.y == pytest.approx(5.0)
         assert last.twist.twist.linear.x == pytest.approx(1.0)
     finally:
