@@ -63,7 +63,13 @@ def test_tf_carries_the_odometry(context, probe):
     try:
         mine = lambda: [m for m in tfs.messages  # noqa: E731
                         if m.transforms[0].header.frame_id == "tfcheck/odom"]
-        assert spin_until(ex, lambda: len(mine()) > 5 and len(odoms.messages) > 5)
+        def pairs():  # tf messages with an odom of the same stamp (the two subscriptions
+            # may match at different moments: wait for pairs, not for counts)
+            stamps = {(o.header.stamp.sec, o.header.stamp.nanosec) for o in odoms.messages}
+            return sum((m.transforms[0].header.stamp.sec, m.transforms[0].header.stamp.nanosec)
+                       in stamps for m in mine())
+
+        assert spin_until(ex, lambda: pairs() >= 5)
         info = node.get_publishers_info_by_topic("/tf")[0]
         assert info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
         assert info.qos_profile.durability == DurabilityPolicy.VOLATILE
