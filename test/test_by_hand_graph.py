@@ -1,0 +1,87 @@
+"""The four nodes started by hand, each its own process, as the README documents it
+(`--params-file config/robot.yaml --params-file config/wmr_control.yaml --params-file
+config/lockstep.yaml`): they run exactly what `wmr bringup --lockstep` runs, sample for sample
+(issue 27: the params file puts sim_plant on the default path's start, as bringup does)."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.experimental import EventsExecutor
+
+from conftest import REPO
+from wmr_control.metrics import tracking_metrics
+from wmr_control.nodes.bringup import Monitor, run_bringup
+from wmr_control.params import RobotParams
+
+NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller")
+DURATION = 10.0  # s of simulated time run
+FILES = [arg for name in ("robot", "wmr_control", "lockstep")
+         for arg in ("--params-file", str(REPO / "config" / f"{name}.yaml"))]
+
+
+def start(name: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", f"wmr_control.nodes.{name}", "--ros-args",
+                             *FILES], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def stop(processes: list[subprocess.Popen]) -> None:
+    for p in processes:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in processes:
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def test_four_processes_by_hand_in_lockstep_run_what_bringup_runs(context):
+    robot = RobotParams()
+    monitor = Monitor(robot, context=context)
+    executor = EventsExecutor(context=context)
+    executor.add_node(monitor)
+    processes = [start(name) for name in NODES]
+    try:
+        deadline = time.monotonic() + 120.0
+        done = False
+        while not done and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+            assert all(p.poll() is None for p in processes), [p.stderr.read() for p in processes
+                                                              if p.poll() is not None]
+            done = monitor.builder.count("pose") > (DURATION + 0.1) / 0.005
+        assert done, "the by-hand graph did not reach 10 s of simulated time in 120 s"
+    finally:
+        stop(processes)
+        executor.shutdown()
+        monitor.destroy_node()
+    by_hand = monitor.builder.series()
+    bringup = run_bringup("lemniscate", DURATION, lockstep=True).series
+    # the monitor may have joined a few steps late, and stopped before the last: compare the
+    # steps both have (stamps are whole 5 ms steps of simulated time in both)
+    common = np.intersect1d(np.round(by_hand["t"] / 0.005), np.round(bringup["t"] / 0.005))
+    common = common[common >= 1.0 / 0.005]
+    # only the steps at which the monitor received every signal: one it missed (a passive
+    # subscriber across processes) would be held from the step before by the resampling
+    for rows in monitor.builder._samples.values():
+        common = np.intersect1d(common, np.round(np.array([t for t, _ in rows]) / 0.005))
+    assert len(common) >= 5.0 / 0.005  # at least 5 s of it (the graph starts before the monitor
+    # is matched: about 2 s of it go by unseen)
+    mine = np.isin(np.round(by_hand["t"] / 0.005), common)
+    theirs = np.isin(np.round(bringup["t"] / 0.005), common)
+    for column in ("x", "y", "theta", "x_ref", "e_l"):  # the README's lockstep claim, 1e-8
+        assert by_hand[column][mine] == pytest.approx(bringup[column][theirs], abs=1e-8), column
+    for column in ("e_theta", "omega_r_ref", "omega_l", "u_r", "u_l", "i_l"):
+        assert by_hand[column][mine] == pytest.approx(bringup[column][theirs], abs=1e-8), column
+    a = tracking_metrics({k: v[mine] for k, v in by_hand.items()}, robot, 8.0)  # same steps
+    b = tracking_metrics({k: v[theirs] for k, v in bringup.items()}, robot, 8.0)
+    for key in ("e_l_rms_m", "e_l_median_m", "cross_track_rms_m", "energy_j"):
+        assert a[key] == pytest.approx(b[key], rel=1e-6, abs=1e-12), key
