@@ -34,6 +34,7 @@ from .params import (
     RobotParams,
     annotated_robot_yaml,
     check_value,
+    frame_id_problem,
     load_robot,
     namespace_problem,
     parse_assignment,
@@ -168,6 +169,10 @@ def cmd_params(args: argparse.Namespace) -> int:
 def cmd_urdf(args: argparse.Namespace) -> int:
     from .urdf import robot_urdf
 
+    problem = (frame_id_problem(args.prefix, prefix=True) if args.prefix != "~"
+               else "'~' (a node's namespace) is not a link prefix")
+    if problem:
+        raise CliError(f"--prefix: {problem}")
     sys.stdout.write(robot_urdf(_robot(args), prefix=args.prefix))
     return 0
 

@@ -368,11 +368,68 @@ MAX_PARAMS_FILE_BYTES = 1 << 20  # a params file is text of a few kB; 1 MiB is p
 MAX_YAML_DEPTH = 64  # nesting of mappings and sequences (ROS params files use a few levels)
 
 
-class _Yaml12FloatLoader(yaml.SafeLoader):
-    """SafeLoader that reads ``1e-6`` as a float, as ROS's params parser does (YAML 1.1 reads
-    it as a string), and refuses what rcl's parser refuses or what could not end: aliases (rcl:
-    "Will not support aliasing"; they make alias bombs) and nesting deeper than
-    ``MAX_YAML_DEPTH``."""
+_RCL_TRUE = frozenset("Y y yes Yes YES true True TRUE on On ON".split())
+_RCL_FALSE = frozenset("N n no No NO false False FALSE off Off OFF".split())
+_RCL_INT = re.compile(r"[-+]?(?:0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)\Z")  # strtol(s, 0)
+_RCL_FLOAT = re.compile(r"""[-+]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?
+                             |0[xX](?:[0-9a-fA-F]+\.?[0-9a-fA-F]*|\.[0-9a-fA-F]+)(?:[pP][-+]?[0-9]+)?
+                             |inf(?:inity)?|nan)\Z""", re.X | re.I)  # strtod(s)
+_RCL_YAML_FLOAT = {**{f"{sign}.{w}": sign + "inf" for sign in ("", "+", "-")
+                      for w in ("inf", "Inf", "INF")},
+                   ".nan": "nan", ".NaN": "nan", ".NAN": "nan"}  # rcl's own spellings
+_RCL_TAG = "tag:wmr_control,2026:rcl"
+
+
+def rcl_scalar(text: str) -> Any:
+    """A plain (unquoted) YAML scalar as rcl's params parser reads it
+    (``rcl_yaml_param_parser``'s ``get_value``): a bool from its list of words, else an integer
+    as C's ``strtol(text, 0)`` reads the whole text (``0x1A`` hex, ``010`` octal; an integer
+    beyond 64 bits falls through), else a float as ``strtod`` reads the whole text (``1e-6``,
+    ``inf``), else the string itself. So ``1:30`` is the string ``"1:30"`` (YAML 1.1: 90),
+    ``1_000`` and ``0o17`` are strings, and ``~`` or ``null`` is the string, not null."""
+    if text in _RCL_TRUE:
+        return True
+    if text in _RCL_FALSE:
+        return False
+    if text in _RCL_YAML_FLOAT:
+        return float(_RCL_YAML_FLOAT[text])
+    if _RCL_INT.match(text):
+        body = text.lstrip("+-")
+        base = 16 if body[:2] in ("0x", "0X") else 8 if len(body) > 1 and body[0] == "0" else 10
+        value = int(text, base)
+        if -INT64 <= value < INT64:
+            return value
+    if _RCL_FLOAT.match(text):
+        body = text.lstrip("+-")
+        if body[:2] in ("0x", "0X"):
+            value = float.fromhex(text)
+        else:
+            value = float(text)
+        if not math.isinf(value) or "inf" in text.lower():  # strtod: ERANGE on overflow
+            return value
+    return text
+
+
+class _RclLoader(yaml.SafeLoader):
+    """SafeLoader that types plain scalars as rcl does (:func:`rcl_scalar`: YAML 1.2-ish, so
+    ``1e-6`` is a float, ``1:30`` a string), and refuses what rcl's parser refuses or what
+    could not end: aliases (rcl: "Will not support aliasing"; they make alias bombs), nesting
+    deeper than ``MAX_YAML_DEPTH`` and an empty value (rcl: "No value")."""
+
+    def resolve(self, kind: Any, value: Any, implicit: Any) -> str:
+        if kind is yaml.ScalarNode and implicit[0] and value != "":
+            return _RCL_TAG
+        return super().resolve(kind, value, implicit)
+
+    def construct_rcl(self, node: Any) -> Any:
+        return rcl_scalar(self.construct_scalar(node))
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+        """Keys are names (rcl never types them: a parameter ``y`` stays ``"y"``)."""
+        for key_node, _ in node.value:
+            if key_node.tag == _RCL_TAG:
+                key_node.tag = "tag:yaml.org,2002:str"
+        return super().construct_mapping(node, deep)
 
     def compose_node(self, parent: Any, index: Any) -> Any:
         if self.check_event(yaml.AliasEvent):
@@ -392,14 +449,7 @@ class _Yaml12FloatLoader(yaml.SafeLoader):
             self._wmr_depth = depth
 
 
-_Yaml12FloatLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-                   |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-                   |\.[0-9_]+(?:[eE][-+][0-9]+)?
-                   |[-+]?\.(?:inf|Inf|INF)
-                   |\.(?:nan|NaN|NAN))$""", re.X),
-    list("-+0123456789."))
+_RclLoader.add_constructor(_RCL_TAG, _RclLoader.construct_rcl)
 
 
 def yaml_error_line(exc: Exception) -> str:
@@ -413,10 +463,10 @@ def yaml_error_line(exc: Exception) -> str:
 
 
 def load_yaml(text: str) -> Any:
-    """Parse YAML as plain data (never objects), floats as in YAML 1.2. Raises
+    """Parse YAML as plain data (never objects), scalars typed as rcl types them. Raises
     ``yaml.YAMLError`` for anything that is not such data (also too deep or too large)."""
     try:
-        return yaml.load(text, Loader=_Yaml12FloatLoader)  # noqa: S506 - a SafeLoader subclass
+        return yaml.load(text, Loader=_RclLoader)  # noqa: S506 - a SafeLoader subclass
     except (RecursionError, ValueError) as exc:  # ValueError: an integer of > 4300 digits
         raise yaml.YAMLError(" ".join(str(exc).split())[:120]) from None
 
@@ -426,7 +476,12 @@ def read_text_file(path: str | Path, max_bytes: int = MAX_PARAMS_FILE_BYTES) -> 
     regular file, larger than ``max_bytes``, not UTF-8, unreadable)."""
     path = Path(path)
     try:
-        with open(path, "rb") as f:
+        if not stat.S_ISREG(os.stat(path).st_mode):  # before opening: a FIFO's open blocks
+            if path.is_dir():
+                raise IsADirectoryError
+            raise ParameterError(f"{path}: not a regular file")
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)  # a FIFO swapped in meanwhile
+        with open(fd, "rb") as f:
             info = os.fstat(f.fileno())
             if not stat.S_ISREG(info.st_mode):
                 raise ParameterError(f"{path}: not a regular file")
@@ -468,6 +523,35 @@ def namespace_problem(namespace: str) -> str | None:
             which = "" if token == namespace else f" (in {short_repr(namespace)})"
             return (f"invalid namespace {short_repr(token)}{which}: a name is letters, digits "
                     "and '_', not starting with a digit")
+    return None
+
+
+_FRAME_TOKEN = re.compile(r"[A-Za-z0-9_.-]+\Z")
+
+
+def frame_id_problem(frame: str, prefix: bool = False) -> str | None:
+    """Why ``frame`` is not a tf2 frame id (names of letters, digits, ``_``, ``-`` and ``.``
+    separated by single ``/``; no leading ``/``, as tf2 wants), or None. ``prefix``: a frame
+    prefix, which may also be ``""`` (none) or ``"~"`` (the namespace), and may have one ``/``
+    at each end (``/robot1/``, as a namespace is written)."""
+    if prefix:
+        if frame in ("", "~"):
+            return None
+        body = frame[1:] if frame.startswith("/") else frame
+        body = body[:-1] if body.endswith("/") else body
+    else:
+        body = frame
+    if len(frame) > 200:
+        return f"frame id is longer than 200 characters ({len(frame)})"
+    if not body:
+        return "empty frame id"
+    tokens = body.split("/")
+    if not all(tokens):
+        return f"invalid frame id {short_repr(frame)}: empty name between '/'"
+    bad = next((t for t in tokens if not _FRAME_TOKEN.match(t)), None)
+    if bad is not None:
+        return (f"invalid frame id {short_repr(frame)}: a name is letters, digits, '_', '-' "
+                "and '.'")
     return None
 
 

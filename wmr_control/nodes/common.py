@@ -36,6 +36,7 @@ from ..params import (
     ParameterError,
     ParamGroup,
     RobotParams,
+    frame_id_problem,
     load_yaml,
     spec_of,
 )
@@ -230,9 +231,12 @@ def one_of(*choices: str) -> Callable[[str], str]:
 
 
 def frame_prefix(value: str) -> str:
-    if value in ("", "~"):
-        return value
-    return frame_name(value.strip("/"))
+    """A ``tf_frame_prefix`` (the rules of :func:`params.frame_id_problem`), or
+    ParameterError: the same check at start, from a params file and at run time."""
+    problem = frame_id_problem(value, prefix=True)
+    if problem:
+        raise ParameterError(problem)
+    return value
 
 
 TF_FRAME_PREFIX = Extra("~", "prefix of the frames this node names, as diff_drive_controller's "
@@ -268,8 +272,10 @@ class FrameNames:
 
 
 def frame_name(value: str) -> str:
-    if not value or value.startswith("/") or " " in value:
-        raise ParameterError(f"invalid frame id {value!r}")
+    """A frame id parameter (:func:`params.frame_id_problem`), or ParameterError."""
+    problem = frame_id_problem(value)
+    if problem:
+        raise ParameterError(problem)
     return value
 
 
