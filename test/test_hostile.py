@@ -132,3 +132,174 @@ def test_refused_in_one_line(outcomes, name, words):
     assert len(lines[0]) <= LONGEST_LINE, lines[0][:400]
     for word in words:
         assert word in lines[0], (word, lines[0])
+
+
+# The motors ----------------------------------------------------------------------------------
+
+def test_the_pid_core_refuses_a_huge_speed_and_cannot_overflow():
+    """One measured 1e308 among valid samples jumped to -48 V then +48 V (eq. 15 overflowed to
+    an infinite du, clamped to full scale): now refused, nothing updated."""
+    from wmr_control.params import RobotParams
+    from wmr_control.pid import PidParams, VelocityPid, WheelSpeedPid
+    from wmr_control.validation import wheel_speed_bound
+
+    for bound in (math.inf, wheel_speed_bound(RobotParams())):
+        pid = WheelSpeedPid(PidParams(), 48.0, bound)
+        before = [pid.update(3.0, 3.0, 2.9, 2.9) for _ in range(10)][-1]
+        state = (pid.right.u, pid.right.e1, pid.left.u, pid.left.e1)
+        for bad in ((3.0, 3.0, 1e308, 2.9), (1e308, -1e308, 0.0, 0.0), (3.0, 3.0, 2.9, -1e200)):
+            with pytest.raises(ValueError):
+                pid.update(*bad)
+            assert (pid.right.u, pid.right.e1, pid.left.u, pid.left.e1) == state  # untouched
+        after = pid.update(3.0, 3.0, 2.9, 2.9)
+        assert abs(after.right - before.right) < 1.0  # no jump to full scale
+    channel = VelocityPid(1e4, 1e6, 100.0, 1e-4, 48.0)  # the largest gains: q0 ~ 1e6
+    with pytest.raises(ValueError):
+        channel.update(1e303)  # q0 e would overflow
+
+
+def test_wheel_speed_and_voltage_bounds_are_physical():
+    from wmr_control.params import RobotParams
+    from wmr_control.validation import (
+        LEFT_JOINT,
+        RIGHT_JOINT,
+        pose_problem,
+        voltage_bound,
+        wheel_pair,
+        wheel_speed_bound,
+    )
+
+    robot = RobotParams()
+    bound = wheel_speed_bound(robot)
+    assert 10 * robot.max_wheel_speed < bound < 100.0  # ten times the no-load speed: 88 rad/s
+    names = [LEFT_JOINT, RIGHT_JOINT]
+    assert wheel_pair(names, [bound, -bound], "velocity", bound)[1] is None
+    _, problem = wheel_pair(names, [1e308, 0.0], "velocity", bound, "rad/s")
+    assert problem and "physical bound" in problem
+    assert voltage_bound(robot) == pytest.approx(48.0)
+    assert pose_problem(1e7, 0.0, 0.0, 0.0, 0.0, 1.0)  # beyond the waypoint bound (1e6 m)
+    assert pose_problem(1e6, -1e6, 0.0, 0.0, 0.0, 1.0) is None
+
+
+def _lockstep_pid(context):
+    from rclpy.parameter import Parameter
+
+    from wmr_control.nodes.pid_controller import PidController
+
+    pid = PidController(context=context, parameter_overrides=[
+        Parameter("lockstep", value=True), Parameter("stamp_tolerance", value=0.0)])
+    sent: list = []
+    pid.voltage_pub.publish = sent.append  # what would go out, in order
+    return pid, sent
+
+
+def _step(pid, k, reference, measured, position=(0.0, 0.0)):
+    from wmr_control.nodes.common import stamp_of, wheel_msg
+
+    stamp = stamp_of(10**9 + k * 5_000_000)
+    pid._on_reference(wheel_msg(stamp, velocity=reference))
+    pid._on_joints(wheel_msg(stamp, position=position, velocity=measured))
+
+
+def test_pid_controller_turns_no_huge_input_into_a_bad_voltage(context):
+    """Valid inputs at 200 Hz, then one joint_states of 1e308 and two references of +-1e308:
+    297 of the next 298 voltages were NaN. Now the huge ones are dropped as NaN is."""
+    pid, sent = _lockstep_pid(context)
+    try:
+        for k in range(50):
+            _step(pid, k, (3.0, 3.0), (2.9, 2.9))
+        _step(pid, 50, (3.0, 3.0), (1e308, 1e308))
+        _step(pid, 51, (1e308, -1e308), (2.9, 2.9))
+        _step(pid, 52, (-1e308, 1e308), (2.9, 2.9))
+        for k in range(53, 350):
+            _step(pid, k, (3.0, 3.0), (2.9, 2.9))
+        volts = [tuple(m.effort) for m in sent]
+        assert len(volts) == 347
+        assert all(math.isfinite(u) and abs(u) <= 48.0 for pair in volts for u in pair)
+        assert pid.guard.dropped == {"joint_states": 1, "wheel_speed_ref": 2}
+    finally:
+        pid.destroy_node()
+
+
+def test_pid_controller_refuses_an_infinite_wheel_position(context):
+    pid, sent = _lockstep_pid(context)
+    try:
+        _step(pid, 0, (3.0, 3.0), (2.9, 2.9), position=(math.inf, 0.0))
+        _step(pid, 1, (3.0, 3.0), (2.9, 2.9), position=(2e9, 0.0))
+        assert not sent and pid.guard.dropped == {"joint_states": 2}
+        _step(pid, 2, (3.0, 3.0), (2.9, 2.9), position=(1e3, 0.0))
+        assert len(sent) == 1
+    finally:
+        pid.destroy_node()
+
+
+@pytest.mark.parametrize("output", [(math.nan, 1.0), (1.0, math.inf), (100.0, 1.0)])
+def test_pid_controller_never_publishes_a_bad_voltage(context, output):
+    """The last line: whatever the PID gives, a non-finite or out-of-range voltage goes out as
+    0 V, the PID is reset, and /diagnostics says ERROR."""
+    from wmr_control.health import ERROR
+    from wmr_control.wheels import WheelPair
+
+    pid, sent = _lockstep_pid(context)
+    try:
+        _step(pid, 0, (3.0, 3.0), (2.9, 2.9))
+        pid.pid.right.u = 5.0
+        pid.pid.update = lambda *a: WheelPair(*output)
+        _step(pid, 1, (3.0, 3.0), (2.9, 2.9))
+        assert tuple(sent[-1].effort) == (0.0, 0.0)
+        assert pid.pid.right.u == 0.0  # reset
+        problems, values = pid._health(0)
+        assert any(p is not None and p.level == ERROR and "refused 1 commands" in p.message
+                   for p in problems), problems
+        assert values["refused commands"] == 1
+    finally:
+        pid.destroy_node()
+
+
+def test_fbl_controller_never_publishes_a_bad_wheel_speed(context):
+    from wmr_control.fbl import FblOutput
+    from wmr_control.health import ERROR
+    from wmr_control.nodes.common import stamp_of
+    from wmr_control.nodes.fbl_controller import FblController
+
+    fbl = FblController(context=context)
+    sent: list = []
+    fbl.ref_pub.publish = sent.append
+    try:
+        for out in (FblOutput(1e6, 1.0, 0.0, 0.0, False, False),
+                    FblOutput(math.nan, 1.0, 0.0, 0.0, False, False)):
+            fbl._publish(stamp_of(10**9), out)
+            assert tuple(sent[-1].velocity) == (0.0, 0.0)
+        assert fbl.commands.refused == 2
+        problems, _ = fbl._health(0)
+        assert any(p is not None and p.level == ERROR for p in problems)
+    finally:
+        fbl.destroy_node()
+
+
+def test_sim_plant_refuses_a_stale_initialpose_and_a_voltage_beyond_the_supply(context):
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+
+    from wmr_control.nodes.common import stamp_of, wheel_msg
+    from wmr_control.nodes.sim_plant import SimPlant
+
+    plant = SimPlant(context=context)
+    try:
+        now = plant._stamp_ns()
+        msg = PoseWithCovarianceStamped()
+        msg.header.frame_id = "odom"
+        msg.pose.pose.position.x = 3.0
+        msg.pose.pose.orientation.w = 1.0
+        msg.header.stamp = stamp_of(now - 100 * 10**9)  # 100 s old
+        plant._on_initial_pose(msg)
+        assert plant.plant.state.pose.x == 0.0
+        assert plant.guard.dropped == {"initialpose": 1}
+        msg.header.stamp = stamp_of(now)
+        plant._on_initial_pose(msg)
+        assert plant.plant.state.pose.x == 3.0
+        for effort in ((60.0, 0.0), (1e308, 1e308)):
+            assert plant._valid_voltage(wheel_msg(stamp_of(now), effort=effort)) is None
+        assert plant._valid_voltage(wheel_msg(stamp_of(now), effort=(48.0, -48.0))) == (48.0,
+                                                                                        -48.0)
+    finally:
+        plant.destroy_node()

@@ -105,10 +105,15 @@ class VelocityPid:
         self.e2 = 0.0  # e(k-2)
         self.u = float(output)  # u(k-1), already clamped
 
+    MAX_ERROR = 1e100  # |e| beyond which q e could overflow (q <= 1e7 within PidParams' bounds)
+
     def update(self, error: float) -> float:
-        """One sample: the error ``e(k)`` in, the clamped ``u(k)`` out."""
-        if not math.isfinite(error):
-            raise ValueError(f"PID error must be finite, got {error}")
+        """One sample: the error ``e(k)`` in, the clamped ``u(k)`` out. ValueError for an error
+        that is not finite or beyond ``MAX_ERROR`` (eq. 15's sums then stay finite: no
+        overflow into an infinite du, clamped to full scale, or inf - inf = NaN)."""
+        if not abs(error) <= self.MAX_ERROR:
+            raise ValueError(f"PID error must be finite and at most {self.MAX_ERROR:g}, "
+                             f"got {error}")
         self.u, self.e1, self.e2 = pid_step(self.q0, self.q1, self.q2, self.limit, self.e1,
                                             self.e2, self.u, float(error))
         return self.u
@@ -121,8 +126,10 @@ class VelocityPid:
 class WheelSpeedPid:
     """The pair of eq. 15 channels: wheel-speed references and speeds in, voltages out."""
 
-    def __init__(self, params: PidParams, voltage_limit: float) -> None:
+    def __init__(self, params: PidParams, voltage_limit: float,
+                 speed_bound: float = math.inf) -> None:
         self.params = params
+        self.speed_bound = speed_bound  # |omega| no wheel reaches (validation.wheel_speed_bound)
         self.right = VelocityPid(params.kp, params.ki, params.kd, params.period, voltage_limit)
         self.left = VelocityPid(params.kp, params.ki, params.kd, params.period, voltage_limit)
 
@@ -137,6 +144,14 @@ class WheelSpeedPid:
 
     def update(self, omega_r_ref: float, omega_l_ref: float, omega_r: float,
                omega_l: float) -> WheelPair:
-        """``e_w = omega_ref - omega`` per wheel (Section III-C) -> ``(u_r, u_l)`` [V]."""
-        return WheelPair(self.right.update(omega_r_ref - omega_r),
-                         self.left.update(omega_l_ref - omega_l))
+        """``e_w = omega_ref - omega`` per wheel (Section III-C) -> ``(u_r, u_l)`` [V].
+        ValueError (nothing updated) for a speed beyond ``speed_bound`` or not finite."""
+        for value in (omega_r_ref, omega_l_ref, omega_r, omega_l):
+            if not abs(value) <= self.speed_bound:
+                raise ValueError(f"wheel speed {value} beyond the bound +-{self.speed_bound:g} "
+                                 "rad/s (or not finite)")
+        e_r, e_l = omega_r_ref - omega_r, omega_l_ref - omega_l
+        if not (abs(e_r) <= VelocityPid.MAX_ERROR and abs(e_l) <= VelocityPid.MAX_ERROR):
+            raise ValueError(f"wheel-speed errors ({e_r}, {e_l}) beyond "
+                             f"{VelocityPid.MAX_ERROR:g} rad/s")  # checked before either moves
+        return WheelPair(self.right.update(e_r), self.left.update(e_l))

@@ -13,7 +13,8 @@ from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from .params import ParamGroup, non_negative, positive
+from .params import ParamGroup, RobotParams, non_negative, positive
+from .paths import MAX_EXTENT
 from .wheels import WheelPair
 
 LEFT_JOINT, RIGHT_JOINT = "left_wheel_joint", "right_wheel_joint"
@@ -41,9 +42,30 @@ def finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
-def wheel_pair(names: Sequence[str], values: Sequence[float], field: str
-               ) -> tuple[WheelPair | None, str | None]:
-    """``(WheelPair(right, left), None)`` from a JointState field, or ``(None, reason)``."""
+# Physical bounds of the inputs: a value beyond one is refused like a NaN (it is no reading of
+# a real wheel, and the arithmetic on it could overflow into NaN or full-scale volts).
+SPEED_BOUND_FACTOR = 10.0  # times the motor's no-load wheel speed at the supply
+WHEEL_ANGLE_BOUND = 1e9  # rad: 16 years at 2 rad/s; beyond it a double resolves < 1e-7 rad
+
+
+def wheel_speed_bound(robot: RobotParams) -> float:
+    """|omega| [rad/s] no wheel of ``robot`` reaches: ``SPEED_BOUND_FACTOR`` times the no-load
+    speed at the supply without friction, ``U / (K_e N)`` (eq. 5-6 in steady state; 88 rad/s
+    for the default robot, ten times its top speed)."""
+    m = robot.motor
+    return SPEED_BOUND_FACTOR * m.supply_voltage / (m.back_emf_constant * m.gear_ratio)
+
+
+def voltage_bound(robot: RobotParams) -> float:
+    """|u| [V] beyond which no command is meant: the supply (the PID clamps to it, eq. 15)."""
+    return robot.motor.supply_voltage * (1.0 + 1e-9)
+
+
+def wheel_pair(names: Sequence[str], values: Sequence[float], field: str,
+               bound: float = math.inf, unit: str = "") -> tuple[WheelPair | None, str | None]:
+    """``(WheelPair(right, left), None)`` from a JointState field, or ``(None, reason)``; a
+    value beyond ``bound`` (a physical bound, :func:`wheel_speed_bound` ...) is refused as a
+    non-finite one is."""
     names = list(names)
     if len(set(names)) != len(names):  # O(n): a huge message costs no more than its size
         repeated = sorted(j for j, n in Counter(names).items() if n > 1)
@@ -56,7 +78,22 @@ def wheel_pair(names: Sequence[str], values: Sequence[float], field: str
     right, left = values[names.index(RIGHT_JOINT)], values[names.index(LEFT_JOINT)]
     if not finite(right, left):
         return None, f"{field} is not finite ({right}, {left})"
+    if not (abs(right) <= bound and abs(left) <= bound):
+        return None, (f"{field} ({right:.3g}, {left:.3g}) is beyond the physical bound "
+                      f"+-{bound:.3g} {unit}".rstrip())
     return WheelPair(float(right), float(left)), None
+
+
+def joint_state_problem(names: Sequence[str], position: Sequence[float],
+                        velocity: Sequence[float], robot: RobotParams) -> str | None:
+    """Why a wheel JointState cannot be used (its velocity, and its position when it has one:
+    non-finite, or beyond :data:`WHEEL_ANGLE_BOUND` / :func:`wheel_speed_bound`), or None."""
+    if len(position):
+        _, problem = wheel_pair(names, position, "position", WHEEL_ANGLE_BOUND, "rad")
+        if problem:
+            return problem
+    _, problem = wheel_pair(names, velocity, "velocity", wheel_speed_bound(robot), "rad/s")
+    return problem
 
 
 def stamp_problem(stamp_ns: int, now_ns: int, tolerance_s: float) -> str | None:
@@ -75,8 +112,20 @@ def pose_problem(x: float, y: float, qx: float, qy: float, qz: float, qw: float)
     """Why a planar pose (position, orientation quaternion) cannot be used, or None."""
     if not finite(x, y, qx, qy, qz, qw):
         return "pose is not finite"
+    if not (abs(x) <= MAX_EXTENT and abs(y) <= MAX_EXTENT):
+        return f"position ({x:.3g}, {y:.3g}) is beyond the waypoint bound +-{MAX_EXTENT:g} m"
     if abs(qx * qx + qy * qy + qz * qz + qw * qw - 1.0) > 1e-3:
         return "orientation is not a unit quaternion"
+    return None
+
+
+def command_problem(values: Sequence[float], bound: float) -> str | None:
+    """Why a command about to go out (volts, wheel speeds, a twist) must not: not finite or
+    beyond ``bound``; the last line before a motor, whatever went wrong upstream."""
+    if not finite(*values):
+        return f"non-finite command {tuple(values)}"
+    if any(abs(v) > bound for v in values):
+        return f"command {tuple(round(v, 6) for v in values)} beyond +-{bound:.6g}"
     return None
 
 

@@ -7,7 +7,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
@@ -29,7 +29,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from ..entry import EarlyStop
-from ..health import Problem, RateMeter, key_values, rate_problem, summary
+from ..health import ERROR, Problem, RateMeter, key_values, rate_problem, summary
 from ..params import (
     ChassisParams,
     MotorParams,
@@ -43,7 +43,7 @@ from ..params import (
 from ..params import numeric_fields as _numeric_fields
 from ..paths import CarrotPoint
 from ..plant import Pose, yaw_from_quaternion
-from ..validation import LEFT_JOINT, RIGHT_JOINT, finite, pose_problem
+from ..validation import LEFT_JOINT, RIGHT_JOINT, command_problem, finite, pose_problem
 from ..wheels import WheelPair
 
 WHEEL_JOINTS = (LEFT_JOINT, RIGHT_JOINT)
@@ -301,6 +301,38 @@ class InputGuard:
                 self.reject(topic, problem)
                 return False
         return True
+
+
+class CommandGuard:
+    """The last line before an actuator: a command about to go out that is not finite or is
+    beyond its bound (:func:`validation.command_problem`) is never published; the node sends
+    zero instead and resets, this logs an error, and :meth:`problem` reports ERROR on
+    ``/diagnostics`` at the next report (with the count and the last reason)."""
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self.refused = 0
+        self.last: str | None = None
+        self._unreported = False
+
+    def allows(self, values: Sequence[float], bound: float) -> bool:
+        problem = command_problem(values, bound)
+        if problem is None:
+            return True
+        self.refused += 1
+        self.last = problem
+        self._unreported = True
+        self._node.get_logger().error(f"{problem}: not sent; zero sent instead and the "
+                                      f"controller reset ({self.refused} so far)",
+                                      throttle_duration_sec=2.0)
+        return False
+
+    def problem(self) -> Problem | None:
+        """ERROR once after each refusal (until the next report)."""
+        if not self._unreported:
+            return None
+        self._unreported = False
+        return Problem(ERROR, f"refused {self.refused} commands (last: {self.last})")
 
 
 def pose_msg_problem(pose: Any) -> str | None:

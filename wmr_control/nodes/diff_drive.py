@@ -32,7 +32,7 @@ from ..health import ERROR, WARN, Problem
 from ..odometry import OdometryParams, WheelOdometry
 from ..speed_limiter import AngularLimits, BaseParams, LinearLimits, TwistLimiter
 from ..sync import due, due_realtime
-from ..validation import ClockWatch, InputChecks, Watchdog, finite, wheel_pair
+from ..validation import WHEEL_ANGLE_BOUND, ClockWatch, InputChecks, Watchdog, finite, wheel_pair
 from ..warm import warm_up
 from .common import (
     DATA_QOS,
@@ -171,7 +171,8 @@ class DiffDrive(Node):
         if self.clock_watch.went_back(now_ns):
             self.reset(f"the clock went back to {now_ns * 1e-9:.3f} s")
         s = self.params.settings
-        angles, problem = wheel_pair(msg.name, msg.position, "position")
+        angles, problem = wheel_pair(msg.name, msg.position, "position", WHEEL_ANGLE_BOUND,
+                                     "rad")
         stamp = to_ns(msg.header.stamp)
         tolerance = s.checks.stamp_tolerance
         skew = (stamp - now_ns) * 1e-9

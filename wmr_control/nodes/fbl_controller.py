@@ -32,12 +32,14 @@ from ..validation import (
     finite,
     frame_problem,
     stamp_problem,
+    wheel_speed_bound,
 )
 from ..warm import warm_up
 from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
     TF_FRAME_PREFIX,
+    CommandGuard,
     Diagnostics,
     Extra,
     FrameNames,
@@ -96,6 +98,7 @@ class FblController(Node):
         self._computed_ns: int | None = None
         self.gate: LockstepGate[tuple] = LockstepGate()
         self.guard = InputGuard(self)
+        self.commands = CommandGuard(self)
         self.odom_watch = Watchdog(s.checks.input_timeout)  # arrival times (arrival_ns)
         self.carrot_watch = Watchdog(s.checks.input_timeout)
         self.clock_watch = ClockWatch()
@@ -129,7 +132,7 @@ class FblController(Node):
 
     def _health(self, now_ns: int) -> tuple[list[Problem | None], dict[str, object]]:
         s = self.params.settings
-        problems: list[Problem | None] = []
+        problems: list[Problem | None] = [self.commands.problem()]
         if s.lockstep:
             if not self.health.achieved:
                 problems.append(Problem(ERROR, "lockstep: no step answered"))
@@ -147,6 +150,7 @@ class FblController(Node):
                   "e_theta [rad]": out.e_theta if out else "n/a",
                   "singular samples": self.singular_count, "limited samples": self.limited_count,
                   "stale samples": self.stale_count, "resets": self.resets,
+                  "refused commands": self.commands.refused,
                   **dropped_values(self.guard)}
         return problems, values
 
@@ -262,6 +266,10 @@ class FblController(Node):
 
     def _publish(self, stamp, out: FblOutput) -> tuple:
         s = self.params.settings
+        if not self.commands.allows((out.omega_r_ref, out.omega_l_ref),
+                                    wheel_speed_bound(robot_of(s))):
+            out = ZERO
+            self.reset("a command was refused")
         self.health.rate.count += 1
         ref = self._ref_msg = wheel_msg(stamp, velocity=(out.omega_r_ref, out.omega_l_ref),
                                         msg=self._ref_msg)

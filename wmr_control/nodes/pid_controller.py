@@ -9,6 +9,7 @@ sends 0 V.
 
 from __future__ import annotations
 
+import math
 from types import SimpleNamespace
 
 from rclpy.node import Node
@@ -18,12 +19,22 @@ from ..health import ERROR, Problem
 from ..params import with_prefix
 from ..pid import PidParams, WheelSpeedPid, check_voltage_limit
 from ..sync import LockstepGate, due_realtime
-from ..validation import ClockWatch, InputChecks, Watchdog, stamp_problem, wheel_pair
+from ..validation import (
+    ClockWatch,
+    InputChecks,
+    Watchdog,
+    joint_state_problem,
+    stamp_problem,
+    voltage_bound,
+    wheel_pair,
+    wheel_speed_bound,
+)
 from ..warm import warm_up
 from .common import (
     DATA_QOS,
     ROBOT_GROUPS,
     WHEEL_JOINTS,
+    CommandGuard,
     Diagnostics,
     Extra,
     InputGuard,
@@ -59,7 +70,9 @@ class PidController(Node):
         self.params = ParamBinding(self, GROUPS, EXTRAS, check=check_voltage_limit,
                                    on_apply=self._reconfigure)
         s = self.params.settings
-        self.pid = WheelSpeedPid(s.pid, s.pid.output_limit(s.motor.supply_voltage))
+        self.pid = WheelSpeedPid(s.pid, s.pid.output_limit(s.motor.supply_voltage),
+                                 wheel_speed_bound(robot_of(s)))
+        self.commands = CommandGuard(self)
         self.measured: tuple[float, float] | None = None  # (right, left) [rad/s]
         self._computed_ns: int | None = None
         self.guard = InputGuard(self)
@@ -84,6 +97,7 @@ class PidController(Node):
 
     def _reconfigure(self, s: SimpleNamespace) -> None:
         self.pid.configure(s.pid, s.pid.output_limit(robot_of(s).motor.supply_voltage))
+        self.pid.speed_bound = wheel_speed_bound(robot_of(s))
         for watch in (self.reference_watch, self.measured_watch):
             watch.timeout_ns = round(s.checks.input_timeout * 1e9)
         if self.watchdog_timer is not None:  # checks at half the (new) timeout
@@ -92,7 +106,7 @@ class PidController(Node):
         self.health.rate.configured = 1.0 / s.pid.period
 
     def _health(self, now_ns: int) -> tuple[list[Problem | None], dict[str, object]]:
-        problems: list[Problem | None] = []
+        problems: list[Problem | None] = [self.commands.problem()]
         if self.params.settings.lockstep:
             if not self.health.achieved:
                 problems.append(Problem(ERROR, "lockstep: no step answered"))
@@ -110,6 +124,7 @@ class PidController(Node):
             self.reference_watch.stale(now_ns) or self.measured_watch.stale(now_ns))
         values = {"watchdog active (0 V)": stale, "saturated samples": self.saturated_count,
                   "stale samples": self.stale_count, "resets": self.resets,
+                  "refused commands": self.commands.refused,
                   **dropped_values(self.guard)}
         return problems, values
 
@@ -140,7 +155,11 @@ class PidController(Node):
     def _valid(self, topic: str, msg: JointState) -> tuple[float, float] | None:
         now = self.get_clock().now().nanoseconds
         self._check_clock(now)
-        values, problem = wheel_pair(msg.name, msg.velocity, "velocity")
+        robot = robot_of(self.params.settings)
+        values, problem = wheel_pair(msg.name, msg.velocity, "velocity",
+                                     wheel_speed_bound(robot), "rad/s")
+        if topic == "joint_states" and problem is None:  # diff_drive's odometry uses positions
+            problem = joint_state_problem(msg.name, msg.position, msg.velocity, robot)
         stamp = stamp_problem(to_ns(msg.header.stamp), now,
                               self.params.settings.checks.stamp_tolerance)
         return values if self.guard.accept(topic, problem, stamp) else None
@@ -219,7 +238,15 @@ class PidController(Node):
 
     def _send(self, stamp, reference: tuple[float, float],
               measured: tuple[float, float]) -> JointState:
-        u_r, u_l = self.pid.update(*reference, *measured)  # eq. 15 per wheel
+        try:
+            u_r, u_l = self.pid.update(*reference, *measured)  # eq. 15 per wheel
+        except ValueError as exc:  # inputs are checked on arrival: this is the second line
+            u_r = u_l = math.nan
+            self.get_logger().error(f"PID: {exc}")
+        limit = min(self.pid.right.limit, voltage_bound(robot_of(self.params.settings)))
+        if not self.commands.allows((u_r, u_l), limit):
+            self.pid.reset()
+            u_r = u_l = 0.0
         self.health.rate.count += 1
         if self.pid.right.saturated or self.pid.left.saturated:
             self.saturated_count += 1

@@ -42,7 +42,14 @@ from ..params import ParameterError
 from ..plant import DynamicPlant, Pose, body_velocity
 from ..sensors import NoiseParams, SensorNoise
 from ..urdf import robot_urdf
-from ..validation import InputChecks, Watchdog, frame_problem, stamp_problem, wheel_pair
+from ..validation import (
+    InputChecks,
+    Watchdog,
+    frame_problem,
+    stamp_problem,
+    voltage_bound,
+    wheel_pair,
+)
 from ..warm import warm_up
 from ..wheels import WheelPair
 from .common import (
@@ -258,7 +265,8 @@ class SimPlant(Node):
             self.command_watch.feed(arrival)
 
     def _valid_voltage(self, msg: JointState) -> WheelPair | None:
-        volts, problem = wheel_pair(msg.name, msg.effort, "effort")
+        volts, problem = wheel_pair(msg.name, msg.effort, "effort",
+                                    voltage_bound(self.plant.robot), "V (the supply)")
         tolerance = self.params.settings.checks.stamp_tolerance
         if not self.guard.accept("motor_voltage", problem, stamp_problem(
                 to_ns(msg.header.stamp), self._stamp_ns(), tolerance)):
@@ -288,7 +296,9 @@ class SimPlant(Node):
         problem = pose_msg_problem(msg.pose.pose)
         frame = tf_frame(self, self.params.settings.odom_frame)
         if not self.guard.accept("initialpose", problem, frame_problem(msg.header.frame_id,
-                                                                       frame)):
+                                                                       frame),
+                                 stamp_problem(to_ns(msg.header.stamp), self._stamp_ns(),
+                                               self.params.settings.checks.stamp_tolerance)):
             return
         try:  # within the bounds of initial.* (a pose the plant can integrate)
             start = StartPose(x=p.x, y=p.y, theta=yaw_of(q))
