@@ -301,15 +301,24 @@ class SimulationError(ValueError):
     """A run whose state stopped being finite: an error, never a result."""
 
 
+MIN_RUN_STEPS = 1  # control steps: fewer give one sample, and no metric is defined on it
+
+
 def check_run_cost(config: LoopConfig, duration: float, name: str = "--duration") -> None:
-    """Refuse up front a run whose cost is unbounded or too large: ``duration`` must be finite
-    and positive, its control steps fit in ``MAX_SAMPLES`` (every step is kept) and its plant
+    """Refuse up front a run whose cost is unbounded or too large, or that is too short for any
+    metric: ``duration`` must be finite and positive, at least ``MIN_RUN_STEPS`` control
+    steps, its control steps fit in ``MAX_SAMPLES`` (every step is kept) and its plant
     steps in ``MAX_PLANT_STEPS`` (bounded computing time). One line says which and why."""
     if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
         raise ParameterError(f"{name} must be a finite, positive number of seconds, got "
                              f"{duration}")
     period = config.pid.period
     samples = duration / period
+    if samples < MIN_RUN_STEPS:
+        raise ParameterError(
+            f"{name} {duration:g} s is shorter than {MIN_RUN_STEPS} control step of pid.period "
+            f"{period:g} s: a run needs two samples for any metric (the path as a line, not a "
+            "point)")
     if samples > MAX_SAMPLES:
         raise ParameterError(
             f"{name} {duration:g} s is {samples:.3g} control steps at pid.period {period:g} s; a "

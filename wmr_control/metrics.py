@@ -63,8 +63,8 @@ def cross_track_distances(polyline: np.ndarray, points: np.ndarray) -> np.ndarra
     if len(polyline) > 1:  # repeated vertices carry no direction
         keep = np.concatenate(([True], np.any(np.diff(polyline, axis=0) != 0.0, axis=1)))
         polyline = polyline[keep]
-    if len(polyline) == 1:
-        return np.hypot(*(points - polyline[0]).T)
+    if len(polyline) == 1:  # a lone point has no lateral direction: no cross-track error
+        return np.full(len(points), np.nan)
     polyline = _densify(polyline)
     n = len(polyline)
     k_near = min(NEIGHBOURS, n)
@@ -157,6 +157,17 @@ def carrot_trace(series: Mapping[str, np.ndarray]) -> np.ndarray:
 
 SETTLE_S = 2.0  # s: the "settled" figures leave out this much of the start (the carrot's
 # 1 s start ramp and the transient after it)
+
+
+def metric_problem(name: str, duration: float, settle: float = SETTLE_S) -> str | None:
+    """Why metric ``name`` is undefined for a run of ``duration`` seconds (a ``_settled``
+    figure of a run that ends before ``settle``: no sample from then on), or None: refused up front rather than
+    reported as NaN with exit 0."""
+    if "_settled" in name and not duration >= settle:
+        whole = name.replace("_settled", "")
+        return (f"{name} is measured from {settle:g} s on: undefined for a {duration:g} s run "
+                f"(a longer --duration, or a whole-run metric such as {whole})")
+    return None
 
 
 def _path_figures(series: Mapping[str, np.ndarray], xt: np.ndarray, lag: np.ndarray,
