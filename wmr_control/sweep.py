@@ -13,6 +13,7 @@ Specs: ``--grid KEY=LO:HI:N`` (N evenly spaced values, ends included; grids mult
 
 from __future__ import annotations
 
+import asyncio
 import csv
 import itertools
 import math
@@ -277,16 +278,41 @@ def _results_local(tasks: list[tuple[SweepSpec, int, dict[str, float]]], workers
     executor.shutdown(wait=True)
 
 
+DASK_CONNECT_S = 5.0  # s: how long connecting to a scheduler may take
+
+
+async def _probe(address: str) -> None:
+    """Connect to ``address`` and complete distributed's handshake, then close."""
+    from distributed.comm import connect
+
+    comm = await connect(address, timeout=DASK_CONNECT_S)
+    await comm.close()
+
+
 def dask_client(address: Any) -> Any:
-    """A ``distributed.Client`` for ``address`` (a scheduler address or a client/cluster)."""
+    """A ``distributed.Client`` for ``address`` (a scheduler address or a client/cluster),
+    connected within ``DASK_CONNECT_S``; anything else at that address (an SSH banner, junk
+    bytes that distributed reads as a frame of exabytes, nothing at all) is one
+    ParameterError line."""
     from distributed import Client
 
     if isinstance(address, Client):
         return address
     try:
-        return Client(address, timeout="10s")
-    except (OSError, TimeoutError) as exc:
-        raise ParameterError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
+        # distributed's own timeout does not cover a peer that accepts and never answers the
+        # handshake (it hung): a bounded probe first, then the client
+        asyncio.run(asyncio.wait_for(_probe(address), DASK_CONNECT_S))
+        return Client(address, timeout=f"{DASK_CONNECT_S:g}s")
+    except (Exception, MemoryError) as exc:  # noqa: BLE001 - whatever answered, it is no scheduler
+        if isinstance(exc, MemoryError):
+            why = "what answers there is not a Dask scheduler (its reply reads as a huge frame)"
+        elif isinstance(exc, (TimeoutError, asyncio.TimeoutError)) and not str(exc):
+            why = f"no Dask scheduler answered within {DASK_CONNECT_S:g} s"
+        else:
+            why = ("cannot reach a Dask scheduler ("
+                   f"{' '.join(str(exc).split())[:120] or type(exc).__name__})")
+        raise ParameterError(f"--dask {address}: {why}"
+                             ) from None
 
 
 def _results_dask(tasks: list[tuple[SweepSpec, int, dict[str, float]]], address: Any
