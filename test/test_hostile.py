@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 import os
+import socket
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -105,6 +107,57 @@ CASES: list[tuple[str, list[str], list[str]]] = [
      ["fifo.yaml", "regular"]),
     ("sexagesimal_mass", ["params", "--params-file", "{d}/sexa.yaml"], ["chassis.mass", "1:30"]),
     ("urdf_prefix", ["urdf", "--prefix", "a//b/"], ["--prefix", "a//b/"]),
+    # a metric undefined for the run: refused up front (exit 0 with nan before)
+    ("tune_settled_short", ["tune", "--trajectory", "line", "--duration", "1",
+                            "--holdout-duration", "1", "--bounds", "fbl.k_l=-200:-5", "--budget",
+                            "11", "--output", "{d}/t.yaml"], ["cost", "--duration", "2 s"]),
+    ("tune_holdout_short", ["tune", "--trajectory", "line", "--duration", "3",
+                            "--holdout-duration", "1", "--bounds", "fbl.k_l=-200:-5", "--budget",
+                            "11", "--output", "{d}/t.yaml"], ["--holdout-duration"]),
+    ("sweep_settled_short", ["sweep", "--trajectory", "circle", "--duration", "1.5", "--grid",
+                             "fbl.k_l=-80:-10:3"], ["--metric", "cross_track_rms_settled_m",
+                                                    "1.5 s"]),
+    ("simulate_too_short", ["simulate", "--trajectory", "line", "--duration", "0.001"],
+     ["--duration", "control step"]),
+    ("simulate_tiny", ["simulate", "--trajectory", "line", "--duration", "1e-308"],
+     ["--duration", "control step"]),
+    # options that would do nothing
+    ("open_loop_plot", ["simulate", "--open-loop", "1,1", "--duration", "1", "--plot",
+                        "{d}/x.png"], ["--plot", "--open-loop", "nothing"]),
+    ("open_loop_controller", ["simulate", "--open-loop", "1,1", "--duration", "1",
+                              "--controller", "kanayama"], ["--controller", "--open-loop"]),
+    ("open_loop_trajectory", ["simulate", "--open-loop", "1,1", "--duration", "1",
+                              "--trajectory", "line"], ["--trajectory", "--open-loop"]),
+    ("storage_without_record", ["bringup", "--lockstep", "--duration", "0.1", "--storage",
+                                "sqlite3"], ["--storage", "--record"]),
+    ("overwrite_without_record", ["bringup", "--lockstep", "--duration", "0.1", "--overwrite"],
+     ["--overwrite", "--record"]),
+    ("seed_without_random", ["sweep", "--grid", "fbl.k_l=-80:-10:3", "--seed", "3"],
+     ["--seed", "--random"]),
+    # two outputs on one path
+    ("csv_json_same", ["simulate", "--trajectory", "line", "--duration", "0.5", "--csv",
+                       "{d}/same.out", "--json", "{d}/same.out"], ["same.out", "two outputs"]),
+    ("sweep_csv_plot_same", ["sweep", "--trajectory", "line", "--duration", "3", "--grid",
+                             "fbl.k_l=-80:-10:2", "--csv", "{d}/sw.csv", "--plot", "{d}/sw.csv"],
+     ["sw.csv", "two outputs"]),
+    # --dask to what is not a scheduler: one line, bounded time
+    ("dask_junk", ["sweep", "--trajectory", "line", "--duration", "3", "--grid",
+                   "fbl.k_l=-80:-10:2", "--dask", "tcp://127.0.0.1:{junk}"],
+     ["--dask", "not a Dask scheduler"]),
+    ("dask_silent", ["tune", "--trajectory", "line", "--duration", "3", "--holdout-duration",
+                     "3", "--bounds", "fbl.k_l=-80:-10", "--budget", "11", "--output",
+                     "{d}/t.yaml", "--dask", "tcp://127.0.0.1:{silent}"],
+     ["--dask", "no Dask scheduler answered within"]),
+    # seeds name their option; a failed write names its file
+    ("seed_negative", ["sweep", "--random", "chassis.mass=normal:80:8", "--runs", "2", "--seed",
+                       "-1"], ["--seed", "-1"]),
+    ("fault_seed_negative", ["sweep", "--grid", "fbl.k_l=-80:-10:2", "--drop-share", "0.1",
+                             "--fault-seed", "-5"], ["--fault-seed", "-5"]),
+    ("tune_seed_huge", ["tune", "--bounds", "fbl.k_l=-80:-10", "--seed", str(2**64),
+                        "--output", "{d}/t.yaml"], ["--seed"]),
+    ("sweep_csv_disk_full", ["sweep", "--trajectory", "line", "--duration", "3", "--grid",
+                             "fbl.k_l=-80:-10:2", "--workers", "1", "--csv", "/dev/full"],
+     ["/dev/full: No space left on device"]),
 ]
 
 
@@ -113,18 +166,56 @@ def _files(d: Path) -> None:
     (d / "sexa.yaml").write_text("/**:\n  ros__parameters:\n    chassis: {mass: 1:30}\n")
 
 
+def _servers() -> tuple[dict[str, str], list[socket.socket]]:
+    """Two TCP ports that are no Dask scheduler: one sends an SSH banner and junk bytes, one
+    accepts and never answers."""
+    junk, silent = socket.socket(), socket.socket()
+    for s in (junk, silent):
+        s.bind(("127.0.0.1", 0))
+        s.listen(8)
+    kept: list[socket.socket] = []
+
+    def serve() -> None:
+        while True:
+            try:
+                conn, _ = junk.accept()
+            except OSError:
+                return
+            kept.append(conn)
+            conn.sendall(b"SSH-2.0-OpenSSH_9.6\r\n" + bytes(range(256)) * 4)
+
+    threading.Thread(target=serve, daemon=True).start()
+    ports = {"junk": str(junk.getsockname()[1]), "silent": str(silent.getsockname()[1])}
+    return ports, [junk, silent, *kept]
+
+
 @pytest.fixture(scope="module")
 def outcomes(tmp_path_factory) -> dict[str, tuple[int | None, str]]:
     d = tmp_path_factory.mktemp("hostile")
     _files(d)
-    argvs = {name: [a.replace("{d}", str(d)) for a in argv] for name, argv, _ in CASES}
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        return dict(zip(argvs, pool.map(_run, argvs.values()), strict=True))
+    ports, sockets = _servers()
+    fill = {"{d}": str(d), "{junk}": ports["junk"], "{silent}": ports["silent"]}
+
+    def expand(a: str) -> str:
+        for k, v in fill.items():
+            a = a.replace(k, v)
+        return a
+
+    argvs = {name: [expand(a) for a in argv] for name, argv, _ in CASES}
+    try:
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            results = dict(zip(argvs, pool.map(_run, argvs.values()), strict=True))
+    finally:
+        for s in sockets:
+            s.close()
+    results["_dir"] = (0, str(d))
+    return results
 
 
 @pytest.mark.parametrize("name, words", [(n, w) for n, _, w in CASES], ids=[c[0] for c in CASES])
 def test_refused_in_one_line(outcomes, name, words):
     status, err = outcomes[name]
+    assert status is not None, err  # no hang
     assert "Traceback" not in err, err[-2000:]
     assert status == 2, (status, err[-2000:])
     lines = err.splitlines()
@@ -303,3 +394,44 @@ def test_sim_plant_refuses_a_stale_initialpose_and_a_voltage_beyond_the_supply(c
                                                                                         -48.0)
     finally:
         plant.destroy_node()
+
+
+def test_refused_runs_write_no_file(outcomes):
+    d = Path(outcomes["_dir"][1])
+    assert not (d / "t.yaml").exists() and not (d / "x.png").exists()
+    assert not (d / "same.out").exists() and not (d / "sw.csv").exists()
+
+
+def test_tune_writes_no_params_file_from_a_non_finite_cost(tmp_path, monkeypatch, capfd):
+    """The last line of wmr tune: whatever made the cost NaN, no "tuned" file is written."""
+    import wmr_control.tune as tune_module
+    from wmr_control.cli import main
+
+    def nan_tune(spec, bounds, *a, **k):
+        keys = tuple(b.key for b in bounds)
+        return tune_module.TuneResult(keys, dict.fromkeys(keys, -20.0),
+                                      dict.fromkeys(keys, -30.0), math.nan, math.nan, 11, 1, 0.1)
+
+    monkeypatch.setattr(tune_module, "tune", nan_tune)
+    monkeypatch.setattr(tune_module, "compare", lambda *a, **k: [])
+    monkeypatch.setattr(tune_module, "format_comparison", lambda rows: "")
+    out = tmp_path / "t.yaml"
+    code = main(["tune", "--trajectory", "line", "--duration", "3", "--holdout-duration", "3",
+                 "--bounds", "fbl.k_l=-200:-5", "--budget", "11", "--workers", "1",
+                 "--output", str(out)])
+    err = capfd.readouterr().err
+    assert code == 2 and "cost is not finite" in err and "no params file" in err
+    assert not out.exists()
+
+
+def test_a_lone_carrot_point_gives_no_cross_track_figure():
+    """One sample made cross_track_rms_m the distance to a point (0.05 m, exit 0)."""
+    import numpy as np
+
+    from wmr_control.metrics import cross_track_distances, metric_problem
+
+    assert np.all(np.isnan(cross_track_distances(np.array([[0.0, 0.0]]),
+                                                 np.array([[0.05, 0.0]]))))
+    assert metric_problem("cross_track_rms_settled_m", 1.5)
+    assert metric_problem("cross_track_rms_settled_m", 2.0) is None
+    assert metric_problem("cross_track_rms_m", 0.1) is None

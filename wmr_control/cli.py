@@ -46,8 +46,9 @@ from .series import read_csv, write_csv
 PROGRESS_FROM_S = 60.0  # simulated seconds from which a run reports progress
 
 
-class CliError(Exception):
-    """A user error: printed as one line, exit status 2."""
+class CliError(ValueError):
+    """A user error: printed as one line, exit status 2 (a ValueError, so it is one line also
+    when raised from a module that imported a second copy of this one: ``python -m``)."""
 
 
 def _assignments(items: Sequence[str]) -> dict[str, Any]:
@@ -82,10 +83,39 @@ def _config(args: argparse.Namespace, values: dict[str, Any], **kw: Any) -> Loop
     return config
 
 
+# One rule for options -------------------------------------------------------------------------
+
+def _given(args: argparse.Namespace, dest: str) -> bool:
+    """Whether option ``dest`` was given a value other than its default."""
+    defaults = getattr(args, "option_defaults", {})
+    return getattr(args, dest, None) != defaults.get(dest)
+
+
+def refuse_idle(args: argparse.Namespace, dests: Sequence[str], why: str) -> None:
+    """The one rule for every command: an option given where it would do nothing is refused
+    in one line (silently ignoring it hides a mistake), as ``why`` explains."""
+    idle = ["--" + d.replace("_", "-") for d in dests if _given(args, d)]
+    if idle:
+        raise CliError(f"{', '.join(idle)} would do nothing {why}: drop "
+                       f"{'it' if len(idle) == 1 else 'them'}")
+
+
 # Output files: checked before the run, written whole or not at all --------------------------
 
 def _check_outputs(*paths: str | None) -> None:
-    """Refuse output paths that cannot be written, before anything runs."""
+    """Refuse output paths that cannot be written, and two outputs on one file (each would
+    overwrite the other), before anything runs."""
+    seen: dict[str, str] = {}
+    for path in paths:
+        if path is None:
+            continue
+        target = FilePath(path)
+        if path and not (target.exists() and not target.is_file()):  # a device takes both
+            key = os.path.realpath(target)
+            if key in seen:
+                raise CliError(f"{path}: two outputs on one file ({seen[key]} and {path}): "
+                               "each would overwrite the other")
+            seen[key] = path
     for path in paths:
         if path is None:
             continue
@@ -120,6 +150,36 @@ def write_output(path: str, data: bytes) -> None:
             tmp.unlink(missing_ok=True)
     except OSError as exc:
         raise CliError(f"{path}: {exc.strerror or exc}") from None
+
+
+class NamedStream(io.TextIOWrapper):
+    """A text file written as it goes (a sweep's CSV, row by row) whose write errors name it:
+    a failed write's OSError has no file name (``wmr: error: : No space left on device``)."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        super().__init__(open(path, "wb"), newline="", write_through=True)
+
+    def _named(self, exc: OSError) -> OSError:
+        return OSError(exc.errno, exc.strerror, self.path)
+
+    def write(self, text: str) -> int:
+        try:
+            return super().write(text)
+        except OSError as exc:
+            raise self._named(exc) from None
+
+    def flush(self) -> None:
+        try:
+            super().flush()
+        except OSError as exc:
+            raise self._named(exc) from None
+
+    def close(self) -> None:
+        try:
+            super().close()
+        except OSError as exc:
+            raise self._named(exc) from None
 
 
 def _csv_bytes(series: dict[str, Any]) -> bytes:
@@ -232,12 +292,11 @@ def cmd_bringup(args: argparse.Namespace) -> int:
 
         if os.path.exists(args.record) and not args.overwrite:
             prepare_output(args.record, overwrite=False)  # refused before anything starts
+    if not args.record:
+        refuse_idle(args, ("storage", "overwrite"), "without --record")
     if args.base:  # the simulated diff-drive base, driven on cmd_vel (nodes/bringup.py)
-        tracking = [flag for flag, given in (
-            ("--trajectory", args.trajectory), ("--controller", args.controller != "fbl"),
-            ("--csv", args.csv), ("--plot", args.plot)) if given]
-        if tracking:
-            raise CliError(f"--base drives no path: drop {', '.join(tracking)}")
+        refuse_idle(args, ("trajectory", "controller", "csv", "plot"),
+                    "with --base (it drives no path)")
         from .nodes.bringup import cmd_base
 
         return cmd_base(args)
@@ -365,8 +424,8 @@ def delegate(name: str, argv: Sequence[str]) -> int:
 
 
 def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
-    if args.trajectory is not None:
-        raise CliError("--open-loop runs the plant alone: drop --trajectory")
+    refuse_idle(args, ("trajectory", "controller", "plot"),
+                "with --open-loop (it runs the plant alone: no path, no controller, no figure)")
     if args.duration is None:
         raise CliError("--open-loop needs a positive --duration")
     u_r, u_l = _voltages(args.open_loop)
@@ -509,13 +568,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return delegate(argv[0], argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
+    command = parser._subparsers._group_actions[0].choices[args.command]  # type: ignore
+    args.option_defaults = {a.dest: a.default for a in command._actions}
     try:
         return args.func(args)
     except (CliError, ParameterError, ValueError, BagError) as exc:
         print(f"wmr: error: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:
-        print(f"wmr: error: {exc.filename or ''}: {exc.strerror}", file=sys.stderr)
+    except OSError as exc:  # a write without a file name (a stream) says what failed
+        where = exc.filename or "writing an output"
+        print(f"wmr: error: {where}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("wmr: interrupted", file=sys.stderr)

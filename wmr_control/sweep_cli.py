@@ -46,6 +46,15 @@ def _spec(args: argparse.Namespace, trajectory: str | None = None,
                      _assignments(args.plant_set), args.fault_seed)
 
 
+def _check_metric(metric: str, duration: float, what: str) -> None:
+    """A metric undefined for runs of ``duration`` is refused up front, in one line."""
+    from .metrics import metric_problem
+
+    problem = metric_problem(metric, duration)
+    if problem:
+        raise SpecError(f"{what}: {problem}")
+
+
 def _workers(args: argparse.Namespace) -> int:
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise SpecError(f"--workers must be from 1 to 1024, got {args.workers}")
@@ -53,25 +62,28 @@ def _workers(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .cli import _check_outputs, _json_bytes, write_output
+    from .cli import NamedStream, _check_outputs, _json_bytes, refuse_idle, write_output
 
     grid = [parse_grid(g) for g in args.grid]
     random = [parse_random(r) for r in args.random]
     if args.runs is not None and not random:
         raise SpecError("--runs goes with --random (a grid has its own size)")
+    if not random:
+        refuse_idle(args, ("seed",), "without --random (a grid draws nothing)")
     pts = points(grid, random, args.runs if args.runs is not None else 100, args.seed)
     if args.metric not in METRIC_COLUMNS:
         raise SpecError(f"--metric {args.metric!r}: not a metric (the CSV's columns after "
                         f"'status', e.g. {DEFAULT_METRIC}, cross_track_max_m, energy_j)")
     spec = _spec(args)
-    prepare(spec, pts[0])  # keys and fixed values first: one line naming the key
+    run = prepare(spec, pts[0])  # keys and fixed values first: one line naming the key
+    _check_metric(args.metric, run.duration, "--metric")
     _check_outputs(args.csv, args.json, args.plot)
     workers = _workers(args)
     quiet = args.quiet or len(pts) < PROGRESS_FROM_RUNS
     where = f"Dask at {args.dask}" if args.dask else f"{workers} processes"
     if not quiet:
         print(f"sweep: {len(pts)} runs of {args.trajectory} on {where}", file=sys.stderr)
-    out = open(args.csv, "w", newline="") if args.csv else None  # row by row: kept on Ctrl-C
+    out = NamedStream(args.csv) if args.csv else None  # row by row: kept on Ctrl-C
     try:
         rows = run_sweep(spec, pts, out, workers, args.dask,
                          None if quiet else Progress(len(pts)))
@@ -106,6 +118,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from .cli import CliError, _check_outputs, _json_bytes, write_output
     from .sweep import dask_client
     from .tune import (
+        COST_METRIC,
         DaskMap,
         Weights,
         check_budget,
@@ -125,8 +138,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
                        "--trajectory")
     spec = _spec(args)
     holdout = _spec(args, holdout_name, args.holdout_duration)
-    prepare(spec, {})
-    prepare(holdout, {})
+    durations = prepare(spec, {}).duration, prepare(holdout, {}).duration
     for name, value in (("--energy-weight", args.energy_weight),
                         ("--saturation-weight", args.saturation_weight)):
         if not (math.isfinite(value) and value >= 0):
@@ -137,6 +149,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
         raise CliError(f"--popsize must be from 1 to 100, got {args.popsize}")
     weights = Weights(args.energy_weight, args.saturation_weight, args.diverge)
     check_budget(args.budget, args.popsize, len(bounds))
+    _check_metric(COST_METRIC, durations[0], "the cost (--duration)")
+    _check_metric(COST_METRIC, durations[1], "the cost (--holdout-duration)")
     _check_outputs(args.output, args.json)
     closer: Callable[[], Any] | None = None
     if args.dask:
@@ -161,6 +175,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
     for key in result.keys:
         print(f"  {key}: {result.start[key]:.6g} -> {result.tuned[key]:.6g}")
     print(format_comparison(rows))
+    if not (math.isfinite(result.cost) and math.isfinite(result.start_cost)):
+        raise CliError(f"the cost is not finite ({result.start_cost:.6g} m -> "
+                       f"{result.cost:.6g} m): no params file written")
     note = (f"wmr tune on {args.trajectory}: cost {result.start_cost:.6g} m -> "
             f"{result.cost:.6g} m in {result.runs} runs\n"
             "use: wmr simulate/bringup --params-file FILE, or the nodes' --ros-args "
@@ -174,6 +191,22 @@ def cmd_tune(args: argparse.Namespace) -> int:
             "generations": result.generations, "wall_time_s": result.wall_time,
             "comparison": rows}))
     return 0
+
+
+MAX_SEED = 2**64 - 1
+
+
+def seed(text: str) -> int:
+    """argparse type of every seed option: a whole number from 0 to 2**64 - 1 (what numpy's
+    generators take); argparse's error then names the option."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number, got {text[:40]!r}"
+                                         ) from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"a seed is from 0 to 2**64 - 1, got {text[:40]}")
+    return value
 
 
 def _run_options(p: argparse.ArgumentParser, common: Callable[[argparse.ArgumentParser], None]
@@ -191,7 +224,7 @@ def _run_options(p: argparse.ArgumentParser, common: Callable[[argparse.Argument
     p.add_argument("--plant-set", action="append", default=[], metavar="KEY=VALUE",
                    help="fault: a robot key of the plant only (the controllers keep the "
                    "nominal model)")
-    p.add_argument("--fault-seed", type=int, default=0, help="seed of the lost messages")
+    p.add_argument("--fault-seed", type=seed, default=0, help="seed of the lost messages")
     common(p)
 
 
@@ -204,7 +237,7 @@ def add_commands(sub: Any, common: Callable[[argparse.ArgumentParser], None]) ->
     p.add_argument("--random", action="append", default=[], metavar="KEY=DIST:A:B",
                    help="normal:MEAN:STD, uniform:LO:HI or loguniform:LO:HI (repeatable)")
     p.add_argument("--runs", type=int, help="draws with --random (default 100)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random sample")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the random sample")
     p.add_argument("--metric", default=DEFAULT_METRIC,
                    help=f"the metric of the summary and the figure (default {DEFAULT_METRIC})")
     p.add_argument("--csv", metavar="FILE", help="one row per run, written as runs finish")
@@ -219,7 +252,7 @@ def add_commands(sub: Any, common: Callable[[argparse.ArgumentParser], None]) ->
                    help="a gain to tune and its range (repeatable), e.g. fbl.k_l=-200:-5")
     p.add_argument("--budget", type=int, default=200, help="at most this many runs")
     p.add_argument("--popsize", type=int, default=5, help="population per tuned key")
-    p.add_argument("--seed", type=int, default=0, help="the optimiser's seed")
+    p.add_argument("--seed", type=seed, default=0, help="the optimiser's seed")
     p.add_argument("--holdout", choices=sorted(PATHS), help="the held-out path (default: mixed, "
                    "or lemniscate when tuning on mixed)")
     p.add_argument("--holdout-duration", type=float, help="its duration (default: its own)")
