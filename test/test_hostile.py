@@ -435,3 +435,57 @@ def test_a_lone_carrot_point_gives_no_cross_track_figure():
     assert metric_problem("cross_track_rms_settled_m", 1.5)
     assert metric_problem("cross_track_rms_settled_m", 2.0) is None
     assert metric_problem("cross_track_rms_m", 0.1) is None
+
+
+# Ctrl-C early ----------------------------------------------------------------------------------
+
+def test_a_stop_while_a_pool_worker_starts_leaves_no_worker_behind(monkeypatch):
+    """A Ctrl-C as a worker is forked but before the pool has registered it (the first second
+    of a pooled sweep) left it unregistered: it outlived the pool and printed a
+    ``SemLock._rebuild`` traceback. Now the stop waits until it is registered and ended."""
+    import multiprocessing.process
+    import signal
+
+    from wmr_control import sweep
+
+    started: list = []
+    original = multiprocessing.process.BaseProcess.start
+
+    def start(self):
+        original(self)
+        started.append(self)
+        if len(started) == 1:
+            signal.raise_signal(signal.SIGINT)  # the Ctrl-C, right after the fork
+
+    monkeypatch.setattr(multiprocessing.process.BaseProcess, "start", start)
+    tasks = [(sweep.SweepSpec("line", 3.0), i, {}) for i in range(2)]
+    with pytest.raises(KeyboardInterrupt):
+        list(sweep._results_local(tasks, 2))
+    assert started and not any(p.is_alive() for p in started)
+
+
+def test_wmr_holds_a_stop_from_its_first_line(tmp_path):
+    """The stop handler is installed by entry's first lines, before anything else is imported:
+    a Ctrl-C while the CLI's modules load (here: delivered right after entry is imported, as
+    wmr's console script imports it) ends in 'wmr: interrupted' and 130, no traceback. Before,
+    it was a KeyboardInterrupt traceback from the imports (or death by SIGINT)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, os, signal; sys.argv = ['/x/bin/wmr', 'bringup', '--lockstep', "
+            "'--duration', '3']\n"
+            "from wmr_control.entry import main\n"
+            "os.kill(os.getpid(), signal.SIGINT)\n"
+            "sys.exit(main())\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, cwd=tmp_path)
+    assert proc.returncode == 130, proc.stderr[-2000:]
+    assert proc.stderr.strip() == "wmr: interrupted", proc.stderr[-2000:]
+
+
+def test_importing_entry_elsewhere_changes_no_handler():
+    import signal
+
+    from wmr_control import entry
+
+    assert entry._before == {} and signal.getsignal(signal.SIGINT) is not entry._remember

@@ -16,19 +16,19 @@ call of any kernel (:class:`_Pending`): a process that runs no block does not pa
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
 import os
-import signal
 import stat
 import sys
 import tempfile
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
 import numpy as np
+
+from .entry import held_stops
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -92,34 +92,7 @@ def _harden_cache(numba: Any) -> None:
     _cache_hardened = True
 
 
-_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-_deferring = 0
-
-
-@contextlib.contextmanager
-def _stops_deferred() -> Iterator[None]:
-    """A compile (or cache load) with a stop signal held until it ends, then delivered to the
-    handler that was in place. LLVM calls back into Python while it works; a KeyboardInterrupt
-    raised in such a callback is printed and dropped, so a Ctrl-C during a block's first call
-    went unseen (the run went on to exit 0) or ended the process by SIGINT."""
-    global _deferring
-    if _deferring or threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    held: list[int] = []
-    previous = {s: signal.getsignal(s) for s in _STOP_SIGNALS}
-    previous = {s: h for s, h in previous.items() if h is not None}  # not set from C
-    for s in previous:
-        signal.signal(s, lambda signum, frame: held.append(signum))
-    _deferring += 1
-    try:
-        yield
-    finally:
-        _deferring -= 1
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-        for signum in held[:1]:
-            signal.raise_signal(signum)  # to the handler in place again
+_stops_deferred = held_stops  # a compile (or cache load) with a stop signal held until it ends
 
 
 def compile_kernel(fn: Callable[..., Any]) -> Any:

@@ -161,8 +161,8 @@ SETTLE_S = 2.0  # s: the "settled" figures leave out this much of the start (the
 
 def metric_problem(name: str, duration: float, settle: float = SETTLE_S) -> str | None:
     """Why metric ``name`` is undefined for a run of ``duration`` seconds (a ``_settled``
-    figure of a run that ends before ``settle``: no sample from then on), or None: refused up front rather than
-    reported as NaN with exit 0."""
+    figure of a run that ends before ``settle``: no sample from then on), or None: refused up
+    front rather than reported as NaN with exit 0."""
     if "_settled" in name and not duration >= settle:
         whole = name.replace("_settled", "")
         return (f"{name} is measured from {settle:g} s on: undefined for a {duration:g} s run "

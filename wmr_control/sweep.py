@@ -30,6 +30,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from .entry import held_stops
 from .loop import Faults, SimulationError, check_run_cost, loop_config, run_closed_loop
 from .metrics import tracking_metrics
 from .params import ParameterError, parse_assignment, short_repr
@@ -242,7 +243,21 @@ def pool(workers: int | None = None) -> ProcessPoolExecutor:
     n = workers or os.cpu_count() or 1
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(["wmr_control.pool_preload", "wmr_control.tune"])
-    return ProcessPoolExecutor(n, mp_context=context, initializer=_ignore_sigint)
+    return _Pool(n, mp_context=context, initializer=_ignore_sigint)
+
+
+class _Pool(ProcessPoolExecutor):
+    """A process pool whose workers start with stops held (:func:`entry.held_stops`): a
+    Ctrl-C while a worker starts (the fork server's first second) is delivered once it is
+    registered, so ``stop_pool`` ends it; cut in half, it was forked unregistered, outlived the
+    pool and printed a ``SemLock._rebuild`` traceback."""
+
+    def _spawn_process(self) -> None:
+        with held_stops():
+            super()._spawn_process()  # type: ignore[misc]
+
+
+STOP_WAIT_S = 5.0  # s: how long a terminated worker may take to end before it is killed
 
 
 def stop_pool(executor: ProcessPoolExecutor) -> None:
@@ -255,6 +270,11 @@ def stop_pool(executor: ProcessPoolExecutor) -> None:
     for process in processes:
         process.terminate()
     executor.shutdown(wait=True)
+    for process in processes:  # gone before we return (shutdown joins only a started pool's)
+        process.join(STOP_WAIT_S)
+        if process.is_alive():
+            process.kill()
+            process.join(STOP_WAIT_S)
 
 
 def _results_local(tasks: list[tuple[SweepSpec, int, dict[str, float]]], workers: int | None

@@ -91,6 +91,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         if out is not None:
             out.close()
             print(f"wmr: interrupted: the finished runs are in {args.csv}", file=sys.stderr)
+        else:
+            print("wmr: interrupted", file=sys.stderr)
         return 130
     except SweepError as exc:
         kept = f"; the finished runs are in {args.csv}" if args.csv else ""
