@@ -268,6 +268,7 @@ def test_initial_pose_places_the_robot_and_refuses_other_frames(context, probe):
         assert plant.plant.state.pose.x == 0.0
         msg = PoseWithCovarianceStamped()
         msg.header.frame_id = "odom"
+        msg.header.stamp = plant.get_clock().now().to_msg()  # as RViz stamps it (issue 25)
         msg.pose.pose.position.x, msg.pose.pose.position.y = 2.0, -1.0
         msg.pose.pose.orientation = yaw_quaternion(1.0)
         pub.publish(msg)
