@@ -85,14 +85,15 @@ def wheel_pair(names: Sequence[str], values: Sequence[float], field: str,
 
 
 def joint_state_problem(names: Sequence[str], position: Sequence[float],
-                        velocity: Sequence[float], robot: RobotParams) -> str | None:
+                        velocity: Sequence[float], speed_bound: float) -> str | None:
     """Why a wheel JointState cannot be used (its velocity, and its position when it has one:
-    non-finite, or beyond :data:`WHEEL_ANGLE_BOUND` / :func:`wheel_speed_bound`), or None."""
+    non-finite, or beyond :data:`WHEEL_ANGLE_BOUND` / ``speed_bound``, see
+    :func:`wheel_speed_bound`), or None."""
     if len(position):
         _, problem = wheel_pair(names, position, "position", WHEEL_ANGLE_BOUND, "rad")
         if problem:
             return problem
-    _, problem = wheel_pair(names, velocity, "velocity", wheel_speed_bound(robot), "rad/s")
+    _, problem = wheel_pair(names, velocity, "velocity", speed_bound, "rad/s")
     return problem
 
 

@@ -99,6 +99,7 @@ class FblController(Node):
         self.gate: LockstepGate[tuple] = LockstepGate()
         self.guard = InputGuard(self)
         self.commands = CommandGuard(self)
+        self.speed_bound = wheel_speed_bound(robot_of(s))  # |wheel_speed_ref| no wheel reaches
         self.odom_watch = Watchdog(s.checks.input_timeout)  # arrival times (arrival_ns)
         self.carrot_watch = Watchdog(s.checks.input_timeout)
         self.clock_watch = ClockWatch()
@@ -123,6 +124,7 @@ class FblController(Node):
                                   rate_name="wheel_speed_ref")
 
     def _reconfigure(self, s) -> None:
+        self.speed_bound = wheel_speed_bound(robot_of(s))
         for watch in (self.odom_watch, self.carrot_watch):
             watch.timeout_ns = round(s.checks.input_timeout * 1e9)
         if self.watchdog_timer is not None:  # checks at half the (new) timeout
@@ -266,8 +268,7 @@ class FblController(Node):
 
     def _publish(self, stamp, out: FblOutput) -> tuple:
         s = self.params.settings
-        if not self.commands.allows((out.omega_r_ref, out.omega_l_ref),
-                                    wheel_speed_bound(robot_of(s))):
+        if not self.commands.allows((out.omega_r_ref, out.omega_l_ref), self.speed_bound):
             out = ZERO
             self.reset("a command was refused")
         self.health.rate.count += 1

@@ -73,6 +73,7 @@ class PidController(Node):
         self.pid = WheelSpeedPid(s.pid, s.pid.output_limit(s.motor.supply_voltage),
                                  wheel_speed_bound(robot_of(s)))
         self.commands = CommandGuard(self)
+        self.voltage_bound = min(self.pid.right.limit, voltage_bound(robot_of(s)))
         self.measured: tuple[float, float] | None = None  # (right, left) [rad/s]
         self._computed_ns: int | None = None
         self.guard = InputGuard(self)
@@ -98,6 +99,7 @@ class PidController(Node):
     def _reconfigure(self, s: SimpleNamespace) -> None:
         self.pid.configure(s.pid, s.pid.output_limit(robot_of(s).motor.supply_voltage))
         self.pid.speed_bound = wheel_speed_bound(robot_of(s))
+        self.voltage_bound = min(self.pid.right.limit, voltage_bound(robot_of(s)))
         for watch in (self.reference_watch, self.measured_watch):
             watch.timeout_ns = round(s.checks.input_timeout * 1e9)
         if self.watchdog_timer is not None:  # checks at half the (new) timeout
@@ -155,11 +157,10 @@ class PidController(Node):
     def _valid(self, topic: str, msg: JointState) -> tuple[float, float] | None:
         now = self.get_clock().now().nanoseconds
         self._check_clock(now)
-        robot = robot_of(self.params.settings)
-        values, problem = wheel_pair(msg.name, msg.velocity, "velocity",
-                                     wheel_speed_bound(robot), "rad/s")
+        bound = self.pid.speed_bound  # wheel_speed_bound of the current robot parameters
+        values, problem = wheel_pair(msg.name, msg.velocity, "velocity", bound, "rad/s")
         if topic == "joint_states" and problem is None:  # diff_drive's odometry uses positions
-            problem = joint_state_problem(msg.name, msg.position, msg.velocity, robot)
+            problem = joint_state_problem(msg.name, msg.position, msg.velocity, bound)
         stamp = stamp_problem(to_ns(msg.header.stamp), now,
                               self.params.settings.checks.stamp_tolerance)
         return values if self.guard.accept(topic, problem, stamp) else None
@@ -243,8 +244,7 @@ class PidController(Node):
         except ValueError as exc:  # inputs are checked on arrival: this is the second line
             u_r = u_l = math.nan
             self.get_logger().error(f"PID: {exc}")
-        limit = min(self.pid.right.limit, voltage_bound(robot_of(self.params.settings)))
-        if not self.commands.allows((u_r, u_l), limit):
+        if not self.commands.allows((u_r, u_l), self.voltage_bound):
             self.pid.reset()
             u_r = u_l = 0.0
         self.health.rate.count += 1
