@@ -12,10 +12,9 @@ import time
 
 import numpy as np
 import pytest
-import rclpy
+from conftest import REPO
 from rclpy.experimental import EventsExecutor
 
-from conftest import REPO
 from wmr_control.metrics import tracking_metrics
 from wmr_control.nodes.bringup import Monitor, run_bringup
 from wmr_control.params import RobotParams

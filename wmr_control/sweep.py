@@ -13,6 +13,7 @@ Specs: ``--grid KEY=LO:HI:N`` (N evenly spaced values, ends included; grids mult
 
 from __future__ import annotations
 
+import asyncio
 import csv
 import itertools
 import math
@@ -29,6 +30,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from .entry import held_stops
 from .loop import Faults, SimulationError, check_run_cost, loop_config, run_closed_loop
 from .metrics import SETTLE_S, tracking_metrics
 from .params import ParameterError, parse_assignment, short_repr
@@ -248,7 +250,21 @@ def pool(workers: int | None = None) -> ProcessPoolExecutor:
     n = workers or os.cpu_count() or 1
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(["wmr_control.pool_preload", "wmr_control.tune"])
-    return ProcessPoolExecutor(n, mp_context=context, initializer=_ignore_sigint)
+    return _Pool(n, mp_context=context, initializer=_ignore_sigint)
+
+
+class _Pool(ProcessPoolExecutor):
+    """A process pool whose workers start with stops held (:func:`entry.held_stops`): a
+    Ctrl-C while a worker starts (the fork server's first second) is delivered once it is
+    registered, so ``stop_pool`` ends it; cut in half, it was forked unregistered, outlived the
+    pool and printed a ``SemLock._rebuild`` traceback."""
+
+    def _spawn_process(self) -> None:
+        with held_stops():
+            super()._spawn_process()  # type: ignore[misc]
+
+
+STOP_WAIT_S = 5.0  # s: how long a terminated worker may take to end before it is killed
 
 
 def stop_pool(executor: ProcessPoolExecutor) -> None:
@@ -261,6 +277,11 @@ def stop_pool(executor: ProcessPoolExecutor) -> None:
     for process in processes:
         process.terminate()
     executor.shutdown(wait=True)
+    for process in processes:  # gone before we return (shutdown joins only a started pool's)
+        process.join(STOP_WAIT_S)
+        if process.is_alive():
+            process.kill()
+            process.join(STOP_WAIT_S)
 
 
 def _results_local(tasks: list[tuple[SweepSpec, int, dict[str, float]]], workers: int | None
@@ -284,16 +305,41 @@ def _results_local(tasks: list[tuple[SweepSpec, int, dict[str, float]]], workers
     executor.shutdown(wait=True)
 
 
+DASK_CONNECT_S = 5.0  # s: how long connecting to a scheduler may take
+
+
+async def _probe(address: str) -> None:
+    """Connect to ``address`` and complete distributed's handshake, then close."""
+    from distributed.comm import connect
+
+    comm = await connect(address, timeout=DASK_CONNECT_S)
+    await comm.close()
+
+
 def dask_client(address: Any) -> Any:
-    """A ``distributed.Client`` for ``address`` (a scheduler address or a client/cluster)."""
+    """A ``distributed.Client`` for ``address`` (a scheduler address or a client/cluster),
+    connected within ``DASK_CONNECT_S``; anything else at that address (an SSH banner, junk
+    bytes that distributed reads as a frame of exabytes, nothing at all) is one
+    ParameterError line."""
     from distributed import Client
 
     if isinstance(address, Client):
         return address
     try:
-        return Client(address, timeout="10s")
-    except (OSError, TimeoutError) as exc:
-        raise ParameterError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
+        # distributed's own timeout does not cover a peer that accepts and never answers the
+        # handshake (it hung): a bounded probe first, then the client
+        asyncio.run(asyncio.wait_for(_probe(address), DASK_CONNECT_S))
+        return Client(address, timeout=f"{DASK_CONNECT_S:g}s")
+    except (Exception, MemoryError) as exc:  # noqa: BLE001 - whatever answered, it is no scheduler
+        if isinstance(exc, MemoryError):
+            why = "what answers there is not a Dask scheduler (its reply reads as a huge frame)"
+        elif isinstance(exc, (TimeoutError, asyncio.TimeoutError)) and not str(exc):
+            why = f"no Dask scheduler answered within {DASK_CONNECT_S:g} s"
+        else:
+            why = ("cannot reach a Dask scheduler ("
+                   f"{' '.join(str(exc).split())[:120] or type(exc).__name__})")
+        raise ParameterError(f"--dask {address}: {why}"
+                             ) from None
 
 
 def _results_dask(tasks: list[tuple[SweepSpec, int, dict[str, float]]], address: Any
