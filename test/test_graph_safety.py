@@ -107,7 +107,9 @@ def graph(context):
 @pytest.mark.realtime
 def test_a_stalled_plant_keeps_its_stamps_and_the_graph_recovers(graph):
     """sim_plant frozen for 0.5 s: simulated time slips, stamps stay monotonic and equal to the
-    publishing time, and the loop tracks again within 1 s of the stall's end."""
+    publishing time, and the loop tracks again within 3 s of the stall's end (the carrot went
+    on: the robot is about 0.25 m behind, a gap the catch-up closes at half the headroom the
+    carrot's speed leaves, 0.15 m/s; 1 s when it could take all of it)."""
     received = []  # (stamp, arrival) of every odom
     errors = []  # (arrival, e_l) of every tracking_error
     graph.watcher.create_subscription(
@@ -123,13 +125,13 @@ def test_a_stalled_plant_keeps_its_stamps_and_the_graph_recovers(graph):
     graph.spin(0.5)
     graph.frozen.clear()
     stall_end = time.monotonic()
-    graph.spin(2.0)
+    graph.spin(4.0)
     assert graph.plant.slips >= 1
     stamps = [s for s, _ in received]
     assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False)), "stamps went back"
     # stamped when published: no older than the steps one tick may catch up on (0.25 s)
     assert max(abs(s - r) for s, r in received[-200:]) < 250_000_000
-    settled = [e for t, e in errors if stall_end + 1.0 < t]
+    settled = [e for t, e in errors if stall_end + 3.0 < t]
     assert len(settled) > 100, "the controllers stopped answering after the stall"
     assert max(abs(e) for e in settled) < 0.01
 

@@ -74,7 +74,8 @@ def test_wall_clock_graph_tracks(context):
 
 # Parameters through the real services -------------------------------------------------------
 
-FED_CARROT = CarrotPoint(0, 0.06, 0.0, 0.2, 0.0)  # 6 cm ahead: e_l = 1 cm, no limiting
+FED_CARROT = CarrotPoint(0, 0.055, 0.0, 0.2, 0.0)  # 5.5 cm ahead: e_l = 5 mm, no limiting
+# (the catch-up, 40 * 5 mm = 0.2 m/s, stays within half the headroom the carrot leaves)
 
 
 def expected_sum(**gains):

@@ -4,9 +4,9 @@ file it writes is read by ``wmr simulate --params-file`` and by the nodes."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
-
-import rclpy
 
 from wmr_control.cli import main
 from wmr_control.params import read_ros_params
@@ -62,20 +62,19 @@ def test_cli_writes_a_params_file_simulate_and_the_nodes_load(tmp_path: Path, ca
                  str(out), "--json", str(run_json)]) == 0
     metrics = json.loads(run_json.read_text())["metrics"]
     assert cost_of({"status": "ok", **metrics}, Weights()) == result["cost"]
-    # the nodes started with --ros-args --params-file read their own keys
-    from wmr_control.nodes.fbl_controller import FblController
-    from wmr_control.nodes.pid_controller import PidController
-
-    context = rclpy.Context()
-    rclpy.init(args=["--ros-args", "--params-file", str(out)], context=context)
-    try:
-        fbl, pid = FblController(context=context), PidController(context=context)
-        assert fbl.get_parameter("k_l").value == tuned["fbl.k_l"]
-        assert pid.get_parameter("kp").value == tuned["pid.kp"]
-        fbl.destroy_node()
-        pid.destroy_node()
-    finally:
-        rclpy.shutdown(context=context)
+    # the nodes started with --ros-args --params-file read their own keys (in a process of
+    # their own, as they run: once, late in a full suite, destroying them here hung in rclpy)
+    code = ("import sys, rclpy\n"
+            "from wmr_control.nodes.fbl_controller import FblController\n"
+            "from wmr_control.nodes.pid_controller import PidController\n"
+            "rclpy.init(args=['--ros-args', '--params-file', sys.argv[1]])\n"
+            "fbl, pid = FblController(), PidController()\n"
+            "print(repr(fbl.get_parameter('k_l').value), repr(pid.get_parameter('kp').value))\n"
+            "fbl.destroy_node(); pid.destroy_node(); rclpy.try_shutdown()\n")
+    done = subprocess.run([sys.executable, "-c", code, str(out)], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == [repr(tuned["fbl.k_l"]), repr(tuned["pid.kp"])]
 
 
 def test_tune_on_a_local_dask_cluster_equals_the_local_one() -> None:
