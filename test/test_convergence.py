@@ -130,3 +130,28 @@ def test_a_restart_far_behind_closes_the_gap_at_the_catch_up_rate():
     r = recovery(disturbed, undisturbed, event)
     assert 10.0 / 0.15 - 5.0 <= r.recovered_after <= 10.0 / 0.15 + 10.0
     assert r.e_l_median <= 2 * r.undisturbed_e_l_median + 1e-12 and r.limited_share == 0.0
+
+
+def test_wmr_convergence_passes_fails_and_refuses_in_one_line(tmp_path, capsys):
+    """The command: exit 0 when every start converges, 1 with the old limit on the issue's
+    start, 2 and one line for a key the grid owns, an unaffordable run or a bad value."""
+    import json
+
+    from wmr_control.cli import main
+
+    doc = tmp_path / "map.json"
+    small = ["--variant", "paper", "--headings", "4", "--duration", "30", "--workers", "1"]
+    assert main(["convergence", "--trajectory", "lemniscate", *small, "--offsets", "0",
+                 "--json", str(doc)]) == 0
+    (only,) = json.loads(doc.read_text())["maps"]
+    assert only["starts"] == only["converged"] == 4 and not only["failed"]
+    assert main(["convergence", "--trajectory", "lemniscate", *small, "--offsets", "0",
+                 "--set", "fbl.catch_up_share=0"]) == 1
+    assert "FAIL:" in capsys.readouterr().out
+    for bad, words in ((["--set", "initial.x=0"], "set by the map's grid"),
+                       (["--duration", "1e12"], "control steps"),
+                       (["--set", "fbl.k_l=5"], "fbl.k_l"),
+                       (["--offsets", "1:0:3"], "--offsets")):
+        assert main(["convergence", "--trajectory", "line", *small, *bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], err

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .loop import InitialPose, SimulationError, loop_config, run_closed_loop
+from .loop import InitialPose, SimulationError, check_run_cost, loop_config, run_closed_loop
 from .paths import make_path
 from .plant import Pose
 
@@ -139,13 +139,22 @@ def on_path_pose(spec: MapSpec) -> Pose:
     return InitialPose(lead=initial.lead, ramp=initial.ramp).resolve(path)
 
 
+def check_map(spec: MapSpec) -> None:
+    """The map's fixed keys and the cost of its runs, checked before any runs (ValueError or
+    ParameterError naming the key)."""
+    for key in ("initial.x", "initial.y", "initial.theta"):
+        if key in spec.values:
+            raise ValueError(f"{key} is set by the map's grid, not by a fixed key")
+    config = loop_config(dict(spec.values), plant=spec.plant, controller=spec.controller)
+    check_run_cost(config, spec.duration)
+    on_path_pose(spec)
+
+
 def run_map(spec: MapSpec, workers: int | None = None,
             progress: Callable[[int, int], None] | None = None
             ) -> tuple[StartResult, list[StartResult]]:
     """The on-path reference run and every start of the grid (heading fastest)."""
-    for key in ("initial.x", "initial.y", "initial.theta"):
-        if key in spec.values:
-            raise ValueError(f"{key} is set by the map's grid, not by a fixed key")
+    check_map(spec)
     origin = on_path_pose(spec)
     starts = [(h, o, a) for a in spec.alongs for o in spec.offsets for h in spec.headings]
     poses = [start_pose(origin, *s) for s in starts]

@@ -15,7 +15,16 @@ from typing import Any
 import numpy as np
 
 from .controllers import CONTROLLERS
-from .convergence import LIMITED_SHARE, RATIO, VARIANTS, MapSpec, StartResult, run_map, summarise
+from .convergence import (
+    LIMITED_SHARE,
+    RATIO,
+    VARIANTS,
+    MapSpec,
+    StartResult,
+    check_map,
+    run_map,
+    summarise,
+)
 from .params import ParameterError
 from .paths import PATHS
 
@@ -67,6 +76,8 @@ def cmd_convergence(args: argparse.Namespace) -> int:
                     args.duration, args.window, args.controller)))
             except ValueError as exc:
                 raise ParameterError(str(exc)) from None
+    for _, _, spec in specs:  # every key and the run's cost first: one line, no run started
+        check_map(spec)
     total = len(specs) * (1 + len(headings) * len(offsets) * len(alongs))
     if not args.quiet:
         print(f"convergence: {total} runs of {args.duration:g} s", file=sys.stderr)
