@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from wmr_control.convergence import VARIANTS, MapSpec, run_map
-from wmr_control.convergence_cli import _axis, _line, plot_maps
+from wmr_control.convergence_cli import map_line, parse_axis, plot_maps
 from wmr_control.paths import PATHS
 
 COLUMNS = {"scaled as one": {"fbl.catch_up_share": 0.0}, **VARIANTS}
@@ -31,7 +31,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int)
     args = parser.parse_args()
     headings = tuple(np.linspace(-math.pi, math.pi, args.headings + 1)[:-1])
-    offsets = _axis("--offsets", args.offsets, 100.0)
+    offsets = parse_axis("--offsets", args.offsets, 100.0)
     start = time.perf_counter()
     results = []
     for trajectory in sorted(PATHS):
@@ -39,7 +39,7 @@ def main() -> None:
             spec = MapSpec(trajectory, values, headings, offsets)
             reference, starts = run_map(spec, args.workers)
             results.append((trajectory, label, reference, starts))
-            print(_line(trajectory, label, reference, starts), flush=True)
+            print(map_line(trajectory, label, reference, starts), flush=True)
     with open(args.output, "wb") as out:
         plot_maps(results, out)
     runs = sum(1 + len(s) for *_, s in results)

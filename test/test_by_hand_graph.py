@@ -18,6 +18,7 @@ from rclpy.experimental import EventsExecutor
 from wmr_control.metrics import tracking_metrics
 from wmr_control.nodes.bringup import Monitor, run_bringup
 from wmr_control.params import RobotParams
+from wmr_control.series import PARTS
 
 NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller")
 DURATION = 10.0  # s of simulated time run
@@ -70,8 +71,8 @@ def test_four_processes_by_hand_in_lockstep_run_what_bringup_runs(context):
     common = common[common >= 1.0 / 0.005]
     # only the steps at which the monitor received every signal: one it missed (a passive
     # subscriber across processes) would be held from the step before by the resampling
-    for rows in monitor.builder._samples.values():
-        common = np.intersect1d(common, np.round(np.array([t for t, _ in rows]) / 0.005))
+    for part in PARTS:
+        common = np.intersect1d(common, np.round(monitor.builder.stamps(part) / 0.005))
     assert len(common) >= 5.0 / 0.005  # at least 5 s of it (the graph starts before the monitor
     # is matched: about 2 s of it go by unseen)
     mine = np.isin(np.round(by_hand["t"] / 0.005), common)

@@ -22,13 +22,13 @@ through :func:`sweep.pool` (every core) unless ``workers`` is 1.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .loop import InitialPose, SimulationError, check_run_cost, loop_config, run_closed_loop
+from .loop import SimulationError, check_run_cost, loop_config, run_closed_loop
 from .paths import make_path
 from .plant import Pose
 
@@ -112,31 +112,29 @@ def window_figures(series: Mapping[str, np.ndarray], duration: float, window: fl
     return float(np.median(e_l[late])), float(np.mean(limited[late])), settled_at
 
 
+def _path(spec: MapSpec) -> Any:
+    """The map's path with its own keys (``lemniscate.size``) from the fixed ones."""
+    return make_path(spec.trajectory, {k: v for k, v in spec.values.items()
+                                       if k.startswith(spec.trajectory + ".")})
+
+
 def _run(spec: MapSpec, pose: Pose | None) -> tuple[str, float, float, float]:
+    """One start (None: on the path): its status and :func:`window_figures`."""
     values = dict(spec.values)
     if pose is not None:
         values.update({"initial.x": pose.x, "initial.y": pose.y, "initial.theta": pose.theta})
     config = loop_config(values, plant=spec.plant, controller=spec.controller)
-    path = make_path(spec.trajectory, {k: v for k, v in values.items()
-                                       if k.startswith(spec.trajectory + ".")})
     try:
-        result = run_closed_loop(path, config, spec.duration)
+        result = run_closed_loop(_path(spec), config, spec.duration)
     except SimulationError as exc:
         return f"diverged: {exc}", math.nan, math.nan, math.nan
     return ("ok", *window_figures(result.series, spec.duration, spec.window))
 
 
-def _task(args: tuple[MapSpec, Pose | None]) -> tuple[str, float, float, float]:
-    return _run(*args)
-
-
 def on_path_pose(spec: MapSpec) -> Pose:
-    """The on-path start of ``spec`` (as ``wmr simulate`` places the robot by default)."""
-    values = dict(spec.values)
-    path = make_path(spec.trajectory, {k: v for k, v in values.items()
-                                       if k.startswith(spec.trajectory + ".")})
-    initial = loop_config(values).initial
-    return InitialPose(lead=initial.lead, ramp=initial.ramp).resolve(path)
+    """The on-path start of ``spec`` (as ``wmr simulate`` places the robot by default: the
+    fixed keys hold no ``initial.x/y/theta``, :func:`check_map`)."""
+    return loop_config(dict(spec.values)).initial.resolve(_path(spec))
 
 
 def check_map(spec: MapSpec) -> None:
@@ -150,16 +148,14 @@ def check_map(spec: MapSpec) -> None:
     on_path_pose(spec)
 
 
-def run_map(spec: MapSpec, workers: int | None = None,
-            progress: Callable[[int, int], None] | None = None
+def run_map(spec: MapSpec, workers: int | None = None
             ) -> tuple[StartResult, list[StartResult]]:
     """The on-path reference run and every start of the grid (heading fastest)."""
     check_map(spec)
     origin = on_path_pose(spec)
     starts = [(h, o, a) for a in spec.alongs for o in spec.offsets for h in spec.headings]
     poses = [start_pose(origin, *s) for s in starts]
-    tasks: list[tuple[MapSpec, Pose | None]] = [(spec, None), *((spec, p) for p in poses)]
-    outcomes = _map(tasks, workers, progress)
+    outcomes = _map(spec, [None, *poses], workers)
     ref_status, ref_median, ref_share, ref_settled = outcomes[0]
     reference = StartResult(0.0, 0.0, 0.0, origin.x, origin.y, origin.theta, ref_status,
                             ref_median, ref_share, ref_settled, ref_status == "ok")
@@ -173,25 +169,17 @@ def run_map(spec: MapSpec, workers: int | None = None,
     return reference, results
 
 
-def _map(tasks: list[tuple[MapSpec, Pose | None]], workers: int | None,
-         progress: Callable[[int, int], None] | None) -> list[tuple[str, float, float, float]]:
+def _map(spec: MapSpec, poses: list[Pose | None], workers: int | None
+         ) -> list[tuple[str, float, float, float]]:
+    """:func:`_run` for every pose, in order: here (``workers`` 1) or on :func:`sweep.pool`
+    (stopped at once on an error or Ctrl-C)."""
     if workers == 1:
-        out = []
-        for i, task in enumerate(tasks):
-            out.append(_task(task))
-            if progress is not None:
-                progress(i + 1, len(tasks))
-        return out
+        return [_run(spec, pose) for pose in poses]
     from .sweep import pool, stop_pool
 
     executor = pool(workers)
     try:
-        futures = [executor.submit(_task, task) for task in tasks]
-        out = []
-        for i, future in enumerate(futures):
-            out.append(future.result())
-            if progress is not None:
-                progress(i + 1, len(tasks))
+        out = [f.result() for f in [executor.submit(_run, spec, pose) for pose in poses]]
     except BaseException:
         stop_pool(executor)
         raise

@@ -31,7 +31,7 @@ from .paths import PATHS
 Result = tuple[str, str, StartResult, list[StartResult]]
 
 
-def _axis(option: str, text: str, limit: float) -> tuple[float, ...]:
+def parse_axis(option: str, text: str, limit: float) -> tuple[float, ...]:
     """``LO:HI:N`` (N values, ends included) or a single value."""
     parts = text.split(":")
     try:
@@ -59,8 +59,8 @@ def cmd_convergence(args: argparse.Namespace) -> int:
     if not 2 <= args.headings <= 720:
         raise ParameterError(f"--headings must be from 2 to 720, got {args.headings}")
     headings = tuple(np.linspace(-math.pi, math.pi, args.headings + 1)[:-1])
-    offsets = _axis("--offsets", args.offsets, 100.0)
-    alongs = _axis("--along", args.along, 100.0)
+    offsets = parse_axis("--offsets", args.offsets, 100.0)
+    alongs = parse_axis("--along", args.along, 100.0)
     values = {**_file_values(args.params_file), **_assignments(args.set)}
     trajectories = args.trajectory or sorted(PATHS)
     variants = args.variant or (list(VARIANTS) if args.controller == "fbl" else ["paper"])
@@ -87,7 +87,7 @@ def cmd_convergence(args: argparse.Namespace) -> int:
         reference, starts = run_map(spec, args.workers)
         results.append((trajectory, variant, reference, starts))
         failed += sum(not r.converged for r in starts)
-        print(_line(trajectory, variant, reference, starts), flush=True)
+        print(map_line(trajectory, variant, reference, starts), flush=True)
     if args.csv:
         write_output(args.csv, _csv_bytes(results))
         print(f"rows written to {args.csv}")
@@ -111,7 +111,7 @@ def cmd_convergence(args: argparse.Namespace) -> int:
     return 0
 
 
-def _line(trajectory: str, variant: str, reference: StartResult,
+def map_line(trajectory: str, variant: str, reference: StartResult,
           starts: Sequence[StartResult]) -> str:
     s = summarise(reference, starts)
     return (f"{trajectory:>10} {variant:<9} {s['converged']:>4}/{s['starts']} converge; "

@@ -24,50 +24,45 @@ from dataclasses import dataclass
 import numpy as np
 
 from .convergence import SETTLED_M
-from .loop import COLUMNS, ClosedLoop, LoopConfig
+from .loop import COLUMNS, ClosedLoop, LoopConfig, SimulationError
 from .paths import Path
 from .plant import Pose
 
 
+class _Timed:
+    """An event at ``t`` lasting ``duration`` seconds (0: at once)."""
+
+    t: float
+    duration: float = 0.0
+
+    @property
+    def end(self) -> float:
+        return self.t + self.duration
+
+
 @dataclass(frozen=True)
-class Push:
+class Push(_Timed):
     t: float
     lateral: float = 0.3
 
-    @property
-    def end(self) -> float:
-        return self.t
-
 
 @dataclass(frozen=True)
-class Restart:
+class Restart(_Timed):
     t: float
 
-    @property
-    def end(self) -> float:
-        return self.t
-
 
 @dataclass(frozen=True)
-class HeldWheel:
+class HeldWheel(_Timed):
     t: float
     duration: float = 0.5
     side: str = "right"
 
-    @property
-    def end(self) -> float:
-        return self.t + self.duration
-
 
 @dataclass(frozen=True)
-class Sag:
+class Sag(_Timed):
     t: float
     duration: float = 1.0
     share: float = 0.5
-
-    @property
-    def end(self) -> float:
-        return self.t + self.duration
 
 
 Event = Push | Restart | HeldWheel | Sag
@@ -97,6 +92,8 @@ def run_disturbed(path: Path, config: LoopConfig, duration: float,
         if isinstance(event, Sag):
             loop.supply_cap = event.share * supply if event.t <= t < event.end else math.inf
         rows[k] = loop.step()
+        if not np.all(np.isfinite(rows[k])):  # as run_closed_loop: never a result with NaN
+            raise SimulationError(f"the disturbed run stopped being finite at t = {t:.6g} s")
     return {c: rows[:, j] for j, c in enumerate(COLUMNS)}
 
 

@@ -16,7 +16,7 @@ come out of any source of the same signals:
   catch-up cut below it, ``fbl.limit_catch_up_first``);
 * the median of ``|e_l|`` (a steady figure that a few transient samples do not move);
 * every figure above over the whole run and, suffixed ``_settled``, from ``settle`` seconds on
-  (``SETTLE_S`` by default; ``wmr sweep --settle`` and ``wmr convergence`` set it);
+  (``SETTLE_S`` by default; ``wmr sweep --settle`` sets it);
 * electrical energy, one definition with the plant's (``plant.DynamicPlant.energy``): the
   energy the armatures take, ``sum_j int u_a,j i_j dt``. With ``u_a = R_a i + L_a di/dt +
   K_e N omega`` that is ``sum_j int (R_a i_j^2 + K_e N omega_j i_j) dt`` (copper loss plus

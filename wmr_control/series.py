@@ -81,6 +81,10 @@ class SeriesBuilder:
     def count(self, part: str) -> int:
         return len(self._samples[part])
 
+    def stamps(self, part: str) -> np.ndarray:
+        """The stamps [s] of the samples of ``part`` received so far, in arrival order."""
+        return np.array([t for t, _ in self._samples[part]], dtype=float)
+
     def add_message(self, topic: str, msg: Any, to_amps: float) -> None:
         """A graph message (rclpy or rosbags: the same field names) on one of
         ``SIGNAL_TOPICS``; ``to_amps`` turns joint effort (wheel torque) into armature current.
