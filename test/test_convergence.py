@@ -155,3 +155,37 @@ def test_wmr_convergence_passes_fails_and_refuses_in_one_line(tmp_path, capsys):
         assert main(["convergence", "--trajectory", "line", *small, *bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and words in err[0], err
+
+
+@pytest.mark.parametrize("share, accepted", [(0.0, True), (0.25, True), (0.6, True),
+                                             (0.75, False), (1.0, False), (1e-300, False)])
+def test_only_shares_that_converge_are_accepted(share, accepted):
+    """Above 0.6 the limit cycle returns (0.75: 6 of 195 grid starts, 1: 14); below 0.25 the
+    catch-up cannot close a gap (1e-300: the on-path start itself 3.3 mm behind)."""
+    from wmr_control.params import ParameterError
+
+    if accepted:
+        assert loop_config({"fbl.catch_up_share": share}).fbl.catch_up_share == share
+    else:
+        with pytest.raises(ParameterError, match="catch_up_share"):
+            loop_config({"fbl.catch_up_share": share})
+
+
+def test_a_maps_outputs_are_plain_numbers_and_its_worst_ignores_a_diverged_start(tmp_path):
+    from wmr_control.cli import main
+    from wmr_control.convergence import StartResult, summarise
+
+    csv = tmp_path / "map.csv"
+    assert main(["convergence", "--trajectory", "line", "--variant", "paper", "--headings", "2",
+                 "--offsets", "0", "--duration", "40", "--workers", "1",
+                 "--csv", str(csv), "--plot", str(tmp_path / "map.svg")]) == 0
+    rows = [line.split(",") for line in csv.read_text().splitlines()[1:]]
+    assert all(math.isfinite(float(r[3])) for r in rows)  # headings: no np.float64(...)
+    assert (tmp_path / "map.svg").read_text().lstrip().startswith("<?xml")
+    ok = StartResult(0, 0, 0, 0, 0, 0, "ok", 1e-3, 0.0, 1.0, True)
+    bad = StartResult(0, 0, 0, 0, 0, 0, "diverged: at t = 1 s", math.nan, math.nan, math.nan)
+    for order in ([ok, bad], [bad, ok]):
+        s = summarise(ok, order)
+        assert (s["worst_e_l_median_m"], s["diverged"], s["converged"]) == (1e-3, 1, 1)
+    with pytest.raises(ValueError, match="more than 100000"):
+        MapSpec("line", headings=tuple(range(720)), offsets=tuple(range(200)))

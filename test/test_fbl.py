@@ -248,7 +248,7 @@ def test_the_catch_up_takes_its_share_of_the_headroom_and_the_heading_keeps_eq_1
 
 @settings(max_examples=400, deadline=None)
 @given(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0), st.floats(-3.0, 3.0),
-       st.floats(-0.8, 0.8), st.floats(-0.8, 0.8), st.floats(0.05, 1.0))
+       st.floats(-0.8, 0.8), st.floats(-0.8, 0.8), st.floats(0.25, 0.6))
 def test_limited_references_keep_the_heading_row_or_sit_on_the_limit(x, y, theta, vx, vy,
                                                                       share):
     """Every output of the law: within the limit; unlimited, eq. 14 exactly (the paper's

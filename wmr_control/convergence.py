@@ -36,6 +36,7 @@ RATIO = 2.0  # a converged start's median |e_l| is at most this many times the o
 FLOOR_M = 1e-9  # m: below this, a median |e_l| counts as zero (the on-path figure's round-off)
 LIMITED_SHARE = 0.01  # the largest share of limited samples in the window of a converged start
 SETTLED_M = 1e-3  # m: |e_l| within this (and references unlimited) counts as settled
+MAX_STARTS = 100_000  # starts of one map (about 3 hours of 60 s runs on 2 cores)
 
 #: the FBL variants a map covers by default: the paper's law and the two heading goals
 VARIANTS: dict[str, dict[str, float]] = {
@@ -51,7 +52,7 @@ class MapSpec:
 
     trajectory: str
     values: Mapping[str, Any] = field(default_factory=dict)  # fixed keys (--set)
-    headings: Sequence[float] = tuple(np.linspace(-math.pi, math.pi, 13)[:-1])
+    headings: Sequence[float] = tuple(float(h) for h in np.linspace(-math.pi, math.pi, 13)[:-1])
     offsets: Sequence[float] = (-0.5, 0.0, 0.5)
     alongs: Sequence[float] = (0.0,)
     duration: float = 60.0
@@ -65,9 +66,14 @@ class MapSpec:
             raise ValueError(f"the window ({self.window:g} s) must be positive and shorter than "
                              f"the run ({self.duration:g} s)")
         for name in ("headings", "offsets", "alongs"):
-            values = getattr(self, name)
+            values = tuple(float(v) for v in getattr(self, name))  # plain floats (CSV, JSON)
             if not values or not all(math.isfinite(v) for v in values):
                 raise ValueError(f"{name}: give at least one finite value")
+            object.__setattr__(self, name, values)
+        runs = len(self.headings) * len(self.offsets) * len(self.alongs)
+        if runs > MAX_STARTS:
+            raise ValueError(f"the map has {runs} starts, more than {MAX_STARTS} (each a "
+                             f"{self.duration:g} s run): fewer headings, offsets or distances")
 
 
 @dataclass(frozen=True)
@@ -191,12 +197,14 @@ def summarise(reference: StartResult, results: Sequence[StartResult]) -> dict[st
     """Counts and extremes of one map (JSON-ready)."""
     failed = [r for r in results if not r.converged]
     settled = [r.settled_at for r in results if r.converged and math.isfinite(r.settled_at)]
+    ran = [r for r in results if r.status == "ok"]  # a diverged start has no figures
     return {
         "starts": len(results),
         "converged": len(results) - len(failed),
+        "diverged": len(results) - len(ran),
         "on_path_e_l_median_m": reference.e_l_median,
-        "worst_e_l_median_m": max((r.e_l_median for r in results), default=math.nan),
-        "worst_limited_share": max((r.limited_share for r in results), default=math.nan),
+        "worst_e_l_median_m": max((r.e_l_median for r in ran), default=math.nan),
+        "worst_limited_share": max((r.limited_share for r in ran), default=math.nan),
         "latest_settled_s": max(settled, default=math.nan),
         "failed": [{"heading": r.heading, "offset": r.offset, "along": r.along,
                     "status": r.status, "e_l_median_m": r.e_l_median,

@@ -8,6 +8,7 @@ import csv
 import dataclasses
 import io
 import math
+import os
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -29,6 +30,7 @@ from .params import ParameterError
 from .paths import PATHS
 
 Result = tuple[str, str, StartResult, list[StartResult]]
+PLOT_FORMATS = ("png", "pdf", "svg")  # --plot: by the file's suffix
 
 
 def parse_axis(option: str, text: str, limit: float) -> tuple[float, ...]:
@@ -58,7 +60,7 @@ def cmd_convergence(args: argparse.Namespace) -> int:
         raise ParameterError(f"--workers must be from 1 to 1024, got {args.workers}")
     if not 2 <= args.headings <= 720:
         raise ParameterError(f"--headings must be from 2 to 720, got {args.headings}")
-    headings = tuple(np.linspace(-math.pi, math.pi, args.headings + 1)[:-1])
+    headings = tuple(float(h) for h in np.linspace(-math.pi, math.pi, args.headings + 1)[:-1])
     offsets = parse_axis("--offsets", args.offsets, 100.0)
     alongs = parse_axis("--along", args.along, 100.0)
     values = {**_file_values(args.params_file), **_assignments(args.set)}
@@ -67,6 +69,8 @@ def cmd_convergence(args: argparse.Namespace) -> int:
     if args.controller != "fbl" and variants != ["paper"]:
         raise ParameterError("--variant is for --controller fbl (the baselines have none)")
     _check_outputs(args.csv, args.json, args.plot)
+    if args.plot and os.path.splitext(args.plot)[1][1:].lower() not in PLOT_FORMATS:
+        raise ParameterError(f"--plot {args.plot}: name a {', '.join(PLOT_FORMATS)} file")
     specs = []
     for trajectory in trajectories:
         for variant in variants:
@@ -100,7 +104,7 @@ def cmd_convergence(args: argparse.Namespace) -> int:
         print(f"summary written to {args.json}")
     if args.plot:
         buf = io.BytesIO()
-        plot_maps(results, buf)
+        plot_maps(results, buf, os.path.splitext(args.plot)[1][1:].lower())
         write_output(args.plot, buf.getvalue())
         print(f"figure written to {args.plot}")
     starts = sum(len(rows) for *_, rows in results)
@@ -128,12 +132,12 @@ def _csv_bytes(results: Sequence[Result]) -> bytes:
     for trajectory, variant, reference, starts in results:
         for on_path, r in ((1, reference), *((0, s) for s in starts)):
             writer.writerow([trajectory, variant, on_path,
-                             *(repr(v) if isinstance(v, float) else v
+                             *(repr(float(v)) if isinstance(v, float) else v
                                for v in dataclasses.astuple(r))])
     return out.getvalue().encode()
 
 
-def plot_maps(results: Sequence[Result], out: Any) -> None:
+def plot_maps(results: Sequence[Result], out: Any, fmt: str = "png") -> None:
     """One panel per path and variant: heading x lateral offset (the first ``along``),
     coloured by log10 of the window's median |e_l| over the on-path start's; a white ring
     sized by the share of limited samples in the window, a red cross where a start did not
@@ -177,7 +181,7 @@ def plot_maps(results: Sequence[Result], out: Any) -> None:
     if image is not None:
         bar = fig.colorbar(image, ax=axes, shrink=0.8)
         bar.set_label("log10(median |e_l| / on-path), last window")
-    fig.savefig(out, format="png", dpi=90)
+    fig.savefig(out, format=fmt, dpi=90)
     plt.close(fig)
 
 
@@ -204,7 +208,8 @@ def add_command(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> 
     p.add_argument("--headings", type=int, default=12,
                    help="heading errors from -pi, evenly spaced (default 12: every 30 deg)")
     p.add_argument("--offsets", default="-0.5:0.5:3", metavar="LO:HI:N",
-                   help="lateral offsets from the path's start [m] (default -0.5:0.5:3)")
+                   help="lateral offsets from the path's start [m] (default -0.5:0.5:3; a range "
+                   "from below zero with '=': --offsets=-1:1:9)")
     p.add_argument("--along", default="0", metavar="LO:HI:N",
                    help="distances ahead of the path's start along its tangent [m] "
                    "(default 0)")

@@ -30,6 +30,9 @@ from .params import ParameterError, ParamGroup, non_negative, param, positive
 from .paths import CarrotPoint, carrot_curvature, carrot_heading, carrot_speed
 from .plant import Pose, wrap_angle
 
+CATCH_UP_SHARES = (0.25, 0.6)  # fbl.catch_up_share's range where every start of the map
+# converged (docs/convergence.md); 0 switches the bound off
+
 
 @dataclass(frozen=True)
 class FblParams(ParamGroup):
@@ -60,8 +63,10 @@ class FblParams(ParamGroup):
         "the catch-up (eq. 13's K_l e_l) may change a wheel's reference, either way; the rest "
         "stays for steering (0: off, the references are only scaled together, which can lock "
         "a start with a heading error into a limit cycle)", "design value: every start of the "
-        "region-of-attraction map converges (docs/convergence.md)", minimum=0.0, maximum=1.0,
-        bounds="a share: [0, 1]")
+        "region-of-attraction map converges from 0.25 to 0.6 (docs/convergence.md)",
+        minimum=0.0, maximum=CATCH_UP_SHARES[1],
+        bounds="0 (off) or 0.25 to 0.6 (checked): above, the limit cycle returns (at 0.75 on "
+        "the line); below, the catch-up is too slow to close the gap")
     min_cos: float = param(0.1, "1", "smallest |cos e_theta| used in f_2^-1 (abeam singularity)",
                            "design value", minimum=0.0, maximum=1.0, min_exclusive=True,
                            bounds="a cosine: (0, 1]")
@@ -98,6 +103,12 @@ class FblParams(ParamGroup):
             raise ParameterError(
                 f"{self.key('rate')} ({self.rate:g} Hz) must exceed |K|/2 = "
                 f"{-0.5 * min(self.k_l, self.k_theta):g} Hz, or the discrete loop is unstable")
+        low, high = CATCH_UP_SHARES
+        if self.catch_up_share and not low <= self.catch_up_share <= high:
+            raise ParameterError(
+                f"{self.key('catch_up_share')} ({self.catch_up_share:g}) must be 0 (off) or "
+                f"from {low:g} to {high:g}: above, a start with a heading error can lock into "
+                "the limit cycle again; below, the robot never closes a gap")
         if self.rho and self.rho < self.min_distance:
             raise ParameterError(
                 f"{self.key('rho')} ({self.rho:g} m) must be 0 or at least "
