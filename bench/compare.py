@@ -21,10 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from wmr_control.loop import loop_config, run_closed_loop, run_metrics
-from wmr_control.metrics import SETTLE_S
-from wmr_control.path_clock import CornerSchedule
-from wmr_control.paths import PATHS, make_path
+from wmr_control.analysis.metrics import SETTLE_S
+from wmr_control.paths.clock import CornerSchedule
+from wmr_control.paths.reference import PATHS, make_path
+from wmr_control.sim.config import loop_config
+from wmr_control.sim.loop import run_closed_loop, run_metrics
 
 #: label -> (controller, keys)
 VARIANTS = {

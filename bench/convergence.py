@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
-from wmr_control.convergence import VARIANTS, MapSpec, run_map
-from wmr_control.convergence_cli import map_line, parse_axis, plot_maps
-from wmr_control.paths import PATHS
+from wmr_control.cli.convergence import map_line, parse_axis, plot_maps
+from wmr_control.paths.reference import PATHS
+from wmr_control.sim.convergence import VARIANTS, MapSpec, run_map
 
 COLUMNS = {"scaled as one": {"fbl.catch_up_share": 0.0}, **VARIANTS}
 

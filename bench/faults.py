@@ -31,11 +31,12 @@ from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
-from wmr_control.loop import Faults, loop_config, run_closed_loop
-from wmr_control.metrics import tracking_metrics
-from wmr_control.nodes.common import DATA_QOS, carrot_of, pose_of, stamp_of, to_ns, to_sec
-from wmr_control.paths import make_path
-from wmr_control.sensors import NoiseParams
+from wmr_control.analysis.metrics import tracking_metrics
+from wmr_control.model.sensors import NoiseParams
+from wmr_control.nodes.messages import DATA_QOS, carrot_of, pose_of, stamp_of, to_ns, to_sec
+from wmr_control.paths.reference import make_path
+from wmr_control.sim.config import Faults, loop_config
+from wmr_control.sim.loop import run_closed_loop
 
 NOMINAL = loop_config({}).robot
 FAULTS = {

@@ -42,9 +42,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
 
-from wmr_control.nodes.bringup import run_bringup, spin_in_slices
-from wmr_control.nodes.common import DATA_QOS, to_ns
-from wmr_control.series import SIGNAL_TOPICS
+from wmr_control.analysis.series import SIGNAL_TOPICS
+from wmr_control.nodes.harness import run_bringup
+from wmr_control.nodes.messages import DATA_QOS, to_ns
+from wmr_control.nodes.spin import spin_in_slices
 
 NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller")
 CLK_TCK = os.sysconf("SC_CLK_TCK")

@@ -33,8 +33,9 @@ from rclpy.experimental import EventsExecutor
 from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import JointState
 
-from wmr_control.bag import MessageStream, reindex_bag, typestore
-from wmr_control.nodes.common import DATA_QOS
+from wmr_control.nodes.messages import DATA_QOS
+from wmr_control.storage.bag import MessageStream, reindex_bag
+from wmr_control.storage.bag_storage import typestore
 
 KINDS = {
     "JointState": (JointState, "joint_states",
@@ -57,7 +58,7 @@ def start_recording(bag: Path, topic: str, msg_type: type, node, executor,
                     storage: str = "mcap") -> tuple[subprocess.Popen, object]:
     """`wmr record` of ``topic`` into ``bag`` in its own process, and our publisher once the
     recorder has matched it."""
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o", str(bag),
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli.main", "record", "-o", str(bag),
                              "-s", storage, topic], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     pub = node.create_publisher(msg_type, topic, DATA_QOS)

@@ -10,7 +10,7 @@ Pinned to one CPU (subprocesses inherit it), it prints:
     (start-up, cache load, metrics included), medians of ``--repeats``;
 (c) the position error against the same run with a ten-times-finer plant step;
 (d) the ratio to the previous core, the last commit before the compiled one (the commit that
-    added ``wmr_control/jit.py``, first parent), exported with ``git archive`` and timed in a
+    added ``wmr_control/base/jit.py``, first parent), exported with ``git archive`` and timed in a
     subprocess in this same run, alternating with the current one (its ``run_closed_loop``
     wall time, the loop alone, in both). Skipped outside a git checkout.
 
@@ -32,8 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
-from wmr_control.loop import loop_config, run_closed_loop
-from wmr_control.paths import make_path
+from wmr_control.paths.reference import make_path
+from wmr_control.sim.config import loop_config
+from wmr_control.sim.loop import run_closed_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -45,8 +46,8 @@ sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in repr(f).lower(
 sys.path.insert(0, sys.argv[1])
 import wmr_control
 assert wmr_control.__path__[0].startswith(sys.argv[1]), wmr_control.__path__
-from wmr_control.loop import loop_config, run_closed_loop
-from wmr_control.paths import make_path
+from wmr_control.sim.loop import loop_config, run_closed_loop
+from wmr_control.paths.reference import make_path
 duration = float(sys.argv[2])
 run_closed_loop(make_path("lemniscate"), loop_config({}), 1.0)  # warm: imports, cache load
 result = run_closed_loop(make_path("lemniscate"), loop_config({}), duration)
@@ -86,7 +87,7 @@ def previous_core(tmp: Path) -> tuple[str, Path] | None:
         return subprocess.run(["git", "-C", str(ROOT), *args], check=True, capture_output=True,
                               text=True).stdout.strip()
     try:
-        added = git("log", "--diff-filter=A", "--format=%H", "--", "wmr_control/jit.py")
+        added = git("log", "--diff-filter=A", "--format=%H", "--", "wmr_control/base/jit.py")
         rev = git("rev-parse", "--short", added.splitlines()[-1] + "^1")
     except (OSError, subprocess.CalledProcessError, IndexError):
         return None

@@ -17,8 +17,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from wmr_control.sweep import SweepSpec, parse_grid, plot_sweep, points, pool, run_sweep  # noqa: E402
-from wmr_control.tune import Weights, compare, format_comparison, parse_bound, tune  # noqa: E402
+from wmr_control.analysis.plots import plot_sweep
+from wmr_control.sim.pool import pool  # noqa: E402
+from wmr_control.sim.sweep import SweepSpec, run_sweep
+from wmr_control.sim.sweep_spec import parse_grid, points
+from wmr_control.sim.tune import Weights, compare, format_comparison, parse_bound, tune  # noqa: E402
 
 
 class CpuMeter:

@@ -12,7 +12,7 @@ Each node reads the installed config/robot.yaml ('/**': the robot), config/wmr_c
 With ``lockstep:=true`` sim_plant owns /clock, advances only when the controllers have
 answered, and every node runs on simulated time; with a namespace too, that clock is
 ``/<namespace>/clock``, so two robots in one domain keep their own times. What each node
-gets, in which order, is decided by wmr_control.launch_plan (tested without launch_ros); this
+gets, in which order, is decided by wmr_control.graph.launch_plan (tested without launch_ros); this
 file only applies it.
 """
 
@@ -22,7 +22,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
-from wmr_control import launch_plan
+from wmr_control.graph import launch_plan
 
 
 def _nodes(context) -> list:

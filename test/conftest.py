@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from wmr_control.params import RobotParams
+from wmr_control.model.robot import RobotParams
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))

@@ -26,7 +26,10 @@ from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from wmr_control.bag import (
+from wmr_control.cli.main import main as wmr
+from wmr_control.nodes.messages import DATA_QOS, stamp_of
+from wmr_control.nodes.record import Recorder
+from wmr_control.storage.bag import (
     PARAMETERS_KEY,
     BagError,
     BagRecorder,
@@ -36,10 +39,7 @@ from wmr_control.bag import (
     raw_messages,
     topic_qos,
 )
-from wmr_control.bag_storage import reindex
-from wmr_control.cli import main as wmr
-from wmr_control.nodes.common import DATA_QOS, stamp_of
-from wmr_control.nodes.record import Recorder
+from wmr_control.storage.bag_storage import reindex
 
 ROOT = os.geteuid() == 0
 
@@ -50,7 +50,7 @@ def joints(k):
 
 def numbers_rosbags(bag, topic="/joint_states"):
     """The numbers a bag holds on ``topic``, read with rosbags."""
-    from wmr_control.bag import deserialize
+    from wmr_control.storage.bag import deserialize
 
     with Reader(bag) as reader:
         conns = [c for c in reader.connections if c.topic == topic]
@@ -114,7 +114,7 @@ def test_recorder_killed_with_sigkill_loses_at_most_a_second(context, tmp_path, 
     rate, seconds = 1000.0, 2.0
     bag = tmp_path / "killed"
     topic = f"/killed_{storage}"  # its own: a killed reader stays matched for a while
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o", str(bag),
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli.main", "record", "-o", str(bag),
                              "-s", storage, topic], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     source = rclpy.create_node("source", context=context)
@@ -219,7 +219,7 @@ def test_full_disk_keeps_what_was_written_readable(tmpfs, storage):
 
 def test_record_cli_on_a_full_tmpfs_stops_with_one_line(context, tmpfs):
     bag = tmpfs / "bag"
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o", str(bag),
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli.main", "record", "-o", str(bag),
                              "/full_disk"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     source = rclpy.create_node("source", context=context)

@@ -18,12 +18,13 @@ from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from wmr_control.bag import BagError, BagRecorder, QosSpec, bag_series, typestore
-from wmr_control.cli import main as wmr
-from wmr_control.fbl import FblParams, fbl_law
-from wmr_control.loop import loop_config, run_closed_loop
-from wmr_control.metrics import tracking_metrics
-from wmr_control.nodes.common import (
+from wmr_control.analysis.metrics import tracking_metrics
+from wmr_control.analysis.series import bag_series
+from wmr_control.cli.main import main as wmr
+from wmr_control.control.fbl import FblParams, fbl_law
+from wmr_control.model.plant import Pose
+from wmr_control.model.robot import RobotParams
+from wmr_control.nodes.messages import (
     DATA_QOS,
     carrot_msg,
     stamp_of,
@@ -33,9 +34,11 @@ from wmr_control.nodes.common import (
 )
 from wmr_control.nodes.record import Recorder
 from wmr_control.nodes.replay import Player, check_fbl
-from wmr_control.params import RobotParams
-from wmr_control.paths import CarrotPoint, make_path
-from wmr_control.plant import Pose
+from wmr_control.paths.reference import CarrotPoint, make_path
+from wmr_control.sim.config import loop_config
+from wmr_control.sim.loop import run_closed_loop
+from wmr_control.storage.bag import BagError, BagRecorder, QosSpec
+from wmr_control.storage.bag_storage import typestore
 
 
 def odom_sample(k):
@@ -122,7 +125,7 @@ def test_recorder_never_overwrites_unless_told(tmp_path):
 
 def test_recorder_subprocess_stopped_by_sigint_loses_nothing(context, tmp_path):
     bag = tmp_path / "interrupted"
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli", "record", "-o", str(bag),
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli.main", "record", "-o", str(bag),
                              "joint_states"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     source = rclpy.create_node("source", context=context)

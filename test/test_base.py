@@ -13,18 +13,18 @@ from ros_helpers import BaseGraph, Collector
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from wmr_control.nodes.common import DATA_QOS, pose_of, to_ns
-from wmr_control.odometry import WheelOdometry, relative_drift
-from wmr_control.params import ChassisParams
-from wmr_control.plant import Pose, arc_step
-from wmr_control.speed_limiter import (
+from wmr_control.base.wheels import wheel_pair
+from wmr_control.control.speed_limiter import (
     AngularLimits,
     AxisLimiter,
     LinearLimits,
     TwistLimiter,
     wheel_speeds,
 )
-from wmr_control.validation import wheel_pair
+from wmr_control.model.odometry import WheelOdometry, relative_drift
+from wmr_control.model.plant import Pose, arc_step
+from wmr_control.model.robot import ChassisParams
+from wmr_control.nodes.messages import DATA_QOS, pose_of, to_ns
 
 R, B = ChassisParams().wheel_radius, ChassisParams().track_width
 DT = 0.005
@@ -140,8 +140,8 @@ def test_the_wheel_limit_keeps_the_curvature():
 
 
 def test_inverse_kinematics_inverts_eq_1_2():
-    from wmr_control.params import RobotParams
-    from wmr_control.plant import body_velocity
+    from wmr_control.model.plant import body_velocity
+    from wmr_control.model.robot import RobotParams
 
     omega_r, omega_l = wheel_speeds(R, B, 0.4, -1.3)
     assert body_velocity(RobotParams(), omega_r, omega_l) == pytest.approx((0.4, -1.3))
@@ -351,7 +351,7 @@ def test_wmr_bringup_base_is_driven_on_cmd_vel(context, tmp_path):
     from rclpy.experimental import EventsExecutor
 
     out = tmp_path / "base.json"
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.entry", "bringup", "--base",
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli.entry", "bringup", "--base",
                              "--duration", "8", "--json", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     node = rclpy.create_node("teleop", context=context)
@@ -386,7 +386,7 @@ def test_wmr_bringup_base_is_driven_on_cmd_vel(context, tmp_path):
 def test_wmr_analyze_reports_the_wheel_odometry_drift_of_a_recorded_base_run(context, tmp_path):
     import json
 
-    from wmr_control.cli import main as cli_main
+    from wmr_control.cli.main import main as cli_main
     from wmr_control.nodes.record import Recorder
 
     g = BaseGraph(context, plant_params=[Parameter("slip.wheel_std", value=2e-3)])

@@ -15,10 +15,10 @@ import pytest
 from conftest import REPO
 from rclpy.experimental import EventsExecutor
 
-from wmr_control.metrics import tracking_metrics
-from wmr_control.nodes.bringup import Monitor, run_bringup
-from wmr_control.params import RobotParams
-from wmr_control.series import PARTS
+from wmr_control.analysis.metrics import tracking_metrics
+from wmr_control.analysis.series import PARTS
+from wmr_control.model.robot import RobotParams
+from wmr_control.nodes.harness import Monitor, run_bringup
 
 NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller")
 DURATION = 10.0  # s of simulated time run

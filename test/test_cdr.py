@@ -10,8 +10,8 @@ from nav_msgs.msg import Odometry
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
-from wmr_control.bag import typestore
-from wmr_control.cdr import read_joint_state, read_odometry, read_vector3_stamped
+from wmr_control.storage.bag_storage import typestore
+from wmr_control.storage.cdr import read_joint_state, read_odometry, read_vector3_stamped
 
 RNG = np.random.default_rng(7)
 FRAMES = ["", "o", "odom", "robot1/odom", "base_link_", "äö/x"]  # lengths that pad differently

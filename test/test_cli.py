@@ -8,9 +8,10 @@ import sys
 import numpy as np
 import pytest
 
-from wmr_control.cli import main
-from wmr_control.loop import COLUMNS
-from wmr_control.params import RobotParams, load_robot
+from wmr_control.analysis.series import COLUMNS
+from wmr_control.cli.main import main
+from wmr_control.model.robot import RobotParams
+from wmr_control.storage.params_files import load_robot
 
 
 def test_params_prints_a_loadable_params_file(capsys, tmp_path):
@@ -40,8 +41,9 @@ def test_simulate_writes_csv_json_and_plot(tmp_path, capsys):
 def test_simulate_kinematic_plant_and_overrides(tmp_path, capsys):
     """Every --set reaches the run: the CSV is the batch run of exactly those keys (and not
     the default one), starting at initial.y, the carrot at line.speed."""
-    from wmr_control.loop import loop_config, run_closed_loop
-    from wmr_control.paths import make_path
+    from wmr_control.paths.reference import make_path
+    from wmr_control.sim.config import loop_config
+    from wmr_control.sim.loop import run_closed_loop
 
     csv = tmp_path / "k.csv"
     assert main(["simulate", "--trajectory", "line", "--duration", "2", "--plant", "kinematic",
@@ -94,7 +96,7 @@ def test_user_errors_are_one_line_and_exit_2(argv, words, capsys):
 
 
 def test_console_script_unknown_trajectory_exits_2():
-    exe = shutil.which("wmr") or [sys.executable, "-m", "wmr_control.cli"]
+    exe = shutil.which("wmr") or [sys.executable, "-m", "wmr_control.cli.main"]
     cmd = [exe] if isinstance(exe, str) else exe
     proc = subprocess.run(cmd + ["simulate", "--trajectory", "spiral"], capture_output=True,
                           text=True, timeout=60)

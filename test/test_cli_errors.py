@@ -158,7 +158,7 @@ def _files(d: Path) -> None:
 
 def _run(argv: list[str]) -> tuple[int | None, str]:
     try:
-        proc = subprocess.run([sys.executable, "-m", "wmr_control.cli", *argv],
+        proc = subprocess.run([sys.executable, "-m", "wmr_control.cli.main", *argv],
                               capture_output=True, text=True, timeout=TIMEOUT_S)
     except subprocess.TimeoutExpired:
         return None, f"no answer in {TIMEOUT_S:g} s"

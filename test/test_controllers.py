@@ -5,7 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from wmr_control.controllers import (
+from wmr_control.analysis.metrics import tracking_metrics
+from wmr_control.base.spec import ParameterError
+from wmr_control.control.fbl import FblParams
+from wmr_control.control.outer_laws import (
     CarrotParams,
     KanayamaParams,
     PurePursuitParams,
@@ -14,12 +17,11 @@ from wmr_control.controllers import (
     pure_pursuit_law,
     wheel_references,
 )
-from wmr_control.fbl import FblParams
-from wmr_control.loop import loop_config, run_closed_loop
-from wmr_control.metrics import tracking_metrics
-from wmr_control.params import ParameterError, RobotParams
-from wmr_control.paths import CarrotPoint, make_path
-from wmr_control.plant import KinematicPlant, Pose
+from wmr_control.model.plant import KinematicPlant, Pose
+from wmr_control.model.robot import RobotParams
+from wmr_control.paths.reference import CarrotPoint, make_path
+from wmr_control.sim.config import loop_config
+from wmr_control.sim.loop import run_closed_loop
 
 R, B = 0.1, 0.5
 LIMIT = FblParams(wheel_speed_limit=100.0)

@@ -11,10 +11,11 @@ import pytest
 import yaml
 from conftest import REPO
 
-from wmr_control.convergence import MapSpec, run_map, window_figures
-from wmr_control.disturbances import HeldWheel, Push, Restart, Sag, recovery, run_disturbed
-from wmr_control.loop import InitialPose, loop_config, run_closed_loop
-from wmr_control.paths import PATHS, make_path, path_from_points
+from wmr_control.paths.reference import PATHS, make_path, path_from_points
+from wmr_control.sim.config import InitialPose, loop_config
+from wmr_control.sim.convergence import MapSpec, run_map, window_figures
+from wmr_control.sim.disturbances import HeldWheel, Push, Restart, Sag, recovery, run_disturbed
+from wmr_control.sim.loop import run_closed_loop
 
 DURATION, WINDOW = 60.0, 10.0
 
@@ -137,7 +138,7 @@ def test_wmr_convergence_passes_fails_and_refuses_in_one_line(tmp_path, capsys):
     start, 2 and one line for a key the grid owns, an unaffordable run or a bad value."""
     import json
 
-    from wmr_control.cli import main
+    from wmr_control.cli.main import main
 
     doc = tmp_path / "map.json"
     small = ["--variant", "paper", "--headings", "4", "--duration", "30", "--workers", "1"]
@@ -162,7 +163,7 @@ def test_wmr_convergence_passes_fails_and_refuses_in_one_line(tmp_path, capsys):
 def test_only_shares_that_converge_are_accepted(share, accepted):
     """Above 0.6 the limit cycle returns (0.75: 6 of 195 grid starts, 1: 14); below 0.25 the
     catch-up cannot close a gap (1e-300: the on-path start itself 3.3 mm behind)."""
-    from wmr_control.params import ParameterError
+    from wmr_control.base.spec import ParameterError
 
     if accepted:
         assert loop_config({"fbl.catch_up_share": share}).fbl.catch_up_share == share
@@ -172,8 +173,8 @@ def test_only_shares_that_converge_are_accepted(share, accepted):
 
 
 def test_a_maps_outputs_are_plain_numbers_and_its_worst_ignores_a_diverged_start(tmp_path):
-    from wmr_control.cli import main
-    from wmr_control.convergence import StartResult, summarise
+    from wmr_control.cli.main import main
+    from wmr_control.sim.convergence import StartResult, summarise
 
     csv = tmp_path / "map.csv"
     assert main(["convergence", "--trajectory", "line", "--variant", "paper", "--headings", "2",

@@ -5,9 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from wmr_control.loop import loop_config, run_closed_loop, run_metrics
-from wmr_control.path_clock import CornerParams, CornerSchedule, carrot_at
-from wmr_control.paths import make_path
+from wmr_control.paths.clock import CornerParams, CornerSchedule, carrot_at
+from wmr_control.paths.reference import make_path
+from wmr_control.sim.config import loop_config
+from wmr_control.sim.loop import run_closed_loop, run_metrics
 
 BOUND = 0.031  # m: half the best baseline's 62 mm (pure pursuit) on the square
 CORNERS = {"corner.min_radius": 1.0}

@@ -17,11 +17,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from wmr_control.health import ERROR, OK, WARN, Problem, RateMeter, rate_problem, summary
+from wmr_control.base.wheels import wheel_pair
+from wmr_control.graph.health import ERROR, OK, WARN, Problem, RateMeter, rate_problem, summary
 from wmr_control.nodes.carrot import Carrot
-from wmr_control.nodes.common import DATA_QOS, LATCHED_QOS, pose_of, wheel_msg
+from wmr_control.nodes.messages import DATA_QOS, LATCHED_QOS, pose_of, wheel_msg
 from wmr_control.nodes.sim_plant import SimPlant
-from wmr_control.validation import wheel_pair
 
 OK_B, WARN_B, ERROR_B = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
 

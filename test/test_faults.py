@@ -13,14 +13,16 @@ from ros_helpers import Graph, spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from wmr_control.loop import Faults, loop_config, run_closed_loop
-from wmr_control.metrics import tracking_metrics
-from wmr_control.nodes.common import carrot_msg, stamp_of, to_ns, wheel_msg, yaw_quaternion
+from wmr_control.analysis.metrics import tracking_metrics
+from wmr_control.base.spec import ParameterError
+from wmr_control.model.sensors import NoiseParams
 from wmr_control.nodes.fbl_controller import FblController
+from wmr_control.nodes.messages import carrot_msg, stamp_of, to_ns, wheel_msg, yaw_quaternion
 from wmr_control.nodes.pid_controller import PidController
-from wmr_control.params import ParameterError, read_ros_params
-from wmr_control.paths import CarrotPoint, make_path
-from wmr_control.sensors import NoiseParams
+from wmr_control.paths.reference import CarrotPoint, make_path
+from wmr_control.sim.config import Faults, loop_config
+from wmr_control.sim.loop import run_closed_loop
+from wmr_control.storage.params_files import read_ros_params
 
 # Batch fault runs ---------------------------------------------------------------------------
 

@@ -7,10 +7,16 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from wmr_control.fbl import FblParams, fbl_law, jacobians, limit_wheel_speeds, tracking_errors
-from wmr_control.params import ParameterError
-from wmr_control.paths import CarrotPoint, make_path
-from wmr_control.plant import KinematicPlant, Pose, arc_step, body_velocity
+from wmr_control.base.spec import ParameterError
+from wmr_control.control.fbl import (
+    FblParams,
+    fbl_law,
+    jacobians,
+    limit_wheel_speeds,
+    tracking_errors,
+)
+from wmr_control.model.plant import KinematicPlant, Pose, arc_step, body_velocity
+from wmr_control.paths.reference import CarrotPoint, make_path
 
 R, B = 0.1, 0.5  # default wheel radius and track width
 
@@ -51,14 +57,14 @@ def test_jacobian_gives_the_error_derivative():
 
 
 def body_velocity_default(w_r, w_l):
-    from wmr_control.params import RobotParams
+    from wmr_control.model.robot import RobotParams
 
     return body_velocity(RobotParams(), w_r, w_l)
 
 
 def test_eq13_makes_the_errors_decay_exponentially():
     """ERRATA: on the ideal kinematic plant, e(t) = e(0) exp(K t) for any rho."""
-    from wmr_control.params import RobotParams
+    from wmr_control.model.robot import RobotParams
 
     params = FblParams(k_l=-4.0, k_theta=-6.0, rho=0.2, wheel_speed_limit=1e3)
     path = make_path("circle")
@@ -120,7 +126,7 @@ def test_recovers_from_the_singular_set(share, seconds):
     """Starting abeam of a moving carrot, the law leaves the singular band and converges. The
     catch-up may use half the headroom (fbl.catch_up_share): a 0.5 m/s carrot is caught at
     (0.8 - 0.5) / 2 m/s instead of 0.3 m/s, so the 1 m gap takes about twice as long."""
-    from wmr_control.params import RobotParams
+    from wmr_control.model.robot import RobotParams
 
     params = FblParams(catch_up_share=share)
     path = make_path("line")
@@ -166,7 +172,7 @@ def test_fbl_law_solves_eq_13_with_the_tested_jacobians(monkeypatch):
     """eq. 13 is f_2^-1 (K e - f_1R v_ref) with ``jacobians()`` (the one checked above against
     the numeric derivative), and the law takes its Jacobian from there: a changed Jacobian
     changes the law."""
-    import wmr_control.fbl as fbl
+    import wmr_control.control.fbl as fbl
 
     params = FblParams(wheel_speed_limit=1e6)
     rng = np.random.default_rng(3)
@@ -200,7 +206,7 @@ def test_fbl_law_solves_eq_13_with_the_tested_jacobians(monkeypatch):
 
 def test_a_gap_below_the_minimum_distance_names_the_nodes_keys():
     """The node's parameters are ``rho`` and ``min_distance`` (no ``fbl.`` prefix there)."""
-    from wmr_control.params import with_prefix
+    from wmr_control.base.spec import with_prefix
 
     with pytest.raises(ParameterError, match=r"^fbl\.rho .* fbl\.min_distance"):
         FblParams(rho=0.005)

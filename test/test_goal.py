@@ -1,4 +1,4 @@
-"""RViz's 2D Goal Pose as a path (wmr_control.goal): a Dubins path then a straight approach,
+"""RViz's 2D Goal Pose as a path (wmr_control.paths.goal): a Dubins path then a straight approach,
 driven by the closed loop to the goal's position and heading."""
 
 import math
@@ -8,10 +8,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from wmr_control.goal import APPROACH_M, TURN_RADIUS_M, dubins_points, goal_path
-from wmr_control.loop import loop_config, run_closed_loop
-from wmr_control.params import ParameterError
-from wmr_control.plant import Pose
+from wmr_control.base.spec import ParameterError
+from wmr_control.model.plant import Pose
+from wmr_control.paths.goal import APPROACH_M, TURN_RADIUS_M, dubins_points, goal_path
+from wmr_control.sim.config import loop_config
+from wmr_control.sim.loop import run_closed_loop
 
 coordinate = st.floats(-5.0, 5.0)
 angle = st.floats(-math.pi, math.pi)

@@ -20,21 +20,16 @@ from ros_helpers import Collector, Graph, spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from wmr_control.base.wheels import wheel_pair
+from wmr_control.graph.sync import LockstepGate, due, due_realtime
+from wmr_control.graph.validation import ClockWatch, Watchdog
 from wmr_control.nodes.carrot import Carrot
-from wmr_control.nodes.common import (
-    DATA_QOS,
-    odometry_problem,
-    stamp_of,
-    to_ns,
-    wheel_msg,
-    yaw_quaternion,
-)
+from wmr_control.nodes.inputs import odometry_problem
+from wmr_control.nodes.messages import DATA_QOS, stamp_of, to_ns, wheel_msg, yaw_quaternion
 from wmr_control.nodes.pid_controller import PidController
 from wmr_control.nodes.sim_plant import SimPlant
-from wmr_control.path_clock import PathClock, nearest_time
-from wmr_control.paths import make_path
-from wmr_control.sync import LockstepGate, due, due_realtime
-from wmr_control.validation import ClockWatch, Watchdog, wheel_pair
+from wmr_control.paths.clock import PathClock, nearest_time
+from wmr_control.paths.reference import make_path
 
 SIM = [Parameter("use_sim_time", value=True)]
 LOCKSTEP = [Parameter("lockstep", value=True)]
@@ -320,7 +315,7 @@ def test_a_node_stopped_while_it_starts_ends_quietly(inherited, after):
 FLOOD = """
 import math, sys, time, rclpy
 from sensor_msgs.msg import JointState
-from wmr_control.nodes.common import DATA_QOS, wheel_msg
+from wmr_control.nodes.parameters import DATA_QOS, wheel_msg
 rclpy.init()
 node = rclpy.create_node("flood")
 pub = node.create_publisher(JointState, "motor_voltage", DATA_QOS)

@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 from test_cli_errors import LONGEST_LINE, _run
 
-from wmr_control.params import ParameterError, load_yaml, read_ros_params
+from wmr_control.base.spec import ParameterError
+from wmr_control.storage.params_files import load_yaml, read_ros_params
 
 # Params files are read as rcl reads them ------------------------------------------------------
 
@@ -38,7 +39,7 @@ def test_a_sexagesimal_mass_is_refused_not_read_as_90(tmp_path):
     path = tmp_path / "p.yaml"
     path.write_text("/**:\n  ros__parameters:\n    chassis: {mass: 1:30, y: 2}\n")
     assert read_ros_params(path) == {"chassis.mass": "1:30", "chassis.y": 2}  # keys stay names
-    from wmr_control.params import load_robot
+    from wmr_control.storage.params_files import load_robot
 
     path.write_text("/**:\n  ros__parameters:\n    chassis: {mass: 1:30}\n")
     with pytest.raises(ParameterError, match="chassis.mass.*'1:30'"):
@@ -66,13 +67,13 @@ def test_a_fifo_as_params_file_is_refused_without_opening_it(tmp_path):
     ("/", False), ("a\tb", False),
 ])
 def test_frame_prefix_rule(value, ok):
-    from wmr_control.params import frame_id_problem
+    from wmr_control.base.names import frame_id_problem
 
     assert (frame_id_problem(value, prefix=True) is None) == ok, value
 
 
 def test_frame_ids_keep_the_rule():
-    from wmr_control.params import frame_id_problem
+    from wmr_control.base.names import frame_id_problem
 
     assert frame_id_problem("odom") is None and frame_id_problem("robot1/base_link") is None
     for bad in ("", "/odom", "a//b", "odom/", "a b"):
@@ -230,9 +231,9 @@ def test_refused_in_one_line(outcomes, name, words):
 def test_the_pid_core_refuses_a_huge_speed_and_cannot_overflow():
     """One measured 1e308 among valid samples jumped to -48 V then +48 V (eq. 15 overflowed to
     an infinite du, clamped to full scale): now refused, nothing updated."""
-    from wmr_control.params import RobotParams
-    from wmr_control.pid import PidParams, VelocityPid, WheelSpeedPid
-    from wmr_control.validation import wheel_speed_bound
+    from wmr_control.control.pid import PidParams, VelocityPid, WheelSpeedPid
+    from wmr_control.graph.validation import wheel_speed_bound
+    from wmr_control.model.robot import RobotParams
 
     for bound in (math.inf, wheel_speed_bound(RobotParams())):
         pid = WheelSpeedPid(PidParams(), 48.0, bound)
@@ -250,15 +251,9 @@ def test_the_pid_core_refuses_a_huge_speed_and_cannot_overflow():
 
 
 def test_wheel_speed_and_voltage_bounds_are_physical():
-    from wmr_control.params import RobotParams
-    from wmr_control.validation import (
-        LEFT_JOINT,
-        RIGHT_JOINT,
-        pose_problem,
-        voltage_bound,
-        wheel_pair,
-        wheel_speed_bound,
-    )
+    from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT, wheel_pair
+    from wmr_control.graph.validation import pose_problem, voltage_bound, wheel_speed_bound
+    from wmr_control.model.robot import RobotParams
 
     robot = RobotParams()
     bound = wheel_speed_bound(robot)
@@ -285,7 +280,7 @@ def _lockstep_pid(context):
 
 
 def _step(pid, k, reference, measured, position=(0.0, 0.0)):
-    from wmr_control.nodes.common import stamp_of, wheel_msg
+    from wmr_control.nodes.messages import stamp_of, wheel_msg
 
     stamp = stamp_of(10**9 + k * 5_000_000)
     pid._on_reference(wheel_msg(stamp, velocity=reference))
@@ -328,8 +323,8 @@ def test_pid_controller_refuses_an_infinite_wheel_position(context):
 def test_pid_controller_never_publishes_a_bad_voltage(context, output):
     """The last line: whatever the PID gives, a non-finite or out-of-range voltage goes out as
     0 V, the PID is reset, and /diagnostics says ERROR."""
-    from wmr_control.health import ERROR
-    from wmr_control.wheels import WheelPair
+    from wmr_control.base.wheels import WheelPair
+    from wmr_control.graph.health import ERROR
 
     pid, sent = _lockstep_pid(context)
     try:
@@ -348,10 +343,10 @@ def test_pid_controller_never_publishes_a_bad_voltage(context, output):
 
 
 def test_fbl_controller_never_publishes_a_bad_wheel_speed(context):
-    from wmr_control.fbl import FblOutput
-    from wmr_control.health import ERROR
-    from wmr_control.nodes.common import stamp_of
+    from wmr_control.control.fbl import FblOutput
+    from wmr_control.graph.health import ERROR
     from wmr_control.nodes.fbl_controller import FblController
+    from wmr_control.nodes.messages import stamp_of
 
     fbl = FblController(context=context)
     sent: list = []
@@ -371,7 +366,7 @@ def test_fbl_controller_never_publishes_a_bad_wheel_speed(context):
 def test_sim_plant_refuses_a_stale_initialpose_and_a_voltage_beyond_the_supply(context):
     from geometry_msgs.msg import PoseWithCovarianceStamped
 
-    from wmr_control.nodes.common import stamp_of, wheel_msg
+    from wmr_control.nodes.messages import stamp_of, wheel_msg
     from wmr_control.nodes.sim_plant import SimPlant
 
     plant = SimPlant(context=context)
@@ -404,8 +399,8 @@ def test_refused_runs_write_no_file(outcomes):
 
 def test_tune_writes_no_params_file_from_a_non_finite_cost(tmp_path, monkeypatch, capfd):
     """The last line of wmr tune: whatever made the cost NaN, no "tuned" file is written."""
-    import wmr_control.tune as tune_module
-    from wmr_control.cli import main
+    import wmr_control.sim.tune as tune_module
+    from wmr_control.cli.main import main
 
     def nan_tune(spec, bounds, *a, **k):
         keys = tuple(b.key for b in bounds)
@@ -428,7 +423,7 @@ def test_a_lone_carrot_point_gives_no_cross_track_figure():
     """One sample made cross_track_rms_m the distance to a point (0.05 m, exit 0)."""
     import numpy as np
 
-    from wmr_control.metrics import cross_track_distances, metric_problem
+    from wmr_control.analysis.metrics import cross_track_distances, metric_problem
 
     assert np.all(np.isnan(cross_track_distances(np.array([[0.0, 0.0]]),
                                                  np.array([[0.05, 0.0]]))))
@@ -446,7 +441,7 @@ def test_a_stop_while_a_pool_worker_starts_leaves_no_worker_behind(monkeypatch):
     import multiprocessing.process
     import signal
 
-    from wmr_control import sweep
+    from wmr_control.sim import sweep
 
     started: list = []
     original = multiprocessing.process.BaseProcess.start
@@ -474,7 +469,7 @@ def test_wmr_holds_a_stop_from_its_first_line(tmp_path):
 
     code = ("import sys, os, signal; sys.argv = ['/x/bin/wmr', 'bringup', '--lockstep', "
             "'--duration', '3']\n"
-            "from wmr_control.entry import main\n"
+            "from wmr_control.cli.entry import main\n"
             "os.kill(os.getpid(), signal.SIGINT)\n"
             "sys.exit(main())\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -486,6 +481,6 @@ def test_wmr_holds_a_stop_from_its_first_line(tmp_path):
 def test_importing_entry_elsewhere_changes_no_handler():
     import signal
 
-    from wmr_control import entry
+    from wmr_control.cli import entry
 
     assert entry._before == {} and signal.getsignal(signal.SIGINT) is not entry._remember

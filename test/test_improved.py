@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from wmr_control.loop import loop_config, run_closed_loop, run_metrics
-from wmr_control.paths import make_path
+from wmr_control.paths.reference import make_path
+from wmr_control.sim.config import loop_config
+from wmr_control.sim.loop import run_closed_loop, run_metrics
 
 RADIUS = 1.0  # kappa = 1 / m: the paper's inward offset rho^2 kappa / 2 is 1.25 mm
 
@@ -90,9 +91,9 @@ def test_the_improved_law_starts_without_a_spin_and_within_five_percent_energy()
 def test_the_chord_goal_is_continuous_in_the_carrot_speed():
     """At rest the improved law is the paper's; it is blended in proportionally up to
     fbl.goal_blend_speed and fully on from there (no switch at a speed of 1e-9 m/s)."""
-    from wmr_control.fbl import FblParams, fbl_law
-    from wmr_control.paths import CarrotPoint
-    from wmr_control.plant import Pose
+    from wmr_control.control.fbl import FblParams, fbl_law
+    from wmr_control.model.plant import Pose
+    from wmr_control.paths.reference import CarrotPoint
 
     r, b = 0.1, 0.4
     pose = Pose(0.0, 0.0, 0.3)

@@ -1,4 +1,4 @@
-"""The compiled blocks' helpers (wmr_control/jit.py): CPython's math where numba's differs, and
+"""The compiled blocks' helpers (wmr_control/base/jit.py): CPython's math where numba's differs, and
 the kernel cache's last fallback."""
 
 import math
@@ -10,7 +10,7 @@ import numba
 import numpy as np
 import pytest
 
-from wmr_control import jit
+from wmr_control.base import jit
 
 
 def test_hypot_is_cpythons_to_the_last_bit():
@@ -77,7 +77,7 @@ def printed_by(code: str) -> list[str]:
 def test_a_process_that_runs_no_block_does_not_import_numba():
     """Importing the package (every kernel defined) leaves numba out until a block runs; then
     every kernel is numba's dispatcher wherever the package holds it."""
-    code = ("import sys, wmr_control.cli, wmr_control.nodes.sim_plant\n"
+    code = ("import sys, wmr_control.cli.main, wmr_control.nodes.sim_plant\n"
             "print('numba' in sys.modules)\n"
             "from wmr_control import fbl, loop, odometry, plant\n"
             "plant.wrap_angle(4.0)\n"
@@ -92,7 +92,7 @@ def test_warm_up_loads_the_blocks_a_node_calls():
     """After warm_up (each node calls it as it is built) the blocks the nodes call from
     Python have their machine code: none is loaded or compiled at a node's first sample."""
     code = ("from wmr_control import fbl, paths, path_clock, pid, plant\n"
-            "from wmr_control.warm import warm_up\n"
+            "from wmr_control.sim.warm import warm_up\n"
             "warm_up()\n"
             "kernels = (plant.plant_advance, plant._arc, plant.wrap_angle, pid.pid_step,\n"
             "           fbl.fbl_kernel, fbl._tracking_errors, fbl.limit_wheel_speeds,\n"
@@ -121,7 +121,7 @@ def test_a_planted_fallback_cache_directory_is_not_used(monkeypatch, tmp_path):
 
 
 KERNEL_MODULE = '''
-from wmr_control.jit import kernel
+from wmr_control.base.jit import kernel
 
 @kernel
 def twice(x: float) -> float:

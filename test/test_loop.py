@@ -5,10 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from wmr_control.loop import LoopConfig, loop_config, run_closed_loop
-from wmr_control.metrics import cross_track_distances, tracking_metrics
-from wmr_control.params import ParameterError
-from wmr_control.paths import make_path
+from wmr_control.analysis.metrics import cross_track_distances, tracking_metrics
+from wmr_control.base.spec import ParameterError
+from wmr_control.paths.reference import make_path
+from wmr_control.sim.config import LoopConfig, loop_config
+from wmr_control.sim.loop import run_closed_loop
 
 
 def test_cross_track_distance_to_a_circle():
@@ -71,8 +72,8 @@ def test_loop_config_validation():
 
 def test_a_state_that_stops_being_finite_is_an_error_not_a_result(monkeypatch):
     """The step-by-step loop (here: another outer loop than FBL) checks the plant's state."""
-    from wmr_control.loop import SimulationError
-    from wmr_control.plant import DynamicPlant
+    from wmr_control.model.plant import DynamicPlant
+    from wmr_control.sim.config import SimulationError
 
     advance = DynamicPlant.advance
 
@@ -88,8 +89,8 @@ def test_a_state_that_stops_being_finite_is_an_error_not_a_result(monkeypatch):
 def test_the_compiled_loop_stops_at_the_first_step_that_is_not_finite(monkeypatch):
     """The compiled loop (FBL on the dynamic plant) says when and why: a carrot that is NaN
     from t > 0.5 s makes the wheel-speed errors NaN at the first step after it."""
-    from wmr_control.loop import SimulationError
-    from wmr_control.paths import Circle
+    from wmr_control.paths.reference import Circle
+    from wmr_control.sim.config import SimulationError
 
     sample_many = Circle.sample_many
 
@@ -105,8 +106,8 @@ def test_the_compiled_loop_stops_at_the_first_step_that_is_not_finite(monkeypatc
 
 def test_the_compiled_loop_checks_the_plants_state():
     """A state that turns non-finite within a step stops the compiled loop at that step."""
-    from wmr_control.loop import ClosedLoop, fbl_dynamic_loop
-    from wmr_control.plant import S_I_R, S_TIME, pack_state
+    from wmr_control.model.plant import S_I_R, S_TIME, pack_state
+    from wmr_control.sim.loop import ClosedLoop, fbl_dynamic_loop
 
     loop = ClosedLoop(make_path("circle"), LoopConfig())
     state = pack_state(loop.plant.state)
@@ -136,7 +137,7 @@ def test_a_runs_cost_is_bounded_up_front(values, duration, words):
 
 
 def test_the_largest_allowed_run_is_accepted_by_the_cost_check():
-    from wmr_control.loop import MAX_SAMPLES, check_run_cost
+    from wmr_control.sim.config import MAX_SAMPLES, check_run_cost
 
     config = LoopConfig()
     check_run_cost(config, MAX_SAMPLES * config.pid.period)
@@ -153,7 +154,9 @@ def test_the_compiled_loop_gives_the_step_by_step_loops_rows(path, values, fault
     """run_closed_loop's compiled loop and ClosedLoop.step (what the nodes do, block by block:
     Path.sample, fbl_law, WheelSpeedPid.update, DynamicPlant.advance) give the same rows and
     energy, bit for bit, with current saturation, stick-slip and the dead zone all acting."""
-    from wmr_control.loop import COLUMNS, ClosedLoop, Faults
+    from wmr_control.analysis.series import COLUMNS
+    from wmr_control.sim.config import Faults
+    from wmr_control.sim.loop import ClosedLoop
 
     config = loop_config(values)
     fault = Faults(**faults) if faults else None

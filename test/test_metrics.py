@@ -6,9 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from wmr_control.loop import COLUMNS, loop_config, run_closed_loop
-from wmr_control.metrics import cross_track_distances, tracking_metrics
-from wmr_control.paths import make_path
+from wmr_control.analysis.metrics import cross_track_distances, tracking_metrics
+from wmr_control.analysis.series import COLUMNS
+from wmr_control.paths.reference import make_path
+from wmr_control.sim.config import loop_config
+from wmr_control.sim.loop import run_closed_loop
 
 
 def test_a_robot_behind_the_start_is_measured_by_its_lateral_offset():

@@ -8,14 +8,15 @@ import sys
 
 import pytest
 
-from wmr_control.loop import loop_config, run_closed_loop, run_metrics
-from wmr_control.paths import make_path
+from wmr_control.paths.reference import make_path
+from wmr_control.sim.config import loop_config
+from wmr_control.sim.loop import run_closed_loop, run_metrics
 
 
 def test_two_lockstep_graphs_in_two_namespaces_each_run_as_alone(tmp_path):
     runs = {"robot1": "line", "robot2": "circle"}
     procs = {ns: subprocess.Popen(
-        [sys.executable, "-m", "wmr_control.entry", "bringup", "--lockstep", "--namespace", ns,
+        [sys.executable, "-m", "wmr_control.cli.entry", "bringup", "--lockstep", "--namespace", ns,
          "--trajectory", trajectory, "--duration", "4", "--quiet", "--json",
          str(tmp_path / f"{ns}.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         text=True, env=os.environ) for ns, trajectory in runs.items()}

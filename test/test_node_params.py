@@ -9,13 +9,13 @@ from rclpy.parameter import Parameter, parameter_dict_from_yaml_file, parameter_
 from rclpy.parameter_client import AsyncParameterClient
 from ros_helpers import spin_until
 
+from wmr_control.base.spec import check_value
 from wmr_control.nodes.carrot import Carrot
 from wmr_control.nodes.diff_drive import DiffDrive
 from wmr_control.nodes.fbl_controller import FblController
 from wmr_control.nodes.markers import Markers
 from wmr_control.nodes.pid_controller import PidController
 from wmr_control.nodes.sim_plant import SimPlant
-from wmr_control.params import check_value
 
 NODES = {"sim_plant": SimPlant, "carrot": Carrot, "fbl_controller": FblController,
          "pid_controller": PidController, "markers": Markers, "diff_drive": DiffDrive}

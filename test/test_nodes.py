@@ -21,11 +21,14 @@ from ros_helpers import Collector, spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from wmr_control.fbl import FblParams, fbl_law
-from wmr_control.loop import loop_config, run_closed_loop
-from wmr_control.nodes.bringup import run_bringup
+from wmr_control.base.spec import ParameterError
+from wmr_control.base.wheels import WheelPair, wheel_pair
+from wmr_control.control.fbl import FblParams, fbl_law
+from wmr_control.model.plant import Pose
 from wmr_control.nodes.carrot import Carrot
-from wmr_control.nodes.common import (
+from wmr_control.nodes.fbl_controller import FblController
+from wmr_control.nodes.harness import run_bringup
+from wmr_control.nodes.messages import (
     LATCHED_QOS,
     WHEEL_JOINTS,
     carrot_msg,
@@ -34,14 +37,11 @@ from wmr_control.nodes.common import (
     wheel_msg,
     yaw_quaternion,
 )
-from wmr_control.nodes.fbl_controller import FblController
 from wmr_control.nodes.pid_controller import PidController
 from wmr_control.nodes.sim_plant import SimPlant
-from wmr_control.params import ParameterError
-from wmr_control.paths import CarrotPoint, make_path
-from wmr_control.plant import Pose
-from wmr_control.validation import wheel_pair
-from wmr_control.wheels import WheelPair
+from wmr_control.paths.reference import CarrotPoint, make_path
+from wmr_control.sim.config import loop_config
+from wmr_control.sim.loop import run_closed_loop
 
 # The whole loop -----------------------------------------------------------------------------
 
@@ -388,7 +388,7 @@ def test_cmd_vel_carries_the_references_as_v_and_omega(context):
 def test_bringup_command_stops_cleanly_on_a_signal(signum, tmp_path):
     """Ctrl-C, or the terminal closing: 0 V, the metrics and the CSV of what ran, exit 130."""
     csv = tmp_path / "run.csv"
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.entry", "bringup", "--lockstep",
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli.entry", "bringup", "--lockstep",
                              "--duration", "200", "--csv", str(csv)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     progress = proc.stderr.readline()  # "bringup: ..." once the run is set up
@@ -408,7 +408,7 @@ def test_bringup_command_stops_cleanly_on_a_signal(signum, tmp_path):
 @pytest.mark.parametrize("delay", [0.1, 0.3, 0.5, 0.8, 1.5])
 def test_an_early_ctrl_c_ends_quietly(delay):
     """SIGINT while the modules load or the nodes start: exit 130 and no traceback."""
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.entry", "bringup", "--lockstep",
+    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli.entry", "bringup", "--lockstep",
                              "--duration", "5", "--quiet"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     time.sleep(delay)  # not synchronisation: the point is to interrupt at an arbitrary moment

@@ -7,19 +7,13 @@ from pathlib import Path
 import pytest
 import yaml
 
-from wmr_control.params import (
-    ChassisParams,
-    MotorParams,
-    ParameterError,
-    RobotParams,
+from wmr_control.base.spec import ParameterError, check_value, numeric_fields, spec_of, with_prefix
+from wmr_control.model.robot import ChassisParams, MotorParams, RobotParams
+from wmr_control.storage.params_files import (
     annotated_robot_yaml,
-    check_value,
     load_robot,
-    numeric_fields,
     parse_assignment,
     read_ros_params,
-    spec_of,
-    with_prefix,
 )
 
 REPO = Path(__file__).resolve().parents[1]
@@ -87,7 +81,7 @@ def test_invalid_values_are_refused_naming_the_parameter(robot, key, value, word
 
 def test_zero_switches_effects_off(robot):
     """Each effect at 0 is gone from the plant, not just stored as 0."""
-    from wmr_control.plant import DynamicPlant
+    from wmr_control.model.plant import DynamicPlant
 
     off = robot.replace({"motor.coulomb_friction": 0, "motor.stiction_torque": 0,
                          "motor.current_limit": 0, "motor.dead_zone": 0,
@@ -148,11 +142,11 @@ def test_parse_assignment():
 # Every accepted value is safe -----------------------------------------------------------------
 
 def _all_groups():
-    from wmr_control.loop import CONTROLLER_GROUPS
-    from wmr_control.node_params import CarrotTiming, PlantRates, StartPose
-    from wmr_control.paths import PATHS
-    from wmr_control.sensors import NoiseParams
-    from wmr_control.validation import InputChecks
+    from wmr_control.graph.node_settings import CarrotTiming, PlantRates, StartPose
+    from wmr_control.graph.validation import InputChecks
+    from wmr_control.model.sensors import NoiseParams
+    from wmr_control.paths.reference import PATHS
+    from wmr_control.sim.config import CONTROLLER_GROUPS
 
     return [ChassisParams, MotorParams, *CONTROLLER_GROUPS.values(), *PATHS.values(), PlantRates,
             StartPose, CarrotTiming, NoiseParams, InputChecks]
@@ -232,7 +226,7 @@ COMPANIONS = {
 
 
 def _extreme_cases():
-    from wmr_control.loop import CONTROLLER_GROUPS
+    from wmr_control.sim.config import CONTROLLER_GROUPS
 
     for cls in [ChassisParams, MotorParams, *CONTROLLER_GROUPS.values()]:
         for key, end, value in _ends(cls):
@@ -243,9 +237,10 @@ def _extreme_cases():
 def test_each_parameter_at_its_ends_simulates_finitely(key, end, value):
     import numpy as np
 
-    from wmr_control.controllers import CONTROLLERS
-    from wmr_control.loop import loop_config, run_closed_loop
-    from wmr_control.paths import make_path
+    from wmr_control.control.outer_laws import CONTROLLERS
+    from wmr_control.paths.reference import make_path
+    from wmr_control.sim.config import loop_config
+    from wmr_control.sim.loop import run_closed_loop
 
     extra = COMPANIONS.get((key, end), {})
     if extra is None:
@@ -268,8 +263,8 @@ def test_each_parameter_at_its_ends_simulates_finitely(key, end, value):
 def test_voltage_limit_is_checked_against_the_supply():
     from types import SimpleNamespace
 
-    from wmr_control.loop import loop_config
-    from wmr_control.pid import PidParams, check_voltage_limit
+    from wmr_control.control.pid import PidParams, check_voltage_limit
+    from wmr_control.sim.config import loop_config
 
     motor = MotorParams()
     with pytest.raises(ParameterError, match=r"pid\.voltage_limit \(100 V\) must not exceed "
@@ -363,7 +358,7 @@ def test_namespace_check_agrees_with_rclpy(namespace):
     from rclpy.exceptions import InvalidNamespaceException
     from rclpy.validate_namespace import validate_namespace
 
-    from wmr_control.params import namespace_problem
+    from wmr_control.base.names import namespace_problem
 
     full = namespace if namespace.startswith("/") else "/" + namespace
     try:
@@ -401,8 +396,9 @@ def test_accepted_robots_simulate_finitely():
     from hypothesis import given, settings
     from hypothesis import strategies as st
 
-    from wmr_control.loop import loop_config, run_closed_loop
-    from wmr_control.paths import PATHS, make_path
+    from wmr_control.paths.reference import PATHS, make_path
+    from wmr_control.sim.config import loop_config
+    from wmr_control.sim.loop import run_closed_loop
 
     specs = RobotParams.specs()
 

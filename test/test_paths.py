@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from wmr_control.params import ParameterError, numeric_fields, spec_of
-from wmr_control.paths import (
+from wmr_control.base.spec import ParameterError, numeric_fields, spec_of
+from wmr_control.paths.reference import (
     MAX_POLYLINE_POINTS,
     PATHS,
     Lemniscate,
@@ -167,7 +167,7 @@ def test_carrots_beyond_any_robot_are_refused(name, overrides, words):
 
 
 def _path_ends():
-    from wmr_control.paths import PATHS
+    from wmr_control.paths.reference import PATHS
 
     for name, cls in PATHS.items():
         for f in numeric_fields(cls):
@@ -239,7 +239,7 @@ def test_mixed_turn_radius_at_the_peaks_is_what_its_source_says():
 
 
 def test_square_builds_its_polygon_once(monkeypatch):
-    import wmr_control.paths as paths
+    import wmr_control.paths.reference as paths
 
     built = []
 
@@ -259,7 +259,7 @@ def test_square_builds_its_polygon_once(monkeypatch):
 def test_sampling_many_times_at_once_gives_each_sample(name):
     """The batch loop's carrot (Path.sample_many, path_clock.carrots_at with the start ramp and
     the corner slow-down) equals the node's, one sample at a time, bit for bit."""
-    from wmr_control.path_clock import CornerParams, CornerSchedule, carrot_at, carrots_at
+    from wmr_control.paths.clock import CornerParams, CornerSchedule, carrot_at, carrots_at
 
     path = (Waypoints(points=((0, 0), (1, 0), (1, 2), (-1, 1))) if name == "waypoints"
             else make_path(name))

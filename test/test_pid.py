@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from wmr_control.pid import PidParams, VelocityPid, WheelSpeedPid
+from wmr_control.control.pid import PidParams, VelocityPid, WheelSpeedPid
 
 
 def test_velocity_form_equals_the_positional_pid_while_unsaturated():
@@ -76,12 +76,11 @@ def test_lowering_the_limit_clamps_the_held_output_at_once():
 
 def test_one_wheel_pair_type_from_the_core_to_the_joint_state():
     """WheelPair is (right, left) by name everywhere; JointState arrays are left first."""
-    from wmr_control.nodes.common import wheel_msg
-    from wmr_control.params import RobotParams
-    from wmr_control.plant import DynamicPlant
-    from wmr_control.sensors import NoiseParams, SensorNoise
-    from wmr_control.validation import wheel_pair
-    from wmr_control.wheels import WheelPair
+    from wmr_control.base.wheels import WheelPair, wheel_pair
+    from wmr_control.model.plant import DynamicPlant
+    from wmr_control.model.robot import RobotParams
+    from wmr_control.model.sensors import NoiseParams, SensorNoise
+    from wmr_control.nodes.messages import wheel_msg
 
     u = WheelSpeedPid(PidParams(), 48.0).update(5.0, -5.0, 0.0, 0.0)
     assert isinstance(u, WheelPair) and u.right > 0 > u.left

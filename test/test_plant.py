@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from wmr_control.params import ParameterError, RobotParams
-from wmr_control.plant import (
+from wmr_control.base.spec import ParameterError
+from wmr_control.model.plant import (
     DynamicPlant,
     KinematicPlant,
     PlantState,
@@ -17,6 +17,7 @@ from wmr_control.plant import (
     mass_matrix,
     quadratic_torques,
 )
+from wmr_control.model.robot import RobotParams
 
 
 def run(plant, u_r, u_l, seconds):

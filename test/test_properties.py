@@ -7,13 +7,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from wmr_control.controllers import CONTROLLERS, outer_law
-from wmr_control.fbl import FblParams, fbl_law
-from wmr_control.loop import loop_config
-from wmr_control.params import RobotParams
-from wmr_control.paths import CarrotPoint
-from wmr_control.pid import VelocityPid
-from wmr_control.plant import DynamicPlant, Pose
+from wmr_control.control.fbl import FblParams, fbl_law
+from wmr_control.control.outer_laws import CONTROLLERS, outer_law
+from wmr_control.control.pid import VelocityPid
+from wmr_control.model.plant import DynamicPlant, Pose
+from wmr_control.model.robot import RobotParams
+from wmr_control.paths.reference import CarrotPoint
+from wmr_control.sim.config import loop_config
 
 coord = st.floats(-1e3, 1e3, allow_nan=False)
 speed = st.floats(-5.0, 5.0, allow_nan=False)

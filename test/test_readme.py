@@ -3,8 +3,8 @@
 import re
 from pathlib import Path
 
-from wmr_control.loop import all_specs
-from wmr_control.paths import PATHS, path_fields
+from wmr_control.paths.reference import PATHS, path_fields
+from wmr_control.sim.config import all_specs
 
 REPO = Path(__file__).resolve().parents[1]
 README = (REPO / "README.md").read_text()

@@ -18,8 +18,8 @@ import pytest
 import yaml
 from ros_helpers import EXECUTABLES
 
-from wmr_control import launch_plan
-from wmr_control.paths import make_path
+from wmr_control.graph import launch_plan
+from wmr_control.paths.reference import make_path
 
 REPO = Path(__file__).resolve().parents[1]
 VENV = REPO / ".venv"

@@ -1,17 +1,17 @@
-"""Key routing (wmr_control.routing): every routed key reaches a parameter its node declares,
+"""Key routing (wmr_control.graph.routing): every routed key reaches a parameter its node declares,
 and every node parameter a simulate/base key stands for is routed to it."""
 
 import pytest
 
-from wmr_control.loop import all_specs, loop_config
+from wmr_control.base.spec import ParameterError, split_groups
+from wmr_control.graph.routing import BASE_ROUTES, GRAPH_ROUTES, Route, route_keys
 from wmr_control.nodes.carrot import Carrot
 from wmr_control.nodes.diff_drive import DiffDrive
 from wmr_control.nodes.fbl_controller import FblController
 from wmr_control.nodes.pid_controller import PidController
 from wmr_control.nodes.sim_plant import SimPlant
-from wmr_control.params import ParameterError
-from wmr_control.paths import PATHS, path_fields
-from wmr_control.routing import BASE_ROUTES, GRAPH_ROUTES, Route, route_keys, split_groups
+from wmr_control.paths.reference import PATHS, path_fields
+from wmr_control.sim.config import all_specs, loop_config
 
 NODES = {"sim_plant": SimPlant, "carrot": Carrot, "fbl_controller": FblController,
          "pid_controller": PidController, "diff_drive": DiffDrive}

@@ -25,14 +25,16 @@ from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import Marker, MarkerArray
 
-from wmr_control.bag import bag_series, raw_messages, typestore
-from wmr_control.nodes.bringup import run_bringup
+from wmr_control.analysis.series import bag_series
+from wmr_control.model.robot import RobotParams
 from wmr_control.nodes.carrot import Carrot
-from wmr_control.nodes.common import LATCHED_QOS, carrot_msg, stamp_of, yaw_of, yaw_quaternion
+from wmr_control.nodes.harness import run_bringup
 from wmr_control.nodes.markers import Markers
+from wmr_control.nodes.messages import LATCHED_QOS, carrot_msg, stamp_of, yaw_of, yaw_quaternion
 from wmr_control.nodes.sim_plant import TF_QOS, SimPlant
-from wmr_control.params import RobotParams
-from wmr_control.paths import CarrotPoint
+from wmr_control.paths.reference import CarrotPoint
+from wmr_control.storage.bag import raw_messages
+from wmr_control.storage.bag_storage import typestore
 
 LOCKSTEP = [Parameter("lockstep", value=True)]
 SIM = [Parameter("use_sim_time", value=True)]
@@ -124,7 +126,7 @@ def test_robot_description_is_the_simulated_robot(context, probe):
                                   load_meshes=False)
         joints = {j.name: j for j in urdf.robot.joints}
         assert joints["left_wheel_joint"].origin[1, 3] == pytest.approx(0.3)
-        cli = subprocess.run([sys.executable, "-m", "wmr_control.entry", "urdf", "--set",
+        cli = subprocess.run([sys.executable, "-m", "wmr_control.cli.entry", "urdf", "--set",
                               "chassis.track_width=0.6"], capture_output=True, text=True,
                              timeout=60)
         assert cli.stdout == descriptions.messages[-1].data  # `wmr urdf`: the same model

@@ -6,10 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from wmr_control.fbl import FblParams
-from wmr_control.loop import loop_config, run_closed_loop
-from wmr_control.path_clock import carrot_at, time_ahead, warp
-from wmr_control.paths import PATHS, make_path
+from wmr_control.control.fbl import FblParams
+from wmr_control.paths.clock import carrot_at, time_ahead, warp
+from wmr_control.paths.reference import PATHS, make_path
+from wmr_control.sim.config import loop_config
+from wmr_control.sim.loop import run_closed_loop
 
 
 @pytest.mark.parametrize("name", sorted(PATHS))

@@ -15,17 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wmr_control.cli import main
-from wmr_control.sweep import (
-    METRIC_COLUMNS,
-    SweepSpec,
-    parse_grid,
-    parse_random,
-    points,
-    pool,
-    read_rows,
-    run_sweep,
-)
+from wmr_control.cli.main import main
+from wmr_control.sim.pool import pool
+from wmr_control.sim.sweep import METRIC_COLUMNS, SweepSpec, read_rows, run_sweep
+from wmr_control.sim.sweep_spec import parse_grid, parse_random, points
 
 GRID = ["--grid", "fbl.k_l=-80:-20:2", "--grid", "fbl.k_theta=-90:-30:2"]
 RUN = ["--trajectory", "mixed", "--duration", "3"]
@@ -93,7 +86,7 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path: Path) -> None:
     csv_path = tmp_path / "rows.csv"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "wmr_control.cli", "sweep", "--trajectory", "circle",
+        [sys.executable, "-m", "wmr_control.cli.main", "sweep", "--trajectory", "circle",
          "--duration", "2", "--grid", "fbl.k_l=-80:-10:200", "--workers", "2", "--csv",
          str(csv_path)], stderr=subprocess.PIPE, text=True, env=env)
     deadline = time.monotonic() + 60.0
@@ -114,10 +107,11 @@ def test_ctrl_c_keeps_the_finished_rows(tmp_path: Path) -> None:
 
 
 def test_fault_options_run_the_faulted_loop() -> None:
-    from wmr_control.loop import Faults, loop_config, run_closed_loop
-    from wmr_control.metrics import tracking_metrics
-    from wmr_control.paths import make_path
-    from wmr_control.sensors import NoiseParams
+    from wmr_control.analysis.metrics import tracking_metrics
+    from wmr_control.model.sensors import NoiseParams
+    from wmr_control.paths.reference import make_path
+    from wmr_control.sim.config import Faults, loop_config
+    from wmr_control.sim.loop import run_closed_loop
 
     spec = SweepSpec("mixed", duration=3.0, dead_motor="right", drop_share=0.1,
                      plant_values={"chassis.mass": 120.0}, fault_seed=3)
@@ -138,7 +132,7 @@ def test_a_killed_worker_stops_the_sweep_in_one_line_keeping_the_rows(tmp_path: 
     psutil = pytest.importorskip("psutil")
     csv_path = tmp_path / "rows.csv"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "wmr_control.cli", "sweep", "--trajectory", "circle",
+        [sys.executable, "-m", "wmr_control.cli.main", "sweep", "--trajectory", "circle",
          "--duration", "2", "--grid", "fbl.k_l=-80:-10:200", "--workers", "2", "--quiet",
          "--csv", str(csv_path)], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
     try:
@@ -180,7 +174,7 @@ def _long_task(seconds: float) -> float:
 def test_stop_pool_ends_the_running_runs() -> None:
     """Ctrl-C or an error: the running runs are ended, not waited for (stop_pool read the
     executor's processes after shutdown() had dropped them, and waited up to 30 s)."""
-    from wmr_control.sweep import stop_pool
+    from wmr_control.sim.pool import stop_pool
 
     executor = pool(2)
     for _ in range(4):

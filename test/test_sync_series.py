@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-from wmr_control.loop import COLUMNS
-from wmr_control.series import PARTS, SeriesBuilder
-from wmr_control.sync import LockstepGate, due, due_realtime
+from wmr_control.analysis.series import COLUMNS, PARTS, SeriesBuilder
+from wmr_control.graph.sync import LockstepGate, due, due_realtime
 
 
 def test_gate_pairs_equal_stamps_once_and_replays_repeats():

@@ -8,10 +8,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-from wmr_control.cli import main
-from wmr_control.params import read_ros_params
-from wmr_control.sweep import SweepSpec, pool, run_point
-from wmr_control.tune import PENALTY, Objective, Weights, cost_of, parse_bound, tune
+from wmr_control.cli.main import main
+from wmr_control.sim.pool import pool
+from wmr_control.sim.sweep import SweepSpec, run_point
+from wmr_control.sim.tune import PENALTY, Objective, Weights, cost_of, parse_bound, tune
+from wmr_control.storage.params_files import read_ros_params
 
 START = {"pid.kp": 1.0}  # a sluggish inner loop: millimetres of cross-track on the mixed path
 
@@ -81,7 +82,7 @@ def test_tune_on_a_local_dask_cluster_equals_the_local_one() -> None:
     import pytest
 
     distributed = pytest.importorskip("distributed")
-    from wmr_control.tune import DaskMap
+    from wmr_control.sim.tune import DaskMap
 
     spec = SweepSpec("mixed", duration=2.0, values=START)
     bounds = [parse_bound("pid.kp=1:30")]

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import yourdfpy
 
-from wmr_control.params import RobotParams
-from wmr_control.urdf import robot_urdf
+from wmr_control.model.robot import RobotParams
+from wmr_control.model.urdf import robot_urdf
 
 
 def load(text):

@@ -9,16 +9,9 @@ import math
 import sys
 from pathlib import Path
 
-from wmr_control.nodes import (
-    carrot,
-    diff_drive,
-    fbl_controller,
-    markers,
-    pid_controller,
-    sim_plant,
-)
-from wmr_control.nodes.common import ROBOT_GROUPS
-from wmr_control.params import numeric_fields, spec_of
+from wmr_control.base.spec import numeric_fields, spec_of
+from wmr_control.nodes import carrot, diff_drive, fbl_controller, markers, pid_controller, sim_plant
+from wmr_control.nodes.parameters import ROBOT_GROUPS
 
 NODES = {"sim_plant": sim_plant, "carrot": carrot, "fbl_controller": fbl_controller,
          "pid_controller": pid_controller, "markers": markers, "diff_drive": diff_drive}
@@ -37,8 +30,8 @@ def _on_the_default_path() -> dict[str, float]:
     """sim_plant's start where bringup and the launch file put the robot: the carrot's
     default path's start, heading at the carrot (so the four processes started by hand with
     these files run what bringup runs)."""
-    from wmr_control.loop import InitialPose
-    from wmr_control.paths import make_path
+    from wmr_control.paths.reference import make_path
+    from wmr_control.sim.config import InitialPose
 
     start = InitialPose().resolve(make_path(carrot.EXTRAS["trajectory"].default))
     return {"initial.x": start.x, "initial.y": start.y, "initial.theta": start.theta}

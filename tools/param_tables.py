@@ -9,9 +9,10 @@ import math
 import sys
 from pathlib import Path
 
-from wmr_control.loop import CONTROLLER_GROUPS
-from wmr_control.params import ChassisParams, MotorParams, numeric_fields, spec_of
-from wmr_control.paths import PATHS
+from wmr_control.base.spec import numeric_fields, spec_of
+from wmr_control.model.robot import ChassisParams, MotorParams
+from wmr_control.paths.reference import PATHS
+from wmr_control.sim.config import CONTROLLER_GROUPS
 
 
 def rows(cls, prefix):
@@ -33,7 +34,7 @@ def table(title, groups):
 def node_tables() -> list[str]:
     from wmr_control.nodes import carrot, diff_drive, fbl_controller, pid_controller, sim_plant
     from wmr_control.nodes import markers as marker_node
-    from wmr_control.nodes.common import ROBOT_GROUPS
+    from wmr_control.nodes.parameters import ROBOT_GROUPS
 
     lines = []
     for name, module in (("sim_plant", sim_plant), ("carrot", carrot),

@@ -44,11 +44,33 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from ..goal import goal_path
-from ..health import WARN, Problem
-from ..node_params import CarrotTiming
-from ..params import ParameterError
-from ..path_clock import (
+from wmr_control.base.numerics import finite
+from wmr_control.base.spec import ParameterError
+from wmr_control.graph.health import WARN, Problem
+from wmr_control.graph.node_settings import CarrotTiming
+from wmr_control.graph.validation import ClockWatch, frame_problem
+from wmr_control.model.plant import Pose
+from wmr_control.nodes.diagnostics import Diagnostics, dropped_values
+from wmr_control.nodes.inputs import InputGuard, odometry_problem, pose_msg_problem
+from wmr_control.nodes.messages import (
+    DATA_QOS,
+    LATCHED_QOS,
+    carrot_msg,
+    pose_of,
+    to_ns,
+    yaw_of,
+    yaw_quaternion,
+)
+from wmr_control.nodes.parameters import (
+    TF_FRAME_PREFIX,
+    Extra,
+    FrameNames,
+    ParamBinding,
+    frame_name,
+    one_of,
+)
+from wmr_control.nodes.spin import run_node
+from wmr_control.paths.clock import (
     CarrotStart,
     CornerParams,
     CornerSchedule,
@@ -59,32 +81,10 @@ from ..path_clock import (
     resume_time,
     time_ahead,
 )
-from ..paths import PATHS, CarrotPoint, Path, path_from_points, tangent_headings
-from ..plant import Pose
-from ..progress import GoalTolerance, goal_reached, progress
-from ..validation import ClockWatch, finite, frame_problem
-from ..warm import warm_up
-from .common import (
-    DATA_QOS,
-    LATCHED_QOS,
-    TF_FRAME_PREFIX,
-    Diagnostics,
-    Extra,
-    FrameNames,
-    InputGuard,
-    ParamBinding,
-    carrot_msg,
-    dropped_values,
-    frame_name,
-    odometry_problem,
-    one_of,
-    pose_msg_problem,
-    pose_of,
-    run_node,
-    to_ns,
-    yaw_of,
-    yaw_quaternion,
-)
+from wmr_control.paths.goal import goal_path
+from wmr_control.paths.progress import GoalTolerance, goal_reached, progress
+from wmr_control.paths.reference import PATHS, CarrotPoint, Path, path_from_points, tangent_headings
+from wmr_control.sim.warm import warm_up
 
 GROUPS = {"timing": CarrotTiming, "start": CarrotStart, "corner": CornerParams,
           "goal": GoalTolerance, **PATHS}

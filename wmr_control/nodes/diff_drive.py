@@ -28,31 +28,26 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ..health import ERROR, WARN, Problem
-from ..odometry import OdometryParams, WheelOdometry
-from ..speed_limiter import AngularLimits, BaseParams, LinearLimits, TwistLimiter
-from ..sync import due, due_realtime
-from ..validation import WHEEL_ANGLE_BOUND, ClockWatch, InputChecks, Watchdog, finite, wheel_pair
-from ..warm import warm_up
-from .common import (
-    DATA_QOS,
+from wmr_control.base.numerics import finite
+from wmr_control.base.wheels import wheel_pair
+from wmr_control.control.speed_limiter import AngularLimits, BaseParams, LinearLimits, TwistLimiter
+from wmr_control.graph.health import ERROR, WARN, Problem
+from wmr_control.graph.sync import due, due_realtime
+from wmr_control.graph.validation import WHEEL_ANGLE_BOUND, ClockWatch, InputChecks, Watchdog
+from wmr_control.model.odometry import OdometryParams, WheelOdometry
+from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
+from wmr_control.nodes.inputs import InputGuard, arrival_ns
+from wmr_control.nodes.messages import DATA_QOS, WHEEL_JOINTS, to_ns, wheel_msg, yaw_quaternion
+from wmr_control.nodes.parameters import (
     ROBOT_GROUPS,
     TF_FRAME_PREFIX,
-    WHEEL_JOINTS,
-    Diagnostics,
     Extra,
-    InputGuard,
     ParamBinding,
-    arrival_ns,
-    dropped_values,
     frame_name,
-    run_node,
     tf_frame,
-    to_ns,
-    watchdog_problem,
-    wheel_msg,
-    yaw_quaternion,
 )
+from wmr_control.nodes.spin import run_node
+from wmr_control.sim.warm import warm_up
 
 GROUPS = {"chassis": ROBOT_GROUPS["chassis"], "base": BaseParams, "linear": LinearLimits,
           "angular": AngularLimits, "odom": OdometryParams, "checks": InputChecks}

@@ -17,49 +17,46 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ..controllers import CONTROLLERS, outer_law
-from ..fbl import FblOutput, FblParams
-from ..health import ERROR, Problem
-from ..params import with_prefix
-from ..paths import CarrotPoint
-from ..plant import Pose, body_velocity
-from ..series import error_flags
-from ..sync import LockstepGate, due, due_realtime
-from ..validation import (
+from wmr_control.analysis.series import error_flags
+from wmr_control.base.numerics import finite
+from wmr_control.base.spec import with_prefix
+from wmr_control.control.fbl import FblOutput, FblParams
+from wmr_control.control.outer_laws import CONTROLLERS, outer_law
+from wmr_control.graph.health import ERROR, Problem
+from wmr_control.graph.sync import LockstepGate, due, due_realtime
+from wmr_control.graph.validation import (
     ClockWatch,
     InputChecks,
     Watchdog,
-    finite,
     frame_problem,
     stamp_problem,
     wheel_speed_bound,
 )
-from ..warm import warm_up
-from .common import (
+from wmr_control.model.plant import Pose, body_velocity
+from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
+from wmr_control.nodes.inputs import CommandGuard, InputGuard, arrival_ns, odometry_problem
+from wmr_control.nodes.messages import (
     DATA_QOS,
-    ROBOT_GROUPS,
-    TF_FRAME_PREFIX,
-    CommandGuard,
-    Diagnostics,
-    Extra,
-    FrameNames,
-    InputGuard,
-    ParamBinding,
-    arrival_ns,
     carrot_of,
-    dropped_values,
-    frame_name,
-    odometry_problem,
-    one_of,
     pose_of,
-    robot_of,
-    run_node,
     stamp_of,
     to_ns,
     to_sec,
-    watchdog_problem,
     wheel_msg,
 )
+from wmr_control.nodes.parameters import (
+    ROBOT_GROUPS,
+    TF_FRAME_PREFIX,
+    Extra,
+    FrameNames,
+    ParamBinding,
+    frame_name,
+    one_of,
+    robot_of,
+)
+from wmr_control.nodes.spin import run_node
+from wmr_control.paths.reference import CarrotPoint
+from wmr_control.sim.warm import warm_up
 
 GROUPS = {**ROBOT_GROUPS, "fbl": with_prefix(FblParams, ""), "checks": InputChecks,
           **{name: group for name, (group, _) in CONTROLLERS.items() if name != "fbl"}}

@@ -18,25 +18,23 @@ from rclpy.node import Node
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from ..health import WARN, Problem
-from ..plant import Pose
-from ..validation import ClockWatch, finite, frame_problem
-from ..visual import MarkerParams, Trail, footprint
-from .common import (
-    DATA_QOS,
+from wmr_control.base.numerics import finite
+from wmr_control.graph.health import WARN, Problem
+from wmr_control.graph.validation import ClockWatch, frame_problem
+from wmr_control.model.plant import Pose
+from wmr_control.model.visual import MarkerParams, Trail, footprint
+from wmr_control.nodes.diagnostics import Diagnostics, dropped_values
+from wmr_control.nodes.inputs import InputGuard, odometry_problem
+from wmr_control.nodes.messages import DATA_QOS, pose_of
+from wmr_control.nodes.parameters import (
     ROBOT_GROUPS,
     TF_FRAME_PREFIX,
-    Diagnostics,
     Extra,
-    InputGuard,
     ParamBinding,
-    dropped_values,
     frame_name,
-    odometry_problem,
-    pose_of,
-    run_node,
     tf_frame,
 )
+from wmr_control.nodes.spin import run_node
 
 GROUPS = {"chassis": ROBOT_GROUPS["chassis"], "markers": MarkerParams}
 EXTRAS = {

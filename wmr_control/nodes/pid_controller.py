@@ -15,39 +15,26 @@ from types import SimpleNamespace
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from ..health import ERROR, Problem
-from ..params import with_prefix
-from ..pid import PidParams, WheelSpeedPid, check_voltage_limit
-from ..sync import LockstepGate, due_realtime
-from ..validation import (
+from wmr_control.base.spec import with_prefix
+from wmr_control.base.wheels import wheel_pair
+from wmr_control.control.pid import PidParams, WheelSpeedPid, check_voltage_limit
+from wmr_control.graph.health import ERROR, Problem
+from wmr_control.graph.sync import LockstepGate, due_realtime
+from wmr_control.graph.validation import (
     ClockWatch,
     InputChecks,
     Watchdog,
     joint_state_problem,
     stamp_problem,
     voltage_bound,
-    wheel_pair,
     wheel_speed_bound,
 )
-from ..warm import warm_up
-from .common import (
-    DATA_QOS,
-    ROBOT_GROUPS,
-    WHEEL_JOINTS,
-    CommandGuard,
-    Diagnostics,
-    Extra,
-    InputGuard,
-    ParamBinding,
-    arrival_ns,
-    dropped_values,
-    robot_of,
-    run_node,
-    stamp_of,
-    to_ns,
-    watchdog_problem,
-    wheel_msg,
-)
+from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
+from wmr_control.nodes.inputs import CommandGuard, InputGuard, arrival_ns
+from wmr_control.nodes.messages import DATA_QOS, WHEEL_JOINTS, stamp_of, to_ns, wheel_msg
+from wmr_control.nodes.parameters import ROBOT_GROUPS, Extra, ParamBinding, robot_of
+from wmr_control.nodes.spin import run_node
+from wmr_control.sim.warm import warm_up
 
 GROUPS = {**ROBOT_GROUPS, "pid": with_prefix(PidParams, ""), "checks": InputChecks}
 EXTRAS = {

@@ -18,29 +18,23 @@ from __future__ import annotations
 
 import importlib
 import signal
-import sys
 from collections.abc import Mapping, Sequence
-from datetime import datetime
 from typing import Any
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.utilities import remove_ros_args
 from rclpy.validate_topic_name import validate_topic_name
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from ..bag import (
+from wmr_control.storage.bag import (
     CLOCK_TOPIC,
     GRAPH_TOPICS,
-    STORAGES,
     BagError,
     BagRecorder,
-    OneLineParser,
     QosSpec,
     leading_stamp_ns,
 )
-from .common import run_node
 
 DISCOVERY_PERIOD_S = 0.2  # wall time between looks for new topics
 FLUSH_CHECK_S = 0.1  # wall time between checks that the bag's flush is due
@@ -244,45 +238,3 @@ class Recorder(Node):
             self.close()
         super().destroy_node()
 
-
-def default_bag_name() -> str:
-    return datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S")
-
-
-def parser(prog: str = "record") -> OneLineParser:
-    p = OneLineParser(prog=prog, description=__doc__.splitlines()[0])
-    p.add_argument("topics", nargs="*", metavar="TOPIC",
-                   help=f"topics to record (default: {' '.join(GRAPH_TOPICS)} {CLOCK_TOPIC})")
-    p.add_argument("-o", "--output", help="bag directory (default: rosbag2_<date>-<time>)")
-    p.add_argument("-s", "--storage", choices=sorted(STORAGES), default="mcap")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing bag")
-    return p
-
-
-def main(args: list[str] | None = None) -> int:
-    argv = list(sys.argv if args is None else args)
-    prog = argv[0].rsplit("/", 1)[-1] if argv and argv[0].startswith("wmr ") else "record"
-    options = parser(prog).parse_args(remove_ros_args(argv)[1:])
-    output = options.output or default_bag_name()
-    made: list[Recorder] = []
-
-    def make() -> Recorder:
-        made.append(Recorder(output, options.topics or None, options.storage,
-                             options.overwrite))
-        return made[-1]
-
-    try:
-        for topic in options.topics:
-            check_topic_name(topic)
-        status = run_node(make, argv)
-    except BagError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2
-    if made and made[0].failure is not None:
-        print(f"{prog}: error: {made[0].failure}", file=sys.stderr)
-        return 2
-    return status
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -16,9 +16,7 @@ recorded one, stamp by stamp: the verdict depends on the bag's contents alone.
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -26,33 +24,30 @@ from typing import Any
 
 import rclpy
 from nav_msgs.msg import Odometry
-from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from rclpy.time import Time
-from rclpy.utilities import remove_ros_args
 from rosgraph_msgs.msg import Clock
 
-from ..bag import (
+from wmr_control.base.spec import ParameterError
+from wmr_control.base.stop import StopRequest
+from wmr_control.base.wheels import wheel_pair
+from wmr_control.graph.routing import GRAPH_ROUTES
+from wmr_control.nodes.fbl_controller import FblController
+from wmr_control.nodes.messages import stamp_of, to_ns
+from wmr_control.nodes.record import check_topic_name, message_class
+from wmr_control.storage.bag import (
     BagError,
     MessageStream,
-    OneLineParser,
     QosSpec,
     bag_span,
-    finite_number,
     recorded_parameters,
     run_topics,
     topic_qos,
 )
-from ..params import ParameterError
-from ..routing import GRAPH_ROUTES
-from ..validation import wheel_pair
-from .common import StopRequest, stamp_of, to_ns
-from .fbl_controller import FblController
-from .record import check_topic_name, message_class
 
 MIN_RATE = 0.01  # slowest --rate: a replay takes at most 100 times the bag's span
 
@@ -315,87 +310,3 @@ def check_fbl(bag: str, lockstep: bool, values: Mapping[str, Any] | None = None)
         rclpy.try_shutdown(context=context)
     return compare_refs(recorded, computed)
 
-
-# main() --------------------------------------------------------------------------------------
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("bag", help="rosbag2 directory")
-    p.add_argument("--rate", type=finite_number(MIN_RATE), metavar="X",
-                   help=f"speed factor (2 = twice as fast; at least {MIN_RATE:g}; default 1)")
-    p.add_argument("--start-offset", type=finite_number(0.0), metavar="S",
-                   help="skip the first S seconds of the bag (within its span)")
-    p.add_argument("--loop", action="store_true", help="start over at the end")
-    p.add_argument("--topics", nargs="+", metavar="TOPIC", help="replay only these topics")
-    p.add_argument("--remap", nargs="+", metavar="FROM:=TO",
-                   help="publish a topic under another name")
-    p.add_argument("--clock", action="store_true", help="publish /clock from bag time")
-    p.add_argument("--check-fbl", action="store_true",
-                   help="regression-test fbl_controller against the recorded references")
-    p.add_argument("--lockstep", action="store_true",
-                   help="with --check-fbl: the bag was recorded in lockstep")
-    p.add_argument("--tolerance", type=finite_number(0.0), metavar="RAD_S",
-                   help="with --check-fbl: largest accepted difference (default 1e-6)")
-
-
-def check_options(options: argparse.Namespace) -> None:
-    """Options that do nothing in the chosen mode are refused, not ignored."""
-    playing = {"--rate": options.rate is not None, "--start-offset":
-               options.start_offset is not None, "--loop": options.loop,
-               "--topics": options.topics is not None, "--remap": options.remap is not None,
-               "--clock": options.clock}
-    checking = {"--lockstep": options.lockstep, "--tolerance": options.tolerance is not None}
-    given = [k for k, v in (playing if options.check_fbl else checking).items() if v]
-    if given:
-        where = "with --check-fbl" if options.check_fbl else "without --check-fbl"
-        raise BagError(f"{', '.join(given)} {'has' if len(given) == 1 else 'have'} no effect "
-                       f"{where}")
-
-
-def run(options: argparse.Namespace, ros_args: list[str] | None = None) -> int:
-    check_options(options)
-    if options.check_fbl:
-        tolerance = 1e-6 if options.tolerance is None else options.tolerance
-        result = check_fbl(options.bag, options.lockstep)
-        verdict = "PASS" if result.passed(tolerance) else "FAIL"
-        print(f"{verdict}: {result.compared} wheel_speed_ref samples compared, "
-              f"{result.missing} not reproduced, largest difference "
-              f"{result.max_error:.3g} rad/s (tolerance {tolerance:g})")
-        return 0 if verdict == "PASS" else 1
-    rate = 1.0 if options.rate is None else options.rate
-    offset = options.start_offset or 0.0
-    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    player = None
-    try:
-        player = Player(options.bag, options.topics, parse_remaps(options.remap or []),
-                        options.clock)
-        player.check_start_offset(offset)
-        span = (player.end_ns - player.start_ns) * 1e-9 - offset
-        player.get_logger().info(f"replaying {span:.6g} s of {options.bag} at x{rate:g}: "
-                                 f"{span / rate:.6g} s{' per pass' if options.loop else ''}")
-        executor = EventsExecutor()
-        executor.add_node(player)
-        with StopRequest() as stop:
-            player.play(executor, rate, offset, options.loop, lambda: stop.signal is not None)
-        print(f"replayed {player.published} messages from {options.bag}")
-        return 0
-    finally:
-        if player is not None:
-            player.destroy_node()
-        rclpy.try_shutdown()
-
-
-def main(args: list[str] | None = None) -> int:
-    argv = list(sys.argv if args is None else args)
-    prog = argv[0] if argv and argv[0].startswith("wmr ") else "replay"
-    p = OneLineParser(prog=prog, description=__doc__.splitlines()[0])
-    add_arguments(p)
-    options = p.parse_args(remove_ros_args(argv)[1:])
-    try:
-        return run(options, argv)
-    except BagError as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -35,45 +35,43 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 
-from ..health import WARN, Problem
-from ..node_params import PlantRates, StartPose
-from ..odometry import SlipParams, WheelSlip
-from ..params import ParameterError
-from ..plant import DynamicPlant, Pose, body_velocity
-from ..sensors import NoiseParams, SensorNoise
-from ..urdf import robot_urdf
-from ..validation import (
+from wmr_control.base.spec import ParameterError
+from wmr_control.base.wheels import WheelPair, wheel_pair
+from wmr_control.graph.health import WARN, Problem
+from wmr_control.graph.node_settings import PlantRates, StartPose
+from wmr_control.graph.validation import (
     InputChecks,
     Watchdog,
     frame_problem,
     stamp_problem,
     voltage_bound,
-    wheel_pair,
 )
-from ..warm import warm_up
-from ..wheels import WheelPair
-from .common import (
+from wmr_control.model.odometry import SlipParams, WheelSlip
+from wmr_control.model.plant import DynamicPlant, Pose, body_velocity
+from wmr_control.model.sensors import NoiseParams, SensorNoise
+from wmr_control.model.urdf import robot_urdf
+from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
+from wmr_control.nodes.inputs import InputGuard, pose_msg_problem
+from wmr_control.nodes.messages import (
     DATA_QOS,
     LATCHED_QOS,
-    ROBOT_GROUPS,
-    TF_FRAME_PREFIX,
-    Diagnostics,
-    Extra,
-    InputGuard,
-    ParamBinding,
-    dropped_values,
-    frame_name,
-    pose_msg_problem,
-    robot_of,
-    run_node,
     set_yaw,
     stamp_of,
-    tf_frame,
     to_ns,
-    watchdog_problem,
     wheel_msg,
     yaw_of,
 )
+from wmr_control.nodes.parameters import (
+    ROBOT_GROUPS,
+    TF_FRAME_PREFIX,
+    Extra,
+    ParamBinding,
+    frame_name,
+    robot_of,
+    tf_frame,
+)
+from wmr_control.nodes.spin import run_node
+from wmr_control.sim.warm import warm_up
 
 GROUPS = {**ROBOT_GROUPS, "rates": PlantRates, "initial": StartPose, "noise": NoiseParams,
           "slip": SlipParams, "checks": InputChecks}

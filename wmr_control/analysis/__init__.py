@@ -1,0 +1,1 @@
+"""Tracking metrics, time series of a run, odometry drift, summaries and figures."""

@@ -1,0 +1,265 @@
+"""Tracking metrics from a time series (a simulation's rows, a CSV, later a bag).
+
+Inputs are the ``loop.COLUMNS`` series; nothing here needs the simulator, so the same numbers
+come out of any source of the same signals:
+
+* ``e_l`` (eq. 8, ``d - rho``) and ``e_theta``: RMS and max of the magnitude;
+* cross-track distance: the lateral distance from the robot's reference point R to the
+  geometric path (a polyline, by default the carrot's trace: the path as it was run, sampled
+  every control step); behind the path's start and past its end, against the path's tangent
+  line there (:func:`cross_track_distances`);
+* along-path lag: the arc length from the robot's projection on the path to the carrot, and
+  the robot's heading error against the path tangent there (see :func:`along_path`);
+* saturation shares: the fraction of samples with a voltage at the PID's output clamp
+  (``pid.voltage_limit``, at most the supply), with a wheel-speed reference at the FBL limit,
+  and with references the limiter changed (the ``ref_limited`` flag: at the limit, or the
+  catch-up cut below it, ``fbl.limit_catch_up_first``);
+* the median of ``|e_l|`` (a steady figure that a few transient samples do not move);
+* every figure above over the whole run and, suffixed ``_settled``, from ``settle`` seconds on
+  (``SETTLE_S`` by default; ``wmr sweep --settle`` sets it);
+* electrical energy, one definition with the plant's (``plant.DynamicPlant.energy``): the
+  energy the armatures take, ``sum_j int u_a,j i_j dt``. With ``u_a = R_a i + L_a di/dt +
+  K_e N omega`` that is ``sum_j int (R_a i_j^2 + K_e N omega_j i_j) dt`` (copper loss plus
+  mechanical power) plus the inductance's ``L_a i^2 / 2``, which returns. The plant integrates
+  it on its own steps; here it is summed from the samples (what a CSV or a bag holds), which
+  misses current changes within a control step: within 0.3 % on the default runs, up to 2 %
+  where the voltage saturates. ``energy_drawn_j`` counts only positive power (no
+  regeneration).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from wmr_control.model.robot import RobotParams
+
+NEIGHBOURS = 8  # polyline vertices nearest a point whose segments are checked
+MAX_GAP = 0.01  # m: longer polyline segments are split (a sparse polyline's nearest vertex
+# need not end the nearest segment)
+MAX_DENSE_POINTS = 2_000_000
+CLOSED_M = 1e-9  # m: a polyline whose ends are this close is closed
+EXTENSION_M = 1.0  # m: how far the tangent lines reach behind the start and past the end
+
+
+def _densify(polyline: np.ndarray) -> np.ndarray:
+    """The polyline with segments longer than ``MAX_GAP`` split evenly (same geometry)."""
+    lengths = np.hypot(*np.diff(polyline, axis=0).T)
+    gap = max(MAX_GAP, float(np.sum(lengths)) / MAX_DENSE_POINTS)
+    parts = np.maximum(np.ceil(lengths / gap).astype(int), 1)
+    if np.all(parts == 1):
+        return polyline
+    pieces = [a + np.linspace(0.0, 1.0, k, endpoint=False)[:, None] * (b - a)
+              for a, b, k in zip(polyline[:-1], polyline[1:], parts, strict=True)]
+    return np.concatenate([*pieces, polyline[-1:]])
+
+
+def cross_track_distances(polyline: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Lateral distance from each point (m, 2) to the path, a polyline (n, 2) [m]: to the
+    nearest segment, with the first segment extended backwards and the last forwards as
+    lines, so a robot behind the path's start (or past its end) is measured against the
+    path's tangent line there (its lateral offset), not as a distance to the end point."""
+    polyline = np.asarray(polyline, dtype=float)
+    points = np.asarray(points, dtype=float)
+    if len(polyline) > 1:  # repeated vertices carry no direction
+        keep = np.concatenate(([True], np.any(np.diff(polyline, axis=0) != 0.0, axis=1)))
+        polyline = polyline[keep]
+    if len(polyline) == 1:  # a lone point has no lateral direction: no cross-track error
+        return np.full(len(points), np.nan)
+    polyline = _densify(polyline)
+    n = len(polyline)
+    k_near = min(NEIGHBOURS, n)
+    _, nearest = cKDTree(polyline).query(points, k=k_near)
+    nearest = np.minimum(np.asarray(nearest).reshape(len(points), k_near), n - 1)
+    best = np.full(len(points), np.inf)
+    for j in range(k_near):
+        for offset in (-1, 0):  # the two segments at each near vertex
+            k = np.clip(nearest[:, j] + offset, 0, n - 2)
+            best = np.minimum(best, _to_segment(polyline[k], polyline[k + 1], points, 0.0, 1.0))
+    # The tangent lines behind the start and past the end (up to EXTENSION_M), for every point:
+    # their vertex need not be among the nearest (a path crossing its own start). A closed
+    # polyline has neither.
+    ends = () if float(np.hypot(*(polyline[0] - polyline[-1]))) <= CLOSED_M else (
+        (polyline[0], polyline[1], -math.inf, 0.0), (polyline[-2], polyline[-1], 1.0, math.inf))
+    for a, b, lo, hi in ends:
+        length = float(np.hypot(*(b - a)))
+        reach = EXTENSION_M / length
+        lo, hi = max(lo, -reach), min(hi, 1.0 + reach)
+        best = np.minimum(best, _to_segment(np.broadcast_to(a, points.shape),
+                                            np.broadcast_to(b, points.shape), points, lo, hi))
+    return best
+
+
+def _to_segment(a: np.ndarray, b: np.ndarray, points: np.ndarray, lo: float, hi: float
+                ) -> np.ndarray:
+    """Distance from each point to the line through a, b, its foot clipped to [lo, hi] in
+    units of b - a."""
+    ab = b - a
+    s = np.einsum("ij,ij->i", points - a, ab) / np.einsum("ij,ij->i", ab, ab)
+    foot = a + np.clip(s, lo, hi)[:, None] * ab
+    return np.hypot(*(points - foot).T)
+
+
+LAG_WINDOW_S = 3.0  # how far behind the carrot a projection onto the path is looked for
+
+
+def along_path(series: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(lag [m], heading error [rad]) of the robot against the carrot's trace: the arc length
+    from the robot's projection on the path to the carrot, and the robot's heading against the
+    path tangent there. The projection is searched among the trace points of the last
+    ``LAG_WINDOW_S`` (so a self-crossing path is not confused)."""
+    t = np.asarray(series["t"], dtype=float)
+    trace = np.column_stack([series["x_ref"], series["y_ref"]]).astype(float)
+    robot = np.column_stack([series["x"], series["y"]]).astype(float)
+    n = len(t)
+    if n < 2:
+        return np.zeros(n), np.zeros(n)
+    arc = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(trace, axis=0).T))))
+    step = np.diff(trace, axis=0)
+    tangent = np.arctan2(step[:, 1], step[:, 0])
+    tangent = np.concatenate((tangent, tangent[-1:]))
+    moving = np.concatenate((np.hypot(*step.T) > 0, [False]))
+    # carry the last tangent over samples where the carrot stood still
+    idx = np.maximum.accumulate(np.where(moving, np.arange(n), 0))
+    tangent = tangent[idx]
+    window = max(int(LAG_WINDOW_S / max(np.median(np.diff(t)), 1e-9)), 1)
+    k_near = min(16, n)
+    _, cand = cKDTree(trace).query(robot, k=k_near)
+    cand = np.atleast_2d(cand)
+    found = cand < n  # cKDTree gives index n where it found no neighbour
+    cand = np.where(found, cand, 0)
+    own = np.arange(n)[:, None]
+    ok = found & (cand <= own) & (cand >= own - window)
+    dist = np.where(ok, np.hypot(*(trace[cand] - robot[:, None, :]).transpose(2, 0, 1)), np.inf)
+    best = np.where(np.isfinite(dist.min(axis=1)), cand[np.arange(n), dist.argmin(axis=1)],
+                    np.arange(n))
+    lag = arc - arc[best]
+    heading = np.abs(np.angle(np.exp(1j * (np.asarray(series["theta"], float) - tangent[best]))))
+    return lag, heading
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(math.sqrt(np.mean(np.square(x)))) if len(x) else math.nan
+
+
+def _max_abs(x: np.ndarray) -> float:
+    return float(np.max(np.abs(x))) if len(x) else math.nan
+
+
+def carrot_trace(series: Mapping[str, np.ndarray]) -> np.ndarray:
+    """The geometric path as the carrot traced it during the run, an (n, 2) polyline (points
+    where the carrot stood still are dropped)."""
+    pts = np.column_stack([series["x_ref"], series["y_ref"]]).astype(float)
+    if len(pts) < 2:
+        return pts
+    moved = np.concatenate(([True], np.any(np.diff(pts, axis=0) != 0.0, axis=1)))
+    return pts[moved]
+
+
+SETTLE_S = 2.0  # s: the "settled" figures leave out this much of the start (the carrot's
+# 1 s start ramp and the transient after it)
+
+
+def metric_problem(name: str, duration: float, settle: float = SETTLE_S) -> str | None:
+    """Why metric ``name`` is undefined for a run of ``duration`` seconds (a ``_settled``
+    figure of a run that ends before ``settle``: no sample from then on), or None: refused up
+    front rather than reported as NaN with exit 0."""
+    if "_settled" in name and not duration >= settle:
+        whole = name.replace("_settled", "")
+        return (f"{name} is measured from {settle:g} s on: undefined for a {duration:g} s run "
+                f"(a longer --duration, or a whole-run metric such as {whole})")
+    return None
+
+
+def _path_figures(series: Mapping[str, np.ndarray], xt: np.ndarray, lag: np.ndarray,
+                  heading: np.ndarray, u_peak: np.ndarray, ref_peak: np.ndarray,
+                  voltage_limit: float, wheel_speed_limit: float, suffix: str
+                  ) -> dict[str, float]:
+    limited = series.get("ref_limited")
+    return {
+        f"e_l_rms{suffix}_m": _rms(series["e_l"]),
+        f"e_l_max{suffix}_m": _max_abs(series["e_l"]),
+        f"e_l_median{suffix}_m": _median_abs(series["e_l"]),
+        f"e_theta_rms{suffix}_rad": _rms(series["e_theta"]),
+        f"e_theta_max{suffix}_rad": _max_abs(series["e_theta"]),
+        f"cross_track_rms{suffix}_m": _rms(xt),
+        f"cross_track_max{suffix}_m": _max_abs(xt),
+        f"along_lag_rms{suffix}_m": _rms(lag),
+        f"heading_error_max{suffix}_rad": _max_abs(heading),
+        f"voltage_saturation_share{suffix}": _share(u_peak >= voltage_limit * (1 - 1e-9)),
+        f"reference_saturation_share{suffix}": _share(ref_peak >= wheel_speed_limit * (1 - 1e-9)),
+        f"reference_limited_share{suffix}": (
+            math.nan if limited is None else _share(np.asarray(limited, float) != 0.0)),
+    }
+
+
+def _median_abs(x: np.ndarray) -> float:
+    return float(np.median(np.abs(x))) if len(x) else math.nan
+
+
+def _share(flags: np.ndarray) -> float:
+    return float(np.mean(flags)) if len(flags) else math.nan
+
+
+def electrical_power(series: Mapping[str, np.ndarray], robot: RobotParams) -> np.ndarray:
+    """Per-sample electrical power into both armatures [W], ``sum_j (R_a i_j^2 + K_e N omega_j
+    i_j)``: copper loss plus the mechanical power of the back-EMF (the energy stored in the
+    inductance, ``L_a i^2 / 2``, comes back and is left out)."""
+    m = robot.motor
+    power = np.zeros(len(series["t"]))
+    for side in ("r", "l"):
+        i = np.asarray(series[f"i_{side}"], dtype=float)
+        w_motor = m.gear_ratio * np.asarray(series[f"omega_{side}"], dtype=float)
+        power += m.armature_resistance * i * i + m.back_emf_constant * w_motor * i
+    return power
+
+
+def tracking_metrics(series: Mapping[str, np.ndarray], robot: RobotParams,
+                     wheel_speed_limit: float, polyline: np.ndarray | None = None,
+                     voltage_limit: float | None = None, settle: float = SETTLE_S
+                     ) -> dict[str, float]:
+    """The metrics of one run (see the module docstring), over the whole run and, suffixed
+    ``_settled``, from ``settle`` seconds on. Cross-track distances are to ``polyline``, by
+    default the carrot's own trace in the series, so a run's CSV, its bag and the live run give
+    the same numbers. The voltage saturation share counts samples at ``voltage_limit``, the
+    PID's output clamp (``PidParams.output_limit``; default the supply)."""
+    t = np.asarray(series["t"], dtype=float)
+    m = robot.motor
+    limit = m.supply_voltage if voltage_limit is None else voltage_limit
+    dt = np.diff(t, append=t[-1] + (t[-1] - t[-2] if len(t) > 1 else 0.0))
+    # Samples without a carrot (an open-loop run: NaN references) have no path to compare
+    # with; with none at all the path metrics are NaN ("undefined", null in JSON).
+    has_ref = np.isfinite(np.asarray(series["x_ref"], float)) & np.isfinite(
+        np.asarray(series["y_ref"], float))
+    tracked = series if has_ref.all() else {k: np.asarray(v)[has_ref] for k, v in series.items()}
+    line = carrot_trace(tracked) if polyline is None else polyline
+    robot_xy = np.column_stack([tracked["x"], tracked["y"]])
+    xt = cross_track_distances(line, robot_xy) if len(line) and len(robot_xy) else np.empty(0)
+    lag, heading = along_path(tracked)
+    u_peak = np.maximum(np.abs(tracked["u_r"]), np.abs(tracked["u_l"]))
+    ref_peak = np.maximum(np.abs(tracked["omega_r_ref"]), np.abs(tracked["omega_l_ref"]))
+    power = electrical_power(series, robot)
+    t_tracked = np.asarray(tracked["t"], dtype=float)
+    late = t_tracked >= (t[0] if len(t) else 0.0) + settle
+    settled = {k: np.asarray(v)[late] for k, v in tracked.items()}
+    arrays = (xt, lag, heading, u_peak, ref_peak)
+    return {
+        "duration_s": float(t[-1] - t[0]) if len(t) else 0.0,
+        "samples": int(len(t)),
+        **_path_figures(tracked, *arrays, limit, wheel_speed_limit, ""),
+        "settle_s": float(settle),
+        **_path_figures(settled, *(a[late] for a in arrays), limit, wheel_speed_limit,
+                        "_settled"),
+        "energy_j": float(np.sum(power * dt)),
+        "energy_drawn_j": float(np.sum(np.maximum(power, 0.0) * dt)),
+    }
+
+
+def format_metrics(metrics: Mapping[str, float]) -> str:
+    """One aligned ``name  value`` line per metric."""
+    width = max(map(len, metrics))
+    return "\n".join(f"{k:<{width}}  {v:.6g}" if isinstance(v, float) else f"{k:<{width}}  {v}"
+                     for k, v in metrics.items())

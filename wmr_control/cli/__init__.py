@@ -1,0 +1,2 @@
+"""The `wmr` command and the console entries: argument types, subcommands, printing and exit
+codes."""

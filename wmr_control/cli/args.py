@@ -1,0 +1,96 @@
+"""TODO: wmr_control/cli/args.py"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Sequence
+from typing import Any, NoReturn
+
+from wmr_control.model.robot import RobotParams
+from wmr_control.paths.reference import PATHS
+from wmr_control.sim.config import CONTROLLER_GROUPS
+from wmr_control.storage.params_files import (
+    parse_assignment,
+    read_ros_params,
+)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with its usage errors in one line (``wmr: error: ...``, exit status 2), like
+    every other error of the command; ``--help`` still shows the usage."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog.split()[0]}: error: {message} (see {self.prog} --help)\n")
+
+
+def finite_number(minimum: float | None = None, maximum: float | None = None,
+                  exclusive_minimum: bool = False) -> Any:
+    """An argparse type: a finite float within the bounds, else one clear line."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+        if minimum is not None and (value <= minimum if exclusive_minimum else value < minimum):
+            raise argparse.ArgumentTypeError(
+                f"must be {'>' if exclusive_minimum else '>='} {minimum:g}, got {text}")
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(f"must be <= {maximum:g}, got {text}")
+        return value
+    return parse
+
+
+class CliError(ValueError):
+    """A user error: printed as one line, exit status 2 (a ValueError, so it is one line also
+    when raised from a module that imported a second copy of this one: ``python -m``)."""
+
+
+def assignments(items: Sequence[str]) -> dict[str, Any]:
+    return dict(parse_assignment(item) for item in items)
+
+
+def file_values(params_file: str | None) -> dict[str, Any]:
+    """The simulation keys of a params file's ``/**`` section (other ROS keys are ignored)."""
+    if params_file is None:
+        return {}
+    if not params_file:
+        raise CliError("--params-file: empty file name")
+    ours = set(RobotParams.GROUPS) | set(CONTROLLER_GROUPS) | set(PATHS)
+    return {k: v for k, v in read_ros_params(params_file).items() if k.split(".", 1)[0] in ours}
+
+
+def voltages(text: str) -> tuple[float, float]:
+    try:
+        u_r, u_l = (float(v) for v in text.split(","))
+    except ValueError:
+        raise CliError(f"--open-loop expects U_R,U_L in volts, got {text[:60]!r}") from None
+    if not (math.isfinite(u_r) and math.isfinite(u_l)):
+        raise CliError(f"--open-loop voltages must be finite, got {text[:60]!r}")
+    return u_r, u_l
+
+
+# One rule for options -------------------------------------------------------------------------
+
+def given(args: argparse.Namespace, dest: str) -> bool:
+    """Whether option ``dest`` was given a value other than its default."""
+    defaults = getattr(args, "option_defaults", {})
+    return getattr(args, dest, None) != defaults.get(dest)
+
+
+def refuse_idle(args: argparse.Namespace, dests: Sequence[str], why: str) -> None:
+    """The one rule for every command: an option given where it would do nothing is refused
+    in one line (silently ignoring it hides a mistake), as ``why`` explains."""
+    idle = ["--" + d.replace("_", "-") for d in dests if given(args, d)]
+    if idle:
+        raise CliError(f"{', '.join(idle)} would do nothing {why}: drop "
+                       f"{'it' if len(idle) == 1 else 'them'}")
+
+
+def outputs(p: argparse.ArgumentParser, csv_help: str) -> None:
+    """The files a run can write."""
+    p.add_argument("--csv", metavar="FILE", help=csv_help)
+    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
+    p.add_argument("--plot", metavar="FILE", help="write the paper-style figure (PNG)")

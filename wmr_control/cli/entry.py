@@ -1,0 +1,73 @@
+"""Console entries (``wmr`` and the node executables): each catches a stop from its first act
+(:func:`~wmr_control.base.stop.capture_early`), so a Ctrl-C, SIGTERM or SIGHUP while the
+modules load ends as quietly as one later — ``wmr`` with exit status 130 and no traceback, a
+node by not starting. Nothing here imports more than the standard library until then."""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+
+from wmr_control.base import stop
+
+
+def _interrupted() -> None:
+    print("wmr: interrupted", file=sys.stderr)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # Nothing ran yet. A KeyboardInterrupt inside an extension module's initialisation marks
+    # it unhandled for the interpreter, which would end the process by SIGINT at exit whatever
+    # we return: leave at once with the status we mean.
+    os._exit(130)
+
+
+def main() -> int:
+    """``wmr``: the CLI; a stop while it loads ends it with 130 (held until the CLI is
+    imported, then the handlers in place before are back)."""
+    stop.capture_early()
+    try:
+        from wmr_control.cli.main import main as cli_main
+    except KeyboardInterrupt:
+        _interrupted()
+    if stop.early_signal() is not None:
+        _interrupted()
+    stop.release_early()
+    try:
+        return cli_main()
+    except KeyboardInterrupt:
+        _interrupted()
+        return 130
+
+
+def _node(name: str) -> int:
+    stop.capture_early()  # a node's StopRequest takes an early stop over
+    return importlib.import_module(f"wmr_control.nodes.{name}").main()
+
+
+def sim_plant() -> int:
+    return _node("sim_plant")
+
+
+def carrot() -> int:
+    return _node("carrot")
+
+
+def fbl_controller() -> int:
+    return _node("fbl_controller")
+
+
+def pid_controller() -> int:
+    return _node("pid_controller")
+
+
+def markers() -> int:
+    return _node("markers")
+
+
+def diff_drive() -> int:
+    return _node("diff_drive")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

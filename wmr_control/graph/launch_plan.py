@@ -1,0 +1,180 @@
+"""What launch/wmr_sim.launch.py starts: its launch arguments, and for each node the parameter
+sources it gets, in order. Pure (no launch, launch_ros or rclpy import), so the ordering is
+testable without ROS; the launch file only turns this plan into ``Node`` actions.
+
+Parameter sources of a node, lowest priority first:
+
+1. ``config/robot.yaml`` (``/**``: the robot, read by every node);
+2. ``config/wmr_control.yaml`` (each node's defaults);
+3. ``params_file``, if given (the user's file);
+4. the launch arguments, last: ``lockstep`` for the nodes of the loop (``markers`` only
+   watches), ``use_sim_time: true`` for the nodes that follow sim_plant's clock in lockstep
+   (sim_plant owns the clock and never takes it), ``trajectory`` for carrot when given, and
+   sim_plant's start on the path (``initial.x``, ``initial.y``, ``initial.theta``: the path's
+   start heading at the carrot ``lead`` ahead, as ``wmr simulate`` and ``wmr bringup`` start;
+   the lemniscate starts at 45 deg) unless ``params_file`` places the robot (``initial.*``).
+
+``base:=true`` starts the simulated differential-drive base instead of the tracking graph:
+``sim_plant``, ``pid_controller`` and ``diff_drive`` (cmd_vel in), plus ``markers``.
+
+launch_ros writes (4) as a params file keyed by the node's full name (``/<ns>/<node>``) and
+passes it last. rcl applies the entries of all files in the order in which a node key first
+appeared, later values of a key replacing earlier ones; so (4) wins over every entry of (1)-(3)
+keyed ``/**``, ``<node>`` or the full name (the forms ``ros2 param dump`` and these files use).
+
+``lockstep`` always comes from its launch argument (default false), whatever the files say: all
+four nodes and ``use_sim_time`` must agree on it. ``trajectory`` given overrides the files; left
+empty, the files decide (wmr_control.yaml: lemniscate).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from wmr_control.base.names import namespace_problem
+from wmr_control.paths.reference import PATHS, make_path
+
+CONTROL_NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller", "diff_drive")
+NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller",
+         "markers")  # the tracking graph; markers: RViz's view of the run, outside the loop
+BASE_NODES = ("sim_plant", "pid_controller", "diff_drive", "markers")  # base:=true
+CLOCK_OWNER = "sim_plant"
+
+
+@dataclass(frozen=True)
+class Argument:
+    """A launch argument of wmr_sim.launch.py."""
+
+    name: str
+    default: str
+    description: str
+
+
+ARGUMENTS = (
+    Argument("trajectory", "", f"{', '.join(PATHS)}; empty: from the parameter files "
+             "(wmr_control.yaml: lemniscate). Overrides params_file"),
+    Argument("lockstep", "false", "true: simulated time, one step per controller answer (every "
+             "node; overrides params_file)"),
+    Argument("namespace", "", "namespace of the robot"),
+    Argument("params_file", "", "a ROS params file applied after the package's defaults and "
+             "before the launch arguments"),
+    Argument("base", "false", "true: the simulated diff-drive base (sim_plant, pid_controller, "
+             "diff_drive: drive it on cmd_vel) instead of carrot and fbl_controller"),
+)
+
+
+class LaunchArgumentError(ValueError):
+    """A launch argument's value is refused (the message names it)."""
+
+
+@dataclass(frozen=True)
+class NodePlan:
+    """One node to start: executable and node name, namespace, ordered parameter sources
+    (file paths and one dict of explicit overrides, last)."""
+
+    name: str
+    namespace: str
+    parameters: list[str | dict[str, Any]]
+    remappings: tuple[tuple[str, str], ...] = ()  # (from, to): the namespaced clock
+
+
+def clock_topic(namespace: str, simulated: bool) -> str | None:
+    """The clock topic of a graph in ``namespace`` on simulated time, when it is not
+    ``/clock``: ``/clock`` is global, so two namespaced graphs in one domain (two robots) would
+    each follow both plants' clocks; in a namespace it becomes ``/<namespace>/clock`` for all of
+    the graph's nodes (``wmr bringup`` does the same)."""
+    ns = namespace.strip("/")
+    return f"/{ns}/clock" if ns and simulated else None
+
+
+def parse_bool(name: str, text: str) -> bool:
+    """A boolean launch argument: true/false or 1/0 (any case), as launch's conditions read it."""
+    value = text.strip().lower()
+    if value in ("true", "1"):
+        return True
+    if value in ("false", "0"):
+        return False
+    raise LaunchArgumentError(f"launch argument {name}: expected true or false, got {text!r}")
+
+
+def check_arguments(args: Mapping[str, str]) -> dict[str, Any]:
+    """Validated launch arguments (strings as launch gives them) -> typed values."""
+    unknown = sorted(set(args) - {a.name for a in ARGUMENTS})
+    if unknown:
+        raise LaunchArgumentError(f"unknown launch argument(s): {', '.join(unknown)}")
+    values = {a.name: args.get(a.name, a.default) for a in ARGUMENTS}
+    trajectory = values["trajectory"].strip()
+    if trajectory and trajectory not in PATHS:
+        raise LaunchArgumentError(f"launch argument trajectory: unknown trajectory "
+                                  f"{trajectory!r} (choose from {', '.join(PATHS)})")
+    problem = namespace_problem(values["namespace"].strip())
+    if problem:
+        raise LaunchArgumentError(f"launch argument namespace: {problem}")
+    params_file = values["params_file"].strip()
+    if params_file and not os.path.isfile(params_file):
+        raise LaunchArgumentError(f"launch argument params_file: no such file: {params_file}")
+    return {"trajectory": trajectory, "lockstep": parse_bool("lockstep", values["lockstep"]),
+            "namespace": values["namespace"].strip(), "params_file": params_file,
+            "base": parse_bool("base", values["base"])}
+
+
+def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str | dict[str, Any]]:
+    """The parameter sources of ``node``, lowest priority first (see the module docstring);
+    ``share`` is the package's share folder (config/ in it)."""
+    known = dict.fromkeys((*NODES, *BASE_NODES))
+    if node not in known:
+        raise ValueError(f"unknown node {node!r} (choose from {', '.join(known)})")
+    values = check_arguments(args)
+    sources: list[str | dict[str, Any]] = [os.path.join(share, "config", "robot.yaml"),
+                                           os.path.join(share, "config", "wmr_control.yaml")]
+    if values["params_file"]:
+        sources.append(values["params_file"])
+    overrides: dict[str, Any] = ({"lockstep": values["lockstep"]} if node in CONTROL_NODES
+                                 else {})
+    if node != CLOCK_OWNER and values["lockstep"]:
+        overrides["use_sim_time"] = True
+    if node == "carrot" and values["trajectory"]:
+        overrides["trajectory"] = values["trajectory"]
+    if node == CLOCK_OWNER and not values["base"]:
+        overrides.update(start_on_path(values, share))
+    sources.append(overrides)
+    return sources
+
+
+def start_on_path(values: Mapping[str, Any], share: str) -> dict[str, float]:
+    """sim_plant's ``initial.*`` for the graph's trajectory (the launch argument, else the
+    carrot's ``trajectory`` in the files), from the carrot's path keys and ``lead`` in the
+    files; nothing when the user's params_file places the robot or no trajectory is known."""
+    from wmr_control.sim.config import InitialPose  # numpy and the core: only when a plan is made
+    from wmr_control.storage.params_files import read_ros_params
+
+    files = [f for f in (os.path.join(share, "config", "wmr_control.yaml"),
+                         values["params_file"]) if f and os.path.isfile(f)]
+    carrot: dict[str, Any] = {}
+    for f in files:
+        carrot.update(read_ros_params(f, "carrot"))
+    if values["params_file"] and any(k.startswith("initial.") for k in read_ros_params(
+            values["params_file"], CLOCK_OWNER)):
+        return {}
+    trajectory = values["trajectory"] or carrot.get("trajectory", "")
+    if trajectory not in PATHS:
+        return {}
+    path = make_path(trajectory, {k: v for k, v in carrot.items()
+                                  if k.startswith(trajectory + ".")})
+    lead = carrot.get("lead", InitialPose().lead)
+    pose = InitialPose(lead=float(lead)).resolve(path)
+    return {"initial.x": pose.x, "initial.y": pose.y, "initial.theta": pose.theta}
+
+
+def plan(args: Mapping[str, str], share: str) -> list[NodePlan]:
+    """Every node of the graph (the base's with ``base:=true``) with its namespace, parameter
+    sources and, for a namespaced lockstep graph, its clock's remapping."""
+    values = check_arguments(args)
+    names = BASE_NODES if values["base"] else NODES
+    clock = clock_topic(values["namespace"], values["lockstep"])
+    remappings = (("/clock", clock),) if clock else ()
+    return [NodePlan(name, values["namespace"], node_parameters(name, args, share), remappings)
+            for name in names]

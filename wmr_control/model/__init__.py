@@ -1,0 +1,2 @@
+"""The robot: its parameters, the plant (eq. 1-6), sensors, wheel odometry and its description
+(URDF, footprint)."""

@@ -1,0 +1,565 @@
+"""The robot: the dynamic plant (eq. 1-6 with the errata's corrections) and an ideal kinematic one.
+
+Dynamic plant, per motor j in {r, l} (ERRATA.md, Fig. 2 and eq. 5-6)::
+
+    L_a di_j/dt = u_j - R_a i_j - K_e w_j                     back-EMF subtracts
+    D [dw_r/dt, dw_l/dt] = K_t i - b_m w + q(w) - f           the 2x2 coupling solved together
+    D = J_r I + (r/N)^2 [[A, B], [B, A]],  A, B = M/4 +- (I + M h^2)/b^2           (eq. 4-5)
+    q_r = +c (w_l^2 - w_r w_l),  q_l = +c (w_r^2 - w_r w_l),  c = M h r^3 / (b^2 N^3)
+
+``w`` are motor-shaft speeds (``w = N omega``), ``f`` is Coulomb friction ``tau_c sign(w)`` while
+a shaft turns and the holding torque (up to the breakaway torque ``T_s``) while it sticks
+(Karnopp). Sign convention: ``h > 0`` puts the centre of mass ahead of the axle, which gives the
+``-(M h r^2/b^2)(...)`` force terms of ERRATA.md and therefore ``+c`` above.
+
+Nonlinearities: supply clamp ``|u| <= V``, voltage dead zone, current saturation ``|i| <= i_max``
+(the drive then holds the current at its limit), stick-slip friction. Each is off at 0.
+
+Integration: the linear electromechanical part is discretised exactly (zero-order hold,
+matrix exponential) for each combination of saturated / stuck motors, so the 0.28 ms electrical
+time constant is stable at any step; ``q`` and Coulomb friction are held over a step. The pose
+follows eq. 1-3 with the exact arc for the step's mean wheel speeds.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import expm
+
+from wmr_control.base.jit import kernel, remainder
+from wmr_control.base.wheels import WheelPair
+from wmr_control.model.robot import RobotParams
+
+MAX_ADVANCE_S = 3600.0  # s: the longest DynamicPlant.advance (a bound on one call's work)
+
+@dataclass(slots=True)
+class Pose:
+    """Planar pose in ``odom``: x, y [m], theta [rad]."""
+
+    x: float = 0.0
+    y: float = 0.0
+    theta: float = 0.0
+
+
+@dataclass(slots=True)
+class PlantState:
+    """Everything the dynamic plant integrates, in SI units."""
+
+    pose: Pose = field(default_factory=Pose)
+    wheel_angle_r: float = 0.0  # rad, at the wheel
+    wheel_angle_l: float = 0.0
+    motor_speed_r: float = 0.0  # rad/s, at the motor shaft (w = N omega)
+    motor_speed_l: float = 0.0
+    current_r: float = 0.0  # A
+    current_l: float = 0.0
+    stuck_r: bool = False  # shaft held by static friction
+    stuck_l: bool = False
+    sat_r: bool = False  # drive at its current limit
+    sat_l: bool = False
+    energy: float = 0.0  # J, net electrical energy into both armatures
+    energy_drawn: float = 0.0  # J, the same without regeneration
+    time: float = 0.0  # s since the start of the integration
+
+
+@kernel
+def wrap_angle(angle: float) -> float:
+    """Wrap to (-pi, pi]."""
+    wrapped = remainder(angle, 2.0 * math.pi)
+    return math.pi if wrapped == -math.pi else wrapped
+
+
+def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
+    """Heading [rad] of a unit quaternion (rotation about z for a planar robot)."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+@kernel
+def _arc(x: float, y: float, theta: float, v: float, omega: float,
+         dt: float) -> tuple[float, float, float]:
+    """:func:`arc_step` on plain numbers: the pose after ``dt`` on the arc (eq. 3)."""
+    dtheta = omega * dt
+    if abs(dtheta) < 1e-9:
+        mid = theta + 0.5 * dtheta
+        dx, dy = v * dt * math.cos(mid), v * dt * math.sin(mid)
+    else:
+        radius = v / omega
+        dx = radius * (math.sin(theta + dtheta) - math.sin(theta))
+        dy = -radius * (math.cos(theta + dtheta) - math.cos(theta))
+    return x + dx, y + dy, wrap_angle(theta + dtheta)
+
+
+def arc_step(pose: Pose, v: float, omega: float, dt: float) -> Pose:
+    """Exact integration of eq. 3 over ``dt`` at constant ``v`` [m/s] and ``omega`` [rad/s]."""
+    return Pose(*_arc(pose.x, pose.y, pose.theta, v, omega, dt))
+
+
+@kernel
+def _body_velocity(r: float, b: float, omega_r: float, omega_l: float) -> tuple[float, float]:
+    """Eq. 1-2 for wheel radius ``r`` and track ``b``."""
+    return 0.5 * r * (omega_r + omega_l), r / b * (omega_r - omega_l)
+
+
+def body_velocity(robot: RobotParams, omega_r: float, omega_l: float) -> tuple[float, float]:
+    """Eq. 1-2: wheel speeds [rad/s] -> (v [m/s], theta_dot [rad/s])."""
+    return _body_velocity(robot.chassis.wheel_radius, robot.chassis.track_width, omega_r,
+                          omega_l)
+
+
+@kernel
+def apply_dead_zone(u: float, supply: float, dead_zone: float) -> float:
+    """Clamp a command to the supply and remove the drive's start dead zone."""
+    u = min(max(u, -supply), supply)
+    if abs(u) <= dead_zone:
+        return 0.0
+    return u - math.copysign(dead_zone, u)
+
+
+def _finite(name: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value}")
+    return value
+
+
+class _PlantOutputs:
+    """What both plants report: wheel speeds at the wheels [rad/s], from the motor speeds."""
+
+    robot: RobotParams
+    state: PlantState
+
+    @property
+    def wheel_speeds(self) -> WheelPair:
+        """(omega_r, omega_l) at the wheels [rad/s]."""
+        n = self.robot.motor.gear_ratio
+        return WheelPair(self.state.motor_speed_r / n, self.state.motor_speed_l / n)
+
+
+# The compiled plant's state: one float64 vector (flags as 0.0 / 1.0), PlantState's fields.
+(S_X, S_Y, S_THETA, S_ANGLE_R, S_ANGLE_L, S_W_R, S_W_L, S_I_R, S_I_L, S_STUCK_R, S_STUCK_L,
+ S_SAT_R, S_SAT_L, S_ENERGY, S_DRAWN, S_TIME) = range(16)
+STATE_SIZE = 16
+# Its parameters: one float64 vector (DynamicPlant.reconfigure fills it).
+(P_GEAR, P_RADIUS, P_TRACK, P_QUAD, P_BREAKAWAY, P_STICKS, P_TAU_C, P_KT, P_BM, P_D00, P_D01,
+ P_D10, P_D11, P_LIMIT, P_RA, P_KE, P_SUPPLY, P_DEAD_ZONE) = range(18)
+PARAM_SIZE = 18
+REFINEMENT = 10  # sub-steps of a step in which a motor changes mode
+REFINEMENT_DEPTH = 2  # nesting of that refinement (events placed to dt / 100)
+
+
+def pack_state(s: PlantState) -> np.ndarray:
+    """PlantState -> the compiled plant's state vector."""
+    p = s.pose
+    return np.array([p.x, p.y, p.theta, s.wheel_angle_r, s.wheel_angle_l, s.motor_speed_r,
+                     s.motor_speed_l, s.current_r, s.current_l, s.stuck_r, s.stuck_l, s.sat_r,
+                     s.sat_l, s.energy, s.energy_drawn, s.time], dtype=np.float64)
+
+
+def unpack_state(v: np.ndarray) -> PlantState:
+    """The compiled plant's state vector -> PlantState."""
+    x = v.tolist()
+    return PlantState(Pose(x[S_X], x[S_Y], x[S_THETA]), x[S_ANGLE_R], x[S_ANGLE_L], x[S_W_R],
+                      x[S_W_L], x[S_I_R], x[S_I_L], x[S_STUCK_R] != 0.0, x[S_STUCK_L] != 0.0,
+                      x[S_SAT_R] != 0.0, x[S_SAT_L] != 0.0, x[S_ENERGY], x[S_DRAWN],
+                      x[S_TIME])
+
+
+@kernel
+def _quadratic(c: float, w_r: float, w_l: float) -> tuple[float, float]:
+    """Eq. 5-6's quadratic shaft torques (ERRATA) for the coefficient ``c``."""
+    return c * (w_l * w_l - w_r * w_l), c * (w_r * w_r - w_r * w_l)
+
+
+@kernel
+def _sign(x: float) -> float:
+    return float((x > 0.0) - (x < 0.0))
+
+
+@kernel
+def _friction(p: np.ndarray, stuck_r: bool, stuck_l: bool, w_r: float, w_l: float, i_r: float,
+              i_l: float, q_r: float, q_l: float) -> tuple[bool, bool, float, float]:
+    """Karnopp stick-slip for the coupled pair: (stuck_r, stuck_l, friction_r, friction_l).
+
+    A stuck shaft is held by whatever torque keeps it at rest, up to the breakaway torque
+    ``max(T_s, tau_c)``; beyond it, it slips with Coulomb friction ``tau_c sign``.
+    """
+    if p[P_STICKS] == 0.0:
+        return False, False, 0.0, 0.0
+    tau_c = p[P_TAU_C]
+    if not (stuck_r or stuck_l):
+        return False, False, tau_c * _sign(w_r), tau_c * _sign(w_l)
+    breakaway = p[P_BREAKAWAY]
+    # Net torque on each shaft without friction, at its current speed.
+    drive_r = p[P_KT] * i_r - p[P_BM] * w_r + q_r
+    drive_l = p[P_KT] * i_l - p[P_BM] * w_l + q_l
+    f_r, f_l = tau_c * _sign(w_r), tau_c * _sign(w_l)
+    for _ in range(2):  # releasing one shaft changes the other's holding torque
+        if stuck_r:
+            stuck_r, f_r = _hold_or_break_away(
+                drive_r if stuck_l else drive_r - p[P_D01] * (drive_l - f_l) / p[P_D11],
+                breakaway, tau_c)
+        if stuck_l:
+            stuck_l, f_l = _hold_or_break_away(
+                drive_l if stuck_r else drive_l - p[P_D10] * (drive_r - f_r) / p[P_D00],
+                breakaway, tau_c)
+    return stuck_r, stuck_l, f_r, f_l
+
+
+@kernel
+def _hold_or_break_away(hold: float, breakaway: float, tau_c: float) -> tuple[bool, float]:
+    """A stuck shaft that needs ``hold`` to stay put: still stuck with friction ``hold``, or
+    broken away (above the stiction torque) with Coulomb friction against ``hold``."""
+    if abs(hold) > breakaway:
+        return False, tau_c * _sign(hold)
+    return True, hold
+
+
+@kernel
+def _mode(sat_r: bool, sat_l: bool, stuck_r: bool, stuck_l: bool) -> int:
+    """Index of a mode's discrete system in DynamicPlant's table."""
+    return 8 * sat_r + 4 * sat_l + 2 * stuck_r + stuck_l
+
+
+@kernel
+def _row(m: np.ndarray, k: int, z0: float, z1: float, z2: float, z3: float, u0: float,
+         u1: float, u2: float, u3: float) -> float:
+    """Row ``k`` of ``[Phi | Gamma] [z; u]`` (eight terms, in order)."""
+    return (m[k, 0] * z0 + m[k, 1] * z1 + m[k, 2] * z2 + m[k, 3] * z3 + m[k, 4] * u0
+            + m[k, 5] * u1 + m[k, 6] * u2 + m[k, 7] * u3)
+
+
+@kernel
+def _discrete_step(m: np.ndarray, z0: float, z1: float, z2: float, z3: float, u0: float,
+                   u1: float, u2: float, u3: float) -> tuple[float, float, float, float]:
+    """``Phi z + Gamma u`` for ``z = [i_r, i_l, w_r, w_l]``, ``u = [u_r, u_l, g_r, g_l]``."""
+    return (_row(m, 0, z0, z1, z2, z3, u0, u1, u2, u3), _row(m, 1, z0, z1, z2, z3, u0, u1, u2, u3),
+            _row(m, 2, z0, z1, z2, z3, u0, u1, u2, u3), _row(m, 3, z0, z1, z2, z3, u0, u1, u2, u3))
+
+
+@kernel
+def _integrate(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span: float,
+               p: np.ndarray, systems: np.ndarray) -> bool:
+    """One zero-order-hold step of ``span`` [s] from ``s`` into ``out`` (``systems``: the 16
+    modes' ``[Phi | Gamma]`` for this span); True if a motor changed mode (stuck, saturated)
+    or is about to break away within it.
+
+    Current saturation: a motor whose free response would exceed ``i_max`` is held at
+    ``+-i_max`` (the drive's current loop) for the whole step. Holding it from the start of the
+    step is exact enough because that step is a mode change, so it is redone in sub-steps until
+    the entry is placed to within ``dt / refinement**2``. Flags only ever turn on, and
+    saturating one motor changes the other's response through the inertia coupling, so this
+    is redone until nothing changes: at most one pass per motor, three in all, and the result
+    always has both motors consistent (an unsaturated motor within the limit).
+    Stick-slip: a shaft whose speed crosses zero in the step stops there and is held (Karnopp)
+    until breakaway.
+    """
+    w_r0, w_l0 = s[S_W_R], s[S_W_L]
+    i_r0, i_l0 = s[S_I_R], s[S_I_L]
+    was_stuck_r, was_stuck_l = s[S_STUCK_R] != 0.0, s[S_STUCK_L] != 0.0
+    q_r, q_l = _quadratic(p[P_QUAD], w_r0, w_l0)  # eq. 5-6 quadratic terms (ERRATA)
+    stuck_r, stuck_l, f_r, f_l = _friction(p, was_stuck_r, was_stuck_l, w_r0, w_l0, i_r0,
+                                           i_l0, q_r, q_l)
+    g_r, g_l = q_r - f_r, q_l - f_l
+    # Current saturation pass.
+    limit = p[P_LIMIT]
+    start_r, start_l = i_r0, i_l0
+    sat_r = sat_l = False
+    i_r1, i_l1, w_r1, w_l1 = _discrete_step(systems[_mode(False, False, stuck_r, stuck_l)],
+                                            start_r, start_l, w_r0, w_l0, ua_r, ua_l, g_r, g_l)
+    while limit > 0.0:
+        new_r = sat_r or abs(i_r1) > limit
+        new_l = sat_l or abs(i_l1) > limit
+        if new_r == sat_r and new_l == sat_l:
+            break
+        sat_r, sat_l = new_r, new_l
+        start_r = math.copysign(limit, i_r1) if sat_r else i_r0
+        start_l = math.copysign(limit, i_l1) if sat_l else i_l0
+        i_r1, i_l1, w_r1, w_l1 = _discrete_step(systems[_mode(sat_r, sat_l, stuck_r, stuck_l)],
+                                                start_r, start_l, w_r0, w_l0, ua_r, ua_l, g_r,
+                                                g_l)
+    if p[P_STICKS] != 0.0:  # stick pass
+        if stuck_r or (w_r0 != 0.0 and w_r1 * w_r0 < 0.0):
+            w_r1, stuck_r = 0.0, True
+        if stuck_l or (w_l0 != 0.0 and w_l1 * w_l0 < 0.0):
+            w_l1, stuck_l = 0.0, True
+    event = (stuck_r != was_stuck_r or stuck_l != was_stuck_l or sat_r != (s[S_SAT_R] != 0.0)
+             or sat_l != (s[S_SAT_L] != 0.0))
+    if not event and (stuck_r or stuck_l):  # a stuck shaft breaking away is an event too
+        q1_r, q1_l = _quadratic(p[P_QUAD], w_r1, w_l1)
+        after_r, after_l, _, _ = _friction(p, stuck_r, stuck_l, w_r1, w_l1, i_r1, i_l1, q1_r,
+                                           q1_l)
+        event = after_r != stuck_r or after_l != stuck_l
+    # (net, drawn) electrical energy; at the current limit the drive lowers the armature
+    # voltage to R i + K_e w.
+    net = drawn = 0.0
+    i_mean = 0.5 * (start_r + i_r1)
+    u = p[P_RA] * i_mean + p[P_KE] * 0.5 * (w_r0 + w_r1) if sat_r else ua_r
+    e = u * i_mean * span
+    net += e
+    drawn += max(e, 0.0)
+    i_mean = 0.5 * (start_l + i_l1)
+    u = p[P_RA] * i_mean + p[P_KE] * 0.5 * (w_l0 + w_l1) if sat_l else ua_l
+    e = u * i_mean * span
+    net += e
+    drawn += max(e, 0.0)
+    n = p[P_GEAR]
+    omega_r = 0.5 * (w_r0 + w_r1) / n
+    omega_l = 0.5 * (w_l0 + w_l1) / n
+    v, theta_dot = _body_velocity(p[P_RADIUS], p[P_TRACK], omega_r, omega_l)
+    out[S_X], out[S_Y], out[S_THETA] = _arc(s[S_X], s[S_Y], s[S_THETA], v, theta_dot, span)
+    out[S_ANGLE_R] = s[S_ANGLE_R] + omega_r * span
+    out[S_ANGLE_L] = s[S_ANGLE_L] + omega_l * span
+    out[S_W_R], out[S_W_L], out[S_I_R], out[S_I_L] = w_r1, w_l1, i_r1, i_l1
+    out[S_STUCK_R] = 1.0 if stuck_r else 0.0
+    out[S_STUCK_L] = 1.0 if stuck_l else 0.0
+    out[S_SAT_R] = 1.0 if sat_r else 0.0
+    out[S_SAT_L] = 1.0 if sat_l else 0.0
+    out[S_ENERGY] = s[S_ENERGY] + net
+    out[S_DRAWN] = s[S_DRAWN] + drawn
+    out[S_TIME] = s[S_TIME] + span
+    return event
+
+
+@kernel
+def plant_step(s: np.ndarray, ua_r: float, ua_l: float, p: np.ndarray, systems: np.ndarray,
+               spans: np.ndarray, work: np.ndarray, depth: int) -> None:
+    """One plant step ``spans[0]`` from ``s`` (in place) under armature voltages ``ua``; a step
+    in which a motor changes mode is redone as ``REFINEMENT`` sub-steps, nested ``depth`` (at
+    most ``REFINEMENT_DEPTH``) times (``systems[level]``, ``spans[level]``; ``work``: a scratch
+    state vector per level)."""
+    if not _integrate(s, work[0], ua_r, ua_l, spans[0], p, systems[0]) or depth == 0:
+        s[:] = work[0]
+        return
+    for _ in range(REFINEMENT):
+        if not _integrate(s, work[1], ua_r, ua_l, spans[1], p, systems[1]) or depth == 1:
+            s[:] = work[1]
+            continue
+        for _ in range(REFINEMENT):
+            _integrate(s, work[2], ua_r, ua_l, spans[2], p, systems[2])
+            s[:] = work[2]
+
+
+@kernel
+def plant_advance(s: np.ndarray, u_r: float, u_l: float, steps: int, p: np.ndarray,
+                  systems: np.ndarray, spans: np.ndarray, work: np.ndarray, depth: int) -> None:
+    """``steps`` plant steps from ``s`` (in place) under motor voltage commands ``u`` [V]: the
+    supply clamp and dead zone, then :func:`plant_step` (refined ``depth`` levels deep)."""
+    ua_r = apply_dead_zone(u_r, p[P_SUPPLY], p[P_DEAD_ZONE])
+    ua_l = apply_dead_zone(u_l, p[P_SUPPLY], p[P_DEAD_ZONE])
+    for _ in range(steps):
+        plant_step(s, ua_r, ua_l, p, systems, spans, work, depth)
+
+
+@kernel
+def state_finite(s: np.ndarray) -> bool:
+    """Whether every integrated quantity is finite (the flags always are)."""
+    return math.isfinite(s[S_X] + s[S_Y] + s[S_THETA] + s[S_W_R] + s[S_W_L] + s[S_I_R]
+                         + s[S_I_L] + s[S_ENERGY] + s[S_ANGLE_R] + s[S_ANGLE_L])
+
+
+class DynamicPlant(_PlantOutputs):
+    """The full robot model of Section II, integrated with a fixed step ``dt`` [s].
+
+    A step in which a motor changes mode (sticks, breaks away, enters or leaves current
+    saturation) is redone as ``refinement`` sub-steps, twice nested, so such events are placed
+    to within ``dt / refinement**2`` while smooth motion runs at the full step. The step is the
+    compiled :func:`plant_advance` (the batch loop calls the same one).
+    """
+
+    refinement = REFINEMENT  # fixed (the compiled step's); the depth may be lowered
+    refinement_depth = REFINEMENT_DEPTH
+
+    def __init__(self, robot: RobotParams, dt: float = 0.001, pose: Pose | None = None) -> None:
+        self.reconfigure(robot, dt)
+        self.state = PlantState(pose=pose or Pose(), stuck_r=self._sticks, stuck_l=self._sticks)
+
+    def reconfigure(self, robot: RobotParams, dt: float) -> None:
+        """New parameters or step from the next step on; the state is kept."""
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"plant step must be positive, got {dt}")
+        self.robot = robot
+        self.dt = dt
+        self.params, self.systems, self.spans = compiled_plant(robot, dt)
+        self._sticks = bool(self.params[P_STICKS])
+        self._work = np.zeros((REFINEMENT_DEPTH + 1, STATE_SIZE))
+        if hasattr(self, "state") and not self._sticks:
+            self.state.stuck_r = self.state.stuck_l = False
+
+    # Outputs ---------------------------------------------------------------------------------
+
+    @property
+    def wheel_torques(self) -> WheelPair:
+        """Motor torque at the wheels, ``N K_t i`` [N m] (JointState effort)."""
+        k = self.robot.motor.gear_ratio * self.robot.motor.torque_constant
+        return WheelPair(k * self.state.current_r, k * self.state.current_l)
+
+    @property
+    def energy(self) -> float:
+        """Net electrical energy delivered to both armatures since the start [J]."""
+        return self.state.energy
+
+    # Integration -----------------------------------------------------------------------------
+
+    def advance(self, u_r: float, u_l: float, duration: float) -> None:
+        """Hold the voltages for ``duration`` (a whole number of steps, at most an hour)."""
+        if not (math.isfinite(duration) and 0.0 < duration <= MAX_ADVANCE_S):
+            raise ValueError(f"duration {duration} s: must be finite, positive and at most "
+                             f"{MAX_ADVANCE_S:g} s")
+        steps = round(duration / self.dt)
+        if steps < 1 or abs(steps * self.dt - duration) > 1e-9 * max(1.0, duration):
+            raise ValueError(f"duration {duration} is not a multiple of the plant step {self.dt}")
+        self._run(u_r, u_l, steps)
+
+    def step(self, u_r: float, u_l: float) -> None:
+        """One step of ``dt`` under motor voltage commands ``u_r``, ``u_l`` [V]."""
+        self._run(u_r, u_l, 1)
+
+    def _run(self, u_r: float, u_l: float, steps: int) -> None:
+        if not 0 <= self.refinement_depth <= REFINEMENT_DEPTH:
+            raise ValueError(f"refinement_depth must be 0 to {REFINEMENT_DEPTH}, got "
+                             f"{self.refinement_depth}")
+        state = pack_state(self.state)
+        plant_advance(state, _finite("u_r", u_r), _finite("u_l", u_l), steps, self.params,
+                      self.systems, self.spans, self._work, self.refinement_depth)
+        self.state = unpack_state(state)
+
+
+@functools.lru_cache(maxsize=64)
+def compiled_plant(robot: RobotParams, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(parameters, discrete systems, spans) of :func:`plant_advance` for ``robot`` and step
+    ``dt``: the ``[Phi | Gamma]`` of all 16 modes (saturated / stuck per motor) for the step and
+    its two refinements, ``systems[level, mode]`` (4 x 8). Read-only: shared between plants."""
+    m, c = robot.motor, robot.chassis
+    (d00, d01), (d10, d11) = mass_matrix(robot)
+    breakaway = max(m.stiction_torque, m.coulomb_friction)
+    params = np.array([m.gear_ratio, c.wheel_radius, c.track_width, quadratic_coefficient(robot),
+                       breakaway, float(breakaway > 0.0), m.coulomb_friction, m.torque_constant,
+                       m.viscous_friction, d00, d01, d10, d11, m.current_limit,
+                       m.armature_resistance, m.back_emf_constant, m.supply_voltage,
+                       m.dead_zone], dtype=np.float64)
+    spans = [dt]
+    for _ in range(REFINEMENT_DEPTH):
+        spans.append(spans[-1] / REFINEMENT)
+    systems = np.full((len(spans), 16, 4, 8), math.nan)  # NaN: a mode never entered
+    for level, span in enumerate(spans):
+        for sat_r, sat_l, stuck_r, stuck_l in itertools.product((False, True), repeat=4):
+            if (stuck_r or stuck_l) and not breakaway > 0.0:
+                continue  # never stuck without friction
+            if (sat_r or sat_l) and not m.current_limit > 0.0:
+                continue  # never saturated without a limit
+            phi, gamma = discrete_system(robot, span, sat_r, sat_l, stuck_r, stuck_l)
+            systems[level, _mode(sat_r, sat_l, stuck_r, stuck_l)] = np.hstack([phi, gamma])
+    return params, systems, np.array(spans)
+
+
+def chassis_forces(robot: RobotParams, omega_r: float, omega_l: float, omega_r_dot: float,
+                   omega_l_dot: float) -> tuple[float, float]:
+    """Eq. 4 (corrected, ERRATA.md): wheel forces (F_xr, F_xl) [N] along X_R for wheel speeds
+    and accelerations [rad/s, rad/s^2]; ``h > 0`` puts the centre of mass ahead of the axle."""
+    c = robot.chassis
+    r, b, m, h = c.wheel_radius, c.track_width, c.mass, c.com_offset
+    rot = (c.inertia + m * h * h) / (b * b)
+    quad = m * h * r * r / (b * b)
+    f_r = ((m / 4 + rot) * r * omega_r_dot + (m / 4 - rot) * r * omega_l_dot
+           - quad * (omega_l * omega_l - omega_r * omega_l))
+    f_l = ((m / 4 - rot) * r * omega_r_dot + (m / 4 + rot) * r * omega_l_dot
+           - quad * (omega_r * omega_r - omega_r * omega_l))
+    return f_r, f_l
+
+
+def quadratic_coefficient(robot: RobotParams) -> float:
+    """``c = M h r^3 / (b^2 N^3)`` of eq. 5-6's quadratic shaft torques [kg m^2]."""
+    ch, n = robot.chassis, robot.motor.gear_ratio
+    return ch.mass * ch.com_offset * ch.wheel_radius ** 3 / (ch.track_width ** 2 * n ** 3)
+
+
+def quadratic_torques(robot: RobotParams, w_r: float, w_l: float) -> WheelPair:
+    """Eq. 5-6's quadratic shaft torques (ERRATA) [N m] for motor speeds ``w`` [rad/s]:
+    ``q_r = c (w_l^2 - w_r w_l)``, ``q_l = c (w_r^2 - w_r w_l)`` (what the plant applies)."""
+    return WheelPair(*_quadratic(quadratic_coefficient(robot), w_r, w_l))
+
+
+def mass_matrix(robot: RobotParams) -> tuple[tuple[float, float], tuple[float, float]]:
+    """D of eq. 5-6 at the motor shafts [kg m^2] (rotor inertia plus the reflected chassis)."""
+    c, m = robot.chassis, robot.motor
+    rot = (c.inertia + c.mass * c.com_offset ** 2) / c.track_width ** 2
+    a, b = c.mass / 4 + rot, c.mass / 4 - rot
+    k = (c.wheel_radius / m.gear_ratio) ** 2
+    return (m.rotor_inertia + k * a, k * b), (k * b, m.rotor_inertia + k * a)
+
+
+Matrix = tuple[tuple[float, ...], ...]
+
+
+def discrete_system(robot: RobotParams, dt: float, sat_r: bool, sat_l: bool, stuck_r: bool,
+                    stuck_l: bool) -> tuple[Matrix, Matrix]:
+    """Zero-order-hold (Phi, Gamma) of the linear motor part for states [i_r, i_l, w_r, w_l]
+    and inputs [u_r, u_l, g_r, g_l] (armature voltage, extra shaft torque).
+
+    A saturated motor keeps its current (its row is zero); a stuck shaft keeps w = 0 and drops
+    out of the inertia coupling, so the other shaft sees only its own diagonal inertia.
+    """
+    m = robot.motor
+    d = np.array(mass_matrix(robot))
+    moving = [not stuck_r, not stuck_l]
+    d_inv = np.zeros((2, 2))
+    idx = [j for j in range(2) if moving[j]]
+    if idx:
+        d_inv[np.ix_(idx, idx)] = np.linalg.inv(d[np.ix_(idx, idx)])
+    ra, la = m.armature_resistance, m.armature_inductance
+    a = np.zeros((4, 4))
+    b = np.zeros((4, 4))
+    a[0:2, 0:2] = -ra / la * np.eye(2)
+    a[0:2, 2:4] = -m.back_emf_constant / la * np.eye(2)
+    a[2:4, 0:2] = m.torque_constant * d_inv
+    a[2:4, 2:4] = -m.viscous_friction * d_inv
+    b[0:2, 0:2] = np.eye(2) / la
+    b[2:4, 2:4] = d_inv
+    for j, sat in enumerate((sat_r, sat_l)):
+        if sat:
+            a[j, :] = 0.0
+            b[j, :] = 0.0
+    aug = np.zeros((8, 8))
+    aug[:4, :4] = a * dt
+    aug[:4, 4:] = b * dt
+    e = expm(aug)
+    phi, gamma = e[:4, :4], e[:4, 4:]
+    return tuple(map(tuple, phi.tolist())), tuple(map(tuple, gamma.tolist()))
+
+
+class KinematicPlant(_PlantOutputs):
+    """Ideal kinematic plant (eq. 1-3): the wheels turn exactly at their references."""
+
+    def __init__(self, robot: RobotParams, dt: float = 0.001, pose: Pose | None = None) -> None:
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"plant step must be positive, got {dt}")
+        self.robot = robot
+        self.dt = dt
+        self.state = PlantState(pose=pose or Pose())
+
+    @property
+    def wheel_torques(self) -> WheelPair:
+        return WheelPair(0.0, 0.0)
+
+    @property
+    def energy(self) -> float:
+        return 0.0
+
+    def advance(self, omega_r: float, omega_l: float, duration: float) -> None:
+        """Turn the wheels at ``omega_r``, ``omega_l`` [rad/s] for ``duration`` [s]."""
+        omega_r, omega_l = _finite("omega_r", omega_r), _finite("omega_l", omega_l)
+        s = self.state
+        v, theta_dot = body_velocity(self.robot, omega_r, omega_l)
+        s.pose = arc_step(s.pose, v, theta_dot, duration)
+        s.wheel_angle_r += omega_r * duration
+        s.wheel_angle_l += omega_l * duration
+        n = self.robot.motor.gear_ratio
+        s.motor_speed_r, s.motor_speed_l = omega_r * n, omega_l * n
+        s.time += duration
+
+    def step(self, omega_r: float, omega_l: float) -> None:
+        self.advance(omega_r, omega_l, self.dt)

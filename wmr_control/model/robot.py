@@ -1,0 +1,189 @@
+"""TODO: wmr_control/model/robot.py"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from wmr_control.base.spec import (
+    ParameterError,
+    ParamGroup,
+    Spec,
+    non_negative,
+    param,
+    positive,
+    short_repr,
+)
+
+# --------------------------------------------------------------------------------------------
+# The vehicle
+# --------------------------------------------------------------------------------------------
+
+_DATASHEET = "Maxon RE40 48 V (148867) datasheet"
+
+
+@dataclass(frozen=True)
+class ChassisParams(ParamGroup):
+    """Chassis geometry and mass properties (paper Section II, Fig. 1).
+
+    The bounds hold any wheeled robot from a 0.1 kg desk toy to a 10 t vehicle; beyond them
+    the model's numbers (and the simulation's conditioning) are not those of a robot.
+    """
+
+    prefix = "chassis"
+
+    mass: float = positive(80.0, "kg", "chassis mass M (whole vehicle)",
+                           "ERRATA.md: the DTU vehicle weighs about 80 kg",
+                           minimum=0.1, maximum=1e4, bounds="a 0.1 kg toy to a 10 t vehicle")
+    inertia: float = positive(4.9333, "kg*m^2", "yaw moment of inertia I about the centre of mass",
+                              "uniform box l x b: M (l^2 + b^2) / 12",
+                              minimum=1e-6, maximum=1e6,
+                              bounds="M (l^2 + b^2) / 12 over the mass and size bounds")
+    com_offset: float = param(0.15, "m",
+                              "h: centre of mass ahead of the axle midpoint R (along X_R)",
+                              "centre of mass at the chassis centre: h = d_f - l/2",
+                              minimum=-10.0, maximum=10.0,
+                              bounds="|h| below chassis.length (checked), at most 10 m")
+    track_width: float = positive(0.5, "m", "b: distance between the wheels (eq. 2)",
+                                  "design value for an 80 kg AGV", minimum=0.01, maximum=10.0,
+                                  bounds="1 cm to 10 m: any wheeled robot")
+    wheel_radius: float = positive(0.1, "m", "r: wheel radius (eq. 1-3)",
+                                   "design value for an 80 kg AGV", minimum=1e-3, maximum=5.0,
+                                   bounds="1 mm to 5 m: any wheel")
+    length: float = positive(0.7, "m", "l: chassis length (Fig. 1)", "design value",
+                             minimum=0.01, maximum=20.0, bounds="1 cm to 20 m: any robot")
+    front_distance: float = non_negative(0.5, "m", "d_f: distance from the wheel axis to the front",
+                                         "design value", maximum=20.0,
+                                         bounds="within chassis.length (checked)")
+
+    def check_consistency(self) -> None:
+        if self.front_distance > self.length:
+            raise ParameterError(
+                f"chassis.front_distance ({self.front_distance:g} m) must not exceed "
+                f"chassis.length ({self.length:g} m)")
+        if abs(self.com_offset) >= self.length:
+            raise ParameterError(
+                f"chassis.com_offset: |h| = {abs(self.com_offset):g} m must be below "
+                f"chassis.length ({self.length:g} m)")
+
+
+@dataclass(frozen=True)
+class MotorParams(ParamGroup):
+    """One DC motor with its gear (the same on both sides; Fig. 2, eq. 5-6).
+
+    The bounds hold any brushed DC drive from a 1 W micromotor to a 100 kW traction motor.
+    The lower bounds of ``armature_inductance`` and the upper one of ``armature_resistance``
+    keep the electrical time constant ``L_a / R_a >= 1 ns``: the plant's exact (matrix
+    exponential) discretisation stays accurate to about 1e-7 at any step up to 1 s there.
+    """
+
+    prefix = "motor"
+
+    gear_ratio: float = positive(
+        90.0, "1", "N: motor turns per wheel turn (omega_m = N omega)",
+        "sized to the top speed: no-load 48 V / K_e / N = 8.8 rad/s = 0.88 m/s at the wheel",
+        minimum=0.1, maximum=1e4, bounds="an overdrive of 10:1 to a 10000:1 gear train")
+    torque_constant: float = positive(0.0603, "N*m/A", "K_t = T_m / i_a", _DATASHEET,
+                                      minimum=1e-4, maximum=100.0,
+                                      bounds="micromotors (1 mN m/A) to traction motors")
+    back_emf_constant: float = positive(0.0604386, "V*s/rad", "K_e = e / omega_m",
+                                        _DATASHEET + ": speed constant 158 rpm/V",
+                                        minimum=1e-4, maximum=100.0,
+                                        bounds="as K_t, which it equals in SI units (checked "
+                                        "within a factor 2)")
+    armature_resistance: float = positive(1.16, "ohm", "R_a", _DATASHEET, minimum=1e-3,
+                                          maximum=1e3, bounds="1 mohm to 1 kohm")
+    armature_inductance: float = positive(0.33e-3, "H", "L_a", _DATASHEET, minimum=1e-6,
+                                          maximum=10.0,
+                                          bounds="1 uH (L_a / R_a >= 1 ns) to 10 H")
+    rotor_inertia: float = positive(
+        1.4635e-5, "kg*m^2", "J_r: rotor, gear and wheel inertia referred to the motor shaft",
+        _DATASHEET + ": rotor 1.34e-5, plus a 2 kg wheel disc (0.01 kg m^2) / N^2",
+        minimum=1e-9, maximum=10.0, bounds="a 6 mm micromotor to a large traction motor")
+    viscous_friction: float = non_negative(
+        1.0e-6, "N*m*s/rad", "b_m: viscous friction at the motor shaft",
+        "assumed: 0.8 mN m of the no-load friction at 7580 rpm", maximum=10.0,
+        bounds="at most 10 N m per rad/s")
+    coulomb_friction: float = non_negative(
+        3.37e-3, "N*m", "tau_c: Coulomb friction at the motor shaft",
+        _DATASHEET + ": K_t * no-load current 69 mA - b_m * no-load speed", maximum=1e3,
+        bounds="at most 1 kN m at the shaft")
+    stiction_torque: float = non_negative(
+        5.0e-3, "N*m",
+        "T_s: breakaway torque; a shaft at rest stays at rest below it (Karnopp stick-slip)",
+        "assumed 1.5 x tau_c (Armstrong-Helouvry et al. 1994, ref. [20])", maximum=1e3,
+        bounds="0 or at least tau_c (checked), at most 1 kN m")
+    current_limit: float = non_negative(
+        6.0, "A", "armature current saturation |i| <= i_max (0: no limit)",
+        "assumed drive peak limit, about 2 x the 3.12 A nominal current", maximum=1e4,
+        bounds="at most 10 kA")
+    supply_voltage: float = positive(48.0, "V", "motor supply: commands are clamped to +-this",
+                                     _DATASHEET + ": nominal voltage", minimum=0.1,
+                                     maximum=1e4, bounds="0.1 V to 10 kV")
+    dead_zone: float = non_negative(
+        0.5, "V", "start dead zone of the drive: |u| below it gives 0 V at the armature",
+        "assumed H-bridge dead band, about 1 % of the supply", maximum=1e4, max_exclusive=True,
+        bounds="below the supply (checked)")
+
+    def check_consistency(self) -> None:
+        if self.dead_zone >= self.supply_voltage:
+            raise ParameterError(
+                f"motor.dead_zone ({self.dead_zone:g} V) must be below motor.supply_voltage "
+                f"({self.supply_voltage:g} V)")
+        if 0.0 < self.stiction_torque < self.coulomb_friction:
+            raise ParameterError(
+                f"motor.stiction_torque ({self.stiction_torque:g} N*m) must be 0 (off) or at least "
+                f"motor.coulomb_friction ({self.coulomb_friction:g} N*m)")
+        ratio = self.torque_constant / self.back_emf_constant
+        if not 0.5 <= ratio <= 2.0:
+            raise ParameterError(
+                f"motor.torque_constant ({self.torque_constant:g} N*m/A) and "
+                f"motor.back_emf_constant ({self.back_emf_constant:g} V*s/rad) are one constant "
+                f"in SI units: they may differ by a factor of 2 at most")
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """The whole vehicle: chassis plus the two (identical) motors."""
+
+    chassis: ChassisParams = field(default_factory=ChassisParams)
+    motor: MotorParams = field(default_factory=MotorParams)
+
+    GROUPS = ("chassis", "motor")
+
+    @classmethod
+    def specs(cls) -> dict[str, Spec]:
+        return {**ChassisParams.specs(), **MotorParams.specs()}
+
+    def to_dict(self) -> dict[str, float]:
+        return {**self.chassis.to_dict(), **self.motor.to_dict()}
+
+    def replace(self, overrides: Mapping[str, Any]) -> RobotParams:
+        """A validated copy with dotted-key overrides (``chassis.mass`` ...)."""
+        by_group: dict[str, dict[str, Any]] = {g: {} for g in self.GROUPS}
+        for key, value in overrides.items():
+            group = key.split(".", 1)[0]
+            if group not in by_group:
+                raise ParameterError(f"unknown parameter {short_repr(key)}")
+            by_group[group][key] = value
+        return RobotParams(self.chassis.replace(by_group["chassis"]),
+                           self.motor.replace(by_group["motor"]))
+
+    # Derived quantities shared by plant and controllers ------------------------------------
+
+    @property
+    def max_wheel_speed(self) -> float:
+        """No-load wheel speed at full supply voltage [rad/s] (steady state, friction included)."""
+        m = self.motor
+        drive = m.torque_constant * (m.supply_voltage - m.dead_zone) / m.armature_resistance
+        damping = (m.viscous_friction
+                   + m.torque_constant * m.back_emf_constant / m.armature_resistance)
+        return max(drive - m.coulomb_friction, 0.0) / damping / m.gear_ratio
+
+    def wheel_speed_gain(self) -> float:
+        """Steady wheel speed per volt without Coulomb friction [rad/s/V] (ERRATA eq. 5-6 test)."""
+        m = self.motor
+        return m.torque_constant / (
+            m.armature_resistance * m.viscous_friction + m.torque_constant * m.back_emf_constant
+        ) / m.gear_ratio

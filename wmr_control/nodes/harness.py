@@ -1,0 +1,407 @@
+"""``wmr bringup``: the four nodes in one process (one executor), plus a monitor that turns the
+messages it receives into the run's time series and metrics; ``wmr bringup --base``: the
+simulated diff-drive base (sim_plant, pid_controller, diff_drive) driven on cmd_vel.
+
+Keys are those of ``wmr simulate`` (``chassis.mass``, ``fbl.k_l``, ``pid.kp``,
+``lemniscate.size``, ``initial.x``, ``sim.physics_dt``) and go to the nodes that own them, so a
+lockstep bringup and a batch run of the same keys compute the same thing.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+
+from wmr_control.analysis.series import SIGNAL_TOPICS, SeriesBuilder
+from wmr_control.base.stop import StopRequest
+from wmr_control.control.pid import check_lockstep_period
+from wmr_control.graph.launch_plan import clock_topic
+from wmr_control.graph.routing import BASE_ROUTES, GRAPH_ROUTES, Route, known_patterns, route_keys
+from wmr_control.model.robot import RobotParams
+from wmr_control.nodes.carrot import Carrot
+from wmr_control.nodes.fbl_controller import FblController
+from wmr_control.nodes.messages import DATA_QOS, pose_of, to_ns
+from wmr_control.nodes.pid_controller import PidController
+from wmr_control.nodes.record import Recorder
+from wmr_control.nodes.sim_plant import SimPlant
+from wmr_control.nodes.spin import spin_in_slices
+from wmr_control.paths.reference import make_path
+from wmr_control.sim.config import loop_config
+from wmr_control.storage.bag import BagError
+from wmr_control.storage.cdr import read_joint_state, read_odometry, read_vector3_stamped
+
+DRAIN_S = 0.3  # wall seconds to let the last messages reach the monitor
+
+
+def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
+                   sim_clock: bool, real_time_factor: float = 1.0,
+                   controller: str = "fbl") -> dict[str, list[Parameter]]:
+    """Parameter overrides per node name from ``wmr simulate`` keys (validated first).
+
+    Only what the keys name is overridden (plus the mode flags and the start pose on the
+    path), so a ``--params-file`` given as ROS arguments keeps the rest.
+    """
+    config = loop_config(values)  # raises ParameterError for a bad key or value
+    path = make_path(trajectory, route_keys(values, {"path": Route(kept=(trajectory,))})["path"])
+    routed = route_keys(values, GRAPH_ROUTES)  # what each node declares of the keys
+    start = config.initial.resolve(path)
+    rates: dict[str, Any] = {}
+    if "sim.physics_dt" in values:
+        rates["physics_rate"] = 1.0 / config.sim.physics_dt
+    if "pid.period" in values:
+        rates["publish_rate"] = 1.0 / config.pid.period
+    per_node: dict[str, dict[str, Any]] = {
+        "sim_plant": {**routed["sim_plant"], **rates, "initial.x": start.x,
+                      "initial.y": start.y, "initial.theta": start.theta, "lockstep": lockstep,
+                      "publish_clock": sim_clock or lockstep,
+                      "real_time_factor": real_time_factor},
+        "carrot": {"trajectory": trajectory, "lockstep": lockstep, **routed["carrot"],
+                   **({"rate": rates["publish_rate"]} if "publish_rate" in rates else {})},
+        "fbl_controller": {**routed["fbl_controller"], "lockstep": lockstep,
+                           "controller": controller},
+        "pid_controller": {**routed["pid_controller"], "lockstep": lockstep},
+    }
+    if sim_clock or lockstep:
+        for name in ("carrot", "fbl_controller", "pid_controller"):
+            per_node[name]["use_sim_time"] = True
+    return {name: [Parameter(k, value=_ros_value(v)) for k, v in params.items()]
+            for name, params in per_node.items()}
+
+
+def clock_remap(namespace: str, simulated: bool) -> dict[str, Any]:
+    """Node arguments that keep a namespaced graph's simulated time its own: ``/clock`` is a
+    global topic, so two graphs in one domain (two robots) would each follow both plants'
+    clocks; in a namespace it becomes ``/<namespace>/clock`` for all of the graph's nodes."""
+    clock = clock_topic(namespace, simulated)
+    return {"cli_args": ["--ros-args", "-r", f"/clock:={clock}"]} if clock else {}
+
+
+def _ros_value(v: Any) -> Any:
+    return float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+
+
+class Monitor(Node):
+    """Subscribes to the graph's signals and keeps them for the run's time series.
+
+    It takes the serialized messages and reads the few fields the series needs from them
+    (``cdr``): a full rclpy message per sample was most of the monitor's cost."""
+
+    def __init__(self, robot: RobotParams, **kwargs) -> None:
+        super().__init__("wmr_monitor", **kwargs)
+        self.builder = SeriesBuilder()
+        self.recording = True
+        to_amps = 1.0 / (robot.motor.gear_ratio * robot.motor.torque_constant)
+
+        types = {"odom": Odometry, "carrot": Odometry, "tracking_error": Vector3Stamped}
+        for topic in SIGNAL_TOPICS:
+            msg_type = types.get(topic, JointState)
+            self.create_subscription(msg_type, topic,
+                                     self._recorder_for(topic, msg_type, to_amps), DATA_QOS,
+                                     raw=True)
+
+    def _recorder_for(self, topic: str, msg_type: type, to_amps: float
+                      ) -> Callable[[bytes], None]:
+        read = CDR_READERS[msg_type]
+
+        def record(data: bytes) -> None:
+            if self.recording:
+                try:
+                    msg = read(data)
+                except ValueError:
+                    msg = None
+                if msg is None:  # not classic CDR (or cut short): the usual way
+                    msg = deserialize_message(data, msg_type)
+                self.builder.add_message(topic, msg, to_amps)
+
+        return record
+
+
+CDR_READERS: dict[type, Callable[[bytes], Any]] = {
+    Odometry: read_odometry, JointState: read_joint_state, Vector3Stamped: read_vector3_stamped}
+
+
+@dataclass
+class BringupResult:
+    series: dict[str, np.ndarray]
+    wall_time: float
+    sim_time: float
+    interrupted: bool = False  # stopped by Ctrl-C / SIGTERM before the end
+
+
+def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | None = None,
+                lockstep: bool = True, real_time_factor: float | None = None,
+                namespace: str = "", args: list[str] | None = None,
+                progress: Callable[[float], None] | None = None,
+                record: Mapping[str, Any] | None = None,
+                controller: str = "fbl") -> BringupResult:
+    """Run the graph in this process until ``duration`` seconds of its time have passed.
+
+    ``real_time_factor`` makes ``sim_plant`` own ``/clock`` at that speed (not lockstep);
+    without it and without lockstep the graph runs on the wall clock. ``args`` are ROS
+    arguments (e.g. ``["--ros-args", "--params-file", "f.yaml"]``). ``record`` holds the
+    :class:`Recorder` arguments (``output``, ``storage``, ``overwrite``, ``custom_data``) to
+    record the run. Time starts only once every node (and the recorder) is connected.
+    """
+    values = dict(values or {})
+    sim_clock = real_time_factor is not None
+    overrides = node_overrides(trajectory, values, lockstep, sim_clock, real_time_factor or 1.0,
+                               controller)
+    robot = loop_config(values).robot
+    context = rclpy.Context()
+    # No rclpy signal handlers: a stop request (Ctrl-C, SIGTERM, SIGHUP) is a flag checked
+    # between spin slices, from the first node on, and the context stays valid for the last
+    # 0 V command.
+    with StopRequest() as stop:
+        rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+        return _run(context, stop, trajectory, duration, values, overrides, robot, lockstep,
+                    sim_clock, namespace, progress, record)
+
+
+def _run(context: Any, stop: StopRequest, trajectory: str, duration: float,
+         values: Mapping[str, Any], overrides: Mapping[str, list[Parameter]],
+         robot: RobotParams, lockstep: bool, sim_clock: bool, namespace: str,
+         progress: Callable[[float], None] | None,
+         record: Mapping[str, Any] | None) -> BringupResult:
+    nodes: list[Node] = []
+    try:
+        kw = {"context": context, "namespace": namespace,
+              **clock_remap(namespace, lockstep or sim_clock)}
+        plant = SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw)
+        nodes.append(plant)
+        nodes.append(Carrot(parameter_overrides=overrides["carrot"], **kw))
+        nodes.append(FblController(parameter_overrides=overrides["fbl_controller"], **kw))
+        pid = PidController(parameter_overrides=overrides["pid_controller"], **kw)
+        nodes.append(pid)
+        if lockstep:
+            check_lockstep_period(pid.get_parameter("period").value,
+                                  plant.get_parameter("publish_rate").value)
+        monitor = Monitor(robot, **kw)  # keys rows by message stamps: needs no /clock
+        nodes.append(monitor)
+        simulated = lockstep or sim_clock
+        recorder = None
+        if record is not None:
+            recorder = Recorder(**record, parameter_overrides=[
+                Parameter("use_sim_time", value=simulated)], **kw)
+            nodes.append(recorder)
+        executor = EventsExecutor(context=context)
+        for node in nodes:
+            executor.add_node(node)
+        _wait_until_connected(executor, plant, simulated, lockstep, record is not None, stop)
+        start = time.monotonic()
+        try:
+            if stop.signal is None:
+                plant.release()
+                _spin(executor, context, plant, duration, simulated, stop, progress)
+        finally:
+            wall = time.monotonic() - start
+            plant.hold()
+            drain_end = time.monotonic() + DRAIN_S
+            while context.ok() and time.monotonic() < drain_end:
+                executor.spin_once(timeout_sec=0.02)
+            monitor.recording = False
+            pid.shutdown()  # 0 V to the motors
+            executor.spin_once(timeout_sec=0.02)
+            executor.shutdown()
+        if recorder is not None and recorder.failure is not None:
+            raise BagError(recorder.failure)  # a full disk stopped the run: one line, exit 2
+        series = monitor.builder.series()
+        if not (lockstep or sim_clock) and len(series["t"]):
+            series["t"] = series["t"] - series["t"][0]  # wall-clock stamps: time since start
+        keep = series["t"] <= duration + 1e-9
+        return BringupResult({k: v[keep] for k, v in series.items()}, wall, plant.sim_time,
+                             stop.signal is not None)
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+CONNECT_TIMEOUT_S = 15.0
+
+
+def _wait_until_connected(executor: Any, plant: SimPlant, simulated: bool, lockstep: bool,
+                          recording: bool, stop: StopRequest) -> None:
+    """Spin until every topic of the graph has its publisher and all its subscribers (or a
+    stop request)."""
+    extra = 1 if recording else 0
+    expected = {"odom": 2, "joint_states": 2, "carrot": 2, "wheel_speed_ref": 2,
+                "motor_voltage": 2, "tracking_error": 1}
+    topics = {plant.resolve_topic_name(t): n + extra for t, n in expected.items()}
+    if simulated:  # the time sources of the three followers, and the lockstep carrot
+        topics[plant.resolve_topic_name("/clock")] = 3 + (1 if lockstep else 0) + extra
+
+    def connected() -> bool:
+        return all(plant.count_publishers(t) >= 1 and plant.count_subscribers(t) >= n
+                   for t, n in topics.items())
+
+    end = time.monotonic() + CONNECT_TIMEOUT_S
+    while not connected() and stop.signal is None:
+        if time.monotonic() > end:
+            missing = [t for t, n in topics.items() if plant.count_subscribers(t) < n
+                       or plant.count_publishers(t) < 1]
+            raise RuntimeError(f"the graph did not connect in {CONNECT_TIMEOUT_S:g} s "
+                               f"({', '.join(missing)})")
+        executor.spin_once(timeout_sec=0.02)
+    executor.spin_once(timeout_sec=0.05)
+
+
+def _spin(executor, context, plant: SimPlant, duration: float, simulated: bool,
+          stop: StopRequest, progress: Callable[[float], None] | None) -> None:
+    """Spin until ``duration`` of graph time (simulated, or wall) has passed, or a stop."""
+    start = time.monotonic()
+    reported = 0
+    if plant.lockstep:
+        # The plant holds time itself at the end; between wall-clock slices (a stop request,
+        # progress) the executor runs on in C++ instead of returning after every callback.
+        end = plant.hold_at(duration)
+
+        def carry_on() -> bool:
+            nonlocal reported
+            while (progress is not None and reported < 9  # 100 %: the run's own summary
+                   and plant.sim_time >= (reported + 1) * duration / 10):
+                reported += 1
+                progress(reported / 10)
+            return context.ok() and stop.signal is None
+
+        spin_in_slices(executor, plant, end, carry_on)
+        return
+    while context.ok() and stop.signal is None:
+        now = plant.sim_time if simulated else time.monotonic() - start
+        if now >= duration - 1e-9:  # the state at `duration` is out; its answer drains after
+            return
+        if progress is not None and now >= (reported + 1) * duration / 10:
+            reported += 1
+            progress(reported / 10)
+        executor.spin_once(timeout_sec=0.05)
+
+
+# wmr bringup --base ---------------------------------------------------------------------------
+
+BASE_NODES = ("sim_plant", "pid_controller", "diff_drive")
+
+
+def base_overrides(values: Mapping[str, Any], lockstep: bool, sim_clock: bool,
+                   real_time_factor: float = 1.0) -> dict[str, list[Parameter]]:
+    """Parameter overrides per node of the base from ``--set`` keys; ValueError names an
+    unknown key (the values are validated by the nodes themselves)."""
+    per_node: dict[str, dict[str, Any]] = {
+        "sim_plant": {"lockstep": lockstep, "publish_clock": sim_clock or lockstep,
+                      "real_time_factor": real_time_factor},
+        "pid_controller": {"lockstep": lockstep}, "diff_drive": {"lockstep": lockstep}}
+    known = ", ".join(known_patterns(BASE_ROUTES))
+    routed = route_keys(values, BASE_ROUTES, unknown=lambda key: ValueError(
+        f"unknown parameter {key!r} for --base (keys: {known})"))
+    for node, params in routed.items():
+        per_node[node].update(params)
+    if sim_clock or lockstep:
+        for name in ("pid_controller", "diff_drive"):
+            per_node[name]["use_sim_time"] = True
+    return {name: [Parameter(k, value=_ros_value(v)) for k, v in params.items()]
+            for name, params in per_node.items()}
+
+
+class PoseMonitor(Node):
+    """Keeps the truth (``odom``) and the wheel odometry (``wheel_odom``) by stamp."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__("wmr_base_monitor", **kwargs)
+        self.poses: dict[str, dict[int, tuple[float, float, float]]] = {"odom": {},
+                                                                       "wheel_odom": {}}
+        for topic in self.poses:
+            self.create_subscription(Odometry, topic, self._keeper(topic), DATA_QOS)
+
+    def _keeper(self, topic: str) -> Callable[[Odometry], None]:
+        store = self.poses[topic]
+
+        def keep(msg: Odometry) -> None:
+            p = pose_of(msg)
+            store[to_ns(msg.header.stamp)] = (p.x, p.y, p.theta)
+
+        return keep
+
+
+@dataclass
+class BaseResult:
+    truth: np.ndarray  # (n, 3) odom poses at the stamps wheel_odom has too
+    wheel_odom: np.ndarray  # (n, 3)
+    wall_time: float
+    sim_time: float
+    interrupted: bool
+
+
+def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
+             lockstep: bool = False, real_time_factor: float | None = None, namespace: str = "",
+             args: list[str] | None = None,
+             started: Callable[[], None] | None = None) -> BaseResult:
+    """sim_plant + pid_controller + diff_drive in this process until ``duration`` seconds of
+    graph time have passed (None: until a stop request), driven on ``cmd_vel`` from outside."""
+    from wmr_control.nodes.diff_drive import DiffDrive
+
+    sim_clock = real_time_factor is not None
+    overrides = base_overrides(dict(values or {}), lockstep, sim_clock, real_time_factor or 1.0)
+    context = rclpy.Context()
+    with StopRequest() as stop:
+        rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
+        nodes: list[Node] = []
+        try:
+            kw = {"context": context, "namespace": namespace,
+                  **clock_remap(namespace, lockstep or sim_clock)}
+            plant = SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw)
+            nodes.append(plant)
+            pid = PidController(parameter_overrides=overrides["pid_controller"], **kw)
+            nodes += [pid, DiffDrive(parameter_overrides=overrides["diff_drive"], **kw)]
+            if lockstep:
+                check_lockstep_period(pid.get_parameter("period").value,
+                                      plant.get_parameter("publish_rate").value)
+            monitor = PoseMonitor(**kw)
+            nodes.append(monitor)
+            executor = EventsExecutor(context=context)
+            for node in nodes:
+                executor.add_node(node)
+            topics = {plant.resolve_topic_name(t): n for t, n in (
+                ("joint_states", 2), ("motor_voltage", 1), ("odom", 1))}
+            end = time.monotonic() + CONNECT_TIMEOUT_S
+            while stop.signal is None and not all(plant.count_subscribers(t) >= n
+                                                  for t, n in topics.items()):
+                if time.monotonic() > end:
+                    raise RuntimeError(f"the base did not connect in {CONNECT_TIMEOUT_S:g} s")
+                executor.spin_once(timeout_sec=0.02)
+            start = time.monotonic()
+            try:
+                if stop.signal is None:
+                    plant.release()
+                    if started is not None:
+                        started()
+                while context.ok() and stop.signal is None:
+                    now = plant.sim_time if (lockstep or sim_clock) else time.monotonic() - start
+                    if duration is not None and now >= duration - 1e-9:
+                        break
+                    executor.spin_once(timeout_sec=0.05)
+            finally:
+                wall = time.monotonic() - start
+                plant.hold()
+                pid.shutdown()  # 0 V to the motors
+                executor.spin_once(timeout_sec=0.02)
+                executor.shutdown()
+            truth, odom = monitor.poses["odom"], monitor.poses["wheel_odom"]
+            common = sorted(set(truth) & set(odom))
+            return BaseResult(np.array([truth[k] for k in common]).reshape(-1, 3),
+                              np.array([odom[k] for k in common]).reshape(-1, 3), wall,
+                              plant.sim_time, stop.signal is not None)
+        finally:
+            for node in nodes:
+                node.destroy_node()
+            rclpy.try_shutdown(context=context)

@@ -1,0 +1,246 @@
+"""What the nodes share: parameters from the core's dataclasses, message conversion, main()."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any
+
+import yaml
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from wmr_control.base.names import frame_id_problem
+from wmr_control.base.spec import ParameterError, ParamGroup, spec_of
+from wmr_control.base.spec import numeric_fields as _numeric_fields
+from wmr_control.model.robot import ChassisParams, MotorParams, RobotParams
+from wmr_control.storage.params_files import load_yaml
+
+ROBOT_GROUPS: dict[str, type[ParamGroup]] = {"chassis": ChassisParams, "motor": MotorParams}
+
+
+# Parameters ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Extra:
+    """A non-numeric parameter (bool, string): default, meaning, and an optional check that
+    returns the accepted value or raises ParameterError."""
+
+    default: Any
+    description: str
+    check: Callable[[Any], Any] | None = None
+    read_only: bool = False
+
+
+def _descriptor(spec: Any, source: str, with_range: bool = True) -> ParameterDescriptor:
+    lo, hi = spec.minimum, spec.maximum
+    bounds = []
+    if math.isfinite(lo):
+        bounds.append(f"{'>' if spec.min_exclusive else '>='} {lo:g}")
+    if math.isfinite(hi):
+        bounds.append(f"{'<' if spec.max_exclusive else '<='} {hi:g}")
+    unit = f" [{spec.unit}]" if spec.unit != "1" else ""
+    text = f"{spec.description}{unit}" + (f"; {', '.join(bounds)}" if bounds else "")
+    desc = ParameterDescriptor(description=f"{text}. Default: {source}", dynamic_typing=True)
+    # A FloatingPointRange is inclusive at both ends: advertise one only where the bounds are
+    # (an exclusive bound is stated in the description and enforced by the validation).
+    if with_range and _inclusive_range(spec):
+        desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    return desc
+
+
+def _inclusive_range(spec: Any) -> bool:
+    return (math.isfinite(spec.minimum) and math.isfinite(spec.maximum) and not spec.integer
+            and not spec.min_exclusive and not spec.max_exclusive)
+
+
+def as_double(param: Parameter) -> Parameter:
+    """A number given for a double parameter, as a double: an integer (``ros2 param set ... -20``)
+    or a string that reads as a float in YAML 1.2 (``ros2 param dump`` writes ``1e-06``, which
+    ``ros2 param load``'s YAML 1.1 reads back as a string). Anything else is left to validation."""
+    value = param.value
+    if isinstance(value, int) and not isinstance(value, bool):
+        return Parameter(param.name, Parameter.Type.DOUBLE, float(value))
+    if isinstance(value, str):
+        try:
+            number = load_yaml(value)
+        except yaml.YAMLError:
+            return param
+        if isinstance(number, float) or (isinstance(number, int)
+                                         and not isinstance(number, bool)):
+            return Parameter(param.name, Parameter.Type.DOUBLE, float(number))
+    return param
+
+
+class ParamBinding:
+    """Declares parameter groups (and extras) on a node; validate, then apply.
+
+    Initial values are validated at construction (a bad params file raises ParameterError and
+    the node stops). A set-parameters request is checked as a whole against the current values:
+    one invalid value rejects the request with its reason and nothing changes; a valid one is
+    applied after it is accepted (``on_apply``), so it takes effect from the next cycle on.
+    """
+
+    def __init__(self, node: Node, groups: Mapping[str, type[ParamGroup]],
+                 extras: Mapping[str, Extra] | None = None,
+                 check: Callable[[SimpleNamespace], None] | None = None,
+                 on_apply: Callable[[SimpleNamespace], None] | None = None) -> None:
+        self._node = node
+        self._groups = dict(groups)
+        self._extras = dict(extras or {})
+        self._check = check
+        self._on_apply = on_apply
+        self._names: set[str] = set()
+        self._doubles: set[str] = set()
+        for cls in self._groups.values():
+            for f in _numeric_fields(cls):
+                name = cls.key(f.name)
+                # declared without its range, so a bad initial value gets our message below
+                node.declare_parameter(name, f.default, _descriptor(spec_of(f), spec_of(f).source,
+                                                                    with_range=False))
+                self._names.add(name)
+                if not spec_of(f).integer:
+                    self._doubles.add(name)
+        for name, extra in self._extras.items():
+            # "read at start" is enforced below rather than by a read-only descriptor, so
+            # setting the value it already has (``ros2 param load`` of a dump) is accepted
+            node.declare_parameter(name, extra.default, ParameterDescriptor(
+                description=extra.description))
+            self._names.add(name)
+        # initial values from a params file or overrides: stored as doubles too
+        retyped = [as_double(node.get_parameter(n)) for n in sorted(self._doubles)]
+        retyped = [p for p in retyped if p.type_ == Parameter.Type.DOUBLE
+                   and not isinstance(node.get_parameter(p.name).value, float)]
+        if retyped:
+            node.set_parameters(retyped)
+        self._values = {n: node.get_parameter(n).value for n in self._names}
+        self.settings = self._build(self._values)
+        for cls in self._groups.values():  # valid: now advertise the ranges
+            for f in _numeric_fields(cls):
+                if _inclusive_range(spec_of(f)):
+                    node.set_descriptor(cls.key(f.name), _descriptor(spec_of(f),
+                                                                     spec_of(f).source))
+        self._pending: tuple[dict[str, Any], SimpleNamespace] | None = None
+        node.add_pre_set_parameters_callback(self._coerce)
+        node.add_on_set_parameters_callback(self._validate)
+        node.add_post_set_parameters_callback(self._apply)
+
+    def _build(self, values: Mapping[str, Any]) -> SimpleNamespace:
+        out = SimpleNamespace()
+        for attr, cls in self._groups.items():
+            kwargs = {f.name: values[cls.key(f.name)] for f in _numeric_fields(cls)}
+            setattr(out, attr, cls(**kwargs))
+        for name, extra in self._extras.items():
+            value = values[name]
+            if not isinstance(value, type(extra.default)):
+                raise ParameterError(f"{name}: expected a {type(extra.default).__name__}, "
+                                     f"got {value!r}")
+            try:
+                setattr(out, name, extra.check(value) if extra.check else value)
+            except ParameterError as exc:
+                raise ParameterError(f"{name}: {exc}") from None
+        if self._check:
+            self._check(out)
+        return out
+
+    def _coerce(self, params: list[Parameter]) -> list[Parameter]:
+        """Before anything is stored: numbers for double parameters become doubles, so a
+        parameter's type never changes."""
+        return [as_double(p) if p.name in self._doubles else p for p in params]
+
+    @property
+    def specs(self) -> dict[str, Any]:
+        """The numeric parameters' specs by ROS name."""
+        return {k: v for cls in self._groups.values() for k, v in cls.specs().items()}
+
+    def _validate(self, params: list[Any]) -> SetParametersResult:
+        ours = {p.name: p.value for p in params if p.name in self._names}
+        self._pending = None
+        if not ours:
+            return SetParametersResult(successful=True)
+        try:
+            self._pending = self._candidate(ours)
+        except (ParameterError, TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _candidate(self, ours: dict[str, Any]) -> tuple[dict[str, Any], SimpleNamespace]:
+        """The values and settings after ``ours``; ParameterError says why they are refused."""
+        fixed = [n for n, v in ours.items() if n in self._extras
+                 and self._extras[n].read_only and v != self._values[n]]
+        if fixed:
+            raise ParameterError(f"{fixed[0]} is read at start: restart the node to change it")
+        candidate = {**self._values, **ours}
+        return candidate, self._build(candidate)
+
+    def _apply(self, params: list[Any]) -> None:
+        if self._pending is None or not any(p.name in self._names for p in params):
+            return
+        self._values, self.settings = self._pending
+        self._pending = None
+        if self._on_apply:
+            self._on_apply(self.settings)
+
+
+def robot_of(settings: SimpleNamespace) -> RobotParams:
+    return RobotParams(settings.chassis, settings.motor)
+
+
+def one_of(*choices: str) -> Callable[[str], str]:
+    def check(value: str) -> str:
+        if value not in choices:
+            raise ParameterError(f"expected one of {', '.join(choices)}, got {value!r}")
+        return value
+    return check
+
+
+def frame_prefix(value: str) -> str:
+    """A ``tf_frame_prefix`` (the rules of :func:`params.frame_id_problem`), or
+    ParameterError: the same check at start, from a params file and at run time."""
+    problem = frame_id_problem(value, prefix=True)
+    if problem:
+        raise ParameterError(problem)
+    return value
+
+
+TF_FRAME_PREFIX = Extra("~", "prefix of the frames this node names, as diff_drive_controller's "
+                        "tf_frame_prefix: '~' is the node's namespace (robot1/odom), '' none",
+                        frame_prefix)
+
+
+def tf_frame(node: Node, name: str) -> str:
+    """``name`` with the node's ``tf_frame_prefix`` (``~``: its namespace) before it, so two
+    robots in two namespaces never share a frame."""
+    prefix = node.params.settings.tf_frame_prefix
+    prefix = (node.get_namespace() if prefix == "~" else prefix).strip("/")
+    return f"{prefix}/{name}" if prefix else name
+
+
+class FrameNames:
+    """:func:`tf_frame` of a node's frame parameters, worked out again only when its settings
+    change (they are a new object after every accepted parameter change)."""
+
+    def __init__(self, node: Node) -> None:
+        self._node = node
+        self._settings: SimpleNamespace | None = None
+        self._names: dict[str, str] = {}
+
+    def __call__(self, name: str) -> str:
+        settings = self._node.params.settings
+        if settings is not self._settings:
+            self._settings, self._names = settings, {}
+        frame = self._names.get(name)
+        if frame is None:
+            frame = self._names[name] = tf_frame(self._node, name)
+        return frame
+
+
+def frame_name(value: str) -> str:
+    """A frame id parameter (:func:`params.frame_id_problem`), or ParameterError."""
+    problem = frame_id_problem(value)
+    if problem:
+        raise ParameterError(problem)
+    return value

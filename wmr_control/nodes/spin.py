@@ -1,0 +1,90 @@
+"""TODO: wmr_control/nodes/spin.py"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+
+from wmr_control.base.spec import ParameterError
+from wmr_control.base.stop import StopRequest, ignore_stops
+
+# main() --------------------------------------------------------------------------------------
+
+SPIN_SLICE_S = 0.05  # wall seconds between looks for a stop request
+
+
+DRAIN_S = 0.3  # wall seconds a node with ``drain_on_stop`` keeps taking messages after a stop
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Spin one node (events executor) until Ctrl-C / SIGTERM; the node's ``shutdown()`` runs
+    while the context is still valid (so, e.g., a last zero voltage can go out)."""
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    with StopRequest() as stop:
+        status = _spin(factory, stop)
+    # The node is gone: a second Ctrl-C (a terminal's and launch's) must not end the process
+    # with a KeyboardInterrupt on its way out.
+    ignore_stops()
+    return status
+
+
+def _spin(factory: Callable[[], Node], stop: StopRequest) -> int:
+    node = None
+    status = 0
+    try:
+        node = factory()
+        executor = EventsExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and stop.signal is None:
+            executor.spin_once(timeout_sec=SPIN_SLICE_S)
+        if getattr(node, "drain_on_stop", False):
+            end = time.monotonic() + DRAIN_S
+            while rclpy.ok() and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.02)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except ParameterError as exc:
+        name = getattr(factory, "__name__", "node")
+        print(f"[{name}] invalid parameters: {exc}", file=sys.stderr)
+        status = 1
+    finally:
+        if node is not None:
+            shutdown = getattr(node, "shutdown", None)
+            if shutdown is not None and rclpy.ok():
+                shutdown()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+def spin_in_slices(executor: Any, node: Node, end: Future, carry_on: Callable[[], bool]) -> None:
+    """Spin ``executor`` until ``end`` is done or ``carry_on()`` (called every
+    ``SPIN_SLICE_S`` wall seconds) is false, the executor running on in C++ in between. The
+    events executor does not return at ``spin_until_future_complete``'s timeout while callbacks
+    keep coming (a lockstep graph is never idle: a Ctrl-C went unseen until the end of the
+    run), so a steady-clock timer on ``node`` ends each slice."""
+    current = [Future()]
+
+    def end_slice(*_: object) -> None:
+        if not current[0].done():
+            current[0].set_result(None)
+
+    end.add_done_callback(end_slice)
+    ticker = node.create_timer(SPIN_SLICE_S, end_slice,
+                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+    try:
+        while not end.done() and carry_on():
+            executor.spin_until_future_complete(current[0])
+            current[0] = Future()
+    finally:
+        node.destroy_timer(ticker)

@@ -1,0 +1,1 @@
+"""Reference paths, the carrot's clock along them, goals and progress."""

@@ -1,0 +1,366 @@
+"""The closed loop of Fig. 4: carrot -> FBL (eq. 8-13) -> PID (eq. 15) -> plant (eq. 1-6).
+
+:class:`ClosedLoop` owns one instance of each block and advances them by one inner-loop period.
+The ROS nodes call the same blocks one each (``Path.sample``, ``fbl_law``,
+``WheelSpeedPid.update``, ``DynamicPlant.advance``) with the same ordering: the controllers see
+the state at ``t`` and their output is held over ``[t, t + T)``.
+
+``wmr simulate`` (:func:`run_closed_loop`) runs the FBL law on the dynamic plant in the compiled
+loop :func:`fbl_dynamic_loop`, which calls the blocks' own compiled functions (``fbl_kernel``,
+``pid_step``, ``plant_advance``; the carrot, open loop, from ``carrots_at`` for all steps at
+once); everything else (the other outer loops, the kinematic plant, sensor noise, lost
+messages) loops over :meth:`ClosedLoop.step`, which calls the same functions one at a time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from wmr_control.analysis.metrics import tracking_metrics
+from wmr_control.analysis.series import COLUMNS
+from wmr_control.base.jit import kernel
+from wmr_control.base.spec import (
+    ParameterError,
+    ratio,
+)
+from wmr_control.control.fbl import FblOutput, fbl_kernel
+from wmr_control.control.outer_laws import (
+    outer_law,
+)
+from wmr_control.control.pid import WheelSpeedPid, pid_step
+from wmr_control.model.plant import (
+    P_GEAR,
+    S_I_L,
+    S_I_R,
+    S_THETA,
+    S_W_L,
+    S_W_R,
+    S_X,
+    S_Y,
+    DynamicPlant,
+    KinematicPlant,
+    Pose,
+    pack_state,
+    plant_advance,
+    state_finite,
+    unpack_state,
+)
+from wmr_control.model.sensors import SensorNoise
+from wmr_control.paths.clock import (
+    CornerSchedule,
+    carrot_at,
+    carrots_at,
+    time_ahead,
+)
+from wmr_control.paths.reference import CarrotPoint, Path
+from wmr_control.sim.config import Faults, LoopConfig, SimulationError, check_run_cost
+
+
+def outer_loop(config: LoopConfig, pose: Pose, carrot: CarrotPoint) -> FblOutput:
+    """The selected outer loop (``config.controller``) at one sample."""
+    c = config.robot.chassis
+    return outer_law(config.controller, config, c.wheel_radius, c.track_width, pose, carrot)
+
+
+def make_plant(config: LoopConfig, pose: Pose) -> DynamicPlant | KinematicPlant:
+    cls = DynamicPlant if config.plant == "dynamic" else KinematicPlant
+    return cls(config.robot, config.sim.physics_dt, pose)
+
+
+class ClosedLoop:
+    """One robot, its two controllers and its carrot, advanced one inner period at a time."""
+
+    def __init__(self, path: Path, config: LoopConfig, faults: Faults | None = None) -> None:
+        self.path = path
+        self.config = config
+        self.faults = faults or Faults()
+        robot = config.robot
+        plant_config = config
+        if self.faults.plant:
+            plant_config = dataclasses.replace(config, robot=robot.replace(self.faults.plant))
+        self._plant_config = plant_config
+        self.plant = make_plant(plant_config, config.initial.resolve(path))
+        self.pid = WheelSpeedPid(config.pid, config.pid.output_limit(robot.motor.supply_voltage))
+        self.fbl_every = ratio(config.fbl.period, config.pid.period, "1 / fbl.rate", "pid.period")
+        #: path time of the carrot at t = 0: ``initial.lead`` ahead of the start (the carrot node's
+        #: ``lead`` does the same)
+        self.lead_time = time_ahead(path, 0.0, config.initial.lead, path.duration)
+        #: the carrot slowing at corners (``corner.*``; the carrot node builds the same)
+        self.corners = (CornerSchedule(path, config.corner, path.duration)
+                        if config.corner.min_radius > 0 else None)
+        self.tick = 0
+        self.t = 0.0
+        self.fbl_out: FblOutput | None = None
+        self._noise = SensorNoise(self.faults.noise)
+        self._rng = np.random.default_rng(self.faults.seed)
+        self._seen: tuple[Pose, float, float] | None = None  # the controllers' last sample
+        self._command = (0.0, 0.0)  # what the plant applies (kept when a command is lost)
+        #: disturbances (``disturbances.py``): the supply sagging to this voltage, a wheel
+        #: ("right" / "left") held still by hand
+        self.supply_cap = math.inf
+        self.held_wheel = ""
+        noise = self.faults.noise
+        #: whether :func:`run_closed_loop` runs this loop compiled (:func:`fbl_dynamic_loop`):
+        #: the FBL law on the dynamic plant without sensor noise or lost messages
+        self.compiled = (config.controller == "fbl" and isinstance(self.plant, DynamicPlant)
+                         and not self.faults.drop_share and not (
+                             noise.position_std or noise.heading_std or noise.wheel_speed_std))
+
+    def _measure(self) -> tuple[Pose, float, float]:
+        """What the controllers see: the state with sensor noise, or the last sample if lost."""
+        f = self.faults
+        if self._seen is not None and f.drop_share and self._rng.random() < f.drop_share:
+            return self._seen
+        p = self.plant.state.pose
+        w_r, w_l = self.plant.wheel_speeds
+        if f.noise.position_std or f.noise.heading_std or f.noise.wheel_speed_std:
+            p = Pose(*self._noise.pose(p.x, p.y, p.theta))
+            w_r, w_l = self._noise.wheel_speeds(self.plant.wheel_speeds)
+        self._seen = (p, w_r, w_l)
+        return self._seen
+
+    def step(self) -> tuple[float, ...]:
+        """Run one inner period and return the row (``COLUMNS``) describing its start."""
+        cfg = self.config
+        t = self.tick * cfg.pid.period
+        self.t = t
+        state = self.plant.state
+        carrot: CarrotPoint = carrot_at(self.path, t, t, self.lead_time, cfg.initial.ramp,
+                                        self.corners)
+        seen_pose, seen_r, seen_l = self._measure()
+        if self.fbl_out is None or self.tick % self.fbl_every == 0:
+            self.fbl_out = outer_loop(cfg, seen_pose, carrot)
+        out = self.fbl_out
+        omega_r, omega_l = self.plant.wheel_speeds
+        if isinstance(self.plant, DynamicPlant):
+            u_r, u_l = self.pid.update(out.omega_r_ref, out.omega_l_ref, seen_r, seen_l)
+            cmd = (u_r, u_l)
+        else:
+            u_r = u_l = 0.0
+            cmd = (out.omega_r_ref, out.omega_l_ref)
+        f = self.faults
+        if not (f.drop_share and self._rng.random() < f.drop_share):
+            self._command = cmd
+        cmd = self._command
+        if f.dead_motor:
+            cmd = (0.0, cmd[1]) if f.dead_motor == "right" else (cmd[0], 0.0)
+        pose = state.pose
+        row = (t, pose.x, pose.y, pose.theta, carrot.x, carrot.y, carrot.vx, carrot.vy, out.e_l,
+               out.e_theta, out.omega_r_ref, out.omega_l_ref, omega_r, omega_l, u_r, u_l,
+               state.current_r, state.current_l, float(out.singular), float(out.limited))
+        if self.supply_cap < math.inf:
+            cap = self.supply_cap
+            cmd = (min(max(cmd[0], -cap), cap), min(max(cmd[1], -cap), cap))
+        self.plant.advance(cmd[0], cmd[1], cfg.pid.period)
+        if self.held_wheel and isinstance(self.plant, DynamicPlant):
+            held = self.plant.state
+            if self.held_wheel == "right":
+                held.motor_speed_r = 0.0
+            else:
+                held.motor_speed_l = 0.0
+        self.tick += 1
+        return row
+
+    def place(self, pose: Pose) -> None:
+        """The robot put down at ``pose``, at rest (RViz's 2D Pose Estimate, sim_plant's
+        ``initialpose`` and ``~/reset``): the controllers carry on."""
+        self.plant = make_plant(self._plant_config, pose)
+
+
+def _diverged(t: float, why: str = "") -> SimulationError:
+    return SimulationError(
+        f"the simulation stopped being finite at t = {t:.6g} s{f' ({why})' if why else ''}: no "
+        "result; the parameters are beyond what the model can integrate")
+
+
+def _state_finite(plant: DynamicPlant | KinematicPlant) -> bool:
+    return state_finite(pack_state(plant.state))
+
+
+@dataclass
+class RunResult:
+    """A finished run: the time series (``COLUMNS``) and the plant's own energy count."""
+
+    series: dict[str, np.ndarray]
+    energy_j: float
+    wall_time: float
+
+
+def run_closed_loop(path: Path, config: LoopConfig, duration: float,
+                    progress: Callable[[float], None] | None = None,
+                    faults: Faults | None = None) -> RunResult:
+    """Simulate ``duration`` seconds; ``progress(fraction)`` is called about every 10 %.
+
+    The cost is checked first (:func:`check_run_cost`); a state that stops being finite raises
+    :class:`SimulationError` (never a result with NaN in it)."""
+    check_run_cost(config, duration)
+    loop = ClosedLoop(path, config, faults)
+    steps = int(round(duration / config.pid.period)) + 1
+    data = np.empty((steps, len(COLUMNS)))
+    start = time.perf_counter()
+    every = max(steps // 10, 1)
+    if loop.compiled:
+        _run_compiled(loop, data, every, progress)
+        wall = time.perf_counter() - start
+        return RunResult({c: data[:, j] for j, c in enumerate(COLUMNS)}, loop.plant.energy, wall)
+    for k in range(steps):
+        try:
+            row = loop.step()
+        except (ValueError, ArithmeticError) as exc:  # a non-finite input met a check
+            raise _diverged(loop.t, str(exc)) from None
+        if not (math.isfinite(sum(row)) and _state_finite(loop.plant)):
+            raise _diverged(loop.t)
+        data[k] = row
+        if progress is not None and k % every == every - 1:
+            progress((k + 1) / steps)
+    wall = time.perf_counter() - start
+    return RunResult({c: data[:, j] for j, c in enumerate(COLUMNS)}, loop.plant.energy, wall)
+
+
+# Why the compiled loop stopped (its second return value).
+_FINE, _PID_R, _PID_L, _COMMAND_R, _COMMAND_L, _NOT_FINITE = range(6)
+_WHY = {_PID_R: "PID error must be finite, got {}", _PID_L: "PID error must be finite, got {}",
+        _COMMAND_R: "u_r must be finite, got {}", _COMMAND_L: "u_l must be finite, got {}"}
+
+
+@kernel
+def fbl_dynamic_loop(data: np.ndarray, k0: int, k1: int, carrot: np.ndarray, period: float,
+                     fbl_every: int, gains: np.ndarray, fbl_out: np.ndarray, pid: np.ndarray,
+                     pid_state: np.ndarray, dead_motor: int, state: np.ndarray, plant: np.ndarray,
+                     systems: np.ndarray, spans: np.ndarray, work: np.ndarray,
+                     plant_steps: int, depth: int) -> tuple[int, int, float]:
+    """Control steps ``k0 <= k < k1`` of :meth:`ClosedLoop.step` for the FBL law on the dynamic
+    plant, compiled, each step's row (``COLUMNS``) into ``data[k]``: the carrot ``carrot[k]``
+    (x, y, vx, vy, omega), :func:`fbl_kernel` every ``fbl_every`` steps (``gains``: its
+    parameters, wheel radius and track; ``fbl_out`` holds its output between calls),
+    :func:`pid_step` per wheel (``pid``: q0, q1, q2, limit; ``pid_state``: e1, e2, u right then
+    left), the command held over ``plant_steps`` steps of :func:`plant_advance` (refined
+    ``depth`` levels deep; ``dead_motor``:
+    0, or 1 / 2 for a right / left motor at 0 V). Returns (-1, _FINE, 0) or the step at which
+    the run stopped being finite, why, and the offending value."""
+    n = plant[P_GEAR]
+    q0, q1, q2, limit = pid[0], pid[1], pid[2], pid[3]
+    for k in range(k0, k1):
+        t = k * period
+        c_x, c_y, c_vx, c_vy, c_omega = (carrot[k, 0], carrot[k, 1], carrot[k, 2],
+                                         carrot[k, 3], carrot[k, 4])
+        x, y, theta = state[S_X], state[S_Y], state[S_THETA]
+        omega_r, omega_l = state[S_W_R] / n, state[S_W_L] / n
+        if k % fbl_every == 0:
+            (fbl_out[0], fbl_out[1], fbl_out[2], fbl_out[3], singular, limited) = fbl_kernel(
+                gains[0], gains[1], gains[2], gains[3], gains[4], gains[5], gains[6], gains[7],
+                gains[8], gains[9], gains[10], gains[11], x, y, theta, c_x, c_y, c_vx, c_vy,
+                c_omega)
+            fbl_out[4] = 1.0 if singular else 0.0
+            fbl_out[5] = 1.0 if limited else 0.0
+        ref_r, ref_l = fbl_out[0], fbl_out[1]
+        error_r, error_l = ref_r - omega_r, ref_l - omega_l
+        if not math.isfinite(error_r):
+            return k, _PID_R, error_r
+        u_r, pid_state[0], pid_state[1] = pid_step(q0, q1, q2, limit, pid_state[0],
+                                                   pid_state[1], pid_state[2], error_r)
+        pid_state[2] = u_r
+        if not math.isfinite(error_l):
+            return k, _PID_L, error_l
+        u_l, pid_state[3], pid_state[4] = pid_step(q0, q1, q2, limit, pid_state[3],
+                                                   pid_state[4], pid_state[5], error_l)
+        pid_state[5] = u_l
+        cmd_r = 0.0 if dead_motor == 1 else u_r
+        cmd_l = 0.0 if dead_motor == 2 else u_l
+        row = data[k]
+        row[0], row[1], row[2], row[3] = t, x, y, theta
+        row[4], row[5], row[6], row[7] = c_x, c_y, c_vx, c_vy
+        row[8], row[9], row[10], row[11] = fbl_out[2], fbl_out[3], ref_r, ref_l
+        row[12], row[13], row[14], row[15] = omega_r, omega_l, u_r, u_l
+        row[16], row[17], row[18], row[19] = state[S_I_R], state[S_I_L], fbl_out[4], fbl_out[5]
+        if not math.isfinite(cmd_r):
+            return k, _COMMAND_R, cmd_r
+        if not math.isfinite(cmd_l):
+            return k, _COMMAND_L, cmd_l
+        plant_advance(state, cmd_r, cmd_l, plant_steps, plant, systems, spans, work, depth)
+        total = 0.0
+        for j in range(len(row)):
+            total += row[j]
+        if not (math.isfinite(total) and state_finite(state)):
+            return k, _NOT_FINITE, total
+    return -1, _FINE, 0.0
+
+
+def _run_compiled(loop: ClosedLoop, data: np.ndarray, every: int,
+                  progress: Callable[[float], None] | None) -> None:
+    """All rows of ``loop``'s run by :func:`fbl_dynamic_loop`, in chunks of ``every`` steps
+    (``progress`` after each); the blocks' state is written back to ``loop`` at the end."""
+    cfg = loop.config
+    steps = len(data)
+    period = cfg.pid.period
+    times = np.arange(steps) * period
+    carrot = carrots_at(loop.path, times, loop.lead_time, cfg.initial.ramp, loop.corners)
+    f, c = cfg.fbl, cfg.robot.chassis
+    gains = np.array([f.k_l, f.k_theta, f.rho, f.min_distance, f.min_cos,
+                      f.curvature_compensation, f.chord_goal, f.goal_blend_speed,
+                      f.wheel_speed_limit, f.catch_up_share, c.wheel_radius, c.track_width],
+                     dtype=np.float64)
+    right, left = loop.pid.right, loop.pid.left
+    pid = np.array([right.q0, right.q1, right.q2, right.limit], dtype=np.float64)
+    pid_state = np.array([right.e1, right.e2, right.u, left.e1, left.e2, left.u],
+                         dtype=np.float64)
+    fbl_out = np.zeros(6)
+    plant = loop.plant
+    plant_steps = round(period / plant.dt)
+    dead_motor = {"": 0, "right": 1, "left": 2}[loop.faults.dead_motor]
+    state = pack_state(plant.state)
+    for k0 in range(0, steps, every):
+        k1 = min(k0 + every, steps)
+        k, why, value = fbl_dynamic_loop(data, k0, k1, carrot, period, loop.fbl_every, gains,
+                                         fbl_out, pid, pid_state, dead_motor, state,
+                                         plant.params, plant.systems, plant.spans, plant._work,
+                                         plant_steps, plant.refinement_depth)
+        if k >= 0:
+            raise _diverged(k * period, _WHY[why].format(value) if why in _WHY else "")
+        if progress is not None and k1 % every == 0:
+            progress(k1 / steps)
+    plant.state = unpack_state(state)
+    right.e1, right.e2, right.u, left.e1, left.e2, left.u = pid_state.tolist()
+    loop.tick = steps
+    loop.t = (steps - 1) * period
+    loop.fbl_out = FblOutput(fbl_out[0], fbl_out[1], fbl_out[2], fbl_out[3], bool(fbl_out[4]),
+                             bool(fbl_out[5]))
+
+
+def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float) -> RunResult:
+    """The dynamic plant alone under constant voltages (a step response); cost checked and
+    state kept finite as in :func:`run_closed_loop`."""
+    check_run_cost(dataclasses.replace(config, plant="dynamic"), duration)
+    if not (math.isfinite(u_r) and math.isfinite(u_l)):
+        raise ParameterError(f"open-loop voltages must be finite, got {u_r}, {u_l}")
+    plant = DynamicPlant(config.robot, config.sim.physics_dt, config.initial.resolve_origin())
+    period = config.pid.period
+    steps = int(round(duration / period)) + 1
+    data = np.empty((steps, len(COLUMNS)))
+    start = time.perf_counter()
+    nan = math.nan
+    for k in range(steps):
+        s = plant.state
+        if not _state_finite(plant):
+            raise _diverged(k * period)
+        w_r, w_l = plant.wheel_speeds
+        data[k] = (k * period, s.pose.x, s.pose.y, s.pose.theta, nan, nan, nan, nan, nan, nan,
+                   nan, nan, w_r, w_l, u_r, u_l, s.current_r, s.current_l, 0.0, 0.0)
+        plant.advance(u_r, u_l, period)
+    return RunResult({c: data[:, j] for j, c in enumerate(COLUMNS)}, plant.energy,
+                     time.perf_counter() - start)
+
+
+def run_metrics(series: Mapping[str, np.ndarray], config: LoopConfig,
+                polyline: np.ndarray | None = None) -> dict[str, float]:
+    """``metrics.tracking_metrics`` with the run's own limits: the wheel-speed limit and the
+    PID's voltage clamp (``pid.voltage_limit``, never above the supply)."""
+    return tracking_metrics(series, config.robot, config.fbl.wheel_speed_limit, polyline,
+                            voltage_limit=config.pid.output_limit(
+                                config.robot.motor.supply_voltage))
