@@ -23,10 +23,12 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-numba</exec_depend>
+  <exec_depend version_gte="0.60" version_lt="0.69">python3-numba</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- rosbags (bags without rosbag2) has no rosdep key: pip install rosbags (setup.py);
+       Dask (wmr sweep/tune dash-dash-dask) is the optional extra wmr_control[dask]. -->
 
   <test_depend>python3-pytest</test_depend>
 

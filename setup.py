@@ -1,10 +1,41 @@
 """ament_python package: colcon in a ROS workspace, or pip in a plain venv."""
 
+import os
+import subprocess
+import sys
 from glob import glob
 
 from setuptools import find_packages, setup
+from setuptools.command.develop import develop
+from setuptools.command.install import install
 
 PACKAGE = "wmr_control"
+
+
+def warm_cache(where: str) -> None:
+    """Compile the blocks into numba's cache beside the installed sources (``colcon build``):
+    the first ``ros2 run wmr_control sim_plant`` then loads them instead of compiling for ~10 s
+    (a Ctrl-C waited for that compile, and ``ros2 run``'s kill grace cut it). Where numba is
+    not importable yet, the first run compiles, as before."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([where, os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-m", f"{PACKAGE}.sim.warm"], env=env, check=False)
+    if done.returncode:
+        print(f"{PACKAGE}: the blocks were not compiled at install (the first run will)",
+              file=sys.stderr)
+
+
+class InstallAndWarm(install):
+    def run(self) -> None:
+        super().run()
+        if self.root is None:  # an install in place, not a wheel's staging directory
+            warm_cache(self.install_lib)
+
+
+class DevelopAndWarm(develop):  # colcon build --symlink-install
+    def run(self) -> None:
+        super().run()
+        warm_cache(os.path.dirname(os.path.abspath(__file__)))
+
 
 setup(
     name=PACKAGE,
@@ -16,8 +47,12 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.py")),
     ],
-    install_requires=["setuptools", "numpy", "numba", "scipy", "PyYAML", "matplotlib"],
-    zip_safe=True,
+    # Every runtime import but rclpy and the ROS message packages (those are package.xml's);
+    # numba bounded where its caching and eager compilation were checked (base/jit.py).
+    install_requires=["numpy", "numba>=0.60,<0.69", "scipy", "PyYAML", "matplotlib", "rosbags"],
+    extras_require={"dask": ["dask", "distributed"]},  # wmr sweep/tune --dask
+    zip_safe=False,  # numba caches machine code beside the sources
+    cmdclass={"install": InstallAndWarm, "develop": DevelopAndWarm},
     maintainer="wmr_control maintainers",
     maintainer_email="wmr-control@example.com",
     description="FBL Follow-the-Carrot + PID trajectory tracking for a differential-drive WMR",

@@ -1,5 +1,5 @@
-"""The compiled blocks' helpers (wmr_control/base/jit.py): CPython's math where numba's differs, and
-the kernel cache's last fallback."""
+"""The compiled blocks (wmr_control/base/jit.py): their one load step, CPython's math where
+numba's differs, a damaged cache, and the kernel cache's last fallback."""
 
 import math
 import os
@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from wmr_control.base import jit
+from wmr_control.base.stop import held_stops
 
 
 def test_hypot_is_cpythons_to_the_last_bit():
@@ -35,17 +36,22 @@ def test_remainder_is_cpythons_except_that_infinity_gives_nan():
 
 def test_a_kernel_without_any_writable_cache_uses_one_of_its_own(monkeypatch, tmp_path):
     """Neither the package's __pycache__ nor the user's cache writable: numba finds no cache
-    locator; the kernel then caches under the temporary directory, per user."""
+    locator; the kernel then caches under the temporary directory, per user, through numba's
+    documented NUMBA_CACHE_DIR (nothing of numba's is assigned)."""
     monkeypatch.setattr(jit.tempfile, "tempdir", str(tmp_path))
-    monkeypatch.setattr(numba.config, "CACHE_DIR", "")
+    monkeypatch.setenv("NUMBA_CACHE_DIR", "")  # undone after the test, as it was
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    reloaded = []
+    monkeypatch.setattr(numba.core.config, "reload_config", lambda: reloaded.append(
+        os.environ["NUMBA_CACHE_DIR"]))
     seen = []
 
-    def njit(**options):
+    def njit(signature, **options):
         def decorate(fn):
-            if not numba.config.CACHE_DIR:
+            if not os.environ.get("NUMBA_CACHE_DIR"):
                 raise RuntimeError("cannot cache function 'f': no locator available for file "
                                    "'/ro/f.py'")
-            seen.append(numba.config.CACHE_DIR)
+            seen.append((signature, os.environ["NUMBA_CACHE_DIR"]))
             return fn
         return decorate
     monkeypatch.setattr(numba, "njit", njit)
@@ -53,19 +59,39 @@ def test_a_kernel_without_any_writable_cache_uses_one_of_its_own(monkeypatch, tm
     def f():
         return 1
 
-    assert jit.compile_kernel(f) is f
-    assert seen == [str(tmp_path / f"wmr_control-numba-{os.getuid()}")]
+    assert jit.compile_kernel(f, "()") is f
+    usual = str(tmp_path / f"wmr_control-numba-{os.getuid()}")
+    assert seen == [("()", usual)] and reloaded == [usual]
     assert (tmp_path / f"wmr_control-numba-{os.getuid()}").is_dir()
 
 
 def test_other_errors_of_the_compiler_are_not_hidden(monkeypatch):
-    def njit(**options):
+    def njit(signature, **options):
         def decorate(fn):
             raise RuntimeError("something else")
         return decorate
     monkeypatch.setattr(numba, "njit", njit)
     with pytest.raises(RuntimeError, match="something else"):
-        jit.compile_kernel(lambda: 1)
+        jit.compile_kernel(lambda: 1, "()")
+
+
+def test_no_assignment_to_numba_anywhere_in_the_package():
+    """The blocks use numba's documented means only: nothing of numba's is replaced."""
+    import ast
+    import pathlib
+
+    root = pathlib.Path(jit.__file__).parents[1]
+    for path in root.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            targets = getattr(node, "targets", None) or [getattr(node, "target", None)]
+            for target in targets:
+                if not isinstance(target, ast.Attribute):
+                    continue  # a plain name: nobody's attribute
+                while isinstance(target, ast.Attribute):
+                    target = target.value
+                assert not (isinstance(target, ast.Name) and target.id in ("numba", "caching",
+                            "dispatcher", "config")), f"{path}:{node.lineno} assigns to numba"
+        assert "setattr(numba" not in path.read_text(), path
 
 
 def printed_by(code: str) -> list[str]:
@@ -79,7 +105,9 @@ def test_a_process_that_runs_no_block_does_not_import_numba():
     every kernel is numba's dispatcher wherever the package holds it."""
     code = ("import sys, wmr_control.cli.main, wmr_control.nodes.sim_plant\n"
             "print('numba' in sys.modules)\n"
-            "from wmr_control import fbl, loop, odometry, plant\n"
+            "from wmr_control.control import fbl\n"
+            "from wmr_control.model import odometry, plant\n"
+            "from wmr_control.sim import loop\n"
             "plant.wrap_angle(4.0)\n"
             "print('numba' in sys.modules)\n"
             "print(type(odometry.wrap_angle).__name__, type(loop.fbl_kernel).__name__, "
@@ -88,24 +116,24 @@ def test_a_process_that_runs_no_block_does_not_import_numba():
     assert out == ["False", "True", "CPUDispatcher", "CPUDispatcher", "CPUDispatcher"]
 
 
-def test_warm_up_loads_the_blocks_a_node_calls():
-    """After warm_up (each node calls it as it is built) the blocks the nodes call from
-    Python have their machine code: none is loaded or compiled at a node's first sample."""
-    code = ("from wmr_control import fbl, paths, path_clock, pid, plant\n"
-            "from wmr_control.sim.warm import warm_up\n"
-            "warm_up()\n"
-            "kernels = (plant.plant_advance, plant._arc, plant.wrap_angle, pid.pid_step,\n"
-            "           fbl.fbl_kernel, fbl._tracking_errors, fbl.limit_wheel_speeds,\n"
-            "           path_clock.warp, paths.carrot_speed, plant._body_velocity)\n"
-            "print(all(len(k.signatures) == 1 for k in kernels))\n"
-            "def loaded():\n"
-            "    return sum(len(getattr(k, 'signatures', ())) for k in vars(paths).values())\n"
-            "before = loaded()\n"
-            "for name in paths.PATHS:  # the carrot may follow any path\n"
-            "    paths.make_path(name).sample(0.7)\n"
-            "print(loaded() == before)\n")
+def test_the_load_step_compiles_every_block_for_its_signature_and_nothing_later():
+    """After load_blocks (each node calls it as it is built, the set-up through sim.warm) every
+    block has its machine code for its one signature, and no call compiles another (numba's
+    eager compilation: compiling is disabled after it)."""
+    code = ("from wmr_control.control import fbl, pid\n"
+            "from wmr_control.model import plant\n"
+            "from wmr_control.paths import clock, reference\n"
+            "from wmr_control.base.jit import load_blocks\n"
+            "load_blocks()\n"
+            "mods = (fbl, pid, plant, clock, reference)\n"
+            "ks = [k for m in mods for k in vars(m).values() if hasattr(k, 'signatures')]\n"
+            "print(len(ks) > 30, all(len(k.signatures) == 1 for k in ks))\n"
+            "for name in reference.PATHS:  # the carrot may follow any path\n"
+            "    reference.make_path(name).sample(0.7)\n"
+            "plant.wrap_angle(4)  # an int: converted, not compiled again\n"
+            "print(all(len(k.signatures) == 1 for k in ks))\n")
     out = printed_by(code)
-    assert out == ["True", "True"]
+    assert out == ["True", "True", "True"]
 
 
 def test_a_planted_fallback_cache_directory_is_not_used(monkeypatch, tmp_path):
@@ -123,7 +151,7 @@ def test_a_planted_fallback_cache_directory_is_not_used(monkeypatch, tmp_path):
 KERNEL_MODULE = '''
 from wmr_control.base.jit import kernel
 
-@kernel
+@kernel("(f8,)")
 def twice(x: float) -> float:
     return 2.0 * x
 
@@ -159,7 +187,7 @@ def test_a_stop_during_a_compile_is_delivered_when_it_ends():
 
     reached_the_end = False
     with pytest.raises(KeyboardInterrupt):
-        with jit._stops_deferred():
+        with held_stops():
             signal.raise_signal(signal.SIGINT)
             reached_the_end = True
     assert reached_the_end

@@ -49,6 +49,8 @@ if ! installed; then
   "$venv/bin/python" -m pip install -qq --disable-pip-version-check -r "$root/requirements.txt"
   "$venv/bin/python" -m pip install -qq --disable-pip-version-check --no-deps \
     --no-build-isolation -e "$root"
+  echo "wmr: compiling the blocks into numba's cache (once) ..." >&2
+  "$venv/bin/python" -m wmr_control.sim.warm
   echo "$stamp" > "$venv/.wmr-stamp"
   echo "wmr: venv ready" >&2
 fi

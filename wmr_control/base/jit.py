@@ -1,28 +1,41 @@
-"""The one decorator of the compiled blocks: numba's ``njit`` with its on-disk cache.
+"""The compiled blocks: numba's ``njit`` for an explicit signature, cached on disk, loaded in
+one step.
 
 Each block of the loop (the plant's step, the FBL law, the PID, the paths' samples) is written
-once, as a ``@kernel`` function; the Python classes the nodes use (``DynamicPlant``,
+once, as a ``@kernel(signature)`` function; the Python classes the nodes use (``DynamicPlant``,
 ``fbl_law``, ``WheelSpeedPid``, ``Path.sample``) call those same functions, and
-``loop.run_closed_loop``'s compiled loop calls them too. No fast twin exists that could drift.
+``sim.loop.run_closed_loop``'s compiled loop calls them too. No fast twin exists that could
+drift.
 
-The cache: machine code is written next to the source (``wmr_control/__pycache__``, an editable
-install or a colcon install) and loaded by later processes (a few ms per function instead of the
-first compile). Where that directory is not writable numba falls back to a per-user cache
-(``~/.cache/numba`` or ``NUMBA_CACHE_DIR``); where neither is (a locked-down account), to a
-directory of its own under the system's temporary directory. ``NUMBA_DISABLE_JIT=1`` runs the
-same functions as plain Python (slow; for debugging). numba itself is imported at the first
-call of any kernel (:class:`_Pending`): a process that runs no block does not pay for it.
+:func:`load_blocks` is the one step that imports numba and compiles every block defined so far for
+its signature (numba's eager compilation) or loads its machine code from the cache, with stop
+signals held (:func:`~wmr_control.base.stop.held_stops`: LLVM calls back into Python, and a
+KeyboardInterrupt there was printed and dropped). The nodes call it as they are built, ``wmr``
+before a run, the sweep pool's fork server before it forks, and the set-up (``tools/venv.sh``,
+``colcon build``) through :mod:`wmr_control.sim.warm`, so that a fresh clone's first run finds
+a warm cache. A block called before anyone loaded them loads them all first; after the load,
+a new ``@kernel`` compiles at once. With explicit signatures nothing compiles later, at a call.
+
+The cache: machine code is written next to the source (``__pycache__`` of each subpackage, an
+editable install or a colcon install); where that directory is not writable numba falls back
+to a per-user cache (``~/.cache/numba`` or ``NUMBA_CACHE_DIR``); where neither is (a
+locked-down account), to a directory of this user's own under the system's temporary
+directory. A damaged cache file (cut short by a full disk or a kill mid-write, or overwritten)
+is removed and the block compiled again, with a warning naming it. ``NUMBA_DISABLE_JIT=1`` runs
+the same functions as plain Python (slow; for debugging). Nothing here patches numba.
 """
 
 from __future__ import annotations
 
 import functools
+import inspect
 import math
 import os
 import stat
 import sys
 import tempfile
 import threading
+import warnings
 from collections.abc import Callable
 from typing import Any, TypeVar, cast
 
@@ -31,6 +44,7 @@ import numpy as np
 from wmr_control.base.stop import held_stops
 
 F = TypeVar("F", bound=Callable[..., Any])
+PACKAGE_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _fallback_cache_dir() -> str:
@@ -52,94 +66,154 @@ def _fallback_cache_dir() -> str:
     return path
 
 
-_cache_hardened = False
+def _use_fallback_cache_dir(numba: Any) -> bool:
+    """Point numba's cache at :func:`_fallback_cache_dir` (through its documented
+    ``NUMBA_CACHE_DIR`` and ``reload_config``) unless the user chose a directory already."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return False
+    os.environ["NUMBA_CACHE_DIR"] = _fallback_cache_dir()
+    numba.core.config.reload_config()
+    return True
 
 
-def _harden_cache(numba: Any) -> None:
-    """A damaged cache file (cut short by a full disk or a kill mid-write, or overwritten) is
-    a cache miss, with a warning naming it: the function is compiled again and the file
-    rewritten. numba itself only forgives a missing file (OSError): a truncated one raised
-    an UnpicklingError at every later run."""
-    global _cache_hardened
-    if _cache_hardened:
-        return
-    import warnings
-
-    from numba.core import caching
-
-    load_data = caching.IndexDataCacheFile._load_data
-
-    def tolerant_load_data(self: Any, name: str) -> Any:
-        try:
-            return load_data(self, name)
-        except OSError:
-            raise
-        except Exception as exc:  # noqa: BLE001 - unpickling garbage can raise anything
-            warnings.warn(f"wmr_control: damaged numba cache file {self._data_path(name)} "
-                          f"({type(exc).__name__}): compiling again", stacklevel=2)
-            raise OSError(str(exc)) from exc  # what IndexDataCacheFile.load treats as a miss
-
-    caching.IndexDataCacheFile._load_data = tolerant_load_data
-    from numba.core import dispatcher
-
-    compile_for_args = dispatcher.Dispatcher._compile_for_args
-
-    def compile_uninterrupted(self: Any, *args: Any, **kws: Any) -> Any:
-        with _stops_deferred():
-            return compile_for_args(self, *args, **kws)
-
-    dispatcher.Dispatcher._compile_for_args = compile_uninterrupted
-    _cache_hardened = True
-
-
-_stops_deferred = held_stops  # a compile (or cache load) with a stop signal held until it ends
-
-
-def compile_kernel(fn: Callable[..., Any]) -> Any:
-    """numba's dispatcher of ``fn`` (nopython, cached on disk; compiled at its first call)."""
-    import numba
-
-    _harden_cache(numba)
+def cache_files(numba: Any, fn: Callable[..., Any]) -> list[str]:
+    """The cache files of ``fn`` (its index and machine code, every signature) where numba
+    keeps them: ``<module>.<qualname>-<line>.py<ver>*.nbi``/``.nbc``."""
+    from numba.core.caching import FunctionCache
 
     try:
-        return numba.njit(cache=True)(fn)
+        folder = FunctionCache(fn).cache_path
+    except RuntimeError:  # no locator
+        return []
+    module = os.path.splitext(os.path.basename(inspect.getfile(fn)))[0]
+    prefix = f"{module}.{fn.__qualname__}-"
+    version = f".py{sys.version_info[0]}{sys.version_info[1]}"
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return []
+    return sorted(os.path.join(folder, n) for n in names if n.startswith(prefix)
+                  and version in n and n.endswith((".nbi", ".nbc")))
+
+
+def compile_kernel(fn: Callable[..., Any], signature: str) -> Any:
+    """numba's dispatcher of ``fn``, compiled for ``signature`` or loaded from its cache.
+
+    A cache file that cannot be loaded (numba forgives only a missing one: a truncated file
+    raised an UnpicklingError at every later run) is removed and ``fn`` compiled again, with a
+    warning; an error that compiling afresh gives too is the compiler's, and is raised."""
+    import numba
+
+    def njit() -> Any:
+        return numba.njit(signature, cache=True)(fn)
+
+    try:
+        return njit()
     except RuntimeError as exc:  # "cannot cache function ...: no locator available"
-        if "no locator" not in str(exc) or numba.config.CACHE_DIR:
+        if "no locator" not in str(exc) or not _use_fallback_cache_dir(numba):
             raise
-        numba.config.CACHE_DIR = _fallback_cache_dir()
-        return numba.njit(cache=True)(fn)
+        return njit()
+    except Exception as exc:  # noqa: BLE001 - unpickling garbage can raise anything
+        damaged = [f for f in cache_files(numba, fn) if f.endswith(".nbc")] or cache_files(
+            numba, fn)
+        if not damaged:
+            raise
+        for f in cache_files(numba, fn):
+            os.remove(f)
+        dispatcher = njit()  # raises the compiler's own error, if that is what it was
+        warnings.warn(f"wmr_control: damaged numba cache file {' '.join(damaged)} "
+                      f"({type(exc).__name__}): compiled again", stacklevel=2)
+        return dispatcher
 
 
-class _Pending:
-    """A kernel before numba is imported. The first call of any kernel (or a look at a
-    dispatcher's attribute) imports numba and makes every kernel a dispatcher, bound in place
-    of this object wherever the package holds it, so that kernels find each other as numba
-    needs them to; a process that runs no block (``wmr --help``, a refused input) never
-    imports numba (0.2 s)."""
+class Block:
+    """A kernel before :func:`load_blocks`: its function and signature. Called (or asked for a
+    dispatcher's attribute) before anyone loaded the blocks, it loads them all; after the
+    load every module of the package holds the dispatcher in its place."""
 
-    def __init__(self, fn: Callable[..., Any]) -> None:
+    def __init__(self, fn: Callable[..., Any], signature: str) -> None:
         functools.update_wrapper(self, fn)
         self.fn = fn
+        self.signature = signature
         self.dispatcher: Any = None
 
     def __call__(self, *args: Any) -> Any:
-        return _dispatcher(self)(*args)
+        return self._loaded()(*args)
 
     def __getattr__(self, name: str) -> Any:  # py_func, signatures, ...
-        if name in ("fn", "dispatcher") or name.startswith("__"):
+        if name in ("fn", "signature", "dispatcher") or name.startswith("__"):
             raise AttributeError(name)
-        return getattr(_dispatcher(self), name)
+        return getattr(self._loaded(), name)
+
+    def _loaded(self) -> Any:
+        if self.dispatcher is None:
+            if _loading:  # a callee of the block being compiled, defined after it: now
+                _compile(self)
+            else:
+                load_blocks()
+        return self.dispatcher
 
 
-_pending: list[_Pending] = []
-_compiled = False
-_lock = threading.Lock()
+_pending: list[Block] = []
+_loaded = False
+_loading = False
+_lock = threading.RLock()
 
 
-def _dispatcher(k: _Pending) -> Any:
-    if k.dispatcher is None:
-        _compile_all()
-    return k.dispatcher
+def _rebind(block: Block) -> None:
+    """The dispatcher in place of ``block`` wherever the package (or the block's own module)
+    holds it, so that the blocks compiled after it find it as numba needs them to."""
+    for name, module in list(sys.modules.items()):
+        if module is None or not (name == "wmr_control" or name.startswith("wmr_control.")
+                                  or name == block.fn.__module__):
+            continue
+        for attr, value in list(vars(module).items()):
+            if value is block:
+                setattr(module, attr, block.dispatcher)
+
+
+def _compile(block: Block) -> None:
+    block.dispatcher = compile_kernel(block.fn, block.signature)
+    _rebind(block)
+    _pending.remove(block)
+
+
+def load_blocks() -> None:
+    """Compile or load from the cache every block defined so far (numba is imported here),
+    in the order they were defined (a block's callees first), with stops held."""
+    global _loaded, _loading
+    with _lock:
+        if _loaded and not _pending:
+            return
+        with held_stops():
+            _loading = True
+            try:
+                _drop_stale_cache(PACKAGE_ROOT)
+                while _pending:
+                    _compile(_pending[0])
+            finally:
+                _loading = False
+            _loaded = True
+
+
+def blocks_loaded() -> bool:
+    """Whether :func:`load_blocks` has run (numba imported, every block compiled)."""
+    return _loaded
+
+
+def kernel(signature: str) -> Callable[[F], F]:
+    """``fn`` compiled (nopython, cached on disk) for ``signature``, its argument types in
+    numba's notation (``"(f8, f8[::1], i8, b1)"``: float64, a C-contiguous float64 vector,
+    int64, boolean); callable from Python and from other kernels once loaded (:func:`load_blocks`)."""
+    def decorate(fn: F) -> F:
+        with _lock:
+            if not _loaded:
+                block = Block(fn, signature)
+                _pending.append(block)
+                return cast(F, block)
+            with held_stops():
+                return cast(F, compile_kernel(fn, signature))
+    return decorate
 
 
 def _package_digest(root: str) -> str:
@@ -153,7 +227,8 @@ def _package_digest(root: str) -> str:
             with open(os.path.join(folder, name), "rb") as source:
                 text = source.read()
             if b"@kernel" in text:
-                digest.update(name.encode() + b"\0" + text)
+                rel = os.path.relpath(os.path.join(folder, name), root)
+                digest.update(rel.encode() + b"\0" + text)
     return digest.hexdigest()
 
 
@@ -184,36 +259,6 @@ def _drop_stale_cache(root: str) -> None:
         pass  # a read-only install: its files do not change either
 
 
-def _compile_all() -> None:
-    """Every pending kernel a dispatcher, rebound in the package's modules."""
-    global _compiled
-    with _lock:
-        if _compiled:
-            return
-        _drop_stale_cache(os.path.dirname(os.path.abspath(__file__)))
-        for k in _pending:
-            k.dispatcher = compile_kernel(k.fn)
-        for name, module in list(sys.modules.items()):
-            if module is None or not (name == "wmr_control" or name.startswith("wmr_control.")):
-                continue
-            for attr, value in list(vars(module).items()):
-                if isinstance(value, _Pending):
-                    setattr(module, attr, value.dispatcher)
-        _pending.clear()
-        _compiled = True
-
-
-def kernel(fn: F) -> F:
-    """``fn`` compiled (nopython, cached on disk), callable from Python and from other kernels;
-    numba is imported at the first call of any kernel."""
-    with _lock:
-        if not _compiled:
-            pending = _Pending(fn)
-            _pending.append(pending)
-            return cast(F, pending)
-    return cast(F, compile_kernel(fn))
-
-
 # CPython's own math where numba's differs in the last bit or is missing, so that the compiled
 # blocks give the numbers the pure-Python ones gave (bit for bit).
 
@@ -221,7 +266,7 @@ _SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's split of a double into two 26-bit 
 _DBL_MIN = 2.2250738585072014e-308
 
 
-@kernel
+@kernel("(f8, f8)")
 def _product_error(a: float, b: float) -> float:
     """``a b - fl(a b)`` exactly (Dekker; what CPython's fma gives)."""
     p = a * b
@@ -234,7 +279,7 @@ def _product_error(a: float, b: float) -> float:
     return ((a_hi * b_hi - p) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo
 
 
-@kernel
+@kernel("(f8, f8)")
 def hypot(x: float, y: float) -> float:
     """``math.hypot`` as CPython computes it (its vector_norm: lossless scaling by a power of
     two, exact squares, compensated sums and a differential correction; libm's hypot, which
@@ -277,7 +322,7 @@ def hypot(x: float, y: float) -> float:
     return factor * (h / scale)
 
 
-@kernel
+@kernel("(f8, f8)")
 def remainder(x: float, y: float) -> float:
     """IEEE 754 remainder of ``x / y`` as CPython's ``math.remainder`` computes it (exact), but
     NaN instead of an exception for an infinite ``x`` (a non-finite state is caught as such)."""

@@ -136,7 +136,7 @@ def tracking_errors(pose: Pose, carrot: CarrotPoint, rho: float) -> TrackingErro
                                             rho))
 
 
-@kernel
+@kernel("(f8, f8, f8, f8, f8, f8)")
 def _tracking_errors(x: float, y: float, theta: float, c_x: float, c_y: float,
                      rho: float) -> tuple[float, float, float, float, float]:
     """:func:`tracking_errors` on plain numbers: (e_x, e_y, d, e_l, e_theta)."""
@@ -167,7 +167,7 @@ def jacobians(pose: Pose, carrot: CarrotPoint, wheel_radius: float, track_width:
                         track_width)
 
 
-@kernel
+@kernel("(f8, f8, f8, f8, f8)")
 def jacobians_at(e_x: float, e_y: float, theta: float, wheel_radius: float,
                  track_width: float) -> tuple[Matrix2, Matrix2]:
     """:func:`jacobians` from the errors ``(e_x, e_y)`` of eq. 8 and the heading."""
@@ -195,7 +195,7 @@ def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Po
         float(carrot.y), float(carrot.vx), float(carrot.vy), float(carrot.omega)))
 
 
-@kernel
+@kernel("(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8)")
 def fbl_kernel(k_l: float, k_theta: float, rho: float, min_distance: float, min_cos: float,
                curvature_compensation: float, chord_goal: float, goal_blend_speed: float,
                wheel_speed_limit: float, catch_up_share: float, r: float, b: float, x: float,
@@ -309,13 +309,13 @@ def goal_weight(params: FblParams, speed: float) -> float:
     return _goal_weight(float(params.goal_blend_speed), float(speed))
 
 
-@kernel
+@kernel("(f8, f8)")
 def _goal_weight(blend: float, speed: float) -> float:
     """:func:`goal_weight` for the blend speed ``blend`` [m/s]."""
     return min(1.0, speed / blend) if blend > 0.0 else 1.0
 
 
-@kernel
+@kernel("(f8, f8, f8, f8, f8, f8, f8, f8)")
 def limit_catch_up_first(omega_r: float, omega_l: float, catch_r: float, catch_l: float,
                          heading_r: float, heading_l: float, limit: float, share: float
                          ) -> tuple[float, float, bool]:
@@ -343,7 +343,7 @@ def limit_catch_up_first(omega_r: float, omega_l: float, catch_r: float, catch_l
     return omega_r, omega_l, scaled or lam < 1.0
 
 
-@kernel
+@kernel("(f8, f8, f8)")
 def limit_wheel_speeds(omega_r: float, omega_l: float, limit: float) -> tuple[float, float, bool]:
     """Scale both references by one factor so that neither exceeds ``limit`` (keeps curvature)."""
     peak = max(abs(omega_r), abs(omega_l))

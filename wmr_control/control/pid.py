@@ -74,7 +74,7 @@ def check_lockstep_period(period: float, publish_rate: float) -> None:
             "pid.period, which sets both, or both parameters alike)")
 
 
-@kernel
+@kernel("(f8, f8, f8, f8, f8, f8, f8, f8)")
 def pid_step(q0: float, q1: float, q2: float, limit: float, e1: float, e2: float, u: float,
              error: float) -> tuple[float, float, float]:
     """Eq. 15 in velocity form, one sample: ``(u(k), e(k), e(k-1))`` from the held output

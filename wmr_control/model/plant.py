@@ -66,7 +66,7 @@ class PlantState:
     time: float = 0.0  # s since the start of the integration
 
 
-@kernel
+@kernel("(f8,)")
 def wrap_angle(angle: float) -> float:
     """Wrap to (-pi, pi]."""
     wrapped = remainder(angle, 2.0 * math.pi)
@@ -78,7 +78,7 @@ def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-@kernel
+@kernel("(f8, f8, f8, f8, f8, f8)")
 def _arc(x: float, y: float, theta: float, v: float, omega: float,
          dt: float) -> tuple[float, float, float]:
     """:func:`arc_step` on plain numbers: the pose after ``dt`` on the arc (eq. 3)."""
@@ -98,7 +98,7 @@ def arc_step(pose: Pose, v: float, omega: float, dt: float) -> Pose:
     return Pose(*_arc(pose.x, pose.y, pose.theta, v, omega, dt))
 
 
-@kernel
+@kernel("(f8, f8, f8, f8)")
 def _body_velocity(r: float, b: float, omega_r: float, omega_l: float) -> tuple[float, float]:
     """Eq. 1-2 for wheel radius ``r`` and track ``b``."""
     return 0.5 * r * (omega_r + omega_l), r / b * (omega_r - omega_l)
@@ -110,7 +110,7 @@ def body_velocity(robot: RobotParams, omega_r: float, omega_l: float) -> tuple[f
                           omega_l)
 
 
-@kernel
+@kernel("(f8, f8, f8)")
 def apply_dead_zone(u: float, supply: float, dead_zone: float) -> float:
     """Clamp a command to the supply and remove the drive's start dead zone."""
     u = min(max(u, -supply), supply)
@@ -168,18 +168,18 @@ def unpack_state(v: np.ndarray) -> PlantState:
                       x[S_TIME])
 
 
-@kernel
+@kernel("(f8, f8, f8)")
 def _quadratic(c: float, w_r: float, w_l: float) -> tuple[float, float]:
     """Eq. 5-6's quadratic shaft torques (ERRATA) for the coefficient ``c``."""
     return c * (w_l * w_l - w_r * w_l), c * (w_r * w_r - w_r * w_l)
 
 
-@kernel
+@kernel("(f8,)")
 def _sign(x: float) -> float:
     return float((x > 0.0) - (x < 0.0))
 
 
-@kernel
+@kernel("(f8[::1], b1, b1, f8, f8, f8, f8, f8, f8)")
 def _friction(p: np.ndarray, stuck_r: bool, stuck_l: bool, w_r: float, w_l: float, i_r: float,
               i_l: float, q_r: float, q_l: float) -> tuple[bool, bool, float, float]:
     """Karnopp stick-slip for the coupled pair: (stuck_r, stuck_l, friction_r, friction_l).
@@ -209,7 +209,7 @@ def _friction(p: np.ndarray, stuck_r: bool, stuck_l: bool, w_r: float, w_l: floa
     return stuck_r, stuck_l, f_r, f_l
 
 
-@kernel
+@kernel("(f8, f8, f8)")
 def _hold_or_break_away(hold: float, breakaway: float, tau_c: float) -> tuple[bool, float]:
     """A stuck shaft that needs ``hold`` to stay put: still stuck with friction ``hold``, or
     broken away (above the stiction torque) with Coulomb friction against ``hold``."""
@@ -218,13 +218,13 @@ def _hold_or_break_away(hold: float, breakaway: float, tau_c: float) -> tuple[bo
     return True, hold
 
 
-@kernel
+@kernel("(b1, b1, b1, b1)")
 def _mode(sat_r: bool, sat_l: bool, stuck_r: bool, stuck_l: bool) -> int:
     """Index of a mode's discrete system in DynamicPlant's table."""
     return 8 * sat_r + 4 * sat_l + 2 * stuck_r + stuck_l
 
 
-@kernel
+@kernel("(f8[:, ::1], i8, f8, f8, f8, f8, f8, f8, f8, f8)")
 def _row(m: np.ndarray, k: int, z0: float, z1: float, z2: float, z3: float, u0: float,
          u1: float, u2: float, u3: float) -> float:
     """Row ``k`` of ``[Phi | Gamma] [z; u]`` (eight terms, in order)."""
@@ -232,7 +232,7 @@ def _row(m: np.ndarray, k: int, z0: float, z1: float, z2: float, z3: float, u0: 
             + m[k, 5] * u1 + m[k, 6] * u2 + m[k, 7] * u3)
 
 
-@kernel
+@kernel("(f8[:, ::1], f8, f8, f8, f8, f8, f8, f8, f8)")
 def _discrete_step(m: np.ndarray, z0: float, z1: float, z2: float, z3: float, u0: float,
                    u1: float, u2: float, u3: float) -> tuple[float, float, float, float]:
     """``Phi z + Gamma u`` for ``z = [i_r, i_l, w_r, w_l]``, ``u = [u_r, u_l, g_r, g_l]``."""
@@ -240,7 +240,7 @@ def _discrete_step(m: np.ndarray, z0: float, z1: float, z2: float, z3: float, u0
             _row(m, 2, z0, z1, z2, z3, u0, u1, u2, u3), _row(m, 3, z0, z1, z2, z3, u0, u1, u2, u3))
 
 
-@kernel
+@kernel("(f8[::1], f8[::1], f8, f8, f8, f8[::1], f8[:, :, ::1])")
 def _integrate(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span: float,
                p: np.ndarray, systems: np.ndarray) -> bool:
     """One zero-order-hold step of ``span`` [s] from ``s`` into ``out`` (``systems``: the 16
@@ -324,7 +324,7 @@ def _integrate(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span: f
     return event
 
 
-@kernel
+@kernel("(f8[::1], f8, f8, f8[::1], f8[:, :, :, ::1], f8[::1], f8[:, ::1], i8)")
 def plant_step(s: np.ndarray, ua_r: float, ua_l: float, p: np.ndarray, systems: np.ndarray,
                spans: np.ndarray, work: np.ndarray, depth: int) -> None:
     """One plant step ``spans[0]`` from ``s`` (in place) under armature voltages ``ua``; a step
@@ -343,7 +343,7 @@ def plant_step(s: np.ndarray, ua_r: float, ua_l: float, p: np.ndarray, systems: 
             s[:] = work[2]
 
 
-@kernel
+@kernel("(f8[::1], f8, f8, i8, f8[::1], f8[:, :, :, ::1], f8[::1], f8[:, ::1], i8)")
 def plant_advance(s: np.ndarray, u_r: float, u_l: float, steps: int, p: np.ndarray,
                   systems: np.ndarray, spans: np.ndarray, work: np.ndarray, depth: int) -> None:
     """``steps`` plant steps from ``s`` (in place) under motor voltage commands ``u`` [V]: the
@@ -354,7 +354,7 @@ def plant_advance(s: np.ndarray, u_r: float, u_l: float, steps: int, p: np.ndarr
         plant_step(s, ua_r, ua_l, p, systems, spans, work, depth)
 
 
-@kernel
+@kernel("(f8[::1],)")
 def state_finite(s: np.ndarray) -> bool:
     """Whether every integrated quantity is finite (the flags always are)."""
     return math.isfinite(s[S_X] + s[S_Y] + s[S_THETA] + s[S_W_R] + s[S_W_L] + s[S_I_R]

@@ -84,7 +84,7 @@ from wmr_control.paths.clock import (
 from wmr_control.paths.goal import goal_path
 from wmr_control.paths.progress import GoalTolerance, goal_reached, progress
 from wmr_control.paths.reference import PATHS, CarrotPoint, Path, path_from_points, tangent_headings
-from wmr_control.sim.warm import warm_up
+from wmr_control.base.jit import load_blocks
 
 GROUPS = {"timing": CarrotTiming, "start": CarrotStart, "corner": CornerParams,
           "goal": GoalTolerance, **PATHS}
@@ -105,7 +105,7 @@ class Carrot(Node):
     """Publishes the carrot point of the chosen (or received) path at the node's time."""
 
     def __init__(self, **kwargs) -> None:
-        warm_up()  # the compiled blocks loaded now, not at the first sample
+        load_blocks()  # the compiled blocks loaded now, not at the first sample
         super().__init__("carrot", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
         self.frames = FrameNames(self)

@@ -47,7 +47,7 @@ from wmr_control.nodes.parameters import (
     tf_frame,
 )
 from wmr_control.nodes.spin import run_node
-from wmr_control.sim.warm import warm_up
+from wmr_control.base.jit import load_blocks
 
 GROUPS = {"chassis": ROBOT_GROUPS["chassis"], "base": BaseParams, "linear": LinearLimits,
           "angular": AngularLimits, "odom": OdometryParams, "checks": InputChecks}
@@ -72,7 +72,7 @@ class DiffDrive(Node):
     """cmd_vel -> limits -> wheel_speed_ref; joint_states -> wheel_odom."""
 
     def __init__(self, **kwargs) -> None:
-        warm_up()  # the compiled blocks loaded now, not at the first sample
+        load_blocks()  # the compiled blocks loaded now, not at the first sample
         super().__init__("diff_drive", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
         s = self.params.settings

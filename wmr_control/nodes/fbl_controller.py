@@ -56,7 +56,7 @@ from wmr_control.nodes.parameters import (
 )
 from wmr_control.nodes.spin import run_node
 from wmr_control.paths.reference import CarrotPoint
-from wmr_control.sim.warm import warm_up
+from wmr_control.base.jit import load_blocks
 
 GROUPS = {**ROBOT_GROUPS, "fbl": with_prefix(FblParams, ""), "checks": InputChecks,
           **{name: group for name, (group, _) in CONTROLLERS.items() if name != "fbl"}}
@@ -85,7 +85,7 @@ class FblController(Node):
     """
 
     def __init__(self, **kwargs) -> None:
-        warm_up()  # the compiled blocks loaded now, not at the first sample
+        load_blocks()  # the compiled blocks loaded now, not at the first sample
         super().__init__("fbl_controller", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
         self.frames = FrameNames(self)

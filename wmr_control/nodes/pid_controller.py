@@ -34,7 +34,7 @@ from wmr_control.nodes.inputs import CommandGuard, InputGuard, arrival_ns
 from wmr_control.nodes.messages import DATA_QOS, WHEEL_JOINTS, stamp_of, to_ns, wheel_msg
 from wmr_control.nodes.parameters import ROBOT_GROUPS, Extra, ParamBinding, robot_of
 from wmr_control.nodes.spin import run_node
-from wmr_control.sim.warm import warm_up
+from wmr_control.base.jit import load_blocks
 
 GROUPS = {**ROBOT_GROUPS, "pid": with_prefix(PidParams, ""), "checks": InputChecks}
 EXTRAS = {
@@ -52,7 +52,7 @@ class PidController(Node):
     """
 
     def __init__(self, **kwargs) -> None:
-        warm_up()  # the compiled blocks loaded now, not at the first sample
+        load_blocks()  # the compiled blocks loaded now, not at the first sample
         super().__init__("pid_controller", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, check=check_voltage_limit,
                                    on_apply=self._reconfigure)

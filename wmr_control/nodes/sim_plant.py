@@ -71,7 +71,7 @@ from wmr_control.nodes.parameters import (
     tf_frame,
 )
 from wmr_control.nodes.spin import run_node
-from wmr_control.sim.warm import warm_up
+from wmr_control.base.jit import load_blocks
 
 GROUPS = {**ROBOT_GROUPS, "rates": PlantRates, "initial": StartPose, "noise": NoiseParams,
           "slip": SlipParams, "checks": InputChecks}
@@ -100,7 +100,7 @@ class SimPlant(Node):
     def __init__(self, held: bool = False, **kwargs) -> None:
         """``held``: wait for :meth:`release` before time starts (an in-process owner lets the
         rest of the graph connect first)."""
-        warm_up()  # the compiled blocks loaded now, not at the first sample
+        load_blocks()  # the compiled blocks loaded now, not at the first sample
         super().__init__("sim_plant", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
         s = self.params.settings

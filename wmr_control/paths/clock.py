@@ -118,7 +118,7 @@ def time_ahead(path: Path, tau: float, distance: float, t_end: float) -> float:
     return t
 
 
-@kernel
+@kernel("(f8, f8)")
 def warp(tau: float, ramp: float) -> tuple[float, float]:
     """(path time since the start, its rate) at ``tau`` seconds after the carrot set off: over
     the first ``ramp`` seconds the carrot accelerates uniformly from rest to the path's own
@@ -128,7 +128,7 @@ def warp(tau: float, ramp: float) -> tuple[float, float]:
     return 0.5 * tau * tau / ramp, tau / ramp
 
 
-@kernel
+@kernel("(f8[::1], f8)")
 def _warp_many(taus: np.ndarray, ramp: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`warp` at each of ``taus``."""
     s, rate = np.empty(len(taus)), np.empty(len(taus))

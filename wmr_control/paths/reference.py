@@ -65,18 +65,18 @@ class CarrotPoint(NamedTuple):
         return carrot_curvature(self.vx, self.vy, self.omega)
 
 
-@kernel
+@kernel("(f8, f8)")
 def carrot_heading(vx: float, vy: float) -> float:
     """The carrot's direction of travel [rad] (0 at rest)."""
     return math.atan2(vy, vx)
 
 
-@kernel
+@kernel("(f8, f8)")
 def carrot_speed(vx: float, vy: float) -> float:
     return hypot(vx, vy)
 
 
-@kernel
+@kernel("(f8, f8, f8)")
 def carrot_curvature(vx: float, vy: float, omega: float) -> float:
     """Signed curvature [1/m] of a carrot moving at (vx, vy) turning at omega (0 at rest)."""
     v = carrot_speed(vx, vy)
@@ -439,21 +439,21 @@ class Lemniscate(Path):
 Sample = tuple[float, float, float, float, float]
 
 
-@kernel
+@kernel("(f8, f8, f8, f8)")
 def heading_rate(vx: float, vy: float, ax: float, ay: float) -> float:
     """d/dt atan2(vy, vx) [rad/s] from velocity and acceleration."""
     v2 = vx * vx + vy * vy
     return (vx * ay - vy * ax) / v2 if v2 > 1e-18 else 0.0
 
 
-@kernel
+@kernel("(f8, f8, f8)")
 def _line(speed: float, heading: float, t: float) -> Sample:
     c, s = math.cos(heading), math.sin(heading)
     v = speed
     return v * t * c, v * t * s, v * c, v * s, 0.0
 
 
-@kernel
+@kernel("(f8, f8, f8)")
 def _circle(radius: float, speed: float, t: float) -> Sample:
     w = speed / radius
     a = w * t
@@ -461,7 +461,7 @@ def _circle(radius: float, speed: float, t: float) -> Sample:
             speed * math.sin(a), w)
 
 
-@kernel
+@kernel("(f8[::1], f8[:, ::1], f8)")
 def _polyline(times: np.ndarray, xy: np.ndarray, t: float) -> Sample:
     """Constant speed along the polyline ``xy`` reached at ``times``; at rest at its end."""
     n = len(times)
@@ -475,7 +475,7 @@ def _polyline(times: np.ndarray, xy: np.ndarray, t: float) -> Sample:
     return x0 + s * (x1 - x0), y0 + s * (y1 - y0), (x1 - x0) / span, (y1 - y0) / span, 0.0
 
 
-@kernel
+@kernel("(f8, f8, f8, f8, f8)")
 def _mixed(speed: float, amplitude: float, period: float, sharpness: float, t: float) -> Sample:
     w = 2 * math.pi / period
     k = sharpness
@@ -488,7 +488,7 @@ def _mixed(speed: float, amplitude: float, period: float, sharpness: float, t: f
     return speed * t, y, speed, vy, heading_rate(speed, vy, 0.0, ay)
 
 
-@kernel
+@kernel("(f8, f8, f8)")
 def _lemniscate(size: float, period: float, t: float) -> Sample:
     w = 2 * math.pi / period
     a = size
@@ -498,7 +498,7 @@ def _lemniscate(size: float, period: float, t: float) -> Sample:
     return a * s, a * s * c, vx, vy, heading_rate(vx, vy, ax, ay)
 
 
-@kernel
+@kernel("(f8, f8, f8[::1])")
 def _line_many(speed: float, heading: float, times: np.ndarray) -> np.ndarray:
     out = np.empty((len(times), SAMPLE_FIELDS))
     for k in range(len(times)):
@@ -506,7 +506,7 @@ def _line_many(speed: float, heading: float, times: np.ndarray) -> np.ndarray:
     return out
 
 
-@kernel
+@kernel("(f8, f8, f8[::1])")
 def _circle_many(radius: float, speed: float, times: np.ndarray) -> np.ndarray:
     out = np.empty((len(times), SAMPLE_FIELDS))
     for k in range(len(times)):
@@ -514,7 +514,7 @@ def _circle_many(radius: float, speed: float, times: np.ndarray) -> np.ndarray:
     return out
 
 
-@kernel
+@kernel("(f8[::1], f8[:, ::1], f8[::1])")
 def _polyline_many(path_times: np.ndarray, xy: np.ndarray, times: np.ndarray) -> np.ndarray:
     out = np.empty((len(times), SAMPLE_FIELDS))
     for k in range(len(times)):
@@ -523,7 +523,7 @@ def _polyline_many(path_times: np.ndarray, xy: np.ndarray, times: np.ndarray) ->
     return out
 
 
-@kernel
+@kernel("(f8, f8, f8, f8, f8[::1])")
 def _mixed_many(speed: float, amplitude: float, period: float, sharpness: float,
                 times: np.ndarray) -> np.ndarray:
     out = np.empty((len(times), SAMPLE_FIELDS))
@@ -533,7 +533,7 @@ def _mixed_many(speed: float, amplitude: float, period: float, sharpness: float,
     return out
 
 
-@kernel
+@kernel("(f8, f8, f8[::1])")
 def _lemniscate_many(size: float, period: float, times: np.ndarray) -> np.ndarray:
     out = np.empty((len(times), SAMPLE_FIELDS))
     for k in range(len(times)):

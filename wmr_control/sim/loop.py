@@ -229,7 +229,8 @@ _WHY = {_PID_R: "PID error must be finite, got {}", _PID_L: "PID error must be f
         _COMMAND_R: "u_r must be finite, got {}", _COMMAND_L: "u_l must be finite, got {}"}
 
 
-@kernel
+@kernel("(f8[:, ::1], i8, i8, f8[:, ::1], f8, i8, f8[::1], f8[::1], f8[::1], f8[::1], i8, "
+        "f8[::1], f8[::1], f8[:, :, :, ::1], f8[::1], f8[:, ::1], i8, i8)")
 def fbl_dynamic_loop(data: np.ndarray, k0: int, k1: int, carrot: np.ndarray, period: float,
                      fbl_every: int, gains: np.ndarray, fbl_out: np.ndarray, pid: np.ndarray,
                      pid_state: np.ndarray, dead_motor: int, state: np.ndarray, plant: np.ndarray,

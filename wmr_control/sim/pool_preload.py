@@ -1,4 +1,4 @@
-"""Imported by the sweep pool's fork server (:func:`sweep.pool`) before anything else, so that
+"""Imported by the sweep pool's fork server (:func:`~wmr_control.sim.pool.pool`) before anything else, so that
 every worker it forks starts ready:
 
 * one BLAS/OpenMP thread per worker process, set before numpy's import: the pool already runs
@@ -6,8 +6,8 @@ every worker it forks starts ready:
   bench/sweep.py: a one-process sweep used 1.26 cores, and two workers ran 1.57x faster than
   one instead of 1.94x). Values the caller set are kept;
 * every compiled block loaded once, here (numba's import and its disk cache, ~1 s), instead of
-  in each worker: a short run of the compiled loop and :func:`warm.warm_up` for the step-by-step
-  one. Forked workers inherit the machine code.
+  in each worker (:func:`~wmr_control.sim.warm.warm_cache`), and a short run of the compiled
+  loop for the imports of a run. Forked workers inherit the machine code.
 """
 
 import os
@@ -16,7 +16,7 @@ for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
 from wmr_control.sim.sweep import SweepSpec, run_point  # noqa: E402 - after the thread limits
-from wmr_control.sim.warm import warm_up  # noqa: E402
+from wmr_control.sim.warm import warm_cache  # noqa: E402
 
+warm_cache()
 run_point(SweepSpec("line", duration=0.05), {})
-warm_up()
