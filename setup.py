@@ -6,8 +6,6 @@ import sys
 from glob import glob
 
 from setuptools import find_packages, setup
-from setuptools.command.develop import develop
-from setuptools.command.install import install
 
 PACKAGE = "wmr_control"
 
@@ -24,17 +22,27 @@ def warm_cache(where: str) -> None:
               file=sys.stderr)
 
 
-class InstallAndWarm(install):
-    def run(self) -> None:
-        super().run()
-        if self.root is None:  # an install in place, not a wheel's staging directory
-            warm_cache(self.install_lib)
+def commands() -> dict[str, type]:
+    """``install`` and ``develop`` that warm the cache after they ran (none where setuptools
+    is a stand-in: tools/ament_register.py reads setup()'s arguments only)."""
+    try:
+        from setuptools.command.develop import develop
+        from setuptools.command.install import install
+    except ImportError:
+        return {}
 
+    class InstallAndWarm(install):
+        def run(self) -> None:
+            super().run()
+            if self.root is None:  # an install in place, not a wheel's staging directory
+                warm_cache(self.install_lib)
 
-class DevelopAndWarm(develop):  # colcon build --symlink-install
-    def run(self) -> None:
-        super().run()
-        warm_cache(os.path.dirname(os.path.abspath(__file__)))
+    class DevelopAndWarm(develop):  # colcon build --symlink-install
+        def run(self) -> None:
+            super().run()
+            warm_cache(os.path.dirname(os.path.abspath(__file__)))
+
+    return {"install": InstallAndWarm, "develop": DevelopAndWarm}
 
 
 setup(
@@ -52,7 +60,7 @@ setup(
     install_requires=["numpy", "numba>=0.60,<0.69", "scipy", "PyYAML", "matplotlib", "rosbags"],
     extras_require={"dask": ["dask", "distributed"]},  # wmr sweep/tune --dask
     zip_safe=False,  # numba caches machine code beside the sources
-    cmdclass={"install": InstallAndWarm, "develop": DevelopAndWarm},
+    cmdclass=commands(),
     maintainer="wmr_control maintainers",
     maintainer_email="wmr-control@example.com",
     description="FBL Follow-the-Carrot + PID trajectory tracking for a differential-drive WMR",

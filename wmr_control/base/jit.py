@@ -204,7 +204,8 @@ def blocks_loaded() -> bool:
 def kernel(signature: str) -> Callable[[F], F]:
     """``fn`` compiled (nopython, cached on disk) for ``signature``, its argument types in
     numba's notation (``"(f8, f8[::1], i8, b1)"``: float64, a C-contiguous float64 vector,
-    int64, boolean); callable from Python and from other kernels once loaded (:func:`load_blocks`)."""
+    int64, boolean); callable from Python and from other kernels once loaded
+    (:func:`load_blocks`)."""
     def decorate(fn: F) -> F:
         with _lock:
             if not _loaded:

@@ -44,6 +44,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
+from wmr_control.base.jit import load_blocks
 from wmr_control.base.numerics import finite
 from wmr_control.base.spec import ParameterError
 from wmr_control.graph.health import WARN, Problem
@@ -84,7 +85,6 @@ from wmr_control.paths.clock import (
 from wmr_control.paths.goal import goal_path
 from wmr_control.paths.progress import GoalTolerance, goal_reached, progress
 from wmr_control.paths.reference import PATHS, CarrotPoint, Path, path_from_points, tangent_headings
-from wmr_control.base.jit import load_blocks
 
 GROUPS = {"timing": CarrotTiming, "start": CarrotStart, "corner": CornerParams,
           "goal": GoalTolerance, **PATHS}

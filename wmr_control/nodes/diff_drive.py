@@ -28,6 +28,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from wmr_control.base.jit import load_blocks
 from wmr_control.base.numerics import finite
 from wmr_control.base.wheels import wheel_pair
 from wmr_control.control.speed_limiter import AngularLimits, BaseParams, LinearLimits, TwistLimiter
@@ -47,7 +48,6 @@ from wmr_control.nodes.parameters import (
     tf_frame,
 )
 from wmr_control.nodes.spin import run_node
-from wmr_control.base.jit import load_blocks
 
 GROUPS = {"chassis": ROBOT_GROUPS["chassis"], "base": BaseParams, "linear": LinearLimits,
           "angular": AngularLimits, "odom": OdometryParams, "checks": InputChecks}

@@ -18,6 +18,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from wmr_control.analysis.series import error_flags
+from wmr_control.base.jit import load_blocks
 from wmr_control.base.numerics import finite
 from wmr_control.base.spec import with_prefix
 from wmr_control.control.fbl import FblOutput, FblParams
@@ -56,7 +57,6 @@ from wmr_control.nodes.parameters import (
 )
 from wmr_control.nodes.spin import run_node
 from wmr_control.paths.reference import CarrotPoint
-from wmr_control.base.jit import load_blocks
 
 GROUPS = {**ROBOT_GROUPS, "fbl": with_prefix(FblParams, ""), "checks": InputChecks,
           **{name: group for name, (group, _) in CONTROLLERS.items() if name != "fbl"}}

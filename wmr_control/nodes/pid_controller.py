@@ -15,6 +15,7 @@ from types import SimpleNamespace
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
+from wmr_control.base.jit import load_blocks
 from wmr_control.base.spec import with_prefix
 from wmr_control.base.wheels import wheel_pair
 from wmr_control.control.pid import PidParams, WheelSpeedPid, check_voltage_limit
@@ -34,7 +35,6 @@ from wmr_control.nodes.inputs import CommandGuard, InputGuard, arrival_ns
 from wmr_control.nodes.messages import DATA_QOS, WHEEL_JOINTS, stamp_of, to_ns, wheel_msg
 from wmr_control.nodes.parameters import ROBOT_GROUPS, Extra, ParamBinding, robot_of
 from wmr_control.nodes.spin import run_node
-from wmr_control.base.jit import load_blocks
 
 GROUPS = {**ROBOT_GROUPS, "pid": with_prefix(PidParams, ""), "checks": InputChecks}
 EXTRAS = {

@@ -35,6 +35,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from tf2_msgs.msg import TFMessage
 
+from wmr_control.base.jit import load_blocks
 from wmr_control.base.spec import ParameterError
 from wmr_control.base.wheels import WheelPair, wheel_pair
 from wmr_control.graph.health import WARN, Problem
@@ -71,7 +72,6 @@ from wmr_control.nodes.parameters import (
     tf_frame,
 )
 from wmr_control.nodes.spin import run_node
-from wmr_control.base.jit import load_blocks
 
 GROUPS = {**ROBOT_GROUPS, "rates": PlantRates, "initial": StartPose, "noise": NoiseParams,
           "slip": SlipParams, "checks": InputChecks}

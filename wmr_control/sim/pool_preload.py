@@ -1,5 +1,5 @@
-"""Imported by the sweep pool's fork server (:func:`~wmr_control.sim.pool.pool`) before anything else, so that
-every worker it forks starts ready:
+"""Imported by the sweep pool's fork server (:func:`~wmr_control.sim.pool.pool`) before
+anything else, so that every worker it forks starts ready:
 
 * one BLAS/OpenMP thread per worker process, set before numpy's import: the pool already runs
   one process per core, and OpenBLAS's own threads would spin on the same cores (measured with
