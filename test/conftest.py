@@ -1,5 +1,12 @@
-"""Shared fixtures. ROS tests (later) run on an isolated DDS domain, localhost only."""
+"""Shared fixtures and the markers of what a test needs. ROS tests run on an isolated DDS
+domain, localhost only.
 
+Markers, set here from what each test uses: ``ros`` (rclpy: nodes, a context, messages),
+``subprocess`` (starts ``wmr``, a node or another program), ``realtime`` (set by hand: a
+claim on the wall clock); ``core`` is every other test — the pure core, deterministic and
+fast: ``./run-tests -m core``."""
+
+import inspect
 import os
 import shutil
 import subprocess
@@ -54,3 +61,56 @@ def colcon_install(tmp_path_factory) -> Path:
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return ws / "install"
+
+
+# Markers -------------------------------------------------------------------------------------
+
+ROS_FIXTURES = {"context"}
+PROCESS_FIXTURES = {"colcon_install", "wmr"}
+PROCESS_WORDS = ("subprocess.", "Popen", "pexpect")
+
+
+def _uses_ros(module) -> bool:
+    return any(getattr(v, "__name__", "").startswith(("rclpy", "wmr_control.nodes"))
+               or getattr(v, "__module__", "") and str(getattr(v, "__module__", "")).startswith(
+                   ("rclpy", "wmr_control.nodes", "ros_helpers", "nav_msgs", "sensor_msgs",
+                    "geometry_msgs", "std_msgs"))
+               for v in vars(module).values())
+
+
+def _starts_processes(fn, module) -> bool:
+    """Whether ``fn``, or a function of its module that it names, starts a process."""
+    seen = [fn]
+    code = getattr(fn, "__code__", None)
+    names = set(code.co_names) if code else set()
+    for const in (code.co_consts if code else ()):
+        if inspect.iscode(const):
+            names |= set(const.co_names)
+    seen += [vars(module)[n] for n in names if inspect.isfunction(vars(module).get(n))]
+    for f in seen:
+        try:
+            source = inspect.getsource(f)
+        except (OSError, TypeError):
+            continue
+        if any(w in source for w in PROCESS_WORDS):
+            return True
+    return False
+
+
+def pytest_configure(config):
+    for name, what in (("ros", "uses rclpy (nodes, a context, messages)"),
+                       ("subprocess", "starts wmr, a node or another program"),
+                       ("core", "the pure core: no rclpy, no process, no wall clock")):
+        config.addinivalue_line("markers", f"{name}: {what}")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        fixtures = set(getattr(item, "fixturenames", ()))
+        module = item.module
+        if fixtures & ROS_FIXTURES or _uses_ros(module):
+            item.add_marker(pytest.mark.ros)
+        if fixtures & PROCESS_FIXTURES or _starts_processes(item.function, module):
+            item.add_marker(pytest.mark.subprocess)
+        if not any(item.get_closest_marker(m) for m in ("ros", "subprocess", "realtime")):
+            item.add_marker(pytest.mark.core)

@@ -1,4 +1,4 @@
-"""Issue 25: no bad input becomes a bad voltage or a wrong answer (the last 17 holes).
+"""No bad input becomes a bad voltage or a wrong answer (the last 17 holes).
 
 Each test here failed before its fix. The CLI cases run as real processes (two at a time) and
 must end in one ``wmr: error:`` line naming the culprit, exit 2, no traceback, in bounded time.
@@ -84,7 +84,7 @@ def test_frame_ids_keep_the_rule():
                                   "markers"])
 def test_every_node_refuses_a_bad_frame_prefix_at_start_and_at_run_time(context, name):
     from rclpy.parameter import Parameter
-    from test_node_params import NODES
+    from test_node_settings import NODES
 
     bad = Parameter("tf_frame_prefix", value="/a//b/")
     with pytest.raises(ParameterError, match="empty name"):
@@ -481,6 +481,7 @@ def test_wmr_holds_a_stop_from_its_first_line(tmp_path):
 def test_importing_entry_elsewhere_changes_no_handler():
     import signal
 
-    from wmr_control.cli import entry
+    from wmr_control.base import stop
+    from wmr_control.cli import entry  # noqa: F401 - its import alone must change nothing
 
-    assert entry._before == {} and signal.getsignal(signal.SIGINT) is not entry._remember
+    assert stop._before == {} and signal.getsignal(signal.SIGINT) is not stop._remember

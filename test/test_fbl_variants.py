@@ -1,4 +1,4 @@
-"""The FBL variants' own claims (issue 12, 15): the curvature compensation's settled bearing and
+"""The FBL variants' own claims: the curvature compensation's settled bearing and
 offset on a circle, and the improved law (chord goal) ahead of every baseline."""
 
 import math
