@@ -38,11 +38,9 @@ def cmd_bringup(args: argparse.Namespace) -> int:
             prepare_output(args.record, overwrite=False)  # refused before anything starts
     if not args.record:
         refuse_idle(args, ("storage", "overwrite"), "without --record")
-    if args.base:  # the simulated diff-drive base, driven on cmd_vel (nodes/bringup.py)
+    if args.base:  # the simulated diff-drive base, driven on cmd_vel (nodes/harness.py)
         refuse_idle(args, ("trajectory", "controller", "csv", "plot"),
                     "with --base (it drives no path)")
-        from wmr_control.cli.bringup import cmd_base
-
         return cmd_base(args)
     args.trajectory = args.trajectory or "lemniscate"
     problem = namespace_problem(args.namespace)

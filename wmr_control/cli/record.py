@@ -5,11 +5,9 @@ from __future__ import annotations
 import sys
 from datetime import datetime
 
-from rclpy.utilities import remove_ros_args
-
 from wmr_control.cli.args import OneLineParser
 from wmr_control.nodes.record import Recorder, check_topic_name
-from wmr_control.nodes.spin import run_node
+from wmr_control.nodes.spin import run_node, without_ros_args
 from wmr_control.storage.bag import (
     CLOCK_TOPIC,
     GRAPH_TOPICS,
@@ -35,7 +33,7 @@ def parser(prog: str = "record") -> OneLineParser:
 def main(args: list[str] | None = None) -> int:
     argv = list(sys.argv if args is None else args)
     prog = argv[0].rsplit("/", 1)[-1] if argv and argv[0].startswith("wmr ") else "record"
-    options = parser(prog).parse_args(remove_ros_args(argv)[1:])
+    options = parser(prog).parse_args(without_ros_args(argv)[1:])
     output = options.output or default_bag_name()
     made: list[Recorder] = []
 

@@ -5,14 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-import rclpy
-from rclpy.experimental import EventsExecutor
-from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import remove_ros_args
-
-from wmr_control.base.stop import StopRequest
 from wmr_control.cli.args import OneLineParser, finite_number
-from wmr_control.nodes.replay import MIN_RATE, Player, check_fbl, parse_remaps
+from wmr_control.nodes.replay import MIN_RATE, check_fbl, parse_remaps, play_bag
+from wmr_control.nodes.spin import without_ros_args
 from wmr_control.storage.bag import (
     BagError,
 )
@@ -63,26 +58,11 @@ def run(options: argparse.Namespace, ros_args: list[str] | None = None) -> int:
               f"{result.max_error:.3g} rad/s (tolerance {tolerance:g})")
         return 0 if verdict == "PASS" else 1
     rate = 1.0 if options.rate is None else options.rate
-    offset = options.start_offset or 0.0
-    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    player = None
-    try:
-        player = Player(options.bag, options.topics, parse_remaps(options.remap or []),
-                        options.clock)
-        player.check_start_offset(offset)
-        span = (player.end_ns - player.start_ns) * 1e-9 - offset
-        player.get_logger().info(f"replaying {span:.6g} s of {options.bag} at x{rate:g}: "
-                                 f"{span / rate:.6g} s{' per pass' if options.loop else ''}")
-        executor = EventsExecutor()
-        executor.add_node(player)
-        with StopRequest() as stop:
-            player.play(executor, rate, offset, options.loop, lambda: stop.signal is not None)
-        print(f"replayed {player.published} messages from {options.bag}")
-        return 0
-    finally:
-        if player is not None:
-            player.destroy_node()
-        rclpy.try_shutdown()
+    published = play_bag(options.bag, rate, options.start_offset or 0.0, options.loop,
+                         options.topics, parse_remaps(options.remap or []), options.clock,
+                         ros_args)
+    print(f"replayed {published} messages from {options.bag}")
+    return 0
 
 
 def main(args: list[str] | None = None) -> int:
@@ -90,7 +70,7 @@ def main(args: list[str] | None = None) -> int:
     prog = argv[0] if argv and argv[0].startswith("wmr ") else "replay"
     p = OneLineParser(prog=prog, description=__doc__.splitlines()[0])
     add_arguments(p)
-    options = p.parse_args(remove_ros_args(argv)[1:])
+    options = p.parse_args(without_ros_args(argv)[1:])
     try:
         return run(options, argv)
     except BagError as exc:

@@ -24,6 +24,7 @@ from typing import Any
 
 import rclpy
 from nav_msgs.msg import Odometry
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -310,3 +311,25 @@ def check_fbl(bag: str, lockstep: bool, values: Mapping[str, Any] | None = None)
         rclpy.try_shutdown(context=context)
     return compare_refs(recorded, computed)
 
+
+def play_bag(bag: str, rate: float, offset: float, loop: bool, topics: Sequence[str] | None,
+             remaps: Mapping[str, str], clock: bool, ros_args: list[str] | None = None) -> int:
+    """Play ``bag`` (from ``offset`` s, at ``rate``, over and over with ``loop``) until its end
+    or a stop request; the number of messages published."""
+    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    player = None
+    try:
+        player = Player(bag, topics, remaps, clock)
+        player.check_start_offset(offset)
+        span = (player.end_ns - player.start_ns) * 1e-9 - offset
+        player.get_logger().info(f"replaying {span:.6g} s of {bag} at x{rate:g}: "
+                                 f"{span / rate:.6g} s{' per pass' if loop else ''}")
+        executor = EventsExecutor()
+        executor.add_node(player)
+        with StopRequest() as stop:
+            player.play(executor, rate, offset, loop, lambda: stop.signal is not None)
+        return player.published
+    finally:
+        if player is not None:
+            player.destroy_node()
+        rclpy.try_shutdown()

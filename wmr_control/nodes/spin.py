@@ -2,18 +2,19 @@
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable
 from typing import Any
 
 import rclpy
+import rclpy.logging
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
+from rclpy.utilities import remove_ros_args
 
 from wmr_control.base.spec import ParameterError
 from wmr_control.base.stop import StopRequest, ignore_stops
@@ -55,7 +56,7 @@ def _spin(factory: Callable[[], Node], stop: StopRequest) -> int:
         pass
     except ParameterError as exc:
         name = getattr(factory, "__name__", "node")
-        print(f"[{name}] invalid parameters: {exc}", file=sys.stderr)
+        rclpy.logging.get_logger(name).error(f"invalid parameters: {exc}")
         status = 1
     finally:
         if node is not None:
@@ -88,3 +89,8 @@ def spin_in_slices(executor: Any, node: Node, end: Future, carry_on: Callable[[]
             current[0] = Future()
     finally:
         node.destroy_timer(ticker)
+
+
+def without_ros_args(argv: list[str]) -> list[str]:
+    """``argv`` without its ROS arguments (``--ros-args ... [--]``), as rclpy reads them."""
+    return remove_ros_args(argv)
