@@ -2,7 +2,7 @@
 
 Every default below describes one physically consistent vehicle close to the paper's
 (Nørgaard, Poulsen, Ravn, DTU: about 80 kg, top speed about 0.8 m/s; see
-``shared/paper/ERRATA.md``), driven by two Maxon RE40 48 V motors (order no. 148867).
+``docs/errata.md``), driven by two Maxon RE40 48 V motors (order no. 148867).
 
 Parameters are addressed by dotted keys (``chassis.mass``, ``motor.gear_ratio``) that are also
 the ROS parameter names, and they load from a ROS params file (``config/robot.yaml``: a
