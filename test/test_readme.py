@@ -1,4 +1,4 @@
-"""The README stays true: its set-up commands, CI's command and the parameter tables."""
+"""The README and docs/ stay true: the set-up commands, CI's command and the parameter tables."""
 
 import re
 from pathlib import Path
@@ -8,6 +8,17 @@ from wmr_control.sim.config import all_specs
 
 REPO = Path(__file__).resolve().parents[1]
 README = (REPO / "README.md").read_text()
+PARAMETERS = (REPO / "docs" / "parameters.md").read_text()  # the tables of the keys
+
+
+def load_tables():
+    import importlib.util
+
+    script = REPO / "tools" / "param_tables.py"
+    spec = importlib.util.spec_from_file_location("param_tables", script)
+    tables = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tables)
+    return tables
 
 
 def first_commands():
@@ -23,21 +34,18 @@ def test_first_two_commands_are_the_main_job_and_the_tests():
 
 
 def test_parameter_tables_are_current():
-    """Regenerate with: .venv/bin/python tools/param_tables.py --update README.md"""
-    import importlib.util
-
-    script = REPO / "tools" / "param_tables.py"
-    spec = importlib.util.spec_from_file_location("param_tables", script)
-    tables = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tables)
+    """Regenerate with: .venv/bin/python tools/param_tables.py --update"""
+    tables = load_tables()
+    assert set(tables.PAGES) == set(tables.BLOCKS)
     for name, render in tables.BLOCKS.items():
+        page = (REPO / tables.PAGES[name]).read_text()
         begin, end = tables.markers(name)
-        assert README.split(begin, 1)[1].split(end, 1)[0] == render(), name
+        assert page.split(begin, 1)[1].split(end, 1)[0] == render(), name
 
 
 def test_every_parameter_is_documented():
     for key in all_specs():
-        assert f"`{key}`" in README, key
+        assert f"`{key}`" in PARAMETERS, key
     for name in PATHS:
         for key in path_fields(name):
-            assert f"`{key}`" in README, key
+            assert f"`{key}`" in PARAMETERS, key

@@ -1,8 +1,10 @@
 #!/usr/bin/env python3
-"""The README's parameter tables (Markdown) from the dataclasses, the one source of truth.
+"""The docs' parameter tables (Markdown) from the dataclasses, the one source of truth.
 
-``param_tables.py`` prints them; ``param_tables.py --update README.md`` rewrites the block
-between the ``<!-- params:begin -->`` and ``<!-- params:end -->`` markers.
+``param_tables.py`` prints them; ``param_tables.py --update`` rewrites each block between its
+``<!-- NAME:begin -->`` and ``<!-- NAME:end -->`` markers in the page where it lives (``PAGES``:
+``params`` in docs/parameters.md, ``nodes`` in docs/nodes.md); ``param_tables.py --update
+PAGE...`` rewrites the blocks those pages hold.
 """
 
 import math
@@ -79,24 +81,35 @@ def all_node_tables() -> str:
 
 
 BLOCKS = {"params": tables, "nodes": all_node_tables}
+REPO = Path(__file__).resolve().parents[1]
+PAGES = {"params": "docs/parameters.md", "nodes": "docs/nodes.md"}  # where each block lives
 
 
 def markers(block: str) -> tuple[str, str]:
     return f"<!-- {block}:begin -->\n", f"<!-- {block}:end -->"
 
 
-def update(readme: Path) -> None:
-    text = readme.read_text()
+def update(page: Path) -> list[str]:
+    """Rewrite the blocks ``page`` holds; return their names (none is an error)."""
+    text = page.read_text()
+    found = []
     for block, render in BLOCKS.items():
         begin, end = markers(block)
+        if begin not in text:
+            continue
         head, rest = text.split(begin, 1)
         _, tail = rest.split(end, 1)
         text = head + begin + render() + end + tail
-    readme.write_text(text)
+        found.append(block)
+    if not found:
+        raise SystemExit(f"{page}: no <!-- NAME:begin --> marker of {', '.join(BLOCKS)}")
+    page.write_text(text)
+    return found
 
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--update"]:
-        update(Path(sys.argv[2]))
+        for page in sys.argv[2:] or sorted({REPO / p for p in PAGES.values()}):
+            update(Path(page))
     else:
         sys.stdout.write(tables() + "\n" + all_node_tables())
