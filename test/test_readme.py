@@ -1,7 +1,9 @@
-"""The README and docs/ stay true: the set-up commands, CI's command and the parameter tables."""
+"""The README and docs/ stay true: the set-up commands, CI's command, the parameter tables and
+the links between the pages."""
 
 import re
 from pathlib import Path
+from urllib.parse import unquote
 
 from wmr_control.paths.reference import PATHS, path_fields
 from wmr_control.sim.config import all_specs
@@ -9,6 +11,7 @@ from wmr_control.sim.config import all_specs
 REPO = Path(__file__).resolve().parents[1]
 README = (REPO / "README.md").read_text()
 PARAMETERS = (REPO / "docs" / "parameters.md").read_text()  # the tables of the keys
+PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
 
 
 def load_tables():
@@ -49,3 +52,64 @@ def test_every_parameter_is_documented():
     for name in PATHS:
         for key in path_fields(name):
             assert f"`{key}`" in PARAMETERS, key
+
+
+# Links ---------------------------------------------------------------------------------------
+
+LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
+
+
+def without_code_blocks(text: str) -> str:
+    return re.sub(r"^```.*?^```", "", text, flags=re.S | re.M)
+
+
+def prose(text: str) -> str:
+    """The text without fenced code blocks and code spans (whose brackets are no links)."""
+    return re.sub(r"`[^`\n]*`", "", without_code_blocks(text))
+
+
+def anchors(text: str) -> set[str]:
+    """The anchors GitHub gives the headings of a page."""
+    seen: dict[str, int] = {}
+    out = set()
+    for heading in re.findall(r"^#{1,6}\s+(.*?)\s*#*\s*$", without_code_blocks(text), re.M):
+        slug = re.sub(r"[^\w\- ]", "", heading.lower().replace("`", "")).replace(" ", "-")
+        n = seen.get(slug, 0)
+        seen[slug] = n + 1
+        out.add(slug if n == 0 else f"{slug}-{n}")
+    return out
+
+
+def links(page: Path):
+    for target in LINK.findall(prose(page.read_text())):
+        if re.match(r"[a-z][a-z0-9+.-]*:", target):  # https:, mailto: ...
+            continue
+        yield target
+
+
+def test_every_relative_link_resolves():
+    """Every relative link and image of README.md and docs/*.md names a file of the repository
+    (and where it names a heading of a page, that heading exists); none leaves the repository."""
+    problems = []
+    for page in PAGES:
+        for target in links(page):
+            path, _, anchor = unquote(target).partition("#")
+            file = (page.parent / path).resolve() if path else page
+            if not file.is_relative_to(REPO) or not file.is_file():
+                problems.append(f"{page.relative_to(REPO)}: {target}: no such file")
+            elif anchor and file.suffix == ".md" and anchor not in anchors(file.read_text()):
+                problems.append(f"{page.relative_to(REPO)}: {target}: no such heading")
+    assert not problems, "\n".join(problems)
+
+
+def test_the_readme_links_every_docs_page():
+    readme_links = set(links(REPO / "README.md"))
+    assert "docs/convergence.md" in readme_links
+    for page in PAGES[1:]:
+        assert f"docs/{page.name}" in readme_links, f"README does not link docs/{page.name}"
+
+
+def test_no_page_cites_the_shared_folder():
+    """The errata are docs/errata.md; nothing points outside the repository."""
+    for page in PAGES:
+        assert "../shared" not in page.read_text(), page.relative_to(REPO)
