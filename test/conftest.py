@@ -97,13 +97,6 @@ def _starts_processes(fn, module) -> bool:
     return False
 
 
-def pytest_configure(config):
-    for name, what in (("ros", "uses rclpy (nodes, a context, messages)"),
-                       ("subprocess", "starts wmr, a node or another program"),
-                       ("core", "the pure core: no rclpy, no process, no wall clock")):
-        config.addinivalue_line("markers", f"{name}: {what}")
-
-
 def pytest_collection_modifyitems(config, items):
     for item in items:
         fixtures = set(getattr(item, "fixturenames", ()))

@@ -1,7 +1,7 @@
 """Tracking metrics from a time series (a simulation's rows, a CSV, later a bag).
 
-Inputs are the ``loop.COLUMNS`` series; nothing here needs the simulator, so the same numbers
-come out of any source of the same signals:
+Inputs are the ``analysis.series.COLUMNS`` series; nothing here needs the simulator, so the
+same numbers come out of any source of the same signals:
 
 * ``e_l`` (eq. 8, ``d - rho``) and ``e_theta``: RMS and max of the magnitude;
 * cross-track distance: the lateral distance from the robot's reference point R to the

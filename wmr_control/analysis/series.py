@@ -1,4 +1,4 @@
-"""Time series of a run from the graph's signals (no ROS): the ``loop.COLUMNS`` of a batch run.
+"""Time series of a run from the graph's signals (no ROS): the :data:`COLUMNS` of a batch run.
 
 Each signal (carrot, pose, errors, references, wheels, voltages) arrives as stamped samples.
 Rows are built at the stamps of the pose (odometry); every other signal contributes its latest
@@ -163,7 +163,7 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
 
 def bag_series(path: str | Path, robot: RobotParams, namespace: str | None = None
                ) -> dict[str, np.ndarray]:
-    """The run in a bag as the ``loop.COLUMNS`` time series (header stamps, not bag times)."""
+    """The run in a bag as the :data:`COLUMNS` time series (header stamps, not bag times)."""
     topics = run_topics(path, namespace)
     by_topic = {v: k for k, v in topics.items()}
     to_amps = 1.0 / (robot.motor.gear_ratio * robot.motor.torque_constant)

@@ -1,4 +1,5 @@
-"""TODO: wmr_control/analysis/summary.py"""
+"""A sweep's summary: how many runs finished, the best and worst run of one metric, and the
+percentiles of every metric over the finished runs (``wmr sweep``'s ``--summary``)."""
 
 from __future__ import annotations
 

@@ -9,7 +9,7 @@ drift.
 
 :func:`load_blocks` is the one step that imports numba and compiles every block defined so far for
 its signature (numba's eager compilation) or loads its machine code from the cache, with stop
-signals held (:func:`~wmr_control.base.stop.held_stops`: LLVM calls back into Python, and a
+signals held (``base.stop.held_stops``: LLVM calls back into Python, and a
 KeyboardInterrupt there was printed and dropped). The nodes call it as they are built, ``wmr``
 before a run, the sweep pool's fork server before it forks, and the set-up (``tools/venv.sh``,
 ``colcon build``) through :mod:`wmr_control.sim.warm`, so that a fresh clone's first run finds

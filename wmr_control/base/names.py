@@ -1,4 +1,5 @@
-"""TODO: wmr_control/base/names.py"""
+"""ROS naming rules, as rcl applies them: namespaces and frame ids (tokens of letters, digits
+and underscores), checked before a name reaches a node."""
 
 from __future__ import annotations
 

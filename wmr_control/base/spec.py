@@ -1,13 +1,9 @@
-"""Robot and motor parameters: defined once, with units, sources and validation.
-
-Every default below describes one physically consistent vehicle close to the paper's
-(Nørgaard, Poulsen, Ravn, DTU: about 80 kg, top speed about 0.8 m/s; see
-``docs/errata.md``), driven by two Maxon RE40 48 V motors (order no. 148867).
+"""Parameters with units, sources and bounds: :class:`Spec` and the ``param`` / ``positive`` /
+``non_negative`` fields of a :class:`ParamGroup` dataclass, validated before they apply.
 
 Parameters are addressed by dotted keys (``chassis.mass``, ``motor.gear_ratio``) that are also
-the ROS parameter names, and they load from a ROS params file (``config/robot.yaml``: a
-``/**:`` section with ``ros__parameters``). A value of 0 for a friction, saturation or dead-zone
-parameter switches that effect off.
+the ROS parameter names; :func:`split_groups` sorts keys by group, :func:`nest` and
+:func:`flatten` turn them into a params file's shape and back.
 """
 
 from __future__ import annotations

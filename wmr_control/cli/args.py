@@ -1,4 +1,6 @@
-"""TODO: wmr_control/cli/args.py"""
+"""Argument types and rules shared by the ``wmr`` subcommands and the ``record`` / ``replay``
+executables: one-line usage errors (exit 2), finite numbers within bounds, ``--set KEY=VALUE``
+and ``--params-file`` values, and the refusal of options that would do nothing."""
 
 from __future__ import annotations
 

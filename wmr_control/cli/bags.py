@@ -1,4 +1,5 @@
-"""TODO: wmr_control/cli/bags.py"""
+"""``wmr analyze`` (the metrics and figure of a recorded run, its wheel odometry's drift) and
+``wmr reindex`` (a bag's metadata rebuilt from its storage file)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,6 @@
-"""TODO: wmr_control/cli/bringup.py"""
+"""``wmr bringup``: the ROS graph in this process (the four nodes and a monitor, lockstep,
+``/clock`` or wall time), its metrics, figure and bag; ``wmr bringup --base``: the simulated
+diff-drive base driven on cmd_vel. The graph itself is :mod:`wmr_control.nodes.harness`."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Console entries (``wmr`` and the node executables): each catches a stop from its first act
-(:func:`~wmr_control.base.stop.capture_early`), so a Ctrl-C, SIGTERM or SIGHUP while the
+(``base.stop.capture_early``), so a Ctrl-C, SIGTERM or SIGHUP while the
 modules load ends as quietly as one later — ``wmr`` with exit status 130 and no traceback, a
 node by not starting. Nothing here imports more than the standard library until then."""
 

@@ -1,4 +1,5 @@
-"""TODO: wmr_control/cli/outputs.py"""
+"""What ``wmr`` writes: output files checked before a run and written whole or not at all,
+CSV and JSON bytes (JSON without NaN), the paper-style figure, and progress lines."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""TODO: wmr_control/cli/record.py"""
+"""record: record the graph's topics into a rosbag2 bag (MCAP or sqlite3), without rosbag2."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""TODO: wmr_control/cli/replay.py"""
+"""replay: play a rosbag2 bag back onto the graph, or regression-test fbl_controller against it."""
 
 from __future__ import annotations
 

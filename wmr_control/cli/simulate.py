@@ -1,4 +1,6 @@
-"""TODO: wmr_control/cli/simulate.py"""
+"""``wmr simulate``: one batch run without ROS (the compiled loop, or the step-by-step one for
+the other controllers, the kinematic plant, faults and noise), its metrics, CSV, JSON and
+figure; ``--open-loop`` for constant voltages."""
 
 from __future__ import annotations
 

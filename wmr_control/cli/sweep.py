@@ -1,4 +1,4 @@
-"""``wmr sweep`` and ``wmr tune``: the thin commands over :mod:`sweep` and :mod:`tune`."""
+"""``wmr sweep`` and ``wmr tune``: the thin commands over ``sim.sweep`` and ``sim.tune``."""
 
 from __future__ import annotations
 

@@ -139,7 +139,7 @@ def outer_law(controller: str, groups: Any, wheel_radius: float, track_width: fl
               pose: Pose, carrot: CarrotPoint) -> FblOutput:
     """The outer loop ``controller`` at one sample. ``groups`` holds each controller's
     parameters as attributes named as in :data:`CONTROLLERS` (``fbl``, ``carrot``, ...): a
-    ``loop.LoopConfig`` or a node's settings. Every law also gets ``groups.fbl`` (the
+    ``sim.config.LoopConfig`` or a node's settings. Every law also gets ``groups.fbl`` (the
     wheel-speed limit)."""
     _, law = CONTROLLERS[controller]
     return law(getattr(groups, controller), groups.fbl, wheel_radius, track_width, pose,

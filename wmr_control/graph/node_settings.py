@@ -1,6 +1,6 @@
 """Settings of the ROS nodes that the batch loop does not have (rates, start pose, carrot).
 
-Plain parameter groups like those of ``params.py``: the nodes declare them as ROS parameters
+Plain parameter groups like those of ``base/spec.py``: the nodes declare them as ROS parameters
 and validate through them, so the rules live here, next to the core, not in the node glue.
 """
 

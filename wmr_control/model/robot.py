@@ -1,4 +1,11 @@
-"""TODO: wmr_control/model/robot.py"""
+"""The robot's parameters, defined once with units, sources and bounds: the chassis (eq. 1-4)
+and the two DC motors (eq. 5-6, Fig. 2), shared by the plant, the controllers and the nodes.
+
+Every default describes one physically consistent vehicle close to the paper's (Nørgaard,
+Poulsen, Ravn, DTU: about 80 kg, top speed about 0.8 m/s; see ``docs/errata.md``), driven by
+two Maxon RE40 48 V motors (order no. 148867). A value of 0 for a friction, saturation or
+dead-zone parameter switches that effect off.
+"""
 
 from __future__ import annotations
 

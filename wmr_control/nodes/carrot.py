@@ -11,11 +11,11 @@ every ``/clock`` tick.
 
 The start: the carrot starts ``lead`` (default 5 cm, ``fbl.rho``'s default: set them together)
 ahead of the robot along the path, at rest, and reaches the path's timing over ``ramp``
-(``path_clock.CarrotStart``): a robot on the path's start heading at it starts with ``e_l = 0``,
+(``paths.clock.CarrotStart``): a robot on the path's start heading at it starts with ``e_l = 0``,
 ``e_theta = 0``, no reverse and no saturation. ``lead = 0``, ``ramp = 0`` is the paper's start.
 A plan, a goal, a reset and a resumed path start the same way, ``lead`` ahead of the point of
 the path nearest the robot. ``corner.min_radius > 0`` slows the carrot where the path turns
-fast (``path_clock.CornerSchedule``, as ``wmr simulate``'s ``corner.*``).
+fast (``paths.clock.CornerSchedule``, as ``wmr simulate``'s ``corner.*``).
 
 Path time: in simulated time the path starts at time 0, so a restarted carrot carries on where
 the path's clock is. In real time a (re)started carrot waits for the robot's first ``odom``

@@ -1,4 +1,5 @@
-"""TODO: wmr_control/nodes/diagnostics.py"""
+"""``/diagnostics`` for every node: one status per node (diagnostic_updater's period), its
+level the worst of its problems (stale or missing inputs, rates, refused values)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""``wmr bringup``: the four nodes in one process (one executor), plus a monitor that turns the
-messages it receives into the run's time series and metrics; ``wmr bringup --base``: the
-simulated diff-drive base (sim_plant, pid_controller, diff_drive) driven on cmd_vel.
+"""The graph in one process, for ``wmr bringup``: the four nodes (one executor), plus a monitor
+that turns the messages it receives into the run's time series; and the simulated diff-drive
+base (sim_plant, pid_controller, diff_drive) driven on cmd_vel.
 
 Keys are those of ``wmr simulate`` (``chassis.mass``, ``fbl.k_l``, ``pid.kp``,
 ``lemniscate.size``, ``initial.x``, ``sim.physics_dt``) and go to the nodes that own them, so a

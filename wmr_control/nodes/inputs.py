@@ -1,4 +1,6 @@
-"""TODO: wmr_control/nodes/inputs.py"""
+"""What a node does with an input before it trusts it: count and log what is refused
+(:class:`InputGuard`), hold commands to zero when they stop being trustworthy
+(:class:`CommandGuard`), and the message-level checks of poses and odometry."""
 
 from __future__ import annotations
 

@@ -1,4 +1,6 @@
-"""TODO: wmr_control/nodes/messages.py"""
+"""Messages to and from the core's types: stamps, yaw quaternions, poses, the carrot as
+``nav_msgs/Odometry``, wheel pairs as ``sensor_msgs/JointState`` (left joint first); the QoS
+profiles of the graph's data and latched topics."""
 
 from __future__ import annotations
 

@@ -1,4 +1,6 @@
-"""What the nodes share: parameters from the core's dataclasses, message conversion, main()."""
+"""ROS parameters from the core's dataclasses: declared with their units, ranges and
+descriptions, validated as a whole before any applies (:class:`ParamBinding`), and the frame
+names and prefixes the nodes take."""
 
 from __future__ import annotations
 
@@ -198,7 +200,7 @@ def one_of(*choices: str) -> Callable[[str], str]:
 
 
 def frame_prefix(value: str) -> str:
-    """A ``tf_frame_prefix`` (the rules of :func:`params.frame_id_problem`), or
+    """A ``tf_frame_prefix`` (the rules of ``base.names.frame_id_problem``), or
     ParameterError: the same check at start, from a params file and at run time."""
     problem = frame_id_problem(value, prefix=True)
     if problem:
@@ -239,7 +241,7 @@ class FrameNames:
 
 
 def frame_name(value: str) -> str:
-    """A frame id parameter (:func:`params.frame_id_problem`), or ParameterError."""
+    """A frame id parameter (``base.names.frame_id_problem``), or ParameterError."""
     problem = frame_id_problem(value)
     if problem:
         raise ParameterError(problem)

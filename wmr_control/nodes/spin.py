@@ -1,4 +1,5 @@
-"""TODO: wmr_control/nodes/spin.py"""
+"""Spinning nodes: one node until a stop request (``run_node``, every executable's main), a
+graph in slices that a stop can end (``spin_in_slices``), and ROS arguments stripped from argv."""
 
 from __future__ import annotations
 

@@ -1,4 +1,6 @@
-"""TODO: wmr_control/sim/config.py"""
+"""The configuration of a batch run: the simulation's own keys (``sim.*``), the start pose, the
+controllers' groups, faults, and every key of ``wmr simulate`` validated into one
+:class:`LoopConfig` (:func:`loop_config`); what a run may cost (:func:`check_run_cost`)."""
 
 from __future__ import annotations
 
@@ -58,7 +60,7 @@ class SimParams(ParamGroup):
 class InitialPose(ParamGroup):
     """Start pose; NaN fields mean "on the path's start, heading at the carrot" (see
     :meth:`resolve`). ``lead`` and ``ramp``: how the carrot starts, as the carrot node's
-    (``path_clock.CarrotStart``)."""
+    (``paths.clock.CarrotStart``)."""
 
     prefix = "initial"
 
@@ -201,7 +203,7 @@ CONTROLLER_GROUPS: dict[str, type[ParamGroup]] = {
 def loop_config(values: Mapping[str, Any], plant: str = "dynamic",
                 robot: RobotParams | None = None, controller: str = "fbl") -> LoopConfig:
     """A validated :class:`LoopConfig` from dotted keys (robot, ``fbl.``, ``pid.``, ``sim.``,
-    ``initial.``); path keys (``lemniscate.size``) are left to :func:`paths.make_path`."""
+    ``initial.``); path keys (``lemniscate.size``) are left to ``paths.reference.make_path``."""
     groups = split_groups(values, (*RobotParams.GROUPS, *CONTROLLER_GROUPS), ignored=PATHS)
     robot_values = {k: v for g in RobotParams.GROUPS for k, v in groups[g].items()}
     return LoopConfig(

@@ -1,6 +1,6 @@
 """Region of attraction: does the closed loop converge from a start off the path?
 
-A map runs the closed loop (the same :func:`loop.run_closed_loop` as ``wmr simulate``) from a
+A map runs the closed loop (the same ``sim.loop.run_closed_loop`` as ``wmr simulate``) from a
 grid of starts around a path's start pose and judges each by its last ``window`` seconds
 against the start on the path (``initial.*`` unset: on the path's start, heading at the
 carrot). A start **converges** when, over that window,
@@ -16,7 +16,7 @@ also reports when it settled: the first time from which ``|e_l|`` stays within `
 
 A start is ``(heading, offset, along)``: the heading [rad] relative to the on-path start's,
 the robot moved ``offset`` [m] to the left of it and ``along`` [m] ahead along it. Runs go
-through :func:`sweep.pool` (every core) unless ``workers`` is 1.
+through ``sim.pool.pool`` (every core) unless ``workers`` is 1.
 """
 
 from __future__ import annotations
@@ -178,7 +178,7 @@ def run_map(spec: MapSpec, workers: int | None = None
 
 def _map(spec: MapSpec, poses: list[Pose | None], workers: int | None
          ) -> list[tuple[str, float, float, float]]:
-    """:func:`_run` for every pose, in order: here (``workers`` 1) or on :func:`sweep.pool`
+    """:func:`_run` for every pose, in order: here (``workers`` 1) or on ``sim.pool.pool``
     (stopped at once on an error or Ctrl-C)."""
     if workers == 1:
         return [_run(spec, pose) for pose in poses]

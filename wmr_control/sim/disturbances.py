@@ -1,6 +1,6 @@
 """Disturbances mid-run and how long the closed loop takes to get over them (no ROS).
 
-Each event acts on :class:`loop.ClosedLoop` as the real thing acts on the graph:
+Each event acts on ``sim.loop.ClosedLoop`` as the real thing acts on the graph:
 
 * :class:`Push` — the robot put down ``lateral`` metres to the left of where it is, at rest:
   what an ``initialpose`` (RViz's 2D Pose Estimate) does to ``sim_plant``;
@@ -73,7 +73,7 @@ Event = Push | Restart | HeldWheel | Sag
 def run_disturbed(path: Path, config: LoopConfig, duration: float,
                   event: Event | None) -> dict[str, np.ndarray]:
     """The closed loop for ``duration`` seconds with ``event`` (None: undisturbed), stepped
-    block by block as the nodes run it; the series of ``loop.COLUMNS``."""
+    block by block as the nodes run it; the series of ``analysis.series.COLUMNS``."""
     loop = ClosedLoop(path, config)
     start = loop.plant.state.pose
     period = config.pid.period

@@ -1,4 +1,6 @@
-"""TODO: wmr_control/sim/pool.py"""
+"""Processes for many runs: a fork-server pool whose workers start with the blocks loaded
+and leave Ctrl-C to the parent, its prompt stop, and a bounded connection to a Dask
+scheduler."""
 
 from __future__ import annotations
 
@@ -33,7 +35,7 @@ def pool(workers: int | None = None) -> ProcessPoolExecutor:
 
 
 class _Pool(ProcessPoolExecutor):
-    """A process pool whose workers start with stops held (:func:`entry.held_stops`): a
+    """A process pool whose workers start with stops held (``base.stop.held_stops``): a
     Ctrl-C while a worker starts (the fork server's first second) is delivered once it is
     registered, so ``stop_pool`` ends it; cut in half, it was forked unregistered, outlived the
     pool and printed a ``SemLock._rebuild`` traceback."""

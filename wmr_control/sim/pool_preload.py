@@ -1,4 +1,4 @@
-"""Imported by the sweep pool's fork server (:func:`~wmr_control.sim.pool.pool`) before
+"""Imported by the sweep pool's fork server (``sim.pool.pool``) before
 anything else, so that every worker it forks starts ready:
 
 * one BLAS/OpenMP thread per worker process, set before numpy's import: the pool already runs
@@ -6,7 +6,7 @@ anything else, so that every worker it forks starts ready:
   bench/sweep.py: a one-process sweep used 1.26 cores, and two workers ran 1.57x faster than
   one instead of 1.94x). Values the caller set are kept;
 * every compiled block loaded once, here (numba's import and its disk cache, ~1 s), instead of
-  in each worker (:func:`~wmr_control.sim.warm.warm_cache`), and a short run of the compiled
+  in each worker (``sim.warm.warm_cache``), and a short run of the compiled
   loop for the imports of a run. Forked workers inherit the machine code.
 """
 

@@ -1,7 +1,7 @@
 """Many runs at once: a grid or a random sample over any simulation key (``wmr sweep``).
 
-Every run is one ordinary batch run — :func:`loop.loop_config`, :func:`paths.make_path`,
-:func:`loop.run_closed_loop` and :func:`metrics.tracking_metrics`, exactly as ``wmr simulate``
+Every run is one ordinary batch run — ``sim.config.loop_config``, ``paths.reference.make_path``,
+``sim.loop.run_closed_loop`` and ``analysis.metrics.tracking_metrics``, exactly as ``wmr simulate``
 calls them — so a sweep's row equals the ``wmr simulate`` run with the same keys. Runs are
 spread over a process pool (every core by default) or a Dask distributed cluster; the rows
 come back in run order, each written as soon as every run before it is done.
@@ -41,7 +41,7 @@ class SweepError(RuntimeError):
 @dataclass(frozen=True)
 class SweepSpec:
     """What every run shares: the path, the fixed keys (``--set``, ``--params-file``), the
-    plant, the controller and the faults (those of :class:`loop.Faults`)."""
+    plant, the controller and the faults (those of ``sim.config.Faults``)."""
 
     trajectory: str
     duration: float | None = None  # None: the path's own
@@ -94,7 +94,7 @@ def prepare(spec: SweepSpec, point: Mapping[str, float]) -> Prepared:
 
 def run_point(spec: SweepSpec, point: Mapping[str, float]) -> dict[str, Any]:
     """One run: ``{"status": "ok", metrics...}``, or ``{"status": "diverged: ..."}`` for a run
-    whose state stopped being finite (:class:`loop.SimulationError`)."""
+    whose state stopped being finite (``sim.config.SimulationError``)."""
     run = prepare(spec, point)
     try:
         result = run_closed_loop(run.path, run.config, run.duration, faults=run.faults)

@@ -1,4 +1,5 @@
-"""TODO: wmr_control/sim/sweep_spec.py"""
+"""What a sweep varies: ``--grid KEY=LO:HI:N`` axes, ``--random KEY=DIST:A:B`` draws and
+fixed ``KEY=VALUE`` values, parsed into the points of a sweep (grids multiply)."""
 
 from __future__ import annotations
 

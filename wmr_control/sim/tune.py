@@ -1,13 +1,13 @@
 """Gain tuning (``wmr tune``): ``scipy.optimize.differential_evolution`` over chosen keys.
 
-The cost of one run (a batch run of :mod:`sweep`, the same as ``wmr simulate``) is, in metres::
+The cost of one run (a batch run of ``sim.sweep``, the same as ``wmr simulate``) is, in metres::
 
     J = cross_track_rms_settled_m                      (RMS cross-track after the start)
         + energy_weight * energy_j                     [m/J] x [J]
         + saturation_weight * voltage_saturation_share [m] x [1]
 
 and ``PENALTY`` (10 m, far above any tracking run) plus the run's max cross-track for a run
-that is unstable or diverging: its state stopped being finite (:class:`loop.SimulationError`)
+that is unstable or diverging: its state stopped being finite (``sim.config.SimulationError``)
 or its cross-track exceeded ``diverge_m`` (0.5 m by default). The optimiser's population is
 evaluated through ``workers`` (a process pool's ``map`` or a Dask client's), within the given
 bounds and a budget of runs (population x generations, no polishing).
@@ -46,7 +46,7 @@ class Weights:
 
 
 def cost_of(row: Mapping[str, Any], w: Weights) -> float:
-    """The cost J of one run's row (:func:`sweep.run_point`)."""
+    """The cost J of one run's row (``sim.sweep.run_point``)."""
     if row["status"] != "ok" or not row["cross_track_max_m"] <= w.diverge_m:
         extra = row.get("cross_track_max_m")
         return PENALTY + (min(extra, PENALTY) if isinstance(extra, float) and

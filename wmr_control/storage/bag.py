@@ -1,5 +1,6 @@
-"""rosbag2 bags without ROS (the ``rosbags`` library): writing serialized messages, reading a
-run back as the ``loop.COLUMNS`` time series, and clear errors for bags that are not usable.
+"""rosbag2 bags without ROS (the ``rosbags`` library): writing serialized messages, reading
+them back (the run's time series: ``analysis.series.bag_series``), and clear errors for bags
+that are not usable.
 
 The bags are what Jazzy's ``ros2 bag record`` writes: metadata version 9, MCAP (default) or
 sqlite3 storage, each topic with its offered QoS profiles and its type description hash. What

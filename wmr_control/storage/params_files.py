@@ -1,4 +1,6 @@
-"""TODO: wmr_control/storage/params_files.py"""
+"""ROS params files, read as rcl reads them: YAML typed as rcl types scalars (``1e-6`` a float,
+``1:30`` a string), sections per node name, refused aliases and depth, bounded size; the robot
+loaded from one; ``KEY=VALUE`` assignments typed the same way."""
 
 from __future__ import annotations
 
