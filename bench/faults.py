@@ -22,11 +22,11 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import rclpy
 from nav_msgs.msg import Odometry
+from processes import executable
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -68,9 +68,6 @@ def batch_runs(duration: float = 40.0) -> dict[str, dict]:
                       "max_abs_voltage": float(np.max(np.abs(np.r_[s["u_r"], s["u_l"]])))}
     return out
 
-
-def executable(name: str) -> str:
-    return str(Path(sys.executable).with_name(name))
 
 
 class GraphMonitor:

@@ -20,13 +20,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import signal
 import subprocess
 import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -34,6 +32,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TransformStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
+from processes import cpu_seconds, executable
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -48,16 +47,8 @@ from wmr_control.nodes.messages import DATA_QOS, to_ns
 from wmr_control.nodes.spin import spin_in_slices
 
 NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller")
-CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
-def executable(name: str) -> str:
-    return shutil.which(name) or str(Path(sys.executable).with_name(name))
-
-
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime + stime
 
 
 def start_graph(extra: dict[str, list[str]]) -> dict[str, subprocess.Popen]:

@@ -9,12 +9,12 @@ Pinned to one CPU (subprocesses inherit it), it prints:
     factor of the simulation loop (``run.wall_time_s`` of ``--json``) and of the whole command
     (start-up, cache load, metrics included), medians of ``--repeats``;
 (c) the position error against the same run with a ten-times-finer plant step;
-(d) the ratio to the previous core, the last commit before the compiled one (the commit that
-    added ``wmr_control/base/jit.py``, first parent), exported with ``git archive`` and timed in a
-    subprocess in this same run, alternating with the current one (its ``run_closed_loop``
-    wall time, the loop alone, in both). Skipped outside a git checkout.
+(d) with ``--baseline REV``: the ratio to the package at that revision (e.g. the last commit
+    before the compiled loop, ``--baseline 'HEAD~100'``), exported with ``git archive`` and
+    timed in a subprocess in this same run, alternating with the current one (its
+    ``run_closed_loop`` wall time, the loop alone, in both).
 
-Run: .venv/bin/python bench/simulate.py
+Run: .venv/bin/python bench/simulate.py [--baseline REV]
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import statistics
 import subprocess
 import sys
@@ -31,39 +30,33 @@ import time
 from pathlib import Path
 
 import numpy as np
+from processes import ROOT, executable, export_tree, pin_to_one_core
 
 from wmr_control.paths.reference import make_path
 from wmr_control.sim.config import loop_config
 from wmr_control.sim.loop import run_closed_loop
 
-ROOT = Path(__file__).resolve().parents[1]
-
-# Times run_closed_loop of the wmr_control found first on sys.path[0] (argv[1]): the editable
-# install's finder is removed so that an exported old tree is imported, not this checkout.
+# Times run_closed_loop of the wmr_control on PYTHONPATH (a tree exported by --baseline, or
+# this checkout), in the layout of its revision.
 TIMER = """
-import sys, time
-sys.meta_path[:] = [f for f in sys.meta_path if "editable" not in repr(f).lower()]
-sys.path.insert(0, sys.argv[1])
-import wmr_control
-assert wmr_control.__path__[0].startswith(sys.argv[1]), wmr_control.__path__
-from wmr_control.sim.loop import loop_config, run_closed_loop
-from wmr_control.paths.reference import make_path
-duration = float(sys.argv[2])
+import sys
+try:
+    from wmr_control.paths.reference import make_path
+    from wmr_control.sim.config import loop_config
+    from wmr_control.sim.loop import run_closed_loop
+except ImportError:  # a revision before the subpackages
+    from wmr_control.loop import loop_config, run_closed_loop
+    from wmr_control.paths import make_path
+duration = float(sys.argv[1])
 run_closed_loop(make_path("lemniscate"), loop_config({}), 1.0)  # warm: imports, cache load
 result = run_closed_loop(make_path("lemniscate"), loop_config({}), duration)
 print(result.wall_time, result.energy_j)
 """
 
 
-def pin_to_one_core() -> int:
-    cpu = min(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, {cpu})
-    return cpu
-
-
 def time_cli(duration: float, env: dict[str, str]) -> tuple[float, float]:
     """(whole-command wall time, simulation loop wall time) [s] of one fresh `wmr simulate`."""
-    exe = shutil.which("wmr") or str(Path(sys.executable).with_name("wmr"))
+    exe = executable("wmr")
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "m.json"
         start = time.perf_counter()
@@ -76,27 +69,10 @@ def time_cli(duration: float, env: dict[str, str]) -> tuple[float, float]:
 
 def time_core(tree: Path, duration: float, env: dict[str, str]) -> tuple[float, float]:
     """(loop wall time [s], energy [J]) of run_closed_loop from the package in ``tree``."""
-    out = subprocess.run([sys.executable, "-c", TIMER, str(tree), str(duration)], check=True,
+    env = {**env, "PYTHONPATH": str(tree)}
+    out = subprocess.run([sys.executable, "-c", TIMER, str(duration)], check=True,
                          capture_output=True, text=True, env=env).stdout.split()
     return float(out[0]), float(out[1])
-
-
-def previous_core(tmp: Path) -> tuple[str, Path] | None:
-    """(commit, exported tree) of the core before the compiled one, or None without git."""
-    def git(*args: str) -> str:
-        return subprocess.run(["git", "-C", str(ROOT), *args], check=True, capture_output=True,
-                              text=True).stdout.strip()
-    try:
-        added = git("log", "--diff-filter=A", "--format=%H", "--", "wmr_control/base/jit.py")
-        rev = git("rev-parse", "--short", added.splitlines()[-1] + "^1")
-    except (OSError, subprocess.CalledProcessError, IndexError):
-        return None
-    tree = tmp / "previous"
-    tree.mkdir()
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "wmr_control"],
-                             check=True, capture_output=True).stdout
-    subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
-    return rev, tree
 
 
 def step_error(duration: float, base_dt: float) -> dict[str, float]:
@@ -118,6 +94,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=360.0)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--baseline", metavar="REV",
+                        help="also time the loop of the package at this git revision")
     args = parser.parse_args()
     cpu = pin_to_one_core()
     d = args.duration
@@ -125,7 +103,7 @@ def main() -> int:
         env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / "numba-cache")}
         cold_total, cold_loop = time_cli(d, env)  # (a): compiles into the empty cache
         runs = [time_cli(d, env) for _ in range(args.repeats)]  # (b): loads it
-        previous = previous_core(Path(tmp))
+        previous = export_tree(args.baseline, Path(tmp) / "baseline") if args.baseline else None
         ratios, old_times, new_times = [], [], []
         if previous is not None:  # (d): alternating, same CPU, same cache
             for _ in range(args.repeats):
@@ -147,12 +125,12 @@ def main() -> int:
           f"max {err['max_m'] * 1e3:.4f} mm, rms {err['rms_m'] * 1e3:.4f} mm, "
           f"final {err['final_m'] * 1e3:.4f} mm")
     if previous is None:
-        print("(d) previous core: not in a git checkout, skipped")
+        print("(d) baseline: none given (--baseline REV), skipped")
     else:
         same = "same" if old_energy == new_energy else f"{old_energy!r} vs {new_energy!r}"
-        print(f"(d) previous core ({previous[0]}) loop {rtf(d, old_times)}")
+        print(f"(d) baseline ({previous[0]}) loop {rtf(d, old_times)}")
         print(f"    this core loop   {rtf(d, new_times)}")
-        print(f"    ratio (previous / this, paired runs) median {statistics.median(ratios):.1f}x "
+        print(f"    ratio (baseline / this, paired runs) median {statistics.median(ratios):.1f}x "
               f"(range {min(ratios):.1f}-{max(ratios):.1f}x); energy {same}")
     return 0
 

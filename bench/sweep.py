@@ -10,18 +10,14 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import threading
 import time
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from wmr_control.analysis.plots import plot_sweep
-from wmr_control.sim.pool import pool  # noqa: E402
+from wmr_control.sim.pool import pool
 from wmr_control.sim.sweep import SweepSpec, run_sweep
 from wmr_control.sim.sweep_spec import parse_grid, points
-from wmr_control.sim.tune import Weights, compare, format_comparison, parse_bound, tune  # noqa: E402
+from wmr_control.sim.tune import Weights, compare, format_comparison, parse_bound, tune
 
 
 class CpuMeter:
