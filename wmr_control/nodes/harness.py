@@ -10,9 +10,10 @@ lockstep bringup and a batch run of the same keys compute the same thing.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import rclpy
@@ -32,6 +33,7 @@ from wmr_control.graph.launch_plan import clock_topic
 from wmr_control.graph.routing import BASE_ROUTES, GRAPH_ROUTES, Route, known_patterns, route_keys
 from wmr_control.model.robot import RobotParams
 from wmr_control.nodes.carrot import Carrot
+from wmr_control.nodes.diff_drive import DiffDrive
 from wmr_control.nodes.fbl_controller import FblController
 from wmr_control.nodes.messages import DATA_QOS, pose_of, to_ns
 from wmr_control.nodes.pid_controller import PidController
@@ -43,6 +45,7 @@ from wmr_control.sim.config import loop_config
 from wmr_control.storage.bag import BagError
 from wmr_control.storage.cdr import read_joint_state, read_odometry, read_vector3_stamped
 
+N = TypeVar("N", bound=Node)
 DRAIN_S = 0.3  # wall seconds to let the last messages reach the monitor
 
 
@@ -160,102 +163,134 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
     overrides = node_overrides(trajectory, values, lockstep, sim_clock, real_time_factor or 1.0,
                                controller)
     robot = loop_config(values).robot
-    context = rclpy.Context()
-    # No rclpy signal handlers: a stop request (Ctrl-C, SIGTERM, SIGHUP) is a flag checked
-    # between spin slices, from the first node on, and the context stays valid for the last
-    # 0 V command.
-    with StopRequest() as stop:
-        rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
-        return _run(context, stop, trajectory, duration, values, overrides, robot, lockstep,
-                    sim_clock, namespace, progress, record)
-
-
-def _run(context: Any, stop: StopRequest, trajectory: str, duration: float,
-         values: Mapping[str, Any], overrides: Mapping[str, list[Parameter]],
-         robot: RobotParams, lockstep: bool, sim_clock: bool, namespace: str,
-         progress: Callable[[float], None] | None,
-         record: Mapping[str, Any] | None) -> BringupResult:
-    nodes: list[Node] = []
-    try:
-        kw = {"context": context, "namespace": namespace,
-              **clock_remap(namespace, lockstep or sim_clock)}
-        plant = SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw)
-        nodes.append(plant)
-        nodes.append(Carrot(parameter_overrides=overrides["carrot"], **kw))
-        nodes.append(FblController(parameter_overrides=overrides["fbl_controller"], **kw))
-        pid = PidController(parameter_overrides=overrides["pid_controller"], **kw)
-        nodes.append(pid)
+    simulated = lockstep or sim_clock
+    with InProcessGraph(args, namespace, simulated) as graph:
+        kw = graph.node_kwargs
+        plant = graph.add(SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw))
+        graph.add(Carrot(parameter_overrides=overrides["carrot"], **kw))
+        graph.add(FblController(parameter_overrides=overrides["fbl_controller"], **kw))
+        pid = graph.add(PidController(parameter_overrides=overrides["pid_controller"], **kw))
         if lockstep:
             check_lockstep_period(pid.get_parameter("period").value,
                                   plant.get_parameter("publish_rate").value)
-        monitor = Monitor(robot, **kw)  # keys rows by message stamps: needs no /clock
-        nodes.append(monitor)
-        simulated = lockstep or sim_clock
+        monitor = graph.add(Monitor(robot, **kw))  # keys rows by message stamps: no /clock
         recorder = None
         if record is not None:
-            recorder = Recorder(**record, parameter_overrides=[
-                Parameter("use_sim_time", value=simulated)], **kw)
-            nodes.append(recorder)
-        executor = EventsExecutor(context=context)
-        for node in nodes:
-            executor.add_node(node)
-        _wait_until_connected(executor, plant, simulated, lockstep, record is not None, stop)
-        start = time.monotonic()
-        try:
-            if stop.signal is None:
-                plant.release()
-                _spin(executor, context, plant, duration, simulated, stop, progress)
-        finally:
-            wall = time.monotonic() - start
-            plant.hold()
-            drain_end = time.monotonic() + DRAIN_S
-            while context.ok() and time.monotonic() < drain_end:
-                executor.spin_once(timeout_sec=0.02)
+            recorder = graph.add(Recorder(**record, parameter_overrides=[
+                Parameter("use_sim_time", value=simulated)], **kw))
+        extra = 1 if record is not None else 0
+        expected = {"odom": 2, "joint_states": 2, "carrot": 2, "wheel_speed_ref": 2,
+                    "motor_voltage": 2, "tracking_error": 1}
+        topics = {t: n + extra for t, n in expected.items()}
+        if simulated:  # the time sources of the three followers, and the lockstep carrot
+            topics["/clock"] = 3 + (1 if lockstep else 0) + extra
+        graph.connect(plant, topics, "graph")
+
+        def stop_recording() -> None:
             monitor.recording = False
-            pid.shutdown()  # 0 V to the motors
-            executor.spin_once(timeout_sec=0.02)
-            executor.shutdown()
+
+        with graph.running(plant, pid, drain_s=DRAIN_S, drained=stop_recording):
+            if graph.stop.signal is None:
+                plant.release()
+                _spin(graph.executor, graph.context, plant, duration, simulated, graph.stop,
+                      progress)
         if recorder is not None and recorder.failure is not None:
             raise BagError(recorder.failure)  # a full disk stopped the run: one line, exit 2
         series = monitor.builder.series()
-        if not (lockstep or sim_clock) and len(series["t"]):
+        if not simulated and len(series["t"]):
             series["t"] = series["t"] - series["t"][0]  # wall-clock stamps: time since start
         keep = series["t"] <= duration + 1e-9
-        return BringupResult({k: v[keep] for k, v in series.items()}, wall, plant.sim_time,
-                             stop.signal is not None)
-    finally:
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        return BringupResult({k: v[keep] for k, v in series.items()}, graph.wall,
+                             plant.sim_time, graph.stop.signal is not None)
 
 
 CONNECT_TIMEOUT_S = 15.0
 
 
-def _wait_until_connected(executor: Any, plant: SimPlant, simulated: bool, lockstep: bool,
-                          recording: bool, stop: StopRequest) -> None:
-    """Spin until every topic of the graph has its publisher and all its subscribers (or a
-    stop request)."""
-    extra = 1 if recording else 0
-    expected = {"odom": 2, "joint_states": 2, "carrot": 2, "wheel_speed_ref": 2,
-                "motor_voltage": 2, "tracking_error": 1}
-    topics = {plant.resolve_topic_name(t): n + extra for t, n in expected.items()}
-    if simulated:  # the time sources of the three followers, and the lockstep carrot
-        topics[plant.resolve_topic_name("/clock")] = 3 + (1 if lockstep else 0) + extra
+class InProcessGraph:
+    """Nodes on one events executor in this process, in a context of their own and with no
+    rclpy signal handlers: a stop request (Ctrl-C, SIGTERM, SIGHUP) is a flag checked between
+    spin slices, from the first node on, and the context stays valid for the last 0 V command.
+    ``wmr bringup`` and its base mode both run through it: :meth:`connect` (every topic has its
+    publisher and subscribers), :meth:`running` (then the plant held, the last messages
+    drained, 0 V, the executor shut down), and the nodes destroyed at the end."""
 
-    def connected() -> bool:
-        return all(plant.count_publishers(t) >= 1 and plant.count_subscribers(t) >= n
-                   for t, n in topics.items())
+    def __init__(self, args: list[str] | None, namespace: str, simulated: bool) -> None:
+        self.args, self.namespace, self.simulated = args, namespace, simulated
+        self.context = rclpy.Context()
+        self.stop = StopRequest()
+        self.nodes: list[Node] = []
+        self.executor: Any = None
+        self.wall = 0.0  # wall seconds the graph ran (from the plant's release)
 
-    end = time.monotonic() + CONNECT_TIMEOUT_S
-    while not connected() and stop.signal is None:
-        if time.monotonic() > end:
-            missing = [t for t, n in topics.items() if plant.count_subscribers(t) < n
-                       or plant.count_publishers(t) < 1]
-            raise RuntimeError(f"the graph did not connect in {CONNECT_TIMEOUT_S:g} s "
-                               f"({', '.join(missing)})")
-        executor.spin_once(timeout_sec=0.02)
-    executor.spin_once(timeout_sec=0.05)
+    def __enter__(self) -> InProcessGraph:
+        self.stop.__enter__()
+        try:
+            rclpy.init(args=self.args, context=self.context,
+                       signal_handler_options=SignalHandlerOptions.NO)
+        except BaseException:
+            self.stop.__exit__()
+            raise
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        try:
+            for node in self.nodes:
+                node.destroy_node()
+            rclpy.try_shutdown(context=self.context)
+        finally:
+            self.stop.__exit__()
+
+    @property
+    def node_kwargs(self) -> dict[str, Any]:
+        """What every node of the graph is built with: the context, namespace, clock remap."""
+        return {"context": self.context, "namespace": self.namespace,
+                **clock_remap(self.namespace, self.simulated)}
+
+    def add(self, node: N) -> N:
+        self.nodes.append(node)
+        return node
+
+    def connect(self, plant: Node, topics: Mapping[str, int], what: str) -> None:
+        """Put the nodes on the executor and spin until each of ``topics`` (relative names)
+        has a publisher and that many subscribers (or a stop request)."""
+        self.executor = EventsExecutor(context=self.context)
+        for node in self.nodes:
+            self.executor.add_node(node)
+        wanted = {plant.resolve_topic_name(t): n for t, n in topics.items()}
+
+        def missing() -> list[str]:
+            return [t for t, n in wanted.items()
+                    if plant.count_publishers(t) < 1 or plant.count_subscribers(t) < n]
+
+        end = time.monotonic() + CONNECT_TIMEOUT_S
+        while missing() and self.stop.signal is None:
+            if time.monotonic() > end:
+                raise RuntimeError(f"the {what} did not connect in {CONNECT_TIMEOUT_S:g} s "
+                                   f"({', '.join(missing())})")
+            self.executor.spin_once(timeout_sec=0.02)
+        self.executor.spin_once(timeout_sec=0.05)
+
+    @contextmanager
+    def running(self, plant: SimPlant, pid: PidController, drain_s: float = 0.0,
+                drained: Callable[[], None] | None = None) -> Iterator[None]:
+        """The graph's run (the caller releases the plant and spins); after it, whatever
+        ended it: the plant held, ``drain_s`` wall seconds for the last messages, then
+        ``drained()``, 0 V to the motors, the executor shut down."""
+        start = time.monotonic()
+        try:
+            yield
+        finally:
+            self.wall = time.monotonic() - start
+            plant.hold()
+            drain_end = time.monotonic() + drain_s
+            while drain_s and self.context.ok() and time.monotonic() < drain_end:
+                self.executor.spin_once(timeout_sec=0.02)
+            if drained is not None:
+                drained()
+            pid.shutdown()  # 0 V to the motors
+            self.executor.spin_once(timeout_sec=0.02)
+            self.executor.shutdown()
 
 
 def _spin(executor, context, plant: SimPlant, duration: float, simulated: bool,
@@ -348,60 +383,32 @@ def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
              started: Callable[[], None] | None = None) -> BaseResult:
     """sim_plant + pid_controller + diff_drive in this process until ``duration`` seconds of
     graph time have passed (None: until a stop request), driven on ``cmd_vel`` from outside."""
-    from wmr_control.nodes.diff_drive import DiffDrive
-
     sim_clock = real_time_factor is not None
     overrides = base_overrides(dict(values or {}), lockstep, sim_clock, real_time_factor or 1.0)
-    context = rclpy.Context()
-    with StopRequest() as stop:
-        rclpy.init(args=args, context=context, signal_handler_options=SignalHandlerOptions.NO)
-        nodes: list[Node] = []
-        try:
-            kw = {"context": context, "namespace": namespace,
-                  **clock_remap(namespace, lockstep or sim_clock)}
-            plant = SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw)
-            nodes.append(plant)
-            pid = PidController(parameter_overrides=overrides["pid_controller"], **kw)
-            nodes += [pid, DiffDrive(parameter_overrides=overrides["diff_drive"], **kw)]
-            if lockstep:
-                check_lockstep_period(pid.get_parameter("period").value,
-                                      plant.get_parameter("publish_rate").value)
-            monitor = PoseMonitor(**kw)
-            nodes.append(monitor)
-            executor = EventsExecutor(context=context)
-            for node in nodes:
-                executor.add_node(node)
-            topics = {plant.resolve_topic_name(t): n for t, n in (
-                ("joint_states", 2), ("motor_voltage", 1), ("odom", 1))}
-            end = time.monotonic() + CONNECT_TIMEOUT_S
-            while stop.signal is None and not all(plant.count_subscribers(t) >= n
-                                                  for t, n in topics.items()):
-                if time.monotonic() > end:
-                    raise RuntimeError(f"the base did not connect in {CONNECT_TIMEOUT_S:g} s")
-                executor.spin_once(timeout_sec=0.02)
+    simulated = lockstep or sim_clock
+    with InProcessGraph(args, namespace, simulated) as graph:
+        kw = graph.node_kwargs
+        plant = graph.add(SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw))
+        pid = graph.add(PidController(parameter_overrides=overrides["pid_controller"], **kw))
+        graph.add(DiffDrive(parameter_overrides=overrides["diff_drive"], **kw))
+        if lockstep:
+            check_lockstep_period(pid.get_parameter("period").value,
+                                  plant.get_parameter("publish_rate").value)
+        monitor = graph.add(PoseMonitor(**kw))
+        graph.connect(plant, {"joint_states": 2, "motor_voltage": 1, "odom": 1}, "base")
+        with graph.running(plant, pid):
+            if graph.stop.signal is None:
+                plant.release()
+                if started is not None:
+                    started()
             start = time.monotonic()
-            try:
-                if stop.signal is None:
-                    plant.release()
-                    if started is not None:
-                        started()
-                while context.ok() and stop.signal is None:
-                    now = plant.sim_time if (lockstep or sim_clock) else time.monotonic() - start
-                    if duration is not None and now >= duration - 1e-9:
-                        break
-                    executor.spin_once(timeout_sec=0.05)
-            finally:
-                wall = time.monotonic() - start
-                plant.hold()
-                pid.shutdown()  # 0 V to the motors
-                executor.spin_once(timeout_sec=0.02)
-                executor.shutdown()
-            truth, odom = monitor.poses["odom"], monitor.poses["wheel_odom"]
-            common = sorted(set(truth) & set(odom))
-            return BaseResult(np.array([truth[k] for k in common]).reshape(-1, 3),
-                              np.array([odom[k] for k in common]).reshape(-1, 3), wall,
-                              plant.sim_time, stop.signal is not None)
-        finally:
-            for node in nodes:
-                node.destroy_node()
-            rclpy.try_shutdown(context=context)
+            while graph.context.ok() and graph.stop.signal is None:
+                now = plant.sim_time if simulated else time.monotonic() - start
+                if duration is not None and now >= duration - 1e-9:
+                    break
+                graph.executor.spin_once(timeout_sec=0.05)
+        truth, odom = monitor.poses["odom"], monitor.poses["wheel_odom"]
+        common = sorted(set(truth) & set(odom))
+        return BaseResult(np.array([truth[k] for k in common]).reshape(-1, 3),
+                          np.array([odom[k] for k in common]).reshape(-1, 3), graph.wall,
+                          plant.sim_time, graph.stop.signal is not None)
