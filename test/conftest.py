@@ -9,9 +9,11 @@ fast: ``./run-tests -m core``."""
 import inspect
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -30,6 +32,63 @@ def context():
     rclpy.init(context=ctx)
     yield ctx
     rclpy.try_shutdown(context=ctx)
+
+
+NODE_EXECUTABLES = ("sim_plant", "carrot", "fbl_controller", "pid_controller", "markers",
+                    "diff_drive")
+STOP_GRACE_S = 10.0  # s a process left running at teardown gets after SIGINT before SIGKILL
+
+
+class Processes:
+    """The processes one test starts — ``wmr`` (through its console entry), a node executable,
+    or any argv — each in a session of its own, in this test's ROS domain; whatever is still
+    running at teardown gets SIGINT, then SIGKILL: none outlives its test."""
+
+    def __init__(self) -> None:
+        self.started: list[subprocess.Popen] = []
+
+    @staticmethod
+    def command(name: str, *args: str) -> list[str]:
+        if name == "wmr":
+            return [sys.executable, "-m", "wmr_control.cli.entry", *args]
+        if name in NODE_EXECUTABLES:
+            return [sys.executable, "-m", f"wmr_control.nodes.{name}", *args]
+        return [name, *args]
+
+    def start(self, name: str, *args: str, **popen: Any) -> subprocess.Popen:
+        """Start ``name`` (pipes for stdout and stderr, text) and keep it for teardown."""
+        popen = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True,
+                 "start_new_session": True, **popen}
+        proc = subprocess.Popen(self.command(name, *args), **popen)
+        self.started.append(proc)
+        return proc
+
+    def run(self, name: str, *args: str, timeout: float = 300,
+            **kw: Any) -> subprocess.CompletedProcess:
+        """Run ``name`` to its end (output captured as text)."""
+        kw = {"capture_output": True, "text": True, **kw}
+        return subprocess.run(self.command(name, *args), timeout=timeout, **kw)
+
+    def close(self) -> None:
+        for proc in self.started:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+                try:
+                    proc.wait(STOP_GRACE_S)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
+            for stream in (proc.stdout, proc.stderr, proc.stdin):
+                if stream is not None:
+                    stream.close()
+
+
+@pytest.fixture
+def processes():
+    """Start ``wmr`` and node processes (:class:`Processes`); none is left running after."""
+    started = Processes()
+    yield started
+    started.close()
 
 
 @pytest.fixture
@@ -66,8 +125,8 @@ def colcon_install(tmp_path_factory) -> Path:
 # Markers -------------------------------------------------------------------------------------
 
 ROS_FIXTURES = {"context"}
-PROCESS_FIXTURES = {"colcon_install", "wmr"}
-PROCESS_WORDS = ("subprocess.", "Popen", "pexpect")
+PROCESS_FIXTURES = {"colcon_install", "processes"}
+PROCESS_WORDS = ("subprocess.", "Popen", "pexpect", "Processes()")
 
 
 def _uses_ros(module) -> bool:
@@ -103,7 +162,9 @@ def pytest_collection_modifyitems(config, items):
         module = item.module
         if fixtures & ROS_FIXTURES or _uses_ros(module):
             item.add_marker(pytest.mark.ros)
-        if fixtures & PROCESS_FIXTURES or _starts_processes(item.function, module):
+        used = [item.function] + [d.func for defs in item._fixtureinfo.name2fixturedefs.values()
+                                  for d in defs if d.baseid]  # the test's own and its fixtures
+        if fixtures & PROCESS_FIXTURES or any(_starts_processes(f, module) for f in used):
             item.add_marker(pytest.mark.subprocess)
         if not any(item.get_closest_marker(m) for m in ("ros", "subprocess", "realtime")):
             item.add_marker(pytest.mark.core)

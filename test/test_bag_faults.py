@@ -7,7 +7,6 @@ import shutil
 import signal
 import sqlite3
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -110,13 +109,13 @@ def tmpfs(tmp_path):
 
 @pytest.mark.realtime
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_recorder_killed_with_sigkill_loses_at_most_a_second(context, tmp_path, capfd, storage):
+def test_recorder_killed_with_sigkill_loses_at_most_a_second(context, tmp_path, capfd, storage,
+                                                             processes):
     rate, seconds = 1000.0, 2.0
     bag = tmp_path / "killed"
     topic = f"/killed_{storage}"  # its own: a killed reader stays matched for a while
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli.main", "record", "-o", str(bag),
-                             "-s", storage, topic], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = processes.start("wmr", "record", "-o", str(bag), "-s", storage, topic,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     source = rclpy.create_node("source", context=context)
     pub = source.create_publisher(JointState, topic, DATA_QOS)
     ex = EventsExecutor(context=context)
@@ -217,11 +216,10 @@ def test_full_disk_keeps_what_was_written_readable(tmpfs, storage):
     assert written - 300 <= kept <= written  # all but what waited for the next flush
 
 
-def test_record_cli_on_a_full_tmpfs_stops_with_one_line(context, tmpfs):
+def test_record_cli_on_a_full_tmpfs_stops_with_one_line(context, tmpfs, processes):
     bag = tmpfs / "bag"
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli.main", "record", "-o", str(bag),
-                             "/full_disk"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+    proc = processes.start("wmr", "record", "-o", str(bag), "/full_disk",
+                           stdout=subprocess.DEVNULL)
     source = rclpy.create_node("source", context=context)
     pub = source.create_publisher(JointState, "/full_disk", DATA_QOS)
     ex = EventsExecutor(context=context)

@@ -1,8 +1,6 @@
 """Recording, replaying and analysing runs as rosbag2 bags (read back with rosbags directly)."""
 
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -123,11 +121,9 @@ def test_recorder_never_overwrites_unless_told(tmp_path):
     assert (folder / "keep.txt").exists()
 
 
-def test_recorder_subprocess_stopped_by_sigint_loses_nothing(context, tmp_path):
+def test_recorder_subprocess_stopped_by_sigint_loses_nothing(context, tmp_path, processes):
     bag = tmp_path / "interrupted"
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli.main", "record", "-o", str(bag),
-                             "joint_states"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+    proc = processes.start("wmr", "record", "-o", str(bag), "joint_states")
     source = rclpy.create_node("source", context=context)
     pub = source.create_publisher(JointState, "joint_states", DATA_QOS)
     ex = EventsExecutor(context=context)

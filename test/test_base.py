@@ -339,21 +339,17 @@ def test_wheel_odometry_drifts_once_the_wheels_slip(context):
     assert drift["wheel_odom_drift_m"] > 1e-3  # 400 samples of 2 mrad: millimetres
 
 
-def test_wmr_bringup_base_is_driven_on_cmd_vel(context, tmp_path):
+def test_wmr_bringup_base_is_driven_on_cmd_vel(context, tmp_path, processes):
     """`wmr bringup --base` in its own process, driven by this test's TwistStamped (no
     frame, as `ros2 topic pub` sends it) at 10 Hz: it drives, and its wheel odometry agrees
     with the truth."""
     import json
-    import subprocess
-    import sys
 
     import rclpy
     from rclpy.experimental import EventsExecutor
 
     out = tmp_path / "base.json"
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli.entry", "bringup", "--base",
-                             "--duration", "8", "--json", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = processes.start("wmr", "bringup", "--base", "--duration", "8", "--json", str(out))
     node = rclpy.create_node("teleop", context=context)
     pub = node.create_publisher(TwistStamped, "cmd_vel", DATA_QOS)
 

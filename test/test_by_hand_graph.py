@@ -5,9 +5,7 @@ config/lockstep.yaml`): they run exactly what `wmr bringup --lockstep` runs, sam
 
 from __future__ import annotations
 
-import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -26,41 +24,24 @@ FILES = [arg for name in ("robot", "wmr_control", "lockstep")
          for arg in ("--params-file", str(REPO / "config" / f"{name}.yaml"))]
 
 
-def start(name: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", f"wmr_control.nodes.{name}", "--ros-args",
-                             *FILES], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True)
-
-
-def stop(processes: list[subprocess.Popen]) -> None:
-    for p in processes:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    for p in processes:
-        try:
-            p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-
-
-def test_four_processes_by_hand_in_lockstep_run_what_bringup_runs(context):
+def test_four_processes_by_hand_in_lockstep_run_what_bringup_runs(context, processes):
     robot = RobotParams()
     monitor = Monitor(robot, context=context)
     executor = EventsExecutor(context=context)
     executor.add_node(monitor)
-    processes = [start(name) for name in NODES]
+    nodes = [processes.start(name, "--ros-args", *FILES, stdout=subprocess.DEVNULL)
+             for name in NODES]
     try:
         deadline = time.monotonic() + 120.0
         done = False
         while not done and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
-            assert all(p.poll() is None for p in processes), [p.stderr.read() for p in processes
-                                                              if p.poll() is not None]
+            assert all(p.poll() is None for p in nodes), [p.stderr.read() for p in nodes
+                                                          if p.poll() is not None]
             done = monitor.builder.count("pose") > (DURATION + 0.1) / 0.005
         assert done, "the by-hand graph did not reach 10 s of simulated time in 120 s"
     finally:
-        stop(processes)
+        processes.close()  # SIGINT to each, as by hand
         executor.shutdown()
         monitor.destroy_node()
     by_hand = monitor.builder.series()

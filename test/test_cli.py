@@ -1,9 +1,6 @@
 """The `wmr` command: short runs, files it writes, one-line errors with exit status 2."""
 
 import json
-import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -95,11 +92,8 @@ def test_user_errors_are_one_line_and_exit_2(argv, words, capsys):
     assert words in err and err.count("\n") == 1 and "Traceback" not in err
 
 
-def test_console_script_unknown_trajectory_exits_2():
-    exe = shutil.which("wmr") or [sys.executable, "-m", "wmr_control.cli.main"]
-    cmd = [exe] if isinstance(exe, str) else exe
-    proc = subprocess.run(cmd + ["simulate", "--trajectory", "spiral"], capture_output=True,
-                          text=True, timeout=60)
+def test_console_script_unknown_trajectory_exits_2(processes):
+    proc = processes.run("wmr", "simulate", "--trajectory", "spiral", timeout=60)
     assert proc.returncode == 2 and "invalid choice" in proc.stderr
 
 

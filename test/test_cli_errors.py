@@ -8,11 +8,11 @@ timeout). The cases run as real processes, two at a time, before the rows are ch
 from __future__ import annotations
 
 import subprocess
-import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+from conftest import Processes
 
 TIMEOUT_S = 60.0
 LONGEST_LINE = 300  # characters: "one short line", not a dump of the input
@@ -158,8 +158,7 @@ def _files(d: Path) -> None:
 
 def _run(argv: list[str]) -> tuple[int | None, str]:
     try:
-        proc = subprocess.run([sys.executable, "-m", "wmr_control.cli.main", *argv],
-                              capture_output=True, text=True, timeout=TIMEOUT_S)
+        proc = Processes().run("wmr", *argv, timeout=TIMEOUT_S)
     except subprocess.TimeoutExpired:
         return None, f"no answer in {TIMEOUT_S:g} s"
     return proc.returncode, proc.stderr

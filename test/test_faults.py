@@ -225,15 +225,11 @@ def test_killed_controller_cuts_the_motors_and_the_loop_recovers(context):
         graph.close()
 
 
-def test_sim_plant_refuses_a_bad_voltage_and_warns(context):
+def test_sim_plant_refuses_a_bad_voltage_and_warns(context, processes):
     """In a subprocess, so the warning it logs can be read: the bad command is dropped with its
     reason and the plant keeps applying the last good one."""
-    import subprocess
-    import sys
 
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.nodes.sim_plant"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    proc = processes.start("sim_plant")
     node = rclpy.create_node("driver", context=context)
     odom = []
     node.create_subscription(Odometry, "odom", odom.append, 10)

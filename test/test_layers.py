@@ -110,6 +110,18 @@ def test_imports_point_down_only_with_no_cycle():
     assert problems(PACKAGE) == []
 
 
+def test_one_module_owns_the_stop_signals():
+    """Handlers, held stops, early stops and self-stops live in base/stop.py alone."""
+    owners = set()
+    for path in sorted(PACKAGE.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Attribute) and getattr(node.value, "id", None) in
+                    ("signal", "_signal") and node.attr in ("signal", "raise_signal",
+                                                            "getsignal", "SIG_IGN")):
+                owners.add(module_name(path, PACKAGE))
+    assert owners == {"wmr_control.base.stop"}
+
+
 def test_every_module_sits_in_a_layer():
     loose = [m for m in imports(PACKAGE) if layer(m) == len(LAYERS) and m != "wmr_control"]
     assert loose == []

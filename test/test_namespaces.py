@@ -2,9 +2,6 @@
 at the same time: neither sees the other (topics, and simulated time: /clock is global)."""
 
 import json
-import os
-import subprocess
-import sys
 
 import pytest
 
@@ -13,13 +10,12 @@ from wmr_control.sim.config import loop_config
 from wmr_control.sim.loop import run_closed_loop, run_metrics
 
 
-def test_two_lockstep_graphs_in_two_namespaces_each_run_as_alone(tmp_path):
+def test_two_lockstep_graphs_in_two_namespaces_each_run_as_alone(tmp_path, processes):
     runs = {"robot1": "line", "robot2": "circle"}
-    procs = {ns: subprocess.Popen(
-        [sys.executable, "-m", "wmr_control.cli.entry", "bringup", "--lockstep", "--namespace", ns,
-         "--trajectory", trajectory, "--duration", "4", "--quiet", "--json",
-         str(tmp_path / f"{ns}.json")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        text=True, env=os.environ) for ns, trajectory in runs.items()}
+    procs = {ns: processes.start("wmr", "bringup", "--lockstep", "--namespace", ns, "--trajectory",
+                                 trajectory, "--duration", "4", "--quiet", "--json",
+                                 str(tmp_path / f"{ns}.json"))
+             for ns, trajectory in runs.items()}
     for ns, proc in procs.items():
         out, err = proc.communicate(timeout=120)
         assert proc.returncode == 0, (ns, err)

@@ -4,7 +4,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import threading
 import time
 
@@ -385,12 +384,11 @@ def test_cmd_vel_carries_the_references_as_v_and_omega(context):
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGHUP])
-def test_bringup_command_stops_cleanly_on_a_signal(signum, tmp_path):
+def test_bringup_command_stops_cleanly_on_a_signal(signum, tmp_path, processes):
     """Ctrl-C, or the terminal closing: 0 V, the metrics and the CSV of what ran, exit 130."""
     csv = tmp_path / "run.csv"
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli.entry", "bringup", "--lockstep",
-                             "--duration", "200", "--csv", str(csv)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = processes.start("wmr", "bringup", "--lockstep", "--duration", "200", "--csv",
+                           str(csv))
     progress = proc.stderr.readline()  # "bringup: ..." once the run is set up
     while progress and "%" not in progress:  # the first progress line: the graph is running
         progress = proc.stderr.readline()
@@ -406,11 +404,9 @@ def test_bringup_command_stops_cleanly_on_a_signal(signum, tmp_path):
 
 
 @pytest.mark.parametrize("delay", [0.1, 0.3, 0.5, 0.8, 1.5])
-def test_an_early_ctrl_c_ends_quietly(delay):
+def test_an_early_ctrl_c_ends_quietly(delay, processes):
     """SIGINT while the modules load or the nodes start: exit 130 and no traceback."""
-    proc = subprocess.Popen([sys.executable, "-m", "wmr_control.cli.entry", "bringup", "--lockstep",
-                             "--duration", "5", "--quiet"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = processes.start("wmr", "bringup", "--lockstep", "--duration", "5", "--quiet")
     time.sleep(delay)  # not synchronisation: the point is to interrupt at an arbitrary moment
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=30)

@@ -4,8 +4,6 @@ RViz's 2D Pose Estimate and 2D Goal Pose, with messages actually received."""
 import io
 import math
 import sqlite3
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -115,7 +113,7 @@ def test_frames_get_the_namespace_as_prefix(context, probe):
         plain.destroy_node()
 
 
-def test_robot_description_is_the_simulated_robot(context, probe):
+def test_robot_description_is_the_simulated_robot(context, probe, processes):
     node, ex = probe
     plant = started(context, ex, SimPlant, namespace="desc",
                     parameter_overrides=[Parameter("chassis.track_width", value=0.6)])
@@ -126,9 +124,7 @@ def test_robot_description_is_the_simulated_robot(context, probe):
                                   load_meshes=False)
         joints = {j.name: j for j in urdf.robot.joints}
         assert joints["left_wheel_joint"].origin[1, 3] == pytest.approx(0.3)
-        cli = subprocess.run([sys.executable, "-m", "wmr_control.cli.entry", "urdf", "--set",
-                              "chassis.track_width=0.6"], capture_output=True, text=True,
-                             timeout=60)
+        cli = processes.run("wmr", "urdf", "--set", "chassis.track_width=0.6", timeout=60)
         assert cli.stdout == descriptions.messages[-1].data  # `wmr urdf`: the same model
         plant.set_parameters([Parameter("chassis.track_width", value=0.7)])
         assert spin_until(ex, lambda: len(descriptions.messages) == 2)

@@ -78,6 +78,18 @@ class StopRequest:
             signal.signal(s, handler)
 
 
+def request_stop() -> None:
+    """Ask this process to stop as a Ctrl-C does (the :class:`StopRequest` in place sees it):
+    for a node that cannot go on (a recorder whose disk is full)."""
+    signal.raise_signal(signal.SIGINT)
+
+
+def leave_ctrl_c_to_parent() -> None:
+    """Ignore Ctrl-C in this process (a pool's worker: the terminal's SIGINT reaches the whole
+    process group, and the parent stops the pool); SIGTERM still ends it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def ignore_stops() -> None:
     """Ignore further stops (the work is done: a second Ctrl-C, a terminal's and launch's, must
     not end the process with a KeyboardInterrupt on its way out)."""

@@ -17,7 +17,6 @@ with one line (exit status 2) and the bag closed with what it held.
 from __future__ import annotations
 
 import importlib
-import signal
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -27,6 +26,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.validate_topic_name import validate_topic_name
 from rosgraph_msgs.msg import Clock as ClockMsg
 
+from wmr_control.base.stop import request_stop
 from wmr_control.storage.bag import (
     CLOCK_TOPIC,
     GRAPH_TOPICS,
@@ -219,7 +219,7 @@ class Recorder(Node):
         """Recording cannot go on (the bag is closed already): stop the process's spin."""
         if self.failure is None:
             self.failure = failure
-            signal.raise_signal(signal.SIGINT)
+            request_stop()
 
     def shutdown(self) -> None:
         self.close()

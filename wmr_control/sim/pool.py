@@ -7,17 +7,11 @@ from __future__ import annotations
 import asyncio
 import multiprocessing
 import os
-import signal
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 from wmr_control.base.spec import ParameterError
-from wmr_control.base.stop import held_stops
-
-
-def _ignore_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it stops the pool
-
+from wmr_control.base.stop import held_stops, leave_ctrl_c_to_parent
 
 # Many runs -----------------------------------------------------------------------------------
 
@@ -31,7 +25,7 @@ def pool(workers: int | None = None) -> ProcessPoolExecutor:
     n = workers or os.cpu_count() or 1
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(["wmr_control.sim.pool_preload", "wmr_control.sim.tune"])
-    return _Pool(n, mp_context=context, initializer=_ignore_sigint)
+    return _Pool(n, mp_context=context, initializer=leave_ctrl_c_to_parent)
 
 
 class _Pool(ProcessPoolExecutor):
