@@ -247,24 +247,30 @@ def test_a_constant_command_drives_a_circle_of_radius_v_over_omega(base):
 
 
 def test_unstamped_mode_drives_and_the_timeout_brings_the_robot_to_rest(context):
-    g = BaseGraph(context, drive_params=[Parameter("use_stamped_cmd_vel", value=False)])
+    """In lockstep: the teleop's period, diff_drive's 0.5 s timeout and the ramp down are all
+    judged on the graph's simulated clock, so the machine's load changes nothing."""
+    g = BaseGraph(context, lockstep=True, plant_params=[Parameter("slip.wheel_std", value=0.0)],
+                  drive_params=[Parameter("use_stamped_cmd_vel", value=False)])
     try:
         odoms = Collector(g.watcher, Odometry, "odom", DATA_QOS)
-        drive = Driver(g, stamped=False)
+        drive = Driver(g, stamped=False, period=0.05)
+        ticks = []
+        g.watcher.create_subscription(Clock, "/clock", ticks.append, DATA_QOS)
+        assert g.spin(until=lambda: ticks, timeout=5)
         drive.command = (0.4, 0.0)
-        assert g.spin(until=lambda: odoms.messages and odoms.messages[-1].twist.twist.linear.x
-                      > 0.39, timeout=5)
+        assert g.spin(until=lambda: g.plant.sim_time >= 2.0, timeout=30)
         drive.command = None  # the teleop stops sending
-        stopped_at = len(odoms.messages)
+        stopped_ns = to_ns(g.watcher.get_clock().now().to_msg())
         # 0.5 s timeout, then 0.4 m/s down at 1 m/s^2 (jerk 5 m/s^3): at rest in about 1.1 s
-        assert g.spin(until=lambda: len(odoms.messages) > stopped_at + 200 * 2.0, timeout=6)
-        after = odoms.messages[stopped_at:]
+        assert g.spin(until=lambda: g.plant.sim_time >= 4.5, timeout=30)
+        after = [m for m in unique_by_stamp(odoms.messages)
+                 if to_ns(m.header.stamp) >= stopped_ns]
         v = np.array([m.twist.twist.linear.x for m in after])
-        t = np.array([to_ns(m.header.stamp) for m in after]) * 1e-9
-        t -= t[0]
-        assert np.all(v[t < 0.4] > 0.35)  # still driving within the timeout
+        t = (np.array([to_ns(m.header.stamp) for m in after]) - stopped_ns) * 1e-9
+        assert v[0] > 0.39 and t[-1] > 2.0  # driving at the stop; two seconds seen after it
+        assert np.all(v[t < 0.4] > 0.39)  # still driving within the timeout
         assert np.max(np.abs(v[t > 1.5])) < 1e-3  # at rest
-        assert np.all(np.diff(v[(t > 0.6) & (t < 1.5)]) <= 1e-4)  # slowing down all the way
+        assert np.all(np.diff(v[(t > 0.6) & (t < 1.5)]) <= 1e-9)  # slowing down all the way
         assert g.drive.timeout_count > 0
     finally:
         g.close()
