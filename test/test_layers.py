@@ -209,3 +209,15 @@ def test_nothing_declared_is_unused(setup_reader):
     used = {DISTRIBUTIONS.get(m, m) for m in third_party_imports()}
     assert requires - used == set()
     assert {k for k in keys if k in ROS_MODULES} <= third_party_imports()
+
+
+def test_the_wmr_command_loads_no_ros_until_a_ros_command_runs():
+    """``wmr simulate`` and ``--help`` need no rclpy: the ROS subcommands import it when they
+    run (their modules are under nodes/)."""
+    import subprocess
+
+    code = ("import sys, wmr_control.cli.main\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy'))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"

@@ -15,7 +15,7 @@ from wmr_control.analysis.metrics import format_metrics
 from wmr_control.analysis.series import read_csv
 from wmr_control.cli.args import CliError, OneLineParser, assignments, file_values
 from wmr_control.cli.outputs import check_outputs, csv_bytes, json_bytes, write_output, write_plot
-from wmr_control.cli.simulate import _config
+from wmr_control.cli.simulate import config_from_args
 from wmr_control.sim.loop import run_metrics
 from wmr_control.storage.bag import PARAMETERS_KEY, BagError, reindex_bag
 
@@ -54,7 +54,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         values.update(yaml.safe_load(recorded) if recorded else {})
     values.update({**file_values(args.params_file), **assignments(args.set)})
     controller = str(values.pop("controller", "fbl"))
-    config = _config(args, values, controller=controller)
+    config = config_from_args(args, values, controller=controller)
     check_outputs(args.csv, args.json, args.plot)
     drift = None
     if source.is_dir() or not source.exists():

@@ -13,19 +13,25 @@ import numpy as np
 import yaml
 
 from wmr_control.base.names import namespace_problem
-from wmr_control.base.spec import check_value
+from wmr_control.base.spec import ParameterError, check_value
 from wmr_control.cli.args import CliError, assignments, file_values, refuse_idle
-from wmr_control.cli.outputs import check_outputs, print_progress, write_plot
+from wmr_control.cli.outputs import (
+    check_outputs,
+    json_bytes,
+    print_progress,
+    write_output,
+    write_plot,
+)
 from wmr_control.cli.simulate import (
     PROGRESS_FROM_S,
-    _checked_duration,
-    _config,
-    _path_and_duration,
-    _report,
+    checked_duration,
+    config_from_args,
+    path_and_duration,
+    report,
     run_parameters,
 )
 from wmr_control.graph.node_settings import PlantRates
-from wmr_control.nodes.harness import base_overrides, run_base
+from wmr_control.model.odometry import relative_drift
 from wmr_control.sim.loop import RunResult, run_metrics
 from wmr_control.storage.bag import PARAMETERS_KEY
 
@@ -52,9 +58,9 @@ def cmd_bringup(args: argparse.Namespace) -> int:
         check_value("--real-time-factor", args.real_time_factor,
                     PlantRates.specs()["real_time_factor"])
     values = {**file_values(args.params_file), **assignments(args.set)}
-    config = _config(args, values, controller=args.controller)
-    path, duration = _path_and_duration(args, values)
-    _checked_duration(config, duration, args.duration, args.trajectory)
+    config = config_from_args(args, values, controller=args.controller)
+    path, duration = path_and_duration(args, values)
+    checked_duration(config, duration, args.duration, args.trajectory)
     check_outputs(args.csv, args.json, args.plot)
     if args.real_time_factor is not None and args.lockstep:
         raise CliError("--lockstep runs as fast as it can: drop --real-time-factor")
@@ -90,7 +96,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
     polyline = path.polyline(duration)
     metrics = run_metrics(result.series, config)
     run = RunResult(result.series, float("nan"), result.wall_time)
-    _report(args, config, run, metrics, duration,
+    report(args, config, run, metrics, duration,
             {"trajectory": args.trajectory, "mode": mode, "graph": "bringup"})
     if args.plot:
         write_plot(args.plot, result.series, polyline, f"{args.trajectory} (ROS graph, {mode})")
@@ -102,11 +108,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
 def cmd_base(args: Any) -> int:
     """``wmr bringup --base``: the simulated diff-drive base, driven on cmd_vel until Ctrl-C
     (or ``--duration``); then the distance driven and the wheel odometry's drift."""
-    from wmr_control.base.names import namespace_problem
-    from wmr_control.base.spec import ParameterError, check_value
-    from wmr_control.cli.args import CliError, assignments
-    from wmr_control.cli.outputs import check_outputs, json_bytes, write_output
-    from wmr_control.model.odometry import relative_drift
+    from wmr_control.nodes.harness import base_overrides, run_base  # rclpy: only here
 
     problem = namespace_problem(args.namespace)
     if problem:

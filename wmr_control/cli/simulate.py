@@ -25,7 +25,7 @@ from wmr_control.sim.loop import RunResult, run_closed_loop, run_metrics, run_op
 PROGRESS_FROM_S = 60.0  # simulated seconds from which a run reports progress
 
 
-def _config(args: argparse.Namespace, values: dict[str, Any], **kw: Any) -> LoopConfig:
+def config_from_args(args: argparse.Namespace, values: dict[str, Any], **kw: Any) -> LoopConfig:
     """The run's configuration from every key given (path keys of every trajectory included,
     so a bad ``circle.radius`` is refused even when ``--trajectory line`` runs)."""
     config = loop_config(values, **kw)
@@ -33,7 +33,7 @@ def _config(args: argparse.Namespace, values: dict[str, Any], **kw: Any) -> Loop
     return config
 
 
-def _path_and_duration(args: argparse.Namespace, values: dict[str, Any]) -> tuple[Path, float]:
+def path_and_duration(args: argparse.Namespace, values: dict[str, Any]) -> tuple[Path, float]:
     """The ``--trajectory`` with its ``<trajectory>.*`` keys, and ``--duration`` (default: the
     path's own)."""
     path = make_path(args.trajectory, {k: v for k, v in values.items()
@@ -42,7 +42,7 @@ def _path_and_duration(args: argparse.Namespace, values: dict[str, Any]) -> tupl
     return path, duration
 
 
-def _checked_duration(config: LoopConfig, duration: float, given: float | None,
+def checked_duration(config: LoopConfig, duration: float, given: float | None,
                       trajectory: str) -> None:
     name = "--duration" if given is not None else f"the {trajectory} path's own duration"
     check_run_cost(config, duration, name)
@@ -50,14 +50,14 @@ def _checked_duration(config: LoopConfig, duration: float, given: float | None,
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     values = {**file_values(args.params_file), **assignments(args.set)}
-    config = _config(args, values, plant=args.plant, controller=args.controller)
+    config = config_from_args(args, values, plant=args.plant, controller=args.controller)
     check_outputs(args.csv, args.json, args.plot)
     if args.open_loop is not None:
         return _open_loop(args, config)
     if args.trajectory is None:
         raise CliError("simulate needs --trajectory (or --open-loop U_R,U_L)")
-    path, duration = _path_and_duration(args, values)
-    _checked_duration(config, duration, args.duration, args.trajectory)
+    path, duration = path_and_duration(args, values)
+    checked_duration(config, duration, args.duration, args.trajectory)
     quiet = args.quiet or duration < PROGRESS_FROM_S
     if not quiet:
         print(f"simulating {args.trajectory} for {duration:g} s ({args.plant} plant)",
@@ -65,7 +65,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     result = run_closed_loop(path, config, duration, None if quiet else print_progress)
     polyline = path.polyline(duration)
     metrics = run_metrics(result.series, config)
-    _report(args, config, result, metrics, duration,
+    report(args, config, result, metrics, duration,
             {"trajectory": args.trajectory, "controller": config.controller})
     if args.plot:
         fbl = config.fbl
@@ -108,7 +108,7 @@ def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
     return 0
 
 
-def _report(args: argparse.Namespace, config: LoopConfig, result: RunResult,
+def report(args: argparse.Namespace, config: LoopConfig, result: RunResult,
             metrics: dict[str, float], duration: float, run: dict[str, Any]) -> None:
     rtf = duration / result.wall_time if result.wall_time > 0 else float("inf")
     where = run.get("mode", f"{config.plant} plant") + f", {config.controller}"
