@@ -231,14 +231,12 @@ def lockstep_base(context):
     g.close()
 
 
-def test_a_constant_command_drives_a_circle_of_radius_v_over_omega(base):
-    odoms = Collector(base.watcher, Odometry, "odom", DATA_QOS)
-    drive = Driver(base)
-    drive.command = (0.3, 1.0)  # R = 0.3 m
-    assert base.spin(until=lambda: len(odoms.messages) > 0)
-    start = len(odoms.messages)
-    base.spin(until=lambda: len(odoms.messages) > start + 200 * 3.0, timeout=10)
-    settled = odoms.messages[start + 200 * 1:]  # after 1 s (the limits reach v, omega in 0.7 s)
+def test_a_constant_command_drives_a_circle_of_radius_v_over_omega(lockstep_base):
+    got = run_lockstep(lockstep_base, (0.3, 1.0), 4.0, collect=("odom",))  # R = 0.3 m
+    odoms = unique_by_stamp(got["odom"].messages)
+    # after 1.5 s of simulated time (the limits reach v and omega in 0.7 s)
+    settled = [m for m in odoms if to_ns(m.header.stamp) > 1.5e9]
+    assert len(settled) > 200 * 2.0
     xy = np.array([(m.pose.pose.position.x, m.pose.pose.position.y) for m in settled])
     _, _, radius = fit_circle(xy)
     assert radius == pytest.approx(0.3, rel=0.02)
