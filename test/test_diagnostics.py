@@ -74,6 +74,7 @@ def graph(context):
     g.close()
 
 
+@pytest.mark.realtime
 def test_every_node_reports_ok_then_errors_when_its_watchdog_fires(graph):
     diag = Diagnostics(graph.watcher)
 

@@ -194,6 +194,7 @@ def test_pid_watchdog_zeroes_and_recovers_in_simulated_time(context):
         feeder.destroy_node()
 
 
+@pytest.mark.realtime
 def test_killed_controller_cuts_the_motors_and_the_loop_recovers(context):
     """In real time: pid_controller disappears, sim_plant's watchdog applies 0 V and the robot
     falls behind; a new one takes over and the robot is back within 6 cm of the carrot (it
