@@ -91,6 +91,46 @@ def processes():
     started.close()
 
 
+LEAK_GRACE_S = 5.0  # s a test's threads and processes get to end after it
+LONG_LIVED = ("forkserver", "resource_tracker")  # multiprocessing's own, one per session
+LONG_LIVED_THREADS = ("Dask-Offload",)  # distributed's process-wide offload pool
+
+
+def _children() -> dict[int, str]:
+    import psutil
+
+    out = {}
+    for child in psutil.Process().children(recursive=True):
+        try:
+            out[child.pid] = " ".join(child.cmdline())
+        except psutil.Error:  # ended meanwhile
+            continue
+    return out
+
+
+@pytest.fixture(autouse=True)
+def nothing_left_behind():
+    """After each test no thread or process it started is still running (within a grace of
+    LEAK_GRACE_S): a leak fails the test that leaked, not a later one by its load."""
+    import threading
+    import time
+
+    threads = set(threading.enumerate())
+    children = set(_children())
+    yield
+    end = time.monotonic() + LEAK_GRACE_S
+    while True:
+        extra_threads = [th for th in threading.enumerate() if th not in threads and th.is_alive()
+                         and not th.name.startswith(LONG_LIVED_THREADS)]
+        extra = {pid: cmd for pid, cmd in _children().items() if pid not in children
+                 and not any(word in cmd for word in LONG_LIVED)}
+        if not (extra_threads or extra) or time.monotonic() > end:
+            break
+        time.sleep(0.05)  # polling for the end of what the test started, bounded
+    assert not extra, f"processes left running: {extra}"
+    assert not extra_threads, f"threads left running: {[th.name for th in extra_threads]}"
+
+
 @pytest.fixture
 def robot() -> RobotParams:
     return RobotParams()

@@ -2,6 +2,7 @@
 
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -46,3 +47,18 @@ def test_installed_share_is_found_through_the_ament_index(workspace):
     finally:
         os.environ["AMENT_PREFIX_PATH"] = os.environ["AMENT_PREFIX_PATH"].split(":", 1)[1]
     assert share == workspace / "wmr_control" / "share" / "wmr_control"
+
+
+def test_colcon_build_leaves_a_warm_cache(workspace):
+    """The build compiled the blocks beside the installed sources (setup.py's install step
+    runs ``wmr_control.sim.warm``): the first ``ros2 run wmr_control sim_plant`` loads them
+    instead of compiling, and a Ctrl-C is not kept waiting by a compile."""
+    site = next((workspace / "wmr_control" / "lib").glob("python3*/site-packages"))
+    cached = {p.name.split(".")[1] for p in (site / "wmr_control").rglob("__pycache__/*.nbi")}
+    assert {"plant_advance", "fbl_kernel", "pid_step", "fbl_dynamic_loop"} <= cached
+    env = {**os.environ, "PYTHONPATH": str(site), "NUMBA_DEBUG_CACHE": "1"}
+    code = "from wmr_control.sim.warm import warm_cache; warm_cache()"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "data loaded" in proc.stdout and "data saved" not in proc.stdout  # loaded, none built

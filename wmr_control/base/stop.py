@@ -37,8 +37,9 @@ def _on_main_thread() -> bool:
 
 
 def capture_early() -> None:
-    """Remember any stop from now on, until :func:`release_early` or a :class:`StopRequest`."""
-    if _on_main_thread():
+    """Remember any stop from now on, until :func:`release_early` or a :class:`StopRequest`
+    (once: a second call changes nothing)."""
+    if _on_main_thread() and not _before:
         for s in STOP_SIGNALS:
             _before[s] = signal.signal(s, _remember)
 

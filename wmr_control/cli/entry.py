@@ -1,15 +1,22 @@
 """Console entries (``wmr`` and the node executables): each catches a stop from its first act
-(``base.stop.capture_early``), so a Ctrl-C, SIGTERM or SIGHUP while the
-modules load ends as quietly as one later — ``wmr`` with exit status 130 and no traceback, a
-node by not starting. Nothing here imports more than the standard library until then."""
+(``base.stop.capture_early``: when a console script imports this module, before anything
+heavier is imported), so a Ctrl-C, SIGTERM or SIGHUP while the modules load ends as quietly as
+one later — ``wmr`` with exit status 130 and no traceback, a node by not starting. Imported
+elsewhere, this module changes no handler."""
 
 from __future__ import annotations
 
-import importlib
-import os
 import sys
 
 from wmr_control.base import stop
+
+CONSOLE_ENTRIES = frozenset({"wmr", "sim_plant", "carrot", "fbl_controller", "pid_controller",
+                             "markers", "diff_drive"})
+if sys.argv and sys.argv[0].rsplit("/", 1)[-1] in CONSOLE_ENTRIES:
+    stop.capture_early()  # our first act
+
+import importlib  # noqa: E402 - after the capture, on purpose
+import os  # noqa: E402
 
 
 def _interrupted() -> None:
