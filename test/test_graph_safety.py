@@ -315,7 +315,7 @@ def test_a_node_stopped_while_it_starts_ends_quietly(inherited, after):
 FLOOD = """
 import math, sys, time, rclpy
 from sensor_msgs.msg import JointState
-from wmr_control.nodes.parameters import DATA_QOS, wheel_msg
+from wmr_control.nodes.messages import DATA_QOS, wheel_msg
 rclpy.init()
 node = rclpy.create_node("flood")
 pub = node.create_publisher(JointState, "motor_voltage", DATA_QOS)
