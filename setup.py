@@ -16,7 +16,10 @@ def warm_cache(where: str) -> None:
     (a Ctrl-C waited for that compile, and ``ros2 run``'s kill grace cut it). Where numba is
     not importable yet, the first run compiles, as before."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([where, os.environ.get("PYTHONPATH", "")])}
-    done = subprocess.run([sys.executable, "-m", f"{PACKAGE}.sim.warm"], env=env, check=False)
+    # run in `where`: `python -m` puts the working directory first (colcon runs setup.py in the
+    # source folder, whose package would be compiled instead of the installed one)
+    done = subprocess.run([sys.executable, "-m", f"{PACKAGE}.sim.warm"], env=env, cwd=where,
+                          check=False)
     if done.returncode:
         print(f"{PACKAGE}: the blocks were not compiled at install (the first run will)",
               file=sys.stderr)

@@ -54,7 +54,8 @@ def test_colcon_build_leaves_a_warm_cache(workspace):
     runs ``wmr_control.sim.warm``): the first ``ros2 run wmr_control sim_plant`` loads them
     instead of compiling, and a Ctrl-C is not kept waiting by a compile."""
     site = next((workspace / "wmr_control" / "lib").glob("python3*/site-packages"))
-    cached = {p.name.split(".")[1] for p in (site / "wmr_control").rglob("__pycache__/*.nbi")}
+    index = (site / "wmr_control").rglob("__pycache__/*.nbi")  # <module>.<block>-<line>.pyXY
+    cached = {p.name.split(".")[1].rsplit("-", 1)[0] for p in index}
     assert {"plant_advance", "fbl_kernel", "pid_step", "fbl_dynamic_loop"} <= cached
     env = {**os.environ, "PYTHONPATH": str(site), "NUMBA_DEBUG_CACHE": "1"}
     code = "from wmr_control.sim.warm import warm_cache; warm_cache()"

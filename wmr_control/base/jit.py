@@ -147,10 +147,11 @@ class Block:
 
     def _loaded(self) -> Any:
         if self.dispatcher is None:
-            if _loading:  # a callee of the block being compiled, defined after it: now
-                _compile(self)
-            else:
-                load_blocks()
+            with _lock:  # another thread's load: wait for it
+                if self.dispatcher is None and _loading:  # a callee of the block being
+                    _compile(self)  # compiled, defined after it: now
+                elif self.dispatcher is None:
+                    load_blocks()
         return self.dispatcher
 
 
