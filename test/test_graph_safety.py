@@ -248,20 +248,28 @@ def test_pid_sends_zero_volts_when_its_clock_goes_back(context):
 
 def test_a_shortened_input_timeout_takes_effect(context):
     """input_timeout lowered at run time: the watchdog checks at half the new value, so the
-    motors get 0 V soon after the references stop (not after the old timeout)."""
-    rig = PidRig(context, [Parameter("input_timeout", value=10.0)])
+    motors get 0 V between 0.25 s and 1.5 x 0.25 s after the references stop, not after the
+    old timeout. On simulated time: the test steps the clock 5 ms at a time."""
+    rig = PidRig(context, [*SIM, Parameter("input_timeout", value=10.0)])
     try:
         assert rig.pid.set_parameters([Parameter("input_timeout", value=0.25)])[0].successful
         volts = rig.volts.messages
 
-        def fed():
-            rig.feed(rig.feeder.get_clock().now().to_msg(), (3.0, 3.0))
-            return volts and volts[-1].effort[0] > 0
-
-        assert spin_until(rig.ex, fed)
-        stopped = time.monotonic()
-        assert spin_until(rig.ex, lambda: volts[-1].effort[0] == 0.0, timeout=1.0)
-        assert time.monotonic() - stopped < 0.25 * 1.5 + 0.1
+        t = 20.0
+        for k in range(20):  # references flowing
+            t = 20.0 + 0.005 * k
+            rig.at(t)
+            rig.feed(stamp_of(round(t * 1e9)), (3.0, 3.0))
+        last_fed_ns = round(t * 1e9)
+        assert spin_until(rig.ex, lambda: volts and to_ns(volts[-1].header.stamp)
+                          == last_fed_ns)  # the last reference answered
+        assert volts[-1].effort[0] > 0
+        for k in range(1, 201):  # the references stop; the clock goes on for 1 s
+            rig.at(t + 0.005 * k)
+        zeros = [to_ns(m.header.stamp) for m in volts if m.effort[0] == m.effort[1] == 0.0]
+        assert zeros, "no 0 V in the second after the references stopped"
+        after = (zeros[0] - last_fed_ns) * 1e-9  # stamped at the watchdog's check
+        assert 0.25 <= after <= 0.25 * 1.5 + 0.01, after
     finally:
         rig.close()
 
