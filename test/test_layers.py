@@ -4,6 +4,7 @@ under ``nodes/``, argv and printing only under ``cli/``; and its dependencies ar
 from __future__ import annotations
 
 import ast
+import functools
 import re
 import shutil
 import sys
@@ -27,6 +28,7 @@ def module_name(path: Path, root: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+@functools.lru_cache(maxsize=8)
 def imports(root: Path) -> dict[str, dict[str, int]]:
     """Every module of the package -> the modules it imports (anywhere in it: a lazy import
     inside a function counts) -> the line of the first such import."""
@@ -62,7 +64,7 @@ def layer(module: str) -> int:
 
 def problems(root: Path) -> list[str]:
     """Upward imports, cycles, rclpy outside nodes/, argv or printing outside cli/."""
-    graph = imports(root)
+    graph = imports(root)  # read once per folder (the planted copies are folders of their own)
     package = root.name
     found = []
     for module, targets in graph.items():
