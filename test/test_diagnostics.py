@@ -110,6 +110,65 @@ def test_every_node_reports_ok_then_errors_when_its_watchdog_fires(graph):
                       timeout=4)
 
 
+def test_the_pid_reports_its_watchdog_on_simulated_time(context):
+    """The levels of pid_controller's status, judged on the clock the test steps: OK while
+    wheel_speed_ref and joint_states flow at the configured 200 Hz, ERROR with both named
+    stale and the motors at 0 V once they stop (the clock going on), OK again once they
+    return. No wall-clock timing decides anything here."""
+    from rosgraph_msgs.msg import Clock
+    from test_faults import pid_rig
+
+    from wmr_control.nodes.messages import stamp_of
+
+    pid, feeder, ex, volts, ref_pub, js_pub = pid_rig(context, use_sim_time=True)
+    diag = Diagnostics(feeder)
+    clock_pub = feeder.create_publisher(Clock, "/clock", 10)
+    name = "pid_controller: wheel speed control"
+    t_ns = 10_000_000_000
+
+    def run(seconds: float, fed: bool) -> None:
+        nonlocal t_ns
+        for _ in range(round(seconds / 0.005)):
+            t_ns += 5_000_000
+            clock_pub.publish(Clock(clock=stamp_of(t_ns)))
+            assert spin_until(ex, lambda now=t_ns: pid.get_clock().now().nanoseconds == now)
+            if fed:
+                js_pub.publish(wheel_msg(stamp_of(t_ns), velocity=(0.0, 0.0)))
+                ref_pub.publish(wheel_msg(stamp_of(t_ns), velocity=(3.0, 3.0)))
+        if fed:  # the stream is answered
+            assert spin_until(ex, lambda: volts and volts[-1].effort[0] > 0)
+
+    def reported_since(start: int) -> DiagnosticStatus:
+        assert spin_until(ex, lambda: diag.history[start:] and any(
+            s.name == name for s in diag.history[start:]))
+        return diag.latest[name]
+
+    try:
+        run(2.5, fed=True)  # two reports of a healthy stream (diagnostics every 1 s)
+        status = reported_since(0)
+        values = {kv.key: kv.value for kv in status.values}
+        assert status.level == OK_B, status.message
+        assert values["watchdog active (0 V)"] == "False"
+        n = len(diag.history)
+        run(2.0, fed=False)  # inputs stop; the 0.5 s timeout passes on the clock (the
+        # latest report, a second after the stop or more, judges inputs a second old)
+        status = reported_since(n)
+        values = {kv.key: kv.value for kv in status.values}
+        assert status.level == ERROR_B
+        assert "wheel_speed_ref is stale" in status.message
+        assert "joint_states is stale" in status.message
+        assert values["watchdog active (0 V)"] == "True"
+        assert volts[-1].effort[0] == volts[-1].effort[1] == 0.0
+        n = len(diag.history)
+        run(3.0, fed=True)  # they return: OK again by itself (the latest report's rate
+        # window, a second long, lies wholly after the return)
+        status = reported_since(n)
+        assert status.level == OK_B, status.message
+    finally:
+        pid.destroy_node()
+        feeder.destroy_node()
+
+
 def test_markers_and_diff_drive_report_too(context):
     from wmr_control.nodes.diff_drive import DiffDrive
     from wmr_control.nodes.markers import Markers
