@@ -17,7 +17,7 @@ from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT
 from wmr_control.model.robot import RobotParams
 
 WHEEL_WIDTH_SHARE = 0.15  # wheel width as a share of the track width
-WHEEL_MASS = 2.0  # kg: the wheel disc of params.MotorParams.rotor_inertia's source
+WHEEL_MASS = 2.0  # kg: the wheel disc of model.robot.MotorParams.rotor_inertia's source
 CHASSIS_HEIGHT_SHARE = 1.0  # chassis box height as a share of the wheel radius
 
 
