@@ -23,6 +23,8 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>launch</exec_depend>  <!-- launch/wmr_sim.launch.py -->
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend version_gte="0.60" version_lt="0.69">python3-numba</exec_depend>
   <exec_depend>python3-scipy</exec_depend>

@@ -2,7 +2,7 @@
 /**:
   ros__parameters:
     chassis:
-      # chassis mass M (whole vehicle) [kg]; ERRATA.md: the DTU vehicle weighs about 80 kg
+      # chassis mass M (whole vehicle) [kg]; docs/errata.md: the DTU vehicle weighs about 80 kg
       mass: 80.0
       # yaw moment of inertia I about the centre of mass [kg*m^2]; uniform box l x b: M (l^2 + b^2) / 12
       inertia: 4.9333

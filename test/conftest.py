@@ -166,7 +166,8 @@ def colcon_install(tmp_path_factory) -> Path:
 
 ROS_FIXTURES = {"context"}
 PROCESS_FIXTURES = {"colcon_install", "processes"}
-PROCESS_WORDS = ("subprocess.", "Popen", "pexpect", "Processes()")
+PROCESS_WORDS = ("subprocess.", "Popen", "pexpect", "Processes()", "multiprocessing",
+                 "pool(", "_results_local(", "LocalCluster(", "workers=2")
 
 
 def _uses_ros(module) -> bool:

@@ -223,3 +223,17 @@ def test_the_wmr_command_loads_no_ros_until_a_ros_command_runs():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "[]"
+
+
+def test_the_launch_files_imports_are_declared(setup_reader):
+    """The installed launch file imports launch and launch_ros: package.xml names them."""
+    _, _, keys = declared()
+    used = set()
+    for path in (REPO / "launch").glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                used.add(node.module.split(".")[0])
+            elif isinstance(node, ast.Import):
+                used |= {a.name.split(".")[0] for a in node.names}
+    used -= set(sys.stdlib_module_names) | {"wmr_control"}
+    assert used == {"launch", "launch_ros"} and used <= keys

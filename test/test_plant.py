@@ -1,4 +1,4 @@
-"""The dynamic plant against the checks ERRATA.md lists for eq. 4-6 and Fig. 2."""
+"""The dynamic plant against the checks docs/errata.md lists for eq. 4-6 and Fig. 2."""
 
 import math
 

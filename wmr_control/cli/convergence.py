@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from wmr_control.base.jit import load_blocks
 from wmr_control.base.spec import ParameterError
 from wmr_control.control.outer_laws import CONTROLLERS
 from wmr_control.paths.reference import PATHS
@@ -89,6 +90,7 @@ def cmd_convergence(args: argparse.Namespace) -> int:
     results: list[Result] = []
     failed = 0
     for trajectory, variant, spec in specs:
+        load_blocks()  # here, not in each worker's first run (the pool loads its own)
         reference, starts = run_map(spec, args.workers)
         results.append((trajectory, variant, reference, starts))
         failed += sum(not r.converged for r in starts)

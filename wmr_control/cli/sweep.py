@@ -14,6 +14,7 @@ from typing import IO, Any
 from wmr_control.analysis.metrics import SETTLE_S
 from wmr_control.analysis.plots import plot_sweep
 from wmr_control.analysis.summary import format_summary, summary
+from wmr_control.base.jit import load_blocks
 from wmr_control.control.outer_laws import CONTROLLERS
 from wmr_control.paths.reference import PATHS
 from wmr_control.sim.pool import pool, stop_pool
@@ -78,6 +79,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(f"sweep: {len(pts)} runs of {args.trajectory} on {where}", file=sys.stderr)
     out = NamedStream(args.csv) if args.csv else None  # row by row: kept on Ctrl-C
     try:
+        load_blocks()  # the one load step (a one-worker sweep runs here)
         rows = run_sweep(spec, pts, out, workers, args.dask,
                          None if quiet else Progress(len(pts)))
     except KeyboardInterrupt:
@@ -161,6 +163,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     try:
         print(f"tune: {', '.join(b.key for b in bounds)} on {args.trajectory}, at most "
               f"{args.budget} runs", file=sys.stderr)
+        load_blocks()
         result = tune(spec, bounds, args.budget, weights, args.popsize, args.seed,
                       mapper if mapper is not map else 1)
         rows = compare(spec, holdout, result, weights, mapper)

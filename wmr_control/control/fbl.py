@@ -1,6 +1,6 @@
 """Outer loop: input-output feedback linearisation of Follow-the-Carrot (eq. 8-14).
 
-Corrections from ERRATA.md that this module follows:
+Corrections from docs/errata.md that this module follows:
 
 * eq. 8 uses ``atan2(e_y, e_x)`` and wraps ``e_theta`` to (-pi, pi];
 * eq. 9-12 divide by the distance ``d = sqrt(e_x^2 + e_y^2)``, not by ``e_l = d - rho``, so the
@@ -55,7 +55,7 @@ class FblParams(ParamGroup):
                         minimum=30.0, maximum=10000.0, min_exclusive=True,
                         bounds="above 30 Hz (stability), at most 10 kHz")
     wheel_speed_limit: float = positive(8.0, "rad/s", "largest |wheel-speed reference|",
-                                        "ERRATA.md: top speed about 0.8 m/s = 8 rad/s x r",
+                                        "docs/errata.md: top speed about 0.8 m/s = 8 rad/s x r",
                                         maximum=1e6, bounds="at most 1e6 rad/s (in effect "
                                         "no limit)")
     catch_up_share: float = param(
@@ -131,7 +131,7 @@ class TrackingErrors(NamedTuple):
 
 
 def tracking_errors(pose: Pose, carrot: CarrotPoint, rho: float) -> TrackingErrors:
-    """Eq. 8 with ``atan2`` (ERRATA.md)."""
+    """Eq. 8 with ``atan2`` (docs/errata.md)."""
     return TrackingErrors(*_tracking_errors(pose.x, pose.y, pose.theta, carrot.x, carrot.y,
                                             rho))
 

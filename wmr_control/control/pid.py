@@ -2,9 +2,10 @@
 
 Gains are given in continuous form (``kp`` [V s/rad], ``ki`` [V/rad], ``kd`` [V s^2/rad]) so
 they do not change meaning with the sample time ``T``; eq. 15's discrete gains are
-``Kp_u = kp``, ``Ki_u = ki T`` (= Kp T / T_i) and ``Kd_u = kd / T`` (= Kp T_d / T), as ERRATA.md
-asks to state. The output ``u(k) = u(k-1) + du(k)`` is clamped to the supply voltage and the
-clamped value is kept as ``u(k-1)``, which makes the velocity form free of wind-up.
+``Kp_u = kp``, ``Ki_u = ki T`` (= Kp T / T_i) and ``Kd_u = kd / T`` (= Kp T_d / T), as
+docs/errata.md asks to state. The output ``u(k) = u(k-1) + du(k)`` is clamped to the supply
+voltage and the clamped value is kept as ``u(k-1)``, which makes the velocity form free of
+wind-up.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The robot: the dynamic plant (eq. 1-6 with the errata's corrections) and an ideal kinematic one.
 
-Dynamic plant, per motor j in {r, l} (ERRATA.md, Fig. 2 and eq. 5-6)::
+Dynamic plant, per motor j in {r, l} (docs/errata.md, Fig. 2 and eq. 5-6)::
 
     L_a di_j/dt = u_j - R_a i_j - K_e w_j                     back-EMF subtracts
     D [dw_r/dt, dw_l/dt] = K_t i - b_m w + q(w) - f           the 2x2 coupling solved together
@@ -10,7 +10,7 @@ Dynamic plant, per motor j in {r, l} (ERRATA.md, Fig. 2 and eq. 5-6)::
 ``w`` are motor-shaft speeds (``w = N omega``), ``f`` is Coulomb friction ``tau_c sign(w)`` while
 a shaft turns and the holding torque (up to the breakaway torque ``T_s``) while it sticks
 (Karnopp). Sign convention: ``h > 0`` puts the centre of mass ahead of the axle, which gives the
-``-(M h r^2/b^2)(...)`` force terms of ERRATA.md and therefore ``+c`` above.
+``-(M h r^2/b^2)(...)`` force terms of docs/errata.md and therefore ``+c`` above.
 
 Nonlinearities: supply clamp ``|u| <= V``, voltage dead zone, current saturation ``|i| <= i_max``
 (the drive then holds the current at its limit), stick-slip friction. Each is off at 0.
@@ -458,7 +458,7 @@ def compiled_plant(robot: RobotParams, dt: float) -> tuple[np.ndarray, np.ndarra
 
 def chassis_forces(robot: RobotParams, omega_r: float, omega_l: float, omega_r_dot: float,
                    omega_l_dot: float) -> tuple[float, float]:
-    """Eq. 4 (corrected, ERRATA.md): wheel forces (F_xr, F_xl) [N] along X_R for wheel speeds
+    """Eq. 4 (corrected, docs/errata.md): wheel forces (F_xr, F_xl) [N] along X_R for wheel speeds
     and accelerations [rad/s, rad/s^2]; ``h > 0`` puts the centre of mass ahead of the axle."""
     c = robot.chassis
     r, b, m, h = c.wheel_radius, c.track_width, c.mass, c.com_offset

@@ -41,7 +41,7 @@ class ChassisParams(ParamGroup):
     prefix = "chassis"
 
     mass: float = positive(80.0, "kg", "chassis mass M (whole vehicle)",
-                           "ERRATA.md: the DTU vehicle weighs about 80 kg",
+                           "docs/errata.md: the DTU vehicle weighs about 80 kg",
                            minimum=0.1, maximum=1e4, bounds="a 0.1 kg toy to a 10 t vehicle")
     inertia: float = positive(4.9333, "kg*m^2", "yaw moment of inertia I about the centre of mass",
                               "uniform box l x b: M (l^2 + b^2) / 12",

@@ -39,14 +39,14 @@ from wmr_control.nodes.messages import DATA_QOS, pose_of, to_ns
 from wmr_control.nodes.pid_controller import PidController
 from wmr_control.nodes.record import Recorder
 from wmr_control.nodes.sim_plant import SimPlant
-from wmr_control.nodes.spin import spin_in_slices
+from wmr_control.nodes.spin import SPIN_SLICE_S, spin_in_slices
 from wmr_control.paths.reference import make_path
 from wmr_control.sim.config import loop_config
 from wmr_control.storage.bag import BagError
 from wmr_control.storage.cdr import read_joint_state, read_odometry, read_vector3_stamped
 
 N = TypeVar("N", bound=Node)
-DRAIN_S = 0.3  # wall seconds to let the last messages reach the monitor
+MONITOR_DRAIN_S = 0.3  # wall seconds to let the last messages reach the monitor
 
 
 def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
@@ -189,7 +189,7 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
         def stop_recording() -> None:
             monitor.recording = False
 
-        with graph.running(plant, pid, drain_s=DRAIN_S, drained=stop_recording):
+        with graph.running(plant, pid, drain_s=MONITOR_DRAIN_S, drained=stop_recording):
             if graph.stop.signal is None:
                 plant.release()
                 _spin(graph.executor, graph.context, plant, duration, simulated, graph.stop,
@@ -269,7 +269,7 @@ class InProcessGraph:
                 raise RuntimeError(f"the {what} did not connect in {CONNECT_TIMEOUT_S:g} s "
                                    f"({', '.join(missing())})")
             self.executor.spin_once(timeout_sec=0.02)
-        self.executor.spin_once(timeout_sec=0.05)
+        self.executor.spin_once(timeout_sec=SPIN_SLICE_S)
 
     @contextmanager
     def running(self, plant: SimPlant, pid: PidController, drain_s: float = 0.0,
@@ -320,7 +320,7 @@ def _spin(executor, context, plant: SimPlant, duration: float, simulated: bool,
         if progress is not None and now >= (reported + 1) * duration / 10:
             reported += 1
             progress(reported / 10)
-        executor.spin_once(timeout_sec=0.05)
+        executor.spin_once(timeout_sec=SPIN_SLICE_S)
 
 
 # wmr bringup --base ---------------------------------------------------------------------------
@@ -406,7 +406,7 @@ def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
                 now = plant.sim_time if simulated else time.monotonic() - start
                 if duration is not None and now >= duration - 1e-9:
                     break
-                graph.executor.spin_once(timeout_sec=0.05)
+                graph.executor.spin_once(timeout_sec=SPIN_SLICE_S)
         truth, odom = monitor.poses["odom"], monitor.poses["wheel_odom"]
         common = sorted(set(truth) & set(odom))
         return BaseResult(np.array([truth[k] for k in common]).reshape(-1, 3),

@@ -2,7 +2,8 @@
 
 Each path gives the carrot's position and analytic velocity at time ``t`` in ``odom``
 (x_ref, y_ref, x_ref_dot, y_ref_dot of eq. 8-13). The paper gives no numbers; the shapes below
-are this package's exact definitions of its experiments (ERRATA.md, "What the paper does not give"):
+are this package's exact definitions of its experiments (docs/errata.md, "What the paper does
+not give"):
 
 ============  ==================================================================================
 line          ``p(t) = v t (cos psi, sin psi)``
