@@ -19,7 +19,8 @@ from wmr_control.model.robot import RobotParams
 from wmr_control.nodes.harness import Monitor, run_bringup
 
 NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller")
-DURATION = 10.0  # s of simulated time run
+DURATION = 15.0  # s of simulated time run (the monitor may join 3 s late on a loaded machine
+# and miss some steps of a passive subscription across processes: 5 s in common still)
 FILES = [arg for name in ("robot", "wmr_control", "lockstep")
          for arg in ("--params-file", str(REPO / "config" / f"{name}.yaml"))]
 
@@ -39,7 +40,7 @@ def test_four_processes_by_hand_in_lockstep_run_what_bringup_runs(context, proce
             assert all(p.poll() is None for p in nodes), [p.stderr.read() for p in nodes
                                                           if p.poll() is not None]
             done = monitor.builder.count("pose") > (DURATION + 0.1) / 0.005
-        assert done, "the by-hand graph did not reach 10 s of simulated time in 120 s"
+        assert done, f"the by-hand graph did not reach {DURATION:g} s of simulated time in 120 s"
     finally:
         processes.close()  # SIGINT to each, as by hand
         executor.shutdown()
