@@ -170,12 +170,17 @@ PROCESS_WORDS = ("subprocess.", "Popen", "pexpect", "Processes()", "multiprocess
                  "pool(", "_results_local(", "LocalCluster(", "workers=2")
 
 
+ROS_MODULES = ("rclpy", "wmr_control.nodes", "ros_helpers", "nav_msgs", "sensor_msgs",
+               "geometry_msgs", "std_msgs")
+
+
 def _uses_ros(module) -> bool:
-    return any(getattr(v, "__name__", "").startswith(("rclpy", "wmr_control.nodes"))
-               or getattr(v, "__module__", "") and str(getattr(v, "__module__", "")).startswith(
-                   ("rclpy", "wmr_control.nodes", "ros_helpers", "nav_msgs", "sensor_msgs",
-                    "geometry_msgs", "std_msgs"))
-               for v in vars(module).values())
+    """Whether the test module holds a ROS module, or a name defined in one."""
+    def where(value) -> str:
+        return str(getattr(value, "__name__", "") if inspect.ismodule(value)
+                   else getattr(value, "__module__", "") or "")
+
+    return any(where(v).startswith(ROS_MODULES) for v in vars(module).values())
 
 
 def _starts_processes(fn, module) -> bool:

@@ -166,9 +166,13 @@ def third_party_imports() -> set[str]:
 
 def declared() -> tuple[set[str], dict[str, set[str]], set[str]]:
     """setup.py's install_requires and extras (names), package.xml's exec_depend keys."""
-    import tools_setup_reader
+    import importlib.util
 
-    kwargs = tools_setup_reader.setup_kwargs(REPO)
+    spec = importlib.util.spec_from_file_location("ament_register",
+                                                  REPO / "tools" / "ament_register.py")
+    reader = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(reader)  # reads setup()'s arguments with a stand-in setuptools
+    kwargs = reader.setup_kwargs(REPO)
     name = re.compile(r"[A-Za-z0-9_.-]+")
     requires = {name.match(r).group(0) for r in kwargs["install_requires"]}
     extras = {k: {name.match(r).group(0) for r in v} for k, v in kwargs["extras_require"].items()}
@@ -177,17 +181,7 @@ def declared() -> tuple[set[str], dict[str, set[str]], set[str]]:
     return requires, extras, keys
 
 
-@pytest.fixture(autouse=False)
-def setup_reader(monkeypatch):
-    sys.path.insert(0, str(REPO / "tools"))
-    import ament_register
-
-    monkeypatch.setitem(sys.modules, "tools_setup_reader", ament_register)
-    yield
-    sys.path.remove(str(REPO / "tools"))
-
-
-def test_every_runtime_import_is_declared(setup_reader):
+def test_every_runtime_import_is_declared():
     requires, extras, keys = declared()
     missing = []
     for module in sorted(third_party_imports()):
@@ -206,7 +200,7 @@ def test_every_runtime_import_is_declared(setup_reader):
     assert missing == []
 
 
-def test_nothing_declared_is_unused(setup_reader):
+def test_nothing_declared_is_unused():
     requires, extras, keys = declared()
     used = {DISTRIBUTIONS.get(m, m) for m in third_party_imports()}
     assert requires - used == set()
@@ -225,7 +219,7 @@ def test_the_wmr_command_loads_no_ros_until_a_ros_command_runs():
     assert out == "[]"
 
 
-def test_the_launch_files_imports_are_declared(setup_reader):
+def test_the_launch_files_imports_are_declared():
     """The installed launch file imports launch and launch_ros: package.xml names them."""
     _, _, keys = declared()
     used = set()

@@ -114,11 +114,11 @@ def compile_kernel(fn: Callable[..., Any], signature: str) -> Any:
             raise
         return njit()
     except Exception as exc:  # noqa: BLE001 - unpickling garbage can raise anything
-        damaged = [f for f in cache_files(numba, fn) if f.endswith(".nbc")] or cache_files(
-            numba, fn)
-        if not damaged:
+        files = cache_files(numba, fn)
+        if not files:
             raise
-        for f in cache_files(numba, fn):
+        damaged = [f for f in files if f.endswith(".nbc")] or files
+        for f in files:
             os.remove(f)
         dispatcher = njit()  # raises the compiler's own error, if that is what it was
         warnings.warn(f"wmr_control: damaged numba cache file {' '.join(damaged)} "
@@ -195,11 +195,6 @@ def load_blocks() -> None:
             finally:
                 _loading = False
             _loaded = True
-
-
-def blocks_loaded() -> bool:
-    """Whether :func:`load_blocks` has run (numba imported, every block compiled)."""
-    return _loaded
 
 
 def kernel(signature: str) -> Callable[[F], F]:

@@ -9,6 +9,7 @@ lockstep bringup and a batch run of the same keys compute the same thing.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
@@ -77,11 +78,7 @@ def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
                            "controller": controller},
         "pid_controller": {**routed["pid_controller"], "lockstep": lockstep},
     }
-    if sim_clock or lockstep:
-        for name in ("carrot", "fbl_controller", "pid_controller"):
-            per_node[name]["use_sim_time"] = True
-    return {name: [Parameter(k, value=_ros_value(v)) for k, v in params.items()]
-            for name, params in per_node.items()}
+    return _as_parameters(per_node, sim_clock or lockstep)
 
 
 def clock_remap(namespace: str, simulated: bool) -> dict[str, Any]:
@@ -92,8 +89,16 @@ def clock_remap(namespace: str, simulated: bool) -> dict[str, Any]:
     return {"cli_args": ["--ros-args", "-r", f"/clock:={clock}"]} if clock else {}
 
 
-def _ros_value(v: Any) -> Any:
-    return float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+def _as_parameters(per_node: Mapping[str, dict[str, Any]], simulated: bool
+                   ) -> dict[str, list[Parameter]]:
+    """Each node's values as ROS parameters (integers as doubles, the nodes declare doubles);
+    on simulated time every node but the plant follows ``/clock``."""
+    def ros_value(v: Any) -> Any:
+        return float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+
+    return {name: [Parameter(k, value=ros_value(v)) for k, v in params.items()]
+            + ([Parameter("use_sim_time", value=True)] if simulated and name != "sim_plant"
+               else []) for name, params in per_node.items()}
 
 
 class Monitor(Node):
@@ -293,12 +298,15 @@ class InProcessGraph:
             self.executor.shutdown()
 
 
-def _spin(executor, context, plant: SimPlant, duration: float, simulated: bool,
-          stop: StopRequest, progress: Callable[[float], None] | None) -> None:
-    """Spin until ``duration`` of graph time (simulated, or wall) has passed, or a stop."""
+def _spin(executor, context, plant: SimPlant, duration: float | None, simulated: bool,
+          stop: StopRequest, progress: Callable[[float], None] | None = None) -> None:
+    """Spin until ``duration`` of graph time (simulated, or wall) has passed (None: never), or
+    a stop."""
     start = time.monotonic()
     reported = 0
-    if plant.lockstep:
+    if duration is None:
+        duration, progress = math.inf, None
+    if plant.lockstep and math.isfinite(duration):
         # The plant holds time itself at the end; between wall-clock slices (a stop request,
         # progress) the executor runs on in C++ instead of returning after every callback.
         end = plant.hold_at(duration)
@@ -341,11 +349,7 @@ def base_overrides(values: Mapping[str, Any], lockstep: bool, sim_clock: bool,
         f"unknown parameter {key!r} for --base (keys: {known})"))
     for node, params in routed.items():
         per_node[node].update(params)
-    if sim_clock or lockstep:
-        for name in ("pid_controller", "diff_drive"):
-            per_node[name]["use_sim_time"] = True
-    return {name: [Parameter(k, value=_ros_value(v)) for k, v in params.items()]
-            for name, params in per_node.items()}
+    return _as_parameters(per_node, sim_clock or lockstep)
 
 
 class PoseMonitor(Node):
@@ -401,12 +405,7 @@ def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
                 plant.release()
                 if started is not None:
                     started()
-            start = time.monotonic()
-            while graph.context.ok() and graph.stop.signal is None:
-                now = plant.sim_time if simulated else time.monotonic() - start
-                if duration is not None and now >= duration - 1e-9:
-                    break
-                graph.executor.spin_once(timeout_sec=SPIN_SLICE_S)
+                _spin(graph.executor, graph.context, plant, duration, simulated, graph.stop)
         truth, odom = monitor.poses["odom"], monitor.poses["wheel_odom"]
         common = sorted(set(truth) & set(odom))
         return BaseResult(np.array([truth[k] for k in common]).reshape(-1, 3),

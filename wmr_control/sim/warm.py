@@ -8,18 +8,33 @@ it forks its workers.
 
 from __future__ import annotations
 
-import wmr_control.control.fbl
-import wmr_control.control.pid
-import wmr_control.model.odometry
-import wmr_control.model.plant
-import wmr_control.paths.clock
-import wmr_control.paths.reference
-import wmr_control.sim.loop  # noqa: F401 - each module defines blocks
+import importlib
+import importlib.util
+import pkgutil
+import re
+from pathlib import Path
+
+import wmr_control
 from wmr_control.base.jit import load_blocks
+
+BLOCK = re.compile(r"^@kernel\(", re.MULTILINE)  # a block's decorator, at a line's start
+
+
+def block_modules() -> list[str]:
+    """Every module of the package that defines a block (a line starts with ``@kernel(``)."""
+    found = []
+    for info in pkgutil.walk_packages(wmr_control.__path__, "wmr_control."):
+        spec = importlib.util.find_spec(info.name)
+        origin = spec.origin if spec is not None else None
+        if origin and origin.endswith(".py") and BLOCK.search(Path(origin).read_text()):
+            found.append(info.name)
+    return found
 
 
 def warm_cache() -> None:
     """Compile (or load from the cache) every block of the package."""
+    for name in block_modules():
+        importlib.import_module(name)
     load_blocks()
 
 
