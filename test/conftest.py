@@ -1,17 +1,20 @@
-"""Shared fixtures and the markers of what a test needs. ROS tests run on an isolated DDS
-domain, localhost only.
+"""Shared fixtures and the markers of what a test needs. Each ROS test runs on a DDS domain of
+its own, localhost only.
 
 Markers, set here from what each test uses: ``ros`` (rclpy: nodes, a context, messages),
 ``subprocess`` (starts ``wmr``, a node or another program), ``realtime`` (set by hand: a
 claim on the wall clock); ``core`` is every other test — the pure core, deterministic and
 fast: ``./run-tests -m core``."""
 
+import fcntl
 import inspect
+import itertools
 import os
 import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +24,42 @@ from wmr_control.model.robot import RobotParams
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
+
+DOMAINS = list(range(1, 101))  # the ROS_DOMAIN_IDs tests take turns on (0: a user's default)
+DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "wmr_control-test-domains"
+_start = os.getpid() % len(DOMAINS)  # concurrent suites start apart (the locks keep them apart)
+_next_domains = itertools.cycle(DOMAINS[_start:] + DOMAINS[:_start])
+
+
+def _claim_domain() -> tuple[int, int]:
+    """The next domain no other test (of this or a concurrent suite) holds, and its lock."""
+    DOMAIN_LOCKS.mkdir(exist_ok=True)
+    for _ in range(len(DOMAINS)):
+        domain = next(_next_domains)
+        fd = os.open(DOMAIN_LOCKS / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return domain, fd
+        except BlockingIOError:
+            os.close(fd)
+    pytest.fail(f"every ROS domain in {DOMAINS} is held by another test")
+
+
+@pytest.fixture(autouse=True)
+def ros_domain(request):
+    """A ROS test (and what it starts) gets a domain no earlier test of this suite used last,
+    and that no test of a concurrent suite holds: nothing of another test can reach it."""
+    if not any(request.node.get_closest_marker(m) for m in ("ros", "subprocess")):
+        yield None
+        return
+    domain, fd = _claim_domain()
+    before = os.environ["ROS_DOMAIN_ID"]
+    os.environ["ROS_DOMAIN_ID"] = str(domain)
+    try:
+        yield domain
+    finally:
+        os.environ["ROS_DOMAIN_ID"] = before
+        os.close(fd)  # releases the lock
 
 
 @pytest.fixture

@@ -12,7 +12,7 @@ import yaml
 from conftest import REPO
 
 from wmr_control.paths.reference import PATHS, make_path, path_from_points
-from wmr_control.sim.config import InitialPose, loop_config
+from wmr_control.sim.config import Faults, InitialPose, loop_config
 from wmr_control.sim.convergence import MapSpec, run_map, window_figures
 from wmr_control.sim.disturbances import HeldWheel, Push, Restart, Sag, recovery, run_disturbed
 from wmr_control.sim.loop import run_closed_loop
@@ -89,6 +89,27 @@ EVENTS = {  # event, the recovery time claimed for it (docs/convergence.md)
     "a wheel held 0.5 s": (HeldWheel(20.0, 0.5), 3.0),
     "supply at half for 1 s": (Sag(20.0, 1.0, 0.5), 1.5),
 }
+
+
+HALF_GAINS = {"fbl.k_l": -20.0, "fbl.k_theta": -30.0}
+
+
+@pytest.mark.parametrize("latency, gains, converges", [
+    (1, {}, True), (2, {}, False), (2, HALF_GAINS, True)])
+def test_the_delay_margin_of_the_papers_gains_is_one_period(latency, gains, converges):
+    """Feedback one inner period (5 ms) late: the mixed path is tracked as without latency;
+    two periods late lock the paper's gains (K_l = -40, K_theta = -60) into a limit cycle at
+    the wheel-speed and voltage limits, which half the gains still converge from. The margin
+    is what a wall-clock graph must keep (docs/tests.md: real-time claims)."""
+    config = loop_config(gains)
+    s = run_closed_loop(make_path("mixed"), config, 8.0, faults=Faults(latency=latency)).series
+    last = s["t"] > 7.0
+    limited, error = s["ref_limited"][last].mean(), np.abs(s["e_l"][last]).max()
+    if converges:  # no reference limited in the last second, e_l within 1 mm
+        assert limited == 0.0 and error < 1e-3, (limited, error)
+    else:  # limited throughout, 0.1 m off and more, the voltage at the supply
+        assert limited == 1.0 and error > 0.1, (limited, error)
+        assert np.abs(s["u_r"][last]).max() == config.robot.motor.supply_voltage
 
 
 @pytest.mark.parametrize("trajectory", ["lemniscate", "circle"])

@@ -67,6 +67,9 @@ def test_fault_settings_are_checked():
         Faults(dead_motor="both")
     with pytest.raises(ParameterError, match="drop_share"):
         Faults(drop_share=1.5)
+    for latency in (-1, 1.5, 1001):  # whole periods, bounded
+        with pytest.raises(ParameterError, match="latency"):
+            Faults(latency=latency)
 
 
 def test_malformed_params_file_names_the_line(tmp_path):

@@ -1,9 +1,13 @@
 """Two robots in one ROS domain, each in its own namespace, run as two graphs (two processes)
-at the same time: neither sees the other (topics, and simulated time: /clock is global)."""
+at the same time: neither sees the other (topics, and simulated time: /clock is global). And
+the other isolation: each ROS test on a DDS domain of its own."""
 
+import fcntl
 import json
+import os
 
 import pytest
+from conftest import DOMAIN_LOCKS
 
 from wmr_control.paths.reference import make_path
 from wmr_control.sim.config import loop_config
@@ -25,3 +29,15 @@ def test_two_lockstep_graphs_in_two_namespaces_each_run_as_alone(tmp_path, proce
         batch = run_metrics(run_closed_loop(make_path(trajectory), config, 4.0).series, config)
         for key in ("e_l_max_m", "e_theta_max_rad", "energy_j", "cross_track_max_m"):
             assert got[key] == pytest.approx(batch[key], rel=1e-6, abs=1e-9), (ns, key)
+
+
+def test_each_ros_test_runs_on_a_domain_it_holds(context, ros_domain):
+    """The test's context and what it starts (the environment) are on its domain, and the
+    domain's lock is held: no concurrent test, of this suite or another, can take it."""
+    assert context.get_domain_id() == ros_domain == int(os.environ["ROS_DOMAIN_ID"])
+    fd = os.open(DOMAIN_LOCKS / f"{ros_domain}.lock", os.O_RDWR)
+    try:
+        with pytest.raises(BlockingIOError):
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    finally:
+        os.close(fd)

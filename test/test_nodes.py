@@ -64,11 +64,20 @@ def test_two_lockstep_runs_are_identical():
 
 
 @pytest.mark.realtime
-def test_wall_clock_graph_tracks(context):
+def test_wall_clock_graph_keeps_time(context):
+    """On the wall clock the graph answers in real time: samples 5 ms apart by their stamps,
+    more than 100 a second, states finite and voltages within the supply. Its tracking is not
+    asserted: it holds while the graph answers each sample within its 5 ms period (the paper's
+    gains have a delay margin of one period, test_convergence), which a loaded machine does
+    not promise; bench/wall_clock.py measures how often it holds (docs/tests.md)."""
     result = run_bringup("circle", 3.0, lockstep=False)
     s = result.series
     assert len(s["t"]) > 300  # ~200 Hz for 3 s, minus start-up
-    assert np.max(np.abs(s["e_l"][s["t"] > s["t"][0] + 1.5])) < 0.02
+    steps = np.diff(s["t"]) / 0.005
+    assert np.allclose(steps, np.round(steps), atol=1e-3) and np.all(steps >= 1 - 1e-3)
+    assert all(np.all(np.isfinite(v)) for v in s.values())
+    supply = loop_config({}).robot.motor.supply_voltage
+    assert np.max(np.abs(np.r_[s["u_r"], s["u_l"]])) <= supply
 
 
 # Parameters through the real services -------------------------------------------------------

@@ -128,6 +128,9 @@ class LoopConfig:
         self.pid.check_against(self.robot.motor)
 
 
+MAX_LATENCY = 1000  # inner periods of feedback delay a fault run may have (5 s at 5 ms)
+
+
 @dataclass(frozen=True)
 class Faults:
     """Disturbances of a fault run (``bench/faults.py``); the default is a healthy robot.
@@ -135,11 +138,14 @@ class Faults:
     ``plant`` overrides robot keys of the plant only (``{"chassis.mass": 120}``): the
     controllers keep the nominal model. ``drop_share`` of the feedback samples and, separately,
     of the commands are lost (the receiver keeps the previous one). ``dead_motor`` ("right" or
-    "left") gets 0 V whatever is commanded.
+    "left") gets 0 V whatever is commanded. ``latency`` inner periods: the controllers see each
+    feedback sample that many periods late (the transport and scheduling delay of a real-time
+    graph; 0 is the paper's loop, which answers each sample within its period).
     """
 
     dead_motor: str = ""
     drop_share: float = 0.0
+    latency: int = 0
     noise: NoiseParams = field(default_factory=NoiseParams)
     plant: Mapping[str, float] = field(default_factory=dict)
     seed: int = 0
@@ -150,6 +156,9 @@ class Faults:
                                  f"{self.dead_motor!r}")
         if not 0.0 <= self.drop_share < 1.0:
             raise ParameterError(f"drop_share must be in [0, 1), got {self.drop_share}")
+        if not (isinstance(self.latency, int) and 0 <= self.latency <= MAX_LATENCY):
+            raise ParameterError(f"latency must be a whole number of periods from 0 to "
+                                 f"{MAX_LATENCY}, got {self.latency!r}")
 
 
 MAX_SAMPLES = 1_000_000  # control steps a run keeps (in memory: 160 MB of rows, plus one)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -100,6 +101,8 @@ class ClosedLoop:
         self._noise = SensorNoise(self.faults.noise)
         self._rng = np.random.default_rng(self.faults.seed)
         self._seen: tuple[Pose, float, float] | None = None  # the controllers' last sample
+        #: the samples measured but not yet seen (``faults.latency`` periods of delay)
+        self._in_flight: deque[tuple[Pose, float, float]] = deque(maxlen=self.faults.latency + 1)
         self._command = (0.0, 0.0)  # what the plant applies (kept when a command is lost)
         #: disturbances (``disturbances.py``): the supply sagging to this voltage, a wheel
         #: ("right" / "left") held still by hand
@@ -107,13 +110,14 @@ class ClosedLoop:
         self.held_wheel = ""
         noise = self.faults.noise
         #: whether :func:`run_closed_loop` runs this loop compiled (:func:`fbl_dynamic_loop`):
-        #: the FBL law on the dynamic plant without sensor noise or lost messages
+        #: the FBL law on the dynamic plant without sensor noise, lost messages or latency
         self.compiled = (config.controller == "fbl" and isinstance(self.plant, DynamicPlant)
-                         and not self.faults.drop_share and not (
+                         and not self.faults.drop_share and not self.faults.latency and not (
                              noise.position_std or noise.heading_std or noise.wheel_speed_std))
 
     def _measure(self) -> tuple[Pose, float, float]:
-        """What the controllers see: the state with sensor noise, or the last sample if lost."""
+        """What the controllers see: the state with sensor noise, ``faults.latency`` periods
+        late, or the last sample seen if this one is lost."""
         f = self.faults
         if self._seen is not None and f.drop_share and self._rng.random() < f.drop_share:
             return self._seen
@@ -122,7 +126,8 @@ class ClosedLoop:
         if f.noise.position_std or f.noise.heading_std or f.noise.wheel_speed_std:
             p = Pose(*self._noise.pose(p.x, p.y, p.theta))
             w_r, w_l = self._noise.wheel_speeds(self.plant.wheel_speeds)
-        self._seen = (p, w_r, w_l)
+        self._in_flight.append((p, w_r, w_l))
+        self._seen = self._in_flight[0]  # the oldest: measured latency periods ago (or the first)
         return self._seen
 
     def step(self) -> tuple[float, ...]:
