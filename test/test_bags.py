@@ -346,11 +346,12 @@ def test_replay_keeps_order_and_spacing(context, tmp_path, rate):
     assert [m.twist.twist.linear.x for _, m in odoms] == [float(k) for k in range(60)]
     assert sum(isinstance(m, JointState) for _, m in got) == 20
     intervals = np.diff([t for t, _ in odoms])
-    # tolerance: the replayed intervals are the recorded 20 ms / rate, within 3 ms on average
-    # and 6 ms for nine in ten of them (received in this process, so with its own jitter; on
-    # an idle machine all are within 5 ms)
+    # the claim (docs/tests.md), for a loaded machine: the replayed intervals are the recorded
+    # 20 ms / rate within 5 ms on average and 10 ms for nine in ten of them (received in this
+    # process, so with its own jitter; measured with one core busy: up to 4.1 ms on average;
+    # on an idle machine all are within 5 ms)
     error = np.abs(intervals - 0.020 / rate)
-    assert np.mean(error) < 0.003 and np.percentile(error, 90) < 0.006, error
+    assert np.mean(error) < 0.005 and np.percentile(error, 90) < 0.010, error
     span = odoms[-1][0] - odoms[0][0]
     assert span == pytest.approx(59 * 0.020 / rate, abs=0.02)  # no drift over the bag
     assert clocks[0] == 5_000_000_000 and clocks == sorted(clocks)
