@@ -198,20 +198,35 @@ def _ends(cls):
         yield cls.key(f.name), "max", hi
 
 
-#: what an end needs of the other parameters to pass the cross-checks (None: no batch run can
-#: have it; the reason is the expected refusal)
+STRONGEST = {"motor.torque_constant": 100.0, "motor.back_emf_constant": 100.0,
+             "motor.current_limit": 0.0}
+FRICTIONLESS = {"motor.coulomb_friction": 0.0, "motor.stiction_torque": 0.0}
+FAST = {"pid.period": 1e-4, "fbl.rate": 1e4, "sim.physics_dt": 1e-4}
+
+#: what an end needs of the other parameters to pass the cross-checks (a string: no batch run
+#: can have it; the string is in the expected refusal). Where only the default PID gains would
+#: make the wheel-speed loop unstable, the test takes a P loop at half its bound instead.
 COMPANIONS = {
     ("chassis.com_offset", "min"): {"chassis.length": 20.0},
     ("chassis.com_offset", "max"): {"chassis.length": 20.0},
     ("chassis.length", "min"): {"chassis.front_distance": 0.0, "chassis.com_offset": 0.0},
     ("chassis.front_distance", "max"): {"chassis.length": 20.0},
-    ("motor.torque_constant", "min"): {"motor.back_emf_constant": 1e-4},
     ("motor.torque_constant", "max"): {"motor.back_emf_constant": 100.0},
-    ("motor.back_emf_constant", "min"): {"motor.torque_constant": 1e-4},
     ("motor.back_emf_constant", "max"): {"motor.torque_constant": 100.0},
-    ("motor.coulomb_friction", "max"): {"motor.stiction_torque": 1e3},
+    # 1 kN m of friction: only the strongest motor without a current limit breaks away
+    ("motor.coulomb_friction", "max"): {"motor.stiction_torque": 1e3, **STRONGEST},
+    ("motor.stiction_torque", "max"): {"motor.coulomb_friction": 0.0, **STRONGEST},
     ("motor.supply_voltage", "min"): {"motor.dead_zone": 0.0},
-    ("motor.dead_zone", "max"): {"motor.supply_voltage": 1e4},
+    # 2 pV left above the dead zone: only a frictionless motor turns (slowly)
+    ("motor.dead_zone", "max"): {"motor.supply_voltage": 1e4, **FRICTIONLESS},
+    ("motor.armature_resistance", "max"): {"motor.supply_voltage": 1e4},  # 10 A at rest
+    ("motor.torque_constant", "min"): {"motor.back_emf_constant": 1e-4, **FRICTIONLESS},
+    ("motor.back_emf_constant", "min"): {"motor.torque_constant": 1e-4, **FRICTIONLESS},
+    # gains at their ends: a fast loop on a motor slow enough for them to be stable
+    ("pid.kp", "max"): {"pid.ki": 0.0, **FAST, "motor.armature_resistance": 10.0},
+    ("pid.ki", "max"): {**FAST, "motor.armature_resistance": 10.0},
+    ("pid.kd", "max"): {"pid.ki": 0.0, **FAST, "motor.armature_resistance": 1e3,
+                        "motor.supply_voltage": 1e4, "chassis.mass": 1e4},
     ("pid.voltage_limit", "max"): {"motor.supply_voltage": 1e4},
     ("fbl.k_l", "min"): {"fbl.rate": 1e4, "pid.period": 1e-4, "sim.physics_dt": 1e-4},
     ("fbl.k_theta", "min"): {"fbl.rate": 1e4, "pid.period": 1e-4, "sim.physics_dt": 1e-4},
@@ -219,10 +234,27 @@ COMPANIONS = {
     ("fbl.rate", "max"): {"pid.period": 1e-4, "sim.physics_dt": 1e-4},
     ("fbl.min_distance", "max"): {"fbl.rho": 0.0},
     ("pid.period", "min"): {"fbl.rate": 1e4, "sim.physics_dt": 1e-5},
-    ("pid.period", "max"): None,  # above 1 / fbl.rate < 1/30 s: only a pid_controller node
+    ("pid.period", "max"): "whole multiple",  # above 1 / fbl.rate < 1/30 s: only a pid node
     ("sim.physics_dt", "min"): {"pid.period": 1e-4, "fbl.rate": 1e4},
-    ("sim.physics_dt", "max"): None,  # above pid.period: only a sim_plant node (physics_rate)
+    ("sim.physics_dt", "max"): "whole multiple",  # above pid.period: only a sim_plant node
 }
+
+
+def stable_gains(values):
+    """No change where the default PID gains keep the wheel-speed loop of the robot in
+    ``values`` stable; else a P loop (ki = kd = 0) at half the largest stable kp."""
+    from wmr_control.control.pid import PidParams
+
+    robot = RobotParams().replace({k: v for k, v in values.items()
+                                   if k.startswith(("chassis.", "motor."))})
+    period = values.get("pid.period", PidParams().period)
+    pid = PidParams(period=period)
+    modes = robot.wheel_modes()
+    if all(pid.pole_radius(a, b) < 1.0 for _, a, b in modes):
+        return {}
+    loop = PidParams(kp=1e4, ki=0.0, period=period)
+    kp = min(loop._largest_stable_kp(a, b) for _, a, b in modes)
+    return {"pid.kp": kp / 2, "pid.ki": 0.0}
 
 
 def _extreme_cases():
@@ -243,17 +275,20 @@ def test_each_parameter_at_its_ends_simulates_finitely(key, end, value):
     from wmr_control.sim.loop import run_closed_loop
 
     extra = COMPANIONS.get((key, end), {})
-    if extra is None:
-        with pytest.raises(ParameterError, match="whole multiple"):
-            loop_config({key: value})
-        return
     if extra == "k_theta":  # the slowest outer loop with gains it can run
         rate = value
         extra = {"fbl.k_theta": -rate, "fbl.k_l": -rate, "pid.period": 1 / rate,
                  "sim.physics_dt": 1 / rate}
+    elif isinstance(extra, str):
+        with pytest.raises(ParameterError, match=extra):
+            loop_config({key: value})
+        return
     group = key.split(".", 1)[0]
     controller = group if group in CONTROLLERS else "fbl"
-    config = loop_config({key: value, **extra}, controller=controller)
+    values = {key: value, **extra}
+    if not key.startswith("pid."):
+        values.update(stable_gains(values))
+    config = loop_config(values, controller=controller)
     duration = 0.1 if config.sim.physics_dt < 1e-4 else 0.5
     result = run_closed_loop(make_path("circle"), config, duration)
     assert all(np.all(np.isfinite(v)) for v in result.series.values())
@@ -263,18 +298,31 @@ def test_each_parameter_at_its_ends_simulates_finitely(key, end, value):
 def test_voltage_limit_is_checked_against_the_supply():
     from types import SimpleNamespace
 
-    from wmr_control.control.pid import PidParams, check_voltage_limit
+    from wmr_control.control.pid import PidParams, check_inner_loop
+    from wmr_control.model.robot import ChassisParams
     from wmr_control.sim.config import loop_config
 
-    motor = MotorParams()
+    robot = {"motor": MotorParams(), "chassis": ChassisParams()}
     with pytest.raises(ParameterError, match=r"pid\.voltage_limit \(100 V\) must not exceed "
                                              r"motor\.supply_voltage \(48 V\)"):
         loop_config({"pid.voltage_limit": 100.0})
-    check_voltage_limit(SimpleNamespace(pid=PidParams(voltage_limit=48.0), motor=motor))
+    check_inner_loop(SimpleNamespace(pid=PidParams(voltage_limit=48.0), **robot))
     node_pid = with_prefix(PidParams, "")(voltage_limit=60.0)  # pid_controller's bare names
     with pytest.raises(ParameterError, match=r"^voltage_limit \(60 V\)"):
-        check_voltage_limit(SimpleNamespace(pid=node_pid, motor=motor))
+        check_inner_loop(SimpleNamespace(pid=node_pid, **robot))
     assert loop_config({"pid.voltage_limit": 24.0}).pid.output_limit(48.0) == 24.0
+
+
+@pytest.mark.parametrize("values, words", [
+    ({"motor.current_limit": 1e-6}, "motor.current_limit"),  # 60 nN m against 5 mN m
+    ({"motor.supply_voltage": 0.5, "motor.dead_zone": 0.45}, "motor.supply_voltage"),  # 43 mA
+])
+def test_a_motor_that_could_never_start_is_refused(values, words):
+    from wmr_control.sim.config import loop_config
+
+    with pytest.raises(ParameterError, match=rf"the motor can never start: .*\({words}\)"):
+        loop_config(values)
+    loop_config({"motor.current_limit": 0.09})  # 5.4 mN m: it breaks away
 
 
 # Params files are read as rcl reads them ------------------------------------------------------
@@ -416,6 +464,17 @@ def test_accepted_robots_simulate_finitely():
         v["motor.dead_zone"] = 0.99 * fractions["motor.dead_zone"] * v["motor.supply_voltage"]
         v["motor.stiction_torque"] = min((1 + fractions["motor.stiction_torque"]) * v[
             "motor.coulomb_friction"], 1e3) if fractions["motor.stiction_torque"] > 0.5 else 0.0
+        stall = (v["motor.supply_voltage"] - v["motor.dead_zone"]) / v[
+            "motor.armature_resistance"]
+        if v["motor.torque_constant"] * v["motor.current_limit"] == 0.0:
+            v["motor.current_limit"] = 0.0  # a limit too small to give any torque: none
+        limit = v["motor.current_limit"]
+        torque = v["motor.torque_constant"] * (min(limit, stall) if limit else stall)
+        friction = max(v["motor.coulomb_friction"], v["motor.stiction_torque"])
+        if friction >= torque:  # a motor that can start: its friction scaled below its torque
+            for k in ("motor.coulomb_friction", "motor.stiction_torque"):
+                v[k] *= 0.9 * torque / friction
+        v.update(stable_gains(v))  # a stable wheel-speed loop
         config = loop_config(v)  # accepted by construction
         result = run_closed_loop(make_path(trajectory), config, 0.3)
         assert all(np.all(np.isfinite(s)) for s in result.series.values())

@@ -3,7 +3,11 @@
 import numpy as np
 import pytest
 
+from wmr_control.base.spec import ParameterError
 from wmr_control.control.pid import PidParams, VelocityPid, WheelSpeedPid
+from wmr_control.model.plant import DynamicPlant, Pose
+from wmr_control.model.robot import RobotParams
+from wmr_control.sim.config import loop_config
 
 
 def test_velocity_form_equals_the_positional_pid_while_unsaturated():
@@ -98,3 +102,36 @@ def test_one_wheel_pair_type_from_the_core_to_the_joint_state():
     noisy = SensorNoise(NoiseParams(wheel_speed_std=1e-3, seed=4)).wheel_speeds(speeds)
     assert isinstance(noisy, WheelPair) and noisy.right == pytest.approx(speeds.right, abs=0.01)
     assert noisy.left == pytest.approx(speeds.left, abs=0.01) and noisy != speeds
+
+
+def wheel_speed_loop(params: PidParams, steps: int = 400) -> np.ndarray:
+    """The full dynamic plant (eq. 4-6: inductance, friction, current limit) driven by eq. 15
+    towards 3 rad/s on both wheels: the voltages applied to the right wheel."""
+    plant = DynamicPlant(RobotParams(), 0.001, Pose())
+    pid = WheelSpeedPid(params, 48.0)
+    out = []
+    for _ in range(steps):
+        u_r, u_l = pid.update(3.0, 3.0, *plant.wheel_speeds)
+        plant.advance(u_r, u_l, params.period)
+        out.append(u_r)
+    return np.array(out)
+
+
+def test_the_stability_check_is_where_the_plant_starts_to_chatter():
+    """The bound the check computes from the linearised wheel modes (kp < 43.3 V s/rad for the
+    default robot) against the nonlinear plant: at the largest kp accepted the voltage
+    settles; the full plant (with the armature inductance the check leaves out) starts to ring
+    between the limits at 47.7, so the check is on the safe side, by 10 % (15 % allowed)."""
+    lo, hi = 12.0, 100.0  # the bound, by the check itself
+    while hi - lo > 0.01:
+        mid = (lo + hi) / 2
+        try:
+            loop_config({"pid.kp": mid})
+            lo = mid
+        except ParameterError:
+            hi = mid
+    assert lo == pytest.approx(43.3, abs=0.1)
+    settles = wheel_speed_loop(PidParams(kp=lo))
+    rings = wheel_speed_loop(PidParams(kp=1.15 * lo))
+    assert np.ptp(settles[-100:]) < 0.1  # V, over the last 0.5 s
+    assert np.ptp(rings[-100:]) > 10.0 and np.all(np.diff(np.sign(np.diff(rings[-100:]))) != 0)

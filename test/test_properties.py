@@ -75,9 +75,11 @@ def test_pid_output_is_finite_and_clamped(errors, kp, ki, kd, period, limit):
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.floats(-1e3, 1e3, allow_nan=False),
                           st.floats(-1e3, 1e3, allow_nan=False)), min_size=1, max_size=40),
-       st.floats(0.0, 0.01), st.floats(0.0, 12.0), st.floats(0.0, 2.0))
+       st.floats(0.0, 0.01), st.one_of(st.just(0.0), st.floats(0.2, 12.0)), st.floats(0.0, 2.0))
 def test_plant_state_stays_finite_and_within_limits(voltages, stiction, current_limit,
                                                      dead_zone):
+    # current_limit: 0 (none) or enough to break away from the largest stiction drawn (a motor
+    # that could never start is refused: 0.01 N m / K_t = 0.17 A)
     robot = RobotParams().replace({"motor.stiction_torque": max(stiction, 0.00337)
                                    if stiction else 0.0, "motor.current_limit": current_limit,
                                    "motor.dead_zone": dead_zone})

@@ -14,10 +14,12 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from wmr_control.base.jit import kernel
 from wmr_control.base.spec import ParameterError, ParamGroup, non_negative, positive
 from wmr_control.base.wheels import WheelPair
-from wmr_control.model.robot import MotorParams
+from wmr_control.model.robot import RobotParams
 
 
 @dataclass(frozen=True)
@@ -28,38 +30,85 @@ class PidParams(ParamGroup):
 
     kp: float = non_negative(12.0, "V*s/rad", "proportional gain on the wheel-speed error",
                              "design value: about 100 rad/s wheel-speed crossover",
-                             maximum=1e4, bounds="at most 1e4 V s/rad (1000 x the default)")
+                             maximum=1e4, bounds="at most 1e4 V s/rad, and a stable wheel-speed "
+                             "loop for the robot (checked: below 43.3 for the default one)")
     ki: float = non_negative(500.0, "V/rad", "integral gain (eq. 15: Ki_u = ki * period)",
                              "design value: PI zero ki/kp = 42 rad/s, at the mechanical pole",
-                             maximum=1e6, bounds="at most 1e6 V/rad (2000 x the default)")
+                             maximum=1e6, bounds="at most 1e6 V/rad, and a stable wheel-speed loop "
+                             "(checked)")
     kd: float = non_negative(0.0, "V*s^2/rad", "derivative gain (eq. 15: Kd_u = kd / period)",
                              "not needed for a first-order wheel-speed plant", maximum=100.0,
-                             bounds="at most 100 V s^2/rad")
+                             bounds="at most 100 V s^2/rad, and a stable wheel-speed loop "
+                             "(checked)")
     period: float = positive(0.005, "s", "inner-loop sample time T", "design value: 200 Hz",
                              minimum=1e-4, maximum=1.0,
                              bounds="10 kHz (as fbl.rate and sim_plant's publish_rate) to 1 Hz")
     voltage_limit: float = non_negative(0.0, "V", "output clamp; 0 = motor.supply_voltage",
                                         "ERRATA eq. 15: clamp to the supply", maximum=1e4,
                                         bounds="at most motor.supply_voltage (checked by "
-                                        "check_voltage_limit)")
+                                        "check_inner_loop)")
 
-    def check_against(self, motor: MotorParams) -> None:
-        """Cross-check with the motor: ``voltage_limit`` may not exceed the supply (the drive
-        cannot give more; a larger clamp would promise what never happens)."""
+    def check_against(self, robot: RobotParams) -> None:
+        """Cross-check with the robot: ``voltage_limit`` may not exceed the supply (the drive
+        cannot give more; a larger clamp would promise what never happens), and the gains must
+        keep the wheel-speed loop stable at ``period`` (:meth:`pole_radius` below 1 for both of
+        the robot's wheel modes; the default's is 0.85): an unstable inner loop chatters
+        between the voltage limits, whatever the outer loop asks."""
+        motor = robot.motor
         if self.voltage_limit > motor.supply_voltage:
             raise ParameterError(
                 f"{self.key('voltage_limit')} ({self.voltage_limit:g} V) must not exceed "
                 f"{motor.key('supply_voltage')} ({motor.supply_voltage:g} V); 0 means the supply")
+        for mode, a, b in robot.wheel_modes():
+            radius = self.pole_radius(a, b)
+            if radius < 1.0:
+                continue
+            gains = (f"{self.key('kp')} = {self.kp:g}, {self.key('ki')} = {self.ki:g} and "
+                     f"{self.key('kd')} = {self.kd:g} at {self.key('period')} = {self.period:g} s")
+            kp = self._largest_stable_kp(a, b)
+            hint = (f"with these ki and kd, kp must stay below {kp:.3g} V s/rad" if kp
+                    else "no kp makes it stable with these ki and kd: lower them")
+            raise ParameterError(
+                f"{gains} make the wheel-speed loop unstable for this robot ({mode}: a "
+                f"discrete pole at |z| = {radius:.3g} >= 1); {hint}")
+
+    def pole_radius(self, a: float, b: float) -> float:
+        """The largest |pole| of eq. 15 closed around the mode ``d omega / dt = -a omega + b u``
+        sampled at ``period`` (zero-order hold): the roots of ``(z - phi)(z^2 - z) +
+        gamma (q0 z^2 - q1 z + q2)``, ``phi = exp(-a T)``, ``gamma = b (1 - phi) / a``."""
+        return _pole_radius(self.kp, self.ki, self.kd, self.period, a, b)
+
+    def _largest_stable_kp(self, a: float, b: float) -> float:
+        """The largest kp (to 0.1 %) that keeps this ki and kd stable; 0 if none does."""
+        lo, hi = 0.0, self.kp
+        if _pole_radius(lo, self.ki, self.kd, self.period, a, b) >= 1.0:
+            return 0.0
+        while hi - lo > 1e-3 * hi:
+            mid = (lo + hi) / 2
+            lo, hi = ((mid, hi) if _pole_radius(mid, self.ki, self.kd, self.period, a, b) < 1.0
+                      else (lo, mid))
+        return lo
 
     def output_limit(self, supply_voltage: float) -> float:
         """The clamp actually used: ``voltage_limit``, never above the supply."""
         return min(self.voltage_limit, supply_voltage) if self.voltage_limit else supply_voltage
 
 
-def check_voltage_limit(settings: Any) -> None:
-    """``ParamBinding`` check for a node holding ``settings.pid`` (PidParams) and
-    ``settings.motor`` (MotorParams): ParameterError if the clamp exceeds the supply."""
-    settings.pid.check_against(settings.motor)
+def _pole_radius(kp: float, ki: float, kd: float, period: float, a: float, b: float) -> float:
+    phi = math.exp(-a * period)
+    gamma = b * (1.0 - phi) / a
+    q0, q1, q2 = kp + ki * period + kd / period, kp + 2 * kd / period, kd / period  # eq. 15
+    polynomial = [1.0, -1.0 - phi + gamma * q0, phi - gamma * q1, gamma * q2]
+    if ki == 0.0:  # q0 - q1 + q2 = 0: the pole at z = 1 of the velocity form cancels (a P or PD)
+        polynomial = np.polydiv(polynomial, [1.0, -1.0])[0]
+    return float(np.max(np.abs(np.roots(polynomial))))
+
+
+def check_inner_loop(settings: Any) -> None:
+    """``ParamBinding`` check for a node holding ``settings.pid`` (PidParams),
+    ``settings.chassis`` and ``settings.motor``: ParameterError if the clamp exceeds the supply
+    or the gains make the wheel-speed loop unstable (:meth:`PidParams.check_against`)."""
+    settings.pid.check_against(RobotParams(settings.chassis, settings.motor))
 
 
 def check_lockstep_period(period: float, publish_rate: float) -> None:

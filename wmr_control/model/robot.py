@@ -124,7 +124,7 @@ class MotorParams(ParamGroup):
     current_limit: float = non_negative(
         6.0, "A", "armature current saturation |i| <= i_max (0: no limit)",
         "assumed drive peak limit, about 2 x the 3.12 A nominal current", maximum=1e4,
-        bounds="at most 10 kA")
+        bounds="0 (no limit) or enough torque to break away (checked), at most 10 kA")
     supply_voltage: float = positive(48.0, "V", "motor supply: commands are clamped to +-this",
                                      _DATASHEET + ": nominal voltage", minimum=0.1,
                                      maximum=1e4, bounds="0.1 V to 10 kV")
@@ -142,6 +142,16 @@ class MotorParams(ParamGroup):
             raise ParameterError(
                 f"motor.stiction_torque ({self.stiction_torque:g} N*m) must be 0 (off) or at least "
                 f"motor.coulomb_friction ({self.coulomb_friction:g} N*m)")
+        stall = (self.supply_voltage - self.dead_zone) / self.armature_resistance
+        current = min(self.current_limit, stall) if self.current_limit else stall
+        friction = max(self.stiction_torque, self.coulomb_friction)
+        if self.torque_constant * current <= friction:
+            raise ParameterError(
+                f"the motor can never start: at rest it gives at most {self.torque_constant:g} "
+                f"N*m/A x {current:g} A = {self.torque_constant * current:g} N*m (motor."
+                f"{'current_limit' if current < stall else 'supply_voltage'}), not above the "
+                f"{friction:g} N*m of its friction (motor.stiction_torque, "
+                "motor.coulomb_friction)")
         ratio = self.torque_constant / self.back_emf_constant
         if not 0.5 <= ratio <= 2.0:
             raise ParameterError(
@@ -187,6 +197,24 @@ class RobotParams:
         damping = (m.viscous_friction
                    + m.torque_constant * m.back_emf_constant / m.armature_resistance)
         return max(drive - m.coulomb_friction, 0.0) / damping / m.gear_ratio
+
+    def wheel_modes(self) -> tuple[tuple[str, float, float], ...]:
+        """The wheel-speed dynamics linearised (eq. 4-6 without inductance, Coulomb friction,
+        stiction and limits) as two first-order modes, ``(name, a, b)`` of
+        ``d omega / dt = -a omega + b u`` [1/s, rad/s^2 per V]: both wheels alike (straight
+        motion: each drives half the mass) and opposite (turning about the axle: each drives
+        the yaw inertia about the axle, ``I + m h^2``, times ``r^2 / (2 (b/2)^2)``), each plus the
+        rotor referred to the wheel (``N^2 J_r``)."""
+        c, m = self.chassis, self.motor
+        rotor = m.gear_ratio**2 * m.rotor_inertia
+        half_track = c.track_width / 2
+        inertias = (("straight", c.mass * c.wheel_radius**2 / 2 + rotor),
+                    ("turning", (c.inertia + c.mass * c.com_offset**2) * c.wheel_radius**2
+                     / (2 * half_track**2) + rotor))
+        damping = m.gear_ratio**2 * (m.torque_constant * m.back_emf_constant
+                                     / m.armature_resistance + m.viscous_friction)
+        drive = m.gear_ratio * m.torque_constant / m.armature_resistance
+        return tuple((name, damping / j, drive / j) for name, j in inertias)
 
     def wheel_speed_gain(self) -> float:
         """Steady wheel speed per volt without Coulomb friction [rad/s/V] (ERRATA eq. 5-6 test)."""

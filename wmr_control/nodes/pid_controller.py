@@ -17,8 +17,9 @@ from sensor_msgs.msg import JointState
 
 from wmr_control.base.jit import load_blocks
 from wmr_control.base.spec import with_prefix
+from wmr_control.base.stop import as_process
 from wmr_control.base.wheels import wheel_pair
-from wmr_control.control.pid import PidParams, WheelSpeedPid, check_voltage_limit
+from wmr_control.control.pid import PidParams, WheelSpeedPid, check_inner_loop
 from wmr_control.graph.health import ERROR, Problem
 from wmr_control.graph.sync import LockstepGate, due_realtime
 from wmr_control.graph.validation import (
@@ -54,7 +55,7 @@ class PidController(Node):
     def __init__(self, **kwargs) -> None:
         load_blocks()  # the compiled blocks loaded now, not at the first sample
         super().__init__("pid_controller", **kwargs)
-        self.params = ParamBinding(self, GROUPS, EXTRAS, check=check_voltage_limit,
+        self.params = ParamBinding(self, GROUPS, EXTRAS, check=check_inner_loop,
                                    on_apply=self._reconfigure)
         s = self.params.settings
         self.pid = WheelSpeedPid(s.pid, s.pid.output_limit(s.motor.supply_voltage),
@@ -252,4 +253,4 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(as_process(main))

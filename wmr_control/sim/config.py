@@ -125,7 +125,7 @@ class LoopConfig:
                                  f"got {self.controller!r}")
         ratio(self.fbl.period, self.pid.period, "1 / fbl.rate", "pid.period")
         ratio(self.pid.period, self.sim.physics_dt, "pid.period", "sim.physics_dt")
-        self.pid.check_against(self.robot.motor)
+        self.pid.check_against(self.robot)
 
 
 MAX_LATENCY = 1000  # inner periods of feedback delay a fault run may have (5 s at 5 ms)

@@ -89,7 +89,7 @@ def parse_grid(text: str) -> GridAxis:
 
 def parse_random(text: str) -> Distribution:
     """``"chassis.mass=normal:80:8"``, ``"motor.coulomb_friction=uniform:0:0.01"``,
-    ``"pid.kp=loguniform:1:100"``."""
+    ``"pid.kp=loguniform:1:40"``."""
     key, rest = _key_and_rest("--random", text)
     kind, _, args = rest.partition(":")
     if kind not in DISTRIBUTIONS:
