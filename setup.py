@@ -77,8 +77,8 @@ setup(
             "pid_controller = wmr_control.cli.entry:pid_controller",
             "markers = wmr_control.cli.entry:markers",
             "diff_drive = wmr_control.cli.entry:diff_drive",
-            "record = wmr_control.cli.record:main",
-            "replay = wmr_control.cli.replay:main",
+            "record = wmr_control.cli.entry:record",
+            "replay = wmr_control.cli.entry:replay",
         ],
     },
 )

@@ -22,6 +22,14 @@ import pytest
 
 from wmr_control.model.robot import RobotParams
 
+# A suite started as a background job (``&``, nohup, some CI runners) inherits SIGINT (and
+# SIGHUP) ignored, and so would every process it starts: the tests of stops would test nothing.
+# Python's defaults come back, for this process and (inherited) for those it starts.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+if signal.getsignal(signal.SIGHUP) == signal.SIG_IGN:
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
 
@@ -168,6 +176,21 @@ def nothing_left_behind():
         time.sleep(0.05)  # polling for the end of what the test started, bounded
     assert not extra, f"processes left running: {extra}"
     assert not extra_threads, f"threads left running: {[th.name for th in extra_threads]}"
+
+
+@pytest.fixture(autouse=True)
+def stop_handlers_kept():
+    """A test leaves the stop signals' handlers as it found them (a test that ran a process's
+    whole work in-process, ``as_process``, would leave later ones, and the processes they start,
+    unable to stop): they are put back, and the test that changed them fails."""
+    from wmr_control.base.stop import STOP_SIGNALS
+
+    before = {s: signal.getsignal(s) for s in STOP_SIGNALS}
+    yield
+    changed = [signal.Signals(s).name for s, h in before.items() if signal.getsignal(s) != h]
+    for s, handler in before.items():
+        signal.signal(s, handler)
+    assert not changed, f"stop handlers left changed: {changed}"
 
 
 @pytest.fixture

@@ -19,7 +19,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
@@ -93,10 +93,23 @@ def leave_ctrl_c_to_parent() -> None:
 
 def ignore_stops() -> None:
     """Ignore further stops (the work is done: a second Ctrl-C, a terminal's and launch's, must
-    not end the process with a KeyboardInterrupt on its way out)."""
+    not end the process with a KeyboardInterrupt on its way out). For the owner of the process
+    only (:func:`as_process`): a caller in the same process would be left unstoppable."""
     if _on_main_thread():
         for s in STOP_SIGNALS:
             signal.signal(s, signal.SIG_IGN)
+
+
+def as_process(main: Callable[[], int]) -> int:
+    """Run ``main`` as this process's whole work (a console entry, ``python -m``): a stop is
+    caught from now on (:func:`capture_early`), and once ``main`` returns, further stops are
+    ignored (:func:`ignore_stops`). Called in-process (a test, a user's script), ``main``
+    itself leaves the stop handlers as it found them."""
+    capture_early()
+    try:
+        return main()
+    finally:
+        ignore_stops()
 
 
 _holding = 0  # depth of held_stops

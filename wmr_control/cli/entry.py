@@ -11,7 +11,7 @@ import sys
 from wmr_control.base import stop
 
 CONSOLE_ENTRIES = frozenset({"wmr", "sim_plant", "carrot", "fbl_controller", "pid_controller",
-                             "markers", "diff_drive"})
+                             "markers", "diff_drive", "record", "replay"})
 if sys.argv and sys.argv[0].rsplit("/", 1)[-1] in CONSOLE_ENTRIES:
     stop.capture_early()  # our first act
 
@@ -41,15 +41,27 @@ def main() -> int:
         _interrupted()
     stop.release_early()
     try:
-        return cli_main()
+        status = cli_main()
     except KeyboardInterrupt:
         _interrupted()
         return 130
+    stop.ignore_stops()  # done: a second Ctrl-C must not end us with a traceback on the way out
+    return status
 
 
 def _node(name: str) -> int:
-    stop.capture_early()  # a node's StopRequest takes an early stop over
-    return importlib.import_module(f"wmr_control.nodes.{name}").main()
+    # a node's StopRequest takes an early stop over; after it, further stops are ignored
+    return stop.as_process(importlib.import_module(f"wmr_control.nodes.{name}").main)
+
+
+def record() -> int:
+    """``record``: as ``wmr record``."""
+    return stop.as_process(importlib.import_module("wmr_control.cli.record").main)
+
+
+def replay() -> int:
+    """``replay``: as ``wmr replay``."""
+    return stop.as_process(importlib.import_module("wmr_control.cli.replay").main)
 
 
 def sim_plant() -> int:

@@ -47,6 +47,7 @@ from std_srvs.srv import Trigger
 from wmr_control.base.jit import load_blocks
 from wmr_control.base.numerics import finite
 from wmr_control.base.spec import ParameterError
+from wmr_control.base.stop import as_process
 from wmr_control.graph.health import WARN, Problem
 from wmr_control.graph.node_settings import CarrotTiming
 from wmr_control.graph.validation import ClockWatch, frame_problem
@@ -380,4 +381,4 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(as_process(main))

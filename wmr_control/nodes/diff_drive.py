@@ -30,6 +30,7 @@ from sensor_msgs.msg import JointState
 
 from wmr_control.base.jit import load_blocks
 from wmr_control.base.numerics import finite
+from wmr_control.base.stop import as_process
 from wmr_control.base.wheels import wheel_pair
 from wmr_control.control.speed_limiter import AngularLimits, BaseParams, LinearLimits, TwistLimiter
 from wmr_control.graph.health import ERROR, WARN, Problem
@@ -263,4 +264,4 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(as_process(main))

@@ -21,6 +21,7 @@ from wmr_control.analysis.series import error_flags
 from wmr_control.base.jit import load_blocks
 from wmr_control.base.numerics import finite
 from wmr_control.base.spec import with_prefix
+from wmr_control.base.stop import as_process
 from wmr_control.control.fbl import FblOutput, FblParams
 from wmr_control.control.outer_laws import CONTROLLERS, outer_law
 from wmr_control.graph.health import ERROR, Problem
@@ -294,4 +295,4 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(as_process(main))

@@ -19,6 +19,7 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from wmr_control.base.numerics import finite
+from wmr_control.base.stop import as_process
 from wmr_control.graph.health import WARN, Problem
 from wmr_control.graph.validation import ClockWatch, frame_problem
 from wmr_control.model.plant import Pose
@@ -159,4 +160,4 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(as_process(main))

@@ -37,6 +37,7 @@ from tf2_msgs.msg import TFMessage
 
 from wmr_control.base.jit import load_blocks
 from wmr_control.base.spec import ParameterError
+from wmr_control.base.stop import as_process
 from wmr_control.base.wheels import WheelPair, wheel_pair
 from wmr_control.graph.health import WARN, Problem
 from wmr_control.graph.node_settings import PlantRates, StartPose
@@ -490,4 +491,4 @@ def main(args: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(as_process(main))

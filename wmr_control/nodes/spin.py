@@ -18,7 +18,7 @@ from rclpy.task import Future
 from rclpy.utilities import remove_ros_args
 
 from wmr_control.base.spec import ParameterError
-from wmr_control.base.stop import StopRequest, ignore_stops
+from wmr_control.base.stop import StopRequest
 
 # main() --------------------------------------------------------------------------------------
 
@@ -32,12 +32,8 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     """Spin one node (events executor) until Ctrl-C / SIGTERM; the node's ``shutdown()`` runs
     while the context is still valid (so, e.g., a last zero voltage can go out)."""
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    with StopRequest() as stop:
-        status = _spin(factory, stop)
-    # The node is gone: a second Ctrl-C (a terminal's and launch's) must not end the process
-    # with a KeyboardInterrupt on its way out.
-    ignore_stops()
-    return status
+    with StopRequest() as stop:  # the handlers before it come back after (base.stop.as_process
+        return _spin(factory, stop)  # ignores further stops where the node is the process)
 
 
 def _spin(factory: Callable[[], Node], stop: StopRequest) -> int:
