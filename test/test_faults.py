@@ -231,9 +231,10 @@ def test_killed_controller_cuts_the_motors_and_the_loop_recovers(context):
 
 def test_sim_plant_refuses_a_bad_voltage_and_warns(context, processes):
     """In a subprocess, so the warning it logs can be read: the bad command is dropped with its
-    reason and the plant keeps applying the last good one."""
+    reason and the plant keeps applying the last good one. The command watchdog is set to 5 s:
+    it is not what is tested, and a stalled process (a loaded machine) must not fire it."""
 
-    proc = processes.start("sim_plant")
+    proc = processes.start("sim_plant", "--ros-args", "-p", "input_timeout:=5.0")
     node = rclpy.create_node("driver", context=context)
     odom = []
     node.create_subscription(Odometry, "odom", odom.append, 10)
@@ -253,8 +254,8 @@ def test_sim_plant_refuses_a_bad_voltage_and_warns(context, processes):
         pub.publish(bad)
         sent = to_ns(bad.header.stamp)
         before = odom[-1].twist.twist.linear.x
-        # 0.15 s (less than the 0.25 s command watchdog) of odom after it: at 0 V the motors'
-        # back-EMF would brake the robot to a fraction of its speed in that time (~25 ms)
+        # 0.15 s of odom after it: at 0 V the motors' back-EMF would brake the robot to a
+        # fraction of its speed in that time (~25 ms)
         assert spin_until(ex, lambda: to_ns(odom[-1].header.stamp) > sent + 150_000_000)
         speeds = [m.twist.twist.linear.x for m in odom if to_ns(m.header.stamp) > sent]
         assert speeds and all(np.isfinite(speeds)) and min(speeds) > 0.95 * before
