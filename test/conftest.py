@@ -31,7 +31,6 @@ if signal.getsignal(signal.SIGHUP) == signal.SIG_IGN:
     signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 90))
 
 DOMAINS = list(range(1, 101))  # the ROS_DOMAIN_IDs tests take turns on (0: a user's default)
 DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "wmr_control-test-domains"
@@ -51,6 +50,12 @@ def _claim_domain() -> tuple[int, int]:
         except BlockingIOError:
             os.close(fd)
     pytest.fail(f"every ROS domain in {DOMAINS} is held by another test")
+
+
+# The session's own domain, held for the whole session: what runs outside a test (a module's
+# fixture recording a run) is on it, and no test of this suite or another takes it.
+SESSION_DOMAIN, _session_lock = _claim_domain()
+os.environ["ROS_DOMAIN_ID"] = str(SESSION_DOMAIN)
 
 
 @pytest.fixture(autouse=True)

@@ -264,16 +264,31 @@ def run_bag(tmp_path_factory):
     return bag
 
 
-def copy_bag(src, dst, damage=lambda k, topic, raw: raw, custom=None):
-    """``src`` written again into ``dst``, message ``k`` as ``damage`` makes it."""
+def copy_bag(src, dst, damage=lambda k, topic, raw: raw, custom=None, empty=()):
+    """``src`` written again into ``dst``, message ``k`` as ``damage`` makes it, with the
+    topics ``empty`` ((name, type) pairs) added with no message."""
     qos = topic_qos(src)
     rec = BagRecorder(dst, custom_data=custom_data(src) if custom is None else custom)
     for topic, (msgtype, _) in bag_topics(src).items():
         rec.add_topic(topic, msgtype, qos[topic])
+    for topic, msgtype in empty:
+        rec.add_topic(topic, msgtype, qos["/odom"])
     for k, (topic, _, t_ns, raw) in enumerate(raw_messages(src)):
         rec.write(topic, t_ns, damage(k, topic, raw))
     rec.close()
     return dst
+
+
+def test_an_empty_wheel_odom_topic_is_a_run_without_the_base(run_bag, tmp_path, capfd):
+    """A recorder that saw a wheel_odom publisher come and go (another graph's, once, in the
+    suite) records the topic with no message: analyze reports the run, without a drift."""
+    bag = copy_bag(run_bag, tmp_path / "empty_wheel_odom",
+                   empty=[("/wheel_odom", "nav_msgs/msg/Odometry")])
+    assert "/wheel_odom" in bag_topics(bag)
+    capfd.readouterr()
+    assert wmr(["analyze", str(bag)]) == 0
+    out = capfd.readouterr()
+    assert "cross_track" in out.out and "wheel_odom_drift" not in out.out, out
 
 
 def test_undecodable_messages_are_counted_and_never_pass(run_bag, tmp_path, capfd):

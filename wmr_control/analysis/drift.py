@@ -34,7 +34,8 @@ def has_topic(path: str | Path, name: str, namespace: str | None = None) -> bool
 
 def bag_drift(path: str | Path, namespace: str | None = None) -> dict[str, float] | None:
     """The drift metrics of ``wheel_odom`` against ``odom`` in the bag, or None when the bag
-    has no ``wheel_odom`` (a run without the base). BagError when they share no stamps."""
+    has no ``wheel_odom`` message (a run without the base; a recorder that saw a publisher
+    of it come and go records the topic with none). BagError when they share no stamps."""
     topics = bag_topics(path)
     truth_topic, wheel_topic = (_topic(topics, n, namespace) for n in ("odom", "wheel_odom"))
     if wheel_topic is None or truth_topic is None:
@@ -49,6 +50,8 @@ def bag_drift(path: str | Path, namespace: str | None = None) -> dict[str, float
     if (damage := stream.damage()) is not None:
         raise BagError(damage)
     truth, wheel = poses[truth_topic], poses[wheel_topic]
+    if not wheel:
+        return None
     common = sorted(set(truth) & set(wheel))
     if len(common) < 2:
         raise BagError(f"{path}: {wheel_topic} and {truth_topic} share fewer than 2 stamps")
