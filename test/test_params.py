@@ -253,7 +253,7 @@ def stable_gains(values):
     if all(pid.pole_radius(a, b) < 1.0 for _, a, b in modes):
         return {}
     loop = PidParams(kp=1e4, ki=0.0, period=period)
-    kp = min(loop._largest_stable_kp(a, b) for _, a, b in modes)
+    kp = min(loop.largest_stable_kp(a, b) for _, a, b in modes)
     return {"pid.kp": kp / 2, "pid.ki": 0.0}
 
 
@@ -464,12 +464,11 @@ def test_accepted_robots_simulate_finitely():
         v["motor.dead_zone"] = 0.99 * fractions["motor.dead_zone"] * v["motor.supply_voltage"]
         v["motor.stiction_torque"] = min((1 + fractions["motor.stiction_torque"]) * v[
             "motor.coulomb_friction"], 1e3) if fractions["motor.stiction_torque"] > 0.5 else 0.0
-        stall = (v["motor.supply_voltage"] - v["motor.dead_zone"]) / v[
-            "motor.armature_resistance"]
         if v["motor.torque_constant"] * v["motor.current_limit"] == 0.0:
             v["motor.current_limit"] = 0.0  # a limit too small to give any torque: none
-        limit = v["motor.current_limit"]
-        torque = v["motor.torque_constant"] * (min(limit, stall) if limit else stall)
+        motor = MotorParams(**{k.split(".", 1)[1]: v[k] for k in v if k.startswith("motor.")}
+                            | {"stiction_torque": 0.0, "coulomb_friction": 0.0})
+        torque = v["motor.torque_constant"] * motor.starting_current()[0]
         friction = max(v["motor.coulomb_friction"], v["motor.stiction_torque"])
         if friction >= torque:  # a motor that can start: its friction scaled below its torque
             for k in ("motor.coulomb_friction", "motor.stiction_torque"):

@@ -65,7 +65,7 @@ class PidParams(ParamGroup):
                 continue
             gains = (f"{self.key('kp')} = {self.kp:g}, {self.key('ki')} = {self.ki:g} and "
                      f"{self.key('kd')} = {self.kd:g} at {self.key('period')} = {self.period:g} s")
-            kp = self._largest_stable_kp(a, b)
+            kp = self.largest_stable_kp(a, b)
             hint = (f"with these ki and kd, kp must stay below {kp:.3g} V s/rad" if kp
                     else "no kp makes it stable with these ki and kd: lower them")
             raise ParameterError(
@@ -78,8 +78,9 @@ class PidParams(ParamGroup):
         gamma (q0 z^2 - q1 z + q2)``, ``phi = exp(-a T)``, ``gamma = b (1 - phi) / a``."""
         return _pole_radius(self.kp, self.ki, self.kd, self.period, a, b)
 
-    def _largest_stable_kp(self, a: float, b: float) -> float:
-        """The largest kp (to 0.1 %) that keeps this ki and kd stable; 0 if none does."""
+    def largest_stable_kp(self, a: float, b: float) -> float:
+        """The largest kp up to this one (to 0.1 %) that keeps this ki and kd stable around
+        the mode ``(a, b)``; 0 if none does."""
         lo, hi = 0.0, self.kp
         if _pole_radius(lo, self.ki, self.kd, self.period, a, b) >= 1.0:
             return 0.0

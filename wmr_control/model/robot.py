@@ -133,6 +133,14 @@ class MotorParams(ParamGroup):
         "assumed H-bridge dead band, about 1 % of the supply", maximum=1e4, max_exclusive=True,
         bounds="below the supply (checked)")
 
+    def starting_current(self) -> tuple[float, bool]:
+        """The largest armature current at rest [A]: the full supply above the dead zone over
+        R_a (no back-EMF), or ``current_limit`` if lower (then True)."""
+        stall = (self.supply_voltage - self.dead_zone) / self.armature_resistance
+        if self.current_limit and self.current_limit < stall:
+            return self.current_limit, True
+        return stall, False
+
     def check_consistency(self) -> None:
         if self.dead_zone >= self.supply_voltage:
             raise ParameterError(
@@ -142,14 +150,13 @@ class MotorParams(ParamGroup):
             raise ParameterError(
                 f"motor.stiction_torque ({self.stiction_torque:g} N*m) must be 0 (off) or at least "
                 f"motor.coulomb_friction ({self.coulomb_friction:g} N*m)")
-        stall = (self.supply_voltage - self.dead_zone) / self.armature_resistance
-        current = min(self.current_limit, stall) if self.current_limit else stall
+        current, limited = self.starting_current()
         friction = max(self.stiction_torque, self.coulomb_friction)
         if self.torque_constant * current <= friction:
             raise ParameterError(
                 f"the motor can never start: at rest it gives at most {self.torque_constant:g} "
                 f"N*m/A x {current:g} A = {self.torque_constant * current:g} N*m (motor."
-                f"{'current_limit' if current < stall else 'supply_voltage'}), not above the "
+                f"{'current_limit' if limited else 'supply_voltage'}), not above the "
                 f"{friction:g} N*m of its friction (motor.stiction_torque, "
                 "motor.coulomb_friction)")
         ratio = self.torque_constant / self.back_emf_constant
