@@ -185,7 +185,7 @@ class Path(ParamGroup):
         wanted = t_end * speed / spacing if spacing > 0 else math.inf
         n = int(min(math.ceil(wanted), budget - 1)) + 1 if math.isfinite(wanted) else budget
         times = np.union1d(np.linspace(0.0, t_end, max(min(n, budget), 2)), corners)
-        return np.array([(p.x, p.y) for p in map(self.sample, times)])
+        return np.ascontiguousarray(self.sample_many(times)[:, :2])
 
     def max_speed(self, t_end: float) -> float:
         """The carrot's largest speed [m/s] (over the whole path: an upper bound on any span)."""
