@@ -116,7 +116,7 @@ def test_the_compiled_loop_checks_the_plants_state():
     gains = np.array([-40.0, -60.0, 0.05, 0.01, 0.1, 0.0, 0.0, 0.1, 8.0, 0.5, 0.1, 0.4])
     carrot = np.array([[0.05, 0.0, 0.5, 0.0, 0.0]] * 3)
     args = (carrot, 0.005, 1, gains, np.zeros(6), pid, np.zeros(6), 0)
-    plant = (loop.plant.params, loop.plant.systems, loop.plant.spans, np.zeros((3, 16)), 1, 2)
+    plant = (loop.plant.params, loop.plant.systems, loop.plant.spans, np.zeros((3, 16)), 1, 2, 0)
     assert fbl_dynamic_loop(data, 0, 3, *args, state, *plant) == (-1, 0, 0.0)
     assert state[S_TIME] == pytest.approx(0.015)
     state[S_I_R] = math.inf

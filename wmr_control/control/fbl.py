@@ -5,6 +5,8 @@ Corrections from docs/errata.md that this module follows:
 * eq. 8 uses ``atan2(e_y, e_x)`` and wraps ``e_theta`` to (-pi, pi];
 * eq. 9-12 divide by the distance ``d = sqrt(e_x^2 + e_y^2)``, not by ``e_l = d - rho``, so the
   closed loop is exactly ``de/dt = K e`` (eq. 14) for any gap ``rho``;
+* (``as_printed``, ``base.as_printed.AsPrinted``: ``wmr paper``'s demonstrations of the two
+  corrections above, 0 everywhere else);
 * eq. 13 is singular where ``det f_2 = -2 A r / b = 0``: with ``A = (r/2) cos(e_theta)`` that is
   the carrot abeam (``e_theta = +-pi/2``), and ``d -> 0``. Within ``|cos e_theta| < min_cos`` the
   factor ``1/cos e_theta`` becomes ``cos e_theta / min_cos^2`` (continuous, zero abeam: the robot
@@ -25,6 +27,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from wmr_control.base.as_printed import AsPrinted
 from wmr_control.base.jit import hypot, kernel
 from wmr_control.base.spec import ParameterError, ParamGroup, non_negative, param, positive
 from wmr_control.model.plant import Pose, wrap_angle
@@ -115,6 +118,9 @@ class FblParams(ParamGroup):
                 f"{self.key('min_distance')} ({self.min_distance:g} m)")
 
 
+_EQ8_ATAN = int(AsPrinted.EQ8_ATAN)  # the flags as plain numbers, for the compiled law
+_EQ9_12_E_L = int(AsPrinted.EQ9_12_E_L)
+
 CHORD_ALPHA = 2.0 / 3.0  # weight of the heading difference in the chord goal (see fbl_law)
 CHORD_MAX_TURN = 0.1  # rad: M, the smooth bound (M tanh(x / M)) on the heading difference
 # beyond an arc's, x = theta_c - theta - 2 asin(rho kappa_c / 2), that the chord goal follows
@@ -133,16 +139,22 @@ class TrackingErrors(NamedTuple):
 def tracking_errors(pose: Pose, carrot: CarrotPoint, rho: float) -> TrackingErrors:
     """Eq. 8 with ``atan2`` (docs/errata.md)."""
     return TrackingErrors(*_tracking_errors(pose.x, pose.y, pose.theta, carrot.x, carrot.y,
-                                            rho))
+                                            rho, False))
 
 
-@kernel("(f8, f8, f8, f8, f8, f8)")
+@kernel("(f8, f8, f8, f8, f8, f8, b1)")
 def _tracking_errors(x: float, y: float, theta: float, c_x: float, c_y: float,
-                     rho: float) -> tuple[float, float, float, float, float]:
-    """:func:`tracking_errors` on plain numbers: (e_x, e_y, d, e_l, e_theta)."""
+                     rho: float, printed_atan: bool) -> tuple[float, float, float, float, float]:
+    """:func:`tracking_errors` on plain numbers: (e_x, e_y, d, e_l, e_theta); ``printed_atan``:
+    eq. 8 as printed, ``tan^-1(e_y / e_x)`` (``AsPrinted.EQ8_ATAN``)."""
     e_x, e_y = c_x - x, c_y - y
     d = hypot(e_x, e_y)
-    bearing = math.atan2(e_y, e_x) if d > 0.0 else theta
+    if d == 0.0:
+        bearing = theta
+    elif printed_atan:
+        bearing = math.atan(e_y / e_x) if e_x != 0.0 else math.copysign(0.5 * math.pi, e_y)
+    else:
+        bearing = math.atan2(e_y, e_x)
     return e_x, e_y, d, d - rho, wrap_angle(bearing - theta)
 
 
@@ -172,7 +184,18 @@ def jacobians_at(e_x: float, e_y: float, theta: float, wheel_radius: float,
                  track_width: float) -> tuple[Matrix2, Matrix2]:
     """:func:`jacobians` from the errors ``(e_x, e_y)`` of eq. 8 and the heading."""
     d2 = e_x * e_x + e_y * e_y
-    d = math.sqrt(d2)
+    return jacobians_over(e_x, e_y, theta, wheel_radius, track_width, math.sqrt(d2), d2)
+
+
+@kernel("(f8, f8, f8, f8, f8, f8, f8)")
+def jacobians_over(e_x: float, e_y: float, theta: float, wheel_radius: float,
+                   track_width: float, d: float, d2: float) -> tuple[Matrix2, Matrix2]:
+    """Eq. 11-12 over the denominators ``d`` and ``d2``: the distance and its square
+    (:func:`jacobians_at`), or ``e_l`` and ``e_l^2`` as printed (``AsPrinted.EQ9_12_E_L``:
+    infinite at ``e_l = 0``)."""
+    if d == 0.0:
+        inf = math.inf
+        return ((inf, inf), (inf, inf)), ((inf, inf), (inf, inf))
     r, b = wheel_radius, track_width
     c, s = math.cos(theta), math.sin(theta)
     frak_a = r / (2 * d) * (e_x * c + e_y * s)  # eq. 12
@@ -183,28 +206,31 @@ def jacobians_at(e_x: float, e_y: float, theta: float, wheel_radius: float,
 
 
 def fbl_law(params: FblParams, wheel_radius: float, track_width: float, pose: Pose,
-            carrot: CarrotPoint) -> FblOutput:
+            carrot: CarrotPoint, as_printed: AsPrinted = AsPrinted.NONE) -> FblOutput:
     """Eq. 13: ``omega_ref = f_2^-1 (K e - f_1R v_ref)``, regularised and limited (the
-    compiled :func:`fbl_kernel`, which the batch loop calls too)."""
+    compiled :func:`fbl_kernel`, which the batch loop calls too); ``as_printed``: only
+    ``wmr paper``'s demonstrations set it."""
     p = params
     return FblOutput(*fbl_kernel(
         float(p.k_l), float(p.k_theta), float(p.rho), float(p.min_distance), float(p.min_cos),
         float(p.curvature_compensation), float(p.chord_goal), float(p.goal_blend_speed),
         float(p.wheel_speed_limit), float(p.catch_up_share), float(wheel_radius),
         float(track_width), float(pose.x), float(pose.y), float(pose.theta), float(carrot.x),
-        float(carrot.y), float(carrot.vx), float(carrot.vy), float(carrot.omega)))
+        float(carrot.y), float(carrot.vx), float(carrot.vy), float(carrot.omega),
+        int(as_printed)))
 
 
-@kernel("(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8)")
+@kernel("(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, i8)")
 def fbl_kernel(k_l: float, k_theta: float, rho: float, min_distance: float, min_cos: float,
                curvature_compensation: float, chord_goal: float, goal_blend_speed: float,
                wheel_speed_limit: float, catch_up_share: float, r: float, b: float, x: float,
                y: float, theta: float,
-               c_x: float, c_y: float, c_vx: float, c_vy: float, c_omega: float
+               c_x: float, c_y: float, c_vx: float, c_vy: float, c_omega: float, printed: int
                ) -> tuple[float, float, float, float, bool, bool]:
-    """:func:`fbl_law` on plain numbers (FblParams' fields, the pose, the carrot): the fields of
-    FblOutput."""
-    e_x0, e_y0, distance, e_l, e_theta = _tracking_errors(x, y, theta, c_x, c_y, rho)
+    """:func:`fbl_law` on plain numbers (FblParams' fields, the pose, the carrot, the
+    ``AsPrinted`` flags): the fields of FblOutput."""
+    e_x0, e_y0, distance, e_l, e_theta = _tracking_errors(
+        x, y, theta, c_x, c_y, rho, (printed & _EQ8_ATAN) != 0)
     c_speed = carrot_speed(c_vx, c_vy)
     singular = False
     d = distance
@@ -219,7 +245,10 @@ def fbl_kernel(k_l: float, k_theta: float, rho: float, min_distance: float, min_
         e_x, e_y = ux * d, uy * d
     else:
         e_x, e_y = e_x0, e_y0
-    (f1_l, f1_t), f_2 = jacobians_at(e_x, e_y, theta, r, b)  # eq. 11-12 (the tested ones)
+    if printed & _EQ9_12_E_L:
+        (f1_l, f1_t), f_2 = jacobians_over(e_x, e_y, theta, r, b, e_l, e_l * e_l)  # as printed
+    else:
+        (f1_l, f1_t), f_2 = jacobians_at(e_x, e_y, theta, r, b)  # eq. 11-12 (the tested ones)
     frak_a = -f_2[0][0]  # eq. 12: r/(2d) (e_x cos th + e_y sin th) = (r/2) cos e_theta
     frak_b = -0.5 * (f_2[1][0] + f_2[1][1])
     turn = 0.5 * (f_2[1][1] - f_2[1][0])  # r / b

@@ -12,6 +12,10 @@ a shaft turns and the holding torque (up to the breakaway torque ``T_s``) while 
 (Karnopp). Sign convention: ``h > 0`` puts the centre of mass ahead of the axle, which gives the
 ``-(M h r^2/b^2)(...)`` force terms of docs/errata.md and therefore ``+c`` above.
 
+``as_printed`` (``base.as_printed.AsPrinted``, only ``wmr paper``'s demonstrations set it)
+puts back three of the paper's printed forms instead: the back-EMF's ``+`` sign of eq. 5-6,
+``T_s`` subtracted as a constant torque, eq. 6's copied quadratic factor.
+
 Nonlinearities: supply clamp ``|u| <= V``, voltage dead zone, current saturation ``|i| <= i_max``
 (the drive then holds the current at its limit), stick-slip friction. Each is off at 0.
 
@@ -31,6 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import expm
 
+from wmr_control.base.as_printed import AsPrinted
 from wmr_control.base.jit import kernel, remainder
 from wmr_control.base.wheels import WheelPair
 from wmr_control.model.robot import RobotParams
@@ -144,9 +149,12 @@ class _PlantOutputs:
  S_SAT_R, S_SAT_L, S_ENERGY, S_DRAWN, S_TIME) = range(16)
 STATE_SIZE = 16
 # Its parameters: one float64 vector (DynamicPlant.reconfigure fills it).
+# P_KE is the signed back-EMF constant (negative: eq. 5 as printed); P_CONSTANT_STICTION the
+# printed eq. 5's constant T_s (0: Karnopp stick-slip); P_QUAD_COPIED 1 for eq. 6's printed factor.
 (P_GEAR, P_RADIUS, P_TRACK, P_QUAD, P_BREAKAWAY, P_STICKS, P_TAU_C, P_KT, P_BM, P_D00, P_D01,
- P_D10, P_D11, P_LIMIT, P_RA, P_KE, P_SUPPLY, P_DEAD_ZONE) = range(18)
-PARAM_SIZE = 18
+ P_D10, P_D11, P_LIMIT, P_RA, P_KE, P_SUPPLY, P_DEAD_ZONE, P_CONSTANT_STICTION,
+ P_QUAD_COPIED) = range(20)
+PARAM_SIZE = 20
 REFINEMENT = 10  # sub-steps of a step in which a motor changes mode
 REFINEMENT_DEPTH = 2  # nesting of that refinement (events placed to dt / 100)
 
@@ -174,6 +182,16 @@ def _quadratic(c: float, w_r: float, w_l: float) -> tuple[float, float]:
     return c * (w_l * w_l - w_r * w_l), c * (w_r * w_r - w_r * w_l)
 
 
+@kernel("(f8[::1], f8, f8)")
+def _shaft_quadratic(p: np.ndarray, w_r: float, w_l: float) -> tuple[float, float]:
+    """:func:`_quadratic` for the plant's parameters; eq. 6's printed factor (the left motor's
+    copied from eq. 5) where ``P_QUAD_COPIED`` is set."""
+    q_r, q_l = _quadratic(p[P_QUAD], w_r, w_l)
+    if p[P_QUAD_COPIED] != 0.0:
+        q_l = p[P_QUAD] * (w_l * w_l - w_r * w_l)
+    return q_r, q_l
+
+
 @kernel("(f8,)")
 def _sign(x: float) -> float:
     return float((x > 0.0) - (x < 0.0))
@@ -188,7 +206,11 @@ def _friction(p: np.ndarray, stuck_r: bool, stuck_l: bool, w_r: float, w_l: floa
     ``max(T_s, tau_c)``; beyond it, it slips with Coulomb friction ``tau_c sign``.
     """
     if p[P_STICKS] == 0.0:
-        return False, False, 0.0, 0.0
+        held = p[P_CONSTANT_STICTION]  # eq. 5 as printed: - tau_c sign(w) - T_s, always
+        if held == 0.0:
+            return False, False, 0.0, 0.0
+        return (False, False, p[P_TAU_C] * _sign(w_r) + held,
+                p[P_TAU_C] * _sign(w_l) + held)
     tau_c = p[P_TAU_C]
     if not (stuck_r or stuck_l):
         return False, False, tau_c * _sign(w_r), tau_c * _sign(w_l)
@@ -260,7 +282,7 @@ def _integrate(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span: f
     w_r0, w_l0 = s[S_W_R], s[S_W_L]
     i_r0, i_l0 = s[S_I_R], s[S_I_L]
     was_stuck_r, was_stuck_l = s[S_STUCK_R] != 0.0, s[S_STUCK_L] != 0.0
-    q_r, q_l = _quadratic(p[P_QUAD], w_r0, w_l0)  # eq. 5-6 quadratic terms (ERRATA)
+    q_r, q_l = _shaft_quadratic(p, w_r0, w_l0)  # eq. 5-6 quadratic terms (ERRATA)
     stuck_r, stuck_l, f_r, f_l = _friction(p, was_stuck_r, was_stuck_l, w_r0, w_l0, i_r0,
                                            i_l0, q_r, q_l)
     g_r, g_l = q_r - f_r, q_l - f_l
@@ -289,7 +311,7 @@ def _integrate(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span: f
     event = (stuck_r != was_stuck_r or stuck_l != was_stuck_l or sat_r != (s[S_SAT_R] != 0.0)
              or sat_l != (s[S_SAT_L] != 0.0))
     if not event and (stuck_r or stuck_l):  # a stuck shaft breaking away is an event too
-        q1_r, q1_l = _quadratic(p[P_QUAD], w_r1, w_l1)
+        q1_r, q1_l = _shaft_quadratic(p, w_r1, w_l1)
         after_r, after_l, _, _ = _friction(p, stuck_r, stuck_l, w_r1, w_l1, i_r1, i_l1, q1_r,
                                            q1_l)
         event = after_r != stuck_r or after_l != stuck_l
@@ -373,7 +395,9 @@ class DynamicPlant(_PlantOutputs):
     refinement = REFINEMENT  # fixed (the compiled step's); the depth may be lowered
     refinement_depth = REFINEMENT_DEPTH
 
-    def __init__(self, robot: RobotParams, dt: float = 0.001, pose: Pose | None = None) -> None:
+    def __init__(self, robot: RobotParams, dt: float = 0.001, pose: Pose | None = None,
+                 as_printed: AsPrinted = AsPrinted.NONE) -> None:
+        self.as_printed = as_printed  # the paper's printed forms (wmr paper's demonstrations)
         self.reconfigure(robot, dt)
         self.state = PlantState(pose=pose or Pose(), stuck_r=self._sticks, stuck_l=self._sticks)
 
@@ -383,7 +407,7 @@ class DynamicPlant(_PlantOutputs):
             raise ValueError(f"plant step must be positive, got {dt}")
         self.robot = robot
         self.dt = dt
-        self.params, self.systems, self.spans = compiled_plant(robot, dt)
+        self.params, self.systems, self.spans = compiled_plant(robot, dt, int(self.as_printed))
         self._sticks = bool(self.params[P_STICKS])
         self._work = np.zeros((REFINEMENT_DEPTH + 1, STATE_SIZE))
         if hasattr(self, "state") and not self._sticks:
@@ -429,18 +453,24 @@ class DynamicPlant(_PlantOutputs):
 
 
 @functools.lru_cache(maxsize=64)
-def compiled_plant(robot: RobotParams, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def compiled_plant(robot: RobotParams, dt: float, as_printed: int = 0
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(parameters, discrete systems, spans) of :func:`plant_advance` for ``robot`` and step
     ``dt``: the ``[Phi | Gamma]`` of all 16 modes (saturated / stuck per motor) for the step and
-    its two refinements, ``systems[level, mode]`` (4 x 8). Read-only: shared between plants."""
+    its two refinements, ``systems[level, mode]`` (4 x 8). Read-only: shared between plants.
+    ``as_printed``: ``AsPrinted`` flags (0: the corrected model)."""
     m, c = robot.motor, robot.chassis
+    printed = AsPrinted(as_printed)
     (d00, d01), (d10, d11) = mass_matrix(robot)
-    breakaway = max(m.stiction_torque, m.coulomb_friction)
+    constant_stiction = m.stiction_torque if AsPrinted.EQ5_STICTION in printed else 0.0
+    breakaway = 0.0 if constant_stiction else max(m.stiction_torque, m.coulomb_friction)
+    back_emf = -m.back_emf_constant if AsPrinted.EQ5_BACK_EMF in printed else m.back_emf_constant
     params = np.array([m.gear_ratio, c.wheel_radius, c.track_width, quadratic_coefficient(robot),
                        breakaway, float(breakaway > 0.0), m.coulomb_friction, m.torque_constant,
                        m.viscous_friction, d00, d01, d10, d11, m.current_limit,
-                       m.armature_resistance, m.back_emf_constant, m.supply_voltage,
-                       m.dead_zone], dtype=np.float64)
+                       m.armature_resistance, back_emf, m.supply_voltage, m.dead_zone,
+                       constant_stiction, float(AsPrinted.EQ6_QUADRATIC in printed)],
+                      dtype=np.float64)
     spans = [dt]
     for _ in range(REFINEMENT_DEPTH):
         spans.append(spans[-1] / REFINEMENT)
@@ -451,7 +481,7 @@ def compiled_plant(robot: RobotParams, dt: float) -> tuple[np.ndarray, np.ndarra
                 continue  # never stuck without friction
             if (sat_r or sat_l) and not m.current_limit > 0.0:
                 continue  # never saturated without a limit
-            phi, gamma = discrete_system(robot, span, sat_r, sat_l, stuck_r, stuck_l)
+            phi, gamma = discrete_system(robot, span, sat_r, sat_l, stuck_r, stuck_l, back_emf)
             systems[level, _mode(sat_r, sat_l, stuck_r, stuck_l)] = np.hstack([phi, gamma])
     return params, systems, np.array(spans)
 
@@ -496,9 +526,10 @@ Matrix = tuple[tuple[float, ...], ...]
 
 
 def discrete_system(robot: RobotParams, dt: float, sat_r: bool, sat_l: bool, stuck_r: bool,
-                    stuck_l: bool) -> tuple[Matrix, Matrix]:
+                    stuck_l: bool, back_emf: float | None = None) -> tuple[Matrix, Matrix]:
     """Zero-order-hold (Phi, Gamma) of the linear motor part for states [i_r, i_l, w_r, w_l]
-    and inputs [u_r, u_l, g_r, g_l] (armature voltage, extra shaft torque).
+    and inputs [u_r, u_l, g_r, g_l] (armature voltage, extra shaft torque); ``back_emf``: the
+    signed constant (default the motor's ``K_e``; its negative is eq. 5 as printed).
 
     A saturated motor keeps its current (its row is zero); a stuck shaft keeps w = 0 and drops
     out of the inertia coupling, so the other shaft sees only its own diagonal inertia.
@@ -514,7 +545,8 @@ def discrete_system(robot: RobotParams, dt: float, sat_r: bool, sat_l: bool, stu
     a = np.zeros((4, 4))
     b = np.zeros((4, 4))
     a[0:2, 0:2] = -ra / la * np.eye(2)
-    a[0:2, 2:4] = -m.back_emf_constant / la * np.eye(2)
+    k_e = m.back_emf_constant if back_emf is None else back_emf
+    a[0:2, 2:4] = -k_e / la * np.eye(2)
     a[2:4, 0:2] = m.torque_constant * d_inv
     a[2:4, 2:4] = -m.viscous_friction * d_inv
     b[0:2, 0:2] = np.eye(2) / la

@@ -167,7 +167,10 @@ MAX_PLANT_STEPS = 10_000_000  # plant steps a run may take: about a minute of co
 
 
 class SimulationError(ValueError):
-    """A run whose state stopped being finite: an error, never a result."""
+    """A run whose state stopped being finite: an error, never a result (``time``: when, in
+    simulated seconds, NaN where unknown)."""
+
+    time: float = math.nan
 
 
 MIN_RUN_STEPS = 1  # control steps: fewer give one sample, and no metric is defined on it

@@ -25,12 +25,13 @@ import numpy as np
 
 from wmr_control.analysis.metrics import tracking_metrics
 from wmr_control.analysis.series import COLUMNS
+from wmr_control.base.as_printed import AsPrinted
 from wmr_control.base.jit import kernel
 from wmr_control.base.spec import (
     ParameterError,
     ratio,
 )
-from wmr_control.control.fbl import FblOutput, fbl_kernel
+from wmr_control.control.fbl import FblOutput, fbl_kernel, fbl_law
 from wmr_control.control.outer_laws import (
     outer_law,
 )
@@ -62,31 +63,54 @@ from wmr_control.paths.clock import (
 from wmr_control.paths.reference import CarrotPoint, Path
 from wmr_control.sim.config import Faults, LoopConfig, SimulationError, check_run_cost
 
+#: the AsPrinted flags of the FBL law and of the dynamic plant
+LAW_PRINTED = AsPrinted.EQ8_ATAN | AsPrinted.EQ9_12_E_L
+PLANT_PRINTED = AsPrinted.EQ5_BACK_EMF | AsPrinted.EQ5_STICTION | AsPrinted.EQ6_QUADRATIC
 
-def outer_loop(config: LoopConfig, pose: Pose, carrot: CarrotPoint) -> FblOutput:
+
+def outer_loop(config: LoopConfig, pose: Pose, carrot: CarrotPoint,
+               as_printed: AsPrinted = AsPrinted.NONE) -> FblOutput:
     """The selected outer loop (``config.controller``) at one sample."""
     c = config.robot.chassis
+    if as_printed & LAW_PRINTED:
+        return fbl_law(config.fbl, c.wheel_radius, c.track_width, pose, carrot, as_printed)
     return outer_law(config.controller, config, c.wheel_radius, c.track_width, pose, carrot)
 
 
-def make_plant(config: LoopConfig, pose: Pose) -> DynamicPlant | KinematicPlant:
-    cls = DynamicPlant if config.plant == "dynamic" else KinematicPlant
-    return cls(config.robot, config.sim.physics_dt, pose)
+def make_plant(config: LoopConfig, pose: Pose, as_printed: AsPrinted = AsPrinted.NONE
+               ) -> DynamicPlant | KinematicPlant:
+    if config.plant == "dynamic":
+        return DynamicPlant(config.robot, config.sim.physics_dt, pose, as_printed)
+    return KinematicPlant(config.robot, config.sim.physics_dt, pose)
+
+
+def _check_printed(config: LoopConfig, as_printed: AsPrinted) -> None:
+    """The printed forms belong to the FBL law and the dynamic plant: refused elsewhere."""
+    if as_printed & LAW_PRINTED and config.controller != "fbl":
+        raise ParameterError(f"{as_printed!r}: eq. 8-12 as printed are the fbl law's, not "
+                             f"{config.controller}'s")
+    if as_printed & PLANT_PRINTED and config.plant != "dynamic":
+        raise ParameterError(f"{as_printed!r}: eq. 5-6 as printed are the dynamic plant's")
 
 
 class ClosedLoop:
-    """One robot, its two controllers and its carrot, advanced one inner period at a time."""
+    """One robot, its two controllers and its carrot, advanced one inner period at a time;
+    ``as_printed``: the paper's printed equations instead of their corrections (``wmr paper``'s
+    demonstrations only)."""
 
-    def __init__(self, path: Path, config: LoopConfig, faults: Faults | None = None) -> None:
+    def __init__(self, path: Path, config: LoopConfig, faults: Faults | None = None,
+                 as_printed: AsPrinted = AsPrinted.NONE) -> None:
+        _check_printed(config, as_printed)
         self.path = path
         self.config = config
+        self.as_printed = as_printed
         self.faults = faults or Faults()
         robot = config.robot
         plant_config = config
         if self.faults.plant:
             plant_config = dataclasses.replace(config, robot=robot.replace(self.faults.plant))
         self._plant_config = plant_config
-        self.plant = make_plant(plant_config, config.initial.resolve(path))
+        self.plant = make_plant(plant_config, config.initial.resolve(path), as_printed)
         self.pid = WheelSpeedPid(config.pid, config.pid.output_limit(robot.motor.supply_voltage))
         self.fbl_every = ratio(config.fbl.period, config.pid.period, "1 / fbl.rate", "pid.period")
         #: path time of the carrot at t = 0: ``initial.lead`` ahead of the start (the carrot node's
@@ -140,7 +164,7 @@ class ClosedLoop:
                                         self.corners)
         seen_pose, seen_r, seen_l = self._measure()
         if self.fbl_out is None or self.tick % self.fbl_every == 0:
-            self.fbl_out = outer_loop(cfg, seen_pose, carrot)
+            self.fbl_out = outer_loop(cfg, seen_pose, carrot, self.as_printed)
         out = self.fbl_out
         omega_r, omega_l = self.plant.wheel_speeds
         if isinstance(self.plant, DynamicPlant):
@@ -175,13 +199,15 @@ class ClosedLoop:
     def place(self, pose: Pose) -> None:
         """The robot put down at ``pose``, at rest (RViz's 2D Pose Estimate, sim_plant's
         ``initialpose`` and ``~/reset``): the controllers carry on."""
-        self.plant = make_plant(self._plant_config, pose)
+        self.plant = make_plant(self._plant_config, pose, self.as_printed)
 
 
 def _diverged(t: float, why: str = "") -> SimulationError:
-    return SimulationError(
+    error = SimulationError(
         f"the simulation stopped being finite at t = {t:.6g} s{f' ({why})' if why else ''}: no "
         "result; the parameters are beyond what the model can integrate")
+    error.time = t
+    return error
 
 
 def _state_finite(plant: DynamicPlant | KinematicPlant) -> bool:
@@ -199,13 +225,15 @@ class RunResult:
 
 def run_closed_loop(path: Path, config: LoopConfig, duration: float,
                     progress: Callable[[float], None] | None = None,
-                    faults: Faults | None = None) -> RunResult:
+                    faults: Faults | None = None,
+                    as_printed: AsPrinted = AsPrinted.NONE) -> RunResult:
     """Simulate ``duration`` seconds; ``progress(fraction)`` is called about every 10 %.
 
     The cost is checked first (:func:`check_run_cost`); a state that stops being finite raises
-    :class:`SimulationError` (never a result with NaN in it)."""
+    :class:`SimulationError` (never a result with NaN in it). ``as_printed``: see
+    :class:`ClosedLoop`."""
     check_run_cost(config, duration)
-    loop = ClosedLoop(path, config, faults)
+    loop = ClosedLoop(path, config, faults, as_printed)
     steps = int(round(duration / config.pid.period)) + 1
     data = np.empty((steps, len(COLUMNS)))
     start = time.perf_counter()
@@ -235,21 +263,21 @@ _WHY = {_PID_R: "PID error must be finite, got {}", _PID_L: "PID error must be f
 
 
 @kernel("(f8[:, ::1], i8, i8, f8[:, ::1], f8, i8, f8[::1], f8[::1], f8[::1], f8[::1], i8, "
-        "f8[::1], f8[::1], f8[:, :, :, ::1], f8[::1], f8[:, ::1], i8, i8)")
+        "f8[::1], f8[::1], f8[:, :, :, ::1], f8[::1], f8[:, ::1], i8, i8, i8)")
 def fbl_dynamic_loop(data: np.ndarray, k0: int, k1: int, carrot: np.ndarray, period: float,
                      fbl_every: int, gains: np.ndarray, fbl_out: np.ndarray, pid: np.ndarray,
                      pid_state: np.ndarray, dead_motor: int, state: np.ndarray, plant: np.ndarray,
                      systems: np.ndarray, spans: np.ndarray, work: np.ndarray,
-                     plant_steps: int, depth: int) -> tuple[int, int, float]:
+                     plant_steps: int, depth: int, printed: int) -> tuple[int, int, float]:
     """Control steps ``k0 <= k < k1`` of :meth:`ClosedLoop.step` for the FBL law on the dynamic
     plant, compiled, each step's row (``COLUMNS``) into ``data[k]``: the carrot ``carrot[k]``
     (x, y, vx, vy, omega), :func:`fbl_kernel` every ``fbl_every`` steps (``gains``: its
     parameters, wheel radius and track; ``fbl_out`` holds its output between calls),
     :func:`pid_step` per wheel (``pid``: q0, q1, q2, limit; ``pid_state``: e1, e2, u right then
     left), the command held over ``plant_steps`` steps of :func:`plant_advance` (refined
-    ``depth`` levels deep; ``dead_motor``:
-    0, or 1 / 2 for a right / left motor at 0 V). Returns (-1, _FINE, 0) or the step at which
-    the run stopped being finite, why, and the offending value."""
+    ``depth`` levels deep; ``dead_motor``: 0, or 1 / 2 for a right / left motor at 0 V;
+    ``printed``: the law's AsPrinted flags). Returns (-1, _FINE, 0) or the step at which the run
+    stopped being finite, why, and the offending value."""
     n = plant[P_GEAR]
     q0, q1, q2, limit = pid[0], pid[1], pid[2], pid[3]
     for k in range(k0, k1):
@@ -262,7 +290,7 @@ def fbl_dynamic_loop(data: np.ndarray, k0: int, k1: int, carrot: np.ndarray, per
             (fbl_out[0], fbl_out[1], fbl_out[2], fbl_out[3], singular, limited) = fbl_kernel(
                 gains[0], gains[1], gains[2], gains[3], gains[4], gains[5], gains[6], gains[7],
                 gains[8], gains[9], gains[10], gains[11], x, y, theta, c_x, c_y, c_vx, c_vy,
-                c_omega)
+                c_omega, printed)
             fbl_out[4] = 1.0 if singular else 0.0
             fbl_out[5] = 1.0 if limited else 0.0
         ref_r, ref_l = fbl_out[0], fbl_out[1]
@@ -326,7 +354,8 @@ def _run_compiled(loop: ClosedLoop, data: np.ndarray, every: int,
         k, why, value = fbl_dynamic_loop(data, k0, k1, carrot, period, loop.fbl_every, gains,
                                          fbl_out, pid, pid_state, dead_motor, state,
                                          plant.params, plant.systems, plant.spans, plant._work,
-                                         plant_steps, plant.refinement_depth)
+                                         plant_steps, plant.refinement_depth,
+                                         int(loop.as_printed & LAW_PRINTED))
         if k >= 0:
             raise _diverged(k * period, _WHY[why].format(value) if why in _WHY else "")
         if progress is not None and k1 % every == 0:
@@ -339,13 +368,18 @@ def _run_compiled(loop: ClosedLoop, data: np.ndarray, every: int,
                              bool(fbl_out[5]))
 
 
-def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float) -> RunResult:
+def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float,
+                  as_printed: AsPrinted = AsPrinted.NONE) -> RunResult:
     """The dynamic plant alone under constant voltages (a step response); cost checked and
-    state kept finite as in :func:`run_closed_loop`."""
+    state kept finite as in :func:`run_closed_loop` (``as_printed``: the plant's printed forms,
+    ``wmr paper``'s demonstrations only)."""
     check_run_cost(dataclasses.replace(config, plant="dynamic"), duration)
     if not (math.isfinite(u_r) and math.isfinite(u_l)):
         raise ParameterError(f"open-loop voltages must be finite, got {u_r}, {u_l}")
-    plant = DynamicPlant(config.robot, config.sim.physics_dt, config.initial.resolve_origin())
+    if as_printed & LAW_PRINTED:
+        raise ParameterError(f"{as_printed!r}: an open-loop run has no law")
+    plant = DynamicPlant(config.robot, config.sim.physics_dt, config.initial.resolve_origin(),
+                         as_printed)
     period = config.pid.period
     steps = int(round(duration / period)) + 1
     data = np.empty((steps, len(COLUMNS)))
