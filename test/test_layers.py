@@ -15,8 +15,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = REPO / "wmr_control"
 #: Bottom to top: a module imports from its own layer or below.
-LAYERS = ("base", "model", "paths", "control", "storage", "analysis", "sim", "graph", "nodes",
-          "cli")
+LAYERS = ("base", "model", "paths", "control", "storage", "analysis", "sim", "paper", "graph",
+          "nodes", "cli")
 ROS_ONLY_UNDER = "nodes"
 ROS_MODULES = ("rclpy", "builtin_interfaces", "rcl_interfaces", "rosgraph_msgs", "std_msgs",
                "std_srvs", "geometry_msgs", "nav_msgs", "sensor_msgs", "tf2_msgs",

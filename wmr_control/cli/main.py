@@ -138,6 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
     from wmr_control.cli.convergence import add_command  # wmr convergence (issue 27)
 
     add_command(sub, common)
+    from wmr_control.cli.paper import add_command as add_paper  # wmr paper (issue 23)
+
+    add_paper(sub)
     return parser
 
 
