@@ -370,6 +370,13 @@ def test_a_flood_of_bad_commands_does_not_stall_the_plant(context):
         assert plant.slips == 0 and plant.voltage == (0.0, 0.0)
     finally:
         flood.kill()
+        flood.wait()
+        # the executor lets go of the nodes before they go: a message callback of the flooded
+        # subscription racing its destruction is how rclpy's EventsExecutor can crash
+        # (ros2/rclpy#1644; once here, the next test's process ended in SIGSEGV)
+        for node in (plant, probe):
+            ex.remove_node(node)
+        ex.shutdown()
         plant.destroy_node()
         probe.destroy_node()
 

@@ -1,6 +1,8 @@
 """``wmr paper``: the printed equations behind their switch, each claim's verdict and figure, the
 report written twice to the same bytes, the committed copy in docs/ current."""
 
+import contextlib
+import io
 import json
 import math
 import pathlib
@@ -41,7 +43,7 @@ def test_the_printed_back_emf_runs_away_at_the_current_limit():
     m = robot.motor
     config = loop_config({})
     corrected = run_open_loop(config, 12.0, 12.0, 2.0)
-    printed = run_open_loop(config, 12.0, 12.0, 2.0, AsPrinted.EQ5_BACK_EMF)
+    printed = run_open_loop(config, 12.0, 12.0, 2.0, as_printed=AsPrinted.EQ5_BACK_EMF)
     assert printed.series["i_r"][-1] == pytest.approx(m.current_limit)
     (d00, d01), _ = mass_matrix(robot)
     inertia = d00 + d01  # both shafts at the same speed
@@ -50,6 +52,11 @@ def test_the_printed_back_emf_runs_away_at_the_current_limit():
     w2 = w_inf + (w1 - w_inf) * math.exp(-m.viscous_friction / inertia)
     assert m.gear_ratio * _motor_speed(printed, 2.0) == pytest.approx(w2, rel=1e-6)
     assert _motor_speed(printed, 2.0) > 50 * _motor_speed(corrected, 2.0)
+    # corrected, the steady speed of the armature equations (dead zone and Coulomb friction in)
+    steady = ((m.torque_constant * (12.0 - m.dead_zone) - m.armature_resistance
+               * m.coulomb_friction) / (m.armature_resistance * m.viscous_friction
+                                        + m.torque_constant * m.back_emf_constant))
+    assert m.gear_ratio * _motor_speed(corrected, 2.0) == pytest.approx(steady, rel=1e-6)
     assert printed.series["theta"][-1] == pytest.approx(0.0, abs=1e-12)
 
 
@@ -59,7 +66,7 @@ def test_the_printed_stiction_drives_a_robot_at_rest_backwards():
     m = RobotParams().motor
     config = loop_config({})
     corrected = run_open_loop(config, 0.0, 0.0, 2.0)
-    printed = run_open_loop(config, 0.0, 0.0, 2.0, AsPrinted.EQ5_STICTION)
+    printed = run_open_loop(config, 0.0, 0.0, 2.0, as_printed=AsPrinted.EQ5_STICTION)
     assert np.all(corrected.series["x"] == 0.0)
     braking = m.viscous_friction + m.torque_constant * m.back_emf_constant / m.armature_resistance
     expected = -(m.stiction_torque - m.coulomb_friction) / braking / m.gear_ratio
@@ -69,7 +76,7 @@ def test_the_printed_stiction_drives_a_robot_at_rest_backwards():
 
 def test_the_printed_quadratic_term_breaks_the_mirror_symmetry():
     def end(u_r, u_l, flag):
-        s = run_open_loop(loop_config({}), u_r, u_l, 3.0, flag).series
+        s = run_open_loop(loop_config({}), u_r, u_l, 3.0, as_printed=flag).series
         return np.array([s["x"][-1], s["y"][-1], s["theta"][-1]])
 
     for flag, symmetric in ((AsPrinted.NONE, True), (AsPrinted.EQ6_QUADRATIC, False)):
@@ -148,11 +155,13 @@ def test_only_the_paper_command_reaches_the_printed_equations():
 
 @pytest.fixture(scope="module")
 def written(tmp_path_factory):
-    """``wmr paper`` run once: its folder and its --json file."""
+    """``wmr paper`` run once: its folder, its --json file and what it printed."""
     out = tmp_path_factory.mktemp("paper")
-    assert main(["paper", "--out", str(out / "report"), "--json", str(out / "r.json"),
-                 "--quiet"]) == 0
-    return out / "report", out / "r.json"
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert main(["paper", "--out", str(out / "report"), "--json", str(out / "r.json"),
+                     "--quiet"]) == 0
+    return out / "report", out / "r.json", printed.getvalue()
 
 
 @pytest.fixture(scope="module")
@@ -171,7 +180,7 @@ def _values(claim, name):
 
 
 def test_the_report_is_the_same_bytes_twice(written, measured):
-    folder, json_file = written
+    folder, json_file, _ = written
     again = files(measured[1], measured[0])
     assert sorted(p.name for p in folder.iterdir()) == sorted(again)
     for name, data in again.items():
@@ -181,10 +190,34 @@ def test_the_report_is_the_same_bytes_twice(written, measured):
         assert (folder / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_the_cli_prints_one_line_per_claim(written, capsys):
+def test_the_cli_prints_one_line_per_claim(written):
     doc = json.loads(written[1].read_text())
+    lines = written[2].splitlines()
     assert [c["number"] for c in doc["claims"]] == [1, 2, 3, 4, 5, 6]
-    assert len(doc["errata"]) == 5
+    for claim, line in zip(doc["claims"], lines, strict=False):
+        assert line.startswith(f"claim {claim['number']} ({claim['figure']}): "
+                               f"{claim['verdict']}: ")
+    assert sum(line.startswith("erratum ") for line in lines) == len(doc["errata"]) == 5
+    assert lines[-1] == f"report: {written[0] / 'report.md'} (10 figures beside it)"
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--out", ""], "--out: empty folder name"),
+    (["--out", "FILE"], "not a directory"),
+    (["--out", "missing/deeper"], "no such directory"),
+    (["--out", "D", "--json", "D/report.md"], "is one of the files --out D gets"),
+    (["--out", "D", "--json", "D/fig7_paper_start.png"], "is one of the files"),
+])
+def test_bad_outputs_are_refused_in_one_line_before_anything_runs(tmp_path, monkeypatch,
+                                                                    capsys, args, words):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "FILE").write_text("kept")
+    (tmp_path / "D").mkdir()
+    assert main(["paper", *args]) == 2
+    err = capsys.readouterr().err
+    assert words in err and len(err.strip().splitlines()) == 1
+    assert (tmp_path / "FILE").read_text() == "kept"
+    assert list((tmp_path / "D").iterdir()) == []
 
 
 def test_claim_1_every_path_tracked_and_the_circle_cut_as_the_geometry_says(measured):
@@ -202,10 +235,12 @@ def test_claim_1_every_path_tracked_and_the_circle_cut_as_the_geometry_says(meas
 def test_claim_2_a_transient_from_the_papers_start_only(measured):
     claim = _claim(measured, 2)
     assert claim.verdict == "holds"
-    transient = _values(claim, "transient: time until |e_l| stays within 1 mm, no reference "
-                        "limited")
+    transient = _values(claim, "transient: time until abs(e_l) stays within 1 mm, no "
+                        "reference limited")
     assert 0.1 < transient[PAPER_START.key] < 1.0  # measured 0.295 s
     assert transient[NO_JOLT.key] == 0.0
+    never_reversed = _values(claim, "least wheel speed, first second")
+    assert min(never_reversed.values()) >= 0.0
 
 
 def test_claim_3_the_controller_acts_at_the_turns_the_paper_names(measured):
@@ -213,7 +248,7 @@ def test_claim_3_the_controller_acts_at_the_turns_the_paper_names(measured):
     assert claim.verdict == "holds"
     turns = _values(claim, f"{PAPER_START.key}: curvature peak")
     assert list(turns.values()) == pytest.approx([5.0, 15.0, 25.0, 35.0], abs=0.005)
-    effort = _values(claim, f"{PAPER_START.key}: steering effort |u_r - u_l| peak")
+    effort = _values(claim, f"{PAPER_START.key}: steering effort abs(u_r - u_l) peak")
     for k, t in turns.items():
         assert abs(effort[k] - t) <= TURN_MARGIN_S
 
@@ -236,20 +271,40 @@ def test_claim_4_the_errors_converge_and_the_residual_is_the_geometrys(measured)
     assert math.isnan(printed[NO_JOLT.key])  # stopped at t = 0
 
 
+def _largest_cut(path_name, rho):
+    """The largest R - sqrt(R^2 - rho^2) along the path, from its own curvature (one period of
+    its samples): the geometry's bound on the robot's distance from it."""
+    path = make_path(path_name)
+    _, _, vx, vy, omega = path.sample_many(np.linspace(0.0, path.period, 20001)).T
+    radius = 1.0 / np.max(np.abs(omega) / np.hypot(vx, vy))
+    return radius - math.sqrt(radius ** 2 - rho ** 2)
+
+
 def test_claim_5_the_lemniscate_completely_covered(measured):
     claim = _claim(measured, 5)
     assert claim.verdict == "holds"
+    bound = _largest_cut("lemniscate", FblParams().rho)  # 2.40 mm
     for value in _values(claim, "largest distance from the path to the robot's trace").values():
-        assert value < 1e3 * COVERED_M
+        assert 0.9 * 1e3 * bound < value < 1e3 * min(bound * 1.05, COVERED_M)  # 2.37 mm
 
 
 def test_claim_6_an_error_present_and_steady_over_eight_cycles(measured):
+    """The error present is the geometry's: the settled cross-track RMS is the cut the
+    carrot's curvature predicts, sample by sample (measured 1.199 mm against 1.24)."""
+    from wmr_control.paper.claims import predicted_cut
+
     claim = _claim(measured, 6)
     assert claim.verdict == "holds"
     first = _values(claim, "e_l RMS, first cycle (settled part)")
     last = _values(claim, "e_l RMS, eighth cycle")
     for start in first:
-        assert 0 < last[start] == pytest.approx(first[start], rel=0.1)
+        assert last[start] == pytest.approx(first[start], rel=0.1)
+    for start in (PAPER_START, NO_JOLT):
+        run = measured[0].run("lemniscate", start)
+        late = run.series["t"] >= run.metrics["settle_s"]
+        predicted = 1e3 * float(np.sqrt(np.mean(predicted_cut(run)[late] ** 2)))
+        assert _values(claim, "cross-track RMS, settled")[start.key] == pytest.approx(
+            predicted, rel=0.1)
 
 
 def test_every_erratum_shown_does_what_its_equation_says(measured):
@@ -287,7 +342,7 @@ def test_fig7_has_the_papers_six_panels_of_the_runs_signals(measured):
     figures.png_bytes(fig)
 
 
-def test_fig5_and_fig8_draw_the_exact_path_and_the_robot(measured):
+def test_fig5_fig6_and_fig8_draw_the_exact_path_and_the_robot(measured):
     ex = measured[0]
     runs = [ex.run(p, NO_JOLT) for p in ("line", "circle", "square", "mixed", "lemniscate")]
     fig = figures.fig5(runs)
@@ -297,10 +352,11 @@ def test_fig5_and_fig8_draw_the_exact_path_and_the_robot(measured):
         assert np.array_equal(path.get_xydata(), run.exact)
         assert np.array_equal(robot.get_xdata(), run.series["x"])
     figures.png_bytes(fig)
-    fig = figures.fig8(runs[-1])
-    path, robot = fig.axes[0].lines
-    assert np.array_equal(robot.get_ydata(), runs[-1].series["y"])
-    figures.png_bytes(fig)
+    for fig, run in ((figures.fig6(runs[3]), runs[3]), (figures.fig8(runs[4]), runs[4])):
+        path, robot = fig.axes[0].lines
+        assert np.array_equal(path.get_xydata(), run.exact)
+        assert np.array_equal(robot.get_ydata(), run.series["y"])
+        figures.png_bytes(fig)
 
 
 def test_fig9_plots_e_l_whole_and_settled(measured):
@@ -316,12 +372,28 @@ def test_fig9_plots_e_l_whole_and_settled(measured):
 # The committed copy -------------------------------------------------------------------------------
 
 
-def test_the_committed_report_has_todays_verdicts_and_its_figures(measured):
-    """docs/paper is ``wmr paper --out docs/paper``: its verdicts are the ones measured now, and
-    every figure it shows is there."""
-    doc = json.loads((DOCS / "report.json").read_text())
-    assert [c["verdict"] for c in doc["claims"]] == [c.verdict for c in measured[1].claims]
+NUMBER = re.compile(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?")
+
+
+def _numbers(value):
+    if isinstance(value, dict):
+        return [n for v in value.values() for n in _numbers(v)]
+    if isinstance(value, list):
+        return [n for v in value for n in _numbers(v)]
+    return [value] if isinstance(value, float) else []
+
+
+def test_the_committed_report_is_todays(written):
+    """docs/paper is ``wmr paper --out docs/paper`` of this code: the same text once numbers are
+    masked, and the same numbers to 1e-3 (the last digits may differ on another CPU), every
+    figure it shows there."""
+    fresh = (written[0] / "report.md").read_text()
     text = (DOCS / "report.md").read_text()
+    assert NUMBER.sub("#", text) == NUMBER.sub("#", fresh)
+    doc = json.loads((DOCS / "report.json").read_text())
+    now = json.loads((written[0] / "report.json").read_text())
+    assert [c["verdict"] for c in doc["claims"]] == [c["verdict"] for c in now["claims"]]
+    assert _numbers(doc) == pytest.approx(_numbers(now), rel=1e-3, nan_ok=True)
     for name in re.findall(r"!\[[^]]*\]\(([^)]+)\)", text):
         assert (DOCS / name).is_file(), name
     assert "docs/paper/report.md" in (REPO / "README.md").read_text()

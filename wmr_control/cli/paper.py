@@ -4,6 +4,7 @@ Markdown report and its JSON into a folder, one line per claim on the terminal."
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -16,25 +17,30 @@ def cmd_paper(args: argparse.Namespace) -> int:
     from wmr_control.cli.args import CliError
     from wmr_control.cli.outputs import check_outputs, write_output
     from wmr_control.paper.experiments import Experiments
-    from wmr_control.paper.report import build, files
+    from wmr_control.paper.report import build, figure_makers, files
 
+    if not args.out:
+        raise CliError("--out: empty folder name")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {args.out}: not a directory")
     if not out.parent.is_dir():
         raise CliError(f"--out {args.out}: no such directory {str(out.parent)!r}")
-    check_outputs(args.json)
+    ex = Experiments()
+    names = [*figure_makers(ex), "report.md", "report.json"]
+    if args.json and os.path.realpath(args.json) in {os.path.realpath(out / n) for n in names}:
+        raise CliError(f"--json {args.json}: is one of the files --out {args.out} gets")
+    try:
+        out.mkdir(exist_ok=True)  # before the run: an unwritable place fails at once
+    except OSError as exc:
+        raise CliError(f"--out {args.out}: {exc.strerror or exc}") from None
+    check_outputs(args.json, *(str(out / name) for name in names))
     say = (lambda text: None) if args.quiet else (
         lambda text: print(f"  {text}", file=sys.stderr, flush=True))
     load_blocks()
     say("running the experiments")
-    ex = Experiments()
     report = build(ex)
     contents = files(report, ex, lambda name: say(f"drew {name}"))
-    try:
-        out.mkdir(exist_ok=True)
-    except OSError as exc:
-        raise CliError(f"--out {args.out}: {exc.strerror or exc}") from None
     for name, data in contents.items():
         write_output(str(out / name), data)
     if args.json:

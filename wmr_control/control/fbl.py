@@ -149,7 +149,7 @@ def _tracking_errors(x: float, y: float, theta: float, c_x: float, c_y: float,
     eq. 8 as printed, ``tan^-1(e_y / e_x)`` (``AsPrinted.EQ8_ATAN``)."""
     e_x, e_y = c_x - x, c_y - y
     d = hypot(e_x, e_y)
-    if d == 0.0:
+    if not d > 0.0:  # at the carrot (or a NaN pose: e_l says so)
         bearing = theta
     elif printed_atan:
         bearing = math.atan(e_y / e_x) if e_x != 0.0 else math.copysign(0.5 * math.pi, e_y)

@@ -8,10 +8,10 @@ law changes the answer), a verdict against a stated margin, and its cause. The m
 * the transient (claim 2) ends when ``|e_l|`` stays within 1 mm with no reference limited
   (``sim.convergence.SETTLED_M``, the region-of-attraction map's rule);
 * the controller acting at the sharper turns (claim 3): the steering effort ``|u_r - u_l|`` peaks
-  within ``TURN_MARGIN_S`` of each curvature peak and ``|e_theta|``'s local peak is there too,
-  then falls below a tenth of it before the next turn;
+  within ``TURN_MARGIN_S`` of each curvature peak, ``|e_theta|``'s peaks before and after the
+  turn are that close too, and it falls below a tenth of them before the next turn;
 * converged to zero (claim 4): settled RMS ``e_l`` below 1 % of ``rho`` and ``e_theta`` below
-  1 mrad;
+  1 mrad; an error present (claim 6): settled RMS ``e_l`` above ``PRESENT_M``;
 * completely covered (claim 5): every point of the path within ``COVERED_M`` of the robot's trace.
 """
 
@@ -28,8 +28,6 @@ from wmr_control.base.as_printed import AsPrinted
 from wmr_control.paper.experiments import (
     EXACT_SPACING_M,
     FIG5_PATHS,
-    NO_JOLT,
-    PAPER_START,
     STARTS,
     Experiments,
     Run,
@@ -41,6 +39,7 @@ COVERED_M = 0.005  # m: a path point this close to the robot's trace is covered 
 # 5 m wide figure at 100 dpi)
 CONVERGED_SHARE_OF_RHO = 0.01  # e_l "converges to zero" below this share of rho (RMS, settled)
 CONVERGED_E_THETA = 1e-3  # rad: e_theta likewise
+PRESENT_M = 1e-9  # m: e_l "present" (claim 6) above this settled RMS
 
 SLOW_SHARE = 0.05  # a carrot below this share of its top speed has no curvature to measure
 HOLDS, PARTLY, FAILS = "holds", "holds in part", "does not hold"
@@ -123,14 +122,14 @@ def claim_1(ex: Experiments) -> Claim:
         Quantity(f"{p}: cross-track RMS, settled", "mm",
                  {r.start.key: 1e3 * r.metrics["cross_track_rms_settled_m"]
                   for r in runs if r.path_name == p}) for p in FIG5_PATHS]
-    square = ex.run("square", PAPER_START).metrics["cross_track_max_settled_m"]
+    square = max(r.metrics["cross_track_max_settled_m"] for r in runs if r.path_name == "square")
     return Claim(
         1, "Fig. 5", "the red line represents the desired geometric path and the blue line "
         "represents the WMR motion behavior",
-        f"every tested path is tracked: after {runs[0].metrics['settle_s']:g} s the robot stays "
+        f"Every tested path is tracked: after {runs[0].metrics['settle_s']:g} s the robot stays "
         f"within the carrot gap rho = {1e3 * rho:g} mm of the exact path (cross-track max)",
         quantities, HOLDS if worst < rho else FAILS,
-        f"eq. 13 makes e_l and e_theta obey eq. 14 within the wheel-speed limit, and the PID "
+        f"Eq. 13 makes e_l and e_theta obey eq. 14 within the wheel-speed limit, and the PID "
         f"follows the references. The largest error is at the square's corners "
         f"({1e3 * square:.1f} mm): a path with a corner asks for an infinite turn rate, which a "
         f"differential drive at speed cannot give. On the smooth paths the error left is the "
@@ -142,10 +141,13 @@ def claim_2(ex: Experiments) -> Claim:
     runs = _both(ex, "mixed")
     rho = _rho(runs[0])
     quantities = [
-        _per_start("transient: time until |e_l| stays within 1 mm, no reference limited", "s",
-                   runs, settle_time),
-        _per_start("largest |e_l| in the transient", "mm", runs,
+        _per_start("transient: time until abs(e_l) stays within 1 mm, no reference limited",
+                   "s", runs, settle_time),
+        _per_start("largest abs(e_l), whole run", "mm", runs,
                    lambda r: 1e3 * r.metrics["e_l_max_m"]),
+        _per_start("least wheel speed, first second", "rad/s", runs,
+                   lambda r: float(np.min(np.minimum(r.series["omega_r"], r.series["omega_l"])[
+                       r.series["t"] < 1.0]))),
         _per_start("voltage at the supply limit (whole run)", "%", runs,
                    lambda r: 100 * r.metrics["voltage_saturation_share"]),
         _per_start("cross-track max, settled", "mm", runs,
@@ -157,15 +159,15 @@ def claim_2(ex: Experiments) -> Claim:
     tracked = all(r.metrics["cross_track_max_settled_m"] < rho for r in runs)
     return Claim(
         2, "Fig. 6", "after some transient period the geometric path is tracked satisfactorily",
-        "a transient that ends (settle time), then the path tracked within rho "
+        "A transient that ends (its settle time), then the path tracked within rho "
         f"({1e3 * rho:g} mm, settled cross-track max), K_l = -40, K_theta = -60",
         quantities, HOLDS if tracked and math.isfinite(settle_time(paper)) else FAILS,
-        f"the transient is the paper's start: the robot sits on the carrot (e_l(0) = -rho) "
-        f"while the carrot leaves at full speed, so the law first backs away and then catches "
-        f"up, {settle_time(paper):.3f} s in all with voltages at the supply for "
-        f"{100 * paper.metrics['voltage_saturation_share']:.2f} % of the run. From the start "
-        f"without a jolt there is no transient ({settle_time(smooth):.3f} s). After it, the "
-        "error left is geometric (claim 4).",
+        f"The transient is the paper's start: the robot sits on the carrot (e_l(0) = -rho) "
+        f"while the carrot leaves at the path's speed, so the law holds the robot back until the "
+        f"gap rho has opened and then catches up, {settle_time(paper):.3f} s in all with "
+        f"voltages at the supply for {100 * paper.metrics['voltage_saturation_share']:.2f} % of "
+        f"the run. From the start without a jolt there is no transient "
+        f"({settle_time(smooth):.3f} s). After it, the error left is geometric (claim 4).",
         [f"fig6_{s.key}.png" for s in STARTS])
 
 
@@ -186,8 +188,8 @@ def turn_times(run: Run) -> list[float]:
 
 def turn_response(run: Run) -> list[dict[str, float]]:
     """Per turn: the curvature peak's time, the steering effort's peak (time, value), the
-    heading error's largest local peak within a quarter period (time, value) and when it falls
-    below a tenth of it after the turn."""
+    heading error's largest peak within a quarter period before the turn and after it (time,
+    value), and when it falls below a tenth of the larger one after the turn."""
     s = run.series
     assert s is not None
     t = s["t"]
@@ -198,13 +200,17 @@ def turn_response(run: Run) -> list[dict[str, float]]:
     for tk in turn_times(run):
         near = (t >= tk - quarter) & (t < tk + quarter)
         i_effort = np.flatnonzero(near)[np.argmax(effort[near])]
-        i_peak = np.flatnonzero(near)[np.argmax(e_theta[near])]
-        after = (t > max(t[i_peak], tk)) & (t < tk + 2 * quarter) & (
-            e_theta < 0.1 * e_theta[i_peak])
+        before = np.flatnonzero(near & (t < tk))
+        after = np.flatnonzero(near & (t >= tk))
+        i_before = before[np.argmax(e_theta[before])]
+        i_after = after[np.argmax(e_theta[after])]
+        peak = max(e_theta[i_before], e_theta[i_after])
+        calm = (t > t[i_after]) & (t < tk + 2 * quarter) & (e_theta < 0.1 * peak)
         out.append({"turn_s": tk, "effort_s": float(t[i_effort]),
-                    "effort_v": float(effort[i_effort]), "e_theta_peak_s": float(t[i_peak]),
-                    "e_theta_peak_rad": float(e_theta[i_peak]),
-                    "recovered_s": float(t[after][0]) if after.any() else math.nan})
+                    "effort_v": float(effort[i_effort]),
+                    "before_s": float(t[i_before]), "before_rad": float(e_theta[i_before]),
+                    "after_s": float(t[i_after]), "after_rad": float(e_theta[i_after]),
+                    "recovered_s": float(t[calm][0]) if calm.any() else math.nan})
     return out
 
 
@@ -212,16 +218,20 @@ def claim_3(ex: Experiments) -> Claim:
     runs = _both(ex, "mixed")
     quantities = []
     good = True
-    rows = (("curvature peak", "s", "turn_s", 1.0), ("steering effort |u_r - u_l| peak", "s",
-            "effort_s", 1.0), ("|e_theta| local peak", "s", "e_theta_peak_s", 1.0),
-            ("|e_theta| below a tenth of its peak", "s", "recovered_s", 1.0),
-            ("largest |u_r - u_l|", "V", "effort_v", 1.0),
-            ("largest |e_theta|", "mrad", "e_theta_peak_rad", 1e3))
+    rows = (("curvature peak", "s", "turn_s", 1.0),
+            ("steering effort abs(u_r - u_l) peak", "s", "effort_s", 1.0),
+            ("abs(e_theta) peak before the turn", "s", "before_s", 1.0),
+            ("abs(e_theta) peak after the turn", "s", "after_s", 1.0),
+            ("abs(e_theta) below a tenth of its peak", "s", "recovered_s", 1.0),
+            ("largest abs(u_r - u_l)", "V", "effort_v", 1.0),
+            ("abs(e_theta) peak before", "mrad", "before_rad", 1e3),
+            ("abs(e_theta) peak after", "mrad", "after_rad", 1e3))
     for run in runs:
         turns = turn_response(run)
         for turn in turns:
             good &= (abs(turn["effort_s"] - turn["turn_s"]) <= TURN_MARGIN_S
-                     and abs(turn["e_theta_peak_s"] - turn["turn_s"]) <= 2 * TURN_MARGIN_S
+                     and abs(turn["before_s"] - turn["turn_s"]) <= TURN_MARGIN_S
+                     and abs(turn["after_s"] - turn["turn_s"]) <= TURN_MARGIN_S
                      and math.isfinite(turn["recovered_s"]))
         for name, unit, key, scale in rows:
             quantities.append(Quantity(f"{run.start.key}: {name}", unit,
@@ -231,27 +241,31 @@ def claim_3(ex: Experiments) -> Claim:
     flank = np.abs(runs[0].series["u_r"] - runs[0].series["u_l"])
     t = runs[0].series["t"]
     straight = flank[(t > 9.5) & (t < 10.5)].max()
-    lag = np.mean([turn["effort_s"] - turn["turn_s"] for turn in paper])
-    side = np.mean([abs(turn["e_theta_peak_s"] - turn["turn_s"]) for turn in paper])
+
+    def mean(key: str, scale: float = 1.0) -> float:
+        return scale * float(np.mean([turn[key] - (turn["turn_s"] if key.endswith("_s") else 0)
+                                      for turn in paper]))
+
     return Claim(
         3, "Fig. 7", "when the curve becomes a little sharper, on time instants t = 5, t = 15, "
         "t = 25 and t = 35, the controller acts to reject the disturbances and to stabilize the "
         "tracking task",
-        f"at each turn the steering effort |u_r - u_l| peaks within {TURN_MARGIN_S:g} s of the "
-        f"curvature peak, |e_theta| has its local peak within {2 * TURN_MARGIN_S:g} s of it, "
-        "and falls below a tenth of that peak before the next turn",
+        f"At each turn the steering effort abs(u_r - u_l) peaks within {TURN_MARGIN_S:g} s of "
+        f"the curvature peak, abs(e_theta)'s peaks before and after the turn lie within "
+        f"{TURN_MARGIN_S:g} s of it, and it falls below a tenth of them before the next turn",
         quantities, HOLDS if good else FAILS,
-        f"from the paper's start the carrot passes the turns at t = "
+        f"From the paper's start the carrot passes the turns at t = "
         f"{', '.join(format(turn['turn_s'], 'g') for turn in paper)} s exactly (the start "
-        f"without a "
-        f"jolt is {turn_times(runs[1])[0] - paper[0]['turn_s']:.3f} s later: the carrot's 1 s "
-        f"ramp, less its head start rho). The steering effort peaks {lag:.3f} s after each "
-        f"turn, at "
-        f"{paper[0]['effort_v']:.1f} V against {straight:.2f} V on the flanks; |e_theta| peaks "
-        f"{side:.2f} s either side of the turn (where the turn rate changes fastest and the "
-        f"wheels lag their references), at {1e3 * paper[0]['e_theta_peak_rad']:.2f} mrad, and "
-        f"returns. The disturbance is the inner loop's lag behind a fast-changing reference, "
-        f"rejected by eq. 13's feedback.",
+        f"without a jolt is {turn_times(runs[1])[0] - paper[0]['turn_s']:.3f} s later: the "
+        f"carrot's 1 s ramp, less its head start rho). The steering effort peaks "
+        f"{mean('effort_s'):.3f} s after each turn, at {mean('effort_v'):.1f} V against "
+        f"{straight:.2f} V on the flanks. The heading error peaks {-mean('before_s'):.3f} s "
+        f"before the turn ({mean('before_rad', 1e3):.3f} mrad) and {mean('after_s'):.3f} s after "
+        f"it ({mean('after_rad', 1e3):.3f} mrad), where the turn rate changes fastest and the "
+        f"wheels lag their references, and returns within "
+        f"{mean('recovered_s') - mean('after_s'):.2f} s of the second peak. The disturbance is "
+        f"the inner loop's lag behind a fast-changing reference, rejected by eq. 13's feedback; "
+        f"it is small (a third of a milliradian).",
         [f"fig7_{s.key}.png" for s in STARTS])
 
 
@@ -315,12 +329,12 @@ def claim_4(ex: Experiments) -> Claim:
     return Claim(
         4, "Fig. 7", "both the linear error e_l and the heading error e_theta do not converge "
         "to zero",
-        f"e_l and e_theta converge to zero if, settled, their RMS is below "
+        f"The errors e_l and e_theta converge to zero if, settled, their RMS is below "
         f"{100 * CONVERGED_SHARE_OF_RHO:g} % of rho ({1e6 * CONVERGED_SHARE_OF_RHO * rho:g} um) "
         f"and {1e3 * CONVERGED_E_THETA:g} mrad; the residual that stays is compared with the "
         "value the geometry predicts",
         quantities, FAILS if converged else HOLDS,
-        f"with the corrected eq. 9-12 the law is an exact linearisation (eq. 14), so e_l and "
+        f"With the corrected eq. 9-12 the law is an exact linearisation (eq. 14), so e_l and "
         f"e_theta converge: what is left is the inner loop's lag and the 5 ms sampling (the "
         f"kinematic plant, whose wheels turn exactly at their references, leaves "
         f"{1e6 * _rms(kinematic[0].settled('e_l')):.2g} um: the sampling). What does not "
@@ -358,14 +372,14 @@ def claim_5(ex: Experiments) -> Claim:
     return Claim(
         5, "Fig. 8", "an eight cycle lemniscata as reference to the WMR motion in red line, "
         "completely covered by the robot behavior in blue line",
-        f"coverage: the share of the exact path (a point every {1e3 * EXACT_SPACING_M:g} mm, "
+        f"Coverage: the share of the exact path (a point every {1e3 * EXACT_SPACING_M:g} mm, "
         f"eight cycles, 360 s) "
         f"within {1e3 * COVERED_M:g} mm of the robot's trace; completely covered at 100 %",
         quantities, HOLDS if all(c[0] == 1.0 for c in covered) else FAILS,
-        f"the whole path lies within {1e3 * max(c[1] for c in covered):.2f} mm of the trace, "
-        f"including the paper's start (the robot backs up {1e3 * runs[0].metrics['e_l_max_m']:.0f}"
-        f" mm off the carrot for 0.2 s, along the path). The distance left is the cut of the "
-        "curves (claim 4): the lemniscate's tightest curvature is at its lobes.",
+        f"The whole path lies within {1e3 * max(c[1] for c in covered):.2f} mm of the trace, "
+        f"from either start (the paper's begins with the robot on the carrot, e_l(0) = -rho, "
+        f"at the path's start: its transient stays on the path). The distance left is the cut "
+        "of the curves (claim 4), largest where the lemniscate curves most, at its lobes.",
         [f"fig8_{s.key}.png" for s in STARTS])
 
 
@@ -381,7 +395,7 @@ def claim_6(ex: Experiments) -> Claim:
         return _rms(s["e_l"][window])
 
     quantities = [
-        _per_start("|e_l| max, settled", "um", runs,
+        _per_start("abs(e_l) max, settled", "um", runs,
                    lambda r: 1e6 * r.metrics["e_l_max_settled_m"]),
         _per_start("e_l RMS, first cycle (settled part)", "um", runs,
                    lambda r: 1e6 * cycle_rms(r, 0)),
@@ -393,14 +407,15 @@ def claim_6(ex: Experiments) -> Claim:
     ]
     steady = all(abs(cycle_rms(r, 7) / cycle_rms(r, 0) - 1.0) < 0.1 for r in runs)
     tracked = all(r.metrics["cross_track_max_settled_m"] < rho for r in runs)
-    present = all(r.metrics["e_l_max_settled_m"] > 0.0 for r in runs)
+    present = all(r.metrics["e_l_rms_settled_m"] > PRESENT_M for r in runs)
     paper = runs[0]
     return Claim(
         6, "Fig. 9", "even though the error is present, the WMR tracks the trajectory",
-        "an error present (e_l not 0), the path tracked within rho after the settle time, and "
-        "no drift over the 360 s (e_l's RMS in the eighth cycle within 10 % of the first's)",
+        f"An error present (e_l's settled RMS above {1e9 * PRESENT_M:g} nm, far above "
+        "round-off), the path tracked within rho after the settle time, and no "
+        "drift over the 360 s (e_l's RMS in the eighth cycle within 10 % of the first's)",
         quantities, HOLDS if steady and tracked and present else FAILS,
-        f"the error is there but small and steady: e_l settles at "
+        f"The error is there but small and steady: e_l settles at "
         f"{1e6 * paper.metrics['e_l_rms_settled_m']:.1f} um RMS (the inner loop's lag, claim 4) "
         f"and repeats cycle after cycle; the visible error is the distance to the path, "
         f"{1e3 * paper.metrics['cross_track_rms_settled_m']:.2f} mm RMS, the geometric cut of "
@@ -416,5 +431,5 @@ def all_claims(ex: Experiments) -> list[Claim]:
     return [claim(ex) for claim in CLAIMS]
 
 
-__all__ = ["CLAIMS", "COVERED_M", "NO_JOLT", "Claim", "Quantity", "all_claims", "coverage",
-           "predicted_cut", "settle_time", "turn_response"]
+__all__ = ["CLAIMS", "COVERED_M", "Claim", "Quantity", "all_claims", "coverage", "predicted_cut",
+           "settle_time", "turn_response"]

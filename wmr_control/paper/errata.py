@@ -15,7 +15,7 @@ import numpy as np
 from wmr_control.base.as_printed import AsPrinted
 from wmr_control.paper.claims import Quantity
 from wmr_control.paper.experiments import NO_JOLT, PAPER_START, Experiments, Run
-from wmr_control.sim.config import SimulationError, loop_config
+from wmr_control.sim.config import LoopConfig, SimulationError, loop_config
 from wmr_control.sim.loop import RunResult, run_open_loop
 
 CORRECTED, PRINTED = "corrected", "as printed"
@@ -39,7 +39,7 @@ class Demo:
 def _open_loop(u_r: float, u_l: float, duration: float, as_printed: AsPrinted
                ) -> RunResult | str:
     try:
-        return run_open_loop(loop_config({}), u_r, u_l, duration, as_printed)
+        return run_open_loop(loop_config({}), u_r, u_l, duration, as_printed=as_printed)
     except SimulationError as exc:
         return str(exc)
 
@@ -51,10 +51,7 @@ def _at(result: RunResult, key: str, t: float) -> float:
 
 def back_emf() -> Demo:
     config = loop_config({})
-    m = config.robot.motor
-    steady = (m.torque_constant * OPEN_LOOP_V / (m.armature_resistance * m.viscous_friction
-                                                 + m.torque_constant * m.back_emf_constant)
-              / m.gear_ratio)
+    steady = corrected_steady_speed(config, OPEN_LOOP_V)
     runs = {CORRECTED: _open_loop(OPEN_LOOP_V, OPEN_LOOP_V, 2.0, AsPrinted.NONE),
             PRINTED: _open_loop(OPEN_LOOP_V, OPEN_LOOP_V, 2.0, AsPrinted.EQ5_BACK_EMF)}
     quantities = [Quantity(f"wheel speed at t = {t:g} s", "rad/s",
@@ -69,13 +66,16 @@ def back_emf() -> Demo:
     return Demo(
         "eq. 5-6, back-EMF", AsPrinted.EQ5_BACK_EMF.name,
         "+ K_t K_e / (L_a s + R_a) omega_m", "- K_t K_e / (L_a s + R_a) omega_m",
-        f"the plant alone, {OPEN_LOOP_V:g} V on both motors from rest for 2 s",
+        f"The plant alone, {OPEN_LOOP_V:g} V on both motors from rest for 2 s",
         quantities,
-        f"corrected, the wheels settle near {steady:.2f} rad/s (K_t u / (R_a b_m + K_t K_e) / N "
-        f"without Coulomb friction). As printed the back-EMF adds to the voltage: the faster "
-        f"the motor turns the more current it draws, the current sits at its limit and the "
-        f"speed grows by {growth:.1f} rad/s every second, far past the motor's rating: a motor "
-        f"that runs away under a constant voltage.")
+        f"Corrected, the wheels settle at {steady:.4f} rad/s, (K_t (u - u_dz) - R_a tau_c) / "
+        f"(R_a b_m + K_t K_e) / N with the drive's dead zone u_dz and Coulomb friction tau_c. As "
+        f"printed the back-EMF adds to the voltage: the faster the motor turns, the more current "
+        f"it draws; the current sits at its limit and the speed grows by {growth:.1f} rad/s "
+        f"every second, far past the motor's rating: a motor that runs away under a constant "
+        f"voltage. (The slope is the current limit's: the model's drive holds the current at "
+        f"its limit whatever armature voltage that takes, beyond the supply's here; without "
+        f"the limit the speed grows exponentially.)")
 
 
 def stiction() -> Demo:
@@ -96,8 +96,8 @@ def stiction() -> Demo:
         "eq. 5-6, stiction", AsPrinted.EQ5_STICTION.name,
         "- T_s, always (a constant torque)",
         "Karnopp stick-slip: held at rest up to the breakaway torque T_s",
-        "the plant alone at rest, 0 V on both motors for 2 s", quantities,
-        f"corrected, a robot at rest with no voltage stays at rest. As printed the constant "
+        "The plant alone at rest, 0 V on both motors for 2 s", quantities,
+        f"Corrected, a robot at rest with no voltage stays at rest. As printed the constant "
         f"-T_s drives it backwards by itself: {-1e3 * travelled(runs[PRINTED]):.2f} mm in 2 s, "
         f"rolling on at the speed where T_s less the Coulomb friction is balanced by viscous "
         f"friction and the back-EMF's braking current.")
@@ -124,13 +124,29 @@ def quadratic() -> Demo:
         "eq. 6, quadratic term", AsPrinted.EQ6_QUADRATIC.name,
         "left motor: (omega_ml^2 - omega_mr omega_ml), copied from eq. 5",
         "left motor: (omega_mr^2 - omega_mr omega_ml), by the symmetry of eq. 4",
-        f"the plant alone from rest: (u_r, u_l) = ({MIRROR_V[0]:g}, {MIRROR_V[1]:g}) V, then the "
+        f"The plant alone from rest: (u_r, u_l) = ({MIRROR_V[0]:g}, {MIRROR_V[1]:g}) V, then the "
         "mirror image (swapped), 3 s each: a symmetric robot ends in mirrored poses",
         quantities,
-        f"corrected, the two turns are mirror images to round-off "
+        f"Corrected, the two turns are mirror images to round-off "
         f"({asymmetry[CORRECTED][1] * 1e3:.2g} mm). As printed the left wheel sees the right "
         f"wheel's centripetal load, so a left turn and a right turn differ: "
         f"{asymmetry[PRINTED][1] * 1e3:.1f} mm apart in y after 3 s.")
+
+
+def reversing(run: Run) -> float:
+    """The share of a run's samples with the robot driving backwards (mean wheel speed < 0)."""
+    if not run.ok:
+        return math.nan
+    return float(np.mean(run.series["omega_r"] + run.series["omega_l"] < 0.0))
+
+
+def corrected_steady_speed(config: LoopConfig, u: float) -> float:
+    """The corrected motor's steady wheel speed under ``u`` on both motors, driving straight
+    [rad/s]: ``(K_t (u - u_dz) - R_a tau_c) / (R_a b_m + K_t K_e) / N``."""
+    m = config.robot.motor
+    return ((m.torque_constant * (u - m.dead_zone) - m.armature_resistance * m.coulomb_friction)
+            / (m.armature_resistance * m.viscous_friction
+               + m.torque_constant * m.back_emf_constant) / m.gear_ratio)
 
 
 def _closed(ex: Experiments, path: str, start, flag: AsPrinted) -> dict[str, Run]:
@@ -166,12 +182,15 @@ def atan(ex: Experiments) -> Demo:
     return Demo(
         "eq. 8, heading error", AsPrinted.EQ8_ATAN.name, "tan^-1(e_y / e_x) - theta",
         "atan2(e_y, e_x) - theta, wrapped to (-pi, pi]",
-        "the closed loop on the lemniscate, the paper's start (its first half cycle runs "
+        "The closed loop on the lemniscate, the paper's start (its first half cycle runs "
         "towards +x, then the path turns back towards -x)",
-        _closed_quantities(runs, PAPER_START.key),
-        f"corrected: {_what(runs[CORRECTED])}. As printed, tan^-1 only spans (-pi/2, pi/2): "
+        [*_closed_quantities(runs, PAPER_START.key),
+         Quantity(f"{PAPER_START.key}: driving backwards (mean wheel speed below 0)", "%",
+                  {k: 100 * reversing(r) for k, r in runs.items()})],
+        f"Corrected: {_what(runs[CORRECTED])}. As printed, tan^-1 only spans (-pi/2, pi/2): "
         f"once the carrot is behind the robot along x (e_x < 0, the path heading back) the "
-        f"bearing is off by pi and the law turns the robot away from the carrot: "
+        f"bearing is off by pi, so the law sees the carrot behind itself and drives "
+        f"tail-first after it ({100 * reversing(runs[PRINTED]):.0f} % of the run backwards): "
         f"{_what(runs[PRINTED])}.")
 
 
@@ -185,8 +204,8 @@ def divisor(ex: Experiments) -> Demo:
     return Demo(
         "eq. 9-12, derivatives of the errors", AsPrinted.EQ9_12_E_L.name,
         "divided by e_l and e_l^2", "divided by d and d^2 (d = e_l + rho, the distance)",
-        "the closed loop on the mixed path from both starts", quantities,
-        "corrected, eq. 14 holds exactly and both starts track (claims 2 and 4). As printed "
+        "The closed loop on the mixed path from both starts", quantities,
+        "Corrected, eq. 14 holds exactly and both starts track (claims 2 and 4). As printed "
         "f_2 carries 1/e_l: the law is singular exactly at its equilibrium e_l = 0, and the "
         "errors it imposes are not the ones the robot has (de_l/dt = K_l e_l^2 / d instead of "
         "K_l e_l): " + "; ".join(outcomes) + ".")

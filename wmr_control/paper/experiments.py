@@ -44,6 +44,8 @@ NO_JOLT = Start("no_jolt", "the start without a jolt: the carrot rho ahead at re
                 "path's timing over 1 s (the defaults: e_l(0) = e_theta(0) = 0)")
 STARTS = (PAPER_START, NO_JOLT)
 
+#: the paper's gains (Fig. 6-9), set on every run whatever the defaults become
+PAPER_GAINS: Mapping[str, float] = {"fbl.k_l": -40.0, "fbl.k_theta": -60.0}
 #: the laws compared: the paper's eq. 13 and this package's improved law (docs/controllers.md)
 LAWS: dict[str, Mapping[str, float]] = {"paper": {}, "improved": {"fbl.chord_goal": 1}}
 FIG5_PATHS = ("line", "circle", "square", "mixed", "lemniscate")  # Fig. 5's "tested trajectories"
@@ -109,7 +111,7 @@ class Experiments:
     def _compute(self, path_name: str, start: Start, law: str, plant: str,
                  as_printed: AsPrinted, duration: float | None) -> Run:
         path = make_path(path_name)
-        config = loop_config({**start.values, **LAWS[law]}, plant=plant)
+        config = loop_config({**PAPER_GAINS, **start.values, **LAWS[law]}, plant=plant)
         exact = self.exact_path(path_name)
         try:
             result = run_closed_loop(path, config, duration or path.duration,

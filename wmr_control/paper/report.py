@@ -91,12 +91,9 @@ def _table(quantities: Sequence[Quantity]) -> list[str]:
              "|---|---|" + "---|" * len(columns)]
     for q in quantities:
         cells = [_number(q.values[c]) if c in q.values else "" for c in columns]
-        lines.append(f"| {q.name} | {q.unit} | " + " | ".join(cells) + " |")
+        name = q.name.replace("|", "\\|")  # a bar would end the cell
+        lines.append(f"| {name} | {q.unit} | " + " | ".join(cells) + " |")
     return lines
-
-
-def _sentence(text: str) -> str:
-    return text[:1].upper() + text[1:]
 
 
 def markdown(report: Report) -> str:
@@ -127,8 +124,8 @@ def markdown(report: Report) -> str:
     ]
     for c in report.claims:
         lines += [f"## Claim {c.number} ({c.figure}): {c.verdict}", "", f"> \"{c.quote}\"", "",
-                  f"**Test.** {_sentence(c.test)}.", "", *_table(c.quantities), "",
-                  f"**Verdict: {c.verdict}.** {_sentence(c.cause)}", ""]
+                  f"**Test.** {c.test}.", "", *_table(c.quantities), "",
+                  f"**Verdict: {c.verdict}.** {c.cause}", ""]
         lines += [f"![{name}]({name})" for name in c.figures] + [""]
     lines += ["## The errata, simulated", "",
               "Each printed equation below is put back in the one implementation of its block "
@@ -137,8 +134,8 @@ def markdown(report: Report) -> str:
     for d in report.demos:
         lines += [f"### {d.equation} (`{d.flag}`)", "",
                   f"Printed: `{d.printed}`. Corrected: `{d.corrected}`.", "",
-                  f"Experiment: {_sentence(d.experiment)}.", "", *_table(d.quantities), "",
-                  _sentence(d.outcome), ""]
+                  f"Experiment: {d.experiment}.", "", *_table(d.quantities), "",
+                  d.outcome, ""]
     lines += [
         "Not simulated: the notation (`b` for two lengths), Fig. 2 (missing: the standard "
         "armature model is used), eq. 4's sign of the quadratic terms (a choice of direction "

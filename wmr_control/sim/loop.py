@@ -225,7 +225,7 @@ class RunResult:
 
 def run_closed_loop(path: Path, config: LoopConfig, duration: float,
                     progress: Callable[[float], None] | None = None,
-                    faults: Faults | None = None,
+                    faults: Faults | None = None, *,
                     as_printed: AsPrinted = AsPrinted.NONE) -> RunResult:
     """Simulate ``duration`` seconds; ``progress(fraction)`` is called about every 10 %.
 
@@ -368,7 +368,7 @@ def _run_compiled(loop: ClosedLoop, data: np.ndarray, every: int,
                              bool(fbl_out[5]))
 
 
-def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float,
+def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float, *,
                   as_printed: AsPrinted = AsPrinted.NONE) -> RunResult:
     """The dynamic plant alone under constant voltages (a step response); cost checked and
     state kept finite as in :func:`run_closed_loop` (``as_printed``: the plant's printed forms,
