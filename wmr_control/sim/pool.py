@@ -48,10 +48,16 @@ def stop_pool(executor: ProcessPoolExecutor) -> None:
     # processes: take the list first (taken after it, nothing was stopped and a Ctrl-C waited
     # for the running and queued runs, up to 30 s).
     processes = list((getattr(executor, "_processes", None) or {}).values())
+    # shutdown() forgets its manager thread too, which then joins the processes on its own: a
+    # join here racing it could read a worker's status twice (the second read finds the fork
+    # server's pipe empty: exit code 255 instead of -SIGTERM). Wait for it first.
+    manager = getattr(executor, "_executor_manager_thread", None)
     executor.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         process.terminate()
     executor.shutdown(wait=True)
+    if manager is not None:
+        manager.join(2 * STOP_WAIT_S)
     for process in processes:  # gone before we return (shutdown joins only a started pool's)
         process.join(STOP_WAIT_S)
         if process.is_alive():
