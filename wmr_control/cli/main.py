@@ -141,6 +141,9 @@ def build_parser() -> argparse.ArgumentParser:
     from wmr_control.cli.paper import add_command as add_paper  # wmr paper (issue 23)
 
     add_paper(sub)
+    from wmr_control.cli.animate import add_command as add_animate  # wmr animate (issue 22)
+
+    add_animate(sub, common)
     return parser
 
 

@@ -1,0 +1,92 @@
+"""``wmr animate``: a run (a CSV of ``wmr simulate`` / ``bringup``, or a bag) as a GIF or an MP4
+(``analysis.animation``)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``WIDTHxHEIGHT`` in pixels."""
+    from wmr_control.cli.args import CliError
+
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.isdigit() for p in parts):
+        raise CliError(f"--size {text[:40]!r}: expected WIDTHxHEIGHT in pixels, e.g. 800x600")
+    return int(parts[0]), int(parts[1])
+
+
+def cmd_animate(args: argparse.Namespace) -> int:
+    import yaml
+
+    from wmr_control.analysis.animation import AnimationSpec, ffmpeg_available, write_animation
+    from wmr_control.analysis.series import bag_series, read_csv
+    from wmr_control.cli.args import CliError, assignments, file_values
+    from wmr_control.cli.outputs import check_outputs
+    from wmr_control.sim.config import loop_config
+    from wmr_control.storage.bag import PARAMETERS_KEY, custom_data
+
+    width, height = parse_size(args.size)
+    spec = AnimationSpec(speed=args.speed, fps=args.fps, start=args.start, end=args.end,
+                         width=width, height=height)
+    fmt = Path(args.out).suffix.lower().lstrip(".")
+    if fmt not in ("gif", "mp4"):
+        raise CliError(f"--out {args.out}: name a .gif or an .mp4 file")
+    if fmt == "mp4" and not ffmpeg_available():
+        raise CliError("--out: an MP4 needs ffmpeg on the PATH, and there is none: name a .gif "
+                       "file instead")
+    check_outputs(args.out)
+    source = Path(args.source)
+    values: dict[str, Any] = {}
+    if source.is_dir():
+        recorded = custom_data(source).get(PARAMETERS_KEY)
+        values.update(yaml.safe_load(recorded) if recorded else {})
+    values.update({**file_values(args.params_file), **assignments(args.set)})
+    values.pop("controller", None)
+    robot = loop_config(values).robot
+    series = bag_series(source, robot, args.namespace) if source.is_dir() else read_csv(source)
+    times = spec.frame_times(series["t"])  # refused here, before any drawing
+    say = (lambda text: None) if args.quiet else (
+        lambda text: print(text, file=sys.stderr, flush=True))
+    say(f"animating {source}: {len(times)} frames at {spec.fps:g} fps, {spec.speed:g}x")
+    every = max(len(times) // 10, 1)
+
+    def progress(frame: int, total: int) -> None:
+        if (frame + 1) % every == 0:
+            say(f"  {100 * (frame + 1) / total:5.1f} %")
+
+    out = Path(args.out)
+    tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp{out.suffix}")
+    try:
+        frames = write_animation(series, robot, spec, tmp, fmt, str(source), progress)
+        os.replace(tmp, out)
+    except OSError as exc:
+        raise CliError(f"{args.out}: {exc.strerror or exc}") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+    print(f"{args.out}: {frames} frames, {width}x{height}, {spec.fps:g} fps")
+    return 0
+
+
+def add_command(sub: Any, common: Any) -> None:
+    """The ``animate`` subcommand of ``wmr``."""
+    p = sub.add_parser("animate", help="a run (CSV or bag) as a GIF or MP4: the robot on its "
+                       "path, the carrot, the trail and the paper's signals")
+    p.add_argument("source", help="a rosbag2 bag (directory) or a CSV of wmr simulate/bringup")
+    p.add_argument("--out", required=True, metavar="FILE",
+                   help="the animation: .gif (Pillow) or .mp4 (needs ffmpeg)")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="simulated seconds per second shown (default 1: as it happened)")
+    p.add_argument("--fps", type=float, default=20.0, help="frames per second (default 20)")
+    p.add_argument("--start", type=float, help="from this run time [s] (default its start)")
+    p.add_argument("--end", type=float, help="to this run time [s] (default its end)")
+    p.add_argument("--size", default="800x600", metavar="WxH",
+                   help="pixels (default 800x600)")
+    p.add_argument("--namespace", help="the robot's namespace when the bag holds several")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    common(p)
+    p.set_defaults(func=cmd_animate)
