@@ -35,6 +35,17 @@ def spin_until(executor, condition, timeout=5.0):
     return condition()
 
 
+def let_go(executor, *nodes):
+    """``executor`` gives ``nodes`` up and shuts down, then they are destroyed: an
+    EventsExecutor left holding destroyed nodes can crash the process when it is collected
+    later (ros2/rclpy#1644's pattern; twice in a day of loaded runs, at random later tests)."""
+    for node in nodes:
+        executor.remove_node(node)
+    executor.shutdown()
+    for node in nodes:
+        node.destroy_node()
+
+
 class Collector:
     """Keeps every message received on a topic."""
 
@@ -73,6 +84,18 @@ class TwoExecutors:
     def _stop_plant_thread(self):
         self.running = False
         self.thread.join(timeout=5)
+
+    def _let_go(self, nodes):
+        """Both executors give their nodes up and shut down before the nodes are destroyed:
+        an EventsExecutor left holding destroyed nodes can crash the process later, when it
+        is collected (a SIGSEGV at a random later test, twice in a day of loaded runs)."""
+        for ex in (self.plant_ex, self.ex):
+            for node in ex.get_nodes():
+                ex.remove_node(node)
+            ex.shutdown()
+        for node in nodes:
+            if node is not None:
+                node.destroy_node()
 
 
 class Graph(TwoExecutors):
@@ -123,8 +146,7 @@ class Graph(TwoExecutors):
 
     def close(self):
         self._stop_plant_thread()
-        for n in (self.plant, self.carrot, self.fbl, self.pid, self.watcher):
-            n.destroy_node()
+        self._let_go((self.plant, self.carrot, self.fbl, self.pid, self.watcher))
 
 
 class BaseGraph(TwoExecutors):
@@ -158,6 +180,4 @@ class BaseGraph(TwoExecutors):
 
     def close(self):
         self._stop_plant_thread()
-        for n in (self.plant, self.pid, self.drive, self.watcher):
-            if n is not None:
-                n.destroy_node()
+        self._let_go((self.plant, self.pid, self.drive, self.watcher))

@@ -20,7 +20,7 @@ from nav_msgs.msg import Odometry
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
-from ros_helpers import spin_until
+from ros_helpers import let_go, spin_until
 from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -134,7 +134,7 @@ def test_recorder_killed_with_sigkill_loses_at_most_a_second(context, tmp_path, 
     finally:
         if proc.poll() is None:
             proc.kill()
-        source.destroy_node()
+        let_go(ex, source)
     assert not (bag / "metadata.yaml").exists()
     capfd.readouterr()
     assert wmr(["analyze", str(bag)]) == 2
@@ -237,7 +237,7 @@ def test_record_cli_on_a_full_tmpfs_stops_with_one_line(context, tmpfs, processe
     finally:
         if proc.poll() is None:
             proc.kill()
-        source.destroy_node()
+        let_go(ex, source)
     assert proc.returncode == 2
     errors = [line for line in err.splitlines() if "error" in line]
     assert len(errors) == 1 and "No space left on device" in errors[0], err
@@ -489,8 +489,7 @@ def test_messages_before_the_first_clock_keep_the_run_timing(context, tmp_path):
         odom_pub.publish(odom(now))
         n = recorder.bag.counts["/odom"] + 1
         assert spin_until(ex, lambda n=n: recorder.bag.counts["/odom"] == n, timeout=5)
-    recorder.destroy_node()
-    source.destroy_node()
+    let_go(ex, recorder, source)
     with Reader(bag) as reader:
         times = {}
         for conn, t_ns, _ in reader.messages():

@@ -11,7 +11,7 @@ import yaml
 from nav_msgs.msg import Odometry
 from rclpy.experimental import EventsExecutor
 from rclpy.serialization import serialize_message
-from ros_helpers import spin_until
+from ros_helpers import let_go, spin_until
 from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -87,8 +87,7 @@ def test_recorded_messages_read_back_equal(context, tmp_path, storage):
         ex.spin_once(timeout_sec=0.001)
     assert spin_until(ex, lambda: all(c == n for c in recorder.bag.counts.values()))
     expected_hash = source.get_publishers_info_by_topic("/odom")[0].topic_type_hash
-    recorder.destroy_node()  # closes the bag
-    source.destroy_node()
+    let_go(ex, recorder, source)  # destroying the recorder closes the bag
 
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["version"] == 9 and meta["storage_identifier"] == storage
@@ -129,7 +128,16 @@ def test_recorder_subprocess_stopped_by_sigint_loses_nothing(context, tmp_path, 
     ex = EventsExecutor(context=context)
     ex.add_node(source)
     try:
-        assert spin_until(ex, lambda: pub.get_subscription_count() == 1, timeout=20.0)
+        if not spin_until(ex, lambda: pub.get_subscription_count() == 1, timeout=20.0):
+            # normally 3 s; once in about fifteen loaded runs it never came: say what the
+            # recorder and the graph were doing, for the next time
+            alive = proc.poll() is None
+            proc.kill()
+            out, err = proc.communicate()
+            graph = source.get_topic_names_and_types()
+            pytest.fail(f"the recorder never subscribed in 20 s (alive: {alive}, exit "
+                        f"{proc.returncode}); graph seen: {graph}; its stderr: {err[-3000:]!r}; "
+                        f"stdout: {out[-1000:]!r}")
         assert source.count_subscribers("joint_states") == 1
         sent = 0
         # SIGINT arrives while messages still flow: they go on until the recorder has exited
@@ -146,7 +154,7 @@ def test_recorder_subprocess_stopped_by_sigint_loses_nothing(context, tmp_path, 
         if proc.poll() is None:
             proc.kill()  # a failed test leaves no recorder behind
             proc.communicate()
-        source.destroy_node()
+        let_go(ex, source)
     assert proc.returncode == 0, err
     assert "Traceback" not in err
     seq = [int(m.velocity[1] / 2.0) for _, m in read_back(bag)["/joint_states"]]
@@ -340,8 +348,7 @@ def test_replay_keeps_order_and_spacing(context, tmp_path, rate):
     ex.add_node(listener)
     player.play(ex, rate=rate)
     assert spin_until(ex, lambda: len(got) == 80)  # 60 odom and 20 joint_states
-    player.destroy_node()
-    listener.destroy_node()
+    let_go(ex, player, listener)
     odoms = [(t, m) for t, m in got if isinstance(m, Odometry)]
     assert [m.twist.twist.linear.x for _, m in odoms] == [float(k) for k in range(60)]
     assert sum(isinstance(m, JointState) for _, m in got) == 20

@@ -9,7 +9,7 @@ import pytest
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
-from ros_helpers import BaseGraph, Collector
+from ros_helpers import BaseGraph, Collector, let_go
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -373,7 +373,7 @@ def test_wmr_bringup_base_is_driven_on_cmd_vel(context, tmp_path, processes):
         stdout, stderr = proc.communicate(timeout=10)
     finally:
         proc.kill()
-        node.destroy_node()
+        let_go(ex, node)
     assert proc.returncode == 0, stderr
     assert "drive it with geometry_msgs/TwistStamped" in stderr
     metrics = json.loads(out.read_text())["metrics"]

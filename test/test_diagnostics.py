@@ -12,7 +12,7 @@ from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
-from ros_helpers import Collector, Graph, spin_until
+from ros_helpers import Collector, Graph, let_go, spin_until
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
@@ -186,8 +186,7 @@ def test_markers_and_diff_drive_report_too(context):
         assert diag.latest["diff_drive: base"].level == ERROR_B  # no joint_states
         assert "no joint_states" in diag.latest["diff_drive: base"].message
     finally:
-        for n in (*nodes, probe):
-            n.destroy_node()
+        let_go(ex, *nodes, probe)
 
 
 def call(ex, node, service, timeout=5.0):
@@ -227,8 +226,7 @@ def test_sim_plant_reset_puts_the_robot_back_at_rest(context):
         effort, _ = wheel_pair(joints.messages[-1].name, joints.messages[-1].effort, "e")
         assert velocity == (0.0, 0.0) and effort == (0.0, 0.0)  # no current, no torque
     finally:
-        for n in (plant, probe):
-            n.destroy_node()
+        let_go(ex, plant, probe)
 
 
 def test_carrot_reset_restarts_its_path(context):
@@ -257,8 +255,7 @@ def test_carrot_reset_restarts_its_path(context):
         assert restarted.twist.twist.linear.x < 0.05
         assert carrot.progress() < 0.01
     finally:
-        for n in (carrot, probe):
-            n.destroy_node()
+        let_go(ex, carrot, probe)
 
 
 def test_goal_reached_once_the_robot_stops_at_the_end_of_a_plan(graph):

@@ -16,7 +16,7 @@ from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
-from ros_helpers import Collector, Graph, spin_until
+from ros_helpers import Collector, Graph, let_go, spin_until
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -371,14 +371,7 @@ def test_a_flood_of_bad_commands_does_not_stall_the_plant(context):
     finally:
         flood.kill()
         flood.wait()
-        # the executor lets go of the nodes before they go: a message callback of the flooded
-        # subscription racing its destruction is how rclpy's EventsExecutor can crash
-        # (ros2/rclpy#1644; once here, the next test's process ended in SIGSEGV)
-        for node in (plant, probe):
-            ex.remove_node(node)
-        ex.shutdown()
-        plant.destroy_node()
-        probe.destroy_node()
+        let_go(ex, plant, probe)
 
 
 def test_pid_reports_a_period_that_is_not_the_lockstep_step(context):

@@ -299,13 +299,18 @@ def test_installed_sim_plant_publishes_odom_at_its_rate(colcon_install, context)
 
 @pytest.mark.realtime
 def test_simulated_time_at_a_real_time_factor():
+    from wmr_control.nodes.sim_plant import MAX_CATCH_UP
+
     result = run_bringup("circle", 4.0, lockstep=False, real_time_factor=2.0)
     s = result.series
-    assert result.sim_time == pytest.approx(4.0, abs=0.1)
+    # the run ends at the first tick at or past 4 s; a tick of a machine that fell behind
+    # integrates up to MAX_CATCH_UP steps at once (measured 4.165 s with one core busy)
+    late = (MAX_CATCH_UP + 1) * 0.005
+    assert 4.0 <= result.sim_time <= 4.0 + late
     # at most 2x: 4 s of graph time take at least 2 s; a loaded machine makes simulated time
     # slip (measured up to 4.5 s with both cores busy), never jump: 5 ms steps only
     assert result.wall_time > 2.0 * 0.95
-    assert s["t"][-1] == pytest.approx(4.0, abs=0.1)  # stamps are simulated time
+    assert 4.0 - 0.1 <= s["t"][-1] <= 4.0 + late  # stamps are simulated time
     steps = np.diff(s["t"]) / 0.005
     assert np.all(np.abs(steps - np.round(steps)) < 1e-6) and np.all(np.round(steps) >= 1)
     # no tracking bound here: at 2x the graph's latency is two steps of simulated time when the

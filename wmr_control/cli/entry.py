@@ -46,6 +46,13 @@ def main() -> int:
         _interrupted()
         return 130
     stop.ignore_stops()  # done: a second Ctrl-C must not end us with a traceback on the way out
+    if status == 130:
+        # Interrupted (the CLI said so): a Ctrl-C that landed inside an extension module's own
+        # initialisation is remembered by the interpreter, which then ends the process by
+        # SIGINT at exit (status -2, seen under load), whatever we return. Leave now, with 130.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
     return status
 
 

@@ -37,7 +37,7 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> int:
 
 
 def _spin(factory: Callable[[], Node], stop: StopRequest) -> int:
-    node = None
+    node = executor = None
     status = 0
     try:
         node = factory()
@@ -60,6 +60,9 @@ def _spin(factory: Callable[[], Node], stop: StopRequest) -> int:
             shutdown = getattr(node, "shutdown", None)
             if shutdown is not None and rclpy.ok():
                 shutdown()
+            if executor is not None:  # the executor lets go first (ros2/rclpy#1644)
+                executor.remove_node(node)
+                executor.shutdown()
             node.destroy_node()
         rclpy.try_shutdown()
     return status
