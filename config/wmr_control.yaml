@@ -43,6 +43,8 @@ sim_plant:
     tf_frame_prefix: "~"
     # broadcast odom_frame -> base_frame on /tf at every odom (as diff_drive_controller's enable_odom_tf)
     publish_tf: true
+    # broadcast the wheel joints on /tf with every joint_states and the fixed joints on /tf_static, from robot_description, so the whole model has frames without robot_state_publisher (off where one runs); read at start
+    publish_robot_tf: true
 carrot:
   ros__parameters:
     # carrot publishing rate [Hz]

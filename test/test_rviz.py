@@ -28,7 +28,14 @@ from wmr_control.model.robot import RobotParams
 from wmr_control.nodes.carrot import Carrot
 from wmr_control.nodes.harness import run_bringup
 from wmr_control.nodes.markers import Markers
-from wmr_control.nodes.messages import LATCHED_QOS, carrot_msg, stamp_of, yaw_of, yaw_quaternion
+from wmr_control.nodes.messages import (
+    LATCHED_QOS,
+    carrot_msg,
+    stamp_of,
+    wheel_msg,
+    yaw_of,
+    yaw_quaternion,
+)
 from wmr_control.nodes.sim_plant import TF_QOS, SimPlant
 from wmr_control.paths.reference import CarrotPoint
 from wmr_control.storage.bag import raw_messages
@@ -76,7 +83,7 @@ def test_tf_carries_the_odometry(context, probe):
         by_stamp = {(o.header.stamp.sec, o.header.stamp.nanosec): o for o in odoms.messages}
         paired = 0
         for msg in mine():
-            (t,) = msg.transforms
+            t = msg.transforms[0]  # odom -> base_link first (then the wheels)
             o = by_stamp.get((t.header.stamp.sec, t.header.stamp.nanosec))
             if o is None:
                 continue
@@ -88,6 +95,97 @@ def test_tf_carries_the_odometry(context, probe):
             assert t.transform.rotation == o.pose.pose.orientation
         assert paired >= 5
         assert mine()[0].transforms[0].transform.translation.x == pytest.approx(1.0)
+    finally:
+        plant.destroy_node()
+
+
+def _matrix(t):
+    """A geometry_msgs/Transform as a 4 x 4 matrix."""
+    q, p = t.rotation, t.translation
+    x, y, z, w = q.x, q.y, q.z, q.w
+    m = np.eye(4)
+    m[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                 [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                 [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    m[:3, 3] = [p.x, p.y, p.z]
+    return m
+
+
+def test_the_whole_robot_is_in_tf_without_robot_state_publisher(context, probe):
+    """Every link of robot_description is reachable from odom through /tf and /tf_static, and
+    each wheel's transform is the URDF's (read by yourdfpy) at its joint_states position."""
+    from sensor_msgs.msg import JointState
+
+    from wmr_control.nodes.sim_plant import TF_STATIC_QOS
+
+    node, ex = probe
+    tfs = Collector(node, TFMessage, "/tf", TF_QOS)
+    statics = Collector(node, TFMessage, "/tf_static", TF_STATIC_QOS)
+    joints = Collector(node, JointState, "/wholetf/joint_states")
+    described = Collector(node, String, "/wholetf/robot_description", LATCHED_QOS)
+    volts = node.create_publisher(JointState, "/wholetf/motor_voltage", 10)
+    plant = started(context, ex, SimPlant, namespace="wholetf", parameter_overrides=[
+        Parameter("tf_frame_prefix", value="~"), Parameter("initial.theta", value=0.3)])
+    try:
+        mine = lambda: [m for m in tfs.messages  # noqa: E731
+                        if m.transforms[0].header.frame_id.startswith("wholetf/")]
+
+        def turned() -> bool:  # a fresh command on every check: turning, the wheels differ
+            volts.publish(wheel_msg(node.get_clock().now().to_msg(), effort=(30.0, 10.0)))
+            return (len(mine()) >= 40 and joints.messages and described.messages
+                    and abs(joints.messages[-1].position[0] - joints.messages[-1].position[1])
+                    > 0.5 and any(t.child_frame_id == "wholetf/caster"
+                                  for m in statics.messages for t in m.transforms))
+
+        assert spin_until(ex, turned)
+        urdf = yourdfpy.URDF.load(io.StringIO(described.messages[-1].data), load_meshes=False,
+                                  build_scene_graph=True)
+        static = {t.child_frame_id: t for m in statics.messages for t in m.transforms}
+        by_stamp = {(j.header.stamp.sec, j.header.stamp.nanosec): j for j in joints.messages}
+        checked = 0
+        for msg in mine()[10:]:
+            tree = {t.child_frame_id: t for t in msg.transforms} | static
+            stamp = msg.transforms[0].header.stamp
+            joint = by_stamp.get((stamp.sec, stamp.nanosec))
+            if joint is None:
+                continue
+            assert {t.header.stamp.sec * 10**9 + t.header.stamp.nanosec
+                    for t in msg.transforms} == {stamp.sec * 10**9 + stamp.nanosec}
+            urdf.update_cfg(dict(zip(joint.name, joint.position, strict=True)))
+            for link in urdf.link_map:
+                frame, chain = f"wholetf/{link}", np.eye(4)
+                while frame != "wholetf/odom":  # up the tree to odom, or a KeyError
+                    t = tree[frame]
+                    chain = _matrix(t.transform) @ chain
+                    frame = t.header.frame_id
+                odom_to_base = _matrix(tree["wholetf/base_link"].transform)
+                expected = odom_to_base @ urdf.get_transform(link, "base_link")
+                assert chain == pytest.approx(expected, abs=1e-9), link
+            checked += 1
+        assert checked >= 10
+        assert set(urdf.link_map) == {"base_link", "left_wheel", "right_wheel", "caster"}
+        last = mine()[-1]
+        angles = {t.child_frame_id: 2 * math.atan2(t.transform.rotation.y, t.transform.rotation.w)
+                  for t in last.transforms[1:]}
+        assert [t.child_frame_id for t in last.transforms] == [
+            "wholetf/base_link", "wholetf/right_wheel", "wholetf/left_wheel"]
+        assert abs(angles["wholetf/right_wheel"] - angles["wholetf/left_wheel"]) > 1e-3
+    finally:
+        plant.destroy_node()
+
+
+def test_robot_tf_can_be_left_to_robot_state_publisher(context, probe):
+    node, ex = probe
+    tfs = Collector(node, TFMessage, "/tf", TF_QOS)
+    plant = started(context, ex, SimPlant, namespace="rsptf", parameter_overrides=[
+        Parameter("tf_frame_prefix", value="~"), Parameter("publish_robot_tf", value=False)])
+    try:
+        mine = lambda: [m for m in tfs.messages  # noqa: E731
+                        if m.transforms[0].header.frame_id.startswith("rsptf/")]
+        assert spin_until(ex, lambda: len(mine()) >= 5)
+        assert all([t.child_frame_id for t in m.transforms] == ["rsptf/base_link"]
+                   for m in mine())
+        assert plant.tf_static_pub is None
     finally:
         plant.destroy_node()
 
@@ -322,8 +420,9 @@ TF_HASH = "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f0
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_a_recorded_run_keeps_tf_and_the_model_as_jazzy_writes_them(tmp_path, storage):
-    """The bag of `wmr bringup --record` holds /tf and robot_description (Foxglove and RViz
-    show the robot), says `jazzy`, and MCAP channels carry their type hash; read directly."""
+    """The bag of `wmr bringup --record` holds /tf, /tf_static and robot_description (Foxglove
+    and RViz show the whole robot), says `jazzy`, and MCAP channels carry their type hash; read
+    directly."""
     bag = tmp_path / "run"
     # in a namespace of its own: /tf is global, and other robots of the domain use it too
     result = run_bringup("line", 1.0, lockstep=True, namespace="rec",
@@ -353,10 +452,17 @@ def test_a_recorded_run_keeps_tf_and_the_model_as_jazzy_writes_them(tmp_path, st
         if topic == "/rec/odom":
             odom[(msg.header.stamp.sec, msg.header.stamp.nanosec)] = msg.pose.pose
         else:
-            (t,) = msg.transforms
+            t = msg.transforms[0]  # odom -> base_link, then the wheels
             if (t.header.frame_id, t.child_frame_id) == ("rec/odom", "rec/base_link"):
                 tf[(t.header.stamp.sec, t.header.stamp.nanosec)] = t.transform
+                assert [w.child_frame_id for w in msg.transforms[1:]] == [
+                    "rec/right_wheel", "rec/left_wheel"]
     assert len(tf) == len(odom) > 150
+    # and the fixed joints, latched: the bag holds the whole robot (Foxglove draws it all)
+    assert topics["/tf_static"]["message_count"] >= 1
+    (static,) = [store.deserialize_cdr(raw, msgtype)
+                 for _, msgtype, _, raw in raw_messages(bag, ["/tf_static"])][:1]
+    assert [t.child_frame_id for t in static.transforms] == ["rec/caster"]
     for stamp, pose in odom.items():
         assert (tf[stamp].translation.x, tf[stamp].translation.y) == (pose.position.x,
                                                                     pose.position.y)

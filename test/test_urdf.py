@@ -58,3 +58,15 @@ def test_a_prefix_names_every_link():
     urdf = load(robot_urdf(RobotParams(), prefix="robot1/"))
     assert {link.name for link in urdf.robot.links} == {
         "robot1/base_link", "robot1/left_wheel", "robot1/right_wheel", "robot1/caster"}
+
+
+def test_the_root_link_can_be_another_base_frame(capsys):
+    """``wmr urdf --base`` roots the model where sim_plant's ``base_frame`` says."""
+    from wmr_control.cli.main import main
+
+    assert main(["urdf", "--base", "base_footprint"]) == 0
+    urdf = load(capsys.readouterr().out)
+    assert urdf.base_link == "base_footprint"
+    assert {j.parent for j in urdf.robot.joints} == {"base_footprint"}
+    assert main(["urdf", "--base", "/bad"]) == 2
+    assert "--base" in capsys.readouterr().err

@@ -33,7 +33,10 @@ def cmd_urdf(args: argparse.Namespace) -> int:
                else "'~' (a node's namespace) is not a link prefix")
     if problem:
         raise CliError(f"--prefix: {problem}")
-    sys.stdout.write(robot_urdf(_robot(args), prefix=args.prefix))
+    problem = frame_id_problem(args.base)
+    if problem:
+        raise CliError(f"--base: {problem}")
+    sys.stdout.write(robot_urdf(_robot(args), prefix=args.prefix, base=args.base))
     return 0
 
 
@@ -117,6 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("urdf", help="print the robot model (URDF) of the effective parameters, "
                        "as sim_plant publishes it on robot_description")
     p.add_argument("--prefix", default="", help="before every link name, e.g. robot1/")
+    p.add_argument("--base", default="base_link",
+                   help="the root link's name: sim_plant's base_frame (default base_link)")
     common(p)
     p.set_defaults(func=cmd_urdf)
 

@@ -11,6 +11,8 @@ centre of mass sits ``com_offset`` (h) ahead of R with the chassis ``mass`` and 
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from xml.sax.saxutils import escape
 
 from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT
@@ -19,6 +21,7 @@ from wmr_control.model.robot import RobotParams
 WHEEL_WIDTH_SHARE = 0.15  # wheel width as a share of the track width
 WHEEL_MASS = 2.0  # kg: the wheel disc of model.robot.MotorParams.rotor_inertia's source
 CHASSIS_HEIGHT_SHARE = 1.0  # chassis box height as a share of the wheel radius
+CASTER_JOINT = "caster_joint"
 
 
 def _inertial(mass: float, ixx: float, iyy: float, izz: float, xyz: str = "0 0 0") -> str:
@@ -27,15 +30,55 @@ def _inertial(mass: float, ixx: float, iyy: float, izz: float, xyz: str = "0 0 0
             f'izz="{izz:.9g}"/></inertial>')
 
 
-def robot_urdf(robot: RobotParams, name: str = "wmr", prefix: str = "") -> str:
-    """URDF of ``robot``; ``prefix`` goes before every link name (``robot1/base_link``)."""
+@dataclass(frozen=True)
+class JointOrigin:
+    """A joint of the model: its name, parent and child links, and the child's origin in the
+    parent (x, y, z) [m]; ``axis_y``: a wheel turning about y (continuous), else fixed."""
+
+    name: str
+    parent: str
+    child: str
+    xyz: tuple[float, float, float]
+    axis_y: bool
+
+
+def caster_radius(robot: RobotParams) -> float:
+    return robot.chassis.wheel_radius / 2
+
+
+def joint_origins(robot: RobotParams, base: str = "base_link") -> list[JointOrigin]:
+    """The model's joints (left wheel, right wheel, caster) with their origins, from the robot
+    parameters: what the URDF says and what ``sim_plant`` broadcasts on /tf and /tf_static."""
+    c = robot.chassis
+    r, b = c.wheel_radius, c.track_width
+    joints = [JointOrigin(joint, base, joint.replace("_joint", ""), (0.0, side * b / 2, r), True)
+              for joint, side in ((LEFT_JOINT, 1.0), (RIGHT_JOINT, -1.0))]
+    caster_x = c.front_distance - c.length + caster_radius(robot)  # at the rear end
+    joints.append(JointOrigin(CASTER_JOINT, base, "caster",
+                              (caster_x, 0.0, caster_radius(robot)), False))
+    return joints
+
+
+def wheel_rotation(angle: float) -> tuple[float, float, float, float]:
+    """The quaternion (x, y, z, w) of a wheel turned by ``angle`` [rad] about its axis, y."""
+    return 0.0, math.sin(angle / 2), 0.0, math.cos(angle / 2)
+
+
+def _xyz(v: tuple[float, float, float]) -> str:
+    return " ".join("0" if x == 0.0 else f"{x:.9g}" for x in v)
+
+
+def robot_urdf(robot: RobotParams, name: str = "wmr", prefix: str = "",
+               base: str = "base_link") -> str:
+    """URDF of ``robot``; ``prefix`` goes before every link name (``robot1/base_link``);
+    ``base``: the root link's name (``sim_plant``'s ``base_frame``)."""
     c = robot.chassis
     r, b, length = c.wheel_radius, c.track_width, c.length
     height = CHASSIS_HEIGHT_SHARE * r
     width = WHEEL_WIDTH_SHARE * b
     box_x = c.front_distance - length / 2  # box centre ahead of the axle
-    caster_r = r / 2
-    caster_x = c.front_distance - length + caster_r  # at the rear end
+    caster_r = caster_radius(robot)
+    joints = {j.name: j for j in joint_origins(robot, base)}
 
     def link(n: str) -> str:
         return escape(prefix + n, {'"': "&quot;"})
@@ -45,7 +88,7 @@ def robot_urdf(robot: RobotParams, name: str = "wmr", prefix: str = "") -> str:
     parts = [
         '<?xml version="1.0"?>',
         f'<robot name="{escape(name)}">',
-        f'<link name="{link("base_link")}">',
+        f'<link name="{link(base)}">',
         f'<visual><origin xyz="{box_x:.9g} 0 {r:.9g}" rpy="0 0 0"/>'
         f'<geometry><box size="{length:.9g} {b - width:.9g} {height:.9g}"/></geometry></visual>',
         f'<collision><origin xyz="{box_x:.9g} 0 {r:.9g}" rpy="0 0 0"/>'
@@ -56,8 +99,8 @@ def robot_urdf(robot: RobotParams, name: str = "wmr", prefix: str = "") -> str:
                   f"{c.com_offset:.9g} 0 {r:.9g}"),
         "</link>",
     ]
-    for joint, side in ((LEFT_JOINT, 1.0), (RIGHT_JOINT, -1.0)):
-        wheel = joint.replace("_joint", "")
+    for joint in (LEFT_JOINT, RIGHT_JOINT):
+        wheel = joints[joint].child
         parts += [
             f'<link name="{link(wheel)}">',
             # a cylinder's axis is z: rolled by pi/2 about x so it lies along y
@@ -68,8 +111,8 @@ def robot_urdf(robot: RobotParams, name: str = "wmr", prefix: str = "") -> str:
             _inertial(WHEEL_MASS, wheel_ixx, wheel_izz, wheel_ixx),
             "</link>",
             f'<joint name="{escape(joint)}" type="continuous">'
-            f'<parent link="{link("base_link")}"/><child link="{link(wheel)}"/>'
-            f'<origin xyz="0 {side * b / 2:.9g} {r:.9g}" rpy="0 0 0"/><axis xyz="0 1 0"/>'
+            f'<parent link="{link(base)}"/><child link="{link(wheel)}"/>'
+            f'<origin xyz="{_xyz(joints[joint].xyz)}" rpy="0 0 0"/><axis xyz="0 1 0"/>'
             "</joint>",
         ]
     parts += [
@@ -78,9 +121,9 @@ def robot_urdf(robot: RobotParams, name: str = "wmr", prefix: str = "") -> str:
         f'<collision><geometry><sphere radius="{caster_r:.9g}"/></geometry></collision>',
         _inertial(0.1, 0.4e-1 * caster_r ** 2, 0.4e-1 * caster_r ** 2, 0.4e-1 * caster_r ** 2),
         "</link>",
-        f'<joint name="caster_joint" type="fixed"><parent link="{link("base_link")}"/>'
+        f'<joint name="{CASTER_JOINT}" type="fixed"><parent link="{link(base)}"/>'
         f'<child link="{link("caster")}"/>'
-        f'<origin xyz="{caster_x:.9g} 0 {caster_r:.9g}" rpy="0 0 0"/></joint>',
+        f'<origin xyz="{_xyz(joints[CASTER_JOINT].xyz)}" rpy="0 0 0"/></joint>',
         "</robot>",
     ]
     return "\n".join(parts) + "\n"

@@ -38,7 +38,7 @@ from tf2_msgs.msg import TFMessage
 from wmr_control.base.jit import load_blocks
 from wmr_control.base.spec import ParameterError
 from wmr_control.base.stop import as_process
-from wmr_control.base.wheels import WheelPair, wheel_pair
+from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT, WheelPair, wheel_pair
 from wmr_control.graph.health import WARN, Problem
 from wmr_control.graph.node_settings import PlantRates, StartPose
 from wmr_control.graph.validation import (
@@ -51,7 +51,7 @@ from wmr_control.graph.validation import (
 from wmr_control.model.odometry import SlipParams, WheelSlip
 from wmr_control.model.plant import DynamicPlant, Pose, body_velocity
 from wmr_control.model.sensors import NoiseParams, SensorNoise
-from wmr_control.model.urdf import robot_urdf
+from wmr_control.model.urdf import JointOrigin, joint_origins, robot_urdf, wheel_rotation
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
 from wmr_control.nodes.inputs import InputGuard, pose_msg_problem
 from wmr_control.nodes.messages import (
@@ -85,9 +85,15 @@ EXTRAS = {
     "tf_frame_prefix": TF_FRAME_PREFIX,
     "publish_tf": Extra(True, "broadcast odom_frame -> base_frame on /tf at every odom (as "
                         "diff_drive_controller's enable_odom_tf)"),
+    "publish_robot_tf": Extra(True, "broadcast the wheel joints on /tf with every joint_states "
+                              "and the fixed joints on /tf_static, from robot_description, so "
+                              "the whole model has frames without robot_state_publisher (off "
+                              "where one runs); read at start", read_only=True),
 }
 TF_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE)  # as tf2_ros's TransformBroadcaster
+TF_STATIC_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)  # as its static one
 MAX_CATCH_UP = 50  # physics steps one timer tick may integrate; further behind, time slips
 CLOCK_JUMP_NS = 50_000_000  # ROS time this far off the steady clock: the ROS clock was stepped
 REPUBLISH_PERIOD = 0.25  # s of wall time between re-sends of an unanswered lockstep step
@@ -132,6 +138,8 @@ class SimPlant(Node):
         self.clock_pub = (self.create_publisher(Clock, "/clock", QoSProfile(depth=10))
                           if self.owns_clock else None)
         self.tf_pub = self.create_publisher(TFMessage, "/tf", TF_QOS)
+        self.tf_static_pub = (self.create_publisher(TFMessage, "/tf_static", TF_STATIC_QOS)
+                              if s.publish_robot_tf else None)
         self.description_pub = self.create_publisher(String, "robot_description", LATCHED_QOS)
         self._publish_description()
         # In real time only the latest command counts: it is kept serialized as it arrives and
@@ -185,14 +193,38 @@ class SimPlant(Node):
             self._publish(self._stamp_ns())
 
     def _publish_description(self) -> None:
-        """The URDF of the simulated robot (robot_state_publisher's robot_description)."""
-        self._chassis = self.params.settings.chassis
-        self.description_pub.publish(String(data=robot_urdf(robot_of(self.params.settings))))
+        """The URDF of the simulated robot (robot_state_publisher's robot_description), rooted
+        at ``base_frame``, and its fixed joints on /tf_static."""
+        s = self.params.settings
+        self._chassis = s.chassis
+        self._description_base = tf_frame(self, s.base_frame)  # a new prefix republishes too
+        robot = robot_of(s)
+        self.description_pub.publish(String(data=robot_urdf(robot, base=s.base_frame)))
+        if self.tf_static_pub is not None:
+            static = TFMessage()
+            for joint in joint_origins(robot, s.base_frame):
+                if not joint.axis_y:
+                    static.transforms.append(self._joint_transform(joint))
+            stamp = (stamp_of(self.sim_ns) if self.owns_clock
+                     else self.get_clock().now().to_msg())  # the graph's time, as every stamp
+            for t in static.transforms:
+                t.header.stamp = stamp
+            self.tf_static_pub.publish(static)
+
+    def _joint_transform(self, joint: JointOrigin) -> TransformStamped:
+        """A joint's transform, parent to child, at its origin (frames with the prefix)."""
+        t = TransformStamped()
+        t.header.frame_id = tf_frame(self, joint.parent)
+        t.child_frame_id = tf_frame(self, joint.child)
+        t.transform.translation.x, t.transform.translation.y, t.transform.translation.z = (
+            joint.xyz)
+        t.transform.rotation.w = 1.0
+        return t
 
     def _reconfigure(self, s: SimpleNamespace) -> None:
         """Apply accepted parameters: a new start pose resets the robot there."""
         self.plant.reconfigure(robot_of(s), 1.0 / s.rates.physics_rate)
-        if s.chassis != self._chassis:
+        if s.chassis != self._chassis or tf_frame(self, s.base_frame) != self._description_base:
             self._publish_description()
         self.command_watch.timeout_ns = round(s.checks.input_timeout * 1e9)
         start = Pose(s.initial.x, s.initial.y, s.initial.theta)
@@ -405,7 +437,7 @@ class SimPlant(Node):
         self.health.rate.count += 1
         self.odom_pub.publish(odom)
         self.joint_pub.publish(joints)
-        if self.params.settings.publish_tf:
+        if self._tf_msg.transforms:  # odom -> base_frame and the wheels, as switched on
             self.tf_pub.publish(self._tf_msg)
         self._last = (clock, odom, joints)
 
@@ -438,12 +470,17 @@ class SimPlant(Node):
         set_yaw(pose.orientation, theta)
         odom.twist.twist.linear.x = v
         odom.twist.twist.angular.z = theta_dot
-        translation = self._tf_msg.transforms[0].transform.translation
+        translation = self._odom_tf.transform.translation
         translation.x, translation.y = x, y
         slip_r, slip_l = self.slip.sample()
+        angles = (st.wheel_angle_r + slip_r, st.wheel_angle_l + slip_l)
         self._joint_msg = wheel_msg(
-            stamp, position=(st.wheel_angle_r + slip_r, st.wheel_angle_l + slip_l),
-            velocity=(omega_r, omega_l), effort=self.plant.wheel_torques, msg=self._joint_msg)
+            stamp, position=angles, velocity=(omega_r, omega_l),
+            effort=self.plant.wheel_torques, msg=self._joint_msg)
+        for t, angle in zip(self._wheel_tfs, angles, strict=False):  # right, left
+            t.header.stamp = stamp
+            r = t.transform.rotation
+            r.x, r.y, r.z, r.w = wheel_rotation(angle)
         return odom, self._joint_msg
 
     def _fix_fields(self, s: SimpleNamespace) -> None:
@@ -463,7 +500,13 @@ class SimPlant(Node):
             max((c.wheel_radius / 2) ** 2 * wheel_var, VARIANCE_FLOOR), UNKNOWN_VARIANCE,
             UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
             max((c.wheel_radius / c.track_width) ** 2 * wheel_var, VARIANCE_FLOOR))
-        self._tf_msg = odom_transform(odom)  # shares odom's header and orientation
+        self._odom_tf = odom_transform(odom).transforms[0]  # odom's header and orientation
+        # the wheels (right, left) after it, turned at every step (joint_states' positions)
+        joints = {j.name: j for j in joint_origins(self.plant.robot, s.base_frame)}
+        self._wheel_tfs = ([self._joint_transform(joints[name]) for name in (RIGHT_JOINT,
+                                                                             LEFT_JOINT)]
+                           if s.publish_robot_tf else [])
+        self._tf_msg = TFMessage(transforms=[self._odom_tf] * s.publish_tf + self._wheel_tfs)
         self._fixed_for = (s, self.plant.robot)
 
 

@@ -51,9 +51,11 @@ from wmr_control.storage.bag_storage import (
 )
 
 #: What the graph publishes (relative names; /tf is global), recorded by default, and /clock
-#: when present: the signals, and what Foxglove or RViz need to show the robot (/tf, its model).
+#: when present: the signals, and what Foxglove or RViz need to show the robot (/tf and
+#: /tf_static, its model).
 GRAPH_TOPICS = ("odom", "joint_states", "motor_voltage", "carrot", "path", "wheel_speed_ref",
-                "tracking_error", "cmd_vel", "wheel_odom", "robot_description", "markers", "/tf")
+                "tracking_error", "cmd_vel", "wheel_odom", "robot_description", "markers", "/tf",
+                "/tf_static")
 CLOCK_TOPIC = "/clock"
 STORAGES = {"mcap": StoragePlugin.MCAP, "sqlite3": StoragePlugin.SQLITE3}
 PARAMETERS_KEY = "wmr_control.parameters"  # custom_data entry: the run's parameters (YAML)
