@@ -30,6 +30,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
   <!-- rosbags (bags without rosbag2) has no rosdep key: pip install rosbags (setup.py);
        Dask (wmr sweep/tune dash-dash-dask) is the optional extra wmr_control[dask]. -->
 

@@ -60,7 +60,8 @@ setup(
     ],
     # Every runtime import but rclpy and the ROS message packages (those are package.xml's);
     # numba bounded where its caching and eager compilation were checked (base/jit.py).
-    install_requires=["numpy", "numba>=0.60,<0.69", "scipy", "PyYAML", "matplotlib", "rosbags"],
+    install_requires=["numpy", "numba>=0.60,<0.69", "scipy", "PyYAML", "matplotlib", "rosbags",
+                      "tqdm"],
     extras_require={"dask": ["dask", "distributed"]},  # wmr sweep/tune --dask
     zip_safe=False,  # numba caches machine code beside the sources
     cmdclass=commands(),

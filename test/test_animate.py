@@ -52,7 +52,7 @@ def test_each_frame_is_the_runs_pose_carrot_and_signals_at_its_time(run_csv):
     ax = fig.axes[0]
     for frame in (0, 7, len(times) - 1):
         artists = draw(frame)
-        i = int(np.searchsorted(series["t"], times[frame] + 1e-9)) - 1
+        i = int(np.searchsorted(series["t"], times[frame], side="right")) - 1  # at or before
         pose = Pose(series["x"][i], series["y"][i], series["theta"][i])
         trail, body, wheel_r, wheel_l, carrot, gap = artists[:6]
         assert np.allclose(body.get_xydata(), footprint(robot.chassis, pose))
@@ -79,10 +79,13 @@ def test_each_frame_is_the_runs_pose_carrot_and_signals_at_its_time(run_csv):
     (["--fps", "nan"], "--fps must be a finite, positive number"),
     (["--speed", "-1"], "--speed must be a finite, positive number"),
     (["--size", "10x10"], "--size: width must be 64 to 4096 pixels"),
+    (["--fps", "0.5"], "--fps from 1 to 60"),
+    (["--speed", "1e300"], "--speed at most 1e+06"),
     (["--size", "big"], "--size 'big': expected WIDTHxHEIGHT"),
     (["--start", "2", "--end", "1"], "--start (2 s) must come before --end (1 s)"),
     (["--start", "5"], "is not within the run"),
-    (["--fps", "60", "--speed", "0.0001"], "frames: at most 20000"),
+    (["--fps", "50", "--speed", "0.0001"], "frames: at most 20000"),
+    (["--speed", "5e-324"], "frames: at most 20000"),  # a step that rounds to 0
 ])
 def test_bad_options_are_refused_in_one_line(run_csv, tmp_path, capsys, args, words):
     gif = tmp_path / "x.gif"
@@ -90,6 +93,51 @@ def test_bad_options_are_refused_in_one_line(run_csv, tmp_path, capsys, args, wo
     err = capsys.readouterr().err
     assert words in err and len(err.strip().splitlines()) == 1
     assert not gif.exists()
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--fps", "8"], "--fps 8: a GIF's frames last whole hundredths"),  # 12.5 cs would be 12
+    (["--fps", "60"], "--fps 60: a GIF's frames last whole hundredths"),
+    (["--fps", "50", "--speed", "0.01", "--size", "4096x4096"], "held in memory"),
+])
+def test_what_a_gif_cannot_play_or_hold_is_refused(run_csv, tmp_path, capsys, args, words):
+    gif = tmp_path / "x.gif"
+    assert main(["animate", str(run_csv), "--out", str(gif), *args]) == 2
+    err = capsys.readouterr().err
+    assert words in err and len(err.strip().splitlines()) == 1
+    assert not gif.exists()
+
+
+def test_an_mp4_of_odd_size_is_refused_before_ffmpeg_runs(run_csv, tmp_path, capsys,
+                                                           monkeypatch):
+    from matplotlib.animation import writers
+
+    monkeypatch.setattr(writers, "is_available", lambda name: True)
+    monkeypatch.setenv("PATH", str(tmp_path))  # were it run, ffmpeg could not be found
+    assert main(["animate", str(run_csv), "--out", str(tmp_path / "x.mp4"), "--size",
+                 "321x240"]) == 2
+    assert "an MP4 needs an even width and height" in capsys.readouterr().err
+
+
+def test_an_interrupted_gif_leaves_no_file(run_csv, tmp_path, monkeypatch):
+    """Ctrl-C midway: nothing written, not even the frames drawn so far (no temporary file)."""
+    from wmr_control.analysis import animation
+
+    real = animation.build_animation
+
+    def interrupted_at_frame_3(*args, **kwargs):
+        fig, draw, times = real(*args, **kwargs)
+
+        def draw_until_3(frame):
+            if frame == 3:
+                raise KeyboardInterrupt
+            return draw(frame)
+        return fig, draw_until_3, times
+
+    monkeypatch.setattr(animation, "build_animation", interrupted_at_frame_3)
+    gif = tmp_path / "x.gif"
+    assert main(["animate", str(run_csv), "--out", str(gif), "--quiet"]) == 130
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_an_output_that_is_neither_gif_nor_mp4_is_refused(run_csv, tmp_path, capsys):

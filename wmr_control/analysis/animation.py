@@ -26,6 +26,10 @@ FORMATS = ("gif", "mp4")
 DPI = 100  # pixels per figure inch: --size is in pixels
 MAX_FRAMES = 20_000  # a bound on one animation's work (about 15 minutes at 20 fps)
 MAX_PIXELS = 4096  # per side
+MAX_GIF_PIXELS = 400_000_000  # frames x width x height of a GIF: Pillow holds every frame (RGB)
+# until the file is written, 1.2 GB at this bound
+FPS_RANGE = (1.0, 60.0)
+MAX_SPEED = 1e6  # simulated seconds per second shown
 WHEEL_WIDTH_M = 0.05  # how wide a wheel is drawn
 
 
@@ -46,8 +50,11 @@ class AnimationSpec:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ParameterError(f"--{name} must be a finite, positive number, got {value}")
-        if self.fps > 60:
-            raise ParameterError(f"--fps at most 60, got {self.fps:g}")
+        low, high = FPS_RANGE
+        if not low <= self.fps <= high:
+            raise ParameterError(f"--fps from {low:g} to {high:g}, got {self.fps:g}")
+        if self.speed > MAX_SPEED:
+            raise ParameterError(f"--speed at most {MAX_SPEED:g}, got {self.speed:g}")
         for name in ("start", "end"):
             value = getattr(self, name)
             if value is not None and not math.isfinite(value):
@@ -70,12 +77,34 @@ class AnimationSpec:
         if not first <= start < end <= last:
             raise ParameterError(f"--start/--end: {start:g} to {end:g} s is not within the run "
                                  f"({first:g} to {last:g} s), or empty")
-        step = self.speed / self.fps
-        count = int(math.floor((end - start) / step + 1e-9)) + 1
-        if count > MAX_FRAMES:
-            raise ParameterError(f"{count} frames: at most {MAX_FRAMES} (a higher --speed, a "
-                                 f"lower --fps or a shorter --start/--end)")
+        step = self.speed / self.fps  # finite and positive: both are bounded
+        frames = (end - start) / step if step > 0 else math.inf
+        if not frames < MAX_FRAMES:
+            raise ParameterError(f"{frames + 1:.3g} frames: at most {MAX_FRAMES} (a higher "
+                                 "--speed, a lower --fps or a shorter --start/--end)")
+        count = int(math.floor(frames + 1e-9)) + 1
         return start + step * np.arange(count)
+
+    def check_format(self, fmt: str, frames: int) -> None:
+        """What a format cannot take: a GIF's frame delays are whole hundredths of a second
+        (another --fps would play at the wrong speed) and its frames are all held in memory
+        while it is written; an MP4 (h264, yuv420p) needs an even width and height."""
+        if fmt == "gif":
+            hundredths = 100.0 / self.fps
+            if abs(hundredths - round(hundredths)) > 1e-9 or round(hundredths) < 2:
+                raise ParameterError(
+                    f"--fps {self.fps:g}: a GIF's frames last whole hundredths of a second, so "
+                    "its fps is 100 / N for N >= 2 (50, 25, 20, 12.5, 10, 5, 4, 2, 1, ...); "
+                    "an .mp4 takes any")
+            pixels = frames * self.width * self.height
+            if pixels > MAX_GIF_PIXELS:
+                raise ParameterError(
+                    f"a GIF of {frames} frames of {self.width}x{self.height} is {pixels:.3g} "
+                    f"pixels, held in memory while written: at most {MAX_GIF_PIXELS:.3g} (a "
+                    "higher --speed, a lower --fps, a smaller --size, --start/--end, or .mp4)")
+        elif fmt == "mp4" and (self.width % 2 or self.height % 2):
+            raise ParameterError(f"--size {self.width}x{self.height}: an MP4 needs an even "
+                                 "width and height")
 
 
 def _wheels(robot: RobotParams, pose: Pose) -> list[np.ndarray]:
@@ -98,10 +127,11 @@ SIGNALS = (("e_l", ("e_l",), "m"), ("e_theta", ("e_theta",), "rad"),
 
 
 def _background(series: Mapping[str, np.ndarray], robot: RobotParams, t: np.ndarray,
-                times: np.ndarray, spec: AnimationSpec, title: str
+                times: np.ndarray, first: int, last: int, spec: AnimationSpec, title: str
                 ) -> tuple[np.ndarray, list[tuple[Any, tuple[float, float], tuple[float, float]]]]:
     """What does not move, drawn once: (its pixels, each panel's (position, x limits, y
-    limits)). The path, the axes and their labels, and each signal over the shown span, faint."""
+    limits)). The path, the axes and their labels, and each signal over the samples the frames
+    show (``first`` to ``last``), faint."""
     import matplotlib.pyplot as plt
 
     x, y = np.asarray(series["x"], float), np.asarray(series["y"], float)
@@ -109,7 +139,8 @@ def _background(series: Mapping[str, np.ndarray], robot: RobotParams, t: np.ndar
     fig = plt.figure(figsize=(spec.width / DPI, spec.height / DPI), dpi=DPI)
     grid = fig.add_gridspec(len(SIGNALS) + 3, 1, hspace=0.9)
     ax = fig.add_subplot(grid[:3, 0])
-    shown = (t >= times[0]) & (t <= times[-1])
+    shown = np.zeros(len(t), dtype=bool)  # the samples the frames draw, first to last
+    shown[first:last + 1] = True
     path_ok = np.isfinite(x_ref) & np.isfinite(y_ref)
     ax.plot(x_ref[path_ok], y_ref[path_ok], color="red", lw=1.0, label="path (carrot)")
     ax.plot([], [], color="blue", lw=0.8, label="robot (R)")
@@ -117,6 +148,10 @@ def _background(series: Mapping[str, np.ndarray], robot: RobotParams, t: np.ndar
     margin = robot.chassis.length
     xs = np.concatenate([x[shown], x_ref[shown & path_ok]])
     ys = np.concatenate([y[shown], y_ref[shown & path_ok]])
+    xs, ys = xs[np.isfinite(xs)], ys[np.isfinite(ys)]
+    if not (len(xs) and len(ys)):
+        plt.close(fig)
+        raise ParameterError("the span to animate has no finite pose to draw")
     ax.set_xlim(xs.min() - margin, xs.max() + margin)
     ax.set_ylim(ys.min() - margin, ys.max() + margin)
     ax.set_aspect("equal", adjustable="box")  # the panel shrinks to keep metres square
@@ -157,7 +192,8 @@ def build_animation(series: Mapping[str, np.ndarray], robot: RobotParams, spec: 
     x, y, theta = (np.asarray(series[k], dtype=float) for k in ("x", "y", "theta"))
     x_ref, y_ref = np.asarray(series["x_ref"], float), np.asarray(series["y_ref"], float)
     path_ok = np.isfinite(x_ref) & np.isfinite(y_ref)
-    pixels, layout = _background(series, robot, t, times, spec, title)
+    pixels, layout = _background(series, robot, t, times, int(index[0]), int(index[-1]), spec,
+                                 title)
 
     fig = plt.figure(figsize=(spec.width / DPI, spec.height / DPI), dpi=DPI)
     fig.figimage(pixels, xo=0, yo=0, origin="upper", zorder=-1)  # under the panels
@@ -180,7 +216,7 @@ def build_animation(series: Mapping[str, np.ndarray], robot: RobotParams, spec: 
         for key, color in zip(keys, ("tab:blue", "tab:green"), strict=False):
             traces.append((panel.plot([], [], color=color, lw=0.9)[0],
                            np.asarray(series[key], dtype=float)))
-    start_index = int(np.searchsorted(t, times[0]))
+    start_index = int(index[0])
 
     def draw(frame: int) -> list[Any]:
         i = int(index[frame])
@@ -193,6 +229,9 @@ def build_animation(series: Mapping[str, np.ndarray], robot: RobotParams, spec: 
         if path_ok[i]:
             carrot.set_data([x_ref[i]], [y_ref[i]])
             gap.set_data([x[i], x_ref[i]], [y[i], y_ref[i]])
+        else:  # no carrot at this sample (an open-loop run): none shown
+            carrot.set_data([], [])
+            gap.set_data([], [])
         clock.set_text(f"t = {t[i]:.2f} s")
         for line, values in traces:
             line.set_data(t[start_index:i + 1], values[start_index:i + 1])
@@ -210,21 +249,37 @@ def ffmpeg_available() -> bool:
 def write_animation(series: Mapping[str, np.ndarray], robot: RobotParams, spec: AnimationSpec,
                     out: str | FilePath, fmt: str, title: str = "",
                     progress: Callable[[int, int], None] | None = None) -> int:
-    """Write the run to ``out`` as ``fmt`` ("gif" or "mp4"); the number of frames."""
+    """Write the run to ``out`` as ``fmt`` ("gif" or "mp4"); the number of frames. The writer
+    is driven frame by frame and finished only when every frame is in: an error or a Ctrl-C
+    midway writes nothing (and stops ffmpeg); ffmpeg failing is an OSError naming it."""
+    import subprocess
+
     import matplotlib.pyplot as plt
-    from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
+    from matplotlib.animation import FFMpegWriter, PillowWriter
 
     if fmt not in FORMATS:
         raise ParameterError(f"animation format {fmt!r}: gif or mp4")
     if fmt == "mp4" and not ffmpeg_available():
         raise ParameterError("an MP4 needs ffmpeg on the PATH (none found): write a .gif")
+    spec.check_format(fmt, len(spec.frame_times(np.asarray(series["t"], dtype=float))))
     fig, draw, times = build_animation(series, robot, spec, title)
-    animation = FuncAnimation(fig, draw, frames=len(times), interval=1000.0 / spec.fps,
-                              blit=False, repeat=False)
     writer = PillowWriter(fps=spec.fps) if fmt == "gif" else FFMpegWriter(fps=spec.fps)
+    done = False
     try:
-        animation.save(str(out), writer=writer, dpi=DPI,
-                       progress_callback=None if progress is None else progress)
+        writer.setup(fig, str(out), dpi=DPI)
+        for frame in range(len(times)):
+            draw(frame)
+            writer.grab_frame()
+            if progress is not None:
+                progress(frame, len(times))
+        done = True
+        writer.finish()
+    except subprocess.CalledProcessError as exc:
+        raise OSError(f"ffmpeg failed (exit status {exc.returncode})") from None
     finally:
+        proc = getattr(writer, "_proc", None)
+        if not done and proc is not None:  # ffmpeg of an unfinished MP4: stopped, not waited on
+            proc.kill()
+            proc.wait()
         plt.close(fig)
     return len(times)

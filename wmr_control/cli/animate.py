@@ -27,6 +27,7 @@ def cmd_animate(args: argparse.Namespace) -> int:
     from wmr_control.analysis.series import bag_series, read_csv
     from wmr_control.cli.args import CliError, assignments, file_values
     from wmr_control.cli.outputs import check_outputs
+    from wmr_control.cli.progress import Progress
     from wmr_control.sim.config import loop_config
     from wmr_control.storage.bag import PARAMETERS_KEY, custom_data
 
@@ -50,19 +51,16 @@ def cmd_animate(args: argparse.Namespace) -> int:
     robot = loop_config(values).robot
     series = bag_series(source, robot, args.namespace) if source.is_dir() else read_csv(source)
     times = spec.frame_times(series["t"])  # refused here, before any drawing
-    say = (lambda text: None) if args.quiet else (
-        lambda text: print(text, file=sys.stderr, flush=True))
-    say(f"animating {source}: {len(times)} frames at {spec.fps:g} fps, {spec.speed:g}x")
-    every = max(len(times) // 10, 1)
-
-    def progress(frame: int, total: int) -> None:
-        if (frame + 1) % every == 0:
-            say(f"  {100 * (frame + 1) / total:5.1f} %")
-
+    spec.check_format(fmt, len(times))
+    if not args.quiet:
+        print(f"animating {source}: {len(times)} frames at {spec.fps:g} fps, {spec.speed:g}x",
+              file=sys.stderr)
     out = Path(args.out)
     tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp{out.suffix}")
     try:
-        frames = write_animation(series, robot, spec, tmp, fmt, str(source), progress)
+        with Progress(len(times), "frames", "animate", quiet=args.quiet) as bar:
+            frames = write_animation(series, robot, spec, tmp, fmt, str(source),
+                                     lambda frame, total: bar.update_to(frame + 1))
         os.replace(tmp, out)
     except OSError as exc:
         raise CliError(f"{args.out}: {exc.strerror or exc}") from None

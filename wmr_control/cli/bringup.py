@@ -18,10 +18,10 @@ from wmr_control.cli.args import CliError, assignments, file_values, refuse_idle
 from wmr_control.cli.outputs import (
     check_outputs,
     json_bytes,
-    print_progress,
     write_output,
     write_plot,
 )
+from wmr_control.cli.progress import Progress
 from wmr_control.cli.simulate import (
     PROGRESS_FROM_S,
     checked_duration,
@@ -77,14 +77,17 @@ def cmd_bringup(args: argparse.Namespace) -> int:
     if args.record:
         record = {"output": args.record, "storage": args.storage, "overwrite": args.overwrite,
                   "custom_data": {PARAMETERS_KEY: yaml.safe_dump(run_parameters(config))}}
+    bar = Progress(duration, "s", f"bringup {args.trajectory}", quiet=quiet)
     try:
         result = run_bringup(args.trajectory, duration, values, lockstep=args.lockstep,
                              real_time_factor=args.real_time_factor, namespace=args.namespace,
-                             args=ros_args, progress=None if quiet else print_progress,
+                             args=ros_args, progress=None if quiet else bar.fraction,
                              record=record, controller=args.controller)
     except RuntimeError as exc:  # rclpy's RCLError, a graph that did not connect
         raise CliError(f"ROS: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
                        ) from None
+    finally:
+        bar.close()
     if result.interrupted:
         print(f"wmr: interrupted after {result.sim_time:.3g} s: metrics of what ran",
               file=sys.stderr)

@@ -1,5 +1,5 @@
 """What ``wmr`` writes: output files checked before a run and written whole or not at all,
-CSV and JSON bytes (JSON without NaN), the paper-style figure, and progress lines."""
+CSV and JSON bytes (JSON without NaN), the paper-style figure (progress: ``cli.progress``)."""
 
 from __future__ import annotations
 
@@ -7,17 +7,11 @@ import io
 import json
 import math
 import os
-import sys
 from pathlib import Path as FilePath
 from typing import Any
 
 from wmr_control.analysis.series import write_csv
 from wmr_control.cli.args import CliError
-
-
-def print_progress(fraction: float) -> None:
-    print(f"  {fraction * 100:5.1f} %", file=sys.stderr, flush=True)
-
 
 # Output files: checked before the run, written whole or not at all --------------------------
 

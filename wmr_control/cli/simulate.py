@@ -15,10 +15,10 @@ from wmr_control.cli.outputs import (
     check_outputs,
     csv_bytes,
     json_bytes,
-    print_progress,
     write_output,
     write_plot,
 )
+from wmr_control.cli.progress import Progress
 from wmr_control.paths.reference import Path, check_path_keys, make_path
 from wmr_control.sim.config import LoopConfig, check_run_cost, loop_config
 from wmr_control.sim.loop import RunResult, run_closed_loop, run_metrics, run_open_loop
@@ -64,7 +64,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print(f"simulating {args.trajectory} for {duration:g} s ({args.plant} plant)",
               file=sys.stderr)
     load_blocks()  # the one load step, with stops held (after the input was checked)
-    result = run_closed_loop(path, config, duration, None if quiet else print_progress)
+    with Progress(duration, "s", f"simulate {args.trajectory}", quiet=quiet) as bar:
+        result = run_closed_loop(path, config, duration, None if quiet else bar.fraction)
     polyline = path.polyline(duration)
     metrics = run_metrics(result.series, config)
     report(args, config, result, metrics, duration,

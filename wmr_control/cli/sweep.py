@@ -7,14 +7,14 @@ import io
 import math
 import os
 import sys
-import time
 from collections.abc import Callable
-from typing import IO, Any
+from typing import Any
 
 from wmr_control.analysis.metrics import SETTLE_S
 from wmr_control.analysis.plots import plot_sweep
 from wmr_control.analysis.summary import format_summary, summary
 from wmr_control.base.jit import load_blocks
+from wmr_control.cli.progress import Progress
 from wmr_control.control.outer_laws import CONTROLLERS
 from wmr_control.paths.reference import PATHS
 from wmr_control.sim.pool import pool, stop_pool
@@ -80,8 +80,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     out = NamedStream(args.csv) if args.csv else None  # row by row: kept on Ctrl-C
     try:
         load_blocks()  # the one load step (a one-worker sweep runs here)
-        rows = run_sweep(spec, pts, out, workers, args.dask,
-                         None if quiet else Progress(len(pts)))
+        with Progress(len(pts), "runs", "sweep", quiet=quiet) as bar:
+            rows = run_sweep(spec, pts, out, workers, args.dask,
+                             None if quiet else bar.update_to)
     except KeyboardInterrupt:
         if out is not None:
             out.close()
@@ -267,19 +268,3 @@ def add_commands(sub: Any, common: Callable[[argparse.ArgumentParser], None]) ->
     p.set_defaults(func=cmd_tune)
 
 
-class Progress:
-    """Runs done, runs per second and the time left, on stderr at most once a second."""
-
-    def __init__(self, total: int, stream: IO[str] | None = None, every_s: float = 1.0) -> None:
-        self.total, self.stream, self.every_s = total, stream or sys.stderr, every_s
-        self.start = self.last = time.perf_counter()
-
-    def __call__(self, done: int) -> None:
-        now = time.perf_counter()
-        if now - self.last < self.every_s and done < self.total:
-            return
-        self.last = now
-        rate = done / max(now - self.start, 1e-9)
-        eta = (self.total - done) / rate if rate > 0 else math.inf
-        print(f"  {done}/{self.total} runs ({100 * done / self.total:.1f} %), "
-              f"{rate:.3g} runs/s, ETA {eta:.0f} s", file=self.stream, flush=True)
