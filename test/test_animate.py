@@ -86,21 +86,12 @@ def test_each_frame_is_the_runs_pose_carrot_and_signals_at_its_time(run_csv):
     (["--start", "5"], "is not within the run"),
     (["--fps", "50", "--speed", "0.0001"], "frames: at most 20000"),
     (["--speed", "5e-324"], "frames: at most 20000"),  # a step that rounds to 0
-])
-def test_bad_options_are_refused_in_one_line(run_csv, tmp_path, capsys, args, words):
-    gif = tmp_path / "x.gif"
-    assert main(["animate", str(run_csv), "--out", str(gif), *args]) == 2
-    err = capsys.readouterr().err
-    assert words in err and len(err.strip().splitlines()) == 1
-    assert not gif.exists()
-
-
-@pytest.mark.parametrize("args, words", [
+    # what a GIF cannot play or hold
     (["--fps", "8"], "--fps 8: a GIF's frames last whole hundredths"),  # 12.5 cs would be 12
     (["--fps", "60"], "--fps 60: a GIF's frames last whole hundredths"),
     (["--fps", "50", "--speed", "0.01", "--size", "4096x4096"], "held in memory"),
 ])
-def test_what_a_gif_cannot_play_or_hold_is_refused(run_csv, tmp_path, capsys, args, words):
+def test_bad_options_are_refused_in_one_line(run_csv, tmp_path, capsys, args, words):
     gif = tmp_path / "x.gif"
     assert main(["animate", str(run_csv), "--out", str(gif), *args]) == 2
     err = capsys.readouterr().err

@@ -21,15 +21,12 @@ def parse_size(text: str) -> tuple[int, int]:
 
 
 def cmd_animate(args: argparse.Namespace) -> int:
-    import yaml
-
     from wmr_control.analysis.animation import AnimationSpec, ffmpeg_available, write_animation
-    from wmr_control.analysis.series import bag_series, read_csv
-    from wmr_control.cli.args import CliError, assignments, file_values
+    from wmr_control.cli.args import CliError
+    from wmr_control.cli.bags import run_series, run_values
     from wmr_control.cli.outputs import check_outputs
     from wmr_control.cli.progress import Progress
     from wmr_control.sim.config import loop_config
-    from wmr_control.storage.bag import PARAMETERS_KEY, custom_data
 
     width, height = parse_size(args.size)
     spec = AnimationSpec(speed=args.speed, fps=args.fps, start=args.start, end=args.end,
@@ -42,14 +39,10 @@ def cmd_animate(args: argparse.Namespace) -> int:
                        "file instead")
     check_outputs(args.out)
     source = Path(args.source)
-    values: dict[str, Any] = {}
-    if source.is_dir():
-        recorded = custom_data(source).get(PARAMETERS_KEY)
-        values.update(yaml.safe_load(recorded) if recorded else {})
-    values.update({**file_values(args.params_file), **assignments(args.set)})
+    values = run_values(args)
     values.pop("controller", None)
     robot = loop_config(values).robot
-    series = bag_series(source, robot, args.namespace) if source.is_dir() else read_csv(source)
+    series = run_series(source, robot, args.namespace)
     times = spec.frame_times(series["t"])  # refused here, before any drawing
     spec.check_format(fmt, len(times))
     if not args.quiet:

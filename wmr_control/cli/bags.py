@@ -43,8 +43,9 @@ def reindex_main(args: Sequence[str] | None = None) -> int:
     return 0
 
 
-def cmd_analyze(args: argparse.Namespace) -> int:
-    from wmr_control.analysis.series import bag_series
+def run_values(args: argparse.Namespace) -> dict[str, Any]:
+    """The parameters of the run in ``args.source``: a bag's recorded ones (none for a CSV),
+    then ``--params-file``, then ``--set``."""
     from wmr_control.storage.bag import custom_data
 
     source = FilePath(args.source)
@@ -53,6 +54,22 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         recorded = custom_data(source).get(PARAMETERS_KEY)
         values.update(yaml.safe_load(recorded) if recorded else {})
     values.update({**file_values(args.params_file), **assignments(args.set)})
+    return values
+
+
+def run_series(source: FilePath, robot: Any, namespace: str | None) -> dict[str, Any]:
+    """The run's time series from a bag (a directory; a missing path is reported as a missing
+    bag) or a CSV."""
+    from wmr_control.analysis.series import bag_series
+
+    if source.is_dir() or not source.exists():
+        return bag_series(source, robot, namespace)
+    return read_csv(source)
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    source = FilePath(args.source)
+    values = run_values(args)
     controller = str(values.pop("controller", "fbl"))
     config = config_from_args(args, values, controller=controller)
     check_outputs(args.csv, args.json, args.plot)
@@ -72,9 +89,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
             if args.json:
                 write_output(args.json, json_bytes({"source": str(source), "metrics": drift}))
             return 0
-        series = bag_series(source, config.robot, args.namespace)
-    else:
-        series = read_csv(source)
+    series = run_series(source, config.robot, args.namespace)
     metrics = {**run_metrics(series, config),
                **(drift or {})}
     print(f"{source}: {metrics['duration_s']:g} s, {metrics['samples']} samples")

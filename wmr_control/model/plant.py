@@ -186,10 +186,10 @@ def _quadratic(c: float, w_r: float, w_l: float) -> tuple[float, float]:
 def _shaft_quadratic(p: np.ndarray, w_r: float, w_l: float) -> tuple[float, float]:
     """:func:`_quadratic` for the plant's parameters; eq. 6's printed factor (the left motor's
     copied from eq. 5) where ``P_QUAD_COPIED`` is set."""
-    q_r, q_l = _quadratic(p[P_QUAD], w_r, w_l)
     if p[P_QUAD_COPIED] != 0.0:
-        q_l = p[P_QUAD] * (w_l * w_l - w_r * w_l)
-    return q_r, q_l
+        copied = p[P_QUAD] * (w_l * w_l - w_r * w_l)
+        return copied, copied
+    return _quadratic(p[P_QUAD], w_r, w_l)
 
 
 @kernel("(f8,)")

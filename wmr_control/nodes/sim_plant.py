@@ -92,8 +92,7 @@ EXTRAS = {
 }
 TF_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE)  # as tf2_ros's TransformBroadcaster
-TF_STATIC_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                           durability=DurabilityPolicy.TRANSIENT_LOCAL)  # as its static one
+TF_STATIC_QOS = LATCHED_QOS  # as tf2_ros's StaticTransformBroadcaster: depth 1, latched
 MAX_CATCH_UP = 50  # physics steps one timer tick may integrate; further behind, time slips
 CLOCK_JUMP_NS = 50_000_000  # ROS time this far off the steady clock: the ROS clock was stepped
 REPUBLISH_PERIOD = 0.25  # s of wall time between re-sends of an unanswered lockstep step
