@@ -205,8 +205,9 @@ def test_the_cli_prints_one_line_per_claim(written):
     (["--out", ""], "--out: empty folder name"),
     (["--out", "FILE"], "not a directory"),
     (["--out", "missing/deeper"], "no such directory"),
-    (["--out", "D", "--json", "D/report.md"], "is one of the files --out D gets"),
-    (["--out", "D", "--json", "D/fig7_paper_start.png"], "is one of the files"),
+    (["--out", "D", "--json", "D/report.md"], "is --out D or one of the files it gets"),
+    (["--out", "D", "--json", "D/fig7_paper_start.png"], "or one of the files"),
+    (["--out", "new", "--json", "new"], "is --out new or one of the files it gets"),
 ])
 def test_bad_outputs_are_refused_in_one_line_before_anything_runs(tmp_path, monkeypatch,
                                                                     capsys, args, words):

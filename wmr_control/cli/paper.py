@@ -28,14 +28,15 @@ def cmd_paper(args: argparse.Namespace) -> int:
         raise CliError(f"--out {args.out}: no such directory {str(out.parent)!r}")
     ex = Experiments()
     names = [*figure_makers(ex), "report.md", "report.json"]
-    if args.json and os.path.realpath(args.json) in {os.path.realpath(out / n) for n in names}:
-        raise CliError(f"--json {args.json}: is one of the files --out {args.out} gets")
+    taken = {os.path.realpath(out / n) for n in names} | {os.path.realpath(out)}
+    if args.json and os.path.realpath(args.json) in taken:
+        raise CliError(f"--json {args.json}: is --out {args.out} or one of the files it gets")
     check_outputs(args.json)  # before the folder is made: a refusal leaves nothing behind
     try:
         out.mkdir(exist_ok=True)  # before the run: an unwritable place fails at once
     except OSError as exc:
         raise CliError(f"--out {args.out}: {exc.strerror or exc}") from None
-    check_outputs(*(str(out / name) for name in names))
+    check_outputs(args.json, *(str(out / name) for name in names))
     say = (lambda text: None) if args.quiet else (
         lambda text: print(f"  {text}", file=sys.stderr, flush=True))
     load_blocks()
