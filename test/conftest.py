@@ -32,6 +32,25 @@ if signal.getsignal(signal.SIGHUP) == signal.SIG_IGN:
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
+
+def _keep_pytests_faulthandler() -> None:
+    """rclpy's EventsExecutor calls ``faulthandler.enable()`` on the ``sys.stderr`` of the
+    moment, which inside a test is pytest's capture: a crash's traceback went there and was
+    lost with the process. pytest's own handler writes to the real stderr; keep it, so a
+    SIGSEGV names its test and its threads in the suite's output."""
+    import faulthandler
+
+    enable = faulthandler.enable
+
+    def enable_unless_enabled(*args: Any, **kwargs: Any) -> None:
+        if args or kwargs or not faulthandler.is_enabled():
+            enable(*args, **kwargs)
+
+    faulthandler.enable = enable_unless_enabled
+
+
+_keep_pytests_faulthandler()
+
 DOMAINS = list(range(1, 101))  # the ROS_DOMAIN_IDs tests take turns on (0: a user's default)
 DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "wmr_control-test-domains"
 _start = os.getpid() % len(DOMAINS)  # concurrent suites start apart (the locks keep them apart)

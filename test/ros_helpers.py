@@ -83,7 +83,8 @@ class TwoExecutors:
 
     def _stop_plant_thread(self):
         self.running = False
-        self.thread.join(timeout=5)
+        self.thread.join(timeout=30)
+        assert not self.thread.is_alive(), "the plant's thread still spins its executor"
 
     def _let_go(self, nodes):
         """Both executors give their nodes up and shut down before the nodes are destroyed:
@@ -125,10 +126,12 @@ class Graph(TwoExecutors):
     def restart(self, name, factory):
         """Destroy node ``name`` (a kill) and start ``factory()`` in its place."""
         if name == "plant":
-            with self.plant_lock:
+            with self.plant_lock:  # a new executor too (see below)
                 self.plant_ex.remove_node(self.plant)
+                self.plant_ex.shutdown()
                 self.plant.destroy_node()
                 self.plant = factory()
+                self.plant_ex = EventsExecutor(context=self.context)
                 self.plant_ex.add_node(self.plant)
             return self.plant
         old = getattr(self, name)

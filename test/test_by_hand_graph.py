@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from conftest import REPO
 from rclpy.experimental import EventsExecutor
+from ros_helpers import let_go
 
 from wmr_control.analysis.metrics import tracking_metrics
 from wmr_control.analysis.series import PARTS
@@ -43,8 +44,7 @@ def test_four_processes_by_hand_in_lockstep_run_what_bringup_runs(context, proce
         assert done, f"the by-hand graph did not reach {DURATION:g} s of simulated time in 120 s"
     finally:
         processes.close()  # SIGINT to each, as by hand
-        executor.shutdown()
-        monitor.destroy_node()
+        let_go(executor, monitor)
     by_hand = monitor.builder.series()
     bringup = run_bringup("lemniscate", DURATION, lockstep=True).series
     # the monitor may have joined a few steps late, and stopped before the last: compare the
