@@ -1,5 +1,6 @@
 """Recording, replaying and analysing runs as rosbag2 bags (read back with rosbags directly)."""
 
+import re
 import signal
 import time
 from pathlib import Path
@@ -158,6 +159,8 @@ def test_recorder_subprocess_stopped_by_sigint_loses_nothing(context, tmp_path, 
     assert proc.returncode == 0, err
     assert "Traceback" not in err
     seq = [int(m.velocity[1] / 2.0) for _, m in read_back(bag)["/joint_states"]]
+    counts = re.findall(r"wmr record \S+: (\d+) messages, ", err)  # its progress lines
+    assert counts and int(counts[-1]) == len(seq)  # the last: what the bag holds
     assert len(seq) > 300
     assert seq == list(range(seq[0], seq[0] + len(seq)))  # no gap: nothing received was lost
 

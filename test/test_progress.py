@@ -72,3 +72,20 @@ def test_a_terminal_gets_a_bar_with_rate_and_time_left():
     assert "\r" in text  # redrawn in place
     last = text.split("\r")[-1]
     assert last.startswith("sweep: 100%") and "4/4 runs" in last and "runs/s" in last
+
+
+def test_a_count_without_a_total():
+    """``wmr record`` runs until stopped: the count, its rate and the time so far."""
+    clock, out = Clock(), io.StringIO()
+    bar = Progress(None, "messages", "record", stream=out, clock=clock, terminal=False)
+    clock.now += 2.0
+    bar.update_to(1200)
+    assert out.getvalue() == "  record: 1200 messages, 600 messages/s, 2 s so far\n"
+    clock.now += 0.5
+    bar.update_to(1500)  # within the second: no line
+    bar.close()
+    assert out.getvalue().splitlines()[-1] == "  record: 1500 messages, 600 messages/s, 2 s so far"
+    term = io.StringIO()
+    with Progress(None, "messages", "record", stream=term, terminal=True) as counter:
+        counter.update_to(7)
+    assert term.getvalue().split("\r")[-1].startswith("record: 7 messages [")

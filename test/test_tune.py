@@ -11,7 +11,15 @@ from pathlib import Path
 from wmr_control.cli.main import main
 from wmr_control.sim.pool import pool
 from wmr_control.sim.sweep import SweepSpec, run_point
-from wmr_control.sim.tune import PENALTY, Objective, Weights, cost_of, parse_bound, tune
+from wmr_control.sim.tune import (
+    PENALTY,
+    Objective,
+    Weights,
+    check_budget,
+    cost_of,
+    parse_bound,
+    tune,
+)
 from wmr_control.storage.params_files import read_ros_params
 
 START = {"pid.kp": 1.0}  # a sluggish inner loop: millimetres of cross-track on the mixed path
@@ -92,3 +100,17 @@ def test_tune_on_a_local_dask_cluster_equals_the_local_one() -> None:
             distributed.Client(cluster) as client:
         remote = tune(spec, bounds, budget=11, seed=4, workers=DaskMap(client))
     assert (remote.tuned, remote.cost, remote.runs) == (local.tuned, local.cost, local.runs)
+
+
+def test_progress_is_told_each_generation() -> None:
+    """``wmr tune``'s bar: one report per generation the budget allows, in order, and the
+    optimiser's answer unchanged by being watched."""
+    spec = SweepSpec("mixed", duration=3.0, values=START)  # the cost is from 2 s on
+    bounds = [parse_bound("pid.kp=1:30")]
+    seen: list[int] = []
+    watched = tune(spec, bounds, budget=11, seed=4, workers=map, progress=seen.append)
+    plain = tune(spec, bounds, budget=11, seed=4, workers=map)
+    assert seen == list(range(1, watched.generations + 1))
+    assert watched.generations == check_budget(11, 5, 1)
+    assert watched.cost < watched.start_cost  # a real answer, not a NaN
+    assert (watched.tuned, watched.cost, watched.runs) == (plain.tuned, plain.cost, plain.runs)

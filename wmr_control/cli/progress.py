@@ -1,6 +1,8 @@
 """Progress of a long command on stderr: a tqdm bar (done, rate, time left) on a terminal, plain
 lines at most every ``every_s`` seconds (and at the end) where stderr is not one (CI logs, a
-pipe), nothing with ``--quiet``. ``wmr simulate``, ``bringup``, ``sweep`` and ``animate`` use it."""
+pipe), nothing with ``--quiet``. ``wmr simulate``, ``bringup``, ``sweep``, ``tune`` and
+``animate`` use it; ``wmr record``, which runs until stopped, has no total: a count, its rate
+and the time so far."""
 
 from __future__ import annotations
 
@@ -15,15 +17,18 @@ LINE_EVERY_S = 1.0  # s between two plain lines
 
 
 class Progress:
-    """``total`` units of work (``unit``: "s" simulated, "runs", "frames"), reported with
-    :meth:`update_to` (done so far) or :meth:`fraction`; :meth:`close` ends the bar. ``clock``
-    times the plain lines (the tests step it); ``terminal`` overrides the stream's isatty."""
+    """``total`` units of work (``unit``: "s" simulated, "runs", "frames"; None: a count with
+    no end, as ``record``'s messages), reported with :meth:`update_to` (done so far) or
+    :meth:`fraction`; :meth:`close` ends the bar. ``clock`` times the plain lines (the tests
+    step it); ``terminal`` overrides the stream's isatty."""
 
-    def __init__(self, total: float, unit: str, desc: str, stream: IO[str] | None = None,
+    def __init__(self, total: float | None, unit: str, desc: str,
+                 stream: IO[str] | None = None,
                  quiet: bool = False, every_s: float = LINE_EVERY_S,
                  terminal: bool | None = None,
                  clock: Callable[[], float] = time.perf_counter) -> None:
-        self.total, self.unit, self.desc = float(total), unit, desc
+        self.total = math.inf if total is None else float(total)
+        self.unit, self.desc = unit, desc
         self.stream = stream or sys.stderr
         self.quiet, self.every_s, self.clock = quiet, every_s, clock
         self.done = 0.0
@@ -32,11 +37,13 @@ class Progress:
         is_terminal = terminal if terminal is not None else _isatty(self.stream)
         self._bar: Any = None
         if not quiet and is_terminal:
+            counted = total is None
             self._bar = _bar_class()(
-                total=self.total, unit=unit, desc=desc, file=self.stream, dynamic_ncols=True,
-                leave=True, mininterval=0.2,
-                bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} {unit} [{elapsed}<{remaining}, "
-                "{rate_fmt}]")
+                total=None if counted else self.total, unit=unit, desc=desc, file=self.stream,
+                dynamic_ncols=True, leave=True, mininterval=0.2,
+                bar_format=("{desc}: {n:.0f} {unit} [{elapsed}, {rate_fmt}]" if counted else
+                            "{l_bar}{bar}| {n:.4g}/{total:.4g} {unit} [{elapsed}<{remaining}, "
+                            "{rate_fmt}]"))
 
     def fraction(self, share: float) -> None:
         """Report ``share`` (0 to 1) of the total done."""
@@ -63,6 +70,9 @@ class Progress:
         """The plain line for what is done: count, share, rate and time left."""
         elapsed = max((self.clock() if now is None else now) - self.start, 1e-9)
         rate = self.done / elapsed
+        if math.isinf(self.total):  # a count with no end
+            return (f"  {self.desc}: {_amount(self.done)} {self.unit}, {rate:.3g} {self.unit}/s, "
+                    f"{elapsed:.0f} s so far")
         left = (self.total - self.done) / rate if rate > 0 else math.inf
         share = 100 * self.done / self.total if self.total > 0 else 100.0
         return (f"  {self.desc}: {_amount(self.done)}/{_amount(self.total)} {self.unit} "

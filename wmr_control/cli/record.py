@@ -6,6 +6,7 @@ import sys
 from datetime import datetime
 
 from wmr_control.cli.args import OneLineParser
+from wmr_control.cli.progress import Progress
 from wmr_control.nodes.record import Recorder, check_topic_name
 from wmr_control.nodes.spin import run_node, without_ros_args
 from wmr_control.storage.bag import (
@@ -27,6 +28,7 @@ def parser(prog: str = "record") -> OneLineParser:
     p.add_argument("-o", "--output", help="bag directory (default: rosbag2_<date>-<time>)")
     p.add_argument("-s", "--storage", choices=sorted(STORAGES), default="mcap")
     p.add_argument("--overwrite", action="store_true", help="replace an existing bag")
+    p.add_argument("--quiet", action="store_true", help="no progress (messages recorded)")
     return p
 
 
@@ -36,10 +38,11 @@ def main(args: list[str] | None = None) -> int:
     options = parser(prog).parse_args(without_ros_args(argv)[1:])
     output = options.output or default_bag_name()
     made: list[Recorder] = []
+    bar = Progress(None, "messages", f"{prog} {output}", quiet=options.quiet)
 
     def make() -> Recorder:
         made.append(Recorder(output, options.topics or None, options.storage,
-                             options.overwrite))
+                             options.overwrite, written=bar.update_to))
         return made[-1]
 
     try:
@@ -49,6 +52,8 @@ def main(args: list[str] | None = None) -> int:
     except BagError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        bar.close()
     if made and made[0].failure is not None:
         print(f"{prog}: error: {made[0].failure}", file=sys.stderr)
         return 2

@@ -165,8 +165,10 @@ def cmd_tune(args: argparse.Namespace) -> int:
         print(f"tune: {', '.join(b.key for b in bounds)} on {args.trajectory}, at most "
               f"{args.budget} runs", file=sys.stderr)
         load_blocks()
-        result = tune(spec, bounds, args.budget, weights, args.popsize, args.seed,
-                      mapper if mapper is not map else 1)
+        generations = check_budget(args.budget, args.popsize, len(bounds))
+        with Progress(generations, "generations", "tune", quiet=args.quiet) as bar:
+            result = tune(spec, bounds, args.budget, weights, args.popsize, args.seed,
+                          mapper if mapper is not map else 1, progress=bar.update_to)
         rows = compare(spec, holdout, result, weights, mapper)
     finally:
         if closer is not None:
@@ -265,6 +267,7 @@ def add_commands(sub: Any, common: Callable[[argparse.ArgumentParser], None]) ->
                    help="a run with more cross-track is diverging (penalised)")
     p.add_argument("--output", required=True, metavar="FILE", help="the tuned ROS params file")
     p.add_argument("--json", metavar="FILE", help="write the result as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress")
     p.set_defaults(func=cmd_tune)
 
 

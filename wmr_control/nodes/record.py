@@ -16,17 +16,17 @@ with one line (exit status 2) and the bag closed with what it held.
 
 from __future__ import annotations
 
-import importlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.validate_topic_name import validate_topic_name
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from wmr_control.base.stop import request_stop
+from wmr_control.nodes.topic_discovery import message_class, new_publishers, subscription_qos
 from wmr_control.storage.bag import (
     CLOCK_TOPIC,
     GRAPH_TOPICS,
@@ -40,12 +40,6 @@ DISCOVERY_PERIOD_S = 0.2  # wall time between looks for new topics
 FLUSH_CHECK_S = 0.1  # wall time between checks that the bag's flush is due
 QUEUE_DEPTH = 1000  # subscription history: room for bursts while the executor is busy
 PENDING_LIMIT = 100_000  # messages held while waiting for the first /clock
-
-
-def message_class(msgtype: str) -> type:
-    """``nav_msgs/msg/Odometry`` -> the Python message class."""
-    package, kind, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{package}.{kind}"), name)
 
 
 def qos_spec(profile: QoSProfile) -> QosSpec:
@@ -84,7 +78,9 @@ class Recorder(Node):
 
     def __init__(self, output: str, topics: Sequence[str] | None = None, storage: str = "mcap",
                  overwrite: bool = False, custom_data: Mapping[str, str] | None = None,
-                 **kwargs: Any) -> None:
+                 written: Callable[[int], None] | None = None, **kwargs: Any) -> None:
+        """``written(n)``: told the number of messages in the bag so far, ten times a second
+        (``wmr record``'s progress)."""
         super().__init__("record", **kwargs)
         names = list(topics) if topics else [*GRAPH_TOPICS, CLOCK_TOPIC]
         wanted = set()
@@ -104,6 +100,7 @@ class Recorder(Node):
             self.destroy_node()
             raise
         self.failure: str | None = None  # why recording stopped early (one line)
+        self.written = written
         self._subscriptions_by_topic: dict[str, Any] = {}
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
         self.clock_ns: int | None = None  # latest /clock (simulated time only)
@@ -120,13 +117,8 @@ class Recorder(Node):
 
     def discover(self) -> None:
         """Subscribe to every wanted topic that has a publisher now."""
-        for topic, types in self.get_topic_names_and_types():
-            if topic not in self.wanted or topic in self._subscriptions_by_topic:
-                continue
-            infos = self.get_publishers_info_by_topic(topic)
-            if not infos:
-                continue
-            msgtype = types[0]
+        for topic, msgtype, infos in new_publishers(self, self.wanted,
+                                                    self._subscriptions_by_topic):
             try:
                 cls = message_class(msgtype)
                 self.bag.add_topic(topic, msgtype, [qos_spec(i.qos_profile) for i in infos],
@@ -139,19 +131,9 @@ class Recorder(Node):
                 self.wanted.discard(topic)
                 continue
             self._subscriptions_by_topic[topic] = self.create_subscription(
-                cls, topic, self._writer_for(topic), self._subscription_qos(infos), raw=True)
+                cls, topic, self._writer_for(topic), subscription_qos(infos, QUEUE_DEPTH),
+                raw=True)
             self.get_logger().info(f"recording {topic} ({msgtype})")
-
-    @staticmethod
-    def _subscription_qos(infos: Sequence[Any]) -> QoSProfile:
-        """Compatible with every publisher; transient local when all offer it (a latched
-        path is recorded too)."""
-        reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
-        latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-        return QoSProfile(
-            history=HistoryPolicy.KEEP_LAST, depth=QUEUE_DEPTH,
-            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
     def _writer_for(self, topic: str):
         clock = self.get_clock()
@@ -214,6 +196,8 @@ class Recorder(Node):
             self.bag.flush_if_due()
         except BagError as exc:
             self._stop(str(exc))
+        if self.written is not None:
+            self.written(sum(self.bag.counts.values()))
 
     def _stop(self, failure: str) -> None:
         """Recording cannot go on (the bag is closed already): stop the process's spin."""
@@ -232,6 +216,8 @@ class Recorder(Node):
             self.bag.close()
             total = sum(self.bag.counts.values())
             self.get_logger().info(f"closed {self.bag.path}: {total} messages")
+            if self.written is not None:
+                self.written(total)
 
     def destroy_node(self) -> None:
         if hasattr(self, "bag"):

@@ -39,7 +39,8 @@ from wmr_control.base.wheels import wheel_pair
 from wmr_control.graph.routing import GRAPH_ROUTES
 from wmr_control.nodes.fbl_controller import FblController
 from wmr_control.nodes.messages import stamp_of, to_ns
-from wmr_control.nodes.record import check_topic_name, message_class
+from wmr_control.nodes.record import check_topic_name
+from wmr_control.nodes.topic_discovery import message_class
 from wmr_control.storage.bag import (
     BagError,
     MessageStream,

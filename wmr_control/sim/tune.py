@@ -160,9 +160,11 @@ def check_budget(budget: int, popsize: int, n_keys: int) -> int:
 
 
 def tune(spec: SweepSpec, bounds: Sequence[Bound], budget: int, weights: Weights = Weights(),
-         popsize: int = 5, seed: int = 0, workers: Any = 1) -> TuneResult:
+         popsize: int = 5, seed: int = 0, workers: Any = 1,
+         progress: Callable[[int], None] | None = None) -> TuneResult:
     """Minimise the cost over ``bounds`` with at most ``budget`` runs. ``workers``: 1, or a
-    ``map``-like callable (a pool's ``map``, :class:`DaskMap`)."""
+    ``map``-like callable (a pool's ``map``, :class:`DaskMap`); ``progress(n)`` after each of
+    the generations (:func:`check_budget`'s count)."""
     from scipy.optimize import differential_evolution
 
     keys = tuple(b.key for b in bounds)
@@ -175,11 +177,20 @@ def tune(spec: SweepSpec, bounds: Sequence[Bound], budget: int, weights: Weights
     objective = Objective(spec, keys, weights)
     x0 = np.array([start[k] for k in keys])
     inside = all(b.low <= start[b.key] <= b.high for b in bounds)
+    done = 0
+
+    def generation_done(intermediate_result: Any) -> None:  # scipy passes the name's value
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done)
+
     began = time.perf_counter()
     result = differential_evolution(
         objective, [(b.low, b.high) for b in bounds], maxiter=generations, popsize=popsize,
         tol=0.0, atol=0.0, polish=False, init="latinhypercube", rng=seed,
-        x0=x0 if inside else None, workers=workers, updating="deferred")
+        x0=x0 if inside else None, workers=workers, updating="deferred",
+        callback=generation_done)
     wall = time.perf_counter() - began
     start_cost = objective(x0)
     tuned = {k: float(v) for k, v in zip(keys, result.x, strict=True)}
