@@ -31,6 +31,8 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <!-- foxglove_bridge and wmr bringup --foxglove need foxglove-sdk (pip; no rosdep key): the
+       rest runs without it, and a ROS install has the C++ foxglove_bridge as well -->
   <!-- rosbags (bags without rosbag2) has no rosdep key: pip install rosbags (setup.py);
        Dask (wmr sweep/tune dash-dash-dask) is the optional extra wmr_control[dask]. -->
 

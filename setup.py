@@ -61,7 +61,7 @@ setup(
     # Every runtime import but rclpy and the ROS message packages (those are package.xml's);
     # numba bounded where its caching and eager compilation were checked (base/jit.py).
     install_requires=["numpy", "numba>=0.60,<0.69", "scipy", "PyYAML", "matplotlib", "rosbags",
-                      "tqdm"],
+                      "tqdm", "foxglove-sdk"],
     extras_require={"dask": ["dask", "distributed"]},  # wmr sweep/tune --dask
     zip_safe=False,  # numba caches machine code beside the sources
     cmdclass=commands(),
@@ -78,6 +78,7 @@ setup(
             "pid_controller = wmr_control.cli.entry:pid_controller",
             "markers = wmr_control.cli.entry:markers",
             "diff_drive = wmr_control.cli.entry:diff_drive",
+            "foxglove_bridge = wmr_control.cli.entry:foxglove_bridge",
             "record = wmr_control.cli.entry:record",
             "replay = wmr_control.cli.entry:replay",
         ],

@@ -4,7 +4,10 @@
 * Real time, four processes (sim_plant, carrot, fbl_controller, pid_controller): latency from
   an ``odom`` stamp to the ``motor_voltage`` it causes (the controllers stamp their output with
   the stamp of the feedback sample that caused it), p50 / p99 / max, deadlines missed (a voltage
-  later than one publish period, or a sample never answered), CPU per node.
+  later than one publish period, or a sample never answered), CPU per node. With
+  ``--foxglove``, the same measured four times in one run: without a view, with
+  ``foxglove_bridge`` serving and no client, with a client subscribed to every topic, and with
+  a slow client (subscribed to everything, reading nothing).
 * Lockstep throughput, simulated seconds per wall second: the four nodes in one process
   (``wmr bringup --lockstep``) and as four processes, and the rclpy floor of that graph
   measured in the same run (:func:`lockstep_floor`: the same hops, no computation), also with
@@ -13,7 +16,7 @@
   run): each run's ratio is printed, then the medians.
 
 Run: .venv/bin/python bench/graph.py [--seconds 20] [--lockstep-seconds 60] [--repeat 3]
-[--lockstep-only]
+[--lockstep-only] [--foxglove]
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -32,7 +36,7 @@ import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TransformStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
-from processes import cpu_seconds, executable
+from processes import ROOT, cpu_seconds, executable
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -42,11 +46,14 @@ from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
 
 from wmr_control.analysis.series import SIGNAL_TOPICS
-from wmr_control.nodes.harness import run_bringup
+from wmr_control.nodes.harness import LiveOptions, run_bringup
 from wmr_control.nodes.messages import DATA_QOS, to_ns
 from wmr_control.nodes.spin import spin_in_slices
 
 NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller")
+VIEWS = {"none": "no view", "bridge": "foxglove_bridge, no client",
+         "client": "foxglove_bridge + a client on every topic",
+         "slow": "foxglove_bridge + a slow client (reads nothing)"}
 
 
 
@@ -71,13 +78,47 @@ def stop_graph(procs: dict[str, subprocess.Popen]) -> None:
             print(f"warning: {name} did not stop on SIGINT", file=sys.stderr)
 
 
-def real_time(seconds: float, publish_rate: float) -> None:
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def watch(view: str, url: str) -> subprocess.Popen:
+    """A Foxglove client in a process of its own (``bench/live_client.py``: nothing of it in
+    this process's measurements), subscribed to every advertised topic: one that reads all
+    (``client``), or one that reads nothing after subscribing (``slow``)."""
+    proc = subprocess.Popen([sys.executable, str(ROOT / "bench" / "live_client.py"), url,
+                             "read" if view == "client" else "slow"],
+                            stdout=subprocess.PIPE, text=True, start_new_session=True)
+    assert proc.stdout is not None and proc.stdout.readline().strip() == "subscribed"
+    return proc
+
+
+def unwatch(proc: subprocess.Popen) -> int:
+    """Stop the client; the messages it received."""
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=30)
+    return int(out.split()[-1]) if out.split() else 0
+
+
+def real_time(seconds: float, publish_rate: float, view: str = "none") -> dict[str, float]:
+    """One real-time measurement (printed); its p50, p99 [ms] and missed share [%]."""
     procs = start_graph({"sim_plant": ["-p", f"publish_rate:={publish_rate}"]})
+    url = None
+    if view != "none":
+        port = free_port()
+        url = f"ws://127.0.0.1:{port}"
+        procs["foxglove_bridge"] = subprocess.Popen(
+            [executable("foxglove_bridge"), "--ros-args", "-p", f"port:={port}"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node("bench_listener", context=context)
     odom_stamps: list[int] = []
     latencies: dict[int, float] = {}
+    client = None
+    received = 0
 
     def on_odom(msg: Odometry) -> None:
         odom_stamps.append(to_ns(msg.header.stamp))
@@ -95,6 +136,9 @@ def real_time(seconds: float, publish_rate: float) -> None:
         warm_end = time.monotonic() + 30.0
         while not latencies and time.monotonic() < warm_end:  # discovery and start-up
             executor.spin_once(timeout_sec=0.1)
+        if view in ("client", "slow"):
+            client = watch(view, url)
+            procs["client"] = client
         time.sleep(1.0)  # let the graph settle before measuring
         odom_stamps.clear()
         latencies.clear()
@@ -105,6 +149,9 @@ def real_time(seconds: float, publish_rate: float) -> None:
         wall = time.monotonic() - t0
         cpu = {n: (cpu_seconds(p.pid) - cpu0[n]) / wall for n, p in procs.items()}
     finally:
+        if client is not None:
+            procs.pop("client")
+            received = unwatch(client)
         node.destroy_node()
         rclpy.try_shutdown(context=context)
         stop_graph(procs)
@@ -114,16 +161,34 @@ def real_time(seconds: float, publish_rate: float) -> None:
     unanswered = sum(1 for s in samples if s not in latencies)
     late = int(np.sum(answered > period))
     print(f"real time, 4 processes, {publish_rate:g} Hz, {wall:.1f} s, "
-          f"{len(samples)} odom samples:")
+          f"{len(samples)} odom samples, {VIEWS[view]}:")
     print(f"  odom stamp -> motor_voltage latency  p50 {np.percentile(answered, 50) * 1e3:.2f} ms"
           f"  p99 {np.percentile(answered, 99) * 1e3:.2f} ms  max {answered.max() * 1e3:.2f} ms")
     print(f"  missed deadlines ({period * 1e3:g} ms): {late} late + {unanswered} unanswered = "
           f"{100 * (late + unanswered) / max(len(samples), 1):.2f} %")
     print("  CPU per node: " + ", ".join(f"{n} {100 * c:.0f} %" for n, c in cpu.items()))
+    if view == "client":
+        print(f"  the client received {received} messages over its connection (about "
+              f"{wall + 1.0:.0f} s)", flush=True)
+    return {"p50": float(np.percentile(answered, 50)) * 1e3,
+            "p99": float(np.percentile(answered, 99)) * 1e3,
+            "missed": 100 * (late + unanswered) / max(len(samples), 1)}
 
 
-def lockstep_one_process(seconds: float) -> float:
-    result = run_bringup("lemniscate", seconds, lockstep=True)
+def lockstep_one_process(seconds: float, view: bool = False) -> float:
+    """Simulated s per wall s of ``wmr bringup --lockstep``; ``view``: with ``--foxglove``
+    and a client subscribed to every topic."""
+    clients: list[subprocess.Popen] = []
+
+    def ready(bridge: Any) -> None:
+        clients.append(watch("client", bridge.view.url))
+
+    live = LiveOptions(port=0, ready=ready) if view else None
+    try:
+        result = run_bringup("lemniscate", seconds, lockstep=True, live=live)
+    finally:
+        for client in clients:
+            unwatch(client)
     return result.sim_time / result.wall_time
 
 
@@ -293,12 +358,37 @@ def main() -> int:
                         help="simulated seconds per lockstep measurement")
     parser.add_argument("--lockstep-only", action="store_true",
                         help="the floor and the one-process lockstep run only")
+    parser.add_argument("--foxglove", action="store_true",
+                        help="the real-time latency without a view, with foxglove_bridge, with "
+                        "a client on every topic and with a slow client; then stop")
     parser.add_argument("--repeat", type=int, default=3,
                         help="pairs of floor and one-process runs, alternated (the machine's "
                         "load changes between runs: each pair's ratio, then the median)")
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(30 + os.getpid() % 60))
+    if args.foxglove:  # the views interleaved, --repeat rounds: the machine's load drifts
+        stats: dict[str, list[dict[str, float]]] = {view: [] for view in VIEWS}
+        for _ in range(max(args.repeat, 1)):
+            for view in VIEWS:
+                stats[view].append(real_time(args.seconds, args.publish_rate, view))
+        print(f"real time, medians of {max(args.repeat, 1)} interleaved rounds:")
+        for view, runs in stats.items():
+            p50, p99, missed = (float(np.median([r[k] for r in runs]))
+                                for k in ("p50", "p99", "missed"))
+            rounds = ", ".join(f"{r['p99']:.1f}" for r in runs)
+            print(f"  {VIEWS[view]:48s} p50 {p50:.2f} ms  p99 {p99:.2f} ms  missed {missed:.2f} % "
+                  f"(p99 of each round: {rounds})")
+        pairs = [(lockstep_one_process(args.lockstep_seconds),
+                  lockstep_one_process(args.lockstep_seconds, view=True))
+                 for _ in range(max(args.repeat, 1))]
+        for k, (plain, viewed) in enumerate(pairs, 1):
+            print(f"  lockstep run {k}: {plain:.2f} simulated s per wall s, with --foxglove and "
+                  f"a client {viewed:.2f}")
+        print(f"lockstep (lemniscate, {args.lockstep_seconds:g} s simulated), medians of "
+              f"{len(pairs)}: {np.median([p[0] for p in pairs]):.2f} without a view, "
+              f"{np.median([p[1] for p in pairs]):.2f} with --foxglove and a client")
+        return 0
     if not args.lockstep_only:
         real_time(args.seconds, args.publish_rate)
     print(f"lockstep throughput (lemniscate, {args.lockstep_seconds:g} s simulated), "

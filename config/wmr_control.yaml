@@ -237,3 +237,9 @@ diff_drive:
     tf_frame_prefix: "~"
     # answer every joint_states step (simulated time); read at start
     lockstep: false
+foxglove_bridge:
+  ros__parameters:
+    # TCP port of the Foxglove WebSocket server (0: any free port, logged); read at start
+    port: 8765
+    # address it listens on: 127.0.0.1 this machine only, 0.0.0.0 every interface; read at start
+    address: "127.0.0.1"

@@ -106,7 +106,7 @@ def context():
 
 
 NODE_EXECUTABLES = ("sim_plant", "carrot", "fbl_controller", "pid_controller", "markers",
-                    "diff_drive")
+                    "diff_drive", "foxglove_bridge")
 STOP_GRACE_S = 10.0  # s a process left running at teardown gets after SIGINT before SIGKILL
 
 
@@ -191,8 +191,11 @@ def nothing_left_behind():
     yield
     end = time.monotonic() + LEAK_GRACE_S
     while True:
+        # a _DummyThread is a native thread that called into Python (foxglove-sdk's runtime,
+        # one per process): Python never started it, and keeps its entry for good
         extra_threads = [th for th in threading.enumerate() if th not in threads and th.is_alive()
-                         and not th.name.startswith(LONG_LIVED_THREADS)]
+                         and not th.name.startswith(LONG_LIVED_THREADS)
+                         and not isinstance(th, threading._DummyThread)]
         extra = {pid: cmd for pid, cmd in _children().items() if pid not in children
                  and not any(word in cmd for word in LONG_LIVED)}
         if not (extra_threads or extra) or time.monotonic() > end:

@@ -152,7 +152,8 @@ def test_a_planted_back_import_is_caught(tmp_path, planted, expected):
 # Dependencies --------------------------------------------------------------------------------
 
 #: import name -> distribution name, where they differ
-DISTRIBUTIONS = {"yaml": "PyYAML", "distributed": "distributed"}
+DISTRIBUTIONS = {"yaml": "PyYAML", "distributed": "distributed", "foxglove": "foxglove-sdk"}
+NO_ROSDEP_KEY = ("rosbags", "foxglove")  # pip only (package.xml says so in a comment)
 OPTIONAL = {"distributed": "dask"}  # import -> the extra that brings it
 
 
@@ -194,7 +195,7 @@ def test_every_runtime_import_is_declared():
                 missing.append(f"{module}: not in the [{OPTIONAL[module]}] extra")
         elif dist not in requires:
             missing.append(f"{module}: not in setup.py's install_requires")
-        elif module not in ("rosbags",) and f"python3-{module}" not in keys and not (
+        elif module not in NO_ROSDEP_KEY and f"python3-{module}" not in keys and not (
                 module == "yaml" and "python3-yaml" in keys):
             missing.append(f"{module}: no python3-{module} <exec_depend> in package.xml")
     assert missing == []

@@ -10,11 +10,20 @@ import sys
 from pathlib import Path
 
 from wmr_control.base.spec import numeric_fields, spec_of
-from wmr_control.nodes import carrot, diff_drive, fbl_controller, markers, pid_controller, sim_plant
+from wmr_control.nodes import (
+    carrot,
+    diff_drive,
+    fbl_controller,
+    foxglove_bridge,
+    markers,
+    pid_controller,
+    sim_plant,
+)
 from wmr_control.nodes.parameters import ROBOT_GROUPS
 
 NODES = {"sim_plant": sim_plant, "carrot": carrot, "fbl_controller": fbl_controller,
-         "pid_controller": pid_controller, "markers": markers, "diff_drive": diff_drive}
+         "pid_controller": pid_controller, "markers": markers, "diff_drive": diff_drive,
+         "foxglove_bridge": foxglove_bridge}
 TARGET = Path(__file__).resolve().parents[1] / "config" / "wmr_control.yaml"
 
 
@@ -59,7 +68,8 @@ def render() -> str:
                 lines.append(f"    {key}: {_value(value)}")
         for name, extra in module.EXTRAS.items():
             lines.append(f"    # {extra.description}")
-            lines.append(f"    {name}: {_value(extra.default)}")
+            default = extra.default  # an integer extra (a port) stays an integer parameter
+            lines.append(f"    {name}: {default if type(default) is int else _value(default)}")
     return "\n".join(lines) + "\n"
 
 

@@ -34,14 +34,22 @@ def table(title, groups):
 
 
 def node_tables() -> list[str]:
-    from wmr_control.nodes import carrot, diff_drive, fbl_controller, pid_controller, sim_plant
+    from wmr_control.nodes import (
+        carrot,
+        diff_drive,
+        fbl_controller,
+        foxglove_bridge,
+        pid_controller,
+        sim_plant,
+    )
     from wmr_control.nodes import markers as marker_node
     from wmr_control.nodes.parameters import ROBOT_GROUPS
 
     lines = []
     for name, module in (("sim_plant", sim_plant), ("carrot", carrot),
                          ("fbl_controller", fbl_controller), ("pid_controller", pid_controller),
-                         ("markers", marker_node), ("diff_drive", diff_drive)):
+                         ("markers", marker_node), ("diff_drive", diff_drive),
+                         ("foxglove_bridge", foxglove_bridge)):
         groups = list(module.GROUPS.values())
         robot = any(g in ROBOT_GROUPS.values() for g in groups)
         title = f"`{name}`" + (" (and the robot set `chassis.*`, `motor.*`)" if robot else "")

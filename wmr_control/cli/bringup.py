@@ -34,6 +34,31 @@ from wmr_control.graph.node_settings import PlantRates
 from wmr_control.model.odometry import relative_drift
 from wmr_control.sim.loop import RunResult, run_metrics
 from wmr_control.storage.bag import PARAMETERS_KEY
+from wmr_control.storage.live_view import LOCALHOST, LiveViewError
+
+
+def live_options(args: argparse.Namespace) -> Any:
+    """``--foxglove [PORT]`` and ``--foxglove-address`` checked, as the harness's LiveOptions
+    (None without --foxglove); the URL printed once the view serves."""
+    if args.foxglove is None:
+        refuse_idle(args, ("foxglove_address",), "without --foxglove")
+        return None
+    from wmr_control.nodes.foxglove_bridge import bind_address, port_number
+    from wmr_control.nodes.harness import LiveOptions
+
+    address = args.foxglove_address if args.foxglove_address is not None else LOCALHOST
+    for option, check, value in (("--foxglove", port_number, args.foxglove),
+                                 ("--foxglove-address", bind_address, address)):
+        try:
+            check(value)
+        except ParameterError as exc:
+            raise CliError(f"{option}: {exc}") from None
+
+    def ready(bridge: Any) -> None:
+        print(f"foxglove: {bridge.view.url} (Foxglove: Open connection, Foxglove WebSocket; "
+              "layout docs/foxglove_layout.json)", file=sys.stderr, flush=True)
+
+    return LiveOptions(port=args.foxglove, address=address, ready=ready)
 
 
 def cmd_bringup(args: argparse.Namespace) -> int:
@@ -46,10 +71,11 @@ def cmd_bringup(args: argparse.Namespace) -> int:
             prepare_output(args.record, overwrite=False)  # refused before anything starts
     if not args.record:
         refuse_idle(args, ("storage", "overwrite"), "without --record")
+    live = live_options(args)
     if args.base:  # the simulated diff-drive base, driven on cmd_vel (nodes/harness.py)
         refuse_idle(args, ("trajectory", "controller", "csv", "plot"),
                     "with --base (it drives no path)")
-        return cmd_base(args)
+        return cmd_base(args, live)
     args.trajectory = args.trajectory or "lemniscate"
     problem = namespace_problem(args.namespace)
     if problem:
@@ -82,7 +108,9 @@ def cmd_bringup(args: argparse.Namespace) -> int:
         result = run_bringup(args.trajectory, duration, values, lockstep=args.lockstep,
                              real_time_factor=args.real_time_factor, namespace=args.namespace,
                              args=ros_args, progress=None if quiet else bar.fraction,
-                             record=record, controller=args.controller)
+                             record=record, controller=args.controller, live=live)
+    except LiveViewError as exc:  # --foxglove: a port in use
+        raise CliError(str(exc)) from None
     except RuntimeError as exc:  # rclpy's RCLError, a graph that did not connect
         raise CliError(f"ROS: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
                        ) from None
@@ -108,7 +136,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
     return 130 if result.interrupted else 0
 
 
-def cmd_base(args: Any) -> int:
+def cmd_base(args: Any, live: Any = None) -> int:
     """``wmr bringup --base``: the simulated diff-drive base, driven on cmd_vel until Ctrl-C
     (or ``--duration``); then the distance driven and the wheel odometry's drift."""
     from wmr_control.nodes.harness import base_overrides, run_base  # rclpy: only here
@@ -149,9 +177,11 @@ def cmd_base(args: Any) -> int:
 
     try:
         result = run_base(args.duration, values, args.lockstep, args.real_time_factor,
-                          args.namespace, ros_args, started)
+                          args.namespace, ros_args, started, live)
     except ParameterError as exc:
         raise CliError(f"invalid parameters: {exc}") from None
+    except LiveViewError as exc:
+        raise CliError(str(exc)) from None
     except RuntimeError as exc:
         raise CliError(f"ROS: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
                        ) from None

@@ -11,7 +11,7 @@ import sys
 from wmr_control.base import stop
 
 CONSOLE_ENTRIES = frozenset({"wmr", "sim_plant", "carrot", "fbl_controller", "pid_controller",
-                             "markers", "diff_drive", "record", "replay"})
+                             "markers", "diff_drive", "foxglove_bridge", "record", "replay"})
 if sys.argv and sys.argv[0].rsplit("/", 1)[-1] in CONSOLE_ENTRIES:
     stop.capture_early()  # our first act
 
@@ -93,6 +93,10 @@ def markers() -> int:
 
 def diff_drive() -> int:
     return _node("diff_drive")
+
+
+def foxglove_bridge() -> int:
+    return _node("foxglove_bridge")
 
 
 if __name__ == "__main__":

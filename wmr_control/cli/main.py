@@ -96,6 +96,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--base", action="store_true",
                    help="the simulated diff-drive base instead (sim_plant, pid_controller, "
                    "diff_drive): drive it on cmd_vel until Ctrl-C or --duration")
+    p.add_argument("--foxglove", nargs="?", type=int, const=8765, metavar="PORT",
+                   help="serve the graph live to Foxglove on ws://127.0.0.1:PORT (default "
+                   "8765; 0: any free port); layout: docs/foxglove_layout.json")
+    p.add_argument("--foxglove-address", metavar="ADDR",
+                   help="with --foxglove: listen on ADDR (default 127.0.0.1, this machine "
+                   "only; 0.0.0.0: every interface)")
     common(p)
     p.set_defaults(func=cmd_bringup)
 

@@ -16,6 +16,8 @@ Parameter sources of a node, lowest priority first:
 
 ``base:=true`` starts the simulated differential-drive base instead of the tracking graph:
 ``sim_plant``, ``pid_controller`` and ``diff_drive`` (cmd_vel in), plus ``markers``.
+``foxglove:=true`` adds ``foxglove_bridge`` (the graph live in Foxglove, from the venv) on
+``foxglove_port`` (default 8765, this machine only unless ``foxglove_address`` says otherwise).
 
 launch_ros writes (4) as a params file keyed by the node's full name (``/<ns>/<node>``) and
 passes it last. rcl applies the entries of all files in the order in which a node key first
@@ -41,6 +43,7 @@ CONTROL_NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller", "dif
 NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller",
          "markers")  # the tracking graph; markers: RViz's view of the run, outside the loop
 BASE_NODES = ("sim_plant", "pid_controller", "diff_drive", "markers")  # base:=true
+VIEW_NODE = "foxglove_bridge"  # foxglove:=true: the live view, outside the loop
 CLOCK_OWNER = "sim_plant"
 
 
@@ -63,6 +66,12 @@ ARGUMENTS = (
              "before the launch arguments"),
     Argument("base", "false", "true: the simulated diff-drive base (sim_plant, pid_controller, "
              "diff_drive: drive it on cmd_vel) instead of carrot and fbl_controller"),
+    Argument("foxglove", "false", "true: also foxglove_bridge, the graph live in Foxglove "
+             "(ws://<foxglove_address>:<foxglove_port>)"),
+    Argument("foxglove_port", "8765", "the Foxglove WebSocket server's TCP port (with "
+             "foxglove:=true; 0: any free port, logged)"),
+    Argument("foxglove_address", "127.0.0.1", "the address it listens on: 127.0.0.1 this "
+             "machine only, 0.0.0.0 every interface"),
 )
 
 
@@ -116,15 +125,25 @@ def check_arguments(args: Mapping[str, str]) -> dict[str, Any]:
     params_file = values["params_file"].strip()
     if params_file and not os.path.isfile(params_file):
         raise LaunchArgumentError(f"launch argument params_file: no such file: {params_file}")
+    port = values["foxglove_port"].strip()
+    if not (port.isdigit() and 0 <= int(port) <= 65535):
+        raise LaunchArgumentError(f"launch argument foxglove_port: expected a TCP port in "
+                                  f"0..65535, got {values['foxglove_port']!r}")
+    address = values["foxglove_address"].strip()
+    if not address or any(c.isspace() for c in address):
+        raise LaunchArgumentError(f"launch argument foxglove_address: expected a host name "
+                                  f"or an IP address, got {values['foxglove_address']!r}")
     return {"trajectory": trajectory, "lockstep": parse_bool("lockstep", values["lockstep"]),
             "namespace": values["namespace"].strip(), "params_file": params_file,
-            "base": parse_bool("base", values["base"])}
+            "base": parse_bool("base", values["base"]),
+            "foxglove": parse_bool("foxglove", values["foxglove"]),
+            "foxglove_port": int(port), "foxglove_address": address}
 
 
 def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str | dict[str, Any]]:
     """The parameter sources of ``node``, lowest priority first (see the module docstring);
     ``share`` is the package's share folder (config/ in it)."""
-    known = dict.fromkeys((*NODES, *BASE_NODES))
+    known = dict.fromkeys((*NODES, *BASE_NODES, VIEW_NODE))
     if node not in known:
         raise ValueError(f"unknown node {node!r} (choose from {', '.join(known)})")
     values = check_arguments(args)
@@ -136,6 +155,8 @@ def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str 
                                  else {})
     if node != CLOCK_OWNER and values["lockstep"]:
         overrides["use_sim_time"] = True
+    if node == VIEW_NODE:
+        overrides.update(port=values["foxglove_port"], address=values["foxglove_address"])
     if node == "carrot" and values["trajectory"]:
         overrides["trajectory"] = values["trajectory"]
     if node == CLOCK_OWNER and not values["base"]:
@@ -173,7 +194,8 @@ def plan(args: Mapping[str, str], share: str) -> list[NodePlan]:
     """Every node of the graph (the base's with ``base:=true``) with its namespace, parameter
     sources and, for a namespaced lockstep graph, its clock's remapping."""
     values = check_arguments(args)
-    names = BASE_NODES if values["base"] else NODES
+    names = (*(BASE_NODES if values["base"] else NODES),
+             *((VIEW_NODE,) if values["foxglove"] else ()))
     clock = clock_topic(values["namespace"], values["lockstep"])
     remappings = (("/clock", clock),) if clock else ()
     return [NodePlan(name, values["namespace"], node_parameters(name, args, share), remappings)

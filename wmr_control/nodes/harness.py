@@ -1,6 +1,8 @@
 """The graph in one process, for ``wmr bringup``: the four nodes (one executor), plus a monitor
 that turns the messages it receives into the run's time series; and the simulated diff-drive
-base (sim_plant, pid_controller, diff_drive) driven on cmd_vel.
+base (sim_plant, pid_controller, diff_drive) driven on cmd_vel. With a live view
+(``--foxglove``) the Foxglove bridge and the markers run beside the graph, on an executor and a
+thread of their own, so the control loop never waits for them.
 
 Keys are those of ``wmr simulate`` (``chassis.mass``, ``fbl.k_l``, ``pid.kp``,
 ``lemniscate.size``, ``initial.x``, ``sim.physics_dt``) and go to the nodes that own them, so a
@@ -10,6 +12,7 @@ lockstep bringup and a batch run of the same keys compute the same thing.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
@@ -36,6 +39,8 @@ from wmr_control.model.robot import RobotParams
 from wmr_control.nodes.carrot import Carrot
 from wmr_control.nodes.diff_drive import DiffDrive
 from wmr_control.nodes.fbl_controller import FblController
+from wmr_control.nodes.foxglove_bridge import FoxgloveBridge
+from wmr_control.nodes.markers import Markers
 from wmr_control.nodes.messages import DATA_QOS, pose_of, to_ns
 from wmr_control.nodes.pid_controller import PidController
 from wmr_control.nodes.record import Recorder
@@ -45,6 +50,7 @@ from wmr_control.paths.reference import make_path
 from wmr_control.sim.config import loop_config
 from wmr_control.storage.bag import BagError
 from wmr_control.storage.cdr import read_joint_state, read_odometry, read_vector3_stamped
+from wmr_control.storage.live_view import DEFAULT_PORT, LOCALHOST
 
 N = TypeVar("N", bound=Node)
 MONITOR_DRAIN_S = 0.3  # wall seconds to let the last messages reach the monitor
@@ -141,6 +147,39 @@ CDR_READERS: dict[type, Callable[[bytes], Any]] = {
     Odometry: read_odometry, JointState: read_joint_state, Vector3Stamped: read_vector3_stamped}
 
 
+@dataclass(frozen=True)
+class LiveOptions:
+    """The live view of a graph in this process (``wmr bringup --foxglove``): where it serves,
+    and ``ready(bridge)``, called once the graph is connected and before its time starts (the
+    command prints the URL; a test connects its clients there)."""
+
+    port: int = DEFAULT_PORT
+    address: str = LOCALHOST
+    ready: Callable[[FoxgloveBridge], None] | None = None
+
+
+#: What the live view's two nodes subscribe to before time starts (relative names): the
+#: markers node's inputs, and the bridge's latched robot model (its data topics it takes once
+#: a client asks for them, and advertises within a discovery period).
+LIVE_SUBSCRIBERS = {"odom": 1, "carrot": 1, "tracking_error": 1, "robot_description": 1}
+BASE_LIVE_SUBSCRIBERS = {"odom": 1, "robot_description": 1}
+
+
+def add_live_view(graph: InProcessGraph, live: LiveOptions, values: Mapping[str, Any]
+                  ) -> FoxgloveBridge:
+    """The Foxglove bridge and the markers beside ``graph`` (the robot's ``chassis.*`` from
+    ``values`` for the footprint); on the graph's time."""
+    sim_time = [Parameter("use_sim_time", value=True)] if graph.simulated else []
+    kw = graph.node_kwargs
+    bridge = graph.add_beside(FoxgloveBridge(parameter_overrides=[
+        Parameter("port", value=live.port), Parameter("address", value=live.address),
+        *sim_time], **kw))
+    chassis = route_keys(values, {"markers": Route(kept=("chassis",))})["markers"]
+    graph.add_beside(Markers(parameter_overrides=[
+        *_as_parameters({"markers": chassis}, False)["markers"], *sim_time], **kw))
+    return bridge
+
+
 @dataclass
 class BringupResult:
     series: dict[str, np.ndarray]
@@ -154,14 +193,15 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
                 namespace: str = "", args: list[str] | None = None,
                 progress: Callable[[float], None] | None = None,
                 record: Mapping[str, Any] | None = None,
-                controller: str = "fbl") -> BringupResult:
+                controller: str = "fbl", live: LiveOptions | None = None) -> BringupResult:
     """Run the graph in this process until ``duration`` seconds of its time have passed.
 
     ``real_time_factor`` makes ``sim_plant`` own ``/clock`` at that speed (not lockstep);
     without it and without lockstep the graph runs on the wall clock. ``args`` are ROS
     arguments (e.g. ``["--ros-args", "--params-file", "f.yaml"]``). ``record`` holds the
     :class:`Recorder` arguments (``output``, ``storage``, ``overwrite``, ``custom_data``) to
-    record the run. Time starts only once every node (and the recorder) is connected.
+    record the run; ``live`` serves it to Foxglove. Time starts only once every node (and the
+    recorder, the live view) is connected.
     """
     values = dict(values or {})
     sim_clock = real_time_factor is not None
@@ -171,6 +211,8 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
     simulated = lockstep or sim_clock
     with InProcessGraph(args, namespace, simulated) as graph:
         kw = graph.node_kwargs
+        # the view first: a port it cannot take ends the run before any node has started
+        bridge = add_live_view(graph, live, values) if live is not None else None
         plant = graph.add(SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw))
         graph.add(Carrot(parameter_overrides=overrides["carrot"], **kw))
         graph.add(FblController(parameter_overrides=overrides["fbl_controller"], **kw))
@@ -188,8 +230,12 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
                     "motor_voltage": 2, "tracking_error": 1}
         topics = {t: n + extra for t, n in expected.items()}
         if simulated:  # the time sources of the three followers, and the lockstep carrot
-            topics["/clock"] = 3 + (1 if lockstep else 0) + extra
+            topics["/clock"] = 3 + (1 if lockstep else 0) + extra + (2 if live else 0)
+        if live is not None:
+            topics.update({t: topics.get(t, 0) + n for t, n in LIVE_SUBSCRIBERS.items()})
         graph.connect(plant, topics, "graph")
+        if bridge is not None and live is not None and live.ready is not None:
+            live.ready(bridge)
 
         def stop_recording() -> None:
             monitor.recording = False
@@ -225,7 +271,9 @@ class InProcessGraph:
         self.context = rclpy.Context()
         self.stop = StopRequest()
         self.nodes: list[Node] = []
+        self.beside: list[Node] = []  # the nodes that only watch (the live view)
         self.executor: Any = None
+        self._watchers: Watchers | None = None
         self.wall = 0.0  # wall seconds the graph ran (from the plant's release)
 
     def __enter__(self) -> InProcessGraph:
@@ -240,6 +288,7 @@ class InProcessGraph:
 
     def __exit__(self, *exc: Any) -> None:
         try:
+            self._stop_watchers()
             for node in self.nodes:
                 node.destroy_node()
             rclpy.try_shutdown(context=self.context)
@@ -256,12 +305,25 @@ class InProcessGraph:
         self.nodes.append(node)
         return node
 
+    def add_beside(self, node: N) -> N:
+        """A node that only watches the graph: spun on its own executor and thread."""
+        self.beside.append(self.add(node))
+        return node
+
+    def _stop_watchers(self) -> None:
+        if self._watchers is not None:
+            self._watchers.stop()
+            self._watchers = None
+
     def connect(self, plant: Node, topics: Mapping[str, int], what: str) -> None:
         """Put the nodes on the executor and spin until each of ``topics`` (relative names)
         has a publisher and that many subscribers (or a stop request)."""
         self.executor = EventsExecutor(context=self.context)
         for node in self.nodes:
-            self.executor.add_node(node)
+            if node not in self.beside:
+                self.executor.add_node(node)
+        if self.beside:
+            self._watchers = Watchers(self.context, self.beside)
         wanted = {plant.resolve_topic_name(t): n for t, n in topics.items()}
 
         def missing() -> list[str]:
@@ -296,6 +358,38 @@ class InProcessGraph:
             pid.shutdown()  # 0 V to the motors
             self.executor.spin_once(timeout_sec=0.02)
             self.executor.shutdown()
+            self._stop_watchers()
+
+
+class Watchers:
+    """Nodes spun beside the graph (an events executor on a thread of their own) until
+    :meth:`stop`: their callbacks never sit in the control loop's queue."""
+
+    def __init__(self, context: rclpy.Context, nodes: list[Node]) -> None:
+        self.context, self.nodes = context, nodes
+        self.executor = EventsExecutor(context=context)
+        for node in nodes:
+            self.executor.add_node(node)
+        self._done = threading.Event()
+        self.failure: BaseException | None = None
+        self._thread = threading.Thread(target=self._spin, name="wmr-watchers", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while not self._done.is_set() and self.context.ok():
+                self.executor.spin_once(timeout_sec=SPIN_SLICE_S)
+        except Exception as exc:  # a watcher's callback failed: the graph runs on without it
+            self.failure = exc
+            self.nodes[0].get_logger().error(f"the live view stopped: {exc!r}")
+
+    def stop(self) -> None:
+        """End the thread, then let go of the nodes (before they are destroyed)."""
+        self._done.set()
+        self._thread.join()
+        for node in self.nodes:
+            self.executor.remove_node(node)
+        self.executor.shutdown()
 
 
 def _spin(executor, context, plant: SimPlant, duration: float | None, simulated: bool,
@@ -384,7 +478,8 @@ class BaseResult:
 def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
              lockstep: bool = False, real_time_factor: float | None = None, namespace: str = "",
              args: list[str] | None = None,
-             started: Callable[[], None] | None = None) -> BaseResult:
+             started: Callable[[], None] | None = None,
+             live: LiveOptions | None = None) -> BaseResult:
     """sim_plant + pid_controller + diff_drive in this process until ``duration`` seconds of
     graph time have passed (None: until a stop request), driven on ``cmd_vel`` from outside."""
     sim_clock = real_time_factor is not None
@@ -392,6 +487,7 @@ def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
     simulated = lockstep or sim_clock
     with InProcessGraph(args, namespace, simulated) as graph:
         kw = graph.node_kwargs
+        bridge = add_live_view(graph, live, dict(values or {})) if live is not None else None
         plant = graph.add(SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw))
         pid = graph.add(PidController(parameter_overrides=overrides["pid_controller"], **kw))
         graph.add(DiffDrive(parameter_overrides=overrides["diff_drive"], **kw))
@@ -399,7 +495,12 @@ def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
             check_lockstep_period(pid.get_parameter("period").value,
                                   plant.get_parameter("publish_rate").value)
         monitor = graph.add(PoseMonitor(**kw))
-        graph.connect(plant, {"joint_states": 2, "motor_voltage": 1, "odom": 1}, "base")
+        topics = {"joint_states": 2, "motor_voltage": 1, "odom": 1}
+        if live is not None:
+            topics.update({t: topics.get(t, 0) + n for t, n in BASE_LIVE_SUBSCRIBERS.items()})
+        graph.connect(plant, topics, "base")
+        if bridge is not None and live is not None and live.ready is not None:
+            live.ready(bridge)
         with graph.running(plant, pid):
             if graph.stop.signal is None:
                 plant.release()

@@ -19,6 +19,7 @@ from rclpy.utilities import remove_ros_args
 
 from wmr_control.base.spec import ParameterError
 from wmr_control.base.stop import StopRequest
+from wmr_control.storage.live_view import LiveViewError
 
 # main() --------------------------------------------------------------------------------------
 
@@ -54,6 +55,9 @@ def _spin(factory: Callable[[], Node], stop: StopRequest) -> int:
     except ParameterError as exc:
         name = getattr(factory, "__name__", "node")
         rclpy.logging.get_logger(name).error(f"invalid parameters: {exc}")
+        status = 1
+    except LiveViewError as exc:  # the live view cannot serve (a port in use)
+        rclpy.logging.get_logger(getattr(factory, "__name__", "node")).error(str(exc))
         status = 1
     finally:
         if node is not None:

@@ -80,7 +80,8 @@ _STAMPED = ("std_msgs/msg/Header", "builtin_interfaces/msg/Time")
 
 
 @lru_cache(maxsize=256)
-def _starts_with_stamp(msgtype: str) -> bool:
+def starts_with_stamp(msgtype: str) -> bool:
+    """Whether ``msgtype``'s first field is a header or a time (:func:`leading_stamp_ns`)."""
     store = typestore()
     fields = store.fielddefs.get(msgtype, (None, []))[1]
     if not fields:
@@ -92,7 +93,7 @@ def _starts_with_stamp(msgtype: str) -> bool:
 def leading_stamp_ns(msgtype: str, raw: bytes) -> int | None:
     """The stamp a serialized message starts with (a ``std_msgs/Header`` or a
     ``builtin_interfaces/Time`` first field, e.g. a header's or /clock's), or None."""
-    if len(raw) < 12 or not _starts_with_stamp(msgtype):
+    if len(raw) < 12 or not starts_with_stamp(msgtype):
         return None
     sec, nsec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)
     return sec * 1_000_000_000 + nsec if nsec < 1_000_000_000 else None
