@@ -5,6 +5,7 @@ decoded by mcap-ros2-support from the schemas the server advertised."""
 from __future__ import annotations
 
 import re
+import selectors
 import threading
 import time
 
@@ -146,12 +147,16 @@ def test_the_bridge_as_its_own_process(processes, context):
     pub.publish(String(data="<robot name='r'/>"))
     proc = processes.start("foxglove_bridge", "--ros-args", "-p", "port:=0")
     url = None
-    for line in proc.stderr:  # the node's log; the URL line comes once it serves
-        found = re.search(r"open (ws://127\.0\.0\.1:\d+)", line)
-        if found:
-            url = found.group(1)
-            break
-    assert url is not None, "no URL logged"
+    with selectors.DefaultSelector() as sel:  # the node's log, read with a deadline
+        sel.register(proc.stderr, selectors.EVENT_READ)
+        end = time.monotonic() + 60.0
+        while url is None and time.monotonic() < end and sel.select(end - time.monotonic()):
+            line = proc.stderr.readline()
+            if not line:
+                break  # it ended
+            found = re.search(r"open (ws://127\.0\.0\.1:\d+)", line)
+            url = found.group(1) if found else None
+    assert url is not None, f"no URL logged (exit {proc.poll()})"
     client = LiveClient(url)
     try:
         client.wait_for_channels(["/robot_description"])
@@ -210,3 +215,67 @@ def test_a_data_topic_is_read_only_once_a_client_watches_it(context):
     finally:
         client.close()
         let_go(ex, talker, bridge)
+
+
+LAYOUT_TYPES = {"/tracking_error": "geometry_msgs/msg/Vector3Stamped",
+                "/motor_voltage": "sensor_msgs/msg/JointState",
+                "/joint_states": "sensor_msgs/msg/JointState",
+                "/wheel_speed_ref": "sensor_msgs/msg/JointState"}
+
+
+def test_the_layout_shows_what_the_bridge_serves():
+    """Every topic docs/foxglove_layout.json names is one the bridge serves, and every plotted
+    field path exists in its message type (rosbags' Jazzy definitions)."""
+    import json
+
+    from conftest import REPO
+
+    from wmr_control.nodes.foxglove_bridge import LIVE_TOPICS
+    from wmr_control.storage.bag_storage import typestore
+
+    layout = json.loads((REPO / "docs" / "foxglove_layout.json").read_text())
+    served = {t if t.startswith("/") else "/" + t for t in LIVE_TOPICS}
+    panels = layout["configById"]
+    named = set(panels["3D!wmr"]["topics"]) | {layer["topic"] for layer in
+                                               panels["3D!wmr"]["layers"].values()
+                                               if "topic" in layer}
+    named.add(panels["DiagnosticSummary!health"]["topicToRender"])
+    plotted = [p["value"] for k, panel in panels.items() if k.startswith("Plot!")
+               for p in panel["paths"]]
+    assert len(plotted) == 8
+    store = typestore()
+    for path in plotted:
+        topic, _, fields = path.partition(".")
+        named.add(topic)
+        msgtype = LAYOUT_TYPES[topic]
+        for name in fields.split("."):
+            name, _, index = name.partition("[")
+            kinds = dict(store.fielddefs[msgtype][1])
+            assert name in kinds, (path, name)
+            kind = kinds[name]
+            if index:  # a sequence of a base type: an element of it
+                assert kind[0].name == "SEQUENCE" and kind[1][0][0].name == "BASE", path
+            elif kind[0].name == "NAME":
+                msgtype = kind[1]
+            else:
+                assert kind[0].name == "BASE", path
+    assert named <= served, named - served
+    assert {"/robot_description", "/markers", "/path", "/tracking_error"} <= named
+
+
+def test_the_commands_print_the_url_and_record_beside_the_view(processes, tmp_path):
+    """``wmr bringup --foxglove 0 --record`` and ``--base --foxglove 0``: the URL line on
+    stderr, the run as without a view, the markers in the bag."""
+    from wmr_control.storage.bag import bag_topics
+
+    bag = tmp_path / "viewed"
+    done = processes.run("wmr", "bringup", "--lockstep", "--trajectory", "circle",
+                         "--duration", "1", "--foxglove", "0", "--record", str(bag))
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert re.search(r"^foxglove: ws://127\.0\.0\.1:\d+ \(", done.stderr, re.M), done.stderr
+    counts = {topic: n for topic, (_, n) in bag_topics(bag).items()}
+    assert all(counts.get(t, 0) > 0 for t in ("/markers", "/odom", "/tf")), counts
+    base = processes.run("wmr", "bringup", "--base", "--lockstep", "--duration", "0.5",
+                         "--foxglove", "0")
+    assert base.returncode == 0, base.stderr[-2000:]
+    assert re.search(r"^foxglove: ws://127\.0\.0\.1:\d+ \(", base.stderr, re.M), base.stderr

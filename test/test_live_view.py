@@ -126,7 +126,7 @@ def test_a_latched_topic_reaches_a_client_that_subscribes_later(view):
             client.close()
 
 
-def test_bad_clients_get_a_status_and_the_server_carries_on(view):
+def test_bad_clients_get_a_status_and_the_server_carries_on(view, caplog):
     """Malformed JSON, an unknown opcode, a subscription to a channel that does not exist,
     and a client that leaves mid-stream: each is answered or dropped, and a well-behaved
     client keeps receiving."""
@@ -146,6 +146,9 @@ def test_bad_clients_get_a_status_and_the_server_carries_on(view):
         assert bad.wait_for("/odom") and good.wait_for("/odom")
         assert len(bad.status) == 3 and all(s["level"] == 2 for s in bad.status)  # errors
         assert not good.status
+        logged = [r.getMessage() for r in caplog.records if r.name.startswith("foxglove")]
+        assert any("Invalid message" in m for m in logged), logged  # and logged
+        assert any("unknown channel: 99999" in m for m in logged), logged
         bad.close()  # mid-stream
         assert view.wait_for_subscribers(["/odom"], count=1)
         for k in range(2, 6):

@@ -342,12 +342,13 @@ def test_launch_file_in_base_mode(monkeypatch):
 
 
 def test_launch_file_with_foxglove(monkeypatch):
-    declared, nodes = launched_nodes(monkeypatch, {"foxglove": "true"})
-    assert (declared["foxglove"], declared["foxglove_port"]) == ("false", "8765")
+    declared, nodes = launched_nodes(monkeypatch, {"foxglove": "true",
+                                                   "foxglove_address": "0.0.0.0"})
+    assert (declared["foxglove"], declared["foxglove_port"]) == ("false", "")
     assert sorted(nodes) == sorted([*launch_plan.NODES, "foxglove_bridge"])
     bridge = nodes["foxglove_bridge"]
     assert (bridge["package"], bridge["executable"]) == ("wmr_control", "foxglove_bridge")
-    assert bridge["parameters"][-1] == {"port": 8765, "address": "127.0.0.1"}
+    assert bridge["parameters"][-1] == {"address": "0.0.0.0"}  # the port: the files' 8765
 
 
 def test_foxglove_adds_the_live_view_on_its_port():
@@ -356,8 +357,7 @@ def test_foxglove_adds_the_live_view_on_its_port():
          "namespace": "robot1"}, SHARE)}
     assert list(plans) == [*launch_plan.NODES, "foxglove_bridge"]
     bridge = plans["foxglove_bridge"]
-    assert bridge.parameters == DEFAULTS + [{"use_sim_time": True, "port": 9001,
-                                             "address": "127.0.0.1"}]
+    assert bridge.parameters == DEFAULTS + [{"use_sim_time": True, "port": 9001}]
     assert (bridge.namespace, bridge.remappings) == ("robot1", (("/clock", "/robot1/clock"),))
     base = [p.name for p in launch_plan.plan({"base": "true", "foxglove": "1"}, SHARE)]
     assert base == [*launch_plan.BASE_NODES, "foxglove_bridge"]
@@ -365,9 +365,9 @@ def test_foxglove_adds_the_live_view_on_its_port():
 
 
 @pytest.mark.parametrize(("args", "words"), [
-    ({"foxglove": "true", "foxglove_port": "65536"}, "foxglove_port: expected a TCP port"),
-    ({"foxglove_port": "-1"}, "foxglove_port: expected a TCP port"),
-    ({"foxglove_address": "a b"}, "foxglove_address: expected a host name"),
+    ({"foxglove": "true", "foxglove_port": "65536"}, "foxglove_port: port must be an integer"),
+    ({"foxglove_port": "-1"}, "foxglove_port: port must be an integer in 0..65535"),
+    ({"foxglove_address": "a b"}, "foxglove_address: address must be a host name"),
     ({"foxglove": "on"}, "foxglove: expected true or false"),
     ({"lockstep": "maybe"}, "lockstep: expected true or false, got 'maybe'"),
     ({"trajectory": "zigzag"}, "trajectory: unknown trajectory 'zigzag'"),

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -34,16 +35,21 @@ from wmr_control.graph.node_settings import PlantRates
 from wmr_control.model.odometry import relative_drift
 from wmr_control.sim.loop import RunResult, run_metrics
 from wmr_control.storage.bag import PARAMETERS_KEY
-from wmr_control.storage.live_view import LOCALHOST, LiveViewError
+from wmr_control.storage.live_view import (
+    LOCALHOST,
+    LiveSettingError,
+    LiveViewError,
+    bind_address,
+    port_number,
+)
 
 
-def live_options(args: argparse.Namespace) -> Any:
+def live_options(args: argparse.Namespace, say: Callable[[str], None]) -> Any:
     """``--foxglove [PORT]`` and ``--foxglove-address`` checked, as the harness's LiveOptions
-    (None without --foxglove); the URL printed once the view serves."""
+    (None without --foxglove); ``say`` prints the URL once the view serves."""
     if args.foxglove is None:
         refuse_idle(args, ("foxglove_address",), "without --foxglove")
         return None
-    from wmr_control.nodes.foxglove_bridge import bind_address, port_number
     from wmr_control.nodes.harness import LiveOptions
 
     address = args.foxglove_address if args.foxglove_address is not None else LOCALHOST
@@ -51,12 +57,12 @@ def live_options(args: argparse.Namespace) -> Any:
                                  ("--foxglove-address", bind_address, address)):
         try:
             check(value)
-        except ParameterError as exc:
+        except LiveSettingError as exc:
             raise CliError(f"{option}: {exc}") from None
 
     def ready(bridge: Any) -> None:
-        print(f"foxglove: {bridge.view.url} (Foxglove: Open connection, Foxglove WebSocket; "
-              "layout docs/foxglove_layout.json)", file=sys.stderr, flush=True)
+        say(f"foxglove: {bridge.view.url} (Foxglove: Open connection, Foxglove WebSocket; "
+            "layout docs/foxglove_layout.json)")
 
     return LiveOptions(port=args.foxglove, address=address, ready=ready)
 
@@ -71,7 +77,15 @@ def cmd_bringup(args: argparse.Namespace) -> int:
             prepare_output(args.record, overwrite=False)  # refused before anything starts
     if not args.record:
         refuse_idle(args, ("storage", "overwrite"), "without --record")
-    live = live_options(args)
+    bar: Progress | None = None  # the URL line goes above the bar once there is one
+
+    def say(line: str) -> None:
+        if bar is not None:
+            bar.write(line)
+        else:
+            print(line, file=sys.stderr, flush=True)
+
+    live = live_options(args, say)
     if args.base:  # the simulated diff-drive base, driven on cmd_vel (nodes/harness.py)
         refuse_idle(args, ("trajectory", "controller", "csv", "plot"),
                     "with --base (it drives no path)")

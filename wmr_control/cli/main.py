@@ -15,6 +15,7 @@ from wmr_control.cli.simulate import cmd_simulate
 from wmr_control.control.outer_laws import CONTROLLERS
 from wmr_control.model.robot import RobotParams
 from wmr_control.paths.reference import PATHS
+from wmr_control.storage.live_view import DEFAULT_PORT
 from wmr_control.storage.params_files import (
     annotated_robot_yaml,
     load_robot,
@@ -96,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--base", action="store_true",
                    help="the simulated diff-drive base instead (sim_plant, pid_controller, "
                    "diff_drive): drive it on cmd_vel until Ctrl-C or --duration")
-    p.add_argument("--foxglove", nargs="?", type=int, const=8765, metavar="PORT",
+    p.add_argument("--foxglove", nargs="?", type=int, const=DEFAULT_PORT, metavar="PORT",
                    help="serve the graph live to Foxglove on ws://127.0.0.1:PORT (default "
                    "8765; 0: any free port); layout: docs/foxglove_layout.json")
     p.add_argument("--foxglove-address", metavar="ADDR",

@@ -78,6 +78,13 @@ class Progress:
         return (f"  {self.desc}: {_amount(self.done)}/{_amount(self.total)} {self.unit} "
                 f"({share:.1f} %), {rate:.3g} {self.unit}/s, {left:.0f} s left")
 
+    def write(self, line: str) -> None:
+        """A line of its own on the stream (above the bar on a terminal, not through it)."""
+        if self._bar is not None:
+            self._bar.write(line, file=self.stream)
+        else:
+            print(line, file=self.stream, flush=True)
+
     def close(self) -> None:
         """End the bar; in plain lines, say what was done last if no line said it yet."""
         if self._bar is not None:

@@ -50,10 +50,10 @@ def main(args: list[str] | None = None) -> int:
             check_topic_name(topic)
         status = run_node(make, argv)
     except BagError as exc:
+        bar.close()  # the error below the bar, not inside it
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
-    finally:
-        bar.close()
+    bar.close()
     if made and made[0].failure is not None:
         print(f"{prog}: error: {made[0].failure}", file=sys.stderr)
         return 2

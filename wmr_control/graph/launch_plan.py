@@ -17,7 +17,8 @@ Parameter sources of a node, lowest priority first:
 ``base:=true`` starts the simulated differential-drive base instead of the tracking graph:
 ``sim_plant``, ``pid_controller`` and ``diff_drive`` (cmd_vel in), plus ``markers``.
 ``foxglove:=true`` adds ``foxglove_bridge`` (the graph live in Foxglove, from the venv) on
-``foxglove_port`` (default 8765, this machine only unless ``foxglove_address`` says otherwise).
+``foxglove_port`` and ``foxglove_address`` when given (else the files': 8765, this machine
+only).
 
 launch_ros writes (4) as a params file keyed by the node's full name (``/<ns>/<node>``) and
 passes it last. rcl applies the entries of all files in the order in which a node key first
@@ -38,6 +39,7 @@ from typing import Any
 
 from wmr_control.base.names import namespace_problem
 from wmr_control.paths.reference import PATHS, make_path
+from wmr_control.storage.live_view import LiveSettingError, bind_address, port_number
 
 CONTROL_NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller", "diff_drive")
 NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller",
@@ -68,10 +70,12 @@ ARGUMENTS = (
              "diff_drive: drive it on cmd_vel) instead of carrot and fbl_controller"),
     Argument("foxglove", "false", "true: also foxglove_bridge, the graph live in Foxglove "
              "(ws://<foxglove_address>:<foxglove_port>)"),
-    Argument("foxglove_port", "8765", "the Foxglove WebSocket server's TCP port (with "
-             "foxglove:=true; 0: any free port, logged)"),
-    Argument("foxglove_address", "127.0.0.1", "the address it listens on: 127.0.0.1 this "
-             "machine only, 0.0.0.0 every interface"),
+    Argument("foxglove_port", "", "the Foxglove WebSocket server's TCP port (with "
+             "foxglove:=true; 0: any free port, logged); empty: from the parameter files "
+             "(wmr_control.yaml: 8765)"),
+    Argument("foxglove_address", "", "the address it listens on: 127.0.0.1 this machine "
+             "only, 0.0.0.0 every interface; empty: from the parameter files "
+             "(wmr_control.yaml: 127.0.0.1)"),
 )
 
 
@@ -125,19 +129,19 @@ def check_arguments(args: Mapping[str, str]) -> dict[str, Any]:
     params_file = values["params_file"].strip()
     if params_file and not os.path.isfile(params_file):
         raise LaunchArgumentError(f"launch argument params_file: no such file: {params_file}")
-    port = values["foxglove_port"].strip()
-    if not (port.isdigit() and 0 <= int(port) <= 65535):
-        raise LaunchArgumentError(f"launch argument foxglove_port: expected a TCP port in "
-                                  f"0..65535, got {values['foxglove_port']!r}")
-    address = values["foxglove_address"].strip()
-    if not address or any(c.isspace() for c in address):
-        raise LaunchArgumentError(f"launch argument foxglove_address: expected a host name "
-                                  f"or an IP address, got {values['foxglove_address']!r}")
+    port, address = values["foxglove_port"].strip(), values["foxglove_address"].strip()
+    for name, given, check in (("foxglove_port", int(port) if port.isdigit() else port,
+                                port_number), ("foxglove_address", address, bind_address)):
+        try:
+            if given != "":
+                check(given)
+        except LiveSettingError as exc:
+            raise LaunchArgumentError(f"launch argument {name}: {exc}") from None
     return {"trajectory": trajectory, "lockstep": parse_bool("lockstep", values["lockstep"]),
             "namespace": values["namespace"].strip(), "params_file": params_file,
             "base": parse_bool("base", values["base"]),
             "foxglove": parse_bool("foxglove", values["foxglove"]),
-            "foxglove_port": int(port), "foxglove_address": address}
+            "foxglove_port": int(port) if port else None, "foxglove_address": address}
 
 
 def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str | dict[str, Any]]:
@@ -155,8 +159,11 @@ def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str 
                                  else {})
     if node != CLOCK_OWNER and values["lockstep"]:
         overrides["use_sim_time"] = True
-    if node == VIEW_NODE:
-        overrides.update(port=values["foxglove_port"], address=values["foxglove_address"])
+    if node == VIEW_NODE:  # given: they win; left empty, the files decide
+        if values["foxglove_port"] is not None:
+            overrides["port"] = values["foxglove_port"]
+        if values["foxglove_address"]:
+            overrides["address"] = values["foxglove_address"]
     if node == "carrot" and values["trajectory"]:
         overrides["trajectory"] = values["trajectory"]
     if node == CLOCK_OWNER and not values["base"]:

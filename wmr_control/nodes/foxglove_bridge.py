@@ -37,7 +37,15 @@ from wmr_control.nodes.topic_discovery import (
     subscription_qos,
 )
 from wmr_control.storage.bag import GRAPH_TOPICS, leading_stamp_ns, starts_with_stamp
-from wmr_control.storage.live_view import DEFAULT_PORT, LOCALHOST, LiveView, LiveViewError
+from wmr_control.storage.live_view import (
+    DEFAULT_PORT,
+    LOCALHOST,
+    LiveSettingError,
+    LiveView,
+    LiveViewError,
+    bind_address,
+    port_number,
+)
 
 #: What it serves (relative names, resolved in the node's namespace; /tf* are global).
 LIVE_TOPICS = (*GRAPH_TOPICS, "/diagnostics")
@@ -45,28 +53,22 @@ DISCOVERY_PERIOD_S = 0.2  # wall time between looks for new topics
 QUEUE_DEPTH = 10  # per topic: a view that falls behind drops the oldest samples
 
 
-def port_number(value: Any) -> int:
-    """A TCP port (0: any free one), else ParameterError."""
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 65535:
-        raise ParameterError(f"port must be an integer in 0..65535 (0: any free port), got "
-                             f"{value!r}")
-    return value
-
-
-def bind_address(value: Any) -> str:
-    """A host name or address to listen on, else ParameterError."""
-    if not isinstance(value, str) or not value.strip() or any(c.isspace() for c in value):
-        raise ParameterError(f"address must be a host name or an IP address (127.0.0.1: this "
-                             f"machine only, 0.0.0.0: every interface), got {value!r}")
-    return value
+def _checked(check: Any) -> Any:
+    """A live-view check whose refusal is a parameter's (ParamBinding reports it by name)."""
+    def as_parameter(value: Any) -> Any:
+        try:
+            return check(value)
+        except LiveSettingError as exc:
+            raise ParameterError(str(exc)) from None
+    return as_parameter
 
 
 GROUPS: dict = {}  # no numeric parameters
 EXTRAS = {
     "port": Extra(DEFAULT_PORT, "TCP port of the Foxglove WebSocket server (0: any free port, "
-                  "logged); read at start", port_number, read_only=True),
+                  "logged); read at start", _checked(port_number), read_only=True),
     "address": Extra(LOCALHOST, "address it listens on: 127.0.0.1 this machine only, 0.0.0.0 "
-                     "every interface; read at start", bind_address, read_only=True),
+                     "every interface; read at start", _checked(bind_address), read_only=True),
 }
 
 
@@ -147,7 +149,7 @@ class FoxgloveBridge(Node):
         return sub is not None and sub.get_publisher_count() > 0
 
     def _relay_for(self, topic: str, msgtype: str):
-        view = self.view
+        view, clock = self.view, self.get_clock()
         assert view is not None
         stamped = starts_with_stamp(msgtype)
 
@@ -156,7 +158,10 @@ class FoxgloveBridge(Node):
             stamp = leading_stamp_ns(msgtype, data) if stamped else None
             if stamp:
                 self.graph_ns = stamp
-            view.publish(topic, data, stamp or self.graph_ns or None)
+            # one time line: the node's clock (simulated time with the graph) until a stamp
+            # has come, never the SDK's wall clock beside simulated stamps
+            view.publish(topic, data, stamp or self.graph_ns
+                         or clock.now().nanoseconds or None)
 
         return relay
 

@@ -28,6 +28,34 @@ class LiveViewError(Exception):
     """The server cannot start (the SDK missing, a port in use, a bad address): one line."""
 
 
+class LiveSettingError(ValueError):
+    """A port or an address no server can take (the message says why)."""
+
+
+def port_number(value: Any) -> int:
+    """A TCP port (0: any free one), else LiveSettingError."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 65535:
+        raise LiveSettingError(f"port must be an integer in 0..65535 (0: any free port), got "
+                               f"{value!r}")
+    return value
+
+
+def bind_address(value: Any) -> str:
+    """A host name or address to listen on, else LiveSettingError."""
+    if not isinstance(value, str) or not value.strip() or any(c.isspace() for c in value):
+        raise LiveSettingError(f"address must be a host name or an IP address (127.0.0.1: "
+                               f"this machine only, 0.0.0.0: every interface), got {value!r}")
+    return value
+
+
+def url_of(host: str, port: int) -> str:
+    """The URL a client on this machine opens: a wildcard bind is reached at 127.0.0.1, an
+    IPv6 address goes in brackets."""
+    if host in ("0.0.0.0", "::", ""):
+        host = LOCALHOST
+    return f"ws://[{host}]:{port}" if ":" in host else f"ws://{host}:{port}"
+
+
 @lru_cache(maxsize=64)
 def ros2msg_schema(msgtype: str) -> bytes:
     """The ``ros2msg`` definition of ``msgtype`` (``nav_msgs/msg/Odometry``) with every type
@@ -60,6 +88,7 @@ class LiveView:
         self._topic_of: dict[int, str] = {}  # channel id -> topic
         self._latched: dict[str, tuple[bytes, int | None] | None] = {}
         self._subscribers: dict[str, set[int]] = {}  # topic -> client ids
+        self._early: dict[int, set[int]] = {}  # channel id -> clients, before it registered
         try:
             self._server = foxglove.start_server(
                 name=name, host=host, port=port, context=self._context,
@@ -75,7 +104,7 @@ class LiveView:
     @property
     def url(self) -> str:
         """The WebSocket URL to open in Foxglove (Open connection, Foxglove WebSocket)."""
-        return f"ws://{self.host}:{self.port}"
+        return url_of(self.host, self.port)
 
     def add_topic(self, topic: str, msgtype: str, latched: bool = False) -> None:
         """Advertise ``topic`` (a fully qualified name) as a channel of ``msgtype`` to every
@@ -83,15 +112,23 @@ class LiveView:
         with self._lock:
             if topic in self._channels:
                 return
-            schema = self._foxglove.Schema(name=msgtype, encoding="ros2msg",
-                                           data=ros2msg_schema(msgtype))
-            channel = self._foxglove.Channel(topic, message_encoding="cdr", schema=schema,
-                                             context=self._context)
-            self._channels[topic] = channel
-            self._topic_of[channel.id()] = topic
-            self._subscribers[topic] = set()
-            if latched:
+            if latched:  # before the channel exists: its first subscriber finds it latched
                 self._latched[topic] = None
+            self._subscribers[topic] = set()
+        schema = self._foxglove.Schema(name=msgtype, encoding="ros2msg",
+                                       data=ros2msg_schema(msgtype))
+        # built (and advertised) outside the lock: the server's thread takes that lock in
+        # on_subscribe, and the SDK may hold its own while it calls back
+        channel = self._foxglove.Channel(topic, message_encoding="cdr", schema=schema,
+                                         context=self._context)
+        with self._lock:
+            self._topic_of[channel.id()] = topic
+            self._channels[topic] = channel
+            early = self._early.pop(channel.id(), set())  # subscribed before this line
+            self._subscribers[topic] |= early
+            self._lock.notify_all()
+        if early and self._on_demand is not None:
+            self._on_demand(topic)
 
     @property
     def topics(self) -> list[str]:
@@ -140,7 +177,8 @@ class LiveView:
     def _subscribed(self, client_id: int, channel_id: int) -> None:
         with self._lock:
             topic = self._topic_of.get(channel_id)
-            if topic is None:
+            if topic is None:  # advertised a moment ago, not registered yet: add_topic will
+                self._early.setdefault(channel_id, set()).add(client_id)
                 return
             first = not self._subscribers[topic]
             self._subscribers[topic].add(client_id)
@@ -149,10 +187,16 @@ class LiveView:
             self._lock.notify_all()
         if first and self._on_demand is not None:
             self._on_demand(topic)
-        if kept is not None and channel is not None:
-            # to every subscriber of the channel (the SDK sends to a channel, not a client):
-            # the same latched message again is harmless to those who had it
+        # to every subscriber of the channel (the SDK sends to a channel, not a client): the
+        # same latched message again is harmless to those who had it; one that came while
+        # this was sent goes out again after it, so the last thing sent is the newest
+        while kept is not None and channel is not None:
             channel.log(kept[0], log_time=kept[1])
+            with self._lock:
+                newest = self._latched.get(topic)
+            if newest is kept:
+                break
+            kept = newest
 
     def _unsubscribed(self, client_id: int, channel_id: int) -> None:
         with self._lock:
@@ -160,6 +204,8 @@ class LiveView:
             if topic is not None:
                 self._subscribers[topic].discard(client_id)
                 self._lock.notify_all()
+            else:
+                self._early.get(channel_id, set()).discard(client_id)
 
 
 class _Listener:
