@@ -191,3 +191,9 @@ def test_stop_pool_ends_the_running_runs() -> None:
         p.join(timeout=30.0)
     assert time.monotonic() - start < 30.0  # well before the first run could end (60 s)
     assert [p.exitcode for p in processes] == [-signal.SIGTERM] * 2  # ended, not finished
+
+
+def test_the_default_metric_is_a_column():
+    from wmr_control.cli.sweep import DEFAULT_METRIC
+
+    assert DEFAULT_METRIC in METRIC_COLUMNS

@@ -33,7 +33,6 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from wmr_control.model.robot import RobotParams
 
@@ -72,6 +71,8 @@ def cross_track_distances(polyline: np.ndarray, points: np.ndarray) -> np.ndarra
     polyline = _densify(polyline)
     n = len(polyline)
     k_near = min(NEIGHBOURS, n)
+    from scipy.spatial import cKDTree  # here: scipy.spatial is 0.3 s of the import
+
     _, nearest = cKDTree(polyline).query(points, k=k_near)
     nearest = np.minimum(np.asarray(nearest).reshape(len(points), k_near), n - 1)
     best = np.full(len(points), np.inf)
@@ -127,6 +128,8 @@ def along_path(series: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray
     tangent = tangent[idx]
     window = max(int(LAG_WINDOW_S / max(np.median(np.diff(t)), 1e-9)), 1)
     k_near = min(16, n)
+    from scipy.spatial import cKDTree
+
     _, cand = cKDTree(trace).query(robot, k=k_near)
     cand = np.atleast_2d(cand)
     found = cand < n  # cKDTree gives index n where it found no neighbour

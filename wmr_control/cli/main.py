@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from wmr_control.base.names import frame_id_problem
 from wmr_control.base.spec import ParameterError
 from wmr_control.cli.args import CliError, OneLineParser, assignments, outputs
-from wmr_control.cli.bags import cmd_analyze
-from wmr_control.cli.bringup import cmd_bringup
-from wmr_control.cli.simulate import cmd_simulate
 from wmr_control.control.outer_laws import CONTROLLERS
 from wmr_control.model.robot import RobotParams
 from wmr_control.paths.reference import PATHS
@@ -65,6 +63,14 @@ def delegate(name: str, argv: Sequence[str]) -> int:
         return 2
 
 
+def lazy(module: str, name: str) -> Callable[[argparse.Namespace], int]:
+    """A subcommand whose module is imported only when it runs (``wmr params`` loads no bag
+    reader, no simulator, no metrics)."""
+    def run(args: argparse.Namespace) -> int:
+        return getattr(importlib.import_module(f"wmr_control.cli.{module}"), name)(args)
+    return run
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="wmr",
@@ -104,14 +110,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --foxglove: listen on ADDR (default 127.0.0.1, this machine "
                    "only; 0.0.0.0: every interface)")
     common(p)
-    p.set_defaults(func=cmd_bringup)
+    p.set_defaults(func=lazy("bringup", "cmd_bringup"))
 
     p = sub.add_parser("analyze", help="tracking metrics and figures of a recorded run")
     p.add_argument("source", help="a rosbag2 bag (directory) or a CSV of wmr simulate/bringup")
     p.add_argument("--namespace", help="the robot's namespace when the bag holds several")
     outputs(p, "write the run's time series")
     common(p)
-    p.set_defaults(func=cmd_analyze)
+    p.set_defaults(func=lazy("bags", "cmd_analyze"))
 
     sub.add_parser("record", add_help=False,
                    help="record the graph into a rosbag2 bag (wmr record --help)")
@@ -142,7 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
     outputs(p, "write one row per control step")
     p.add_argument("--quiet", action="store_true", help="no progress on long runs")
     common(p)
-    p.set_defaults(func=cmd_simulate)
+    p.set_defaults(func=lazy("simulate", "cmd_simulate"))
 
     from wmr_control.cli.sweep import add_commands  # wmr sweep, wmr tune (issue 14)
 
@@ -160,7 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from wmr_control.storage.bag import BagError
+    from wmr_control.storage.errors import BagError
 
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in ("record", "replay", "reindex"):

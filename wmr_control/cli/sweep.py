@@ -18,11 +18,10 @@ from wmr_control.cli.progress import Progress
 from wmr_control.control.outer_laws import CONTROLLERS
 from wmr_control.paths.reference import PATHS
 from wmr_control.sim.pool import pool, stop_pool
-from wmr_control.sim.sweep import METRIC_COLUMNS, SweepError, SweepSpec, prepare, run_sweep
+from wmr_control.sim.sweep import SweepError, SweepSpec, metric_columns, prepare, run_sweep
 from wmr_control.sim.sweep_spec import SpecError, parse_grid, parse_random, points
 
-DEFAULT_METRIC = ("cross_track_rms_settled_m" if "cross_track_rms_settled_m" in METRIC_COLUMNS
-                  else "cross_track_rms_m")
+DEFAULT_METRIC = "cross_track_rms_settled_m"  # one of sim.sweep.metric_columns() (tested)
 PROGRESS_FROM_RUNS = 8  # sweeps of at least this many runs report progress and an ETA
 
 
@@ -65,7 +64,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if not random:
         refuse_idle(args, ("seed",), "without --random (a grid draws nothing)")
     pts = points(grid, random, args.runs if args.runs is not None else 100, args.seed)
-    if args.metric not in METRIC_COLUMNS:
+    if args.metric not in metric_columns():
         raise SpecError(f"--metric {args.metric!r}: not a metric (the CSV's columns after "
                         f"'status', e.g. {DEFAULT_METRIC}, cross_track_max_m, energy_j)")
     spec = _spec(args)
@@ -97,7 +96,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         if out is not None and not out.closed:
             out.close()
     varied = list(pts[0])
-    doc = summary(rows, varied, args.metric, METRIC_COLUMNS)
+    doc = summary(rows, varied, args.metric, metric_columns())
     print(format_summary(doc))
     if args.csv:
         print(f"rows written to {args.csv}")

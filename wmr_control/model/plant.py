@@ -33,7 +33,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import expm
 
 from wmr_control.base.as_printed import AsPrinted
 from wmr_control.base.jit import kernel, remainder
@@ -558,6 +557,8 @@ def discrete_system(robot: RobotParams, dt: float, sat_r: bool, sat_l: bool, stu
     aug = np.zeros((8, 8))
     aug[:4, :4] = a * dt
     aug[:4, 4:] = b * dt
+    from scipy.linalg import expm  # here: scipy.linalg is 0.3 s of every import of this module
+
     e = expm(aug)
     phi, gamma = e[:4, :4], e[:4, 4:]
     return tuple(map(tuple, phi.tolist())), tuple(map(tuple, gamma.tolist()))

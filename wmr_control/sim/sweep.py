@@ -14,6 +14,7 @@ Specs: ``--grid KEY=LO:HI:N`` (N evenly spaced values, ends included; grids mult
 from __future__ import annotations
 
 import csv
+import functools
 import math
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import as_completed
@@ -157,8 +158,17 @@ def _metric_columns() -> tuple[str, ...]:
     return tuple(tracking_metrics(series, RobotParams(), 8.0))
 
 
-#: the metric columns of a row, in order
-METRIC_COLUMNS: tuple[str, ...] = _metric_columns()
+@functools.cache
+def metric_columns() -> tuple[str, ...]:
+    """The metric columns of a row, in order (computed once, when first asked: the metrics'
+    KD-tree costs scipy.spatial's import, which a command that runs nothing need not pay)."""
+    return _metric_columns()
+
+
+def __getattr__(name: str) -> Any:  # METRIC_COLUMNS, as before, computed when first read
+    if name == "METRIC_COLUMNS":
+        return metric_columns()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def run_sweep(spec: SweepSpec, pts: Sequence[Mapping[str, float]],
@@ -176,7 +186,7 @@ def run_sweep(spec: SweepSpec, pts: Sequence[Mapping[str, float]],
         except ParameterError as exc:
             where = ", ".join(f"{k} = {v:.6g}" for k, v in point.items())
             raise ParameterError(f"run {i} ({where}): {exc}") from None
-    header = ["run", *(pts[0].keys() if pts else ()), "status", *METRIC_COLUMNS]
+    header = ["run", *(pts[0].keys() if pts else ()), "status", *metric_columns()]
     writer = csv.DictWriter(out, header, extrasaction="raise") if out is not None else None
     if writer is not None:
         writer.writeheader()

@@ -49,6 +49,7 @@ from wmr_control.storage.bag_storage import (
     typestore,
     unlock_bag,
 )
+from wmr_control.storage.errors import BagError
 
 #: What the graph publishes (relative names; /tf is global), recorded by default, and /clock
 #: when present: the signals, and what Foxglove or RViz need to show the robot (/tf and
@@ -70,10 +71,6 @@ RUN_TOPICS = {"odom": _ODOM, "carrot": _ODOM, "tracking_error": _VECTOR,
               "wheel_speed_ref": _JOINTS, "joint_states": _JOINTS, "motor_voltage": _JOINTS}
 
 
-
-
-class BagError(Exception):
-    """A bag that cannot be used; the message says why in one line."""
 
 
 _STAMPED = ("std_msgs/msg/Header", "builtin_interfaces/msg/Time")

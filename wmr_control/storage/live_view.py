@@ -17,8 +17,6 @@ from collections.abc import Callable, Iterable
 from functools import lru_cache
 from typing import Any
 
-from wmr_control.storage.bag_storage import typestore
-
 DEFAULT_PORT = 8765  # Foxglove's default for a WebSocket connection
 LOCALHOST = "127.0.0.1"  # served on this machine only unless an address is given
 SUBPROTOCOL = "foxglove.sdk.v1"  # what a client asks for (Foxglove's own app does)
@@ -60,6 +58,8 @@ def url_of(host: str, port: int) -> str:
 def ros2msg_schema(msgtype: str) -> bytes:
     """The ``ros2msg`` definition of ``msgtype`` (``nav_msgs/msg/Odometry``) with every type
     it uses, separated as MCAP and Foxglove expect (ROS 2 Jazzy's definitions)."""
+    from wmr_control.storage.bag_storage import typestore  # rosbags: when a topic comes
+
     try:
         text, _ = typestore().generate_msgdef(msgtype, ros_version=2)
     except Exception as exc:  # rosbags' TypesysError for a type it does not know
