@@ -37,7 +37,6 @@ from wmr_control.sim.loop import RunResult, run_metrics
 from wmr_control.storage.bag import PARAMETERS_KEY
 from wmr_control.storage.live_view import (
     LOCALHOST,
-    LiveSettingError,
     LiveViewError,
     bind_address,
     port_number,
@@ -57,7 +56,7 @@ def live_options(args: argparse.Namespace, say: Callable[[str], None]) -> Any:
                                  ("--foxglove-address", bind_address, address)):
         try:
             check(value)
-        except LiveSettingError as exc:
+        except ParameterError as exc:
             raise CliError(f"{option}: {exc}") from None
 
     def ready(bridge: Any) -> None:

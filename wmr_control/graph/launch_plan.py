@@ -38,8 +38,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from wmr_control.base.names import namespace_problem
+from wmr_control.base.spec import ParameterError
 from wmr_control.paths.reference import PATHS, make_path
-from wmr_control.storage.live_view import LiveSettingError, bind_address, port_number
+from wmr_control.storage.live_view import bind_address, port_number
 
 CONTROL_NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller", "diff_drive")
 NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller",
@@ -135,7 +136,7 @@ def check_arguments(args: Mapping[str, str]) -> dict[str, Any]:
         try:
             if given != "":
                 check(given)
-        except LiveSettingError as exc:
+        except ParameterError as exc:
             raise LaunchArgumentError(f"launch argument {name}: {exc}") from None
     return {"trajectory": trajectory, "lockstep": parse_bool("lockstep", values["lockstep"]),
             "namespace": values["namespace"].strip(), "params_file": params_file,

@@ -26,7 +26,6 @@ from typing import Any
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from wmr_control.base.spec import ParameterError
 from wmr_control.base.stop import as_process
 from wmr_control.nodes.parameters import Extra, ParamBinding
 from wmr_control.nodes.spin import run_node
@@ -40,7 +39,6 @@ from wmr_control.storage.bag import GRAPH_TOPICS, leading_stamp_ns, starts_with_
 from wmr_control.storage.live_view import (
     DEFAULT_PORT,
     LOCALHOST,
-    LiveSettingError,
     LiveView,
     LiveViewError,
     bind_address,
@@ -53,22 +51,12 @@ DISCOVERY_PERIOD_S = 0.2  # wall time between looks for new topics
 QUEUE_DEPTH = 10  # per topic: a view that falls behind drops the oldest samples
 
 
-def _checked(check: Any) -> Any:
-    """A live-view check whose refusal is a parameter's (ParamBinding reports it by name)."""
-    def as_parameter(value: Any) -> Any:
-        try:
-            return check(value)
-        except LiveSettingError as exc:
-            raise ParameterError(str(exc)) from None
-    return as_parameter
-
-
 GROUPS: dict = {}  # no numeric parameters
 EXTRAS = {
     "port": Extra(DEFAULT_PORT, "TCP port of the Foxglove WebSocket server (0: any free port, "
-                  "logged); read at start", _checked(port_number), read_only=True),
+                  "logged); read at start", port_number, read_only=True),
     "address": Extra(LOCALHOST, "address it listens on: 127.0.0.1 this machine only, 0.0.0.0 "
-                     "every interface; read at start", _checked(bind_address), read_only=True),
+                     "every interface; read at start", bind_address, read_only=True),
 }
 
 

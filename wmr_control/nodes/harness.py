@@ -165,10 +165,11 @@ LIVE_SUBSCRIBERS = {"odom": 1, "carrot": 1, "tracking_error": 1, "robot_descript
 BASE_LIVE_SUBSCRIBERS = {"odom": 1, "robot_description": 1}
 
 
-def add_live_view(graph: InProcessGraph, live: LiveOptions, values: Mapping[str, Any]
-                  ) -> FoxgloveBridge:
+def add_live_view(graph: InProcessGraph, live: LiveOptions, values: Mapping[str, Any],
+                  subscribers: Mapping[str, int]) -> FoxgloveBridge:
     """The Foxglove bridge and the markers beside ``graph`` (the robot's ``chassis.*`` from
-    ``values`` for the footprint); on the graph's time."""
+    ``values`` for the footprint), on the graph's time: :meth:`InProcessGraph.connect` waits
+    for their ``subscribers`` too, then calls ``live.ready``."""
     sim_time = [Parameter("use_sim_time", value=True)] if graph.simulated else []
     kw = graph.node_kwargs
     bridge = graph.add_beside(FoxgloveBridge(parameter_overrides=[
@@ -177,6 +178,9 @@ def add_live_view(graph: InProcessGraph, live: LiveOptions, values: Mapping[str,
     chassis = route_keys(values, {"markers": Route(kept=("chassis",))})["markers"]
     graph.add_beside(Markers(parameter_overrides=[
         *_as_parameters({"markers": chassis}, False)["markers"], *sim_time], **kw))
+    graph.extra_subscribers = dict(subscribers)
+    if live.ready is not None:
+        graph.connected.append(lambda: live.ready(bridge))
     return bridge
 
 
@@ -212,7 +216,8 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
     with InProcessGraph(args, namespace, simulated) as graph:
         kw = graph.node_kwargs
         # the view first: a port it cannot take ends the run before any node has started
-        bridge = add_live_view(graph, live, values) if live is not None else None
+        if live is not None:
+            add_live_view(graph, live, values, LIVE_SUBSCRIBERS)
         plant = graph.add(SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw))
         graph.add(Carrot(parameter_overrides=overrides["carrot"], **kw))
         graph.add(FblController(parameter_overrides=overrides["fbl_controller"], **kw))
@@ -231,11 +236,7 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
         topics = {t: n + extra for t, n in expected.items()}
         if simulated:  # the time sources of the three followers, and the lockstep carrot
             topics["/clock"] = 3 + (1 if lockstep else 0) + extra + (2 if live else 0)
-        if live is not None:
-            topics.update({t: topics.get(t, 0) + n for t, n in LIVE_SUBSCRIBERS.items()})
         graph.connect(plant, topics, "graph")
-        if bridge is not None and live is not None and live.ready is not None:
-            live.ready(bridge)
 
         def stop_recording() -> None:
             monitor.recording = False
@@ -274,6 +275,8 @@ class InProcessGraph:
         self.beside: list[Node] = []  # the nodes that only watch (the live view)
         self.executor: Any = None
         self._watchers: Watchers | None = None
+        self.extra_subscribers: dict[str, int] = {}  # the watchers' own, added in connect
+        self.connected: list[Callable[[], None]] = []  # called once connect has waited
         self.wall = 0.0  # wall seconds the graph ran (from the plant's release)
 
     def __enter__(self) -> InProcessGraph:
@@ -324,6 +327,8 @@ class InProcessGraph:
                 self.executor.add_node(node)
         if self.beside:
             self._watchers = Watchers(self.context, self.beside)
+        topics = {t: topics.get(t, 0) + self.extra_subscribers.get(t, 0)
+                  for t in {*topics, *self.extra_subscribers}}
         wanted = {plant.resolve_topic_name(t): n for t, n in topics.items()}
 
         def missing() -> list[str]:
@@ -337,6 +342,8 @@ class InProcessGraph:
                                    f"({', '.join(missing())})")
             self.executor.spin_once(timeout_sec=0.02)
         self.executor.spin_once(timeout_sec=SPIN_SLICE_S)
+        for call in self.connected:
+            call()
 
     @contextmanager
     def running(self, plant: SimPlant, pid: PidController, drain_s: float = 0.0,
@@ -487,7 +494,8 @@ def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
     simulated = lockstep or sim_clock
     with InProcessGraph(args, namespace, simulated) as graph:
         kw = graph.node_kwargs
-        bridge = add_live_view(graph, live, dict(values or {})) if live is not None else None
+        if live is not None:
+            add_live_view(graph, live, dict(values or {}), BASE_LIVE_SUBSCRIBERS)
         plant = graph.add(SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw))
         pid = graph.add(PidController(parameter_overrides=overrides["pid_controller"], **kw))
         graph.add(DiffDrive(parameter_overrides=overrides["diff_drive"], **kw))
@@ -495,12 +503,7 @@ def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
             check_lockstep_period(pid.get_parameter("period").value,
                                   plant.get_parameter("publish_rate").value)
         monitor = graph.add(PoseMonitor(**kw))
-        topics = {"joint_states": 2, "motor_voltage": 1, "odom": 1}
-        if live is not None:
-            topics.update({t: topics.get(t, 0) + n for t, n in BASE_LIVE_SUBSCRIBERS.items()})
-        graph.connect(plant, topics, "base")
-        if bridge is not None and live is not None and live.ready is not None:
-            live.ready(bridge)
+        graph.connect(plant, {"joint_states": 2, "motor_voltage": 1, "odom": 1}, "base")
         with graph.running(plant, pid):
             if graph.stop.signal is None:
                 plant.release()

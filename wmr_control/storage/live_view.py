@@ -17,6 +17,8 @@ from collections.abc import Callable, Iterable
 from functools import lru_cache
 from typing import Any
 
+from wmr_control.base.spec import ParameterError
+
 DEFAULT_PORT = 8765  # Foxglove's default for a WebSocket connection
 LOCALHOST = "127.0.0.1"  # served on this machine only unless an address is given
 SUBPROTOCOL = "foxglove.sdk.v1"  # what a client asks for (Foxglove's own app does)
@@ -26,22 +28,18 @@ class LiveViewError(Exception):
     """The server cannot start (the SDK missing, a port in use, a bad address): one line."""
 
 
-class LiveSettingError(ValueError):
-    """A port or an address no server can take (the message says why)."""
-
-
 def port_number(value: Any) -> int:
-    """A TCP port (0: any free one), else LiveSettingError."""
+    """A TCP port (0: any free one), else ParameterError."""
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 65535:
-        raise LiveSettingError(f"port must be an integer in 0..65535 (0: any free port), got "
+        raise ParameterError(f"port must be an integer in 0..65535 (0: any free port), got "
                                f"{value!r}")
     return value
 
 
 def bind_address(value: Any) -> str:
-    """A host name or address to listen on, else LiveSettingError."""
+    """A host name or address to listen on, else ParameterError."""
     if not isinstance(value, str) or not value.strip() or any(c.isspace() for c in value):
-        raise LiveSettingError(f"address must be a host name or an IP address (127.0.0.1: "
+        raise ParameterError(f"address must be a host name or an IP address (127.0.0.1: "
                                f"this machine only, 0.0.0.0: every interface), got {value!r}")
     return value
 
