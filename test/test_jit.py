@@ -101,19 +101,45 @@ def printed_by(code: str) -> list[str]:
 
 
 def test_a_process_that_runs_no_block_does_not_import_numba():
-    """Importing the package (every kernel defined) leaves numba out until a block runs; then
-    every kernel is numba's dispatcher wherever the package holds it."""
+    """Importing the package (every kernel defined) leaves numba out until a block runs; the
+    block that runs loads alone (its dispatcher wherever the package holds it), the others
+    when they run or at load_blocks."""
     code = ("import sys, wmr_control.cli.main, wmr_control.nodes.sim_plant\n"
             "print('numba' in sys.modules)\n"
+            "from wmr_control.base import jit\n"
             "from wmr_control.control import fbl\n"
             "from wmr_control.model import odometry, plant\n"
             "from wmr_control.sim import loop\n"
             "plant.wrap_angle(4.0)\n"
             "print('numba' in sys.modules)\n"
-            "print(type(odometry.wrap_angle).__name__, type(loop.fbl_kernel).__name__, "
-            "type(fbl.hypot).__name__)\n")
+            "print(type(odometry.wrap_angle).__name__, type(loop.fbl_kernel).__name__)\n"
+            "jit.load_blocks()\n"
+            "print(type(loop.fbl_kernel).__name__, type(fbl.hypot).__name__)\n")
     out = printed_by(code)
-    assert out == ["False", "True", "CPUDispatcher", "CPUDispatcher", "CPUDispatcher"]
+    assert out == ["False", "True", "CPUDispatcher", "Block", "CPUDispatcher", "CPUDispatcher"]
+
+
+def test_a_block_loaded_alone_compiles_with_its_callees_loaded_as_numba_types_them(tmp_path):
+    """Without a cache, a block called before load_blocks compiles; its callees (still Blocks
+    in their modules) load as numba asks for their types, and the answer is the callee's."""
+    (tmp_path / "pair.py").write_text(
+        "from wmr_control.base.jit import kernel\n"
+        "@kernel('(f8,)')\n"
+        "def outer(x):\n"
+        "    return inner(x) + 1.0\n"
+        "@kernel('(f8,)', inline=True)\n"
+        "def inner(x):\n"
+        "    return 2.0 * x\n"
+        "@kernel('(f8,)')\n"
+        "def unused(x):\n"
+        "    return x\n")
+    code = ("import pair\n"
+            "print(pair.outer(3.0), type(pair.inner).__name__, type(pair.unused).__name__)\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path]),
+           "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=120, check=True).stdout.split()
+    assert out == ["7.0", "CPUDispatcher", "Block"]
 
 
 def test_the_load_step_compiles_every_block_for_its_signature_and_nothing_later():

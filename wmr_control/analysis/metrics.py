@@ -34,84 +34,42 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from wmr_control.analysis.nearest import segment_distances, windowed_nearest
 from wmr_control.model.robot import RobotParams
 
-NEIGHBOURS = 8  # polyline vertices nearest a point whose segments are checked
-MAX_GAP = 0.01  # m: longer polyline segments are split (a sparse polyline's nearest vertex
-# need not end the nearest segment)
-MAX_DENSE_POINTS = 2_000_000
 CLOSED_M = 1e-9  # m: a polyline whose ends are this close is closed
-EXTENSION_M = 1.0  # m: how far the tangent lines reach behind the start and past the end
-
-
-def _densify(polyline: np.ndarray) -> np.ndarray:
-    """The polyline with segments longer than ``MAX_GAP`` split evenly (same geometry)."""
-    lengths = np.hypot(*np.diff(polyline, axis=0).T)
-    gap = max(MAX_GAP, float(np.sum(lengths)) / MAX_DENSE_POINTS)
-    parts = np.maximum(np.ceil(lengths / gap).astype(int), 1)
-    if np.all(parts == 1):
-        return polyline
-    pieces = [a + np.linspace(0.0, 1.0, k, endpoint=False)[:, None] * (b - a)
-              for a, b, k in zip(polyline[:-1], polyline[1:], parts, strict=True)]
-    return np.concatenate([*pieces, polyline[-1:]])
 
 
 def cross_track_distances(polyline: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Lateral distance from each point (m, 2) to the path, a polyline (n, 2) [m]: to the
     nearest segment, with the first segment extended backwards and the last forwards as
-    lines, so a robot behind the path's start (or past its end) is measured against the
-    path's tangent line there (its lateral offset), not as a distance to the end point."""
+    lines (up to ``nearest.EXTENSION_M``), so a robot behind the path's start (or past its
+    end) is measured against the path's tangent line there (its lateral offset), not as a
+    distance to the end point. A closed polyline has no such lines. Exact (every segment is a
+    candidate), in one compiled pass (``analysis.nearest``)."""
     polyline = np.asarray(polyline, dtype=float)
-    points = np.asarray(points, dtype=float)
+    points = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
     if len(polyline) > 1:  # repeated vertices carry no direction
         keep = np.concatenate(([True], np.any(np.diff(polyline, axis=0) != 0.0, axis=1)))
         polyline = polyline[keep]
     if len(polyline) == 1:  # a lone point has no lateral direction: no cross-track error
         return np.full(len(points), np.nan)
-    polyline = _densify(polyline)
-    n = len(polyline)
-    k_near = min(NEIGHBOURS, n)
-    from scipy.spatial import cKDTree  # here: scipy.spatial is 0.3 s of the import
-
-    _, nearest = cKDTree(polyline).query(points, k=k_near)
-    nearest = np.minimum(np.asarray(nearest).reshape(len(points), k_near), n - 1)
-    best = np.full(len(points), np.inf)
-    for j in range(k_near):
-        for offset in (-1, 0):  # the two segments at each near vertex
-            k = np.clip(nearest[:, j] + offset, 0, n - 2)
-            best = np.minimum(best, _to_segment(polyline[k], polyline[k + 1], points, 0.0, 1.0))
-    # The tangent lines behind the start and past the end (up to EXTENSION_M), for every point:
-    # their vertex need not be among the nearest (a path crossing its own start). A closed
-    # polyline has neither.
-    ends = () if float(np.hypot(*(polyline[0] - polyline[-1]))) <= CLOSED_M else (
-        (polyline[0], polyline[1], -math.inf, 0.0), (polyline[-2], polyline[-1], 1.0, math.inf))
-    for a, b, lo, hi in ends:
-        length = float(np.hypot(*(b - a)))
-        reach = EXTENSION_M / length
-        lo, hi = max(lo, -reach), min(hi, 1.0 + reach)
-        best = np.minimum(best, _to_segment(np.broadcast_to(a, points.shape),
-                                            np.broadcast_to(b, points.shape), points, lo, hi))
-    return best
-
-
-def _to_segment(a: np.ndarray, b: np.ndarray, points: np.ndarray, lo: float, hi: float
-                ) -> np.ndarray:
-    """Distance from each point to the line through a, b, its foot clipped to [lo, hi] in
-    units of b - a."""
-    ab = b - a
-    s = np.einsum("ij,ij->i", points - a, ab) / np.einsum("ij,ij->i", ab, ab)
-    foot = a + np.clip(s, lo, hi)[:, None] * ab
-    return np.hypot(*(points - foot).T)
+    closed = float(np.hypot(*(polyline[0] - polyline[-1]))) <= CLOSED_M
+    return segment_distances(np.ascontiguousarray(polyline), points, not closed)
 
 
 LAG_WINDOW_S = 3.0  # how far behind the carrot a projection onto the path is looked for
+LAG_CROWD = 16  # this many trace points from elsewhere nearer than the window's: no projection
 
 
 def along_path(series: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """(lag [m], heading error [rad]) of the robot against the carrot's trace: the arc length
     from the robot's projection on the path to the carrot, and the robot's heading against the
     path tangent there. The projection is searched among the trace points of the last
-    ``LAG_WINDOW_S`` (so a self-crossing path is not confused)."""
+    ``LAG_WINDOW_S`` (so a self-crossing path is not confused); where ``LAG_CROWD`` trace
+    points from outside that window are nearer than its nearest (the robot at a crossing, or
+    off the path beside a later part of it), none is taken: lag 0, the carrot's own tangent.
+    The nearest is exact (``analysis.nearest``, one compiled pass)."""
     t = np.asarray(series["t"], dtype=float)
     trace = np.column_stack([series["x_ref"], series["y_ref"]]).astype(float)
     robot = np.column_stack([series["x"], series["y"]]).astype(float)
@@ -127,18 +85,8 @@ def along_path(series: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray
     idx = np.maximum.accumulate(np.where(moving, np.arange(n), 0))
     tangent = tangent[idx]
     window = max(int(LAG_WINDOW_S / max(np.median(np.diff(t)), 1e-9)), 1)
-    k_near = min(16, n)
-    from scipy.spatial import cKDTree
-
-    _, cand = cKDTree(trace).query(robot, k=k_near)
-    cand = np.atleast_2d(cand)
-    found = cand < n  # cKDTree gives index n where it found no neighbour
-    cand = np.where(found, cand, 0)
-    own = np.arange(n)[:, None]
-    ok = found & (cand <= own) & (cand >= own - window)
-    dist = np.where(ok, np.hypot(*(trace[cand] - robot[:, None, :]).transpose(2, 0, 1)), np.inf)
-    best = np.where(np.isfinite(dist.min(axis=1)), cand[np.arange(n), dist.argmin(axis=1)],
-                    np.arange(n))
+    best = windowed_nearest(np.ascontiguousarray(trace), np.ascontiguousarray(robot), window,
+                            LAG_CROWD)
     lag = arc - arc[best]
     heading = np.abs(np.angle(np.exp(1j * (np.asarray(series["theta"], float) - tangent[best]))))
     return lag, heading
@@ -175,6 +123,9 @@ def metric_problem(name: str, duration: float, settle: float = SETTLE_S) -> str 
         return (f"{name} is measured from {settle:g} s on: undefined for a {duration:g} s run "
                 f"(a longer --duration, or a whole-run metric such as {whole})")
     return None
+
+
+FIGURE_SERIES = ("e_l", "e_theta", "ref_limited")  # what _path_figures reads of the series
 
 
 def _path_figures(series: Mapping[str, np.ndarray], xt: np.ndarray, lag: np.ndarray,
@@ -247,7 +198,7 @@ def tracking_metrics(series: Mapping[str, np.ndarray], robot: RobotParams,
     power = electrical_power(series, robot)
     t_tracked = np.asarray(tracked["t"], dtype=float)
     late = t_tracked >= (t[0] if len(t) else 0.0) + settle
-    settled = {k: np.asarray(v)[late] for k, v in tracked.items()}
+    settled = {k: np.asarray(tracked[k])[late] for k in FIGURE_SERIES if k in tracked}
     arrays = (xt, lag, heading, u_peak, ref_peak)
     return {
         "duration_s": float(t[-1] - t[0]) if len(t) else 0.0,

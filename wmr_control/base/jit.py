@@ -10,11 +10,14 @@ drift.
 :func:`load_blocks` is the one step that imports numba and compiles every block defined so far for
 its signature (numba's eager compilation) or loads its machine code from the cache, with stop
 signals held (``base.stop.held_stops``: LLVM calls back into Python, and a
-KeyboardInterrupt there was printed and dropped). The nodes call it as they are built, ``wmr``
-before a run, the sweep pool's fork server before it forks, and the set-up (``tools/venv.sh``,
-``colcon build``) through :mod:`wmr_control.sim.warm`, so that a fresh clone's first run finds
-a warm cache. A block called before anyone loaded them loads them all first; after the load,
-a new ``@kernel`` compiles at once. With explicit signatures nothing compiles later, at a call.
+KeyboardInterrupt there was printed and dropped). The nodes call it as they are built (no load
+at a first sample), the sweep pool's fork server before it forks, and the set-up
+(``tools/venv.sh``, ``colcon build``) through :mod:`wmr_control.sim.warm`, so that a fresh
+clone's first run finds a warm cache. A block called before that loads itself alone, with stops
+held too (``wmr simulate`` loads the few blocks its run calls: a cached block's machine code
+holds its callees'; compiling one loads each callee as numba types the call). After
+:func:`load_blocks` a new ``@kernel`` compiles at once. With explicit signatures nothing
+compiles later, at a call.
 
 The cache: machine code is written next to the source (``__pycache__`` of each subpackage, an
 editable install or a colcon install); where that directory is not writable numba falls back
@@ -96,8 +99,9 @@ def cache_files(numba: Any, fn: Callable[..., Any]) -> list[str]:
                   and version in n and n.endswith((".nbi", ".nbc")))
 
 
-def compile_kernel(fn: Callable[..., Any], signature: str) -> Any:
-    """numba's dispatcher of ``fn``, compiled for ``signature`` or loaded from its cache.
+def compile_kernel(fn: Callable[..., Any], signature: str, inline: bool = False) -> Any:
+    """numba's dispatcher of ``fn``, compiled for ``signature`` or loaded from its cache
+    (``inline``: a callee whose body compiled blocks take in, numba's ``inline="always"``).
 
     A cache file that cannot be loaded (numba forgives only a missing one: a truncated file
     raised an UnpicklingError at every later run) is removed and ``fn`` compiled again, with a
@@ -105,7 +109,7 @@ def compile_kernel(fn: Callable[..., Any], signature: str) -> Any:
     import numba
 
     def njit() -> Any:
-        return numba.njit(signature, cache=True)(fn)
+        return numba.njit(signature, cache=True, inline="always" if inline else "never")(fn)
 
     try:
         return njit()
@@ -131,17 +135,18 @@ class Block:
     dispatcher's attribute) before anyone loaded the blocks, it loads them all; after the
     load every module of the package holds the dispatcher in its place."""
 
-    def __init__(self, fn: Callable[..., Any], signature: str) -> None:
+    def __init__(self, fn: Callable[..., Any], signature: str, inline: bool) -> None:
         functools.update_wrapper(self, fn)
         self.fn = fn
         self.signature = signature
+        self.inline = inline
         self.dispatcher: Any = None
 
     def __call__(self, *args: Any) -> Any:
         return self._loaded()(*args)
 
     def __getattr__(self, name: str) -> Any:  # py_func, signatures, ...
-        if name in ("fn", "signature", "dispatcher") or name.startswith("__"):
+        if name in ("fn", "signature", "inline", "dispatcher") or name.startswith("__"):
             raise AttributeError(name)
         return getattr(self._loaded(), name)
 
@@ -149,9 +154,11 @@ class Block:
         if self.dispatcher is None:
             with _lock:  # another thread's load: wait for it
                 if self.dispatcher is None and _loading:  # a callee of the block being
-                    _compile(self)  # compiled, defined after it: now
+                    _compile(self)  # compiled (numba asks for its type): now
                 elif self.dispatcher is None:
-                    load_blocks()
+                    with held_stops():
+                        _check_cache()
+                        _compile(self)
         return self.dispatcher
 
 
@@ -174,9 +181,28 @@ def _rebind(block: Block) -> None:
 
 
 def _compile(block: Block) -> None:
-    block.dispatcher = compile_kernel(block.fn, block.signature)
+    """Load ``block`` (a cached block: its machine code alone, not its callees'; compiling it
+    loads each callee as numba types the call), as the one step with the loading flag set."""
+    global _loading
+    outer = _loading
+    _loading = True
+    try:
+        block.dispatcher = compile_kernel(block.fn, block.signature, block.inline)
+    finally:
+        _loading = outer
     _rebind(block)
     _pending.remove(block)
+
+
+_cache_checked = False
+
+
+def _check_cache() -> None:
+    """:func:`_drop_stale_cache` once per process, before the first block loads."""
+    global _cache_checked
+    if not _cache_checked:
+        _drop_stale_cache(PACKAGE_ROOT)
+        _cache_checked = True
 
 
 def load_blocks() -> None:
@@ -189,7 +215,7 @@ def load_blocks() -> None:
         with held_stops():
             _loading = True
             try:
-                _drop_stale_cache(PACKAGE_ROOT)
+                _check_cache()
                 while _pending:
                     _compile(_pending[0])
             finally:
@@ -197,19 +223,20 @@ def load_blocks() -> None:
             _loaded = True
 
 
-def kernel(signature: str) -> Callable[[F], F]:
+def kernel(signature: str, inline: bool = False) -> Callable[[F], F]:
     """``fn`` compiled (nopython, cached on disk) for ``signature``, its argument types in
     numba's notation (``"(f8, f8[::1], i8, b1)"``: float64, a C-contiguous float64 vector,
     int64, boolean); callable from Python and from other kernels once loaded
-    (:func:`load_blocks`)."""
+    (:func:`load_blocks`). ``inline``: the kernels that call it take in its body (a small
+    helper called in an inner loop with arrays: no call, no reference counting per call)."""
     def decorate(fn: F) -> F:
         with _lock:
             if not _loaded:
-                block = Block(fn, signature)
+                block = Block(fn, signature, inline)
                 _pending.append(block)
                 return cast(F, block)
             with held_stops():
-                return cast(F, compile_kernel(fn, signature))
+                return cast(F, compile_kernel(fn, signature, inline))
     return decorate
 
 

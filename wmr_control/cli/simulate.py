@@ -9,7 +9,6 @@ import sys
 from typing import Any
 
 from wmr_control.analysis.metrics import format_metrics
-from wmr_control.base.jit import load_blocks
 from wmr_control.cli.args import CliError, assignments, file_values, refuse_idle, voltages
 from wmr_control.cli.outputs import (
     check_outputs,
@@ -63,7 +62,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if not quiet:
         print(f"simulating {args.trajectory} for {duration:g} s ({args.plant} plant)",
               file=sys.stderr)
-    load_blocks()  # the one load step, with stops held (after the input was checked)
     with Progress(duration, "s", f"simulate {args.trajectory}", quiet=quiet) as bar:
         result = run_closed_loop(path, config, duration, None if quiet else bar.fraction)
     polyline = path.polyline(duration)
@@ -94,7 +92,6 @@ def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
     if max(abs(u_r), abs(u_l)) > supply:
         raise CliError(f"--open-loop voltages must lie within the supply of +-{supply:g} V "
                        f"(motor.supply_voltage), got {args.open_loop[:60]!r}")
-    load_blocks()
     result = run_open_loop(config, u_r, u_l, args.duration)
     s = result.series
     print(f"open loop u_r = {u_r:g} V, u_l = {u_l:g} V for {args.duration:g} s")

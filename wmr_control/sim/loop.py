@@ -241,7 +241,7 @@ def run_closed_loop(path: Path, config: LoopConfig, duration: float,
     if loop.compiled:
         _run_compiled(loop, data, every, progress)
         wall = time.perf_counter() - start
-        return RunResult({c: data[:, j] for j, c in enumerate(COLUMNS)}, loop.plant.energy, wall)
+        return RunResult(_columns(data), loop.plant.energy, wall)
     for k in range(steps):
         try:
             row = loop.step()
@@ -253,7 +253,14 @@ def run_closed_loop(path: Path, config: LoopConfig, duration: float,
         if progress is not None and k % every == every - 1:
             progress((k + 1) / steps)
     wall = time.perf_counter() - start
-    return RunResult({c: data[:, j] for j, c in enumerate(COLUMNS)}, loop.plant.energy, wall)
+    return RunResult(_columns(data), loop.plant.energy, wall)
+
+
+def _columns(data: np.ndarray) -> dict[str, np.ndarray]:
+    """The rows of a run as one contiguous array per column (``COLUMNS``): what the metrics
+    and the writers read column by column."""
+    by_column = np.ascontiguousarray(data.T)
+    return {c: by_column[j] for j, c in enumerate(COLUMNS)}
 
 
 # Why the compiled loop stopped (its second return value).
@@ -393,7 +400,7 @@ def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float, *
         data[k] = (k * period, s.pose.x, s.pose.y, s.pose.theta, nan, nan, nan, nan, nan, nan,
                    nan, nan, w_r, w_l, u_r, u_l, s.current_r, s.current_l, 0.0, 0.0)
         plant.advance(u_r, u_l, period)
-    return RunResult({c: data[:, j] for j, c in enumerate(COLUMNS)}, plant.energy,
+    return RunResult(_columns(data), plant.energy,
                      time.perf_counter() - start)
 
 

@@ -160,8 +160,8 @@ def _metric_columns() -> tuple[str, ...]:
 
 @functools.cache
 def metric_columns() -> tuple[str, ...]:
-    """The metric columns of a row, in order (computed once, when first asked: the metrics'
-    KD-tree costs scipy.spatial's import, which a command that runs nothing need not pay)."""
+    """The metric columns of a row, in order (computed once, when first asked: a metrics pass
+    loads its compiled blocks, which a command that runs nothing need not pay)."""
     return _metric_columns()
 
 
