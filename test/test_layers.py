@@ -220,6 +220,35 @@ def test_the_wmr_command_loads_no_ros_until_a_ros_command_runs():
     assert out == "[]"
 
 
+def test_the_command_line_is_built_without_numpy():
+    """``wmr --help`` and a usage error answer before numpy, the simulator or a bag reader
+    load: the parser is built from names (``cli.parser``), a subcommand imports what it runs."""
+    import subprocess
+
+    code = ("import sys\n"
+            "from wmr_control.cli.main import main\n"
+            "from wmr_control.cli.parser import build_parser\n"
+            "build_parser().format_help()\n"
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'numpy', 'yaml', 'numba', "
+            "'scipy', 'rosbags', 'matplotlib', 'rclpy'}))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"
+
+
+def test_the_names_the_command_line_offers_are_the_registries():
+    from wmr_control.control import CONTROLLER_NAMES
+    from wmr_control.control.outer_laws import CONTROLLERS
+    from wmr_control.paths import PATH_NAMES
+    from wmr_control.paths.reference import PATHS
+    from wmr_control.sim import FBL_VARIANTS
+    from wmr_control.sim.convergence import VARIANTS
+
+    assert PATH_NAMES == tuple(sorted(PATHS))
+    assert CONTROLLER_NAMES == tuple(sorted(CONTROLLERS))
+    assert FBL_VARIANTS == tuple(VARIANTS)
+
+
 def test_the_launch_files_imports_are_declared():
     """The installed launch file imports launch and launch_ros: package.xml names them."""
     _, _, keys = declared()

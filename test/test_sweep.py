@@ -194,6 +194,6 @@ def test_stop_pool_ends_the_running_runs() -> None:
 
 
 def test_the_default_metric_is_a_column():
-    from wmr_control.cli.sweep import DEFAULT_METRIC
+    from wmr_control.cli.parser import DEFAULT_METRIC
 
     assert DEFAULT_METRIC in METRIC_COLUMNS

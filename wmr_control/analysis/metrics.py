@@ -34,6 +34,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from wmr_control.analysis import SETTLE_S
 from wmr_control.analysis.nearest import segment_distances, windowed_nearest
 from wmr_control.model.robot import RobotParams
 
@@ -108,10 +109,6 @@ def carrot_trace(series: Mapping[str, np.ndarray]) -> np.ndarray:
         return pts
     moved = np.concatenate(([True], np.any(np.diff(pts, axis=0) != 0.0, axis=1)))
     return pts[moved]
-
-
-SETTLE_S = 2.0  # s: the "settled" figures leave out this much of the start (the carrot's
-# 1 s start ramp and the transient after it)
 
 
 def metric_problem(name: str, duration: float, settle: float = SETTLE_S) -> str | None:

@@ -1,6 +1,7 @@
 """Argument types and rules shared by the ``wmr`` subcommands and the ``record`` / ``replay``
-executables: one-line usage errors (exit 2), finite numbers within bounds, ``--set KEY=VALUE``
-and ``--params-file`` values, and the refusal of options that would do nothing."""
+executables: one-line usage errors (exit 2), finite numbers within bounds, seeds, ``--set
+KEY=VALUE`` and ``--params-file`` values, and the refusal of options that would do nothing.
+Nothing heavier than argparse is imported until a value is read (``wmr --help`` at once)."""
 
 from __future__ import annotations
 
@@ -8,14 +9,6 @@ import argparse
 import math
 from collections.abc import Sequence
 from typing import Any, NoReturn
-
-from wmr_control.model.robot import RobotParams
-from wmr_control.paths.reference import PATHS
-from wmr_control.sim.config import CONTROLLER_GROUPS
-from wmr_control.storage.params_files import (
-    parse_assignment,
-    read_ros_params,
-)
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -51,6 +44,8 @@ class CliError(ValueError):
 
 
 def assignments(items: Sequence[str]) -> dict[str, Any]:
+    from wmr_control.storage.params_files import parse_assignment  # YAML: when a key is given
+
     return dict(parse_assignment(item) for item in items)
 
 
@@ -60,7 +55,12 @@ def file_values(params_file: str | None) -> dict[str, Any]:
         return {}
     if not params_file:
         raise CliError("--params-file: empty file name")
-    ours = set(RobotParams.GROUPS) | set(CONTROLLER_GROUPS) | set(PATHS)
+    from wmr_control.model.robot import RobotParams
+    from wmr_control.paths import PATH_NAMES
+    from wmr_control.sim.config import CONTROLLER_GROUPS
+    from wmr_control.storage.params_files import read_ros_params
+
+    ours = set(RobotParams.GROUPS) | set(CONTROLLER_GROUPS) | set(PATH_NAMES)
     return {k: v for k, v in read_ros_params(params_file).items() if k.split(".", 1)[0] in ours}
 
 
@@ -96,3 +96,19 @@ def outputs(p: argparse.ArgumentParser, csv_help: str) -> None:
     p.add_argument("--csv", metavar="FILE", help=csv_help)
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
     p.add_argument("--plot", metavar="FILE", help="write the paper-style figure (PNG)")
+
+
+MAX_SEED = 2**64 - 1
+
+
+def seed(text: str) -> int:
+    """argparse type of every seed option: a whole number from 0 to 2**64 - 1 (what numpy's
+    generators take); argparse's error then names the option."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number, got {text[:40]!r}"
+                                         ) from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"a seed is from 0 to 2**64 - 1, got {text[:40]}")
+    return value

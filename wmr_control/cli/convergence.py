@@ -10,14 +10,13 @@ import io
 import math
 import os
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from wmr_control.base.jit import load_blocks
 from wmr_control.base.spec import ParameterError
-from wmr_control.control.outer_laws import CONTROLLERS
 from wmr_control.paths.reference import PATHS
 from wmr_control.sim.convergence import (
     LIMITED_SHARE,
@@ -195,34 +194,3 @@ def _extent(headings: Sequence[float], offsets: Sequence[float]) -> list[float]:
         step = (values[-1] - values[0]) / (len(values) - 1)
         return values[0] - step / 2, values[-1] + step / 2
     return [*edges(headings), *edges(offsets)]
-
-
-def add_command(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:
-    """The ``convergence`` subcommand of ``wmr``."""
-    p = sub.add_parser("convergence", help="region of attraction: does the loop converge from "
-                       "starts off the path? (exit status 1 if not)")
-    p.add_argument("--trajectory", action="append", choices=sorted(PATHS),
-                   help="a path (repeatable; default: every path)")
-    p.add_argument("--variant", action="append", choices=list(VARIANTS),
-                   help="the FBL law: paper, curvature (compensation) or chord (goal) "
-                   "(repeatable; default: all three)")
-    p.add_argument("--controller", choices=sorted(CONTROLLERS), default="fbl",
-                   help="outer loop (default fbl)")
-    p.add_argument("--headings", type=int, default=12,
-                   help="heading errors from -pi, evenly spaced (default 12: every 30 deg)")
-    p.add_argument("--offsets", default="-0.5:0.5:3", metavar="LO:HI:N",
-                   help="lateral offsets from the path's start [m] (default -0.5:0.5:3; a range "
-                   "from below zero with '=': --offsets=-1:1:9)")
-    p.add_argument("--along", default="0", metavar="LO:HI:N",
-                   help="distances ahead of the path's start along its tangent [m] "
-                   "(default 0)")
-    p.add_argument("--duration", type=float, default=60.0, help="seconds per run (default 60)")
-    p.add_argument("--window", type=float, default=10.0,
-                   help="the last seconds judged (default 10)")
-    p.add_argument("--workers", type=int, help="processes (default: every core)")
-    p.add_argument("--csv", metavar="FILE", help="one row per start")
-    p.add_argument("--json", metavar="FILE", help="the summary of every map")
-    p.add_argument("--plot", metavar="FILE", help="the maps as one figure (PNG)")
-    p.add_argument("--quiet", action="store_true", help="no start line")
-    common(p)
-    p.set_defaults(func=cmd_convergence)

@@ -14,14 +14,12 @@ from wmr_control.analysis.metrics import SETTLE_S
 from wmr_control.analysis.plots import plot_sweep
 from wmr_control.analysis.summary import format_summary, summary
 from wmr_control.base.jit import load_blocks
+from wmr_control.cli.parser import DEFAULT_METRIC
 from wmr_control.cli.progress import Progress
-from wmr_control.control.outer_laws import CONTROLLERS
-from wmr_control.paths.reference import PATHS
 from wmr_control.sim.pool import pool, stop_pool
 from wmr_control.sim.sweep import SweepError, SweepSpec, metric_columns, prepare, run_sweep
 from wmr_control.sim.sweep_spec import SpecError, parse_grid, parse_random, points
 
-DEFAULT_METRIC = "cross_track_rms_settled_m"  # one of sim.sweep.metric_columns() (tested)
 PROGRESS_FROM_RUNS = 8  # sweeps of at least this many runs report progress and an ETA
 
 
@@ -192,81 +190,3 @@ def cmd_tune(args: argparse.Namespace) -> int:
             "generations": result.generations, "wall_time_s": result.wall_time,
             "comparison": rows}))
     return 0
-
-
-MAX_SEED = 2**64 - 1
-
-
-def seed(text: str) -> int:
-    """argparse type of every seed option: a whole number from 0 to 2**64 - 1 (what numpy's
-    generators take); argparse's error then names the option."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"a seed is a whole number, got {text[:40]!r}"
-                                         ) from None
-    if not 0 <= value <= MAX_SEED:
-        raise argparse.ArgumentTypeError(f"a seed is from 0 to 2**64 - 1, got {text[:40]}")
-    return value
-
-
-def _run_options(p: argparse.ArgumentParser, common: Callable[[argparse.ArgumentParser], None]
-                 ) -> None:
-    p.add_argument("--trajectory", choices=sorted(PATHS), default="lemniscate")
-    p.add_argument("--duration", type=float, help="simulated seconds (default: the path's own)")
-    p.add_argument("--plant", choices=("dynamic", "kinematic"), default="dynamic")
-    p.add_argument("--controller", choices=sorted(CONTROLLERS), default="fbl")
-    p.add_argument("--workers", type=int, help="processes (default: every core)")
-    p.add_argument("--dask", metavar="ADDRESS",
-                   help="run on a Dask distributed scheduler (e.g. tcp://host:8786)")
-    p.add_argument("--dead-motor", choices=("right", "left"), help="fault: a motor gets 0 V")
-    p.add_argument("--drop-share", type=float, default=0.0, metavar="P",
-                   help="fault: this share of feedback samples and of commands is lost")
-    p.add_argument("--plant-set", action="append", default=[], metavar="KEY=VALUE",
-                   help="fault: a robot key of the plant only (the controllers keep the "
-                   "nominal model)")
-    p.add_argument("--fault-seed", type=seed, default=0, help="seed of the lost messages")
-    common(p)
-
-
-def add_commands(sub: Any, common: Callable[[argparse.ArgumentParser], None]) -> None:
-    """The ``sweep`` and ``tune`` subcommands of ``wmr``."""
-    p = sub.add_parser("sweep", help="many runs: a grid or a random sample over any keys")
-    _run_options(p, common)
-    p.add_argument("--grid", action="append", default=[], metavar="KEY=LO:HI:N",
-                   help="N values from LO to HI (repeatable: the grids multiply)")
-    p.add_argument("--random", action="append", default=[], metavar="KEY=DIST:A:B",
-                   help="normal:MEAN:STD, uniform:LO:HI or loguniform:LO:HI (repeatable)")
-    p.add_argument("--runs", type=int, help="draws with --random (default 100)")
-    p.add_argument("--settle", type=float, metavar="S",
-                   help=f"the _settled metrics start at S seconds (default {SETTLE_S:g}; starts "
-                   "off the path need longer: see wmr convergence)")
-    p.add_argument("--seed", type=seed, default=0, help="seed of the random sample")
-    p.add_argument("--metric", default=DEFAULT_METRIC,
-                   help=f"the metric of the summary and the figure (default {DEFAULT_METRIC})")
-    p.add_argument("--csv", metavar="FILE", help="one row per run, written as runs finish")
-    p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
-    p.add_argument("--plot", metavar="FILE", help="heat map (grid) or histograms (random)")
-    p.add_argument("--quiet", action="store_true", help="no progress")
-    p.set_defaults(func=cmd_sweep)
-
-    p = sub.add_parser("tune", help="optimise gains (differential evolution) on a path")
-    _run_options(p, common)
-    p.add_argument("--bounds", action="append", default=[], metavar="KEY=LO:HI",
-                   help="a gain to tune and its range (repeatable), e.g. fbl.k_l=-200:-5")
-    p.add_argument("--budget", type=int, default=200, help="at most this many runs")
-    p.add_argument("--popsize", type=int, default=5, help="population per tuned key")
-    p.add_argument("--seed", type=seed, default=0, help="the optimiser's seed")
-    p.add_argument("--holdout", choices=sorted(PATHS), help="the held-out path (default: mixed, "
-                   "or lemniscate when tuning on mixed)")
-    p.add_argument("--holdout-duration", type=float, help="its duration (default: its own)")
-    p.add_argument("--energy-weight", type=float, default=1e-7, metavar="M_PER_J")
-    p.add_argument("--saturation-weight", type=float, default=0.01, metavar="M")
-    p.add_argument("--diverge", type=float, default=0.5, metavar="M",
-                   help="a run with more cross-track is diverging (penalised)")
-    p.add_argument("--output", required=True, metavar="FILE", help="the tuned ROS params file")
-    p.add_argument("--json", metavar="FILE", help="write the result as JSON")
-    p.add_argument("--quiet", action="store_true", help="no progress")
-    p.set_defaults(func=cmd_tune)
-
-
