@@ -402,3 +402,10 @@ def test_cli_record_refuses_to_overwrite(tmp_path, capsys):
     assert wmr(["record", "-o", str(existing)]) == 2
     assert "exists already" in capsys.readouterr().err
     assert Path(existing / "metadata.yaml").exists()
+
+
+def test_the_bag_knows_the_type_of_every_signal_topic():
+    from wmr_control.analysis.series import SIGNAL_TOPICS
+    from wmr_control.storage.bag import RUN_TOPICS
+
+    assert tuple(RUN_TOPICS) == SIGNAL_TOPICS

@@ -19,7 +19,7 @@ from wmr_control.model.plant import (
     yaw_from_quaternion,
 )
 from wmr_control.model.robot import RobotParams
-from wmr_control.storage.bag import RUN_TOPICS, BagError, MessageStream, run_topics
+from wmr_control.storage.errors import BagError
 
 #: One row per inner-loop step (wheel speeds at the wheel [rad/s], voltages [V], currents [A]).
 COLUMNS = ("t", "x", "y", "theta", "x_ref", "y_ref", "vx_ref", "vy_ref", "e_l", "e_theta",
@@ -73,7 +73,7 @@ def _sample(topic: str, msg: Any, to_amps: float) -> tuple[str, tuple[float, ...
 #: The graph topics a run's series is made of (relative names).
 SIGNAL_TOPICS = ("odom", "carrot", "tracking_error", "wheel_speed_ref", "joint_states",
                  "motor_voltage")
-assert tuple(RUN_TOPICS) == SIGNAL_TOPICS  # the bag's types for each of them
+# (storage.bag.RUN_TOPICS holds the bag's type of each of them: tested equal)
 
 
 class SeriesBuilder:
@@ -164,6 +164,8 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
 def bag_series(path: str | Path, robot: RobotParams, namespace: str | None = None
                ) -> dict[str, np.ndarray]:
     """The run in a bag as the :data:`COLUMNS` time series (header stamps, not bag times)."""
+    from wmr_control.storage.bag import MessageStream, run_topics  # rosbags: when a bag is read
+
     topics = run_topics(path, namespace)
     by_topic = {v: k for k, v in topics.items()}
     to_amps = 1.0 / (robot.motor.gear_ratio * robot.motor.torque_constant)
