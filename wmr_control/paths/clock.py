@@ -13,6 +13,7 @@ turns the lead into path time.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -93,7 +94,17 @@ def time_ahead(path: Path, tau: float, distance: float, t_end: float) -> float:
     ``distance`` [m] from the point at ``tau``: the carrot's start ``lead`` ahead. A distance,
     not an arc length, so that ``e_l(0) = d - rho = 0`` exactly for ``lead = rho`` (the two
     differ by ``lead^3 kappa^2 / 24``: 1.3 um for 5 cm on a 2 m circle). Samples
-    ``LEAD_STEPS`` per lead at the path's peak speed, then bisection in the crossing step."""
+    ``LEAD_STEPS`` per lead at the path's peak speed (``sample_many``: the same numbers as
+    ``sample``), then bisection in the crossing step. Paths are frozen: the answer is kept (a
+    run asks twice, for its start pose and its carrot; a sweep's runs share it)."""
+    try:
+        hash(path)
+    except TypeError:  # a path with a list in it
+        return _time_ahead(path, tau, distance, t_end)
+    return _kept_time_ahead(path, tau, distance, t_end)
+
+
+def _time_ahead(path: Path, tau: float, distance: float, t_end: float) -> float:
     if distance <= 0.0 or tau >= t_end:
         return min(tau, t_end)
     x0, y0 = path.sample(tau)[1:3]
@@ -104,18 +115,25 @@ def time_ahead(path: Path, tau: float, distance: float, t_end: float) -> float:
 
     dt = distance / max(path.peak_speed, 1e-9) / LEAD_STEPS
     t = tau
-    for _ in range(100 * LEAD_STEPS):  # the carrot may be slower than its peak
-        t_next = min(t + dt, t_end)
-        if away(t_next) >= 0.0:
-            lo, hi = t, t_next
-            for _ in range(60):
-                mid = 0.5 * (lo + hi)
-                lo, hi = (lo, mid) if away(mid) >= 0.0 else (mid, hi)
-            return hi
-        t = t_next
+    for _ in range(100):  # the carrot may be slower than its peak
+        times = [t]
+        while len(times) <= LEAD_STEPS and times[-1] < t_end:  # the next steps, sampled at once
+            times.append(min(times[-1] + dt, t_end))
+        xy = path.sample_many(np.array(times[1:]))[:, :2].tolist()
+        for t_next, (x, y) in zip(times[1:], xy, strict=True):
+            if math.hypot(x - x0, y - y0) - distance >= 0.0:
+                lo, hi = t, t_next
+                for _ in range(60):
+                    mid = 0.5 * (lo + hi)
+                    lo, hi = (lo, mid) if away(mid) >= 0.0 else (mid, hi)
+                return hi
+            t = t_next
         if t >= t_end:
             break
     return t
+
+
+_kept_time_ahead = functools.lru_cache(maxsize=64)(_time_ahead)
 
 
 @kernel("(f8, f8)")

@@ -5,9 +5,10 @@ anything else, so that every worker it forks starts ready:
   one process per core, and OpenBLAS's own threads would spin on the same cores (measured with
   bench/sweep.py: a one-process sweep used 1.26 cores, and two workers ran 1.57x faster than
   one instead of 1.94x). Values the caller set are kept;
-* every compiled block loaded once, here (numba's import and its disk cache, ~1 s), instead of
-  in each worker (``sim.warm.warm_cache``), and a short run of the compiled
-  loop for the imports of a run. Forked workers inherit the machine code.
+* numba's import and set-up (~0.7 s) done once, here, and a short run of the compiled loop with
+  its metrics: the imports of a run and the blocks it calls, loaded from the disk cache. Forked
+  workers inherit them; a block only other runs call (another path's samples, another outer
+  law) loads in the worker that first calls it, in milliseconds.
 """
 
 import os
@@ -16,7 +17,5 @@ for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
 from wmr_control.sim.sweep import SweepSpec, run_point  # noqa: E402 - after the thread limits
-from wmr_control.sim.warm import warm_cache  # noqa: E402
 
-warm_cache()
 run_point(SweepSpec("line", duration=0.05), {})

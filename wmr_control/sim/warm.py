@@ -2,8 +2,7 @@
 
 The set-up runs it (``tools/venv.sh`` after installing, ``colcon build`` after its install
 step), so that a fresh clone's first ``wmr simulate`` or ``ros2 run wmr_control sim_plant``
-finds a warm cache instead of compiling for ~10 s; the sweep pool's fork server runs it before
-it forks its workers.
+finds a warm cache instead of compiling for ~10 s.
 """
 
 from __future__ import annotations
