@@ -10,8 +10,9 @@
   a slow client (subscribed to everything, reading nothing).
 * Lockstep throughput, simulated seconds per wall second: the four nodes in one process
   (``wmr bringup --lockstep``) and as four processes, and the rclpy floor of that graph
-  measured in the same run (:func:`lockstep_floor`: the same hops, no computation), also with
-  its monitor taking serialized messages as bringup's does (the stricter floor). The floor and
+  measured in the same run (:func:`lockstep_floor`: the same hops, no computation), also like
+  for like: every subscriber taking serialized messages as bringup's do (the nodes reading the
+  view of the fields they read, the monitor the bytes: the stricter floor). The floor and
   bringup runs alternate ``--repeat`` times (the shared machine's load changes from run to
   run): each run's ratio is printed, then the medians.
 
@@ -47,7 +48,7 @@ from tf2_msgs.msg import TFMessage
 
 from wmr_control.analysis.series import SIGNAL_TOPICS
 from wmr_control.nodes.harness import LiveOptions, run_bringup
-from wmr_control.nodes.messages import DATA_QOS, to_ns
+from wmr_control.nodes.messages import DATA_QOS, light, to_ns
 from wmr_control.nodes.spin import spin_in_slices
 
 NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller")
@@ -242,13 +243,16 @@ def _floor_messages() -> dict[str, Any]:
             "error": error, "tf": tf, "clock": Clock()}
 
 
-def lockstep_floor(seconds: float, rate: float = 200.0, raw_monitor: bool = False) -> float:
+def lockstep_floor(seconds: float, rate: float = 200.0, raw_monitor: bool = False,
+                   raw_nodes: bool = False) -> float:
     """Simulated seconds per wall second of the lockstep graph's hops alone: the same nodes
     (a plant, a carrot, the two controllers and the monitor) in one process on an
     EventsExecutor spun as bringup spins it, the same topics, message types, QoS and /clock
     time sources, each block answering a step as soon as both its inputs of that stamp are in,
     and no computation. ``raw_monitor``: the monitor takes the serialized messages (as
-    bringup's does) instead of rclpy messages."""
+    bringup's does) instead of rclpy messages. ``raw_nodes``: so do the plant, the carrot and
+    the controllers, each reading what bringup's read of them (``nodes.messages.light``: the
+    view of the fields), as bringup's nodes take their inputs."""
     context = rclpy.Context()
     rclpy.init(context=context)
     m = _floor_messages()
@@ -315,14 +319,20 @@ def lockstep_floor(seconds: float, rate: float = 200.0, raw_monitor: bool = Fals
         m["volts"].header.stamp = t
         volt_pub.publish(m["volts"])
 
-    plant.create_subscription(JointState, "motor_voltage", on_voltage, DATA_QOS)
+    def take(msg_type: type, topic: str, callback: Callable[[Any], None]) -> Callable[[Any], None]:
+        return light(msg_type, topic, callback, lambda *_: None) if raw_nodes else callback
+
+    def subscribe(node: Any, msg_type: type, topic: str, callback: Callable[[Any], None]) -> None:
+        node.create_subscription(msg_type, topic, take(msg_type, topic, callback), DATA_QOS,
+                                 raw=raw_nodes)
+
+    subscribe(plant, JointState, "motor_voltage", on_voltage)
     carrot.create_subscription(Clock, "/clock", on_clock, DATA_QOS)
-    carrot.create_subscription(Odometry, "odom", lambda msg: None, DATA_QOS)
-    fbl.create_subscription(Odometry, "odom", gate("fbl", 0, fbl_answer), DATA_QOS)
-    fbl.create_subscription(Odometry, "carrot", gate("fbl", 1, fbl_answer), DATA_QOS)
-    pid.create_subscription(JointState, "joint_states", gate("pid", 0, pid_answer), DATA_QOS)
-    pid.create_subscription(JointState, "wheel_speed_ref", gate("pid", 1, pid_answer),
-                            DATA_QOS)
+    subscribe(carrot, Odometry, "odom", lambda msg: None)
+    subscribe(fbl, Odometry, "odom", gate("fbl", 0, fbl_answer))
+    subscribe(fbl, Odometry, "carrot", gate("fbl", 1, fbl_answer))
+    subscribe(pid, JointState, "joint_states", gate("pid", 0, pid_answer))
+    subscribe(pid, JointState, "wheel_speed_ref", gate("pid", 1, pid_answer))
     types = {"odom": Odometry, "carrot": Odometry, "tracking_error": Vector3Stamped}
     for topic in SIGNAL_TOPICS:
         monitor.create_subscription(types.get(topic, JointState), topic, lambda msg: None,
@@ -398,19 +408,23 @@ def main() -> int:
     for k in range(max(args.repeat, 1)):
         floor = lockstep_floor(args.lockstep_seconds)
         raw = lockstep_floor(args.lockstep_seconds, raw_monitor=True)
+        same = lockstep_floor(args.lockstep_seconds, raw_monitor=True, raw_nodes=True)
         one = lockstep_one_process(args.lockstep_seconds)
-        runs.append((floor, raw, one, one / floor, one / raw))
-        print(f"  run {k + 1}: rclpy floor {floor:.2f} (monitor on serialized messages "
-              f"{raw:.2f}), wmr bringup --lockstep {one:.2f} = {100 * one / floor:.0f} % of "
-              f"the floor ({100 * one / raw:.0f} %)", flush=True)
-    floor, raw, one, ratio, raw_ratio = (float(np.median([r[i] for r in runs]))
-                                         for i in range(5))
+        runs.append((floor, raw, same, one, one / floor, one / raw, one / same))
+        print(f"  run {k + 1}: rclpy floor {floor:.2f}, with the monitor on serialized messages "
+              f"{raw:.2f}, like for like (every subscriber on serialized messages, as bringup's) "
+              f"{same:.2f}; wmr bringup --lockstep {one:.2f} = {100 * one / floor:.0f} %, "
+              f"{100 * one / raw:.0f} %, {100 * one / same:.0f} % of them", flush=True)
+    floor, raw, same, one, ratio, raw_ratio, same_ratio = (
+        float(np.median([r[i] for r in runs])) for i in range(7))
     print(f"  rclpy floor (same hops and message types, no computation, one process, "
-          f"EventsExecutor, 200 Hz): {floor:.1f}; with the monitor on serialized messages "
-          f"(as bringup's): {raw:.1f} (medians of {len(runs)})")
+          f"EventsExecutor, 200 Hz): {floor:.1f}; with the monitor on serialized messages: "
+          f"{raw:.1f}; like for like (the nodes and the monitor on serialized messages, as "
+          f"bringup's): {same:.1f} (medians of {len(runs)})")
     print(f"  one process (wmr bringup --lockstep): {one:.1f}; median ratio "
-          f"{100 * ratio:.0f} % of the floor ({100 * raw_ratio:.0f} % of the floor with the "
-          f"monitor on serialized messages); load average now "
+          f"{100 * ratio:.0f} % of the floor, {100 * raw_ratio:.0f} % with the monitor on "
+          f"serialized messages, {100 * same_ratio:.0f} % of the like-for-like floor; load "
+          f"average now "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if not args.lockstep_only:
         four = lockstep_four_processes(args.lockstep_seconds)

@@ -140,3 +140,27 @@ def test_bytes_cut_short_raise_value_error():
                 read(data[:cut])
     with pytest.raises(ValueError):  # a sequence announcing more elements than there are bytes
         read_joint_state(joints[:20] + b"\xff\xff\xff\x0f" + joints[24:])  # names
+
+
+def test_the_nodes_inputs_read_as_views_with_an_rclpy_stamp_and_garbage_is_rejected():
+    """The controllers' and the plant's subscriptions take serialized messages
+    (nodes.messages.light): a view of the fields, its stamp an rclpy Time (it goes into their
+    outgoing messages as is); bytes that are no such message are a logged rejection, never an
+    exception in the executor."""
+    from builtin_interfaces.msg import Time
+
+    from wmr_control.nodes.messages import light, read_message
+
+    odom = _odometry("odom", "base_link")
+    odom.header.stamp = Time(sec=12, nanosec=345)
+    view = read_message(serialize_message(odom), Odometry)
+    assert isinstance(view.header.stamp, Time) and view.header.stamp == odom.header.stamp
+    assert view.pose.pose.position.x == odom.pose.pose.position.x
+    assert view.twist.twist.angular.z == odom.twist.twist.angular.z
+    got, rejected = [], []
+    callback = light(Odometry, "odom", got.append, lambda topic, why: rejected.append((topic, why)))
+    callback(b"\x00\x01\x00\x00" + b"\xff" * 7)  # classic CDR, cut short
+    callback(b"not a message at all")
+    assert got == [] and rejected == [("odom", "not a nav_msgs/Odometry")] * 2
+    callback(serialize_message(odom))
+    assert len(got) == 1 and got[0].child_frame_id == "base_link"

@@ -58,6 +58,7 @@ from wmr_control.nodes.messages import (
     DATA_QOS,
     LATCHED_QOS,
     carrot_msg,
+    light,
     pose_of,
     to_ns,
     yaw_of,
@@ -125,7 +126,9 @@ class Carrot(Node):
         self.path_pub = self.create_publisher(PathMsg, "path", LATCHED_QOS)
         self.create_subscription(PathMsg, "plan", self._on_plan, DATA_QOS)
         self.robot: Pose | None = None  # the latest odom pose (for a goal)
-        self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
+        self.create_subscription(Odometry, "odom",
+                                 light(Odometry, "odom", self._on_odom, self.guard.reject),
+                                 DATA_QOS, raw=True)
         self.create_subscription(PoseStamped, "goal_pose", self._on_goal, DATA_QOS)
         self.goal_pub = self.create_publisher(Bool, "goal_reached", LATCHED_QOS)
         self.reached: bool | None = None

@@ -40,6 +40,7 @@ from wmr_control.nodes.inputs import CommandGuard, InputGuard, arrival_ns, odome
 from wmr_control.nodes.messages import (
     DATA_QOS,
     carrot_of,
+    light,
     pose_of,
     stamp_of,
     to_ns,
@@ -112,8 +113,12 @@ class FblController(Node):
         self._error_msg = Vector3Stamped()
         self.cmd_pub = (self.create_publisher(TwistStamped, "cmd_vel", DATA_QOS)
                         if s.publish_cmd_vel else None)
-        self.create_subscription(Odometry, "odom", self._on_odom, DATA_QOS)
-        self.create_subscription(Odometry, "carrot", self._on_carrot, DATA_QOS)
+        reject = self.guard.reject
+        self.create_subscription(Odometry, "odom", light(Odometry, "odom", self._on_odom, reject),
+                                 DATA_QOS, raw=True)
+        self.create_subscription(Odometry, "carrot",
+                                 light(Odometry, "carrot", self._on_carrot, reject), DATA_QOS,
+                                 raw=True)
         self.watchdog_timer = None
         if not s.lockstep:  # in lockstep time waits for us: nothing can go stale
             self.watchdog_timer = self.create_timer(0.5 * s.checks.input_timeout,

@@ -5,16 +5,20 @@ profiles of the graph's data and latched topics."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Quaternion
+from geometry_msgs.msg import Quaternion, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT, WheelPair
 from wmr_control.model.plant import Pose, yaw_from_quaternion
 from wmr_control.paths.reference import CarrotPoint
+from wmr_control.storage.cdr import read_joint_state, read_odometry, read_vector3_stamped
 
 WHEEL_JOINTS = (LEFT_JOINT, RIGHT_JOINT)
 
@@ -24,6 +28,50 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 
 
 # Messages ------------------------------------------------------------------------------------
+
+#: The types read straight from their bytes (``storage.cdr``): rclpy's full message costs
+#: ~70 us for an Odometry (two 36-double covariances, nine nested messages), the fields a node
+#: reads a few.
+LIGHT_READERS: dict[type, Callable[[bytes], Any]] = {
+    Odometry: read_odometry, JointState: read_joint_state, Vector3Stamped: read_vector3_stamped}
+
+
+def read_message(data: bytes, msg_type: type) -> Any | None:
+    """The message in ``data``: for the :data:`LIGHT_READERS` types a view with the message's
+    attribute names and its stamp an rclpy ``Time`` (it can go into an outgoing message as
+    is), else (another type, another encapsulation) rclpy's message; None for bytes that are
+    not one."""
+    read = LIGHT_READERS.get(msg_type)
+    if read is not None:
+        try:
+            view = read(data)
+        except ValueError:  # cut short: rclpy's own reader says what it makes of it
+            view = None
+        if view is not None:
+            stamp = view.header.stamp
+            view.header.stamp = Time(sec=stamp.sec, nanosec=stamp.nanosec)
+            return view
+    try:
+        return deserialize_message(data, msg_type)
+    except Exception:  # noqa: BLE001 - bytes that are not this type (rmw checks it, but still)
+        return None
+
+
+def light(msg_type: type, topic: str, callback: Callable[[Any], None],
+          reject: Callable[[str, str], None]) -> Callable[[bytes], None]:
+    """A raw subscription's callback (``create_subscription(..., raw=True)``) that hands
+    ``callback`` the message read by :func:`read_message`; bytes that are not a ``msg_type``
+    are rejected with a reason (``InputGuard.reject``), never an exception in the executor."""
+    name = f"{msg_type.__module__.split('.')[0]}/{msg_type.__name__}"
+
+    def on_bytes(data: bytes) -> None:
+        msg = read_message(data, msg_type)
+        if msg is None:
+            reject(topic, f"not a {name}")
+            return
+        callback(msg)
+
+    return on_bytes
 
 def to_ns(stamp: Time) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec

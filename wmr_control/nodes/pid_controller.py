@@ -33,7 +33,14 @@ from wmr_control.graph.validation import (
 )
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
 from wmr_control.nodes.inputs import CommandGuard, InputGuard, arrival_ns
-from wmr_control.nodes.messages import DATA_QOS, WHEEL_JOINTS, stamp_of, to_ns, wheel_msg
+from wmr_control.nodes.messages import (
+    DATA_QOS,
+    WHEEL_JOINTS,
+    light,
+    stamp_of,
+    to_ns,
+    wheel_msg,
+)
 from wmr_control.nodes.parameters import ROBOT_GROUPS, Extra, ParamBinding, robot_of
 from wmr_control.nodes.spin import run_node
 
@@ -75,8 +82,13 @@ class PidController(Node):
         self.gate: LockstepGate[JointState] = LockstepGate()
         self.voltage_pub = self.create_publisher(JointState, "motor_voltage", DATA_QOS)
         self._voltage_msg: JointState | None = None  # refilled by every computed answer
-        self.create_subscription(JointState, "wheel_speed_ref", self._on_reference, DATA_QOS)
-        self.create_subscription(JointState, "joint_states", self._on_joints, DATA_QOS)
+        reject = self.guard.reject
+        self.create_subscription(JointState, "wheel_speed_ref",
+                                 light(JointState, "wheel_speed_ref", self._on_reference, reject),
+                                 DATA_QOS, raw=True)
+        self.create_subscription(JointState, "joint_states",
+                                 light(JointState, "joint_states", self._on_joints, reject),
+                                 DATA_QOS, raw=True)
         self.watchdog_timer = None
         if not s.lockstep:  # in lockstep time waits for us: nothing can go stale
             self.watchdog_timer = self.create_timer(0.5 * s.checks.input_timeout,

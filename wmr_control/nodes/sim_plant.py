@@ -57,6 +57,7 @@ from wmr_control.nodes.inputs import InputGuard, pose_msg_problem
 from wmr_control.nodes.messages import (
     DATA_QOS,
     LATCHED_QOS,
+    light,
     set_yaw,
     stamp_of,
     to_ns,
@@ -146,7 +147,9 @@ class SimPlant(Node):
         # deserialized message each would starve the integration). Lockstep reads each one.
         self._latest_command: tuple[bytes, int] | None = None  # (serialized, arrival)
         if self.lockstep:
-            self.create_subscription(JointState, "motor_voltage", self._on_voltage, DATA_QOS)
+            self.create_subscription(JointState, "motor_voltage",
+                                     light(JointState, "motor_voltage", self._on_voltage,
+                                           self.guard.reject), DATA_QOS, raw=True)
         else:
             self.create_subscription(JointState, "motor_voltage", self._on_voltage_bytes,
                                      DATA_QOS, raw=True)
