@@ -89,19 +89,22 @@ def simulate_figures(repeats: int) -> None:
                                           "numba_cached": []}
         with tempfile.TemporaryDirectory() as cache:
             env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-            wall([sys.executable, "-c", FLOOR_NUMBA], env)  # its cache written
+            floor = Path(cache) / "floor.py"  # numba caches a function of a file only
+            floor.write_text(FLOOR_NUMBA)
+            wall([sys.executable, str(floor)], env)  # its cache written
             for _ in range(repeats):  # alternating: the machine's load changes from run to run
                 floors["command"].append(wall(run))
                 floors["python"].append(wall([sys.executable, "-c", "pass"]))
                 floors["numba"].append(wall([sys.executable, "-c", "import numba"]))
-                floors["numba_cached"].append(wall([sys.executable, "-c", FLOOR_NUMBA], env))
+                floors["numba_cached"].append(wall([sys.executable, str(floor)], env))
         phases = []
         for _ in range(repeats):
             start = time.perf_counter()
             text = subprocess.run([sys.executable, "-c", PHASES, out], check=True,
                                   capture_output=True, text=True).stdout
             total = time.perf_counter() - start
-            phases.append({**json.loads(text), "start": total - json.loads(text)["inside"]})
+            inside = json.loads(text.splitlines()[-1])  # after the command's own printout
+            phases.append({**inside, "start": total - inside["inside"]})
     m = {k: median(v) for k, v in floors.items()}
     print(f"1. wmr simulate --trajectory lemniscate --duration 360 --json F (warm), median of "
           f"{repeats}, alternating with its floors:")
@@ -111,11 +114,11 @@ def simulate_figures(repeats: int) -> None:
     print(f"   above that floor: {m['command'] - m['numba_cached']:.2f} s")
     p = {k: median([ph[k] for ph in phases]) for k in phases[0]}
     setup = p["run"] - p["loop"]
-    print(f"   inside one run (medians): interpreter start {p['start']:.2f} s, the command's "
-          f"imports {p['imports']:.2f} s, numba's import {p['numba_import']:.2f} s, numba's "
-          f"set-up and the run's blocks (first call) with the carrot's samples {setup:.2f} s, "
-          f"the loop {p['loop']:.3f} s, metrics {p['metrics']:.3f} s, printing and JSON "
-          f"{p['outputs']:.3f} s")
+    print(f"   inside one run (medians): interpreter start and exit {p['start']:.2f} s, the "
+          f"command's imports {p['imports']:.2f} s, numba's import {p['numba_import']:.2f} s, "
+          f"numba's set-up and the run's blocks (first call) with the carrot's samples "
+          f"{setup:.2f} s, the loop {p['loop']:.3f} s, metrics {p['metrics']:.3f} s, "
+          f"printing and JSON {p['outputs']:.3f} s")
 
 
 def help_figures(repeats: int) -> None:
