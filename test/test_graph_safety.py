@@ -371,6 +371,10 @@ def test_a_flood_of_bad_commands_does_not_stall_the_plant(context):
     finally:
         flood.kill()
         flood.wait()
+        # the last of the flood drained before the nodes go: a subscription destroyed while
+        # DDS still hands it samples crashed the process once in 5 loaded runs (SIGSEGV in
+        # destroy_node, rclpy's events executor; ros2/rclpy#1644's pattern)
+        spin_until(ex, lambda: False, timeout=0.5)
         let_go(ex, plant, probe)
 
 

@@ -246,3 +246,33 @@ def test_the_cache_is_dropped_when_any_kernel_module_changes(tmp_path):
     (tmp_path / "law.py").write_text("@kernel\ndef f(x): return 2 * x\n")
     jit._drop_stale_cache(str(tmp_path))
     assert not any(f.exists() for f in files)
+
+
+def test_a_runs_wall_time_holds_no_block_load():
+    """A run loads the blocks it calls before its clock starts (a block loads at its first
+    call): its wall time, and the real-time factor wmr simulate prints, are the run's, also on
+    a cold cache. Checked in a fresh process, on the compiled loop and step by step."""
+    code = ("import time\n"
+            "from wmr_control.base import jit\n"
+            "from wmr_control.paths.reference import make_path\n"
+            "from wmr_control.sim import loop\n"
+            "from wmr_control.sim.config import loop_config\n"
+            "state = {'timing': False, 'loads': []}\n"
+            "class Clock:\n"
+            "    @staticmethod\n"
+            "    def perf_counter():\n"
+            "        state['timing'] = not state['timing']\n"
+            "        return time.perf_counter()\n"
+            "loop.time = Clock\n"
+            "compile_kernel = jit.compile_kernel\n"
+            "def traced(fn, *args):\n"
+            "    if state['timing']:\n"
+            "        state['loads'].append(fn.__name__)\n"
+            "    return compile_kernel(fn, *args)\n"
+            "jit.compile_kernel = traced\n"
+            "for controller in ('fbl', 'kanayama'):\n"
+            "    loop.run_closed_loop(make_path('circle'), loop_config({}, controller=controller),"
+            " 0.2)\n"
+            "loop.run_open_loop(loop_config({}), 1.0, 1.0, 0.2)\n"
+            "print(state['loads'], state['timing'])\n")
+    assert printed_by(code) == ["[]", "False"]

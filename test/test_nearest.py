@@ -47,6 +47,29 @@ def test_segment_distances_are_the_nearest_of_every_segment(step):
                                         abs=1e-12, rel=1e-12)
 
 
+def test_a_two_vertex_path_is_measured_against_its_line_past_both_ends():
+    """One long segment: its first segment is its last; a point past the end, more than a
+    metre from the start, is measured against the tangent line there (a review found the
+    line skipped for want of the right end vertex)."""
+    rng = np.random.default_rng(13)
+    for _ in range(50):
+        a = rng.normal(size=2) * 5
+        poly = np.ascontiguousarray([a, a + rng.normal(size=2) * rng.choice([0.5, 10, 100])])
+        t = rng.uniform(-0.5, 1.5, 40)
+        pts = np.ascontiguousarray(poly[0] + t[:, None] * (poly[1] - poly[0])
+                                   + rng.normal(size=(40, 2)) * 0.3)
+        got = nearest.segment_distances(poly, pts, True)
+        assert got == pytest.approx(brute_segment_distances(poly, pts, True), abs=1e-12)
+    poly = np.ascontiguousarray([[0.0, 0.0], [10.0, 0.0]])
+    assert nearest.segment_distances(poly, np.ascontiguousarray([[10.5, 0.3]]), True)[0] == (
+        pytest.approx(0.3))
+
+
+def test_a_path_that_is_not_finite_is_refused():
+    with pytest.raises(ValueError, match="finite"):
+        cross_track_distances(np.array([[0.0, 0.0], [math.nan, 1.0]]), np.zeros((1, 2)))
+
+
 def test_a_path_driven_eight_times_over_itself():
     """Laps that coincide (the lemniscate's eight cycles): many near-equal candidates."""
     t = np.linspace(0, 8 * 2 * np.pi, 20000)

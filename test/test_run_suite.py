@@ -43,3 +43,28 @@ def test_zero_workers_is_one_plain_run(passes, monkeypatch):
     statuses.append(3)
     monkeypatch.setenv("WMR_TEST_WORKERS", "0")
     assert run_suite.main(["-m", "core"]) == 3 and calls == [["-m", "core"]]
+
+
+@pytest.mark.parametrize("given", [["-mcore"], ["-m", "core"]])
+def test_every_form_of_the_marks_reaches_both_passes(passes, given):
+    calls, statuses = passes
+    statuses += [0, 0]
+    run_suite.main(given)
+    assert "(core) and not realtime" in calls[0] and "(core) and realtime" in calls[1]
+    assert all(a not in c for c in calls for a in given if a != "-m")
+
+
+def test_workers_and_reports_given_go_where_they_belong(passes):
+    calls, statuses = passes
+    statuses += [0, 0]
+    run_suite.main(["-n", "3", "--dist=load", "--junit-xml", "out.v2/run.xml", "-x"])
+    first, second = calls
+    assert first[:4] == ["-n", "3", "--dist", "load"] and "--junitxml=out.v2/run.xml" in first
+    assert "-n" not in second and "--dist" not in second and "-x" in second
+    assert "--junitxml=out.v2/run.realtime.xml" in second
+
+
+def test_an_interrupted_first_pass_ends_the_run(passes):
+    calls, statuses = passes
+    statuses += [2, 0]
+    assert run_suite.main([]) == 2 and len(calls) == 1

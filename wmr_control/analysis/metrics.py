@@ -50,6 +50,8 @@ def cross_track_distances(polyline: np.ndarray, points: np.ndarray) -> np.ndarra
     candidate), in one compiled pass (``analysis.nearest``)."""
     polyline = np.asarray(polyline, dtype=float)
     points = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
+    if not np.all(np.isfinite(polyline)):
+        raise ValueError("cross_track_distances: the path's vertices must be finite")
     if len(polyline) > 1:  # repeated vertices carry no direction
         keep = np.concatenate(([True], np.any(np.diff(polyline, axis=0) != 0.0, axis=1)))
         polyline = polyline[keep]

@@ -20,7 +20,7 @@ import numpy as np
 from wmr_control.base.jit import kernel
 
 LEAF = 8  # items per box
-GRID_CELLS = 1 << 20  # at most this many grid cells
+GRID_CELLS = 1 << 20  # about this many grid cells at most (1025 x 1025)
 QUERY_CELLS = 36  # a query needing more cells than this walks the tree instead
 EXTENSION_M = 1.0  # m: how far the tangent lines reach behind the start and past the end
 
@@ -78,8 +78,8 @@ def _box_cells(meta: np.ndarray, boxes: np.ndarray, v: int) -> tuple[int, int, i
 def box_grid(boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The tree's leaf boxes in a uniform grid: (meta, starts, members), ``meta`` = (x0, y0,
     cell size, columns, rows); the leaves overlapping cell ``c`` (row-major) are
-    ``members[starts[c]:starts[c + 1]]``. Cells are about a leaf box's size (at most
-    ``GRID_CELLS`` of them)."""
+    ``members[starts[c]:starts[c + 1]]``. A cell's side is twice a leaf box's mean extent
+    (at most ``sqrt(GRID_CELLS) + 1`` cells a side)."""
     size = len(boxes) // 2
     x0, y0, x1, y1 = boxes[1, 0], boxes[1, 1], boxes[1, 2], boxes[1, 3]
     extent, used = 0.0, 0
@@ -250,11 +250,12 @@ def segment_distances(polyline: np.ndarray, points: np.ndarray, extended: bool) 
         fx, fy = segment_foot(polyline[i, 0], polyline[i, 1], polyline[i + 1, 0],
                               polyline[i + 1, 1], x, y, 0.0, 1.0)
         best = math.hypot(x - fx, y - fy)
-        if extended:
-            for a, b, lo, hi in ((0, 1, -math.inf, 0.0), (n - 2, n - 1, 1.0, math.inf)):
+        if extended:  # (segment start, its end, the end vertex, the parameter's range)
+            for a, b, end, lo, hi in ((0, 1, 0, -math.inf, 0.0),
+                                      (n - 2, n - 1, n - 1, 1.0, math.inf)):
                 ax, ay, bx, by = polyline[a, 0], polyline[a, 1], polyline[b, 0], polyline[b, 1]
-                end_x, end_y = (ax, ay) if a == 0 else (bx, by)
-                if (x - end_x) ** 2 + (y - end_y) ** 2 > (best + EXTENSION_M) ** 2:
+                if ((x - polyline[end, 0]) ** 2 + (y - polyline[end, 1]) ** 2
+                        > (best + EXTENSION_M) ** 2):
                     continue  # the line's piece lies within EXTENSION_M of the end
                 reach = EXTENSION_M / math.hypot(bx - ax, by - ay)
                 fx, fy = segment_foot(ax, ay, bx, by, x, y, max(lo, -reach),

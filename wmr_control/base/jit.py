@@ -1,5 +1,5 @@
-"""The compiled blocks: numba's ``njit`` for an explicit signature, cached on disk, loaded in
-one step.
+"""The compiled blocks: numba's ``njit`` for an explicit signature, cached on disk, loaded all at
+once or each at its first call.
 
 Each block of the loop (the plant's step, the FBL law, the PID, the paths' samples) is written
 once, as a ``@kernel(signature)`` function; the Python classes the nodes use (``DynamicPlant``,
@@ -7,7 +7,7 @@ once, as a ``@kernel(signature)`` function; the Python classes the nodes use (``
 ``sim.loop.run_closed_loop``'s compiled loop calls them too. No fast twin exists that could
 drift.
 
-:func:`load_blocks` is the one step that imports numba and compiles every block defined so far for
+:func:`load_blocks` imports numba and compiles every block defined so far for
 its signature (numba's eager compilation) or loads its machine code from the cache, with stop
 signals held (``base.stop.held_stops``: LLVM calls back into Python, and a
 KeyboardInterrupt there was printed and dropped). The nodes call it as they are built (no load
@@ -131,9 +131,9 @@ def compile_kernel(fn: Callable[..., Any], signature: str, inline: bool = False)
 
 
 class Block:
-    """A kernel before :func:`load_blocks`: its function and signature. Called (or asked for a
-    dispatcher's attribute) before anyone loaded the blocks, it loads them all; after the
-    load every module of the package holds the dispatcher in its place."""
+    """A kernel before it is loaded: its function and signature. Called (or asked for a
+    dispatcher's attribute) before :func:`load_blocks`, it loads itself alone; after that every
+    module of the package holds the dispatcher in its place."""
 
     def __init__(self, fn: Callable[..., Any], signature: str, inline: bool) -> None:
         functools.update_wrapper(self, fn)
@@ -223,6 +223,14 @@ def load_blocks() -> None:
             _loaded = True
 
 
+def ensure_loaded(*blocks: Any) -> None:
+    """Load these blocks now if they are not yet (a run loads what it calls before its clock
+    starts, so that its wall time is the run's)."""
+    for block in blocks:
+        if isinstance(block, Block):
+            block._loaded()
+
+
 def kernel(signature: str, inline: bool = False) -> Callable[[F], F]:
     """``fn`` compiled (nopython, cached on disk) for ``signature``, its argument types in
     numba's notation (``"(f8, f8[::1], i8, b1)"``: float64, a C-contiguous float64 vector,
@@ -277,8 +285,10 @@ def _drop_stale_cache(root: str) -> None:
                     if name.endswith((".nbi", ".nbc")):
                         os.remove(os.path.join(folder, name))
         os.makedirs(os.path.dirname(stamp), exist_ok=True)
-        with open(stamp, "w", encoding="ascii") as f:
+        fresh = f"{stamp}.{os.getpid()}"  # whole or not at all: another process may read it
+        with open(fresh, "w", encoding="ascii") as f:
             f.write(digest + "\n")
+        os.replace(fresh, stamp)
     except OSError:
         pass  # a read-only install: its files do not change either
 

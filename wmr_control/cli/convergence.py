@@ -89,7 +89,7 @@ def cmd_convergence(args: argparse.Namespace) -> int:
     results: list[Result] = []
     failed = 0
     for trajectory, variant, spec in specs:
-        load_blocks()  # here, not in each worker's first run (the pool loads its own)
+        load_blocks()  # here, not in each worker's first run (the pool's server loads a run's)
         reference, starts = run_map(spec, args.workers)
         results.append((trajectory, variant, reference, starts))
         failed += sum(not r.converged for r in starts)

@@ -10,6 +10,7 @@ from collections.abc import Callable
 from typing import Any
 
 from wmr_control.analysis import SETTLE_S
+from wmr_control.base.stop import held_stops
 from wmr_control.cli.animate import add_command as add_animate
 from wmr_control.cli.args import OneLineParser, outputs, seed
 from wmr_control.cli.paper import add_command as add_paper
@@ -23,9 +24,13 @@ DEFAULT_METRIC = "cross_track_rms_settled_m"  # one of sim.sweep.metric_columns(
 
 def lazy(module: str, name: str) -> Callable[[argparse.Namespace], int]:
     """A subcommand whose module is imported only when it runs (``wmr params`` loads no bag
-    reader, no simulator, no metrics)."""
+    reader, no simulator, no metrics). The import holds stop signals (``base.stop``): a Ctrl-C
+    inside an extension module's initialisation (numpy's) was turned into an ImportError with
+    a traceback; held, it ends the command as one a moment later does (exit 130)."""
     def run(args: argparse.Namespace) -> int:
-        return getattr(importlib.import_module(f"wmr_control.cli.{module}"), name)(args)
+        with held_stops():
+            command = getattr(importlib.import_module(f"wmr_control.cli.{module}"), name)
+        return command(args)
     return run
 
 

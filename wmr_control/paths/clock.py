@@ -133,7 +133,7 @@ def _time_ahead(path: Path, tau: float, distance: float, t_end: float) -> float:
     return t
 
 
-_kept_time_ahead = functools.lru_cache(maxsize=64)(_time_ahead)
+_kept_time_ahead = functools.lru_cache(maxsize=8)(_time_ahead)  # a few paths: plans are big
 
 
 @kernel("(f8, f8)")

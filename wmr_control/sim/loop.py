@@ -26,7 +26,7 @@ import numpy as np
 from wmr_control.analysis.metrics import tracking_metrics
 from wmr_control.analysis.series import COLUMNS
 from wmr_control.base.as_printed import AsPrinted
-from wmr_control.base.jit import kernel
+from wmr_control.base.jit import ensure_loaded, kernel, load_blocks
 from wmr_control.base.spec import (
     ParameterError,
     ratio,
@@ -236,6 +236,11 @@ def run_closed_loop(path: Path, config: LoopConfig, duration: float,
     loop = ClosedLoop(path, config, faults, as_printed)
     steps = int(round(duration / config.pid.period)) + 1
     data = np.empty((steps, len(COLUMNS)))
+    if loop.compiled:  # the blocks the run calls, loaded before its clock starts
+        carrots_at(path, np.zeros(1), loop.lead_time, config.initial.ramp, loop.corners)
+        ensure_loaded(fbl_dynamic_loop)
+    else:  # a run step by step calls many
+        load_blocks()
     start = time.perf_counter()
     every = max(steps // 10, 1)
     if loop.compiled:
@@ -390,6 +395,7 @@ def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float, *
     period = config.pid.period
     steps = int(round(duration / period)) + 1
     data = np.empty((steps, len(COLUMNS)))
+    load_blocks()  # before the clock starts
     start = time.perf_counter()
     nan = math.nan
     for k in range(steps):
