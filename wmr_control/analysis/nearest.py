@@ -265,6 +265,17 @@ def segment_distances(polyline: np.ndarray, points: np.ndarray, extended: bool) 
     return out
 
 
+@kernel("(f8[:, ::1], i8[:, ::1], i8, f8, f8, f8, i8, i8)", inline=True)
+def _count_leaf(points: np.ndarray, spans: np.ndarray, v: int, x: float, y: float,
+                limit: float, lo: int, hi: int) -> int:
+    """How many vertices of leaf ``v`` outside ``lo..hi`` lie nearer (x, y) than ``limit``."""
+    count = 0
+    for i in range(spans[v, 0], spans[v, 1] + 1):
+        if (i < lo or i > hi) and _item_distance2(points, 0, i, x, y) < limit:
+            count += 1
+    return count
+
+
 @kernel("(f8[:, ::1], f8[:, ::1], i8[:, ::1], f8[::1], i8[::1], i8[::1], f8, f8, f8, i8, i8, "
         "i8, i8[::1])")
 def _count_nearer(points: np.ndarray, boxes: np.ndarray, spans: np.ndarray, meta: np.ndarray,
@@ -287,9 +298,7 @@ def _count_nearer(points: np.ndarray, boxes: np.ndarray, spans: np.ndarray, meta
                             or (spans[v, 0] >= lo and spans[v, 1] <= hi)
                             or _box_distance2(boxes, v, x, y) >= limit):
                         continue
-                    for i in range(spans[v, 0], spans[v, 1] + 1):
-                        if (i < lo or i > hi) and _item_distance2(points, 0, i, x, y) < limit:
-                            count += 1
+                    count += _count_leaf(points, spans, v, x, y, limit, lo, hi)
                     if count >= enough:
                         return enough
         return count
@@ -303,9 +312,7 @@ def _count_nearer(points: np.ndarray, boxes: np.ndarray, spans: np.ndarray, meta
                 or (spans[v, 0] >= lo and spans[v, 1] <= hi)):
             continue
         if v >= size:
-            for i in range(spans[v, 0], spans[v, 1] + 1):
-                if (i < lo or i > hi) and _item_distance2(points, 0, i, x, y) < limit:
-                    count += 1
+            count += _count_leaf(points, spans, v, x, y, limit, lo, hi)
             continue
         stack[top + 1] = 2 * v
         stack[top + 2] = 2 * v + 1

@@ -26,7 +26,6 @@ from nav_msgs.msg import Odometry
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
@@ -41,7 +40,7 @@ from wmr_control.nodes.diff_drive import DiffDrive
 from wmr_control.nodes.fbl_controller import FblController
 from wmr_control.nodes.foxglove_bridge import FoxgloveBridge
 from wmr_control.nodes.markers import Markers
-from wmr_control.nodes.messages import DATA_QOS, pose_of, to_ns
+from wmr_control.nodes.messages import DATA_QOS, pose_of, read_message, to_ns
 from wmr_control.nodes.pid_controller import PidController
 from wmr_control.nodes.record import Recorder
 from wmr_control.nodes.sim_plant import SimPlant
@@ -49,7 +48,6 @@ from wmr_control.nodes.spin import SPIN_SLICE_S, spin_in_slices
 from wmr_control.paths.reference import make_path
 from wmr_control.sim.config import loop_config
 from wmr_control.storage.bag import BagError
-from wmr_control.storage.cdr import read_joint_state, read_odometry, read_vector3_stamped
 from wmr_control.storage.live_view import DEFAULT_PORT, LOCALHOST
 
 N = TypeVar("N", bound=Node)
@@ -128,23 +126,13 @@ class Monitor(Node):
 
     def _recorder_for(self, topic: str, msg_type: type, to_amps: float
                       ) -> Callable[[bytes], None]:
-        read = CDR_READERS[msg_type]
-
         def record(data: bytes) -> None:
             if self.recording:
-                try:
-                    msg = read(data)
-                except ValueError:
-                    msg = None
-                if msg is None:  # not classic CDR (or cut short): the usual way
-                    msg = deserialize_message(data, msg_type)
-                self.builder.add_message(topic, msg, to_amps)
+                msg = read_message(data, msg_type, rclpy_stamp=False)
+                if msg is not None:  # bytes that are no such message are no sample
+                    self.builder.add_message(topic, msg, to_amps)
 
         return record
-
-
-CDR_READERS: dict[type, Callable[[bytes], Any]] = {
-    Odometry: read_odometry, JointState: read_joint_state, Vector3Stamped: read_vector3_stamped}
 
 
 @dataclass(frozen=True)

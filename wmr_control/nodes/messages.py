@@ -36,11 +36,11 @@ LIGHT_READERS: dict[type, Callable[[bytes], Any]] = {
     Odometry: read_odometry, JointState: read_joint_state, Vector3Stamped: read_vector3_stamped}
 
 
-def read_message(data: bytes, msg_type: type) -> Any | None:
+def read_message(data: bytes, msg_type: type, rclpy_stamp: bool = True) -> Any | None:
     """The message in ``data``: for the :data:`LIGHT_READERS` types a view with the message's
-    attribute names and its stamp an rclpy ``Time`` (it can go into an outgoing message as
-    is), else (another type, another encapsulation) rclpy's message; None for bytes that are
-    not one."""
+    attribute names and (``rclpy_stamp``) its stamp an rclpy ``Time``, so that it can go into
+    an outgoing message as is; else (another type, another encapsulation) rclpy's message;
+    None for bytes that are not one."""
     read = LIGHT_READERS.get(msg_type)
     if read is not None:
         try:
@@ -48,8 +48,9 @@ def read_message(data: bytes, msg_type: type) -> Any | None:
         except ValueError:  # cut short: rclpy's own reader says what it makes of it
             view = None
         if view is not None:
-            stamp = view.header.stamp
-            view.header.stamp = Time(sec=stamp.sec, nanosec=stamp.nanosec)
+            if rclpy_stamp:
+                stamp = view.header.stamp
+                view.header.stamp = Time(sec=stamp.sec, nanosec=stamp.nanosec)
             return view
     try:
         return deserialize_message(data, msg_type)

@@ -27,7 +27,6 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -58,6 +57,7 @@ from wmr_control.nodes.messages import (
     DATA_QOS,
     LATCHED_QOS,
     light,
+    read_message,
     set_yaw,
     stamp_of,
     to_ns,
@@ -287,9 +287,8 @@ class SimPlant(Node):
             return
         data, arrival = self._latest_command
         self._latest_command = None
-        try:
-            msg = deserialize_message(data, JointState)
-        except Exception:  # bytes that are not a JointState (rmw checks the type, but still)
+        msg = read_message(data, JointState)
+        if msg is None:  # bytes that are not a JointState (rmw checks the type, but still)
             self.guard.reject("motor_voltage", "not a sensor_msgs/JointState")
             return
         volts = self._valid_voltage(msg)

@@ -109,9 +109,8 @@ def _time_ahead(path: Path, tau: float, distance: float, t_end: float) -> float:
         return min(tau, t_end)
     x0, y0 = path.sample(tau)[1:3]
 
-    def away(t: float) -> float:
-        c = path.sample(t)
-        return math.hypot(c.x - x0, c.y - y0) - distance
+    def reached(x: float, y: float) -> bool:
+        return math.hypot(x - x0, y - y0) - distance >= 0.0
 
     dt = distance / max(path.peak_speed, 1e-9) / LEAD_STEPS
     t = tau
@@ -121,11 +120,11 @@ def _time_ahead(path: Path, tau: float, distance: float, t_end: float) -> float:
             times.append(min(times[-1] + dt, t_end))
         xy = path.sample_many(np.array(times[1:]))[:, :2].tolist()
         for t_next, (x, y) in zip(times[1:], xy, strict=True):
-            if math.hypot(x - x0, y - y0) - distance >= 0.0:
+            if reached(x, y):
                 lo, hi = t, t_next
                 for _ in range(60):
                     mid = 0.5 * (lo + hi)
-                    lo, hi = (lo, mid) if away(mid) >= 0.0 else (mid, hi)
+                    lo, hi = (lo, mid) if reached(*path.sample(mid)[1:3]) else (mid, hi)
                 return hi
             t = t_next
         if t >= t_end:
