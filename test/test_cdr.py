@@ -164,3 +164,29 @@ def test_the_nodes_inputs_read_as_views_with_an_rclpy_stamp_and_garbage_is_rejec
     assert got == [] and rejected == [("odom", "not a nav_msgs/Odometry")] * 2
     callback(serialize_message(odom))
     assert len(got) == 1 and got[0].child_frame_id == "base_link"
+
+
+def test_the_monitor_drops_bytes_that_are_no_message():
+    """One malformed message on a signal topic ended wmr bringup (the monitor deserialized it
+    without a guard, found by a hostile pass); it is no sample, and the run goes on."""
+    import rclpy
+
+    from wmr_control.model.robot import RobotParams
+    from wmr_control.nodes.harness import Monitor
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        monitor = Monitor(RobotParams(), context=context)
+        for topic, msg_type in (("joint_states", JointState), ("odom", Odometry),
+                                ("tracking_error", Vector3Stamped)):
+            record = monitor._recorder_for(topic, msg_type, 1.0)
+            record(b"\x00\x01\x00\x00" + b"\xff" * 9)
+            record(b"garbage")
+        assert all(monitor.builder.count(part) == 0 for part in ("wheels", "pose", "errors"))
+        odom = _odometry("odom", "base_link")
+        monitor._recorder_for("odom", Odometry, 1.0)(serialize_message(odom))
+        assert monitor.builder.count("pose") == 1
+        monitor.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -65,6 +65,15 @@ def test_a_two_vertex_path_is_measured_against_its_line_past_both_ends():
         pytest.approx(0.3))
 
 
+def test_a_step_too_short_to_square_is_dropped_like_a_repeated_vertex():
+    """1e-300 m: its squared length underflows to 0 (a ZeroDivisionError in the kernel, found
+    by a hostile pass); it carries no direction, as a repeated vertex does not."""
+    path = np.array([[0.0, 0.0], [1e-300, 0.0], [1.0, 0.0]])
+    assert cross_track_distances(path, np.array([[0.5, 0.5]]))[0] == pytest.approx(0.5)
+    assert math.isnan(cross_track_distances(np.array([[0.0, 0.0], [5e-324, 0.0]]),
+                                            np.array([[0.5, 0.5]]))[0])
+
+
 def test_a_path_that_is_not_finite_is_refused():
     with pytest.raises(ValueError, match="finite"):
         cross_track_distances(np.array([[0.0, 0.0], [math.nan, 1.0]]), np.zeros((1, 2)))

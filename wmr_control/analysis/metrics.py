@@ -52,8 +52,9 @@ def cross_track_distances(polyline: np.ndarray, points: np.ndarray) -> np.ndarra
     points = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
     if not np.all(np.isfinite(polyline)):
         raise ValueError("cross_track_distances: the path's vertices must be finite")
-    if len(polyline) > 1:  # repeated vertices carry no direction
-        keep = np.concatenate(([True], np.any(np.diff(polyline, axis=0) != 0.0, axis=1)))
+    if len(polyline) > 1:  # repeated vertices (or a step too short to square) have no direction
+        step = np.diff(polyline, axis=0)
+        keep = np.concatenate(([True], np.einsum("ij,ij->i", step, step) > 0.0))
         polyline = polyline[keep]
     if len(polyline) == 1:  # a lone point has no lateral direction: no cross-track error
         return np.full(len(points), np.nan)
