@@ -81,6 +81,11 @@ setup(
             "foxglove_bridge = wmr_control.cli.entry:foxglove_bridge",
             "record = wmr_control.cli.entry:record",
             "replay = wmr_control.cli.entry:replay",
+            "sim_plant_managed = wmr_control.cli.entry:sim_plant_managed",
+            "carrot_managed = wmr_control.cli.entry:carrot_managed",
+            "fbl_controller_managed = wmr_control.cli.entry:fbl_controller_managed",
+            "pid_controller_managed = wmr_control.cli.entry:pid_controller_managed",
+            "diff_drive_managed = wmr_control.cli.entry:diff_drive_managed",
         ],
     },
 )

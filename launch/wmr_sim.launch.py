@@ -6,6 +6,7 @@ instead: sim_plant, pid_controller, diff_drive (cmd_vel in) and markers.
     ros2 launch wmr_control wmr_sim.launch.py lockstep:=true namespace:=robot1
     ros2 launch wmr_control wmr_sim.launch.py params_file:=my.yaml trajectory:=circle
     ros2 launch wmr_control wmr_sim.launch.py base:=true
+    ros2 launch wmr_control wmr_sim.launch.py lifecycle:=true autostart:=false
 
 Each node reads the installed config/robot.yaml ('/**': the robot), config/wmr_control.yaml
 (each node's defaults), then ``params_file`` if given, then the launch arguments, which win.
@@ -28,7 +29,7 @@ from wmr_control.graph import launch_plan
 def _nodes(context) -> list:
     args = {a.name: LaunchConfiguration(a.name).perform(context) for a in launch_plan.ARGUMENTS}
     share = FindPackageShare("wmr_control").perform(context)
-    return [Node(package="wmr_control", executable=node.name, name=node.name,
+    return [Node(package="wmr_control", executable=node.executable, name=node.name,
                  namespace=node.namespace, parameters=node.parameters,
                  remappings=list(node.remappings), output="screen", emulate_tty=True)
             for node in launch_plan.plan(args, share)]

@@ -121,9 +121,12 @@ def cmd_bringup(args: argparse.Namespace) -> int:
         result = run_bringup(args.trajectory, duration, values, lockstep=args.lockstep,
                              real_time_factor=args.real_time_factor, namespace=args.namespace,
                              args=ros_args, progress=None if quiet else bar.fraction,
-                             record=record, controller=args.controller, live=live)
+                             record=record, controller=args.controller, live=live,
+                             managed=args.lifecycle)
     except LiveViewError as exc:  # --foxglove: a port in use
         raise CliError(str(exc)) from None
+    except ParameterError as exc:  # --lifecycle: a node that did not configure
+        raise CliError(f"invalid parameters: {exc}") from None
     except RuntimeError as exc:  # rclpy's RCLError, a graph that did not connect
         raise CliError(f"ROS: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
                        ) from None
@@ -190,7 +193,7 @@ def cmd_base(args: Any, live: Any = None) -> int:
 
     try:
         result = run_base(args.duration, values, args.lockstep, args.real_time_factor,
-                          args.namespace, ros_args, started, live)
+                          args.namespace, ros_args, started, live, managed=args.lifecycle)
     except ParameterError as exc:
         raise CliError(f"invalid parameters: {exc}") from None
     except LiveViewError as exc:

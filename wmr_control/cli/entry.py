@@ -10,8 +10,10 @@ import sys
 
 from wmr_control.base import stop
 
+MANAGED_NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller", "diff_drive")
 CONSOLE_ENTRIES = frozenset({"wmr", "sim_plant", "carrot", "fbl_controller", "pid_controller",
-                             "markers", "diff_drive", "foxglove_bridge", "record", "replay"})
+                             "markers", "diff_drive", "foxglove_bridge", "record", "replay",
+                             *(f"{name}_managed" for name in MANAGED_NODES)})
 if sys.argv and sys.argv[0].rsplit("/", 1)[-1] in CONSOLE_ENTRIES:
     stop.capture_early()  # our first act
 
@@ -56,9 +58,9 @@ def main() -> int:
     return status
 
 
-def _node(name: str) -> int:
+def _node(name: str, main: str = "main") -> int:
     # a node's StopRequest takes an early stop over; after it, further stops are ignored
-    return stop.as_process(importlib.import_module(f"wmr_control.nodes.{name}").main)
+    return stop.as_process(getattr(importlib.import_module(f"wmr_control.nodes.{name}"), main))
 
 
 def record() -> int:
@@ -97,6 +99,27 @@ def diff_drive() -> int:
 
 def foxglove_bridge() -> int:
     return _node("foxglove_bridge")
+
+
+def sim_plant_managed() -> int:
+    """The managed (lifecycle) variants: ``nodes.lifecycle``."""
+    return _node("sim_plant", "main_managed")
+
+
+def carrot_managed() -> int:
+    return _node("carrot", "main_managed")
+
+
+def fbl_controller_managed() -> int:
+    return _node("fbl_controller", "main_managed")
+
+
+def pid_controller_managed() -> int:
+    return _node("pid_controller", "main_managed")
+
+
+def diff_drive_managed() -> int:
+    return _node("diff_drive", "main_managed")
 
 
 if __name__ == "__main__":

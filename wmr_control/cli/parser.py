@@ -55,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--real-time-factor", type=float, metavar="X",
                    help="simulated time (/clock) at X times wall speed")
     p.add_argument("--namespace", default="", help="ROS namespace of the graph")
+    p.add_argument("--lifecycle", action="store_true",
+                   help="the nodes as managed (lifecycle) nodes, configured and activated "
+                   "as Nav2's lifecycle manager does")
     p.add_argument("--controller", choices=list(CONTROLLER_NAMES), default="fbl",
                    help="outer loop in fbl_controller: the paper's fbl (default) or a baseline")
     outputs(p, "write the time series the monitor received")

@@ -18,7 +18,9 @@ Parameter sources of a node, lowest priority first:
 ``sim_plant``, ``pid_controller`` and ``diff_drive`` (cmd_vel in), plus ``markers``.
 ``foxglove:=true`` adds ``foxglove_bridge`` (the graph live in Foxglove, from the venv) on
 ``foxglove_port`` and ``foxglove_address`` when given (else the files': 8765, this machine
-only).
+only). ``lifecycle:=true`` starts the control nodes' managed variants (``<name>_managed``:
+``nodes.lifecycle``), each given ``autostart`` (default true: it configures and activates
+itself, as Nav2's lifecycle manager brings its servers up; false: ``ros2 lifecycle set``).
 
 launch_ros writes (4) as a params file keyed by the node's full name (``/<ns>/<node>``) and
 passes it last. rcl applies the entries of all files in the order in which a node key first
@@ -67,6 +69,10 @@ ARGUMENTS = (
     Argument("namespace", "", "namespace of the robot"),
     Argument("params_file", "", "a ROS params file applied after the package's defaults and "
              "before the launch arguments"),
+    Argument("lifecycle", "false", "true: the control nodes as managed (lifecycle) nodes "
+             "(<name>_managed executables), unconfigured until told or autostart:=true"),
+    Argument("autostart", "true", "with lifecycle:=true: each managed node configures and "
+             "activates itself at start (Nav2's lifecycle manager's autostart)"),
     Argument("base", "false", "true: the simulated diff-drive base (sim_plant, pid_controller, "
              "diff_drive: drive it on cmd_vel) instead of carrot and fbl_controller"),
     Argument("foxglove", "false", "true: also foxglove_bridge, the graph live in Foxglove "
@@ -93,6 +99,11 @@ class NodePlan:
     namespace: str
     parameters: list[str | dict[str, Any]]
     remappings: tuple[tuple[str, str], ...] = ()  # (from, to): the namespaced clock
+    executable: str = ""  # the node's name, or its managed variant's (lifecycle:=true)
+
+    def __post_init__(self) -> None:
+        if not self.executable:
+            object.__setattr__(self, "executable", self.name)
 
 
 def clock_topic(namespace: str, simulated: bool) -> str | None:
@@ -141,6 +152,8 @@ def check_arguments(args: Mapping[str, str]) -> dict[str, Any]:
     return {"trajectory": trajectory, "lockstep": parse_bool("lockstep", values["lockstep"]),
             "namespace": values["namespace"].strip(), "params_file": params_file,
             "base": parse_bool("base", values["base"]),
+            "lifecycle": parse_bool("lifecycle", values["lifecycle"]),
+            "autostart": parse_bool("autostart", values["autostart"]),
             "foxglove": parse_bool("foxglove", values["foxglove"]),
             "foxglove_port": int(port) if port else None, "foxglove_address": address}
 
@@ -169,6 +182,8 @@ def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str 
         overrides["trajectory"] = values["trajectory"]
     if node == CLOCK_OWNER and not values["base"]:
         overrides.update(start_on_path(values, share))
+    if values["lifecycle"] and node in CONTROL_NODES:
+        overrides["autostart"] = values["autostart"]
     sources.append(overrides)
     return sources
 
@@ -206,5 +221,10 @@ def plan(args: Mapping[str, str], share: str) -> list[NodePlan]:
              *((VIEW_NODE,) if values["foxglove"] else ()))
     clock = clock_topic(values["namespace"], values["lockstep"])
     remappings = (("/clock", clock),) if clock else ()
-    return [NodePlan(name, values["namespace"], node_parameters(name, args, share), remappings)
-            for name in names]
+    return [NodePlan(name, values["namespace"], node_parameters(name, args, share), remappings,
+                     executable(name, values["lifecycle"])) for name in names]
+
+
+def executable(node: str, lifecycle: bool) -> str:
+    """The executable of ``node``: its managed variant's with ``lifecycle`` (control nodes)."""
+    return f"{node}_managed" if lifecycle and node in CONTROL_NODES else node

@@ -54,6 +54,7 @@ from wmr_control.graph.validation import ClockWatch, frame_problem
 from wmr_control.model.plant import Pose
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values
 from wmr_control.nodes.inputs import InputGuard, odometry_problem, pose_msg_problem
+from wmr_control.nodes.lifecycle import is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
     LATCHED_QOS,
@@ -109,8 +110,14 @@ class Carrot(Node):
     def __init__(self, **kwargs) -> None:
         load_blocks()  # the compiled blocks loaded now, not at the first sample
         super().__init__("carrot", **kwargs)
-        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
+        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure,
+                                   deferred=is_managed(self))
         self.frames = FrameNames(self)
+        start(self)
+
+    def setup(self) -> None:
+        """Publishers, subscriptions, timers and state from the parameters (a managed node's
+        configure; ``nodes.lifecycle``)."""
         s = self.params.settings
         self.configured: Path = self._configured_path(s)
         self.path: Path = self.configured  # the configured path, or a received plan
@@ -143,6 +150,12 @@ class Carrot(Node):
                                   rate_name="carrot")
         self._set_reached(False)
         self._publish_path()
+
+    def activated(self) -> None:
+        """Managed: a reactivated carrot sets off again ``lead`` ahead of the robot, at rest
+        (while it was inactive the path's time went on without the robot: no jump ahead)."""
+        if self.clock.started and self.robot is not None:
+            self._follow(self.path, "the path again (reactivated)")
 
     @property
     def frame(self) -> str:
@@ -379,8 +392,15 @@ class Carrot(Node):
         self.path_pub.publish(msg)
 
 
+ManagedCarrot = managed(Carrot)
+
+
 def main(args: list[str] | None = None) -> int:
     return run_node(Carrot, args)
+
+
+def main_managed(args: list[str] | None = None) -> int:
+    return run_node(ManagedCarrot, args)
 
 
 if __name__ == "__main__":

@@ -39,6 +39,7 @@ from wmr_control.graph.validation import WHEEL_ANGLE_BOUND, ClockWatch, InputChe
 from wmr_control.model.odometry import OdometryParams, WheelOdometry
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
 from wmr_control.nodes.inputs import InputGuard, arrival_ns
+from wmr_control.nodes.lifecycle import is_managed, managed, start
 from wmr_control.nodes.messages import DATA_QOS, WHEEL_JOINTS, to_ns, wheel_msg, yaw_quaternion
 from wmr_control.nodes.parameters import (
     ROBOT_GROUPS,
@@ -75,7 +76,13 @@ class DiffDrive(Node):
     def __init__(self, **kwargs) -> None:
         load_blocks()  # the compiled blocks loaded now, not at the first sample
         super().__init__("diff_drive", **kwargs)
-        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
+        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure,
+                                   deferred=is_managed(self))
+        start(self)
+
+    def setup(self) -> None:
+        """Publishers, subscriptions, timers and state from the parameters (a managed node's
+        configure; ``nodes.lifecycle``)."""
         s = self.params.settings
         c = s.chassis
         self.limiter = TwistLimiter(s.linear, s.angular, c.wheel_radius, c.track_width,
@@ -254,13 +261,25 @@ class DiffDrive(Node):
                   "wheel odometry resets": self.odometry.resets, **dropped_values(self.guard)}
         return problems, values
 
-    def shutdown(self) -> None:
-        """A last zero reference (the PID holds the wheels still, then times out to 0 V)."""
+    def halt(self) -> None:
+        """A zero reference, the base at rest (deactivate, shutdown: diff_drive_controller's
+        halt); the PID holds the wheels still, then times out to 0 V."""
+        self.limiter.reset()
+        self.command = (0.0, 0.0)
         self.ref_pub.publish(wheel_msg(self.get_clock().now().to_msg(), velocity=(0.0, 0.0)))
+
+    shutdown = halt
+
+
+ManagedDiffDrive = managed(DiffDrive)
 
 
 def main(args: list[str] | None = None) -> int:
     return run_node(DiffDrive, args)
+
+
+def main_managed(args: list[str] | None = None) -> int:
+    return run_node(ManagedDiffDrive, args)
 
 
 if __name__ == "__main__":

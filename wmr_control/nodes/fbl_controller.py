@@ -37,6 +37,7 @@ from wmr_control.graph.validation import (
 from wmr_control.model.plant import Pose, body_velocity
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
 from wmr_control.nodes.inputs import CommandGuard, InputGuard, arrival_ns, odometry_problem
+from wmr_control.nodes.lifecycle import is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
     carrot_of,
@@ -89,8 +90,14 @@ class FblController(Node):
     def __init__(self, **kwargs) -> None:
         load_blocks()  # the compiled blocks loaded now, not at the first sample
         super().__init__("fbl_controller", **kwargs)
-        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
+        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure,
+                                   deferred=is_managed(self))
         self.frames = FrameNames(self)
+        start(self)
+
+    def setup(self) -> None:
+        """Publishers, subscriptions, timers and state from the parameters (a managed node's
+        configure; ``nodes.lifecycle``)."""
         s = self.params.settings
         self.carrot: CarrotPoint | None = None
         self.output: FblOutput | None = None
@@ -266,6 +273,12 @@ class FblController(Node):
                 self._computed_ns = stamp
             self.gate.answered(stamp, self._publish(stamp_of(stamp), self.output))
 
+    def halt(self) -> None:
+        """A zero wheel-speed reference (deactivate): the PID holds the wheels still, and sends
+        0 V once the references stop (its ``input_timeout``)."""
+        self.output = None
+        self._publish(self.get_clock().now().to_msg(), ZERO)
+
     def _output_publishers(self) -> list:
         return [p for p in (self.ref_pub, self.error_pub, self.cmd_pub) if p is not None]
 
@@ -295,8 +308,15 @@ class FblController(Node):
         return tuple(sent)
 
 
+ManagedFblController = managed(FblController)
+
+
 def main(args: list[str] | None = None) -> int:
     return run_node(FblController, args)
+
+
+def main_managed(args: list[str] | None = None) -> int:
+    return run_node(ManagedFblController, args)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ lockstep bringup and a batch run of the same keys compute the same thing.
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
@@ -24,26 +25,28 @@ import rclpy
 from geometry_msgs.msg import Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.experimental import EventsExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 
 from wmr_control.analysis.series import SIGNAL_TOPICS, SeriesBuilder
+from wmr_control.base.spec import ParameterError
 from wmr_control.base.stop import StopRequest
 from wmr_control.control.pid import check_lockstep_period
 from wmr_control.graph.launch_plan import clock_topic
 from wmr_control.graph.routing import BASE_ROUTES, GRAPH_ROUTES, Route, known_patterns, route_keys
 from wmr_control.model.robot import RobotParams
-from wmr_control.nodes.carrot import Carrot
-from wmr_control.nodes.diff_drive import DiffDrive
-from wmr_control.nodes.fbl_controller import FblController
+from wmr_control.nodes.carrot import Carrot, ManagedCarrot
+from wmr_control.nodes.diff_drive import DiffDrive, ManagedDiffDrive
+from wmr_control.nodes.fbl_controller import FblController, ManagedFblController
 from wmr_control.nodes.foxglove_bridge import FoxgloveBridge
 from wmr_control.nodes.markers import Markers
 from wmr_control.nodes.messages import DATA_QOS, pose_of, read_message, to_ns
-from wmr_control.nodes.pid_controller import PidController
+from wmr_control.nodes.pid_controller import ManagedPidController, PidController
 from wmr_control.nodes.record import Recorder
-from wmr_control.nodes.sim_plant import SimPlant
+from wmr_control.nodes.sim_plant import ManagedSimPlant, SimPlant
 from wmr_control.nodes.spin import SPIN_SLICE_S, spin_in_slices
 from wmr_control.paths.reference import make_path
 from wmr_control.sim.config import loop_config
@@ -185,7 +188,8 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
                 namespace: str = "", args: list[str] | None = None,
                 progress: Callable[[float], None] | None = None,
                 record: Mapping[str, Any] | None = None,
-                controller: str = "fbl", live: LiveOptions | None = None) -> BringupResult:
+                controller: str = "fbl", live: LiveOptions | None = None,
+                managed: bool = False) -> BringupResult:
     """Run the graph in this process until ``duration`` seconds of its time have passed.
 
     ``real_time_factor`` makes ``sim_plant`` own ``/clock`` at that speed (not lockstep);
@@ -193,7 +197,8 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
     arguments (e.g. ``["--ros-args", "--params-file", "f.yaml"]``). ``record`` holds the
     :class:`Recorder` arguments (``output``, ``storage``, ``overwrite``, ``custom_data``) to
     record the run; ``live`` serves it to Foxglove. Time starts only once every node (and the
-    recorder, the live view) is connected.
+    recorder, the live view) is connected. ``managed``: the nodes' lifecycle variants, brought
+    up (configured, then activated) as Nav2's lifecycle manager does.
     """
     values = dict(values or {})
     sim_clock = real_time_factor is not None
@@ -206,10 +211,14 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
         # the view first: a port it cannot take ends the run before any node has started
         if live is not None:
             add_live_view(graph, live, values, LIVE_SUBSCRIBERS)
-        plant = graph.add(SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw))
-        graph.add(Carrot(parameter_overrides=overrides["carrot"], **kw))
-        graph.add(FblController(parameter_overrides=overrides["fbl_controller"], **kw))
-        pid = graph.add(PidController(parameter_overrides=overrides["pid_controller"], **kw))
+        nodes = [graph.add(cls(parameter_overrides=overrides[name], **kw)) for name, cls in (
+            ("sim_plant", _variant(SimPlant, managed, held=True)),
+            ("carrot", _variant(Carrot, managed)),
+            ("fbl_controller", _variant(FblController, managed)),
+            ("pid_controller", _variant(PidController, managed)))]
+        plant, pid = nodes[0], nodes[3]
+        if managed:
+            bring_up(nodes)
         if lockstep:
             check_lockstep_period(pid.get_parameter("period").value,
                                   plant.get_parameter("publish_rate").value)
@@ -245,6 +254,28 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
 
 
 CONNECT_TIMEOUT_S = 15.0
+
+
+MANAGED: dict[type[Node], type[Node]] = {
+    SimPlant: ManagedSimPlant, Carrot: ManagedCarrot, FblController: ManagedFblController,
+    PidController: ManagedPidController, DiffDrive: ManagedDiffDrive}
+
+
+def _variant(plain: type[Node], managed_variant: bool, **fixed: Any) -> Callable[..., Node]:
+    """The node class (its managed variant with ``managed_variant``), with ``fixed`` keyword
+    arguments."""
+    cls = MANAGED[plain] if managed_variant else plain
+    return functools.partial(cls, **fixed) if fixed else cls
+
+
+def bring_up(nodes: list[Node]) -> None:
+    """Configure every managed node, then activate every one (Nav2's lifecycle manager's
+    order); a failed transition is a ParameterError naming the node (its log says why)."""
+    for transition in ("configure", "activate"):
+        for node in nodes:
+            if getattr(node, f"trigger_{transition}")() != TransitionCallbackReturn.SUCCESS:
+                raise ParameterError(f"{node.get_name()}: {transition} failed (its log says "
+                                     "why)")
 
 
 class InProcessGraph:
@@ -474,9 +505,10 @@ def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
              lockstep: bool = False, real_time_factor: float | None = None, namespace: str = "",
              args: list[str] | None = None,
              started: Callable[[], None] | None = None,
-             live: LiveOptions | None = None) -> BaseResult:
+             live: LiveOptions | None = None, managed: bool = False) -> BaseResult:
     """sim_plant + pid_controller + diff_drive in this process until ``duration`` seconds of
-    graph time have passed (None: until a stop request), driven on ``cmd_vel`` from outside."""
+    graph time have passed (None: until a stop request), driven on ``cmd_vel`` from outside
+    (``managed``: as :func:`run_bringup`'s)."""
     sim_clock = real_time_factor is not None
     overrides = base_overrides(dict(values or {}), lockstep, sim_clock, real_time_factor or 1.0)
     simulated = lockstep or sim_clock
@@ -484,9 +516,13 @@ def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
         kw = graph.node_kwargs
         if live is not None:
             add_live_view(graph, live, dict(values or {}), BASE_LIVE_SUBSCRIBERS)
-        plant = graph.add(SimPlant(held=True, parameter_overrides=overrides["sim_plant"], **kw))
-        pid = graph.add(PidController(parameter_overrides=overrides["pid_controller"], **kw))
-        graph.add(DiffDrive(parameter_overrides=overrides["diff_drive"], **kw))
+        nodes = [graph.add(cls(parameter_overrides=overrides[name], **kw)) for name, cls in (
+            ("sim_plant", _variant(SimPlant, managed, held=True)),
+            ("pid_controller", _variant(PidController, managed)),
+            ("diff_drive", _variant(DiffDrive, managed)))]
+        plant, pid = nodes[0], nodes[1]
+        if managed:
+            bring_up(nodes)
         if lockstep:
             check_lockstep_period(pid.get_parameter("period").value,
                                   plant.get_parameter("publish_rate").value)

@@ -84,12 +84,18 @@ class ParamBinding:
     the node stops). A set-parameters request is checked as a whole against the current values:
     one invalid value rejects the request with its reason and nothing changes; a valid one is
     applied after it is accepted (``on_apply``), so it takes effect from the next cycle on.
+
+    ``deferred`` (a managed node): the values are declared but validated only by :meth:`load`
+    (at configure); until then, and again after :meth:`unload` (cleanup), ``settings`` is None,
+    "read at start" values may change, and a request is refused only where it turns valid
+    values invalid (configure says what is wrong with values that never were valid).
     """
 
     def __init__(self, node: Node, groups: Mapping[str, type[ParamGroup]],
                  extras: Mapping[str, Extra] | None = None,
                  check: Callable[[SimpleNamespace], None] | None = None,
-                 on_apply: Callable[[SimpleNamespace], None] | None = None) -> None:
+                 on_apply: Callable[[SimpleNamespace], None] | None = None,
+                 deferred: bool = False) -> None:
         self._node = node
         self._groups = dict(groups)
         self._extras = dict(extras or {})
@@ -119,16 +125,30 @@ class ParamBinding:
         if retyped:
             node.set_parameters(retyped)
         self._values = {n: node.get_parameter(n).value for n in self._names}
-        self.settings = self._build(self._values)
-        for cls in self._groups.values():  # valid: now advertise the ranges
-            for f in _numeric_fields(cls):
-                if _inclusive_range(spec_of(f)):
-                    node.set_descriptor(cls.key(f.name), _descriptor(spec_of(f),
-                                                                     spec_of(f).source))
-        self._pending: tuple[dict[str, Any], SimpleNamespace] | None = None
+        self.settings: SimpleNamespace | None = None
+        self._advertised = False
+        self._pending: tuple[dict[str, Any], SimpleNamespace | None] | None = None
+        if not deferred:
+            self.load()
         node.add_pre_set_parameters_callback(self._coerce)
         node.add_on_set_parameters_callback(self._validate)
         node.add_post_set_parameters_callback(self._apply)
+
+    def load(self) -> SimpleNamespace:
+        """Validate the current values into ``settings`` (ParameterError says why not)."""
+        self.settings = self._build(self._values)
+        if not self._advertised:  # valid: now advertise the ranges
+            self._advertised = True
+            for cls in self._groups.values():
+                for f in _numeric_fields(cls):
+                    if _inclusive_range(spec_of(f)):
+                        self._node.set_descriptor(cls.key(f.name), _descriptor(
+                            spec_of(f), spec_of(f).source))
+        return self.settings
+
+    def unload(self) -> None:
+        """Back to declared-only values (a managed node's cleanup)."""
+        self.settings = None
 
     def _build(self, values: Mapping[str, Any]) -> SimpleNamespace:
         out = SimpleNamespace()
@@ -169,20 +189,30 @@ class ParamBinding:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
-    def _candidate(self, ours: dict[str, Any]) -> tuple[dict[str, Any], SimpleNamespace]:
+    def _candidate(self, ours: dict[str, Any]) -> tuple[dict[str, Any], SimpleNamespace | None]:
         """The values and settings after ``ours``; ParameterError says why they are refused."""
+        candidate = {**self._values, **ours}
+        if self.settings is None:  # not loaded (a managed node before configure)
+            try:
+                self._build(self._values)
+            except (ParameterError, TypeError, ValueError):
+                return candidate, None  # never valid yet: configure will say what is wrong
+            self._build(candidate)  # valid values must stay valid
+            return candidate, None
         fixed = [n for n, v in ours.items() if n in self._extras
                  and self._extras[n].read_only and v != self._values[n]]
         if fixed:
             raise ParameterError(f"{fixed[0]} is read at start: restart the node to change it")
-        candidate = {**self._values, **ours}
         return candidate, self._build(candidate)
 
     def _apply(self, params: list[Any]) -> None:
         if self._pending is None or not any(p.name in self._names for p in params):
             return
-        self._values, self.settings = self._pending
+        self._values, settings = self._pending
         self._pending = None
+        if settings is None:  # declared only: configure validates and uses them
+            return
+        self.settings = settings
         if self._on_apply:
             self._on_apply(self.settings)
 

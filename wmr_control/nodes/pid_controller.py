@@ -33,6 +33,7 @@ from wmr_control.graph.validation import (
 )
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
 from wmr_control.nodes.inputs import CommandGuard, InputGuard, arrival_ns
+from wmr_control.nodes.lifecycle import is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
     WHEEL_JOINTS,
@@ -63,7 +64,12 @@ class PidController(Node):
         load_blocks()  # the compiled blocks loaded now, not at the first sample
         super().__init__("pid_controller", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, check=check_inner_loop,
-                                   on_apply=self._reconfigure)
+                                   on_apply=self._reconfigure, deferred=is_managed(self))
+        start(self)
+
+    def setup(self) -> None:
+        """Publishers, subscriptions, timers and state from the parameters (a managed node's
+        configure; ``nodes.lifecycle``)."""
         s = self.params.settings
         self.pid = WheelSpeedPid(s.pid, s.pid.output_limit(s.motor.supply_voltage),
                                  wheel_speed_bound(robot_of(s)))
@@ -254,14 +260,23 @@ class PidController(Node):
         self.voltage_pub.publish(msg)
         return msg
 
-    def shutdown(self) -> None:
-        """Leave the motors at 0 V."""
+    def halt(self) -> None:
+        """Leave the motors at 0 V (deactivate, shutdown)."""
         self.pid.reset()
         self.voltage_pub.publish(wheel_msg(self.get_clock().now().to_msg(), effort=(0.0, 0.0)))
+
+    shutdown = halt
+
+
+ManagedPidController = managed(PidController)
 
 
 def main(args: list[str] | None = None) -> int:
     return run_node(PidController, args)
+
+
+def main_managed(args: list[str] | None = None) -> int:
+    return run_node(ManagedPidController, args)
 
 
 if __name__ == "__main__":

@@ -53,6 +53,7 @@ from wmr_control.model.sensors import NoiseParams, SensorNoise
 from wmr_control.model.urdf import JointOrigin, joint_origins, robot_urdf, wheel_rotation
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
 from wmr_control.nodes.inputs import InputGuard, pose_msg_problem
+from wmr_control.nodes.lifecycle import is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
     LATCHED_QOS,
@@ -109,7 +110,14 @@ class SimPlant(Node):
         rest of the graph connect first)."""
         load_blocks()  # the compiled blocks loaded now, not at the first sample
         super().__init__("sim_plant", **kwargs)
-        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure)
+        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure,
+                                   deferred=is_managed(self))
+        self.owner_holds = held  # an owner releases time (held), else start or activate does
+        start(self)
+
+    def setup(self) -> None:
+        """Publishers, subscriptions, timers and state from the parameters (a managed node's
+        configure; ``nodes.lifecycle``)."""
         s = self.params.settings
         self.start = Pose(s.initial.x, s.initial.y, s.initial.theta)
         self.plant = DynamicPlant(robot_of(s), 1.0 / s.rates.physics_rate, self.start)
@@ -124,6 +132,7 @@ class SimPlant(Node):
         self.lockstep = s.lockstep
         self.owns_clock = s.publish_clock or s.lockstep
         self._ticks = 0
+        held = self.owner_holds or is_managed(self)
         self.frozen = held  # hold() / release(): while frozen, time stands still
         self._hold_at: tuple[float, Future] | None = None  # hold_at()
         self._last: tuple[Clock | None, Odometry, JointState] | None = None
@@ -163,7 +172,7 @@ class SimPlant(Node):
         self.timer = None
         if self.lockstep:
             self.create_timer(REPUBLISH_PERIOD, self._republish)
-        if not held:
+        if not held and not is_managed(self):
             self.release()
         mode = "lockstep" if self.lockstep else ("/clock" if self.owns_clock else "wall clock")
         self.get_logger().info(f"plant at {s.rates.physics_rate:g} Hz, publishing at "
@@ -275,6 +284,17 @@ class SimPlant(Node):
             self._publish(self.sim_ns)
         else:
             self._start_timer()
+
+    def activated(self) -> None:
+        """Managed: activate starts (or resumes) time, unless an owner holds it."""
+        if not self.owner_holds:
+            self.release()
+
+    def halt(self) -> None:
+        """Deactivate: 0 V on the motors, time held where it is (resumed by activate)."""
+        self.voltage = (0.0, 0.0)
+        self._latest_command = None
+        self.hold()
 
     def _on_voltage_bytes(self, data: bytes) -> None:
         if not self.frozen:
@@ -530,8 +550,15 @@ def _diagonal(*values: float) -> list[float]:
     return cov
 
 
+ManagedSimPlant = managed(SimPlant)
+
+
 def main(args: list[str] | None = None) -> int:
     return run_node(SimPlant, args)
+
+
+def main_managed(args: list[str] | None = None) -> int:
+    return run_node(ManagedSimPlant, args)
 
 
 if __name__ == "__main__":
