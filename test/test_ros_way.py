@@ -87,7 +87,7 @@ def test_sourced_exports_point_at_the_venv():
                 'printf "%s\\n" "$PATH" "$AMENT_PREFIX_PATH" "$WMR_ROOT" "$WMR_VENV"')
     path, ament, root, venv = proc.stdout.splitlines()
     assert path == f"{VENV}/bin:/usr/bin:/bin"
-    built = VENV / "ros_interfaces"  # tf2_msgs built there (tools/build_tf2_msgs.sh)
+    built = VENV / "ros_interfaces"  # tf2_msgs, nav2_msgs built there (tools/build_interfaces.sh)
     assert ament == str(VENV) + (f":{built}" if (built / "share").is_dir() else "")
     assert (root, venv) == (str(REPO), str(VENV))
 
@@ -195,13 +195,15 @@ def installed_copy(tmp_path) -> Path:
                         ignore=shutil.ignore_patterns("__pycache__"))
     bindir = root / ".venv" / "bin"
     bindir.mkdir(parents=True)
-    # a tf2_msgs on its Python path (as on a ROS install), so the set-up builds none
-    stub = root / "stub" / "tf2_msgs"
-    stub.mkdir(parents=True)
-    (stub / "__init__.py").write_text("")
-    (stub / "msg.py").write_text("class TFMessage:\n    pass\n")
+    # a tf2_msgs and a nav2_msgs on its Python path (as on a ROS install), so the set-up
+    # builds none
+    stubs = root / "stub"
+    for module, cls in (("tf2_msgs/msg.py", "TFMessage"), ("nav2_msgs/action.py", "FollowPath")):
+        (stubs / module).parent.mkdir(parents=True)
+        (stubs / module).parent.joinpath("__init__.py").write_text("")
+        (stubs / module).write_text(f"class {cls}:\n    pass\n")
     (bindir / "python").write_text(
-        f'#!/bin/sh\nPYTHONPATH={stub.parent} exec {sys.executable} "$@"\n')
+        f'#!/bin/sh\nPYTHONPATH={stubs} exec {sys.executable} "$@"\n')
     (bindir / "python").chmod(0o755)
     for name in EXECUTABLES:
         (bindir / name).write_text(f"#!/bin/sh\necho {name}\n")

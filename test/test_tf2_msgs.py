@@ -1,19 +1,13 @@
-"""tf2_msgs where there is none: the venv's tf2_msgs (built by the set-up, tools/build_tf2_msgs.sh,
-or a ROS install's) carries /tf between two nodes with tf2_ros's QoS and the type hash of
-ROS 2 Jazzy's tf2_msgs/msg/TFMessage; and the build script's decisions (build nothing where
-tf2_msgs imports, build once, one line naming what is missing and the log), on a stand-in venv."""
+"""tf2_msgs where there is none: the venv's tf2_msgs (built by the set-up,
+tools/build_interfaces.sh, or a ROS install's) carries /tf between two nodes with tf2_ros's QoS
+and the type hash of ROS 2 Jazzy's tf2_msgs/msg/TFMessage. The build script's decisions are
+tested in test_build_interfaces.py."""
 
 from __future__ import annotations
 
-import os
-import shutil
 import subprocess
-import sys
-import sysconfig
 from pathlib import Path
 
-import numpy
-import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -94,152 +88,3 @@ def test_tf2_msgs_is_in_the_ament_index_as_venv_sh_exports_it(monkeypatch):
     share = Path(get_package_share_directory("tf2_msgs"))
     assert (share / "msg" / "TFMessage.msg").is_file()
     assert (share / "package.xml").is_file()
-
-
-# --- the build script's decisions, on a stand-in venv ------------------------------------
-
-FAKE_PYTHON = r"""#!/bin/bash
-# stand-in venv python: logs its calls; tf2_msgs imports only where $TF2_OK exists
-echo "python $*" >> "$CALLS"
-case "$*" in
-  *tf2_msgs*) [ -e "$TF2_OK" ] && exit 0
-              echo "ModuleNotFoundError: No module named 'tf2_msgs'" >&2; exit 1 ;;
-esac
-if [ "$1" = -m ] && [ "$2" = pip ]; then echo "pip (stand-in) ${*:3}"; exit 0; fi
-exec "$REAL_PYTHON" "$@"
-"""
-FAKE_COLCON = r"""#!/bin/bash
-# stand-in colcon: $COLCON_RESULT says what it does
-echo "colcon $*" >> "$CALLS"
-if [ "$COLCON_RESULT" = fail ]; then
-  echo 'CMake Error at share/rosidl_default_generators/cmake/x.cmake:21 (find_package):'
-  echo '  Could not find a package configuration file provided by "rosidl_core_generators"'
-  exit 1
-fi
-prefix="$(echo "$*" | sed 's/.*--install-base \([^ ]*\).*/\1/')"
-mkdir -p "$prefix/lib/python3.11/site-packages/tf2_msgs" "$prefix/share/tf2_msgs"
-touch "$TF2_OK"
-"""
-WHEEL_CMAKE = ("set_target_properties(x PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "
-               '"${_IMPORT_PREFIX}/include;/opt/python/cp311-cp311/include/python3.11;'
-               '/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include")\n')
-
-
-class Standin:
-    """A copy of the build script and its inputs, and a stand-in venv (python, colcon, one
-    wheel CMake file naming the build machine's include dirs)."""
-
-    def __init__(self, tmp_path: Path):
-        self.root = tmp_path / "repo"
-        (self.root / "tools").mkdir(parents=True)
-        shutil.copy2(REPO / "tools" / "build_tf2_msgs.sh", self.root / "tools")
-        shutil.copytree(REPO / "tools" / "interfaces", self.root / "tools" / "interfaces")
-        shutil.copy2(REPO / "requirements-build.txt", self.root)
-        self.venv = self.root / ".venv"
-        (self.venv / "lib" / "python3.11" / "site-packages").mkdir(parents=True)
-        (self.venv / ".wmr-stamp").write_text("0123456789abcdef\n")
-        self.wheel_cmake = self.venv / "share" / "geometry_msgs" / "cmake" / "gExport.cmake"
-        self.wheel_cmake.parent.mkdir(parents=True)
-        self.wheel_cmake.write_text(WHEEL_CMAKE)
-        for name, text in (("python", FAKE_PYTHON), ("colcon", FAKE_COLCON)):
-            (self.venv / "bin").mkdir(exist_ok=True)
-            (self.venv / "bin" / name).write_text(text)
-            (self.venv / "bin" / name).chmod(0o755)
-        self.calls = tmp_path / "calls"
-        self.tf2_ok = tmp_path / "tf2_ok"
-        self.env = {**os.environ, "CALLS": str(self.calls), "TF2_OK": str(self.tf2_ok),
-                    "REAL_PYTHON": sys.executable, "COLCON_RESULT": "succeed"}
-
-    def run(self, *args: str, **env: str) -> subprocess.CompletedProcess:
-        self.calls.unlink(missing_ok=True)
-        return subprocess.run(
-            ["bash", str(self.root / "tools" / "build_tf2_msgs.sh"), *args, str(self.root),
-             str(self.venv)], capture_output=True, text=True, timeout=60,
-            env={**self.env, **env})
-
-    def called(self) -> list[str]:
-        return self.calls.read_text().splitlines() if self.calls.exists() else []
-
-    @property
-    def site(self) -> Path:
-        return self.venv / "lib" / "python3.11" / "site-packages"
-
-
-@pytest.fixture
-def standin(tmp_path) -> Standin:
-    return Standin(tmp_path)
-
-
-def test_builds_nothing_where_tf2_msgs_imports(standin):
-    standin.tf2_ok.touch()  # as on a ROS install
-    proc = standin.run()
-    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
-    assert not any(c.startswith("colcon") or " pip " in c for c in standin.called())
-    assert not (standin.venv / "ros_interfaces").exists()
-    assert standin.run("--check").returncode == 0
-    again = standin.run()
-    assert again.returncode == 0 and standin.called() == []  # the stamp: not even python
-    other_path = standin.run(PYTHONPATH="/elsewhere")  # another Python path: looked at again
-    assert other_path.returncode == 0 and len(standin.called()) == 1
-
-
-def test_builds_once_into_the_venv_then_reuses_it(standin):
-    assert standin.run("--check").returncode == 1
-    proc = standin.run()
-    assert proc.returncode == 0, proc.stderr
-    called = standin.called()
-    assert sum(c.startswith("colcon ") for c in called) == 1
-    assert any(c.startswith("python -m pip install") and "requirements-build.txt" in c
-               for c in called)
-    prefix = standin.venv / "ros_interfaces"
-    colcon = next(c for c in called if c.startswith("colcon "))
-    assert f"--install-base {prefix} " in colcon
-    assert f"--base-paths {standin.root}/tools/interfaces/tf2_msgs " in colcon
-    assert f"-DPython3_EXECUTABLE={standin.venv}/bin/python" in colcon
-    # the hooks: Python path (.pth), libraries (a ros_*.libs dir the bootstrapper adds)
-    assert (standin.site / "wmr_ros_interfaces.pth").read_text() == (
-        f"{prefix}/lib/python3.11/site-packages\n")
-    assert os.readlink(standin.site / "ros_wmr_interfaces.libs") == f"{prefix}/lib"
-    # the wheel's CMake file now names this interpreter's include dirs
-    patched = standin.wheel_cmake.read_text()
-    assert "/opt/python" not in patched
-    assert f";{sysconfig.get_paths()['include']};{numpy.get_include()}\"" in patched
-    # reused: the next set-up does nothing, cheaply
-    assert standin.run("--check").returncode == 0
-    again = standin.run()
-    assert again.returncode == 0 and again.stderr == "" and standin.called() == []
-    # a change to the package is built again
-    msg = standin.root / "tools" / "interfaces" / "tf2_msgs" / "msg" / "TFMessage.msg"
-    msg.write_text(msg.read_text() + "# changed\n")
-    standin.tf2_ok.unlink()
-    assert standin.run().returncode == 0
-    assert sum(c.startswith("colcon ") for c in standin.called()) == 1
-
-
-def test_a_failing_build_says_what_is_missing_and_where_the_log_is(standin):
-    proc = standin.run(COLCON_RESULT="fail")
-    assert proc.returncode == 1
-    *progress, last = proc.stderr.splitlines()
-    log = standin.venv / "ros_interfaces.build" / "build.log"
-    assert last == (f"wmr: error: building tf2_msgs failed (CMake package rosidl_core_generators "
-                    f"not found); log: {log}")
-    assert all(line.startswith("wmr: building tf2_msgs") for line in progress)
-    assert "rosidl_core_generators" in log.read_text()
-    assert not (standin.site / "wmr_ros_interfaces.pth").exists()
-    assert standin.run("--check").returncode == 1  # not marked as built
-
-
-def test_missing_build_tools_are_named_in_one_line(standin, tmp_path):
-    bindir = tmp_path / "bin"  # this machine's commands, less cmake
-    bindir.mkdir()
-    for tool in Path("/usr/bin").iterdir():
-        if tool.name != "cmake":
-            (bindir / tool.name).symlink_to(tool)
-    proc = standin.run(PATH=str(bindir))
-    assert proc.returncode == 1
-    lines = proc.stderr.splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert lines[0].startswith(f"wmr: error: no tf2_msgs in {standin.venv}, and building it "
-                               "needs cmake (")
-    assert not any(c.startswith("colcon") or " pip " in c for c in standin.called())
-    assert not (standin.venv / "ros_interfaces.build").exists()

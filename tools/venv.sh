@@ -6,7 +6,7 @@
 #   WMR_VENV           its venv, WMR_ROOT/.venv
 #   PATH               WMR_VENV/bin first (python, wmr, sim_plant, ...)
 #   AMENT_PREFIX_PATH  WMR_VENV first (the wheels' resources; wmr_control for ros2 run/launch),
-#                      then WMR_VENV/ros_interfaces where tf2_msgs was built there
+#                      then WMR_VENV/ros_interfaces where tf2_msgs or nav2_msgs was built there
 # No shell option, function or other variable is set. If the set-up fails, it prints one
 # "wmr: error: ..." line, exports nothing and returns 1: scripts use `source tools/venv.sh ||
 # exit`. Sourcing again is cheap and adds no second copy to PATH or AMENT_PREFIX_PATH.
@@ -23,7 +23,7 @@ if WMR_PYTHON="${WMR_PYTHON:-}" "$BASH" "$(dirname -- "${BASH_SOURCE[0]}")/venv_
     ":$WMR_VENV:"*) ;;
     *) export AMENT_PREFIX_PATH="$WMR_VENV${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}" ;;
   esac
-  if [ -d "$WMR_VENV/ros_interfaces/share" ]; then  # tf2_msgs built by tools/build_tf2_msgs.sh
+  if [ -d "$WMR_VENV/ros_interfaces/share" ]; then  # built by tools/build_interfaces.sh
     case ":$AMENT_PREFIX_PATH:" in
       ":$WMR_VENV:$WMR_VENV/ros_interfaces:"*) ;;
       *) export AMENT_PREFIX_PATH="$WMR_VENV:$WMR_VENV/ros_interfaces${AMENT_PREFIX_PATH#"$WMR_VENV"}" ;;

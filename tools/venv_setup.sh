@@ -2,10 +2,12 @@
 # The set-up behind tools/venv.sh, run by it as a child process (so that sourcing venv.sh sets
 # no shell option, function or variable in the caller): make sure .venv exists with the pinned
 # requirements and this package (editable), and that the package is registered in the venv's
-# ament index (tools/ament_register.py). Idempotent and cheap when done: reinstalls only when
-# requirements.txt or setup.py change, re-registers when they change or when files appear in or
-# leave config/, launch/ or resource/. Usage: venv_setup.sh REPOSITORY_ROOT. Exit 0 when ready;
-# otherwise one "wmr: error: ..." line on stderr and exit 1.
+# ament index (tools/ament_register.py), and that the ROS interface packages with no wheel are
+# importable (tools/build_interfaces.sh: tf2_msgs, nav2_msgs, built where missing). Idempotent
+# and cheap when done: reinstalls only when requirements.txt or setup.py change, re-registers
+# when they change or when files appear in or leave config/, launch/ or resource/. Usage:
+# venv_setup.sh REPOSITORY_ROOT. Exit 0 when ready; otherwise one "wmr: error: ..." line on
+# stderr and exit 1.
 set -euo pipefail
 root="${1:?usage: venv_setup.sh REPOSITORY_ROOT}"
 venv="$root/.venv"
@@ -28,9 +30,9 @@ registered() {
     && [ -f "$venv/share/ament_index/resource_index/packages/wmr_control" ]
 }
 
-# tf2_msgs where no wheel nor ROS install has it (tools/build_tf2_msgs.sh)
-tf2_msgs_ready() { "$BASH" "$root/tools/build_tf2_msgs.sh" --check "$root" "$venv"; }
-installed && registered && tf2_msgs_ready && exit 0
+# tf2_msgs, nav2_msgs where no wheel nor ROS install has them (tools/build_interfaces.sh)
+interfaces_ready() { "$BASH" "$root/tools/build_interfaces.sh" --check "$root" "$venv"; }
+installed && registered && interfaces_ready && exit 0
 
 if ! installed; then
   command -v "$py" >/dev/null 2>&1 || die "$py not found. The ROS 2 Jazzy wheels are built for \
@@ -58,4 +60,4 @@ if ! registered; then
   "$venv/bin/python" "$root/tools/ament_register.py" "$root" "$venv" || exit 1  # said why
   echo "$ament_stamp" > "$venv/.wmr-ament-stamp"
 fi
-"$BASH" "$root/tools/build_tf2_msgs.sh" "$root" "$venv" || exit 1  # said why
+"$BASH" "$root/tools/build_interfaces.sh" "$root" "$venv" || exit 1  # said why

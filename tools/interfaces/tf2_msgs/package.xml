@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
-<!-- Only TFMessage of ROS 2 Jazzy's tf2_msgs (ros2/geometry2), built by tools/build_tf2_msgs.sh
+<!-- Only TFMessage of ROS 2 Jazzy's tf2_msgs (ros2/geometry2), built by tools/build_interfaces.sh
      into the venv where no tf2_msgs exists. Same package name, message name and definition, so
      the type hash on the wire equals Jazzy's and real tf2/RViz peers match it. -->
 <package format="3">
