@@ -23,6 +23,8 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>  <!-- the managed nodes (rclpy.lifecycle) -->
+  <exec_depend>nav2_msgs</exec_depend>  <!-- carrot's follow_path (FollowPath) -->
   <exec_depend>launch</exec_depend>  <!-- launch/wmr_sim.launch.py -->
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

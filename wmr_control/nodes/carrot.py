@@ -34,15 +34,24 @@ duration done), the publishing rate and drops.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from types import SimpleNamespace
+from typing import Any
 
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from nav_msgs.msg import Path as PathMsg
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.node import Node
+from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
+
+try:  # Nav2's interface: no wheel, built at set-up in the venv (tools/build_interfaces.sh)
+    from nav2_msgs.action import FollowPath
+except ImportError:  # a ROS install without nav2_msgs: no follow_path server
+    FollowPath = None
 
 from wmr_control.base.jit import load_blocks
 from wmr_control.base.numerics import finite
@@ -54,7 +63,7 @@ from wmr_control.graph.validation import ClockWatch, frame_problem
 from wmr_control.model.plant import Pose
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values
 from wmr_control.nodes.inputs import InputGuard, odometry_problem, pose_msg_problem
-from wmr_control.nodes.lifecycle import is_managed, managed, start
+from wmr_control.nodes.lifecycle import is_active, is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
     LATCHED_QOS,
@@ -79,18 +88,22 @@ from wmr_control.paths.clock import (
     CornerParams,
     CornerSchedule,
     PathClock,
+    ReplanBlend,
     carrot_at,
     nearest_time,
+    nearest_time_between,
     path_time_at,
+    replan_offset,
     resume_time,
     time_ahead,
 )
+from wmr_control.paths.follow import FollowPathParams, GoalChecker, ProgressChecker, checked_points
 from wmr_control.paths.goal import goal_path
 from wmr_control.paths.progress import GoalTolerance, goal_reached, progress
 from wmr_control.paths.reference import PATHS, CarrotPoint, Path, path_from_points, tangent_headings
 
 GROUPS = {"timing": CarrotTiming, "start": CarrotStart, "corner": CornerParams,
-          "goal": GoalTolerance, **PATHS}
+          "goal": GoalTolerance, "follow_path": FollowPathParams, **PATHS}
 EXTRAS = {
     "trajectory": Extra("lemniscate", f"reference path: {', '.join(PATHS)}", one_of(*PATHS)),
     "frame": Extra("odom", "frame of the carrot and the path", frame_name),
@@ -102,6 +115,33 @@ PATH_SPACING = 0.02  # m between the poses of the published nav_msgs/Path
 MAX_PATH_POSES = 5000  # RViz needs no more; building 20 000 took 0.7 s of the carrot's time
 RESUME_WAIT_S = 0.5  # wall seconds a real-time carrot waits for odom before starting anyway
 PLANT_WAIT_S = 20.0  # ... or while odom has a publisher that has not started yet (held)
+
+
+class FollowPathError(Exception):
+    """A follow_path goal that cannot be followed: its result's error code and message."""
+
+    def __init__(self, code: int, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+@dataclass
+class PathGoal:
+    """The follow_path goal being followed: its handle, the future its execution waits on
+    ((status, error code, message)), its end pose in the carrot's frame and its checkers."""
+
+    handle: Any
+    done: Future
+    end: Pose
+    checker: GoalChecker
+    progress: ProgressChecker
+    robot_tau: float = 0.0  # path time of the robot's progress (never goes back)
+    feedback_ns: int | None = None
+
+    def finish(self, status: str, code: int, message: str) -> None:
+        if not self.done.done():
+            self.done.set_result((status, code, message))
 
 
 class Carrot(Node):
@@ -148,8 +188,31 @@ class Carrot(Node):
             self._start_timer()
         self.health = Diagnostics(self, "path", self._health, s.timing.rate,
                                   rate_name="carrot")
+        self.held: CarrotPoint | None = None  # a canceled goal's carrot, at rest
+        self.blend: ReplanBlend | None = None  # the last replan's move onto its path
+        self.goal: PathGoal | None = None  # the follow_path goal being followed
+        self.odom_ns: int | None = None  # node time of the latest odom
+        self.speed = 0.0  # |v| of the latest odom [m/s]
+        self.follow_server = None
+        if FollowPath is not None:
+            self.follow_server = ActionServer(
+                self, FollowPath, "follow_path", self._execute,
+                goal_callback=self._on_goal_request, cancel_callback=self._on_cancel_request)
         self._set_reached(False)
         self._publish_path()
+
+    def teardown(self) -> None:
+        """Managed cleanup (and a node going away): a goal being followed is aborted."""
+        self._end_goal("aborted", FollowPath.Result.UNKNOWN if FollowPath else 100,
+                       "the carrot was cleaned up")
+        if self.follow_server is not None:
+            self.follow_server.destroy()
+            self.follow_server = None
+
+    def halt(self) -> None:
+        """Deactivate: a goal being followed is aborted (Nav2's servers end theirs)."""
+        self._end_goal("aborted", FollowPath.Result.UNKNOWN if FollowPath else 100,
+                       "the carrot was deactivated")
 
     def activated(self) -> None:
         """Managed: a reactivated carrot sets off again ``lead`` ahead of the robot, at rest
@@ -195,6 +258,7 @@ class Carrot(Node):
         configured = self._configured_path(s)
         if configured != self.configured:  # only the trajectory's own parameters replace a plan
             self.configured = self.path = configured
+            self.held = self.blend = None
             self.clock.origin_ns = None  # restart the new path now
             self.offset = self._lead_from(0.0)
             self._set_reached(False)
@@ -231,6 +295,7 @@ class Carrot(Node):
                   ) -> Trigger.Response:
         """``~/reset``: the current path starts again now (``start_time`` waited again)."""
         self._awaiting_robot = False
+        self.held = self.blend = None
         self.offset = self._lead_from(0.0)
         self.clock.resume(-self.params.settings.timing.start_time,
                           self.get_clock().now().nanoseconds)
@@ -266,11 +331,20 @@ class Carrot(Node):
         if not self.clock.started:
             # In simulated time the path starts at time 0; in wall time when the node starts.
             self.clock.start(0 if self.simulated else now_ns)
-        return carrot_at(self.path, self.clock.tau(now_ns), now_ns * 1e-9, self.offset,
-                         self.params.settings.start.ramp, self._corners())
+        if self.held is not None:
+            return self.held._replace(t=now_ns * 1e-9)
+        tau = self.clock.tau(now_ns)
+        carrot = carrot_at(self.path, tau, now_ns * 1e-9, self.offset,
+                           self.params.settings.start.ramp, self._corners())
+        if self.blend is None:
+            return carrot
+        return self.blend.apply(carrot, *path_time_at(tau, self.offset,
+                                                      self.params.settings.start.ramp,
+                                                      self._corners()))
 
     def _clock_went_back(self, now_ns: int) -> None:
         latest = self.clock_watch.latest_ns
+        self.blend = None
         if self.simulated:  # a restarted simulation: the path starts again with its time
             self.clock.origin_ns = None if self.path is self.configured else now_ns
             if self.path is self.configured:
@@ -282,10 +356,12 @@ class Carrot(Node):
         self.get_logger().warn(f"the clock went back to {now_ns * 1e-9:.3f} s: {what}")
 
     def _emit(self, stamp) -> None:
-        self._carrot_msg = carrot_msg(stamp, self.frame, self.sample(to_ns(stamp)),
-                                      self._carrot_msg)
+        now_ns = to_ns(stamp)
+        self._carrot_msg = carrot_msg(stamp, self.frame, self.sample(now_ns), self._carrot_msg)
         self.carrot_pub.publish(self._carrot_msg)
         self.health.rate.count += 1
+        if self.goal is not None:
+            self._goal_tick(now_ns)
 
     def _on_timer(self) -> None:
         if self._awaiting_robot:
@@ -307,7 +383,11 @@ class Carrot(Node):
                                  frame_problem(msg.header.frame_id, self.frame)):
             return
         self.robot = robot = pose_of(msg)
+        self.odom_ns = self.get_clock().now().nanoseconds
+        self.speed = abs(msg.twist.twist.linear.x)
         self._check_goal(msg)
+        if self.goal is not None:
+            self._check_follow(self.odom_ns)
         if not self._awaiting_robot:
             return
         self._awaiting_robot = False
@@ -347,6 +427,7 @@ class Carrot(Node):
         """Run ``path`` from now: the carrot sets off ``lead`` ahead of the point nearest the
         robot (the start of a goal's path, which begins at the robot), at rest, as at a start."""
         self.path = path
+        self.held = self.blend = None
         self._awaiting_robot = False
         robot = self.robot
         tau = 0.0 if robot is None else nearest_time(path, self._duration(), robot.x, robot.y,
@@ -373,7 +454,161 @@ class Carrot(Node):
         except ParameterError as exc:
             self.get_logger().warn(f"plan rejected: {exc}")
             return
-        self._follow(path, f"a plan of {len(points)} poses")
+        self._end_goal("aborted", FollowPath.Result.NONE if FollowPath else 0,
+                       "preempted by a plan")
+        self._replan(path, f"a plan of {len(points)} poses")
+
+    def _moving(self) -> bool:
+        """Whether the carrot is on its way along the path (not waiting, held or done)."""
+        return (self.clock.started and not self._awaiting_robot and self.held is None
+                and self.clock.tau(self.get_clock().now().nanoseconds) >= 0.0
+                and self.progress() < 1.0)
+
+    def _replan(self, path: Path, what: str) -> None:
+        """A new path for a carrot on its way along a received one: it goes on from the point
+        of the new path nearest to it, at its pace (``replan_offset``: no stop, no jump but the one the new
+        geometry makes, no reversing); otherwise the new path starts as at a start
+        (:meth:`_follow`)."""
+        if self.path is self.configured or not self._moving():
+            self._follow(path, what)  # a first plan starts from the robot, at rest
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        carrot = self.sample(now_ns)
+        tau = self.clock.tau(now_ns)
+        self.path = path
+        path_time = nearest_time(path, self._duration(), carrot.x, carrot.y, carrot.heading)
+        start = self.params.settings.start
+        self.offset = replan_offset(tau, start.ramp, path_time, self._corners())
+        self.blend = None
+        on_new = self.sample(now_ns)  # the new path's point, at the carrot's pace
+        rate = path_time_at(tau, self.offset, start.ramp, self._corners())[1]
+        self.blend = ReplanBlend.start(carrot, on_new, path_time, rate,
+                                       start.replan_blend / max(path.peak_speed, 1e-9))
+        self._set_reached(False)
+        self.get_logger().info(f"replanned: following {what} from path time {path_time:.2f} "
+                               f"s of {path.duration:.1f} s", throttle_duration_sec=2.0)
+        self._publish_path()
+
+    # follow_path (nav2_msgs/action/FollowPath) ------------------------------------------------
+
+    def _on_goal_request(self, request: Any) -> GoalResponse:
+        return GoalResponse.ACCEPT if is_active(self) else GoalResponse.REJECT
+
+    def _on_cancel_request(self, handle: Any) -> CancelResponse:
+        """Cancel: the carrot stops where it is (the robot comes to rest behind it)."""
+        goal = self.goal
+        if goal is None or goal.handle is not handle:
+            return CancelResponse.REJECT
+        now_ns = self.get_clock().now().nanoseconds
+        self.held = self.sample(now_ns)._replace(vx=0.0, vy=0.0, omega=0.0)
+        self._end_goal("canceled", FollowPath.Result.NONE, "canceled")
+        self.get_logger().info("follow_path canceled: the carrot stops here")
+        return CancelResponse.ACCEPT
+
+    async def _execute(self, handle: Any) -> Any:
+        """Follow the goal's path from where the carrot is (a replan), until the goal checker
+        holds at its end, or abort with Nav2's error code; a newer goal preempts this one."""
+        result = FollowPath.Result()
+        try:
+            path, end = self._goal_path(handle.request.path)
+        except FollowPathError as exc:
+            self.get_logger().warn(f"follow_path aborted: {exc.message}")
+            handle.abort()
+            result.error_code, result.error_msg = exc.code, exc.message
+            return result
+        s = self.params.settings.follow_path
+        goal = PathGoal(handle, Future(), end, GoalChecker(s), ProgressChecker(s))
+        self._end_goal("aborted", FollowPath.Result.NONE, "preempted by a newer goal")
+        self.goal = goal
+        if path is None:  # one pose, where the robot is: the carrot stops there
+            now_ns = self.get_clock().now().nanoseconds
+            self.held = CarrotPoint(now_ns * 1e-9, end.x, end.y, 0.0, 0.0)
+            self._check_follow(now_ns)
+        else:
+            self._replan(path, f"a follow_path goal of {len(handle.request.path.poses)} poses")
+        status, code, message = await goal.done
+        {"succeeded": handle.succeed, "canceled": handle.canceled,
+         "aborted": handle.abort}[status]()
+        result.error_code, result.error_msg = code, message
+        return result
+
+    def _goal_path(self, msg: PathMsg) -> tuple[Path | None, Pose]:
+        """The goal's path in the carrot's frame and its last pose; FollowPathError (Nav2's
+        code) for a path that cannot be followed."""
+        codes = FollowPath.Result
+        if not msg.poses:
+            raise FollowPathError(codes.INVALID_PATH, "invalid path: the path is empty")
+        frame = self.frame
+        frames = {msg.header.frame_id} | {p.header.frame_id for p in msg.poses
+                                          if p.header.frame_id}
+        wrong = sorted(f for f in frames if f != frame)
+        if wrong:
+            raise FollowPathError(codes.TF_ERROR, f"the path is in '{wrong[0]}': no transform "
+                                  f"to '{frame}'")
+        if self.robot is None or self._odom_stale(self.get_clock().now().nanoseconds):
+            raise FollowPathError(codes.NO_VALID_CONTROL, "no fresh odom: the robot's pose "
+                                  "is unknown")
+        poses = [(p.pose.position.x, p.pose.position.y, yaw_of(p.pose.orientation))
+                 for p in msg.poses]
+        try:
+            points = checked_points(poses, (self.robot.x, self.robot.y))
+            end = Pose(points[-1][0], points[-1][1], poses[-1][2])
+            if len(points) == 1:  # the robot is at the only pose
+                return None, end
+            return path_from_points(points, self.params.settings.timing.speed), end
+        except ParameterError as exc:
+            raise FollowPathError(codes.INVALID_PATH, f"invalid path: {exc}") from None
+
+    def _odom_stale(self, now_ns: int) -> bool:
+        timeout = self.params.settings.follow_path.odom_timeout
+        return self.odom_ns is None or now_ns - self.odom_ns > timeout * 1e9
+
+    def _end_goal(self, status: str, code: int, message: str) -> None:
+        goal, self.goal = self.goal, None
+        if goal is not None:
+            goal.finish(status, code, message)
+
+    def _abort(self, code: int, message: str) -> None:
+        """The goal cannot go on: the carrot stops where it is, the goal is aborted."""
+        self.get_logger().warn(f"follow_path aborted: {message}")
+        self.held = self.sample(self.get_clock().now().nanoseconds)._replace(
+            vx=0.0, vy=0.0, omega=0.0)
+        self._end_goal("aborted", code, message)
+
+    def _check_follow(self, now_ns: int) -> None:
+        """At each odom: the progress checker, then the goal checker at the path's end."""
+        goal, robot = self.goal, self.robot
+        if not goal.progress.check(robot.x, robot.y, now_ns * 1e-9):
+            p = goal.progress.params
+            self._abort(FollowPath.Result.FAILED_TO_MAKE_PROGRESS,
+                        f"no progress: moved less than {p.required_movement_radius:g} m in "
+                        f"{p.movement_time_allowance:g} s")
+            return
+        done = self.progress() >= 1.0 or self.held is not None
+        if done and goal.checker.reached((robot.x, robot.y, robot.theta),
+                                         (goal.end.x, goal.end.y, goal.end.theta)):
+            self.get_logger().info("follow_path succeeded: the robot is at the path's end")
+            self._end_goal("succeeded", FollowPath.Result.NONE, "")
+
+    def _goal_tick(self, now_ns: int) -> None:
+        """At each carrot sample: a stale odom aborts; feedback every ``feedback_period``."""
+        goal = self.goal
+        if self._odom_stale(now_ns):
+            self._abort(FollowPath.Result.NO_VALID_CONTROL,
+                        "odom is stale: the robot cannot be controlled")
+            return
+        period_ns = self.params.settings.follow_path.feedback_period * 1e9
+        if goal.feedback_ns is not None and now_ns - goal.feedback_ns < period_ns:
+            return
+        goal.feedback_ns = now_ns
+        path, robot = self.path, self.robot
+        reach = min(self._path_time(now_ns), path.duration)
+        goal.robot_tau = max(goal.robot_tau, nearest_time_between(
+            path, goal.robot_tau, max(reach, goal.robot_tau), robot.x, robot.y))
+        feedback = FollowPath.Feedback()
+        feedback.distance_to_goal = float(path.speed * max(path.duration - goal.robot_tau, 0.0))
+        feedback.speed = float(self.speed)
+        goal.handle.publish_feedback(feedback)
 
     def _duration(self) -> float:
         return getattr(self.path, "duration", None) or self.path.default_duration

@@ -45,6 +45,11 @@ def is_managed(node: Node) -> bool:
     return isinstance(node, LifecycleNode)
 
 
+def is_active(node: Node) -> bool:
+    """Whether ``node`` does its work now: a plain node always, a managed one when active."""
+    return not is_managed(node) or node._is_active
+
+
 def start(node: Any) -> None:
     """The end of a node's ``__init__``: a plain node sets itself up now (ParameterError for
     bad values, as before); a managed one waits for configure."""
@@ -171,7 +176,11 @@ def managed(plain: type[N]) -> type[N]:
             self._owned.append((destroy, entity))
 
         def _drop(self) -> None:
-            """Destroy what setup() made and forget the state it set."""
+            """Destroy what setup() made (and the node's ``teardown()``: what it made itself,
+            an action server) and forget the state it set."""
+            teardown = getattr(self, "teardown", None)
+            if teardown is not None:
+                teardown()
             owned, self._owned = self._owned, []
             for destroy, entity in reversed(owned):
                 destroy(self, entity)  # one already destroyed by the node: a no-op

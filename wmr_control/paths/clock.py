@@ -50,6 +50,11 @@ class CarrotStart(ParamGroup):
 
     lead: float = lead_param()
     ramp: float = ramp_param()
+    replan_blend: float = param(1.0, "m", "a replan moves the carrot onto the new path over "
+                                "this distance along it (a smoothstep: position, velocity and "
+                                "heading continuous); 0: at once", "design value: a 0.2 m "
+                                "move turns the reference by at most 17 deg",
+                                minimum=0.0, maximum=100.0, bounds="0 to 100 m")
 
 AT_START_M = 0.1  # a robot this close to the path's start starts the path from the beginning
 RESUME_SAMPLES = 4000  # path samples searched for the point nearest the robot
@@ -205,6 +210,93 @@ def path_time_at(tau: float, offset: float, ramp: float, corners: CornerSchedule
         return offset + s, rate
     path_time, share = corners.path_time(corners.nominal_time(offset) + s)
     return path_time, rate * share
+
+
+@dataclass(frozen=True)
+class ReplanBlend:
+    """A replan's move from where the carrot was onto the new path, spread over the next
+    ``span`` of path time from path time ``p0`` (a distance along the path, not a time: a slow
+    carrot moves sideways as gently as a fast one). The carrot is the new path's point plus an
+    offset that goes from ``(dx, dy)`` to 0 along a cubic Hermite curve in ``u = (p - p0) /
+    span``, leaving with slope ``(mx, my)`` per unit ``u``: the carrot's velocity at the replan
+    (the path's and any earlier blend's) is kept, so position, velocity and heading are
+    continuous through any number of replans; its heading rate is the blended velocity's."""
+
+    dx: float
+    dy: float
+    mx: float
+    my: float
+    p0: float
+    span: float
+
+    @staticmethod
+    def start(old: CarrotPoint, new: CarrotPoint, path_time: float, rate: float,
+              span: float) -> ReplanBlend | None:
+        """The blend from the carrot ``old`` (as it was, moving) to ``new`` (the new path's
+        point at ``path_time``, advancing at ``rate``); None when ``span`` is 0."""
+        if span <= 0.0:
+            return None
+        du = rate / span  # du/dt
+        mx = (old.vx - new.vx) / du if du > 1e-9 else 0.0
+        my = (old.vy - new.vy) / du if du > 1e-9 else 0.0
+        return ReplanBlend(old.x - new.x, old.y - new.y, mx, my, path_time, span)
+
+    def apply(self, c: CarrotPoint, path_time: float, rate: float) -> CarrotPoint:
+        """The carrot ``c`` of the new path at ``path_time`` (advancing at ``rate`` path
+        seconds per second), moved by what is left of the blend."""
+        u = min(max((path_time - self.p0) / self.span, 0.0), 1.0)
+        if u >= 1.0:
+            return c
+        u2, u3 = u * u, u * u * u
+        h, g = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u  # Hermite basis: value, slope at 0
+        dh, dg = 6 * u2 - 6 * u, 3 * u2 - 4 * u + 1
+        ddh, ddg = 12 * u - 6, 6 * u - 4
+        du = rate / self.span  # du/dt (the rate's own change left out)
+        vx = c.vx + (self.dx * dh + self.mx * dg) * du
+        vy = c.vy + (self.dy * dh + self.my * dg) * du
+        ax = -c.omega * c.vy + (self.dx * ddh + self.mx * ddg) * du * du  # path's turn + blend
+        ay = c.omega * c.vx + (self.dy * ddh + self.my * ddg) * du * du
+        speed2 = vx * vx + vy * vy
+        omega = (vx * ay - vy * ax) / speed2 if speed2 > 1e-12 else 0.0
+        return CarrotPoint(c.t, c.x + self.dx * h + self.mx * g, c.y + self.dy * h + self.my * g,
+                           vx, vy, omega)
+
+
+def replan_offset(tau: float, ramp: float, path_time: float,
+                  corners: CornerSchedule | None = None) -> float:
+    """The offset (:func:`path_time_at`) that puts a carrot ``tau`` seconds after it set off
+    at ``path_time`` of a new path (its ``corners``) with its pace kept (the start ramp's phase
+    too): a replan moves the reference only as far as the new geometry does, and never stops
+    it. ``corners``' maps extend as identity below 0, so any ``path_time`` is reached."""
+    s, _ = warp(max(float(tau), 0.0), float(ramp))
+    if corners is None:
+        return path_time - s
+    return corners.path_time(corners.nominal_time(path_time) - s)[0]
+
+
+def nearest_time_between(path: Path, lo: float, hi: float, x: float, y: float,
+                         samples: int = 64) -> float:
+    """Path time in ``[lo, hi]`` of the sample nearest ``(x, y)`` (``samples`` + 1 samples,
+    then the nearest point of the segments beside it): a robot's progress along the stretch of
+    path behind its carrot."""
+    if not hi > lo:
+        return float(lo)
+    times = np.linspace(lo, hi, samples + 1)
+    pts = path.sample_many(times)
+    d2 = (pts[:, 0] - x) ** 2 + (pts[:, 1] - y) ** 2
+    k = int(np.argmin(d2))
+    best_t, best = float(times[k]), float(d2[k])
+    for j in (k - 1, k):  # the segments on either side of the nearest sample
+        if 0 <= j < samples:
+            ax, ay, bx, by = pts[j, 0], pts[j, 1], pts[j + 1, 0], pts[j + 1, 1]
+            dx, dy = bx - ax, by - ay
+            length2 = dx * dx + dy * dy
+            if length2 > 0.0:
+                u = min(max(((x - ax) * dx + (y - ay) * dy) / length2, 0.0), 1.0)
+                d = (ax + u * dx - x) ** 2 + (ay + u * dy - y) ** 2
+                if d < best:
+                    best, best_t = d, float(times[j] + u * (times[j + 1] - times[j]))
+    return best_t
 
 
 def nearest_time(path: Path, t_end: float, x: float, y: float, heading: float) -> float:
