@@ -66,11 +66,11 @@ class LockstepGraph:
     """The four nodes in lockstep, the robot at the mixed path's start, a probe with a
     FollowPath client; time starts once the server is ready."""
 
-    def __init__(self, context, carrot_params=(), carrot_cls=Carrot):
+    def __init__(self, context, carrot_params=(), carrot_cls=Carrot, plant_params=()):
         start = make_path("mixed", {}).sample(0.0)
         self.plant = SimPlant(context=context, held=True, parameter_overrides=[
             *LOCKSTEP, Parameter("initial.x", value=0.0), Parameter("initial.y", value=0.0),
-            Parameter("initial.theta", value=math.atan2(start.vy, start.vx))])
+            Parameter("initial.theta", value=math.atan2(start.vy, start.vx)), *plant_params])
         self.carrot = carrot_cls(context=context, parameter_overrides=[
             *FOLLOWER, Parameter("trajectory", value="mixed"), *carrot_params])
         self.fbl = FblController(context=context, parameter_overrides=list(FOLLOWER))

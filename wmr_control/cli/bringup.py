@@ -89,6 +89,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
         refuse_idle(args, ("trajectory", "controller", "csv", "plot"),
                     "with --base (it drives no path)")
         return cmd_base(args, live)
+    refuse_idle(args, ("loopback",), "without --base (the tracking graph has no cmd_vel)")
     args.trajectory = args.trajectory or "lemniscate"
     problem = namespace_problem(args.namespace)
     if problem:
@@ -173,13 +174,19 @@ def cmd_base(args: Any, live: Any = None) -> int:
         raise CliError(f"--duration must be a positive number of seconds, got {args.duration}")
     check_outputs(args.json)
     values = assignments(args.set)
+    if args.loopback:  # Nav2 Jazzy sends plain Twist by default
+        values.setdefault("use_stamped_cmd_vel", False)
     try:
         base_overrides(values, args.lockstep, False)
     except ValueError as exc:
         raise CliError(str(exc)) from None
     ros_args = ["--ros-args", "--params-file", args.params_file] if args.params_file else None
+    if args.loopback and args.real_time_factor is None and not args.lockstep:
+        args.real_time_factor = 1.0  # Nav2 on simulated time: the plant owns /clock
     mode = ("lockstep" if args.lockstep else f"/clock x{args.real_time_factor:g}"
             if args.real_time_factor is not None else "wall clock")
+    if args.loopback:
+        mode += ", map -> odom"
     ns = args.namespace.strip("/")
     topic = f"/{ns}/cmd_vel" if ns else "/cmd_vel"
     stamped = str(values.get("use_stamped_cmd_vel", True)).lower() not in ("false", "0")
@@ -193,7 +200,8 @@ def cmd_base(args: Any, live: Any = None) -> int:
 
     try:
         result = run_base(args.duration, values, args.lockstep, args.real_time_factor,
-                          args.namespace, ros_args, started, live, managed=args.lifecycle)
+                          args.namespace, ros_args, started, live, managed=args.lifecycle,
+                          loopback=args.loopback)
     except ParameterError as exc:
         raise CliError(f"invalid parameters: {exc}") from None
     except LiveViewError as exc:

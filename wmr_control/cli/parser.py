@@ -69,6 +69,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--base", action="store_true",
                    help="the simulated diff-drive base instead (sim_plant, pid_controller, "
                    "diff_drive): drive it on cmd_vel until Ctrl-C or --duration")
+    p.add_argument("--loopback", action="store_true",
+                   help="with --base: what Nav2's controller server needs of a simulator, as "
+                   "nav2_loopback_sim gives it (map -> odom, odom -> base_link, /clock at "
+                   "--real-time-factor, default 1), our dynamic plant behind it")
     p.add_argument("--foxglove", nargs="?", type=int, const=DEFAULT_PORT, metavar="PORT",
                    help="serve the graph live to Foxglove on ws://127.0.0.1:PORT (default "
                    "8765; 0: any free port); layout: docs/foxglove_layout.json")

@@ -16,6 +16,10 @@ Parameter sources of a node, lowest priority first:
 
 ``base:=true`` starts the simulated differential-drive base instead of the tracking graph:
 ``sim_plant``, ``pid_controller`` and ``diff_drive`` (cmd_vel in), plus ``markers``.
+``loopback:=true`` (with ``base:=true``) gives Nav2's controller server what
+``nav2_loopback_sim`` gives it: sim_plant owns ``/clock`` (every node on simulated time) and
+broadcasts ``map -> odom`` (``map_frame``; an ``initialpose`` in ``map`` moves it), and
+diff_drive takes plain ``Twist`` (Nav2 Jazzy's default) unless ``stamped_cmd_vel:=true``.
 ``foxglove:=true`` adds ``foxglove_bridge`` (the graph live in Foxglove, from the venv) on
 ``foxglove_port`` and ``foxglove_address`` when given (else the files': 8765, this machine
 only). ``lifecycle:=true`` starts the control nodes' managed variants (``<name>_managed``:
@@ -75,6 +79,12 @@ ARGUMENTS = (
              "activates itself at start (Nav2's lifecycle manager's autostart)"),
     Argument("base", "false", "true: the simulated diff-drive base (sim_plant, pid_controller, "
              "diff_drive: drive it on cmd_vel) instead of carrot and fbl_controller"),
+    Argument("loopback", "false", "with base:=true: what Nav2's controller server needs of "
+             "a simulator (nav2_loopback_sim's interface): sim_plant owns /clock (every node "
+             "on simulated time) and broadcasts map -> odom"),
+    Argument("stamped_cmd_vel", "", "with base:=true: true or false sets diff_drive's "
+             "use_stamped_cmd_vel; empty: the files decide (TwistStamped), and with "
+             "loopback:=true false (Nav2 Jazzy's default, Twist)"),
     Argument("foxglove", "false", "true: also foxglove_bridge, the graph live in Foxglove "
              "(ws://<foxglove_address>:<foxglove_port>)"),
     Argument("foxglove_port", "", "the Foxglove WebSocket server's TCP port (with "
@@ -153,9 +163,20 @@ def check_arguments(args: Mapping[str, str]) -> dict[str, Any]:
             "namespace": values["namespace"].strip(), "params_file": params_file,
             "base": parse_bool("base", values["base"]),
             "lifecycle": parse_bool("lifecycle", values["lifecycle"]),
+            "loopback": _loopback(values),
+            "stamped_cmd_vel": (None if not values["stamped_cmd_vel"].strip() else
+                                parse_bool("stamped_cmd_vel", values["stamped_cmd_vel"])),
             "autostart": parse_bool("autostart", values["autostart"]),
             "foxglove": parse_bool("foxglove", values["foxglove"]),
             "foxglove_port": int(port) if port else None, "foxglove_address": address}
+
+
+def _loopback(values: Mapping[str, str]) -> bool:
+    loopback = parse_bool("loopback", values["loopback"])
+    if loopback and not parse_bool("base", values["base"]):
+        raise LaunchArgumentError("launch argument loopback: needs base:=true (Nav2 drives the "
+                                  "base on cmd_vel)")
+    return loopback
 
 
 def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str | dict[str, Any]]:
@@ -171,8 +192,16 @@ def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str 
         sources.append(values["params_file"])
     overrides: dict[str, Any] = ({"lockstep": values["lockstep"]} if node in CONTROL_NODES
                                  else {})
-    if node != CLOCK_OWNER and values["lockstep"]:
+    if node != CLOCK_OWNER and (values["lockstep"] or values["loopback"]):
         overrides["use_sim_time"] = True
+    if node == CLOCK_OWNER and values["loopback"]:
+        overrides.update({"publish_clock": True, "map_frame": "map"})
+    if node == "diff_drive":
+        stamped = values["stamped_cmd_vel"]
+        if stamped is None and values["loopback"]:
+            stamped = False
+        if stamped is not None:
+            overrides["use_stamped_cmd_vel"] = stamped
     if node == VIEW_NODE:  # given: they win; left empty, the files decide
         if values["foxglove_port"] is not None:
             overrides["port"] = values["foxglove_port"]
@@ -219,7 +248,7 @@ def plan(args: Mapping[str, str], share: str) -> list[NodePlan]:
     values = check_arguments(args)
     names = (*(BASE_NODES if values["base"] else NODES),
              *((VIEW_NODE,) if values["foxglove"] else ()))
-    clock = clock_topic(values["namespace"], values["lockstep"])
+    clock = clock_topic(values["namespace"], values["lockstep"] or values["loopback"])
     remappings = (("/clock", clock),) if clock else ()
     return [NodePlan(name, values["namespace"], node_parameters(name, args, share), remappings,
                      executable(name, values["lifecycle"])) for name in names]

@@ -47,6 +47,7 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
+from tf2_msgs.msg import TFMessage
 
 try:  # Nav2's interface: no wheel, built at set-up in the venv (tools/build_interfaces.sh)
     from nav2_msgs.action import FollowPath
@@ -60,6 +61,7 @@ from wmr_control.base.stop import as_process
 from wmr_control.graph.health import WARN, Problem
 from wmr_control.graph.node_settings import CarrotTiming
 from wmr_control.graph.validation import ClockWatch, frame_problem
+from wmr_control.model.frames import Transform2D
 from wmr_control.model.plant import Pose
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values
 from wmr_control.nodes.inputs import InputGuard, odometry_problem, pose_msg_problem
@@ -81,6 +83,7 @@ from wmr_control.nodes.parameters import (
     ParamBinding,
     frame_name,
     one_of,
+    optional_frame_name,
 )
 from wmr_control.nodes.spin import run_node
 from wmr_control.paths.clock import (
@@ -107,6 +110,9 @@ GROUPS = {"timing": CarrotTiming, "start": CarrotStart, "corner": CornerParams,
 EXTRAS = {
     "trajectory": Extra("lemniscate", f"reference path: {', '.join(PATHS)}", one_of(*PATHS)),
     "frame": Extra("odom", "frame of the carrot and the path", frame_name),
+    "map_frame": Extra("map", "a plan, goal_pose or follow_path goal in this frame is "
+                       "transformed into frame with map_frame -> frame from /tf_static (as "
+                       "sim_plant's map_frame publishes it); '' none", optional_frame_name),
     "tf_frame_prefix": TF_FRAME_PREFIX,
     "lockstep": Extra(False, "publish once per /clock tick instead of on a timer; read at start",
                       read_only=True),
@@ -177,6 +183,8 @@ class Carrot(Node):
                                  light(Odometry, "odom", self._on_odom, self.guard.reject),
                                  DATA_QOS, raw=True)
         self.create_subscription(PoseStamped, "goal_pose", self._on_goal, DATA_QOS)
+        self.map_odom: Transform2D | None = None  # map_frame -> frame, from /tf_static
+        self.create_subscription(TFMessage, "/tf_static", self._on_tf_static, LATCHED_QOS)
         self.goal_pub = self.create_publisher(Bool, "goal_reached", LATCHED_QOS)
         self.reached: bool | None = None
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -409,13 +417,12 @@ class Carrot(Node):
         ``speed`` like a plan."""
         p, q = msg.pose.position, msg.pose.orientation
         try:
-            if msg.header.frame_id != self.frame:
-                raise ParameterError(f"frame '{msg.header.frame_id}' is not '{self.frame}'")
             if (problem := pose_msg_problem(msg.pose)) is not None:
                 raise ParameterError(problem)
+            to_odom = self._transform_from(msg.header.frame_id)
             if self.robot is None:
                 raise ParameterError("no odom yet: the robot's pose is unknown")
-            goal = Pose(p.x, p.y, yaw_of(q))
+            goal = Pose(*to_odom.apply(p.x, p.y, yaw_of(q)))
             path = goal_path(self.robot, goal, self.params.settings.timing.speed)
         except ParameterError as exc:
             self.get_logger().warn(f"goal_pose rejected: {exc}")
@@ -440,16 +447,12 @@ class Carrot(Node):
         self._publish_path()
 
     def _on_plan(self, msg: PathMsg) -> None:
-        frame = self.frame
-        frames = {msg.header.frame_id} | {p.header.frame_id for p in msg.poses
-                                          if p.header.frame_id}
-        wrong = sorted(f for f in frames if f != frame)
         points = [(p.pose.position.x, p.pose.position.y) for p in msg.poses]
         try:
-            if wrong:
-                raise ParameterError(f"frame '{wrong[0]}' is not '{frame}'")
+            to_odom = self._transform_from(self._path_frame(msg))
             if not all(finite(*p) for p in points):
                 raise ParameterError("a pose is not finite")
+            points = [to_odom.apply(x, y)[:2] for x, y in points]
             path = path_from_points(points, self.params.settings.timing.speed)
         except ParameterError as exc:
             self.get_logger().warn(f"plan rejected: {exc}")
@@ -466,9 +469,9 @@ class Carrot(Node):
 
     def _replan(self, path: Path, what: str) -> None:
         """A new path for a carrot on its way along a received one: it goes on from the point
-        of the new path nearest to it, at its pace (``replan_offset``: no stop, no jump but the one the new
-        geometry makes, no reversing); otherwise the new path starts as at a start
-        (:meth:`_follow`)."""
+        of the new path nearest to it, at its pace (``replan_offset``: no stop, no reversing),
+        and onto it along a :class:`ReplanBlend` over ``replan_blend`` metres (no jump); a first
+        plan, or a carrot at rest, starts the new path as at a start (:meth:`_follow`)."""
         if self.path is self.configured or not self._moving():
             self._follow(path, what)  # a first plan starts from the robot, at rest
             return
@@ -538,18 +541,15 @@ class Carrot(Node):
         codes = FollowPath.Result
         if not msg.poses:
             raise FollowPathError(codes.INVALID_PATH, "invalid path: the path is empty")
-        frame = self.frame
-        frames = {msg.header.frame_id} | {p.header.frame_id for p in msg.poses
-                                          if p.header.frame_id}
-        wrong = sorted(f for f in frames if f != frame)
-        if wrong:
-            raise FollowPathError(codes.TF_ERROR, f"the path is in '{wrong[0]}': no transform "
-                                  f"to '{frame}'")
+        try:
+            to_odom = self._transform_from(self._path_frame(msg))
+        except ParameterError as exc:
+            raise FollowPathError(codes.TF_ERROR, str(exc)) from None
         if self.robot is None or self._odom_stale(self.get_clock().now().nanoseconds):
             raise FollowPathError(codes.NO_VALID_CONTROL, "no fresh odom: the robot's pose "
                                   "is unknown")
-        poses = [(p.pose.position.x, p.pose.position.y, yaw_of(p.pose.orientation))
-                 for p in msg.poses]
+        poses = [to_odom.apply(p.pose.position.x, p.pose.position.y,
+                               yaw_of(p.pose.orientation)) for p in msg.poses]
         try:
             points = checked_points(poses, (self.robot.x, self.robot.y))
             end = Pose(points[-1][0], points[-1][1], poses[-1][2])
@@ -609,6 +609,44 @@ class Carrot(Node):
         feedback.distance_to_goal = float(path.speed * max(path.duration - goal.robot_tau, 0.0))
         feedback.speed = float(self.speed)
         goal.handle.publish_feedback(feedback)
+
+    # Frames -----------------------------------------------------------------------------------
+
+    def _on_tf_static(self, msg: TFMessage) -> None:
+        """Keep ``map_frame`` -> ``frame`` (a planar transform) when /tf_static has it."""
+        s = self.params.settings
+        if not s.map_frame:
+            return
+        parent = self.frames(s.map_frame)
+        for t in msg.transforms:
+            if t.header.frame_id == parent and t.child_frame_id == self.frame:
+                tr = t.transform.translation
+                moved = Transform2D(tr.x, tr.y, yaw_of(t.transform.rotation))
+                if all(map(finite, moved)):
+                    self.map_odom = moved
+
+    def _path_frame(self, msg: PathMsg) -> str:
+        """The one frame of a nav_msgs/Path (its header's, and every pose's that names one);
+        ParameterError for a path in two frames."""
+        frames = {msg.header.frame_id} | {p.header.frame_id for p in msg.poses
+                                          if p.header.frame_id}
+        if len(frames) > 1:
+            raise ParameterError(f"the path's poses are in frames {', '.join(sorted(frames))}")
+        return msg.header.frame_id
+
+    def _transform_from(self, frame_id: str) -> Transform2D:
+        """``frame_id`` -> the carrot's frame: identity for the carrot's own, ``map_frame`` ->
+        ``frame`` inverted for the map; ParameterError for any other frame or an unknown map."""
+        if frame_id == self.frame:
+            return Transform2D()
+        s = self.params.settings
+        if s.map_frame and frame_id == self.frames(s.map_frame):
+            if self.map_odom is None:
+                raise ParameterError(f"frame '{frame_id}': no {frame_id} -> {self.frame} "
+                                     "transform on /tf_static yet")
+            return self.map_odom.inverse()
+        raise ParameterError(f"frame '{frame_id}' is not '{self.frame}'"
+                             + (f" or '{self.frames(s.map_frame)}'" if s.map_frame else ""))
 
     def _duration(self) -> float:
         return getattr(self.path, "duration", None) or self.path.default_duration

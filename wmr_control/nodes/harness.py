@@ -254,6 +254,7 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
 
 
 CONNECT_TIMEOUT_S = 15.0
+LOOPBACK_MAP_FRAME = "map"  # REP-105's fixed frame, RViz's and Nav2's default
 
 
 MANAGED: dict[type[Node], type[Node]] = {
@@ -457,12 +458,15 @@ BASE_NODES = ("sim_plant", "pid_controller", "diff_drive")
 
 
 def base_overrides(values: Mapping[str, Any], lockstep: bool, sim_clock: bool,
-                   real_time_factor: float = 1.0) -> dict[str, list[Parameter]]:
+                   real_time_factor: float = 1.0, loopback: bool = False
+                   ) -> dict[str, list[Parameter]]:
     """Parameter overrides per node of the base from ``--set`` keys; ValueError names an
-    unknown key (the values are validated by the nodes themselves)."""
+    unknown key (the values are validated by the nodes themselves). ``loopback``: sim_plant
+    broadcasts ``map -> odom`` (its ``map_frame``), as ``nav2_loopback_sim``."""
     per_node: dict[str, dict[str, Any]] = {
         "sim_plant": {"lockstep": lockstep, "publish_clock": sim_clock or lockstep,
-                      "real_time_factor": real_time_factor},
+                      "real_time_factor": real_time_factor,
+                      **({"map_frame": LOOPBACK_MAP_FRAME} if loopback else {})},
         "pid_controller": {"lockstep": lockstep}, "diff_drive": {"lockstep": lockstep}}
     known = ", ".join(known_patterns(BASE_ROUTES))
     routed = route_keys(values, BASE_ROUTES, unknown=lambda key: ValueError(
@@ -505,12 +509,19 @@ def run_base(duration: float | None, values: Mapping[str, Any] | None = None,
              lockstep: bool = False, real_time_factor: float | None = None, namespace: str = "",
              args: list[str] | None = None,
              started: Callable[[], None] | None = None,
-             live: LiveOptions | None = None, managed: bool = False) -> BaseResult:
+             live: LiveOptions | None = None, managed: bool = False,
+             loopback: bool = False) -> BaseResult:
     """sim_plant + pid_controller + diff_drive in this process until ``duration`` seconds of
     graph time have passed (None: until a stop request), driven on ``cmd_vel`` from outside
-    (``managed``: as :func:`run_bringup`'s)."""
+    (``managed``: as :func:`run_bringup`'s). ``loopback``: what Nav2's controller server needs
+    of a simulator (``nav2_loopback_sim``'s interface, our dynamic plant behind it): ``map ->
+    odom`` on /tf_static (an ``initialpose`` in ``map`` moves it), ``odom -> base_link`` on
+    /tf, ``/clock`` (simulated time at ``real_time_factor``, default 1) and cmd_vel."""
+    if loopback and real_time_factor is None and not lockstep:
+        real_time_factor = 1.0
     sim_clock = real_time_factor is not None
-    overrides = base_overrides(dict(values or {}), lockstep, sim_clock, real_time_factor or 1.0)
+    overrides = base_overrides(dict(values or {}), lockstep, sim_clock, real_time_factor or 1.0,
+                               loopback)
     simulated = lockstep or sim_clock
     with InProcessGraph(args, namespace, simulated) as graph:
         kw = graph.node_kwargs

@@ -270,6 +270,11 @@ class FrameNames:
         return frame
 
 
+def optional_frame_name(value: str) -> str:
+    """A frame id parameter that may be empty (the feature off), or ParameterError."""
+    return value if value == "" else frame_name(value)
+
+
 def frame_name(value: str) -> str:
     """A frame id parameter (``base.names.frame_id_problem``), or ParameterError."""
     problem = frame_id_problem(value)

@@ -47,6 +47,7 @@ from wmr_control.graph.validation import (
     stamp_problem,
     voltage_bound,
 )
+from wmr_control.model.frames import Transform2D, map_to_odom
 from wmr_control.model.odometry import SlipParams, WheelSlip
 from wmr_control.model.plant import DynamicPlant, Pose, body_velocity
 from wmr_control.model.sensors import NoiseParams, SensorNoise
@@ -71,6 +72,7 @@ from wmr_control.nodes.parameters import (
     Extra,
     ParamBinding,
     frame_name,
+    optional_frame_name,
     robot_of,
     tf_frame,
 )
@@ -85,6 +87,11 @@ EXTRAS = {
     "odom_frame": Extra("odom", "frame of the odometry pose (REP-105)", frame_name),
     "base_frame": Extra("base_link", "robot body frame (REP-105)", frame_name),
     "tf_frame_prefix": TF_FRAME_PREFIX,
+    "map_frame": Extra("", "with a name (map): broadcast map_frame -> odom_frame on "
+                       "/tf_static, identity at start; an initialpose in map_frame moves it "
+                       "so the robot is there in the map, its odometry going on (as "
+                       "nav2_loopback_sim does); '' none; read at start", optional_frame_name,
+                       read_only=True),
     "publish_tf": Extra(True, "broadcast odom_frame -> base_frame on /tf at every odom (as "
                         "diff_drive_controller's enable_odom_tf)"),
     "publish_robot_tf": Extra(True, "broadcast the wheel joints on /tf with every joint_states "
@@ -120,6 +127,7 @@ class SimPlant(Node):
         configure; ``nodes.lifecycle``)."""
         s = self.params.settings
         self.start = Pose(s.initial.x, s.initial.y, s.initial.theta)
+        self.map_odom = Transform2D()  # map_frame -> odom_frame (with map_frame)
         self.plant = DynamicPlant(robot_of(s), 1.0 / s.rates.physics_rate, self.start)
         self.noise = SensorNoise(s.noise)
         self.slip = WheelSlip(s.slip)
@@ -148,7 +156,7 @@ class SimPlant(Node):
                           if self.owns_clock else None)
         self.tf_pub = self.create_publisher(TFMessage, "/tf", TF_QOS)
         self.tf_static_pub = (self.create_publisher(TFMessage, "/tf_static", TF_STATIC_QOS)
-                              if s.publish_robot_tf else None)
+                              if s.publish_robot_tf or s.map_frame else None)
         self.description_pub = self.create_publisher(String, "robot_description", LATCHED_QOS)
         self._publish_description()
         # In real time only the latest command counts: it is kept serialized as it arrives and
@@ -213,14 +221,26 @@ class SimPlant(Node):
         self.description_pub.publish(String(data=robot_urdf(robot, base=s.base_frame)))
         if self.tf_static_pub is not None:
             static = TFMessage()
-            for joint in joint_origins(robot, s.base_frame):
+            for joint in joint_origins(robot, s.base_frame) if s.publish_robot_tf else ():
                 if not joint.axis_y:
                     static.transforms.append(self._joint_transform(joint))
+            if s.map_frame:  # one static message holds all (a latched topic keeps the last)
+                static.transforms.append(self._map_transform())
             stamp = (stamp_of(self.sim_ns) if self.owns_clock
                      else self.get_clock().now().to_msg())  # the graph's time, as every stamp
             for t in static.transforms:
                 t.header.stamp = stamp
             self.tf_static_pub.publish(static)
+
+    def _map_transform(self) -> TransformStamped:
+        """``map_frame`` -> ``odom_frame``: ``map_odom``."""
+        s = self.params.settings
+        t = TransformStamped()
+        t.header.frame_id = tf_frame(self, s.map_frame)
+        t.child_frame_id = tf_frame(self, s.odom_frame)
+        t.transform.translation.x, t.transform.translation.y = self.map_odom.x, self.map_odom.y
+        set_yaw(t.transform.rotation, self.map_odom.yaw)
+        return t
 
     def _joint_transform(self, joint: JointOrigin) -> TransformStamped:
         """A joint's transform, parent to child, at its origin (frames with the prefix)."""
@@ -346,11 +366,22 @@ class SimPlant(Node):
         """RViz's 2D Pose Estimate: the robot is put there at rest; the controllers carry on."""
         p, q = msg.pose.pose.position, msg.pose.pose.orientation
         problem = pose_msg_problem(msg.pose.pose)
-        frame = tf_frame(self, self.params.settings.odom_frame)
-        if not self.guard.accept("initialpose", problem, frame_problem(msg.header.frame_id,
-                                                                       frame),
-                                 stamp_problem(to_ns(msg.header.stamp), self._stamp_ns(),
-                                               self.params.settings.checks.stamp_tolerance)):
+        s = self.params.settings
+        frame = tf_frame(self, s.odom_frame)
+        in_map = bool(s.map_frame) and msg.header.frame_id == tf_frame(self, s.map_frame)
+        if not self.guard.accept("initialpose", problem, None if in_map else frame_problem(
+                msg.header.frame_id, frame), stamp_problem(to_ns(msg.header.stamp),
+                                                           self._stamp_ns(),
+                                                           s.checks.stamp_tolerance)):
+            return
+        if in_map:  # the robot is there in the map: map -> odom moves, the robot does not
+            st = self.plant.state.pose
+            self.map_odom = map_to_odom((p.x, p.y, yaw_of(q)), (st.x, st.y, st.theta))
+            self._publish_description()
+            m = self.map_odom
+            self.get_logger().info(f"initialpose in {msg.header.frame_id}: {s.map_frame} -> "
+                                   f"{s.odom_frame} is now ({m.x:.3f}, {m.y:.3f}) m, "
+                                   f"{m.yaw:.3f} rad")
             return
         try:  # within the bounds of initial.* (a pose the plant can integrate)
             start = StartPose(x=p.x, y=p.y, theta=yaw_of(q))

@@ -51,9 +51,9 @@ class CarrotStart(ParamGroup):
     lead: float = lead_param()
     ramp: float = ramp_param()
     replan_blend: float = param(1.0, "m", "a replan moves the carrot onto the new path over "
-                                "this distance along it (a smoothstep: position, velocity and "
-                                "heading continuous); 0: at once", "design value: a 0.2 m "
-                                "move turns the reference by at most 17 deg",
+                                "this distance along it (a cubic Hermite curve: position, "
+                                "velocity and heading continuous); 0: at once",
+                                "design value: a 0.2 m move turns the reference by ~17 deg",
                                 minimum=0.0, maximum=100.0, bounds="0 to 100 m")
 
 AT_START_M = 0.1  # a robot this close to the path's start starts the path from the beginning
