@@ -186,6 +186,20 @@ def _t(msg):
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
 
+def test_a_carrot_waiting_for_a_path_holds_the_robot_until_a_goal(graph):
+    """wait_for_path (a Nav2 controller): no motion until the goal, then the goal followed."""
+    g = graph(carrot_params=[Parameter("wait_for_path", value=True)])
+    g.start()
+    g.run_to(2.0)
+    p = g.plant.plant.state.pose
+    assert math.hypot(p.x, p.y) < 0.01  # held still, lead ahead of the robot
+    points = mixed_points()[:60]  # the first 3 m
+    handle, _ = g.send(path_poses(points))
+    assert g.result(handle).status == SUCCEEDED
+    p = g.plant.plant.state.pose
+    assert math.hypot(p.x - points[-1][0], p.y - points[-1][1]) <= 0.25
+
+
 def test_preemption_every_half_second_asks_no_more_than_the_path_itself(graph):
     """A new goal every 0.5 s of simulated time, each the mixed path moved 0.2 m sideways (a
     planner replanning at 2 Hz): the carrot carries on from the nearest point of each new path

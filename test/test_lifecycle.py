@@ -264,3 +264,25 @@ def test_the_launch_plan_starts_the_managed_variants_with_autostart():
     assert all(n.executable == n.name for n in plain.values())
     off = launch_plan.plan({"lifecycle": "true", "autostart": "false"}, "/share")
     assert all(n.parameters[-1].get("autostart", False) is False for n in off)
+
+
+def test_a_deactivated_base_sends_a_zero_reference_and_forgets_its_command(context, spun):
+    """diff_drive halts as diff_drive_controller does on deactivate: a zero wheel-speed
+    reference at once, the limiter and the last command dropped."""
+    from geometry_msgs.msg import TwistStamped
+    ex, probe, add = spun
+    drive = add(ManagedDiffDrive(context=context, parameter_overrides=list(FOLLOWER)))
+    life = Lifecycle(probe, ex, "diff_drive")
+    assert life.set(Transition.TRANSITION_CONFIGURE) and life.set(Transition.TRANSITION_ACTIVATE)
+    refs = Collector(probe, JointState, "wheel_speed_ref", DATA_QOS)
+    cmd = probe.create_publisher(TwistStamped, "cmd_vel", DATA_QOS)
+    assert spin_until(ex, lambda: cmd.get_subscription_count() == 1
+                      and drive.ref_pub.get_subscription_count() == 1)
+    msg = TwistStamped()
+    msg.twist.linear.x = 0.5
+    cmd.publish(msg)
+    assert spin_until(ex, lambda: drive.command == (0.5, 0.0))
+    assert life.set(Transition.TRANSITION_DEACTIVATE)
+    assert spin_until(ex, lambda: len(refs.messages) >= 1)
+    assert list(refs.messages[-1].velocity) == [0.0, 0.0]
+    assert drive.command == (0.0, 0.0)

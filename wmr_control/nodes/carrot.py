@@ -24,6 +24,12 @@ robot at the path's start starts the path; a robot elsewhere on it resumes the p
 point nearest to it, with a log line. A clock that goes back restarts the path
 in simulated time (a restarted simulation) and keeps path time going in real time.
 
+``follow_path`` (nav2_msgs/action/FollowPath, Jazzy's) is Nav2's controller-server action:
+its path followed from the robot, feedback, Nav2's goal and progress checkers and error codes,
+cancel; a new goal or plan while one runs replans without a jump (``_replan``; docs/nav2.md).
+Paths and goals may be in ``map_frame`` (``map -> odom`` from /tf_static). ``wait_for_path``:
+no path of its own, the carrot waits ``lead`` ahead of the robot until one arrives.
+
 ``~/reset`` (std_srvs/Trigger) restarts the current path (``start_time`` waited again).
 ``goal_reached`` (std_msgs/Bool, transient local) turns true once the path is done and the
 robot (``odom``) is within ``goal.xy_tolerance`` of its end and at rest (``goal.*``), false
@@ -33,6 +39,7 @@ duration done), the publishing rate and drops.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -116,6 +123,9 @@ EXTRAS = {
     "tf_frame_prefix": TF_FRAME_PREFIX,
     "lockstep": Extra(False, "publish once per /clock tick instead of on a timer; read at start",
                       read_only=True),
+    "wait_for_path": Extra(False, "no path of its own: the carrot waits lead ahead of the robot, "
+                           "at rest, until a plan, a goal_pose or a follow_path goal arrives "
+                           "(a Nav2 controller); read at start", read_only=True),
 }
 PATH_SPACING = 0.02  # m between the poses of the published nav_msgs/Path
 MAX_PATH_POSES = 5000  # RViz needs no more; building 20 000 took 0.7 s of the carrot's time
@@ -197,6 +207,7 @@ class Carrot(Node):
         self.health = Diagnostics(self, "path", self._health, s.timing.rate,
                                   rate_name="carrot")
         self.held: CarrotPoint | None = None  # a canceled goal's carrot, at rest
+        self.waiting = s.wait_for_path  # until the first received path
         self.blend: ReplanBlend | None = None  # the last replan's move onto its path
         self.goal: PathGoal | None = None  # the follow_path goal being followed
         self.odom_ns: int | None = None  # node time of the latest odom
@@ -289,7 +300,7 @@ class Carrot(Node):
                 self.get_logger().info("goal reached: the robot is at the end of the path")
 
     def _check_goal(self, msg: Odometry) -> None:
-        done = self.progress() if self.clock.started else 0.0
+        done = self.progress() if self.clock.started and not self.waiting else 0.0
         if done < 1.0:  # cheap on every odom sample until the path is done
             self._set_reached(False)
             return
@@ -304,6 +315,7 @@ class Carrot(Node):
         """``~/reset``: the current path starts again now (``start_time`` waited again)."""
         self._awaiting_robot = False
         self.held = self.blend = None
+        self.waiting = self.params.settings.wait_for_path and self.path is self.configured
         self.offset = self._lead_from(0.0)
         self.clock.resume(-self.params.settings.timing.start_time,
                           self.get_clock().now().nanoseconds)
@@ -393,6 +405,11 @@ class Carrot(Node):
         self.robot = robot = pose_of(msg)
         self.odom_ns = self.get_clock().now().nanoseconds
         self.speed = abs(msg.twist.twist.linear.x)
+        if self.waiting and self.held is None:  # lead ahead of the robot, where it stays
+            lead = self.params.settings.start.lead
+            self.held = CarrotPoint(self.odom_ns * 1e-9, robot.x + lead * math.cos(robot.theta),
+                                    robot.y + lead * math.sin(robot.theta), 0.0, 0.0)
+            self._awaiting_robot = False
         self._check_goal(msg)
         if self.goal is not None:
             self._check_follow(self.odom_ns)
@@ -435,6 +452,7 @@ class Carrot(Node):
         robot (the start of a goal's path, which begins at the robot), at rest, as at a start."""
         self.path = path
         self.held = self.blend = None
+        self.waiting = False
         self._awaiting_robot = False
         robot = self.robot
         tau = 0.0 if robot is None else nearest_time(path, self._duration(), robot.x, robot.y,
