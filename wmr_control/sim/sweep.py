@@ -93,10 +93,13 @@ def prepare(spec: SweepSpec, point: Mapping[str, float]) -> Prepared:
     return Prepared(config, path, duration, faults)
 
 
-def run_point(spec: SweepSpec, point: Mapping[str, float]) -> dict[str, Any]:
+def run_point(spec: SweepSpec, point: Mapping[str, float],
+              run: Prepared | None = None) -> dict[str, Any]:
     """One run: ``{"status": "ok", metrics...}``, or ``{"status": "diverged: ..."}`` for a run
-    whose state stopped being finite (``sim.config.SimulationError``)."""
-    run = prepare(spec, point)
+    whose state stopped being finite (``sim.config.SimulationError``). ``run``: ``point``
+    already prepared (:func:`run_sweep` validates every point before the first run)."""
+    if run is None:
+        run = prepare(spec, point)
     try:
         result = run_closed_loop(run.path, run.config, run.duration, faults=run.faults)
     except SimulationError as exc:
@@ -107,12 +110,15 @@ def run_point(spec: SweepSpec, point: Mapping[str, float]) -> dict[str, Any]:
     return {"status": "ok", **metrics}
 
 
-def _task(args: tuple[SweepSpec, int, dict[str, float]]) -> tuple[int, dict[str, Any]]:
-    spec, index, point = args
-    return index, run_point(spec, point)
+Task = tuple[SweepSpec, int, dict[str, float], Prepared | None]
 
 
-def _results_local(tasks: list[tuple[SweepSpec, int, dict[str, float]]], workers: int | None
+def _task(args: Task) -> tuple[int, dict[str, Any]]:
+    spec, index, point, run = args
+    return index, run_point(spec, point, run)
+
+
+def _results_local(tasks: list[Task], workers: int | None
                    ) -> Iterator[tuple[int, dict[str, Any]]]:
     if workers == 1:
         for task in tasks:
@@ -133,8 +139,7 @@ def _results_local(tasks: list[tuple[SweepSpec, int, dict[str, float]]], workers
     executor.shutdown(wait=True)
 
 
-def _results_dask(tasks: list[tuple[SweepSpec, int, dict[str, float]]], address: Any
-                  ) -> Iterator[tuple[int, dict[str, Any]]]:
+def _results_dask(tasks: list[Task], address: Any) -> Iterator[tuple[int, dict[str, Any]]]:
     from distributed import as_completed
 
     client = dask_client(address)
@@ -180,9 +185,10 @@ def run_sweep(spec: SweepSpec, pts: Sequence[Mapping[str, float]],
     runs before it are done; on Ctrl-C (KeyboardInterrupt, re-raised) every finished row is
     written first. ``workers``: processes (default every core; 1 runs here); ``dask``: a
     scheduler address or ``distributed.Client`` instead of the pool."""
+    prepared = []
     for i, point in enumerate(pts):
         try:
-            prepare(spec, point)
+            prepared.append(prepare(spec, point))
         except ParameterError as exc:
             where = ", ".join(f"{k} = {v:.6g}" for k, v in point.items())
             raise ParameterError(f"run {i} ({where}): {exc}") from None
@@ -191,7 +197,9 @@ def run_sweep(spec: SweepSpec, pts: Sequence[Mapping[str, float]],
     if writer is not None:
         writer.writeheader()
         out.flush()  # type: ignore[union-attr]
-    tasks = [(spec, i, dict(p)) for i, p in enumerate(pts)]
+    # the validated runs go to the runs as they are (to a worker pickled: 0.3 ms a round trip
+    # where preparing again took 1.25 ms)
+    tasks = [(spec, i, dict(p), prepared[i]) for i, p in enumerate(pts)]
     done: dict[int, dict[str, Any]] = {}
     rows: list[dict[str, Any]] = []
 
