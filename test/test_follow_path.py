@@ -411,3 +411,57 @@ def test_a_path_is_checked_as_nav2_checks_it():
     assert checked_points([(0, 0, 0), (0, 0, 0), (1, 0, 0)], None) == [(0, 0), (1, 0)]
     assert checked_points([(1, 0, 0)], (0.0, 0.0)) == [(0.0, 0.0), (1.0, 0.0)]
     assert checked_points([(1, 0, 0)], (1.0, 0.0)) == [(1.0, 0.0)]
+
+
+# What a hostile review found -----------------------------------------------------------------
+
+def test_a_closed_path_is_driven_round_not_finished_at_its_start(graph):
+    """A loop that ends where it starts: the carrot sets off from the start (the earliest of
+    the nearest points), so success comes after the lap, not at once."""
+    g = graph()
+    g.start()
+    g.run_to(0.05)
+    start = g.plant.plant.state.pose
+    angle = np.linspace(0.0, 2 * np.pi, 126)
+    # a circle of radius 1 m through the robot, leaving along its heading
+    cx, cy = start.x - math.sin(start.theta), start.y + math.cos(start.theta)
+    points = np.column_stack([cx + np.sin(start.theta + angle), cy - np.cos(start.theta + angle)])
+    sent = g.plant.sim_time
+    handle, _ = g.send(path_poses(points))
+    assert g.result(handle).status == SUCCEEDED
+    assert g.plant.sim_time - sent > 0.9 * 2 * np.pi / 0.5  # the lap, at 0.5 m/s
+
+
+def test_a_goal_aborted_by_deactivation_is_not_driven_after_reactivation(graph):
+    g = graph(carrot_cls=ManagedCarrot)
+    assert g.carrot.trigger_configure() == g.carrot.trigger_activate() == _SUCCESS()
+    g.start()
+    handle, _ = g.send(path_poses(mixed_points()[:120]))
+    g.run_to(2.0)
+    g.carrot.trigger_deactivate()
+    result = g.result(handle)
+    assert result.status == ABORTED and result.result.error_code == Result.UNKNOWN
+    g.carrot.trigger_activate()
+    p = g.plant.plant.state.pose
+    g.run_to(g.plant.sim_time + 2.0)
+    q = g.plant.plant.state.pose
+    assert math.hypot(q.x - p.x, q.y - p.y) < 0.1  # it comes to rest: no path driven
+
+
+def _SUCCESS():
+    from rclpy.lifecycle import TransitionCallbackReturn
+    return TransitionCallbackReturn.SUCCESS
+
+
+def test_reset_is_refused_while_a_goal_runs(graph):
+    from std_srvs.srv import Trigger
+    g = graph()
+    g.start()
+    handle, _ = g.send(path_poses(mixed_points()[:120]))
+    g.run_to(1.0)
+    client = g.probe.create_client(Trigger, "/carrot/reset")
+    assert spin_until(g.ex, client.service_is_ready)
+    future = client.call_async(Trigger.Request())
+    assert spin_until(g.ex, future.done)
+    assert not future.result().success and "cancel" in future.result().message
+    assert handle.status not in (ABORTED, SUCCEEDED)  # still being followed

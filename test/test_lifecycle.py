@@ -88,6 +88,7 @@ def test_a_managed_node_starts_unconfigured_and_goes_through_every_state(context
     assert node.params.settings is None  # nothing loaded, nothing made
     assert not node.get_publisher_names_and_types_by_node(name, "/") or all(
         t in ("/parameter_events", "/rosout", f"/{name}/transition_event")
+        or t.startswith("/follow_path/_action/")  # the carrot's action server: always there
         for t, _ in node.get_publisher_names_and_types_by_node(name, "/"))
 
     assert life.set(Transition.TRANSITION_CONFIGURE)
@@ -286,3 +287,74 @@ def test_a_deactivated_base_sends_a_zero_reference_and_forgets_its_command(conte
     assert spin_until(ex, lambda: len(refs.messages) >= 1)
     assert list(refs.messages[-1].velocity) == [0.0, 0.0]
     assert drive.command == (0.0, 0.0)
+
+
+def test_autostart_with_a_bad_value_is_a_parameter_error(context):
+    from wmr_control.base.spec import ParameterError
+    with pytest.raises(ParameterError, match="autostart: configure failed"):
+        ManagedPidController(context=context, parameter_overrides=[
+            *FOLLOWER, Parameter("autostart", value=True), Parameter("kp", value=-1.0)])
+
+
+def test_an_owners_timer_keeps_running_and_time_resumes_after_a_release(context, spun):
+    """What an owner makes on a managed node (a spin's steady ticker) is not the node's: it
+    runs while the node is inactive. A plant its owner held and released resumes time by
+    itself at the next activate."""
+    from rclpy.clock import Clock as RosClock
+    from rclpy.clock import ClockType
+    ex, probe, add = spun
+    plant = add(ManagedSimPlant(context=context, held=True))
+    assert plant.trigger_configure() == plant.trigger_activate() == _ok()
+    ticks = []
+    plant.create_timer(0.01, lambda: ticks.append(1),
+                       clock=RosClock(clock_type=ClockType.STEADY_TIME))
+    assert plant.frozen  # the owner holds it
+    plant.release()
+    assert spin_until(ex, lambda: plant.sim_time > 0.05)
+    plant.trigger_deactivate()
+    assert plant.frozen
+    n = len(ticks)
+    assert spin_until(ex, lambda: len(ticks) > n + 2)  # inactive: the owner's timer runs
+    plant.trigger_activate()
+    held = plant.sim_time
+    assert spin_until(ex, lambda: plant.sim_time > held + 0.05)  # time resumed by itself
+    plant.trigger_deactivate()
+    plant.trigger_cleanup()
+    assert spin_until(ex, lambda: len(ticks) > n + 10)  # still the owner's, still running
+
+
+def test_a_tf_static_latched_before_activation_is_read(context, spun):
+    """configure, then the latched map -> odom is published (an inactive carrot does not take
+    it), then activate: the carrot reads /tf_static then and knows the transform."""
+    from geometry_msgs.msg import TransformStamped
+    from tf2_msgs.msg import TFMessage
+
+    from wmr_control.nodes.messages import LATCHED_QOS
+    ex, probe, add = spun
+    carrot = add(ManagedCarrot(context=context))
+    assert carrot.trigger_configure() == _ok()
+    pub = probe.create_publisher(TFMessage, "/tf_static", LATCHED_QOS)
+    t = TransformStamped()
+    t.header.frame_id, t.child_frame_id = "map", "odom"
+    t.transform.translation.x, t.transform.rotation.w = 2.0, 1.0
+    pub.publish(TFMessage(transforms=[t]))  # before the carrot listens: latched for later
+    spin_for(ex, 0.2)
+    assert carrot.map_odom is None  # inactive: not taken
+    assert carrot.trigger_activate() == _ok()
+    assert spin_until(ex, lambda: carrot.map_odom is not None)
+    assert carrot.map_odom[1].x == 2.0
+
+
+def test_parameter_changes_do_not_pile_up_destroyed_timers(context, spun):
+    ex, probe, add = spun
+    pid = add(ManagedPidController(context=context))
+    assert pid.trigger_configure() == _ok()
+    for k in range(300):
+        assert pid.set_parameters([Parameter("input_timeout", value=0.2 + 0.001 * (k % 2))])[
+            0].successful
+    assert len(pid._owned) < 2 * 64 + 16 and len(list(pid.timers)) <= 3
+
+
+def _ok():
+    from rclpy.lifecycle import TransitionCallbackReturn
+    return TransitionCallbackReturn.SUCCESS

@@ -126,7 +126,7 @@ def graph_in_map(context):
                                   g.plant.sim_ns))
         from ros_helpers import spin_until
         assert spin_until(g.ex, lambda: g.carrot.map_odom is not None
-                          and abs(g.carrot.map_odom.x - to_map.x) < 1e-6)
+                          and abs(g.carrot.map_odom[1].x - to_map.x) < 1e-6)
         yield g, to_map
     finally:
         g.close()
@@ -149,3 +149,65 @@ def test_loopback_overrides_and_launch_plan():
     assert "use_stamped_cmd_vel" not in plain["diff_drive"].parameters[-1]
     with pytest.raises(launch_plan.LaunchArgumentError, match="base:=true"):
         launch_plan.plan({"loopback": "true"}, "/s")
+
+
+def test_a_map_goal_moves_with_map_to_odom(graph_in_map):
+    """A goal given in map: when an initialpose in map moves map -> odom, the path and the
+    goal's end move with it in odom (as Nav2 transforms its plan every cycle)."""
+    g, to_map = graph_in_map
+    points = mixed_points()[:120]
+    in_map = np.array([to_map.apply(x, y)[:2] for x, y in points])
+    g.send(path_poses(in_map, frame="map"))
+    g.run_to(g.plant.sim_time + 1.0)
+    end = g.carrot.goal.end
+    # the robot is said to be 1 m further along x in the map: map -> odom moves by -1 m
+    pose = g.plant.plant.state.pose
+    here = to_map.apply(pose.x, pose.y, pose.theta)
+    pub = g.probe.create_publisher(PoseWithCovarianceStamped, "initialpose", DATA_QOS)
+    pub.publish(_initial_pose(here[0] + 1.0, here[1], here[2], "map", g.plant.sim_ns))
+    from ros_helpers import spin_until
+    assert spin_until(g.ex, lambda: g.carrot.goal is not None
+                      and abs(g.carrot.goal.end.x - end.x) > 0.5)
+    moved = g.carrot.map_odom[1]
+    expected = moved.inverse().apply(*in_map[-1], 0.0)
+    assert (g.carrot.goal.end.x, g.carrot.goal.end.y) == pytest.approx(expected[:2], abs=1e-6)
+
+
+def test_map_frame_cannot_name_the_robots_own_frames(context):
+    from wmr_control.base.spec import ParameterError
+    from wmr_control.nodes.carrot import Carrot
+    from wmr_control.nodes.sim_plant import SimPlant
+    for frame in ("odom", "base_link", "left_wheel"):
+        with pytest.raises(ParameterError, match="own frames"):
+            SimPlant(context=context, parameter_overrides=[Parameter("map_frame", value=frame)])
+    with pytest.raises(ParameterError, match="frame itself"):
+        Carrot(context=context, parameter_overrides=[Parameter("map_frame", value="odom")])
+
+
+def test_the_map_frame_is_not_namespaced(context):
+    """Under a namespace the robot's frames carry its prefix, the map does not (one map)."""
+    from rclpy.executors import SingleThreadedExecutor
+    from ros_helpers import spin_until
+
+    from wmr_control.nodes.sim_plant import SimPlant
+    plant = SimPlant(context=context, namespace="robot1",
+                     parameter_overrides=[Parameter("map_frame", value="map")])
+    import rclpy
+    probe = rclpy.create_node("probe", context=context)
+    ex = SingleThreadedExecutor(context=context)
+    for n in (plant, probe):
+        ex.add_node(n)
+    try:
+        static = Collector(probe, TFMessage, "/tf_static", LATCHED_QOS)
+        assert spin_until(ex, lambda: _map_odom(static.messages, "map") is not None
+                          or any(t.header.frame_id == "map" for m in static.messages
+                                 for t in m.transforms))
+        pairs = {(t.header.frame_id, t.child_frame_id) for m in static.messages
+                 for t in m.transforms}
+        assert ("map", "robot1/odom") in pairs
+    finally:
+        for n in (plant, probe):
+            ex.remove_node(n)
+        ex.shutdown()
+        for n in (plant, probe):
+            n.destroy_node()

@@ -72,7 +72,7 @@ from wmr_control.model.frames import Transform2D
 from wmr_control.model.plant import Pose
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values
 from wmr_control.nodes.inputs import InputGuard, odometry_problem, pose_msg_problem
-from wmr_control.nodes.lifecycle import is_active, is_managed, managed, start
+from wmr_control.nodes.lifecycle import as_own, is_active, is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
     LATCHED_QOS,
@@ -133,6 +133,11 @@ RESUME_WAIT_S = 0.5  # wall seconds a real-time carrot waits for odom before sta
 PLANT_WAIT_S = 20.0  # ... or while odom has a publisher that has not started yet (held)
 
 
+def _check_frames(s: SimpleNamespace) -> None:
+    if s.map_frame and s.map_frame == s.frame:
+        raise ParameterError(f"map_frame: '{s.map_frame}' is frame itself")
+
+
 class FollowPathError(Exception):
     """A follow_path goal that cannot be followed: its result's error code and message."""
 
@@ -166,9 +171,14 @@ class Carrot(Node):
     def __init__(self, **kwargs) -> None:
         load_blocks()  # the compiled blocks loaded now, not at the first sample
         super().__init__("carrot", **kwargs)
-        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure,
-                                   deferred=is_managed(self))
+        self.params = ParamBinding(self, GROUPS, EXTRAS, check=_check_frames,
+                                   on_apply=self._reconfigure, deferred=is_managed(self))
         self.frames = FrameNames(self)
+        self.follow_server = None  # made once: a managed carrot's cleanup keeps it
+        if FollowPath is not None:
+            self.follow_server = ActionServer(
+                self, FollowPath, "follow_path", self._execute,
+                goal_callback=self._on_goal_request, cancel_callback=self._on_cancel_request)
         start(self)
 
     def setup(self) -> None:
@@ -193,8 +203,10 @@ class Carrot(Node):
                                  light(Odometry, "odom", self._on_odom, self.guard.reject),
                                  DATA_QOS, raw=True)
         self.create_subscription(PoseStamped, "goal_pose", self._on_goal, DATA_QOS)
-        self.map_odom: Transform2D | None = None  # map_frame -> frame, from /tf_static
-        self.create_subscription(TFMessage, "/tf_static", self._on_tf_static, LATCHED_QOS)
+        self.map_odom: tuple[tuple[str, str], Transform2D] | None = None  # from /tf_static
+        self._tf_static_sub = None
+        if not is_managed(self):
+            self._subscribe_tf_static()
         self.goal_pub = self.create_publisher(Bool, "goal_reached", LATCHED_QOS)
         self.reached: bool | None = None
         self.create_service(Trigger, "~/reset", self._on_reset)
@@ -212,32 +224,50 @@ class Carrot(Node):
         self.goal: PathGoal | None = None  # the follow_path goal being followed
         self.odom_ns: int | None = None  # node time of the latest odom
         self.speed = 0.0  # |v| of the latest odom [m/s]
-        self.follow_server = None
-        if FollowPath is not None:
-            self.follow_server = ActionServer(
-                self, FollowPath, "follow_path", self._execute,
-                goal_callback=self._on_goal_request, cancel_callback=self._on_cancel_request)
+        self.source: tuple[str, list[tuple[float, float, float]]] | None = None  # the
+        # received path's poses in their own frame (a map path follows map -> odom's moves)
         self._set_reached(False)
         self._publish_path()
 
     def teardown(self) -> None:
-        """Managed cleanup (and a node going away): a goal being followed is aborted."""
-        self._end_goal("aborted", FollowPath.Result.UNKNOWN if FollowPath else 100,
-                       "the carrot was cleaned up")
-        if self.follow_server is not None:
-            self.follow_server.destroy()
-            self.follow_server = None
+        """Managed cleanup: a goal being followed is aborted."""
+        self.halt("cleaned up")
 
-    def halt(self) -> None:
-        """Deactivate: a goal being followed is aborted (Nav2's servers end theirs)."""
-        self._end_goal("aborted", FollowPath.Result.UNKNOWN if FollowPath else 100,
-                       "the carrot was deactivated")
+    def halt(self, why: str = "deactivated") -> None:
+        """Deactivate: a goal being followed is aborted (Nav2's servers end theirs) and its
+        path is not driven again: the carrot holds (a reactivation holds it by the robot)."""
+        if getattr(self, "goal", None) is not None:
+            self._end_goal("aborted", FollowPath.Result.UNKNOWN, f"the carrot was {why}")
+            self.held = self._ahead_of_robot() or self.held
+            self.source = None
 
     def activated(self) -> None:
-        """Managed: a reactivated carrot sets off again ``lead`` ahead of the robot, at rest
-        (while it was inactive the path's time went on without the robot: no jump ahead)."""
-        if self.clock.started and self.robot is not None:
+        """Managed: /tf_static read again (its latched transforms), and a carrot on its way
+        sets off again ``lead`` ahead of the robot, at rest (while it was inactive the path's
+        time went on without the robot: no jump ahead); a held one holds by the robot."""
+        self._subscribe_tf_static()
+        if not self.clock.started or self.robot is None:
+            return
+        if self.held is not None:
+            self.held = self._ahead_of_robot()
+        elif not self.waiting:
             self._follow(self.path, "the path again (reactivated)")
+
+    def _ahead_of_robot(self) -> CarrotPoint | None:
+        """The carrot at rest ``lead`` ahead of the robot (None before the first odom)."""
+        robot = self.robot
+        if robot is None:
+            return None
+        lead = self.params.settings.start.lead
+        return CarrotPoint(self.get_clock().now().nanoseconds * 1e-9,
+                           robot.x + lead * math.cos(robot.theta),
+                           robot.y + lead * math.sin(robot.theta), 0.0, 0.0)
+
+    def _subscribe_tf_static(self) -> None:
+        if self._tf_static_sub is not None:
+            self.destroy_subscription(self._tf_static_sub)
+        self._tf_static_sub = as_own(self, self.create_subscription, TFMessage, "/tf_static",
+                                     self._on_tf_static, LATCHED_QOS)
 
     @property
     def frame(self) -> str:
@@ -277,7 +307,7 @@ class Carrot(Node):
         configured = self._configured_path(s)
         if configured != self.configured:  # only the trajectory's own parameters replace a plan
             self.configured = self.path = configured
-            self.held = self.blend = None
+            self.held = self.blend = self.source = None
             self.clock.origin_ns = None  # restart the new path now
             self.offset = self._lead_from(0.0)
             self._set_reached(False)
@@ -312,7 +342,12 @@ class Carrot(Node):
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
-        """``~/reset``: the current path starts again now (``start_time`` waited again)."""
+        """``~/reset``: the current path starts again now (``start_time`` waited again);
+        refused while a follow_path goal runs (cancel it first)."""
+        if self.goal is not None:
+            response.success = False
+            response.message = "a follow_path goal is running: cancel it first"
+            return response
         self._awaiting_robot = False
         self.held = self.blend = None
         self.waiting = self.params.settings.wait_for_path and self.path is self.configured
@@ -365,6 +400,11 @@ class Carrot(Node):
     def _clock_went_back(self, now_ns: int) -> None:
         latest = self.clock_watch.latest_ns
         self.blend = None
+        if self.odom_ns is not None:
+            self.odom_ns = now_ns  # the odom watch starts again from the new time
+        if self.goal is not None:
+            self.goal.feedback_ns = None
+            self.goal.progress.reset()
         if self.simulated:  # a restarted simulation: the path starts again with its time
             self.clock.origin_ns = None if self.path is self.configured else now_ns
             if self.path is self.configured:
@@ -406,9 +446,7 @@ class Carrot(Node):
         self.odom_ns = self.get_clock().now().nanoseconds
         self.speed = abs(msg.twist.twist.linear.x)
         if self.waiting and self.held is None:  # lead ahead of the robot, where it stays
-            lead = self.params.settings.start.lead
-            self.held = CarrotPoint(self.odom_ns * 1e-9, robot.x + lead * math.cos(robot.theta),
-                                    robot.y + lead * math.sin(robot.theta), 0.0, 0.0)
+            self.held = self._ahead_of_robot()
             self._awaiting_robot = False
         self._check_goal(msg)
         if self.goal is not None:
@@ -444,8 +482,11 @@ class Carrot(Node):
         except ParameterError as exc:
             self.get_logger().warn(f"goal_pose rejected: {exc}")
             return
+        self._end_goal("aborted", FollowPath.Result.NONE if FollowPath else 0,
+                       "preempted by a goal_pose")
         self._follow(path, f"a path to the goal ({goal.x:.2f}, {goal.y:.2f}) m, "
                      f"{goal.theta:.2f} rad")
+        self.source = None  # a path from where the robot was: it does not move with the map
 
     def _follow(self, path: Path, what: str) -> None:
         """Run ``path`` from now: the carrot sets off ``lead`` ahead of the point nearest the
@@ -465,12 +506,13 @@ class Carrot(Node):
         self._publish_path()
 
     def _on_plan(self, msg: PathMsg) -> None:
-        points = [(p.pose.position.x, p.pose.position.y) for p in msg.poses]
+        raw = [(p.pose.position.x, p.pose.position.y, 0.0) for p in msg.poses]
         try:
-            to_odom = self._transform_from(self._path_frame(msg))
-            if not all(finite(*p) for p in points):
+            frame = self._path_frame(msg)
+            to_odom = self._transform_from(frame)
+            if not all(finite(x, y) for x, y, _ in raw):
                 raise ParameterError("a pose is not finite")
-            points = [to_odom.apply(x, y)[:2] for x, y in points]
+            points = [to_odom.apply(*p)[:2] for p in raw]
             path = path_from_points(points, self.params.settings.timing.speed)
         except ParameterError as exc:
             self.get_logger().warn(f"plan rejected: {exc}")
@@ -478,6 +520,7 @@ class Carrot(Node):
         self._end_goal("aborted", FollowPath.Result.NONE if FollowPath else 0,
                        "preempted by a plan")
         self._replan(path, f"a plan of {len(points)} poses")
+        self.source = (frame, raw)
 
     def _moving(self) -> bool:
         """Whether the carrot is on its way along the path (not waiting, held or done)."""
@@ -513,7 +556,8 @@ class Carrot(Node):
     # follow_path (nav2_msgs/action/FollowPath) ------------------------------------------------
 
     def _on_goal_request(self, request: Any) -> GoalResponse:
-        return GoalResponse.ACCEPT if is_active(self) else GoalResponse.REJECT
+        active = is_active(self) and self.params.settings is not None
+        return GoalResponse.ACCEPT if active else GoalResponse.REJECT
 
     def _on_cancel_request(self, handle: Any) -> CancelResponse:
         """Cancel: the carrot stops where it is (the robot comes to rest behind it)."""
@@ -530,6 +574,11 @@ class Carrot(Node):
         """Follow the goal's path from where the carrot is (a replan), until the goal checker
         holds at its end, or abort with Nav2's error code; a newer goal preempts this one."""
         result = FollowPath.Result()
+        if not is_active(self) or self.params.settings is None:  # deactivated meanwhile
+            handle.abort()
+            result.error_code = FollowPath.Result.UNKNOWN
+            result.error_msg = "the carrot is not active"
+            return result
         try:
             path, end = self._goal_path(handle.request.path)
         except FollowPathError as exc:
@@ -541,6 +590,7 @@ class Carrot(Node):
         goal = PathGoal(handle, Future(), end, GoalChecker(s), ProgressChecker(s))
         self._end_goal("aborted", FollowPath.Result.NONE, "preempted by a newer goal")
         self.goal = goal
+        self.source = None if path is None else self._goal_source
         if path is None:  # one pose, where the robot is: the carrot stops there
             now_ns = self.get_clock().now().nanoseconds
             self.held = CarrotPoint(now_ns * 1e-9, end.x, end.y, 0.0, 0.0)
@@ -548,8 +598,9 @@ class Carrot(Node):
         else:
             self._replan(path, f"a follow_path goal of {len(handle.request.path.poses)} poses")
         status, code, message = await goal.done
-        {"succeeded": handle.succeed, "canceled": handle.canceled,
-         "aborted": handle.abort}[status]()
+        if handle.is_active:
+            {"succeeded": handle.succeed, "canceled": handle.canceled,
+             "aborted": handle.abort}[status]()
         result.error_code, result.error_msg = code, message
         return result
 
@@ -560,17 +611,20 @@ class Carrot(Node):
         if not msg.poses:
             raise FollowPathError(codes.INVALID_PATH, "invalid path: the path is empty")
         try:
-            to_odom = self._transform_from(self._path_frame(msg))
+            frame = self._path_frame(msg)
+            to_odom = self._transform_from(frame)
         except ParameterError as exc:
             raise FollowPathError(codes.TF_ERROR, str(exc)) from None
         if self.robot is None or self._odom_stale(self.get_clock().now().nanoseconds):
             raise FollowPathError(codes.NO_VALID_CONTROL, "no fresh odom: the robot's pose "
                                   "is unknown")
-        poses = [to_odom.apply(p.pose.position.x, p.pose.position.y,
-                               yaw_of(p.pose.orientation)) for p in msg.poses]
+        raw = [(p.pose.position.x, p.pose.position.y, yaw_of(p.pose.orientation))
+               for p in msg.poses]
+        poses = [to_odom.apply(*p) for p in raw]
         try:
             points = checked_points(poses, (self.robot.x, self.robot.y))
             end = Pose(points[-1][0], points[-1][1], poses[-1][2])
+            self._goal_source = (frame, raw)
             if len(points) == 1:  # the robot is at the only pose
                 return None, end
             return path_from_points(points, self.params.settings.timing.speed), end
@@ -631,17 +685,22 @@ class Carrot(Node):
     # Frames -----------------------------------------------------------------------------------
 
     def _on_tf_static(self, msg: TFMessage) -> None:
-        """Keep ``map_frame`` -> ``frame`` (a planar transform) when /tf_static has it."""
+        """Keep ``map_frame`` -> ``frame`` (a planar transform) when /tf_static has it; a path
+        received in ``map_frame`` moves with it (as Nav2 transforms its plan every cycle)."""
         s = self.params.settings
         if not s.map_frame:
             return
-        parent = self.frames(s.map_frame)
+        key = (s.map_frame, self.frame)  # map_frame unprefixed: one map for every robot
         for t in msg.transforms:
-            if t.header.frame_id == parent and t.child_frame_id == self.frame:
+            if (t.header.frame_id, t.child_frame_id) == key:
                 tr = t.transform.translation
                 moved = Transform2D(tr.x, tr.y, yaw_of(t.transform.rotation))
-                if all(map(finite, moved)):
-                    self.map_odom = moved
+                if not all(map(finite, moved)) or (self.map_odom is not None
+                                                   and self.map_odom == (key, moved)):
+                    continue
+                self.map_odom = (key, moved)
+                if self.source is not None and self.source[0] == s.map_frame:
+                    self._follow_source("the path again, map -> odom moved")
 
     def _path_frame(self, msg: PathMsg) -> str:
         """The one frame of a nav_msgs/Path (its header's, and every pose's that names one);
@@ -658,13 +717,29 @@ class Carrot(Node):
         if frame_id == self.frame:
             return Transform2D()
         s = self.params.settings
-        if s.map_frame and frame_id == self.frames(s.map_frame):
-            if self.map_odom is None:
+        if s.map_frame and frame_id == s.map_frame:
+            key = (s.map_frame, self.frame)
+            if self.map_odom is None or self.map_odom[0] != key:
                 raise ParameterError(f"frame '{frame_id}': no {frame_id} -> {self.frame} "
                                      "transform on /tf_static yet")
-            return self.map_odom.inverse()
+            return self.map_odom[1].inverse()
         raise ParameterError(f"frame '{frame_id}' is not '{self.frame}'"
-                             + (f" or '{self.frames(s.map_frame)}'" if s.map_frame else ""))
+                             + (f" or '{s.map_frame}'" if s.map_frame else ""))
+
+    def _follow_source(self, what: str) -> None:
+        """The received path again from its own poses (its frame's transform has moved)."""
+        frame, poses = self.source
+        try:
+            to_odom = self._transform_from(frame)
+            points = checked_points([to_odom.apply(*p) for p in poses], None)
+            path = path_from_points(points, self.params.settings.timing.speed)
+        except ParameterError as exc:
+            self.get_logger().warn(f"{what}: {exc}")
+            return
+        if self.goal is not None:
+            self.goal.end = Pose(*to_odom.apply(*poses[-1]))
+            self.goal.robot_tau = 0.0
+        self._replan(path, what)
 
     def _duration(self) -> float:
         return getattr(self.path, "duration", None) or self.path.default_duration

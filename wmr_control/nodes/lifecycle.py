@@ -50,6 +50,14 @@ def is_active(node: Node) -> bool:
     return not is_managed(node) or node._is_active
 
 
+def as_own(node: Any, fn: Callable[..., Any], *args: Any) -> Any:
+    """Run ``fn`` so that what it creates on ``node`` is the node's own (a managed node's:
+    gated by its state, destroyed at cleanup), called from outside setup() and parameter
+    changes (sim_plant's release from its owner)."""
+    capture = getattr(node, "_capture", None)
+    return capture(fn, *args) if capture is not None else fn(*args)
+
+
 def start(node: Any) -> None:
     """The end of a node's ``__init__``: a plain node sets itself up now (ParameterError for
     bad values, as before); a managed one waits for configure."""
@@ -76,6 +84,16 @@ class LatchedLifecyclePublisher(LifecyclePublisher):
             msg, self.held = self.held, None
             super().publish(msg)
         return result
+
+
+OWNED_PRUNE = 64  # entries of a managed node's owned list before the dead ones are dropped
+
+
+def _alive(node: Node, entity: Any) -> bool:
+    """Whether ``entity`` is still one of ``node``'s publishers, subscriptions, timers or
+    services."""
+    return any(entity in group for group in (node.publishers, node.subscriptions, node.timers,
+                                             node.services))
 
 
 def _destroy_managed_publisher(node: Any, pub: Any) -> None:
@@ -106,13 +124,27 @@ def managed(plain: type[N]) -> type[N]:
             self._is_active = False
             self._capturing = False
             super().__init__(**kwargs)  # plain.__init__: parameters declared, no setup
+            apply = self.params._on_apply
+            if apply is not None:  # what a parameter change makes is the node's own too
+                self.params._on_apply = lambda settings: self._capture(apply, settings)
             self._baseline = set(vars(self)) | {"_baseline"}
             self.declare_parameter("autostart", False, ParameterDescriptor(
                 description="configure and activate at start (as Nav2's lifecycle manager's "
                             "autostart); read at start", read_only=True))
             if self.get_parameter("autostart").value:
-                self.trigger_configure()
-                self.trigger_activate()
+                if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                    raise ParameterError("autostart: configure failed (the log says why)")
+                if self.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+                    raise ParameterError("autostart: activate failed (the log says why)")
+
+        def _capture(self, fn: Callable[..., Any], *args: Any) -> Any:
+            """Run ``fn`` with what it creates owned by the node (gated, destroyed at
+            cleanup); what anyone else creates on the node meanwhile is not."""
+            outer, self._capturing = self._capturing, True
+            try:
+                return fn(*args)
+            finally:
+                self._capturing = outer
 
         @property
         def _loaded(self) -> bool:
@@ -167,20 +199,24 @@ def managed(plain: type[N]) -> type[N]:
 
         @property
         def _owning(self) -> bool:
-            """Whether what is created now is the node's own (setup, or a parameter change of
-            a configured node), rather than rclpy's."""
-            return self._capturing or (getattr(self, "params", None) is not None
-                                       and self._loaded)
+            """Whether what is created now is the node's own: made by setup() or by a
+            parameter change (not rclpy's, not an owner's timer such as a spin's ticker)."""
+            return self._capturing
 
         def _own(self, destroy: Callable[[Any, Any], Any], entity: Any) -> None:
+            if len(self._owned) >= 2 * OWNED_PRUNE:  # forget what the node destroyed itself
+                self._owned = [(d, e) for d, e in self._owned if _alive(self, e)]
             self._owned.append((destroy, entity))
 
         def _drop(self) -> None:
-            """Destroy what setup() made (and the node's ``teardown()``: what it made itself,
-            an action server) and forget the state it set."""
+            """Destroy what setup() made (after the node's ``teardown()``, if any) and forget
+            the state it set; whatever fails, nothing of it is left running."""
             teardown = getattr(self, "teardown", None)
             if teardown is not None:
-                teardown()
+                try:
+                    teardown()
+                except Exception as exc:  # logged; what setup() made goes all the same
+                    self.get_logger().error(f"teardown: {type(exc).__name__}: {exc}")
             owned, self._owned = self._owned, []
             for destroy, entity in reversed(owned):
                 destroy(self, entity)  # one already destroyed by the node: a no-op

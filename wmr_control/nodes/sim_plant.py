@@ -54,7 +54,7 @@ from wmr_control.model.sensors import NoiseParams, SensorNoise
 from wmr_control.model.urdf import JointOrigin, joint_origins, robot_urdf, wheel_rotation
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
 from wmr_control.nodes.inputs import InputGuard, pose_msg_problem
-from wmr_control.nodes.lifecycle import is_managed, managed, start
+from wmr_control.nodes.lifecycle import as_own, is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
     LATCHED_QOS,
@@ -117,8 +117,8 @@ class SimPlant(Node):
         rest of the graph connect first)."""
         load_blocks()  # the compiled blocks loaded now, not at the first sample
         super().__init__("sim_plant", **kwargs)
-        self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure,
-                                   deferred=is_managed(self))
+        self.params = ParamBinding(self, GROUPS, EXTRAS, check=check_frames,
+                                   on_apply=self._reconfigure, deferred=is_managed(self))
         self.owner_holds = held  # an owner releases time (held), else start or activate does
         start(self)
 
@@ -217,6 +217,7 @@ class SimPlant(Node):
         s = self.params.settings
         self._chassis = s.chassis
         self._description_base = tf_frame(self, s.base_frame)  # a new prefix republishes too
+        self._description_odom = tf_frame(self, s.odom_frame)  # map -> odom's child
         robot = robot_of(s)
         self.description_pub.publish(String(data=robot_urdf(robot, base=s.base_frame)))
         if self.tf_static_pub is not None:
@@ -236,7 +237,7 @@ class SimPlant(Node):
         """``map_frame`` -> ``odom_frame``: ``map_odom``."""
         s = self.params.settings
         t = TransformStamped()
-        t.header.frame_id = tf_frame(self, s.map_frame)
+        t.header.frame_id = s.map_frame  # no prefix: one map for every robot (REP-105)
         t.child_frame_id = tf_frame(self, s.odom_frame)
         t.transform.translation.x, t.transform.translation.y = self.map_odom.x, self.map_odom.y
         set_yaw(t.transform.rotation, self.map_odom.yaw)
@@ -255,7 +256,8 @@ class SimPlant(Node):
     def _reconfigure(self, s: SimpleNamespace) -> None:
         """Apply accepted parameters: a new start pose resets the robot there."""
         self.plant.reconfigure(robot_of(s), 1.0 / s.rates.physics_rate)
-        if s.chassis != self._chassis or tf_frame(self, s.base_frame) != self._description_base:
+        if (s.chassis != self._chassis or tf_frame(self, s.base_frame) != self._description_base
+                or tf_frame(self, s.odom_frame) != self._description_odom):
             self._publish_description()
         self.command_watch.timeout_ns = round(s.checks.input_timeout * 1e9)
         start = Pose(s.initial.x, s.initial.y, s.initial.theta)
@@ -298,12 +300,14 @@ class SimPlant(Node):
         return self._hold_at[1]
 
     def release(self) -> None:
-        """Start (or resume) simulated time and publish the current state."""
+        """Start (or resume) simulated time and publish the current state (the owner that
+        held it has let go: a managed plant's next activate resumes time by itself)."""
+        self.owner_holds = False
         self.frozen = False
         if self.lockstep:
             self._publish(self.sim_ns)
         else:
-            self._start_timer()
+            as_own(self, self._start_timer)
 
     def activated(self) -> None:
         """Managed: activate starts (or resumes) time, unless an owner holds it."""
@@ -368,7 +372,7 @@ class SimPlant(Node):
         problem = pose_msg_problem(msg.pose.pose)
         s = self.params.settings
         frame = tf_frame(self, s.odom_frame)
-        in_map = bool(s.map_frame) and msg.header.frame_id == tf_frame(self, s.map_frame)
+        in_map = bool(s.map_frame) and msg.header.frame_id == s.map_frame
         if not self.guard.accept("initialpose", problem, None if in_map else frame_problem(
                 msg.header.frame_id, frame), stamp_problem(to_ns(msg.header.stamp),
                                                            self._stamp_ns(),
@@ -560,6 +564,17 @@ class SimPlant(Node):
                            if s.publish_robot_tf else [])
         self._tf_msg = TFMessage(transforms=[self._odom_tf] * s.publish_tf + self._wheel_tfs)
         self._fixed_for = (s, self.plant.robot)
+
+
+def check_frames(s: SimpleNamespace) -> None:
+    """``map_frame`` names no frame of the robot's own (no self-transform, no tf loop)."""
+    if not s.map_frame:
+        return
+    own = {s.odom_frame, s.base_frame} | {j.child for j in joint_origins(robot_of(s),
+                                                                         s.base_frame)}
+    if s.map_frame in own:
+        raise ParameterError(f"map_frame: '{s.map_frame}' is one of the robot's own frames "
+                             f"({', '.join(sorted(own))})")
 
 
 def odom_transform(odom: Odometry) -> TFMessage:

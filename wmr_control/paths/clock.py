@@ -59,6 +59,7 @@ class CarrotStart(ParamGroup):
 AT_START_M = 0.1  # a robot this close to the path's start starts the path from the beginning
 RESUME_SAMPLES = 4000  # path samples searched for the point nearest the robot
 HEADING_WEIGHT_M = 0.2  # m: how much a heading mismatch counts against a near point
+NEAR_TIE_M = 0.01  # m: points this much farther than the nearest count as as near (earliest)
 
 
 class PathClock:
@@ -301,8 +302,9 @@ def nearest_time_between(path: Path, lo: float, hi: float, x: float, y: float,
 
 def nearest_time(path: Path, t_end: float, x: float, y: float, heading: float) -> float:
     """Path time in ``[0, t_end]`` of the point nearest ``(x, y)`` whose direction of travel is
-    closest to ``heading`` (a figure eight crosses itself: the heading picks the branch).
-    Bounded work: ``RESUME_SAMPLES`` samples, then a golden-section refinement."""
+    closest to ``heading`` (a figure eight crosses itself: the heading picks the branch), the
+    earliest of near-equal ones (a closed path's start, not its end). Bounded work:
+    ``RESUME_SAMPLES`` samples, then a golden-section refinement."""
 
     def cost(t: float) -> float:
         c = path.sample(t)
@@ -310,8 +312,13 @@ def nearest_time(path: Path, t_end: float, x: float, y: float, heading: float) -
         return (c.x - x) ** 2 + (c.y - y) ** 2 + HEADING_WEIGHT_M ** 2 * mismatch
 
     times = np.linspace(0.0, t_end, RESUME_SAMPLES)
-    costs = [cost(t) for t in times]
-    k = int(np.argmin(costs))
+    costs = np.array([cost(t) for t in times])
+    # the earliest of near-equal minima (a closed path's start, not its end): the best sample
+    # of the first run of samples within the tie of the best
+    near = costs <= costs.min() + NEAR_TIE_M ** 2
+    first = int(np.argmax(near))
+    run = int(np.argmin(near[first:])) or len(near) - first  # its length (to the end: all)
+    k = first + int(np.argmin(costs[first:first + run]))
     lo, hi = times[max(k - 1, 0)], times[min(k + 1, len(times) - 1)]
     ratio = (math.sqrt(5) - 1) / 2
     for _ in range(40):
