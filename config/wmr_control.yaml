@@ -235,6 +235,8 @@ diff_drive:
     odom_frame: "odom"
     # prefix of the frames this node names, as diff_drive_controller's tf_frame_prefix: '~' is the node's namespace (robot1/odom), '' none
     tf_frame_prefix: "~"
+    # broadcast odom_frame -> base_frame on /tf at every wheel_odom (diff_drive_controller's name; its default is true, false here: sim_plant's publish_tf broadcasts the same transform from the truth, and two broadcasters of one transform make it jump between them)
+    enable_odom_tf: false
     # answer every joint_states step (simulated time); read at start
     lockstep: false
 foxglove_bridge:

@@ -66,6 +66,10 @@ def node_tables() -> list[str]:
             default = str(extra.default).lower() if isinstance(extra.default, bool) else (
                 f"`{extra.default}`")
             lines.append(f"| `{pname}` | {default} | | {extra.description} |")
+        convention = getattr(module, "CONVENTION", None)
+        for alias, ours in (convention.aliases.items() if convention else ()):
+            lines.append(f"| `{alias}` | = `{ours}` | | {convention.name} name of `{ours}` "
+                         "(one parameter: both always hold the same value) |")
         lines.append("")
     return lines
 

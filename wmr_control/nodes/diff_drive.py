@@ -15,8 +15,13 @@ a zero stamp means "now" (as diff_drive_controller takes it).
 
 ``wheel_odom`` (nav_msgs/Odometry, ``odom_frame`` -> ``base_frame``): the pose dead-reckoned
 from the wheel angles of ``joint_states`` (eq. 1-3, ``odometry.py``), its covariance growing
-with the distance travelled, beside ``sim_plant``'s truth on ``odom`` (no tf: the truth has
-it). ``~/cmd_vel_out`` (TwistStamped) with ``publish_limited_velocity``.
+with the distance travelled, beside ``sim_plant``'s truth on ``odom``; with ``enable_odom_tf``
+also that pose on ``/tf`` (off by default: sim_plant broadcasts the same transform from the
+truth). ``~/cmd_vel_out`` (TwistStamped) with ``publish_limited_velocity``.
+
+diff_drive_controller's own names are taken too where they mean the same (``wheel_separation``,
+``wheel_radius``, ``odom_frame_id``, ``base_frame_id``; its ``.NAN`` and negative
+``max_deceleration``): ``graph/conventions.py``.
 """
 
 from __future__ import annotations
@@ -27,12 +32,14 @@ from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from tf2_msgs.msg import TFMessage
 
 from wmr_control.base.jit import load_blocks
 from wmr_control.base.numerics import finite
 from wmr_control.base.stop import as_process
 from wmr_control.base.wheels import wheel_pair
 from wmr_control.control.speed_limiter import AngularLimits, BaseParams, LinearLimits, TwistLimiter
+from wmr_control.graph.conventions import DIFF_DRIVE_CONTROLLER
 from wmr_control.graph.health import ERROR, WARN, Problem
 from wmr_control.graph.sync import due, due_realtime
 from wmr_control.graph.validation import WHEEL_ANGLE_BOUND, ClockWatch, InputChecks, Watchdog
@@ -49,6 +56,7 @@ from wmr_control.nodes.parameters import (
     frame_name,
     tf_frame,
 )
+from wmr_control.nodes.sim_plant import TF_QOS, odom_transform
 from wmr_control.nodes.spin import run_node
 
 GROUPS = {"chassis": ROBOT_GROUPS["chassis"], "base": BaseParams, "linear": LinearLimits,
@@ -63,9 +71,15 @@ EXTRAS = {
                         frame_name),
     "odom_frame": Extra("odom", "frame of the wheel_odom pose (REP-105)", frame_name),
     "tf_frame_prefix": TF_FRAME_PREFIX,
+    "enable_odom_tf": Extra(False, "broadcast odom_frame -> base_frame on /tf at every "
+                            "wheel_odom (diff_drive_controller's name; its default is true, "
+                            "false here: sim_plant's publish_tf broadcasts the same transform "
+                            "from the truth, and two broadcasters of one transform make it "
+                            "jump between them)"),
     "lockstep": Extra(False, "answer every joint_states step (simulated time); read at start",
                       read_only=True),
 }
+CONVENTION = DIFF_DRIVE_CONTROLLER  # its names (aliases) and spellings, beside ours
 UNKNOWN_VARIANCE = 1e6  # z, roll, pitch of a planar robot
 MAX_STEP_PERIODS = 2.0  # a longer gap between samples counts as this many periods
 
@@ -77,7 +91,7 @@ class DiffDrive(Node):
         load_blocks()  # the compiled blocks loaded now, not at the first sample
         super().__init__("diff_drive", **kwargs)
         self.params = ParamBinding(self, GROUPS, EXTRAS, on_apply=self._reconfigure,
-                                   deferred=is_managed(self))
+                                   deferred=is_managed(self), convention=CONVENTION)
         start(self)
 
     def setup(self) -> None:
@@ -101,6 +115,8 @@ class DiffDrive(Node):
         self._warned_zero_stamp = False
         self.ref_pub = self.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
         self.odom_pub = self.create_publisher(Odometry, "wheel_odom", DATA_QOS)
+        self.tf_pub = None  # /tf with enable_odom_tf (made here or when it is turned on)
+        self._odom_tf_publisher(s)
         self.out_pub = (self.create_publisher(TwistStamped, "~/cmd_vel_out", DATA_QOS)
                         if s.publish_limited_velocity else None)
         if s.use_stamped_cmd_vel:
@@ -119,6 +135,14 @@ class DiffDrive(Node):
         self.cmd_watch.timeout_ns = round(s.base.cmd_vel_timeout * 1e9)
         self.joint_watch.timeout_ns = round(s.checks.input_timeout * 1e9)
         self.health.rate.configured = s.base.rate
+        self._odom_tf_publisher(s)
+
+    def _odom_tf_publisher(self, s: SimpleNamespace) -> None:
+        """The /tf publisher, once ``enable_odom_tf`` is on: made by setup() or by the
+        parameter change that turns it on (a managed node's cleanup destroys either), not at
+        a wheel_odom."""
+        if s.enable_odom_tf and self.tf_pub is None:
+            self.tf_pub = self.create_publisher(TFMessage, "/tf", TF_QOS)
 
     def reset(self, why: str) -> None:
         """Time went back: the base is taken as at rest, nothing old is sent again."""
@@ -242,6 +266,8 @@ class DiffDrive(Node):
             cov[7 * i] = float(value)
         msg.pose.covariance = cov
         self.odom_pub.publish(msg)
+        if s.enable_odom_tf and self.tf_pub is not None:
+            self.tf_pub.publish(odom_transform(msg))
 
     # Health -----------------------------------------------------------------------------------
 

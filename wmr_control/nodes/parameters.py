@@ -18,6 +18,7 @@ from rclpy.parameter import Parameter
 from wmr_control.base.names import frame_id_problem
 from wmr_control.base.spec import ParameterError, ParamGroup, spec_of
 from wmr_control.base.spec import numeric_fields as _numeric_fields
+from wmr_control.graph.conventions import Convention, paired
 from wmr_control.model.robot import ChassisParams, MotorParams, RobotParams
 from wmr_control.storage.params_files import load_yaml
 
@@ -89,13 +90,21 @@ class ParamBinding:
     (at configure); until then, and again after :meth:`unload` (cleanup), ``settings`` is None,
     "read at start" values may change, and a request is refused only where it turns valid
     values invalid (configure says what is wrong with values that never were valid).
+
+    A ``convention`` (``graph.conventions``) adds another package's names of some parameters
+    (aliases: declared too, always holding the same value, so ``ros2 param get`` of either says
+    the value in use) and its spelling of values (converted to ours before anything is stored
+    or checked). A request that sets one name sets both; one that gives both, or a params file
+    that does, with different values is refused with the reason (by :meth:`load`: at
+    construction, or at configure where ``deferred``).
     """
 
     def __init__(self, node: Node, groups: Mapping[str, type[ParamGroup]],
                  extras: Mapping[str, Extra] | None = None,
                  check: Callable[[SimpleNamespace], None] | None = None,
                  on_apply: Callable[[SimpleNamespace], None] | None = None,
-                 deferred: bool = False) -> None:
+                 deferred: bool = False,
+                 convention: Convention | None = None) -> None:
         self._node = node
         self._groups = dict(groups)
         self._extras = dict(extras or {})
@@ -118,13 +127,24 @@ class ParamBinding:
             node.declare_parameter(name, extra.default, ParameterDescriptor(
                 description=extra.description))
             self._names.add(name)
-        # initial values from a params file or overrides: stored as doubles too
-        retyped = [as_double(node.get_parameter(n)) for n in sorted(self._doubles)]
-        retyped = [p for p in retyped if p.type_ == Parameter.Type.DOUBLE
-                   and not isinstance(node.get_parameter(p.name).value, float)]
-        if retyped:
-            node.set_parameters(retyped)
-        self._values = {n: node.get_parameter(n).value for n in self._names}
+        self._convention = convention
+        self._aliases = dict(convention.aliases) if convention else {}
+        self._twins: dict[str, str] = {}  # twin added to a request -> the name it was given as
+        for alias, ours in self._aliases.items():
+            self._declare_alias(alias, ours)
+        # initial values from a params file or overrides: in our spelling, stored as doubles
+        # (an alias and its parameter given different values: load() says so)
+        declared = {n: node.get_parameter(n).value for n in self._names}
+        given = {n: declared[n] for n in _given(node, declared, self._default)}
+        if convention:
+            for line in convention.warnings(_overrides(node)):
+                node.get_logger().warning(line)
+        initial = {**declared, **self._translate(given, declared)}
+        changed = [self._parameter(n, v) for n, v in sorted(initial.items())
+                   if type(v) is not type(declared[n]) or v != declared[n]]
+        if changed:
+            node.set_parameters(changed)
+        self._values = initial
         self.settings: SimpleNamespace | None = None
         self._advertised = False
         self._pending: tuple[dict[str, Any], SimpleNamespace | None] | None = None
@@ -135,15 +155,23 @@ class ParamBinding:
         node.add_post_set_parameters_callback(self._apply)
 
     def load(self) -> SimpleNamespace:
-        """Validate the current values into ``settings`` (ParameterError says why not)."""
+        """Validate the current values into ``settings`` (ParameterError says why not: a bad
+        value, or an alias and its parameter at different values)."""
         self.settings = self._build(self._values)
         if not self._advertised:  # valid: now advertise the ranges
             self._advertised = True
+            node = self._node
             for cls in self._groups.values():
                 for f in _numeric_fields(cls):
                     if _inclusive_range(spec_of(f)):
-                        self._node.set_descriptor(cls.key(f.name), _descriptor(
-                            spec_of(f), spec_of(f).source))
+                        node.set_descriptor(cls.key(f.name), _descriptor(spec_of(f),
+                                                                         spec_of(f).source))
+            for alias, ours in self._aliases.items():  # an alias's too, as its parameter's
+                if ours in self._doubles and _inclusive_range(self.specs[ours]):
+                    desc = node.describe_parameter(alias)
+                    desc.floating_point_range = node.describe_parameter(
+                        ours).floating_point_range
+                    node.set_descriptor(alias, desc)
         return self.settings
 
     def unload(self) -> None:
@@ -151,6 +179,9 @@ class ParamBinding:
         self.settings = None
 
     def _build(self, values: Mapping[str, Any]) -> SimpleNamespace:
+        if self._aliases:  # an alias and its parameter are one: at one value
+            paired({n: values[n] for pair in self._aliases.items() for n in pair},
+                   self._aliases, self._whose)
         out = SimpleNamespace()
         for attr, cls in self._groups.items():
             kwargs = {f.name: values[cls.key(f.name)] for f in _numeric_fields(cls)}
@@ -170,8 +201,83 @@ class ParamBinding:
 
     def _coerce(self, params: list[Parameter]) -> list[Parameter]:
         """Before anything is stored: numbers for double parameters become doubles, so a
-        parameter's type never changes."""
-        return [as_double(p) if p.name in self._doubles else p for p in params]
+        parameter's type never changes; another package's spelling becomes ours, and an alias
+        brings its twin (both are set together)."""
+        request = {p.name: p.value for p in params if p.name in self._names}
+        if not request:
+            return params
+        translated = self._translate(request, self._values)
+        self._twins = {n: self._twin(n) for n in translated if n not in request}
+        out = [p if p.name not in translated or (
+            type(p.value) is type(translated[p.name]) and p.value == translated[p.name])
+            else self._parameter(p.name, translated[p.name]) for p in params]
+        return out + [self._parameter(n, translated[n]) for n in self._twins]
+
+    def _translate(self, request: dict[str, Any], current: Mapping[str, Any]
+                   ) -> dict[str, Any]:
+        """``request`` as it is stored: doubles as doubles, the convention's spelling as ours,
+        each alias with its twin (both given with different values: left as given, for
+        ``_build`` to refuse, in a request or at :meth:`load`)."""
+        out = {n: as_double(Parameter(n, value=v)).value if n in self._doubles
+               and isinstance(v, (int, str)) and not isinstance(v, bool) else v
+               for n, v in request.items()}
+        if self._convention:
+            pending = {n: v for n, v in out.items() if n not in self._aliases}
+            converted, notes = self._convention.convert(pending, current)
+            out.update(converted)
+            for note in notes:
+                self._node.get_logger().info(note)
+        return self._twinned(out)
+
+    def _twinned(self, values: Mapping[str, Any]) -> dict[str, Any]:
+        """``values`` with the twin of each alias or parameter given alone, at its value (both
+        given: left as they are, ``_build`` checks they agree)."""
+        out = dict(values)
+        for alias, ours in self._aliases.items():
+            if alias in values and ours not in values:
+                out[ours] = values[alias]
+            elif ours in values and alias not in values:
+                out[alias] = values[ours]
+        return out
+
+    @property
+    def _whose(self) -> str:
+        """Whose names the aliases are (in the message refusing one at another value)."""
+        return self._convention.name if self._convention else "another"
+
+    def _twin(self, name: str) -> str:
+        """The other name of an alias pair."""
+        for alias, ours in self._aliases.items():
+            if name in (alias, ours):
+                return ours if name == alias else alias
+        raise KeyError(name)
+
+    def _declare_alias(self, alias: str, ours: str) -> None:
+        """``alias`` declared like ``ours`` (its default, type and range), its description
+        saying whose name it is."""
+        whose = f"{self._convention.name} name of {ours}" if self._convention else ours
+        specs = self.specs
+        if ours in specs:
+            desc = _descriptor(specs[ours], specs[ours].source, with_range=False)
+            self._doubles.add(alias)
+        else:
+            desc = ParameterDescriptor(description=self._extras[ours].description)
+        desc.description = f"{whose} (the same parameter): {desc.description}"
+        self._node.declare_parameter(alias, self._default(ours), desc)
+        self._names.add(alias)
+
+    def _default(self, name: str) -> Any:
+        """The declared default of one of our parameters (an alias: its twin's)."""
+        name = self._aliases.get(name, name)
+        if name in self._extras:
+            return self._extras[name].default
+        return next(f.default for cls in self._groups.values() for f in _numeric_fields(cls)
+                    if cls.key(f.name) == name)
+
+    def _parameter(self, name: str, value: Any) -> Parameter:
+        if name in self._doubles and isinstance(value, float):
+            return Parameter(name, Parameter.Type.DOUBLE, value)
+        return Parameter(name, value=value)
 
     @property
     def specs(self) -> dict[str, Any]:
@@ -186,12 +292,16 @@ class ParamBinding:
         try:
             self._pending = self._candidate(ours)
         except (ParameterError, TypeError, ValueError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
+            reason = str(exc)
+            for twin, given in self._twins.items():
+                if reason.startswith(f"{twin}:"):  # the name the request gave
+                    reason += f" (given as {given}, the same parameter)"
+            return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
 
     def _candidate(self, ours: dict[str, Any]) -> tuple[dict[str, Any], SimpleNamespace | None]:
         """The values and settings after ``ours``; ParameterError says why they are refused."""
-        candidate = {**self._values, **ours}
+        candidate = {**self._values, **self._twinned(ours)}
         if self.settings is None:  # not loaded (a managed node before configure)
             try:
                 self._build(self._values)
@@ -215,6 +325,23 @@ class ParamBinding:
         self.settings = settings
         if self._on_apply:
             self._on_apply(self.settings)
+
+
+def _overrides(node: Node) -> dict[str, Any]:
+    """The parameter values given to ``node`` at start (params files, ``-p``, the
+    ``parameter_overrides`` of its constructor): rclpy keeps them in ``_parameter_overrides``
+    (rclpy 7, Jazzy), which has no public accessor."""
+    found = getattr(node, "_parameter_overrides", None)
+    return {n: p.value for n, p in found.items()} if isinstance(found, dict) else {}
+
+
+def _given(node: Node, declared: Mapping[str, Any], default: Callable[[str], Any]
+           ) -> list[str]:
+    """The names of ``declared`` that were given at start (where rclpy would not say: those
+    whose value is not their ``default``)."""
+    if isinstance(getattr(node, "_parameter_overrides", None), dict):
+        return [n for n in _overrides(node) if n in declared]
+    return [n for n, v in declared.items() if v != default(n)]
 
 
 def robot_of(settings: SimpleNamespace) -> RobotParams:

@@ -1,0 +1,99 @@
+"""The conventions a Nav2 or diff_drive_controller user brings (issue 21), the pure rules: each
+checked against values written out by hand from ros2_controllers' Jazzy files, no ROS."""
+
+import math
+
+import pytest
+
+from wmr_control.base.spec import ParameterError
+from wmr_control.control.speed_limiter import AngularLimits, LinearLimits
+from wmr_control.graph.conventions import (
+    DIFF_DRIVE_ALIASES,
+    limits_from_controller,
+    not_taken_warnings,
+    paired,
+)
+
+# diff_drive_controller's parameters that are ours under the same name (its
+# diff_drive_controller_parameter.yaml, Jazzy), and the four it names differently
+SAME_NAME = ("cmd_vel_timeout", "publish_limited_velocity", "enable_odom_tf", "tf_frame_prefix",
+             "pose_covariance_diagonal", "twist_covariance_diagonal",
+             *(f"{axis}.{limit}" for axis in ("linear.x", "angular.z")
+               for limit in ("max_velocity", "min_velocity", "max_acceleration",
+                             "max_deceleration", "max_jerk")))
+
+
+# Names: aliases ------------------------------------------------------------------------------
+
+def test_the_aliases_are_diff_drive_controllers_names_of_ours():
+    assert DIFF_DRIVE_ALIASES == {"wheel_separation": "chassis.track_width",
+                                  "wheel_radius": "chassis.wheel_radius",
+                                  "odom_frame_id": "odom_frame", "base_frame_id": "base_frame"}
+    limits = {*LinearLimits.specs(), *AngularLimits.specs()}
+    assert {k for k in SAME_NAME if k.startswith(("linear.", "angular."))} == limits
+
+
+@pytest.mark.parametrize(("given", "expected"), [
+    ({"wheel_separation": 0.4}, {"wheel_separation": 0.4, "chassis.track_width": 0.4}),
+    ({"chassis.track_width": 0.6}, {"wheel_separation": 0.6, "chassis.track_width": 0.6}),
+    ({"wheel_separation": 0.4, "chassis.track_width": 0.4},
+     {"wheel_separation": 0.4, "chassis.track_width": 0.4}),
+    ({"base_frame_id": "base_footprint", "k": 1},
+     {"base_frame_id": "base_footprint", "base_frame": "base_footprint", "k": 1}),
+    ({"k": 1}, {"k": 1}),
+])
+def test_one_name_given_gives_both(given, expected):
+    assert paired(given, DIFF_DRIVE_ALIASES) == expected
+
+
+def test_both_names_with_different_values_are_refused_naming_both():
+    with pytest.raises(ParameterError) as err:
+        paired({"wheel_separation": 0.4, "chassis.track_width": 0.5}, DIFF_DRIVE_ALIASES,
+               "diff_drive_controller's")
+    text = str(err.value)
+    for words in ("wheel_separation (0.4)", "chassis.track_width (0.5)",
+                  "diff_drive_controller's name and ours", "give one of them"):
+        assert words in text
+
+
+# Spelling: the limits -------------------------------------------------------------------------
+
+def test_nan_is_no_limit_and_a_negative_deceleration_is_its_size():
+    """The example file's limits (all .NAN) and a Jazzy-signed deceleration, in ours: 0 is
+    "no limit" for acceleration and jerk, the widest range allowed for velocity, min_velocity
+    = -max_velocity (control_toolbox RateLimiter::set_params: min NaN -> -max)."""
+    nan = math.nan
+    given = {f"{a}.{n}": nan for a in ("linear.x", "angular.z")
+             for n in ("max_velocity", "min_velocity", "max_acceleration", "max_deceleration",
+                       "max_jerk")}
+    out, notes = limits_from_controller(given, {})
+    assert out == {"linear.x.max_velocity": 100.0, "linear.x.min_velocity": -100.0,
+                   "linear.x.max_acceleration": 0.0, "linear.x.max_deceleration": 0.0,
+                   "linear.x.max_jerk": 0.0,
+                   "angular.z.max_velocity": 1000.0, "angular.z.min_velocity": -1000.0,
+                   "angular.z.max_acceleration": 0.0, "angular.z.max_deceleration": 0.0,
+                   "angular.z.max_jerk": 0.0}
+    assert len(notes) == 10 and all("diff_drive_controller" in n for n in notes)
+    out, notes = limits_from_controller({"linear.x.max_deceleration": -1.5,
+                                         "angular.z.min_velocity": nan},
+                                        {"angular.z.max_velocity": 2.0})
+    assert out == {"linear.x.max_deceleration": 1.5, "angular.z.min_velocity": -2.0}
+    assert "stored as 1.5 m/s^2" in notes[0]
+
+
+def test_our_own_spelling_passes_unchanged():
+    given = {"linear.x.max_deceleration": 1.0, "linear.x.min_velocity": -0.5,
+             "angular.z.max_jerk": 0.0, "rate": 100.0, "base_frame": "base_link"}
+    assert limits_from_controller(given, {}) == (given, [])
+
+
+def test_only_parameters_that_change_behaviour_are_warned_about():
+    quiet = {"wheel_separation_multiplier": 1.0, "open_loop": False,
+             "linear.x.min_jerk": math.nan, "angular.z.has_velocity_limits": True,
+             "left_wheel_names": ["left_wheel_joint"], "wheel_separation": 0.4}
+    assert not_taken_warnings(quiet) == []
+    loud = not_taken_warnings({"wheel_separation_multiplier": 1.05, "linear.x.min_jerk": -2.0,
+                               "publish_rate": 50.0})
+    assert len(loud) == 3
+    assert loud[0].startswith("wheel_separation_multiplier: 1.05 is not taken")
+    assert "symmetric" in loud[1]

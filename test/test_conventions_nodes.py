@@ -1,0 +1,269 @@
+"""The conventions a Nav2 or diff_drive_controller user brings (issue 21), on the nodes: each
+node in this process on a context of its own, parameters read back over the parameter
+services as ``ros2 param`` does, messages checked as received."""
+
+from pathlib import Path
+
+import pytest
+import rclpy
+from geometry_msgs.msg import TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
+from ros_helpers import BaseGraph, spin_until
+from tf2_msgs.msg import TFMessage
+
+from wmr_control.base.spec import ParameterError
+from wmr_control.nodes.diff_drive import DiffDrive
+from wmr_control.nodes.messages import DATA_QOS, pose_of, to_ns
+from wmr_control.nodes.sim_plant import TF_QOS
+
+# ros2_controllers (Jazzy branch, ed360c9) diff_drive_controller/test/config/
+# test_diff_drive_controller.yaml, the example file its user documentation shows, as it is but
+# for the node's name (there test_diff_drive_controller)
+ROS2_CONTROLLERS_EXAMPLE = """\
+diff_drive:
+  ros__parameters:
+    left_wheel_names: ["left_wheels"]
+    right_wheel_names: ["right_wheels"]
+
+    wheel_separation: 0.40
+    wheel_radius: 0.02
+
+    wheel_separation_multiplier: 1.0
+    left_wheel_radius_multiplier: 1.0
+    right_wheel_radius_multiplier: 1.0
+
+    odom_frame_id: odom
+    base_frame_id: base_link
+    pose_covariance_diagonal: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    twist_covariance_diagonal: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+
+    position_feedback: false
+    open_loop: true
+    enable_odom_tf: true
+
+    cmd_vel_timeout: 0.5 # seconds
+    publish_limited_velocity: true
+    velocity_rolling_window_size: 10
+
+    linear.x.max_velocity: .NAN
+    linear.x.min_velocity: .NAN
+    linear.x.max_acceleration: .NAN
+    linear.x.max_deceleration: .NAN
+    linear.x.max_acceleration_reverse: .NAN
+    linear.x.max_deceleration_reverse: .NAN
+    linear.x.max_jerk: .NAN
+    linear.x.min_jerk: .NAN
+
+    angular.z.max_velocity: .NAN
+    angular.z.min_velocity: .NAN
+    angular.z.max_acceleration: .NAN
+    angular.z.max_deceleration: .NAN
+    angular.z.max_acceleration_reverse: .NAN
+    angular.z.max_deceleration_reverse: .NAN
+    angular.z.max_jerk: .NAN
+    angular.z.min_jerk: .NAN
+"""
+
+
+class Served:
+    """A node and a parameter client reaching it over its services (``ros2 param``'s way)."""
+
+    def __init__(self, context, node):
+        self.node = node
+        self.caller = rclpy.create_node("caller", context=context)
+        self.ex = SingleThreadedExecutor(context=context)
+        self.ex.add_node(node)
+        self.ex.add_node(self.caller)
+        self.client = AsyncParameterClient(self.caller, node.get_name())
+        assert self.client.wait_for_services(timeout_sec=5.0)
+
+    def call(self, future):
+        assert spin_until(self.ex, future.done, timeout=5.0)
+        return future.result()
+
+    def get(self, *names):
+        """``ros2 param get`` of each name."""
+        values = self.call(self.client.get_parameters(list(names))).values
+        return [parameter_value_to_python(v) for v in values]
+
+    def set(self, *params, atomic=False):
+        if atomic:
+            return [self.call(self.client.set_parameters_atomically(list(params))).result]
+        return self.call(self.client.set_parameters(list(params))).results
+
+    def close(self):
+        self.ex.shutdown()
+        self.caller.destroy_node()
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def served(context):
+    made = []
+
+    def make(node):
+        made.append(Served(context, node))
+        return made[-1]
+
+    yield make
+    for s in made:
+        s.close()
+
+
+def example_file(tmp_path: Path) -> Path:
+    path = tmp_path / "diff_drive_controller.yaml"
+    path.write_text(ROS2_CONTROLLERS_EXAMPLE)
+    return path
+
+
+# 1. diff_drive_controller's parameter names ---------------------------------------------------
+
+def test_the_ros2_controllers_example_file_is_what_the_node_uses(context, tmp_path, served):
+    node = DiffDrive(context=context, cli_args=["--ros-args", "--params-file",
+                                                str(example_file(tmp_path))])
+    s = served(node)
+    # the geometry, under both names, and in the kinematics and the odometry
+    assert s.get("wheel_separation", "chassis.track_width") == [0.40, 0.40]
+    assert s.get("wheel_radius", "chassis.wheel_radius") == [0.02, 0.02]
+    assert (node.odometry.b, node.odometry.r) == (0.40, 0.02)
+    assert (node.limiter.b, node.limiter.r) == (0.40, 0.02)
+    # every limit .NAN: no limit (ours: 0 for acceleration and jerk, the widest velocity range)
+    for axis, top in (("linear.x", 100.0), ("angular.z", 1000.0)):
+        got = s.get(*(f"{axis}.{n}" for n in ("max_velocity", "min_velocity",
+                                               "max_acceleration", "max_deceleration",
+                                               "max_jerk")))
+        assert got == [top, -top, 0.0, 0.0, 0.0]
+    lin = node.limiter.linear.limits
+    assert (lin.max_velocity, lin.min_velocity, lin.max_acceleration, lin.max_jerk) == (
+        100.0, -100.0, 0.0, 0.0)
+    assert node.cmd_watch.timeout_ns == 500_000_000
+    assert s.get("odom_frame_id", "odom_frame", "base_frame_id", "base_frame") == [
+        "odom", "odom", "base_link", "base_link"]
+    assert s.get("enable_odom_tf", "publish_limited_velocity") == [True, True]
+    assert node.out_pub is not None  # ~/cmd_vel_out, as publish_limited_velocity asks
+
+
+def test_an_alias_and_ours_always_say_the_value_in_use(context, served):
+    s = served(DiffDrive(context=context))
+    assert s.get("wheel_separation") == s.get("chassis.track_width") == [0.5]
+    assert all(r.successful for r in s.set(Parameter("wheel_separation", value=0.42)))
+    assert s.get("wheel_separation", "chassis.track_width") == [0.42, 0.42]
+    assert s.node.odometry.b == 0.42 and s.node.limiter.b == 0.42
+    assert all(r.successful for r in s.set(Parameter("chassis.track_width", value=0.45)))
+    assert s.get("wheel_separation", "chassis.track_width") == [0.45, 0.45]
+    assert all(r.successful for r in s.set(Parameter("base_frame_id", value="base_footprint")))
+    assert s.get("base_frame") == ["base_footprint"]
+    # an integer for the alias of a double is stored as a double, as for ours
+    assert all(r.successful for r in s.set(Parameter("wheel_radius", value=1)))
+    assert s.node.get_parameter("wheel_radius").type_ == Parameter.Type.DOUBLE
+    assert s.node.get_parameter("chassis.wheel_radius").value == 1.0
+
+
+def test_a_request_with_both_names_at_different_values_changes_nothing(context, served):
+    s = served(DiffDrive(context=context))
+    result, = s.set(Parameter("wheel_separation", value=0.4),
+                    Parameter("chassis.track_width", value=0.6), atomic=True)
+    assert not result.successful
+    assert "wheel_separation (0.4) and chassis.track_width (0.6) are one parameter" in (
+        result.reason)
+    assert s.get("wheel_separation", "chassis.track_width") == [0.5, 0.5]
+    assert s.node.odometry.b == 0.5
+    # a bad value under the alias is refused by ours' checks: its advertised range (rclpy's
+    # check), then ours, naming the alias too
+    result, = s.set(Parameter("wheel_separation", value=-1.0))
+    assert not result.successful and "out of range" in result.reason
+    result, = s.set(Parameter("wheel_separation", value="wide"))
+    assert not result.successful
+    assert result.reason == ("chassis.track_width: expected a number, got 'wide' (given as "
+                             "wheel_separation, the same parameter)")
+    assert s.get("wheel_separation", "chassis.track_width") == [0.5, 0.5]
+
+
+def test_a_negative_deceleration_is_diff_drive_controllers_spelling(context, served):
+    s = served(DiffDrive(context=context))
+    assert all(r.successful for r in s.set(Parameter("linear.x.max_deceleration", value=-2.0)))
+    assert s.get("linear.x.max_deceleration") == [2.0]
+    assert s.node.limiter.linear.limits.max_deceleration == 2.0
+
+
+@pytest.mark.parametrize(("overrides", "words"), [
+    ({"wheel_separation": 0.4, "chassis.track_width": 0.6},
+     "wheel_separation (0.4) and chassis.track_width (0.6) are one parameter"),
+    ({"odom_frame_id": "odom", "odom_frame": "world"},
+     "odom_frame_id ('odom') and odom_frame ('world') are one parameter"),
+])
+def test_a_file_giving_both_names_different_values_stops_the_node(context, overrides, words):
+    params = [Parameter(k, value=v) for k, v in overrides.items()]
+    with pytest.raises(ParameterError) as err:
+        DiffDrive(context=context, parameter_overrides=params).destroy_node()
+    assert words in str(err.value)
+
+
+def test_both_names_with_one_value_start(context):
+    node = DiffDrive(context=context, parameter_overrides=[
+        Parameter("wheel_separation", value=0.4), Parameter("chassis.track_width", value=0.4)])
+    try:
+        assert node.odometry.b == 0.4
+    finally:
+        node.destroy_node()
+
+
+class Commander:
+    """TwistStamped on cmd_vel at every tick of the probe's (simulated) clock."""
+
+    def __init__(self, node, v, omega):
+        self.pub = node.create_publisher(TwistStamped, "cmd_vel", DATA_QOS)
+        self.node, self.v, self.omega = node, v, omega
+        node.create_timer(0.05, self.send)
+
+    def send(self):
+        msg = TwistStamped()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.twist.linear.x, msg.twist.angular.z = self.v, self.omega
+        self.pub.publish(msg)
+
+
+def tf_publishers(node, name):
+    return [i for i in node.get_publishers_info_by_topic("/tf") if i.node_name == name]
+
+
+def test_enable_odom_tf_broadcasts_the_wheel_odometry(context):
+    """Off by default (sim_plant broadcasts odom -> base_link from the truth); on, every
+    wheel_odom's pose is on /tf with its stamp and frames (tf2's odometry convention)."""
+    g = BaseGraph(context, lockstep=True, plant_params=[Parameter("publish_tf", value=False)],
+                  drive_params=[Parameter("enable_odom_tf", value=True)])
+    try:
+        odoms, tfs = [], []
+        g.watcher.create_subscription(Odometry, "wheel_odom", odoms.append, DATA_QOS)
+        g.watcher.create_subscription(TFMessage, "/tf", tfs.append, TF_QOS)
+        Commander(g.watcher, 0.3, 0.5)
+        assert g.spin(until=lambda: g.plant.sim_time >= 1.0, timeout=30)
+        assert g.spin(until=lambda: len(tf_publishers(g.watcher, "diff_drive")) == 1)
+        mine = {to_ns(t.header.stamp): t for m in tfs for t in m.transforms
+                if t.child_frame_id == "base_link"}
+        moving = [m for m in odoms if pose_of(m).x > 0.0]
+        assert len(moving) > 100
+        for m in moving[:-1]:  # the last /tf may still be on its way
+            t = mine[to_ns(m.header.stamp)]
+            assert (t.header.frame_id, t.child_frame_id) == ("odom", "base_link")
+            p, q = m.pose.pose.position, m.pose.pose.orientation
+            assert (t.transform.translation.x, t.transform.translation.y) == (p.x, p.y)
+            assert (t.transform.rotation.z, t.transform.rotation.w) == (q.z, q.w)
+    finally:
+        g.close()
+
+
+def test_diff_drive_broadcasts_no_tf_by_default(context):
+    g = BaseGraph(context, lockstep=True)
+    try:
+        odoms = []
+        g.watcher.create_subscription(Odometry, "wheel_odom", odoms.append, DATA_QOS)
+        Commander(g.watcher, 0.3, 0.0)
+        assert g.spin(until=lambda: len(odoms) > 20, timeout=30)
+        assert g.spin(until=lambda: len(tf_publishers(g.watcher, "sim_plant")) == 1)
+        assert tf_publishers(g.watcher, "diff_drive") == []
+    finally:
+        g.close()
