@@ -237,6 +237,10 @@ diff_drive:
     tf_frame_prefix: "~"
     # broadcast odom_frame -> base_frame on /tf at every wheel_odom (diff_drive_controller's name; its default is true, false here: sim_plant's publish_tf broadcasts the same transform from the truth, and two broadcasters of one transform make it jump between them)
     enable_odom_tf: false
+    # wheel_odom's pose variances (x, y, z, roll, pitch, yaw), fixed, as diff_drive_controller's; [] (the default): odom.*_variance_rate times the distance travelled for x, y and yaw, 1e6 (unknown) for z, roll and pitch
+    # pose_covariance_diagonal: [...]  (unset: the default)
+    # wheel_odom's twist variances (vx, vy, vz, wx, wy, wz), fixed, as diff_drive_controller's (its default: all 0; a differential drive knows vy = 0)
+    twist_covariance_diagonal: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     # answer every joint_states step (simulated time); read at start
     lockstep: false
 foxglove_bridge:

@@ -9,10 +9,12 @@ from wmr_control.base.spec import ParameterError
 from wmr_control.control.speed_limiter import AngularLimits, LinearLimits
 from wmr_control.graph.conventions import (
     DIFF_DRIVE_ALIASES,
+    covariance_diagonal,
     limits_from_controller,
     not_taken_warnings,
     paired,
 )
+from wmr_control.model.odometry import OdometryParams, WheelOdometry
 
 # diff_drive_controller's parameters that are ours under the same name (its
 # diff_drive_controller_parameter.yaml, Jazzy), and the four it names differently
@@ -97,3 +99,30 @@ def test_only_parameters_that_change_behaviour_are_warned_about():
     assert len(loud) == 3
     assert loud[0].startswith("wheel_separation_multiplier: 1.05 is not taken")
     assert "symmetric" in loud[1]
+
+
+# 3. Covariances --------------------------------------------------------------------------------
+
+def test_a_given_pose_covariance_is_used_as_it_is_else_it_grows_with_distance():
+    odo = WheelOdometry(0.1, 0.5)
+    odo.update(0, 0.0, 0.0)
+    odo.update(1_000_000_000, 20.0, 20.0)  # both wheels 20 rad: 2 m straight ahead
+    params = OdometryParams(position_variance_rate=1e-4, heading_variance_rate=4e-4)
+    assert odo.pose_diagonal(params) == pytest.approx((2e-4, 2e-4, 1e6, 1e6, 1e6, 8e-4))
+    given = (0.001, 0.001, 0.001, 0.001, 0.001, 0.01)  # its documentation's starting values
+    assert odo.pose_diagonal(params, given) == given
+
+
+@pytest.mark.parametrize(("value", "empty_allowed", "words"), [
+    ([0.1] * 5, True, "expected 6 variances (x, y, z, roll, pitch, yaw) or none, got 5"),
+    ([], False, "expected 6 variances (x, y, z, roll, pitch, yaw), got 0"),
+    ([0.0] * 5 + [-1.0], True, "the yaw variance must be a finite number >= 0, got -1.0"),
+    ([0.0, math.nan, 0, 0, 0, 0], True, "the y variance must be a finite number >= 0"),
+    ([True] * 6, True, "the x variance must be a finite number >= 0, got True"),
+])
+def test_a_covariance_diagonal_is_six_finite_variances(value, empty_allowed, words):
+    with pytest.raises(ParameterError) as err:
+        covariance_diagonal(empty_allowed)(value)
+    assert words in str(err.value)
+    assert covariance_diagonal(True)([]) == ()
+    assert covariance_diagonal(False)([0, 1, 2, 3, 4, 5]) == (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)

@@ -144,6 +144,9 @@ def test_the_ros2_controllers_example_file_is_what_the_node_uses(context, tmp_pa
         "odom", "odom", "base_link", "base_link"]
     assert s.get("enable_odom_tf", "publish_limited_velocity") == [True, True]
     assert node.out_pub is not None  # ~/cmd_vel_out, as publish_limited_velocity asks
+    # the file's covariances, fixed (its pose covariance given: no growth with distance)
+    assert s.get("pose_covariance_diagonal", "twist_covariance_diagonal") == [[0.0] * 6] * 2
+    assert node.params.settings.pose_covariance_diagonal == (0.0,) * 6
 
 
 def test_an_alias_and_ours_always_say_the_value_in_use(context, served):
@@ -267,3 +270,57 @@ def test_diff_drive_broadcasts_no_tf_by_default(context):
         assert tf_publishers(g.watcher, "diff_drive") == []
     finally:
         g.close()
+
+
+# 3. wheel_odom's covariances -------------------------------------------------------------------
+
+def diagonal(cov):
+    return [cov[7 * i] for i in range(6)]
+
+
+def drive_straight(context, drive_params, seconds=1.0):
+    """The lockstep base driven straight ahead; (wheel_odom, odom) messages received."""
+    g = BaseGraph(context, lockstep=True, drive_params=drive_params,
+                  plant_params=[Parameter("slip.wheel_std", value=0.0)])
+    try:
+        wheel_odom, odom = [], []
+        g.watcher.create_subscription(Odometry, "wheel_odom", wheel_odom.append, DATA_QOS)
+        g.watcher.create_subscription(Odometry, "odom", odom.append, DATA_QOS)
+        Commander(g.watcher, 0.4, 0.0)
+        assert g.spin(until=lambda: g.plant.sim_time >= seconds, timeout=30)
+        return wheel_odom, odom
+    finally:
+        g.close()
+
+
+def test_wheel_odom_covariance_by_default(context):
+    """Twist: diff_drive_controller's default, all 0 (vy = 0 is known: a differential drive
+    does not move sideways). Pose: the growth with distance, x and y variance 1e-4 m^2 per
+    metre driven, yaw 4e-4 rad^2 per metre (the odom.* defaults), z, roll, pitch unknown."""
+    wheel_odom, odom = drive_straight(context, [])
+    moved = [m for m in wheel_odom if m.pose.pose.position.x > 0.05]
+    assert len(moved) > 50
+    for m in moved:
+        assert diagonal(m.twist.covariance) == [0.0] * 6
+        x = m.pose.pose.position.x  # straight ahead from the origin: the distance driven
+        pose = diagonal(m.pose.covariance)
+        assert pose[0] == pose[1] == pytest.approx(1e-4 * x, rel=1e-3)
+        assert pose[5] == pytest.approx(4e-4 * x, rel=1e-3)
+        assert pose[2:5] == [1e6] * 3
+    # sim_plant's truth says the same of vy: known to be 0, not unknown
+    assert all(m.twist.covariance[7] <= 1e-12 for m in odom)
+
+
+def test_wheel_odom_covariance_as_given(context):
+    pose = [0.001, 0.001, 0.001, 0.001, 0.001, 0.01]  # its documentation's starting values
+    twist = [0.002, 0.0, 0.0, 0.0, 0.0, 0.02]
+    wheel_odom, _ = drive_straight(context, [
+        Parameter("pose_covariance_diagonal", value=pose),
+        Parameter("twist_covariance_diagonal", value=twist)], seconds=0.5)
+    assert len(wheel_odom) > 20
+    for m in wheel_odom:
+        assert diagonal(m.pose.covariance) == pose
+        assert diagonal(m.twist.covariance) == twist
+        off = [c for i, c in enumerate(m.pose.covariance) if i % 7] + [
+            c for i, c in enumerate(m.twist.covariance) if i % 7]
+        assert off == [0.0] * 60

@@ -32,6 +32,8 @@ def _value(v) -> str:
         return "true" if v else "false"
     if isinstance(v, str):
         return f'"{v}"'
+    if isinstance(v, tuple):  # a double array
+        return "[" + ", ".join(_value(x) for x in v) + "]"
     return repr(float(v)) if not (isinstance(v, float) and math.isnan(v)) else ".nan"
 
 
@@ -69,6 +71,9 @@ def render() -> str:
         for name, extra in module.EXTRAS.items():
             lines.append(f"    # {extra.description}")
             default = extra.default  # an integer extra (a port) stays an integer parameter
+            if default == ():  # an empty list has no type in a params file: left unset
+                lines.append(f"    # {name}: [...]  (unset: the default)")
+                continue
             lines.append(f"    {name}: {default if type(default) is int else _value(default)}")
     return "\n".join(lines) + "\n"
 

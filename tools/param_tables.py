@@ -64,7 +64,8 @@ def node_tables() -> list[str]:
                 lines.append(f"| `{cls.key(f.name)}` | {f.default:g} | {spec.unit} | {meaning} |")
         for pname, extra in module.EXTRAS.items():
             default = str(extra.default).lower() if isinstance(extra.default, bool) else (
-                f"`{extra.default}`")
+                f"`[{', '.join(f'{x:g}' for x in extra.default)}]`"
+                if isinstance(extra.default, tuple) else f"`{extra.default}`")
             lines.append(f"| `{pname}` | {default} | | {extra.description} |")
         convention = getattr(module, "CONVENTION", None)
         for alias, ours in (convention.aliases.items() if convention else ()):

@@ -12,6 +12,9 @@ config/test_diff_drive_controller.yaml``; the limits' meaning is control_toolbox
 * Names it shares with ours keep its **spelling** of values where it differs
   (:func:`limits_from_controller`): ``.NAN`` for "no limit", and ``max_deceleration`` written
   negative; they are stored in ours, so ``ros2 param get`` says the value in use.
+* ``pose_covariance_diagonal`` and ``twist_covariance_diagonal`` are taken as there
+  (:func:`covariance_diagonal`), but for one rule: no pose covariance given (``[]``, the
+  default) is ours, growing with the distance travelled (``model/odometry.py``).
 * The rest of its parameters are **not taken** (:data:`DIFF_DRIVE_NOT_TAKEN`, with the reason);
   one given with a value that changes its behaviour gets a warning at start
   (:func:`not_taken_warnings`).
@@ -158,6 +161,30 @@ def limits_from_controller(values: Mapping[str, Any], current: Mapping[str, Any]
                 notes.append(f"{bottom}: .nan (diff_drive_controller: -max_velocity) stored as "
                              f"{out[bottom]:g} {specs[bottom].unit}")
     return out, notes
+
+
+COVARIANCE_AXES = ("x", "y", "z", "roll", "pitch", "yaw")  # diff_drive_controller's order
+
+
+def covariance_diagonal(empty_allowed: bool) -> Callable[[Any], tuple[float, ...]]:
+    """The check of a ``*_covariance_diagonal`` parameter: six variances (finite, >= 0; for
+    x, y, z and roll, pitch, yaw, as diff_drive_controller reads them), or none where
+    ``empty_allowed``; a ParameterError says why not."""
+    def check(value: Any) -> tuple[float, ...]:
+        values = list(value)
+        if not values and empty_allowed:
+            return ()
+        if len(values) != 6:
+            raise ParameterError(f"expected 6 variances ({', '.join(COVARIANCE_AXES)})"
+                                 f"{' or none' if empty_allowed else ''}, got {len(values)}")
+        for axis, v in zip(COVARIANCE_AXES, values, strict=True):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or v < 0:
+                raise ParameterError(f"the {axis} variance must be a finite number >= 0, got "
+                                     f"{short_repr(v)}")
+        return tuple(float(v) for v in values)
+
+    return check
 
 
 def not_taken_warnings(given: Mapping[str, Any]) -> list[str]:

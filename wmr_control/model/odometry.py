@@ -4,7 +4,8 @@ has it, and its drift against the simulated truth (no ROS).
 Each pair of wheel angles moves the pose by the arc that the wheel increments give: the
 distance ``r (dphi_r + dphi_l) / 2`` and the turn ``r (dphi_r - dphi_l) / b`` (eq. 1-2),
 integrated exactly over the sample as eq. 3 is by the plant (``arc_step``), so without slip
-the odometry follows the truth. Its covariance grows with the distance travelled.
+the odometry follows the truth. Its pose covariance grows with the distance travelled, unless
+a fixed one is given (diff_drive_controller's ``pose_covariance_diagonal``).
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ class WheelSlip:
 
 
 JUMP_WHEEL_SPEED = 1e3  # rad/s: a faster wheel increment is an encoder reset, not motion
+UNKNOWN_VARIANCE = 1e6  # z, roll, pitch of a planar robot (REP-105's odometry is 2D)
 
 
 class WheelOdometry:
@@ -116,6 +118,17 @@ class WheelOdometry:
         """(x and y variance [m^2], heading variance [rad^2]) after the distance travelled."""
         return (max(params.position_variance_rate * self.distance, floor),
                 max(params.heading_variance_rate * self.distance, floor))
+
+    def pose_diagonal(self, params: OdometryParams, given: tuple[float, ...] = ()
+                      ) -> tuple[float, ...]:
+        """The pose covariance's diagonal (x, y, z, roll, pitch, yaw): ``given`` where it is
+        (six values: diff_drive_controller's fixed ``pose_covariance_diagonal``), else the
+        growth with the distance travelled (:meth:`variances`), z, roll and pitch unknown."""
+        if given:
+            return tuple(given)
+        pos_var, heading_var = self.variances(params)
+        return (pos_var, pos_var, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
+                heading_var)
 
 
 def relative_drift(truth: np.ndarray, odom: np.ndarray) -> dict[str, float]:

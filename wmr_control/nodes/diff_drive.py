@@ -14,10 +14,11 @@ as it), non-finite, or stamped longer than ``cmd_vel_timeout`` ago is refused wi
 a zero stamp means "now" (as diff_drive_controller takes it).
 
 ``wheel_odom`` (nav_msgs/Odometry, ``odom_frame`` -> ``base_frame``): the pose dead-reckoned
-from the wheel angles of ``joint_states`` (eq. 1-3, ``odometry.py``), its covariance growing
-with the distance travelled, beside ``sim_plant``'s truth on ``odom``; with ``enable_odom_tf``
-also that pose on ``/tf`` (off by default: sim_plant broadcasts the same transform from the
-truth). ``~/cmd_vel_out`` (TwistStamped) with ``publish_limited_velocity``.
+from the wheel angles of ``joint_states`` (eq. 1-3, ``odometry.py``), its pose covariance
+growing with the distance travelled (or ``pose_covariance_diagonal`` where given), its twist
+covariance ``twist_covariance_diagonal``, beside ``sim_plant``'s truth on ``odom``; with
+``enable_odom_tf`` also that pose on ``/tf`` (off by default: sim_plant broadcasts the same
+transform from the truth). ``~/cmd_vel_out`` (TwistStamped) with ``publish_limited_velocity``.
 
 diff_drive_controller's own names are taken too where they mean the same (``wheel_separation``,
 ``wheel_radius``, ``odom_frame_id``, ``base_frame_id``; its ``.NAN`` and negative
@@ -39,7 +40,7 @@ from wmr_control.base.numerics import finite
 from wmr_control.base.stop import as_process
 from wmr_control.base.wheels import wheel_pair
 from wmr_control.control.speed_limiter import AngularLimits, BaseParams, LinearLimits, TwistLimiter
-from wmr_control.graph.conventions import DIFF_DRIVE_CONTROLLER
+from wmr_control.graph.conventions import DIFF_DRIVE_CONTROLLER, covariance_diagonal
 from wmr_control.graph.health import ERROR, WARN, Problem
 from wmr_control.graph.sync import due, due_realtime
 from wmr_control.graph.validation import WHEEL_ANGLE_BOUND, ClockWatch, InputChecks, Watchdog
@@ -76,11 +77,19 @@ EXTRAS = {
                             "false here: sim_plant's publish_tf broadcasts the same transform "
                             "from the truth, and two broadcasters of one transform make it "
                             "jump between them)"),
+    "pose_covariance_diagonal": Extra(
+        (), "wheel_odom's pose variances (x, y, z, roll, pitch, yaw), fixed, as "
+        "diff_drive_controller's; [] (the default): odom.*_variance_rate times the distance "
+        "travelled for x, y and yaw, 1e6 (unknown) for z, roll and pitch",
+        covariance_diagonal(empty_allowed=True)),
+    "twist_covariance_diagonal": Extra(
+        (0.0,) * 6, "wheel_odom's twist variances (vx, vy, vz, wx, wy, wz), fixed, as "
+        "diff_drive_controller's (its default: all 0; a differential drive knows vy = 0)",
+        covariance_diagonal(empty_allowed=False)),
     "lockstep": Extra(False, "answer every joint_states step (simulated time); read at start",
                       read_only=True),
 }
 CONVENTION = DIFF_DRIVE_CONTROLLER  # its names (aliases) and spellings, beside ours
-UNKNOWN_VARIANCE = 1e6  # z, roll, pitch of a planar robot
 MAX_STEP_PERIODS = 2.0  # a longer gap between samples counts as this many periods
 
 
@@ -259,12 +268,8 @@ class DiffDrive(Node):
         msg.pose.pose.position.x, msg.pose.pose.position.y = o.pose.x, o.pose.y
         msg.pose.pose.orientation = yaw_quaternion(o.pose.theta)
         msg.twist.twist.linear.x, msg.twist.twist.angular.z = o.v, o.omega
-        pos_var, heading_var = o.variances(s.odom)
-        cov = [0.0] * 36
-        for i, value in enumerate((pos_var, pos_var, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
-                                   UNKNOWN_VARIANCE, heading_var)):
-            cov[7 * i] = float(value)
-        msg.pose.covariance = cov
+        msg.pose.covariance = _diagonal(o.pose_diagonal(s.odom, s.pose_covariance_diagonal))
+        msg.twist.covariance = _diagonal(s.twist_covariance_diagonal)
         self.odom_pub.publish(msg)
         if s.enable_odom_tf and self.tf_pub is not None:
             self.tf_pub.publish(odom_transform(msg))
@@ -298,6 +303,13 @@ class DiffDrive(Node):
 
 
 ManagedDiffDrive = managed(DiffDrive)
+
+
+def _diagonal(values: tuple[float, ...]) -> list[float]:
+    cov = [0.0] * 36
+    for i, value in enumerate(values):
+        cov[7 * i] = float(value)
+    return cov
 
 
 def main(args: list[str] | None = None) -> int:

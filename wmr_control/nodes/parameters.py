@@ -4,6 +4,7 @@ names and prefixes the nodes take."""
 
 from __future__ import annotations
 
+import array
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -29,8 +30,8 @@ ROBOT_GROUPS: dict[str, type[ParamGroup]] = {"chassis": ChassisParams, "motor": 
 
 @dataclass(frozen=True)
 class Extra:
-    """A non-numeric parameter (bool, string): default, meaning, and an optional check that
-    returns the accepted value or raises ParameterError."""
+    """A non-numeric parameter (bool, string; a tuple default: a double array): default,
+    meaning, and an optional check that returns the accepted value or raises ParameterError."""
 
     default: Any
     description: str
@@ -78,6 +79,20 @@ def as_double(param: Parameter) -> Parameter:
     return param
 
 
+def as_doubles(value: Any) -> Any:
+    """A list of numbers given for a double array, as doubles (integers; strings that read as
+    floats, as :func:`as_double`; an empty list of any type: ``ros2 param load`` of a dumped
+    ``[]``; ``None``: what rcl makes of a params file's ``[]``). Anything else is left to
+    validation."""
+    if value is None:
+        return []
+    if not isinstance(value, (list, tuple, array.array)):  # rclpy: array('d') from a message
+        return value
+    out = [as_double(Parameter("item", value=v)).value
+           if isinstance(v, (int, str)) and not isinstance(v, bool) else v for v in value]
+    return out if all(isinstance(v, float) for v in out) else list(value)
+
+
 class ParamBinding:
     """Declares parameter groups (and extras) on a node; validate, then apply.
 
@@ -121,12 +136,17 @@ class ParamBinding:
                 self._names.add(name)
                 if not spec_of(f).integer:
                     self._doubles.add(name)
+        self._arrays: set[str] = set()  # double arrays (stored as such, whatever is given)
         for name, extra in self._extras.items():
             # "read at start" is enforced below rather than by a read-only descriptor, so
             # setting the value it already has (``ros2 param load`` of a dump) is accepted
-            node.declare_parameter(name, extra.default, ParameterDescriptor(
-                description=extra.description))
+            array = isinstance(extra.default, tuple)
+            node.declare_parameter(name, list(extra.default) if array else extra.default,
+                                   ParameterDescriptor(description=extra.description,
+                                                       dynamic_typing=array))
             self._names.add(name)
+            if array:
+                self._arrays.add(name)
         self._convention = convention
         self._aliases = dict(convention.aliases) if convention else {}
         self._twins: dict[str, str] = {}  # twin added to a request -> the name it was given as
@@ -141,7 +161,8 @@ class ParamBinding:
                 node.get_logger().warning(line)
         initial = {**declared, **self._translate(given, declared)}
         changed = [self._parameter(n, v) for n, v in sorted(initial.items())
-                   if type(v) is not type(declared[n]) or v != declared[n]]
+                   if self._parameter(n, v).type_ != node.get_parameter(n).type_
+                   or v != declared[n]]
         if changed:
             node.set_parameters(changed)
         self._values = initial
@@ -188,7 +209,10 @@ class ParamBinding:
             setattr(out, attr, cls(**kwargs))
         for name, extra in self._extras.items():
             value = values[name]
-            if not isinstance(value, type(extra.default)):
+            if isinstance(extra.default, tuple) and isinstance(value, (list, tuple,
+                                                                       array.array)):
+                pass  # a double array
+            elif not isinstance(value, type(extra.default)):
                 raise ParameterError(f"{name}: expected a {type(extra.default).__name__}, "
                                      f"got {value!r}")
             try:
@@ -208,9 +232,8 @@ class ParamBinding:
             return params
         translated = self._translate(request, self._values)
         self._twins = {n: self._twin(n) for n in translated if n not in request}
-        out = [p if p.name not in translated or (
-            type(p.value) is type(translated[p.name]) and p.value == translated[p.name])
-            else self._parameter(p.name, translated[p.name]) for p in params]
+        out = [p if p.name not in translated else self._parameter(p.name, translated[p.name])
+               for p in params]
         return out + [self._parameter(n, translated[n]) for n in self._twins]
 
     def _translate(self, request: dict[str, Any], current: Mapping[str, Any]
@@ -221,6 +244,8 @@ class ParamBinding:
         out = {n: as_double(Parameter(n, value=v)).value if n in self._doubles
                and isinstance(v, (int, str)) and not isinstance(v, bool) else v
                for n, v in request.items()}
+        for n in self._arrays & set(out):
+            out[n] = as_doubles(out[n])
         if self._convention:
             pending = {n: v for n, v in out.items() if n not in self._aliases}
             converted, notes = self._convention.convert(pending, current)
@@ -277,6 +302,9 @@ class ParamBinding:
     def _parameter(self, name: str, value: Any) -> Parameter:
         if name in self._doubles and isinstance(value, float):
             return Parameter(name, Parameter.Type.DOUBLE, value)
+        if name in self._arrays and isinstance(value, list) and all(
+                isinstance(v, float) for v in value):
+            return Parameter(name, Parameter.Type.DOUBLE_ARRAY, value)
         return Parameter(name, value=value)
 
     @property

@@ -552,8 +552,10 @@ class SimPlant(Node):
         odom.pose.covariance = _diagonal(pos_var, pos_var, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
                                          UNKNOWN_VARIANCE, max(n.heading_std ** 2, VARIANCE_FLOOR))
         wheel_var = 2 * n.wheel_speed_std ** 2
+        # vy: a differential drive does not move sideways (nor does the plant: no lateral
+        # slip), so it is known to be 0, not unknown
         odom.twist.covariance = _diagonal(
-            max((c.wheel_radius / 2) ** 2 * wheel_var, VARIANCE_FLOOR), UNKNOWN_VARIANCE,
+            max((c.wheel_radius / 2) ** 2 * wheel_var, VARIANCE_FLOOR), VARIANCE_FLOOR,
             UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
             max((c.wheel_radius / c.track_width) ** 2 * wheel_var, VARIANCE_FLOOR))
         self._odom_tf = odom_transform(odom).transforms[0]  # odom's header and orientation
