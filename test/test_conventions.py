@@ -14,6 +14,8 @@ from wmr_control.graph.conventions import (
     not_taken_warnings,
     paired,
 )
+from wmr_control.graph.health import WARN, Problem
+from wmr_control.graph.topic_types import Mismatch, TypeWatch, mismatches
 from wmr_control.model.odometry import OdometryParams, WheelOdometry
 
 # diff_drive_controller's parameters that are ours under the same name (its
@@ -126,3 +128,46 @@ def test_a_covariance_diagonal_is_six_finite_variances(value, empty_allowed, wor
     assert words in str(err.value)
     assert covariance_diagonal(True)([]) == ()
     assert covariance_diagonal(False)([0, 1, 2, 3, 4, 5]) == (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
+
+
+# 2. A publisher of another type --------------------------------------------------------------
+
+TWIST, STAMPED = "geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped"
+
+
+def test_a_publisher_of_another_type_is_a_mismatch_once_per_type():
+    subscribed = {"/cmd_vel": {STAMPED}, "/joint_states": {"sensor_msgs/msg/JointState"},
+                  "/quiet": {"std_msgs/msg/String"}}
+    publishers = {"/cmd_vel": [("/teleop", TWIST), ("/nav", TWIST), ("/ok", STAMPED),
+                               ("/nav", TWIST)],
+                  "/joint_states": [("/plant", "sensor_msgs/msg/JointState"),
+                                    ("/odd", "nav_msgs/msg/Odometry")]}
+    assert mismatches(subscribed, publishers) == [
+        Mismatch("/cmd_vel", TWIST, STAMPED, ("/nav", "/teleop")),
+        Mismatch("/joint_states", "nav_msgs/msg/Odometry", "sensor_msgs/msg/JointState",
+                 ("/odd",))]
+    assert mismatches(subscribed, {"/cmd_vel": [("/ok", STAMPED)]}) == []
+
+
+def test_the_warning_says_what_is_published_what_is_taken_and_what_to_do():
+    assert Mismatch("/cmd_vel", TWIST, STAMPED, ("/teleop",)).message() == (
+        "cmd_vel has a publisher of geometry_msgs/msg/Twist (/teleop), this node takes "
+        "geometry_msgs/msg/TwistStamped: its messages never arrive; set "
+        "use_stamped_cmd_vel:=false (or publish TwistStamped: teleop_twist_keyboard's "
+        "stamped:=true, Nav2's enable_stamped_cmd_vel: true)")
+    assert Mismatch("/robot1/cmd_vel", STAMPED, TWIST, ()).message().endswith(
+        "its messages never arrive; set use_stamped_cmd_vel:=true")
+    assert Mismatch("/odom", "std_msgs/msg/String", "nav_msgs/msg/Odometry",
+                    ("/x",)).message().endswith("its messages never arrive")
+
+
+def test_each_mismatch_is_told_once_and_reported_while_it_lasts():
+    watch = TypeWatch()
+    a = Mismatch("/cmd_vel", TWIST, STAMPED, ("/teleop",))
+    b = Mismatch("/cmd_vel", "std_msgs/msg/String", STAMPED, ("/x",))
+    assert watch.update([a]) == [a]
+    assert watch.update([a]) == []  # still there: told already
+    assert watch.problems() == [Problem(WARN, a.message())]
+    assert watch.update([a, b]) == [b]
+    assert watch.update([]) == [] and watch.problems() == []  # gone: no problem
+    assert watch.update([a]) == []  # back: told once is enough

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import pytest
 import rclpy
-from geometry_msgs.msg import TwistStamped
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
@@ -15,8 +16,11 @@ from ros_helpers import BaseGraph, spin_until
 from tf2_msgs.msg import TFMessage
 
 from wmr_control.base.spec import ParameterError
+from wmr_control.graph.health import ERROR, WARN
+from wmr_control.nodes.diagnostics import DIAGNOSTICS_QOS
 from wmr_control.nodes.diff_drive import DiffDrive
 from wmr_control.nodes.messages import DATA_QOS, pose_of, to_ns
+from wmr_control.nodes.pid_controller import PidController
 from wmr_control.nodes.sim_plant import TF_QOS
 
 # ros2_controllers (Jazzy branch, ed360c9) diff_drive_controller/test/config/
@@ -324,3 +328,80 @@ def test_wheel_odom_covariance_as_given(context):
         off = [c for i, c in enumerate(m.pose.covariance) if i % 7] + [
             c for i, c in enumerate(m.twist.covariance) if i % 7]
         assert off == [0.0] * 60
+
+
+# 2. A publisher of another type on a subscribed topic -------------------------------------------
+
+class Warnings:
+    """A node's logger, keeping what it warns."""
+
+    def __init__(self, logger):
+        self.logger, self.lines = logger, []
+
+    def warning(self, text, **kw):
+        self.lines.append(text)
+        return self.logger.warning(text, **kw)
+
+    def __getattr__(self, name):
+        return getattr(self.logger, name)
+
+
+@pytest.mark.parametrize(("make", "topic", "wrong", "words", "level"), [
+    (lambda ctx: DiffDrive(context=ctx, parameter_overrides=[
+        Parameter("lockstep", value=True)]), "cmd_vel", Twist,
+     "cmd_vel has a publisher of geometry_msgs/msg/Twist (/teleop), this node takes "
+     "geometry_msgs/msg/TwistStamped: its messages never arrive; set use_stamped_cmd_vel:=false",
+     WARN),
+    (lambda ctx: DiffDrive(context=ctx, parameter_overrides=[
+        Parameter("lockstep", value=True), Parameter("use_stamped_cmd_vel", value=False)]),
+     "cmd_vel", TwistStamped, "set use_stamped_cmd_vel:=true", WARN),
+    # ERROR already (no joint_states, no wheel_speed_ref): the WARN is in its values
+    (lambda ctx: PidController(context=ctx), "joint_states", Odometry,
+     "joint_states has a publisher of nav_msgs/msg/Odometry (/teleop), this node takes "
+     "sensor_msgs/msg/JointState: its messages never arrive", ERROR),
+])
+def test_a_publisher_of_another_type_is_warned_once_and_on_diagnostics(context, make, topic,
+                                                                       wrong, words, level):
+    """The wrong publisher is a real rclpy publisher in a context of its own (one context is
+    one DDS participant, and Fast DDS refuses a second type for a topic within one)."""
+    other = rclpy.Context()
+    rclpy.init(context=other)
+    node = make(context)
+    listener = rclpy.create_node("listener", context=context)
+    ex = SingleThreadedExecutor(context=context)
+    key = f"publisher of another type on /{topic}"
+    try:
+        warnings = Warnings(node.get_logger())
+        node.get_logger = lambda: warnings
+        statuses = []
+        name = node.health.status().name
+        listener.create_subscription(DiagnosticArray, "/diagnostics", lambda m: statuses.extend(
+            s for s in m.status if s.name == name), DIAGNOSTICS_QOS)
+        ex.add_node(node)
+        ex.add_node(listener)
+        assert spin_until(ex, lambda: statuses, timeout=5.0)
+        assert all(key not in {kv.key for kv in s.values} for s in statuses)  # none yet
+        teleop = rclpy.create_node("teleop", context=other)
+        teleop.create_publisher(wrong, topic, DATA_QOS)
+
+        def reported(status):
+            return key in {kv.key for kv in status.values}
+
+        assert spin_until(ex, lambda: reported(statuses[-1]), timeout=10.0)
+        seen = len(statuses)
+        assert spin_until(ex, lambda: len(statuses) >= seen + 2, timeout=5.0)  # two more
+        theirs = f"{wrong.__module__.split('.')[0]}/msg/{wrong.__name__}"
+        for status in statuses[seen - 1:]:
+            assert status.level == bytes([level])
+            assert (words in status.message) == (level == WARN)  # the worst level's messages
+            values = {kv.key: kv.value for kv in status.values}
+            assert values[key].startswith(f"{theirs} (/teleop), taken as ")
+        told = [w for w in warnings.lines if "has a publisher of" in w]
+        assert len(told) == 1 and words in told[0]  # once, though reported three times
+        teleop.destroy_node()  # gone: so is the problem
+        assert spin_until(ex, lambda: not reported(statuses[-1]), timeout=10.0)
+    finally:
+        ex.shutdown()
+        listener.destroy_node()
+        node.destroy_node()
+        rclpy.try_shutdown(context=other)

@@ -1,5 +1,6 @@
 """``/diagnostics`` for every node: one status per node (diagnostic_updater's period), its
-level the worst of its problems (stale or missing inputs, rates, refused values)."""
+level the worst of its problems (stale or missing inputs, rates, refused values, a publisher of
+another type on a subscribed topic)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,9 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from wmr_control.graph.health import Problem, RateMeter, key_values, rate_problem, summary
+from wmr_control.graph.topic_types import TypeWatch, mismatches
 from wmr_control.nodes.inputs import InputGuard, arrival_ns
+from wmr_control.nodes.topic_discovery import publisher_types, subscribed_types
 
 # Health --------------------------------------------------------------------------------------
 
@@ -31,7 +34,9 @@ class Diagnostics:
 
     The timer runs on the steady clock, so a node whose simulated time stands still still
     says so; rates are measured on ``now_ns`` (default ``arrival_ns``: simulated time when the
-    node runs on it), the time base of the configured rates.
+    node runs on it), the time base of the configured rates. At every period the publishers of
+    each subscribed topic are looked up too: one of another type (whose messages DDS never
+    delivers) is a WARN, and a warning in the log once per (topic, type).
     """
 
     def __init__(self, node: Node, task: str, report: Callable[[int], HealthReport],
@@ -50,6 +55,7 @@ class Diagnostics:
         self.timer = node.create_timer(DIAGNOSTICS_PERIOD_S, self.publish,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.last: DiagnosticStatus | None = None
+        self.types = TypeWatch()
 
     def rate_check(self, level_under: int = 1, check: bool = True) -> Problem | None:
         """The rate problem of the last sample (under 90 % of the configured rate)."""
@@ -62,6 +68,10 @@ class Diagnostics:
         now = self._now()
         self.achieved = self.rate.sample(now)
         problems, values = self._report(now)
+        problems = [*problems, *self.type_problems()]
+        for m in self.types.current:  # also there when a worse problem hides the WARN
+            values = {**values, f"publisher of another type on {m.topic}": (
+                f"{m.theirs} ({', '.join(m.publishers)}), taken as {m.ours}")}
         level, message = summary(problems)
         rates = {f"{self.rate_name} rate achieved [Hz]": (
                      self.achieved if self.achieved is not None else "n/a"),
@@ -70,6 +80,14 @@ class Diagnostics:
             level=bytes([level]), name=f"{self._node.get_name()}: {self.task}",
             message=message, hardware_id=self.hardware_id,
             values=[KeyValue(key=k, value=v) for k, v in key_values({**rates, **values})])
+
+    def type_problems(self) -> list[Problem]:
+        """The subscribed topics that have a publisher of another type (each told once)."""
+        subscribed = subscribed_types(self._node)
+        found = mismatches(subscribed, publisher_types(self._node, subscribed))
+        for mismatch in self.types.update(found):
+            self._node.get_logger().warning(mismatch.message())
+        return self.types.problems()
 
     def publish(self) -> None:
         status = self.status()

@@ -1,6 +1,7 @@
 """Finding the graph's topics as their publishers appear, for the nodes that take every topic
 serialized (``record``, ``foxglove_bridge``): each topic's type, its publishers' offered QoS,
-and a subscription QoS compatible with all of them."""
+and a subscription QoS compatible with all of them; and, for every node, the publishers of
+its subscribed topics with their types (``graph/topic_types.py`` compares them)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,30 @@ def message_class(msgtype: str) -> type:
     """``nav_msgs/msg/Odometry`` -> the Python message class."""
     package, kind, name = msgtype.split("/")
     return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+def type_name(cls: type) -> str:
+    """The Python message class -> ``geometry_msgs/msg/TwistStamped`` (:func:`message_class`'s
+    inverse)."""
+    package, kind = cls.__module__.split(".")[:2]
+    return f"{package}/{kind}/{cls.__name__}"
+
+
+def subscribed_types(node: Node) -> dict[str, set[str]]:
+    """Each topic ``node`` subscribes to (fully qualified) -> the types it takes it as."""
+    out: dict[str, set[str]] = {}
+    for sub in node.subscriptions:
+        out.setdefault(sub.topic_name, set()).add(type_name(sub.msg_type))
+    return out
+
+
+def publisher_types(node: Node, topics: Collection[str]) -> dict[str, list[tuple[str, str]]]:
+    """Each of ``topics`` -> (node's full name, type) of each of its publishers in the graph."""
+    def full(info: Any) -> str:
+        return f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+
+    return {topic: [(full(i), i.topic_type) for i in node.get_publishers_info_by_topic(topic)]
+            for topic in topics}
 
 
 def new_publishers(node: Node, wanted: Collection[str], taken: Collection[str]
