@@ -2,6 +2,7 @@
 checked against values written out by hand from ros2_controllers' Jazzy files, no ROS."""
 
 import math
+import struct
 
 import pytest
 
@@ -17,6 +18,7 @@ from wmr_control.graph.conventions import (
 from wmr_control.graph.health import WARN, Problem
 from wmr_control.graph.topic_types import Mismatch, TypeWatch, mismatches
 from wmr_control.model.odometry import OdometryParams, WheelOdometry
+from wmr_control.storage.bag import Resends
 
 # diff_drive_controller's parameters that are ours under the same name (its
 # diff_drive_controller_parameter.yaml, Jazzy), and the four it names differently
@@ -171,3 +173,47 @@ def test_each_mismatch_is_told_once_and_reported_while_it_lasts():
     assert watch.update([a, b]) == [b]
     assert watch.update([]) == [] and watch.problems() == []  # gone: no problem
     assert watch.update([a]) == []  # back: told once is enough
+
+
+# 4. A re-sent sample is not a new one -------------------------------------------------------
+
+ODOM, STRING = "nav_msgs/msg/Odometry", "std_msgs/msg/String"
+
+
+def cdr(stamp_ns: int, body: bytes = b"payload") -> bytes:
+    """A little-endian CDR message that starts with a header stamped ``stamp_ns`` (the
+    encapsulation, then builtin_interfaces/Time: int32 sec, uint32 nanosec)."""
+    sec, nsec = divmod(stamp_ns, 1_000_000_000)
+    return b"\x00\x01\x00\x00" + struct.pack("<iI", sec, nsec) + body
+
+
+def test_a_message_equal_to_the_previous_one_on_its_topic_is_a_repeat():
+    rule = Resends()
+    written = [(topic, data) for topic, msgtype, t, data in [
+        ("/odom", ODOM, 5, cdr(5_000_000)),
+        ("/odom", ODOM, 5, cdr(5_000_000)),            # re-sent: skipped
+        ("/joint_states", ODOM, 5, cdr(5_000_000)),    # same bytes, another topic: new
+        ("/odom", ODOM, 5, cdr(5_000_000, b"0 V")),    # same stamp, other content: new
+        ("/odom", ODOM, 5, cdr(5_000_000)),            # not the previous one: new
+        ("/odom", ODOM, 10, cdr(10_000_000)),
+        ("/odom", ODOM, 10, cdr(10_000_000)),          # skipped
+        ("/odom", ODOM, 10, cdr(10_000_000)),          # skipped
+    ] if not rule.repeat(topic, msgtype, t, data)]
+    assert written == [("/odom", cdr(5_000_000)), ("/joint_states", cdr(5_000_000)),
+                       ("/odom", cdr(5_000_000, b"0 V")), ("/odom", cdr(5_000_000)),
+                       ("/odom", cdr(10_000_000))]
+    assert rule.skipped == {"/odom": 3}
+
+
+def test_a_zero_stamp_repeats_only_at_the_same_bag_time_and_no_stamp_never():
+    rule = Resends()
+    # a command stamped 0 ("now") sent again later: a new sample each time
+    assert not rule.repeat("/cmd_vel", ODOM, 100, cdr(0))
+    assert not rule.repeat("/cmd_vel", ODOM, 200, cdr(0))
+    # lockstep's step 0 sent again while the clock stands at 0: a repeat
+    assert rule.repeat("/cmd_vel", ODOM, 200, cdr(0))
+    # a type without a header: nothing says which sample it is
+    text = b"\x00\x01\x00\x00" + struct.pack("<I", 3) + b"ab\x00"
+    assert not rule.repeat("/robot_description", STRING, 0, text)
+    assert not rule.repeat("/robot_description", STRING, 0, text)
+    assert rule.skipped == {"/cmd_vel": 1}

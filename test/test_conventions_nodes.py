@@ -2,25 +2,30 @@
 node in this process on a context of its own, parameters read back over the parameter
 services as ``ros2 param`` does, messages checked as received."""
 
+import glob
 from pathlib import Path
 
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist, TwistStamped
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
-from ros_helpers import BaseGraph, spin_until
+from ros_helpers import BaseGraph, Graph, spin_until
 from tf2_msgs.msg import TFMessage
 
 from wmr_control.base.spec import ParameterError
+from wmr_control.cli.main import main as wmr
 from wmr_control.graph.health import ERROR, WARN
 from wmr_control.nodes.diagnostics import DIAGNOSTICS_QOS
 from wmr_control.nodes.diff_drive import DiffDrive
 from wmr_control.nodes.messages import DATA_QOS, pose_of, to_ns
 from wmr_control.nodes.pid_controller import PidController
+from wmr_control.nodes.record import Recorder
 from wmr_control.nodes.sim_plant import TF_QOS
 
 # ros2_controllers (Jazzy branch, ed360c9) diff_drive_controller/test/config/
@@ -405,3 +410,66 @@ def test_a_publisher_of_another_type_is_warned_once_and_on_diagnostics(context, 
         listener.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown(context=other)
+
+
+# 4. Each lockstep step once in a recorded bag ----------------------------------------------------
+
+def stamps_by_topic(bag: Path) -> dict[str, list[int]]:
+    """Header stamps (and /clock's time) per topic, in the order recorded, read with mcap's own
+    reader and ROS 2 decoder (nothing of wmr_control or rosbags)."""
+    out: dict[str, list[int]] = {}
+    path, = glob.glob(str(bag / "*.mcap"))
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, channel, _, msg in reader.iter_decoded_messages(log_time_order=False):
+            t = getattr(msg, "header", None)
+            t = t.stamp if t is not None else getattr(msg, "clock", None)
+            if t is not None:
+                out.setdefault(channel.topic, []).append(t.sec * 10**9 + t.nanosec)
+    return out
+
+
+STEPPED = ("/clock", "/odom", "/joint_states", "/carrot", "/wheel_speed_ref", "/tracking_error",
+           "/motor_voltage")
+
+
+def test_a_recorded_lockstep_run_holds_each_step_once(tmp_path):
+    """wmr bringup --lockstep --record: the 601 steps of 3 s, each once on every stamped
+    topic (before the rule, about 0.7 % of them twice: sim_plant's re-sends, answered)."""
+    bag = tmp_path / "run"
+    assert wmr(["bringup", "--lockstep", "--duration", "3", "--quiet", "--record",
+                str(bag)]) == 0
+    stamps = stamps_by_topic(bag)
+    steps = [k * 5_000_000 for k in range(601)]
+    for topic in STEPPED:
+        assert stamps[topic] == steps, topic  # strictly increasing, one per step
+
+
+def test_the_recorder_drops_what_sim_plant_re_sends(context, tmp_path):
+    """The re-send itself forced (sim_plant's REPUBLISH_PERIOD timer's callback, called): the
+    re-sent step reaches the recorder and is not written again; the lockstep graph goes on."""
+    sim = [Parameter("lockstep", value=True)]
+    follower = [*sim, Parameter("use_sim_time", value=True)]
+    bag = tmp_path / "bag"
+    recorder = Recorder(str(bag), list(STEPPED), context=context, parameter_overrides=[
+        Parameter("use_sim_time", value=True)])
+    g = Graph(context, plant_params=sim, follower_params=follower)
+    try:
+        g.ex.add_node(recorder)
+        assert g.spin(until=lambda: g.plant.sim_time >= 0.5
+                      and all(recorder.bag.has_topic(t) for t in STEPPED[:3])
+                      and recorder.bag.counts["/odom"] > 10, timeout=30)
+        for _ in range(3):
+            skipped = recorder.resends.skipped.get("/odom", 0)
+            with g.plant_lock:
+                g.plant._republish()
+            assert g.spin(until=lambda s=skipped: recorder.resends.skipped.get("/odom", 0) > s,
+                          timeout=10)
+        assert g.spin(until=lambda: g.plant.sim_time >= 1.0, timeout=30)
+        assert all(recorder.resends.skipped.get(t, 0) >= 3 for t in STEPPED[:3])
+    finally:
+        g.ex.remove_node(recorder)
+        recorder.destroy_node()  # closes the bag
+        g.close()
+    for topic, stamps in stamps_by_topic(bag).items():
+        assert all(b - a == 5_000_000 for a, b in zip(stamps, stamps[1:], strict=False)), topic

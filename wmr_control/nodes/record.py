@@ -11,7 +11,10 @@ Jazzy's ``ros2 bag record`` writes: metadata version 9, the publishers' offered 
 description hash per topic. Everything received is on disk within half a second (``kill -9``
 or a power cut loses at most that; ``wmr reindex`` then rebuilds the metadata); Ctrl-C or
 SIGTERM closes the bag with everything received. A full or read-only disk stops the recording
-with one line (exit status 2) and the bag closed with what it held.
+with one line (exit status 2) and the bag closed with what it held. A message equal to the
+previous one on its topic, header stamp and bytes (and, stamped 0, bag time), is a re-send (a
+lockstep step sent again), not a new sample: it is not written (``storage.bag.Resends``), so
+each step is in the bag once.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ from wmr_control.storage.bag import (
     BagError,
     BagRecorder,
     QosSpec,
+    Resends,
     leading_stamp_ns,
 )
 
@@ -100,6 +104,7 @@ class Recorder(Node):
             self.destroy_node()
             raise
         self.failure: str | None = None  # why recording stopped early (one line)
+        self.resends = Resends()  # re-sent samples are not written
         self.written = written
         self._subscriptions_by_topic: dict[str, Any] = {}
         self.sim_time = bool(self.get_parameter("use_sim_time").value)
@@ -184,7 +189,8 @@ class Recorder(Node):
                                    "/clock: not recorded")
 
     def _write(self, topic: str, t_ns: int, data: bytes) -> None:
-        if self.bag.closed:
+        if self.bag.closed or self.resends.repeat(topic, self.bag.topic_type(topic), t_ns,
+                                                  data):
             return
         try:
             self.bag.write(topic, t_ns, data)
@@ -215,7 +221,9 @@ class Recorder(Node):
         if not self.bag.closed:
             self.bag.close()
             total = sum(self.bag.counts.values())
-            self.get_logger().info(f"closed {self.bag.path}: {total} messages")
+            repeats = sum(self.resends.skipped.values())
+            self.get_logger().info(f"closed {self.bag.path}: {total} messages" + (
+                f" ({repeats} re-sent samples not written again)" if repeats else ""))
             if self.written is not None:
                 self.written(total)
 

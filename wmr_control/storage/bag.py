@@ -96,6 +96,35 @@ def leading_stamp_ns(msgtype: str, raw: bytes) -> int | None:
     return sec * 1_000_000_000 + nsec if nsec < 1_000_000_000 else None
 
 
+class Resends:
+    """The rule that a re-sent sample is not a new one: a message whose topic, header stamp and
+    bytes equal those of the previous message on its topic is a repeat (lockstep's sim_plant
+    re-sends an unanswered step every ``REPUBLISH_PERIOD`` for late joiners and lost messages,
+    and the blocks answer it again: for a reader of the bag, a sample with dt = 0).
+
+    A stamp of 0 names a sample only at time 0: it also means "now" (a teleop's command re-sent
+    to keep a watchdog fed, each one a new sample), so a zero-stamped message is a repeat only
+    if it also comes at the same bag time as the previous one (lockstep's step 0 sent again
+    while the clock stands at 0). A message without a stamp is always new (its type has no
+    header: nothing says which sample it is) and breaks the chain."""
+
+    def __init__(self) -> None:
+        self._last: dict[str, tuple[int, bytes]] = {}  # (bag time, bytes) per topic
+        self.skipped: dict[str, int] = {}  # repeats per topic
+
+    def repeat(self, topic: str, msgtype: str, t_ns: int, data: bytes) -> bool:
+        stamp = leading_stamp_ns(msgtype, data)
+        if stamp is None:
+            self._last.pop(topic, None)
+            return False
+        last = self._last.get(topic)
+        if last is not None and last[1] == data and (stamp != 0 or last[0] == t_ns):
+            self.skipped[topic] = self.skipped.get(topic, 0) + 1
+            return True
+        self._last[topic] = (t_ns, bytes(data))
+        return False
+
+
 # Writing -------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
