@@ -22,11 +22,11 @@ sim_plant:
     # joint_states velocity noise [rad/s]
     noise.wheel_speed_std: 0.0
     # random seed (the same seed gives the same noise) [1]
-    noise.seed: 0.0
+    noise.seed: 0
     # per sample, a random extra wheel turn (standard deviation) added to the published wheel angles [rad]
     slip.wheel_std: 0.0
     # random seed of the slip [1]
-    slip.seed: 0.0
+    slip.seed: 0
     # an input older than this is stale: the node commands zero until fresh data returns [s]
     input_timeout: 0.25
     # refuse messages stamped more than this ahead of or behind the node's clock (0: no check) [s]
@@ -122,7 +122,7 @@ fbl_controller:
     # 0: the paper's law (e_theta -> 0); 1: e_theta -> asin(rho kappa / 2), the bearing of the carrot seen from a robot on the path (removes the rho^2 kappa / 2 inward offset) [1]
     curvature_compensation: 0.0
     # 1: the improved law: e_theta -> the chord angle of the path from the robot to the carrot, (2/3)(theta_c - theta) - asin(rho kappa_c / 2) / 3 from the carrot's heading theta_c and curvature kappa_c (exact on circles, to third order in rho where the curvature changes; replaces curvature_compensation) [1]
-    chord_goal: 0.0
+    chord_goal: 0
     # carrot speed at and above which the heading goal of chord_goal or curvature_compensation is fully on; below it the goal is blended in proportionally from the paper's (e_theta -> 0) at rest, so the law is continuous in the carrot's speed and a start from rest turns while moving instead of spinning in place (0: a switch at rest) [m/s]
     goal_blend_speed: 0.1
     # an input older than this is stale: the node commands zero until fresh data returns [s]
@@ -182,7 +182,7 @@ markers:
     # marker publishing rate [Hz]
     rate: 5.0
     # poses kept in the trail [poses]
-    trail_length: 500.0
+    trail_length: 500
     # distance between trail poses [m]
     trail_spacing: 0.01
     # frame of odom, carrot and the markers (REP-105)

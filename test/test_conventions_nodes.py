@@ -12,6 +12,7 @@ from geometry_msgs.msg import Twist, TwistStamped
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import ParameterType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
@@ -21,12 +22,15 @@ from tf2_msgs.msg import TFMessage
 from wmr_control.base.spec import ParameterError
 from wmr_control.cli.main import main as wmr
 from wmr_control.graph.health import ERROR, WARN
+from wmr_control.nodes.carrot import Carrot
 from wmr_control.nodes.diagnostics import DIAGNOSTICS_QOS
 from wmr_control.nodes.diff_drive import DiffDrive
+from wmr_control.nodes.fbl_controller import FblController
+from wmr_control.nodes.markers import Markers
 from wmr_control.nodes.messages import DATA_QOS, pose_of, to_ns
 from wmr_control.nodes.pid_controller import PidController
 from wmr_control.nodes.record import Recorder
-from wmr_control.nodes.sim_plant import TF_QOS
+from wmr_control.nodes.sim_plant import TF_QOS, SimPlant
 
 # ros2_controllers (Jazzy branch, ed360c9) diff_drive_controller/test/config/
 # test_diff_drive_controller.yaml, the example file its user documentation shows, as it is but
@@ -473,3 +477,60 @@ def test_the_recorder_drops_what_sim_plant_re_sends(context, tmp_path):
         g.close()
     for topic, stamps in stamps_by_topic(bag).items():
         assert all(b - a == 5_000_000 for a, b in zip(stamps, stamps[1:], strict=False)), topic
+
+
+# 5. Counts and seeds are integer parameters ---------------------------------------------------
+
+NODES = {"sim_plant": SimPlant, "carrot": Carrot, "fbl_controller": FblController,
+         "pid_controller": PidController, "markers": Markers, "diff_drive": DiffDrive}
+#: every count-like parameter of the nodes: (lowest, highest) whole number
+INTEGERS = {"sim_plant": {"noise.seed": (0, 2**32 - 1), "slip.seed": (0, 2**32 - 1)},
+            "markers": {"trail_length": (2, 100_000)},
+            "fbl_controller": {"chord_goal": (0, 1)}}
+
+
+@pytest.mark.parametrize("name", NODES)
+def test_counts_and_seeds_are_integers_as_ros2_param_describe_shows(context, served, name):
+    s = served(NODES[name](context=context))
+    names = sorted(s.node.params.specs)
+    integers = INTEGERS.get(name, {})
+    assert {n for n in names if s.node.params.specs[n].integer} == set(integers)
+    for d in s.call(s.client.describe_parameters(names)).descriptors:
+        if d.name not in integers:
+            assert d.type == ParameterType.PARAMETER_DOUBLE and not d.integer_range, d.name
+            continue
+        low, high = integers[d.name]
+        assert d.type == ParameterType.PARAMETER_INTEGER, d.name  # Type: integer
+        r, = d.integer_range
+        assert (r.from_value, r.to_value, r.step) == (low, high, 1)
+        assert not d.floating_point_range
+        assert f">= {low}, <= {high}" in d.description
+    for n, value in zip(integers, s.get(*integers), strict=True):
+        assert type(value) is int, n  # ros2 param get: Integer value
+
+
+def test_an_old_file_with_whole_doubles_gives_integers(context, tmp_path, served):
+    """Files written before (config/wmr_control.yaml had noise.seed: 0.0): converted."""
+    old = tmp_path / "old.yaml"
+    old.write_text("sim_plant:\n  ros__parameters:\n    noise.seed: 3.0\n    slip.seed: 7.0\n"
+                   "    noise.position_std: 0.01\n")
+    s = served(SimPlant(context=context, cli_args=["--ros-args", "--params-file", str(old)]))
+    assert s.get("noise.seed", "slip.seed") == [3, 7]
+    assert [s.node.get_parameter(n).type_ for n in ("noise.seed", "slip.seed")] == [
+        Parameter.Type.INTEGER] * 2
+    assert (s.node.noise.params.seed, s.node.slip.params.seed) == (3, 7)  # in use
+    # at run time too: a whole double is the integer, a string of one as well
+    assert all(r.successful for r in s.set(Parameter("noise.seed", value=5.0),
+                                           Parameter("slip.seed", value="9")))
+    assert s.get("noise.seed", "slip.seed") == [5, 9]
+    assert s.node.get_parameter("noise.seed").type_ == Parameter.Type.INTEGER
+    result, = s.set(Parameter("noise.seed", value=2.5))
+    assert not result.successful and result.reason == "noise.seed: must be a whole number, got 2.5"
+    assert s.get("noise.seed") == [5]
+
+
+def test_a_fraction_for_a_count_stops_the_node(context):
+    with pytest.raises(ParameterError) as err:
+        Markers(context=context, parameter_overrides=[
+            Parameter("trail_length", value=99.5)]).destroy_node()
+    assert str(err.value) == "trail_length: must be a whole number, got 99.5"

@@ -67,7 +67,8 @@ def render() -> str:
                     value = start[key]
                 else:
                     lines.append(f"    # {spec.description} [{spec.unit}]")
-                lines.append(f"    {key}: {_value(value)}")
+                # a count or a seed is an integer parameter
+                lines.append(f"    {key}: {int(value) if spec.integer else _value(value)}")
         for name, extra in module.EXTRAS.items():
             lines.append(f"    # {extra.description}")
             default = extra.default  # an integer extra (a port) stays an integer parameter

@@ -98,8 +98,9 @@ def clock_remap(namespace: str, simulated: bool) -> dict[str, Any]:
 
 def _as_parameters(per_node: Mapping[str, dict[str, Any]], simulated: bool
                    ) -> dict[str, list[Parameter]]:
-    """Each node's values as ROS parameters (integers as doubles, the nodes declare doubles);
-    on simulated time every node but the plant follows ``/clock``."""
+    """Each node's values as ROS parameters (integers as doubles: a double parameter takes
+    them so, an integer one, a count or a seed, takes a whole double as its integer); on
+    simulated time every node but the plant follows ``/clock``."""
     def ros_value(v: Any) -> Any:
         return float(v) if isinstance(v, int) and not isinstance(v, bool) else v
 

@@ -12,7 +12,12 @@ from types import SimpleNamespace
 from typing import Any
 
 import yaml
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -42,10 +47,11 @@ class Extra:
 def _descriptor(spec: Any, source: str, with_range: bool = True) -> ParameterDescriptor:
     lo, hi = spec.minimum, spec.maximum
     bounds = []
+    number = (lambda v: f"{int(v)}") if spec.integer else (lambda v: f"{v:g}")
     if math.isfinite(lo):
-        bounds.append(f"{'>' if spec.min_exclusive else '>='} {lo:g}")
+        bounds.append(f"{'>' if spec.min_exclusive else '>='} {number(lo)}")
     if math.isfinite(hi):
-        bounds.append(f"{'<' if spec.max_exclusive else '<='} {hi:g}")
+        bounds.append(f"{'<' if spec.max_exclusive else '<='} {number(hi)}")
     unit = f" [{spec.unit}]" if spec.unit != "1" else ""
     text = f"{spec.description}{unit}" + (f"; {', '.join(bounds)}" if bounds else "")
     desc = ParameterDescriptor(description=f"{text}. Default: {source}", dynamic_typing=True)
@@ -53,12 +59,40 @@ def _descriptor(spec: Any, source: str, with_range: bool = True) -> ParameterDes
     # (an exclusive bound is stated in the description and enforced by the validation).
     if with_range and _inclusive_range(spec):
         desc.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    if with_range and _integer_range(spec):  # a count or a seed: every whole number in it
+        desc.integer_range = [IntegerRange(from_value=math.ceil(lo), to_value=math.floor(hi),
+                                           step=1)]
     return desc
 
 
 def _inclusive_range(spec: Any) -> bool:
     return (math.isfinite(spec.minimum) and math.isfinite(spec.maximum) and not spec.integer
             and not spec.min_exclusive and not spec.max_exclusive)
+
+
+def _integer_range(spec: Any) -> bool:
+    """An integer parameter's range (both ends finite; an exclusive end is the next whole
+    number in, which is not advertised: it is stated and checked like a double's)."""
+    return (spec.integer and math.isfinite(spec.minimum) and math.isfinite(spec.maximum)
+            and not spec.min_exclusive and not spec.max_exclusive)
+
+
+def as_integer(param: Parameter) -> Parameter:
+    """A whole number given for an integer parameter, as an integer: a double with no
+    fraction (``noise.seed: 0.0``, what config files before integer parameters wrote, or
+    ``wmr bringup``'s values) or a string that reads as one. A fraction (``2.5``) or anything
+    else is left to validation, which refuses it with the reason."""
+    value = param.value
+    if isinstance(value, str):
+        try:
+            value = load_yaml(value)
+        except yaml.YAMLError:
+            return param
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return param
+    if isinstance(value, float) and not (math.isfinite(value) and value.is_integer()):
+        return param
+    return Parameter(param.name, Parameter.Type.INTEGER, int(value))
 
 
 def as_double(param: Parameter) -> Parameter:
@@ -127,15 +161,17 @@ class ParamBinding:
         self._on_apply = on_apply
         self._names: set[str] = set()
         self._doubles: set[str] = set()
+        self._integers: set[str] = set()  # counts and seeds: ROS integer parameters
         for cls in self._groups.values():
             for f in _numeric_fields(cls):
                 name = cls.key(f.name)
+                integer = spec_of(f).integer
                 # declared without its range, so a bad initial value gets our message below
-                node.declare_parameter(name, f.default, _descriptor(spec_of(f), spec_of(f).source,
-                                                                    with_range=False))
+                node.declare_parameter(name, int(f.default) if integer else f.default,
+                                       _descriptor(spec_of(f), spec_of(f).source,
+                                                   with_range=False))
                 self._names.add(name)
-                if not spec_of(f).integer:
-                    self._doubles.add(name)
+                (self._integers if integer else self._doubles).add(name)
         self._arrays: set[str] = set()  # double arrays (stored as such, whatever is given)
         for name, extra in self._extras.items():
             # "read at start" is enforced below rather than by a read-only descriptor, so
@@ -184,7 +220,7 @@ class ParamBinding:
             node = self._node
             for cls in self._groups.values():
                 for f in _numeric_fields(cls):
-                    if _inclusive_range(spec_of(f)):
+                    if _inclusive_range(spec_of(f)) or _integer_range(spec_of(f)):
                         node.set_descriptor(cls.key(f.name), _descriptor(spec_of(f),
                                                                          spec_of(f).source))
             for alias, ours in self._aliases.items():  # an alias's too, as its parameter's
@@ -244,6 +280,8 @@ class ParamBinding:
         out = {n: as_double(Parameter(n, value=v)).value if n in self._doubles
                and isinstance(v, (int, str)) and not isinstance(v, bool) else v
                for n, v in request.items()}
+        for n in self._integers & set(out):
+            out[n] = as_integer(Parameter(n, value=out[n])).value
         for n in self._arrays & set(out):
             out[n] = as_doubles(out[n])
         if self._convention:
@@ -302,6 +340,8 @@ class ParamBinding:
     def _parameter(self, name: str, value: Any) -> Parameter:
         if name in self._doubles and isinstance(value, float):
             return Parameter(name, Parameter.Type.DOUBLE, value)
+        if name in self._integers and isinstance(value, int) and not isinstance(value, bool):
+            return Parameter(name, Parameter.Type.INTEGER, value)
         if name in self._arrays and isinstance(value, list) and all(
                 isinstance(v, float) for v in value):
             return Parameter(name, Parameter.Type.DOUBLE_ARRAY, value)
