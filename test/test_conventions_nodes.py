@@ -14,6 +14,7 @@ from mcap_ros2.decoder import DecoderFactory
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterType
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
 from ros_helpers import BaseGraph, Graph, spin_until
@@ -24,7 +25,7 @@ from wmr_control.cli.main import main as wmr
 from wmr_control.graph.health import ERROR, WARN
 from wmr_control.nodes.carrot import Carrot
 from wmr_control.nodes.diagnostics import DIAGNOSTICS_QOS
-from wmr_control.nodes.diff_drive import DiffDrive
+from wmr_control.nodes.diff_drive import DiffDrive, ManagedDiffDrive
 from wmr_control.nodes.fbl_controller import FblController
 from wmr_control.nodes.markers import Markers
 from wmr_control.nodes.messages import DATA_QOS, pose_of, to_ns
@@ -227,6 +228,41 @@ def test_both_names_with_one_value_start(context):
         node.destroy_node()
 
 
+def lifecycle_state(node):
+    return node._state_machine.current_state[1]  # rclpy keeps no public accessor
+
+
+def test_a_managed_base_given_both_names_at_different_values_fails_configure(context):
+    """Managed, the file's conflict is no error at construction: configure refuses it (the
+    node stays unconfigured, nothing made); one name set then sets both and it configures.
+    Valid again after cleanup, a request giving both at different values is refused."""
+    node = ManagedDiffDrive(context=context, parameter_overrides=[
+        Parameter("wheel_separation", value=0.4), Parameter("chassis.track_width", value=0.6)])
+    try:
+        assert lifecycle_state(node) == "unconfigured"
+        assert node.trigger_configure() == TransitionCallbackReturn.FAILURE
+        assert lifecycle_state(node) == "unconfigured"
+        assert node.params.settings is None
+        assert not hasattr(node, "odometry") and not list(node.timers)
+        # unconfigured with values never valid: any value is taken, one name sets both
+        assert node.set_parameters([Parameter("wheel_separation", value=0.6)])[0].successful
+        assert [node.get_parameter(n).value for n in ("wheel_separation",
+                                                      "chassis.track_width")] == [0.6, 0.6]
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert lifecycle_state(node) == "inactive"
+        assert node.odometry.b == 0.6 and node.limiter.b == 0.6
+        assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+        result = node.set_parameters_atomically([Parameter("wheel_separation", value=0.4),
+                                                 Parameter("chassis.track_width", value=0.5)])
+        assert not result.successful
+        assert "wheel_separation (0.4) and chassis.track_width (0.5) are one parameter" in (
+            result.reason)
+        assert [node.get_parameter(n).value for n in ("wheel_separation",
+                                                      "chassis.track_width")] == [0.6, 0.6]
+    finally:
+        node.destroy_node()
+
+
 class Commander:
     """TwistStamped on cmd_vel at every tick of the probe's (simulated) clock."""
 
@@ -283,6 +319,43 @@ def test_diff_drive_broadcasts_no_tf_by_default(context):
         assert tf_publishers(g.watcher, "diff_drive") == []
     finally:
         g.close()
+
+
+def test_a_managed_base_cleanup_leaves_no_tf_publisher(context):
+    """enable_odom_tf's /tf publisher is made by configure (setup) or by the parameter change
+    that turns it on, and is gone after cleanup in both cases."""
+    node = ManagedDiffDrive(context=context, parameter_overrides=[
+        Parameter("enable_odom_tf", value=True)])
+    probe = rclpy.create_node("probe", context=context)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    ex.add_node(probe)
+    try:
+        def count():
+            return len(tf_publishers(probe, "diff_drive"))
+
+        assert count() == 0  # unconfigured: nothing made
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert spin_until(ex, lambda: count() == 1, timeout=5.0)
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+        assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+        assert spin_until(ex, lambda: count() == 0, timeout=5.0)
+        # off at configure, turned on while active: made then, and destroyed by cleanup too
+        assert node.set_parameters([Parameter("enable_odom_tf", value=False)])[0].successful
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        assert node.tf_pub is None
+        assert node.set_parameters([Parameter("enable_odom_tf", value=True)])[0].successful
+        assert spin_until(ex, lambda: count() == 1, timeout=5.0)
+        assert node.trigger_deactivate() == TransitionCallbackReturn.SUCCESS
+        assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+        assert spin_until(ex, lambda: count() == 0, timeout=5.0)
+        assert lifecycle_state(node) == "unconfigured"
+    finally:
+        ex.shutdown()
+        probe.destroy_node()
+        node.destroy_node()
 
 
 # 3. wheel_odom's covariances -------------------------------------------------------------------

@@ -302,14 +302,14 @@ class DiffDrive(Node):
     shutdown = halt
 
 
-ManagedDiffDrive = managed(DiffDrive)
-
-
 def _diagonal(values: tuple[float, ...]) -> list[float]:
     cov = [0.0] * 36
     for i, value in enumerate(values):
         cov[7 * i] = float(value)
     return cov
+
+
+ManagedDiffDrive = managed(DiffDrive)
 
 
 def main(args: list[str] | None = None) -> int:
