@@ -41,6 +41,8 @@ sim_plant:
     base_frame: "base_link"
     # prefix of the frames this node names, as diff_drive_controller's tf_frame_prefix: '~' is the node's namespace (robot1/odom), '' none
     tf_frame_prefix: "~"
+    # with a name (map): broadcast map_frame -> odom_frame on /tf_static, identity at start; an initialpose in map_frame moves it so the robot is there in the map, its odometry going on (as nav2_loopback_sim does); '' none; read at start
+    map_frame: ""
     # broadcast odom_frame -> base_frame on /tf at every odom (as diff_drive_controller's enable_odom_tf)
     publish_tf: true
     # broadcast the wheel joints on /tf with every joint_states and the fixed joints on /tf_static, from robot_description, so the whole model has frames without robot_state_publisher (off where one runs); read at start
@@ -57,6 +59,8 @@ carrot:
     lead: 0.05
     # the carrot starts at rest and reaches the path's timing after this time, uniformly accelerated (half of it late); 0: at the path's speed at once, as in the paper [s]
     ramp: 1.0
+    # a replan moves the carrot onto the new path over this distance along it (a cubic Hermite curve: position, velocity and heading continuous); 0: at once [m]
+    replan_blend: 1.0
     # the carrot slows to min(1, R / min_radius) of the path's speed where the path's turn radius R, seen over +-window (window / the heading change weighted by a triangle), is below it; 0: off [m]
     corner.min_radius: 0.0
     # half the arc length over which the heading change is measured (a corner is seen this far before and after it) [m]
@@ -69,6 +73,18 @@ carrot:
     goal.stopped_speed: 0.01
     # largest |omega| of a robot at rest [rad/s]
     goal.stopped_turn_rate: 0.05
+    # largest distance from the path's last pose for success [m]
+    follow_path.xy_goal_tolerance: 0.25
+    # largest heading error from the path's last pose for success [rad]
+    follow_path.yaw_goal_tolerance: 0.25
+    # how far the robot must move within movement_time_allowance [m]
+    follow_path.required_movement_radius: 0.5
+    # patience: time allowed to move required_movement_radius [s]
+    follow_path.movement_time_allowance: 10.0
+    # odom older than this: the robot cannot be controlled (abort) [s]
+    follow_path.odom_timeout: 0.5
+    # time between feedback messages [s]
+    follow_path.feedback_period: 0.05
     # carrot speed [m/s]
     line.speed: 0.5
     # direction of the line [rad]
@@ -97,10 +113,14 @@ carrot:
     trajectory: "lemniscate"
     # frame of the carrot and the path
     frame: "odom"
+    # a plan, goal_pose or follow_path goal in this frame is transformed into frame with map_frame -> frame from /tf_static (as sim_plant's map_frame publishes it); '' none
+    map_frame: "map"
     # prefix of the frames this node names, as diff_drive_controller's tf_frame_prefix: '~' is the node's namespace (robot1/odom), '' none
     tf_frame_prefix: "~"
     # publish once per /clock tick instead of on a timer; read at start
     lockstep: false
+    # no path of its own: the carrot waits lead ahead of the robot, at rest, until a plan, a goal_pose or a follow_path goal arrives (a Nav2 controller); read at start
+    wait_for_path: false
 fbl_controller:
   ros__parameters:
     # K_l: linear-error gain of eq. 13 (negative) [1/s]

@@ -35,13 +35,20 @@ def context_with_files(tmp_path):
     rclpy.try_shutdown(context=ctx)
 
 
+def is_managed_class(cls):
+    """The managed variant (nodes.lifecycle): its settings wait for configure."""
+    from rclpy.lifecycle import LifecycleNode
+    return issubclass(cls, LifecycleNode)
+
+
 def test_params_files_reach_every_node(context_with_files):
     tool = load_tool()
     for name, module in tool.NODES.items():
         cls = next(getattr(module, a) for a in dir(module)
                    if isinstance(getattr(module, a), type)
                    and getattr(module, a).__module__ == module.__name__
-                   and issubclass(getattr(module, a), rclpy.node.Node))
+                   and issubclass(getattr(module, a), rclpy.node.Node)
+                   and not is_managed_class(getattr(module, a)))
         node = cls(context=context_with_files)
         try:
             assert node.get_name() == name

@@ -217,3 +217,7 @@ def test_a_zero_stamp_repeats_only_at_the_same_bag_time_and_no_stamp_never():
     assert not rule.repeat("/robot_description", STRING, 0, text)
     assert not rule.repeat("/robot_description", STRING, 0, text)
     assert rule.skipped == {"/cmd_vel": 1}
+    # on simulated time 0 is step 0's time: answered again after the clock moved, a repeat
+    simulated = Resends(simulated=True)
+    assert not simulated.repeat("/motor_voltage", ODOM, 0, cdr(0))
+    assert simulated.repeat("/motor_voltage", ODOM, 5_000_000, cdr(0))

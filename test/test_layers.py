@@ -20,7 +20,7 @@ LAYERS = ("base", "model", "paths", "control", "storage", "analysis", "sim", "pa
 ROS_ONLY_UNDER = "nodes"
 ROS_MODULES = ("rclpy", "builtin_interfaces", "rcl_interfaces", "rosgraph_msgs", "std_msgs",
                "std_srvs", "geometry_msgs", "nav_msgs", "sensor_msgs", "tf2_msgs",
-               "visualization_msgs", "diagnostic_msgs")
+               "visualization_msgs", "diagnostic_msgs", "nav2_msgs")
 
 
 def module_name(path: Path, root: Path) -> str:

@@ -104,10 +104,10 @@ class Recorder(Node):
             self.destroy_node()
             raise
         self.failure: str | None = None  # why recording stopped early (one line)
-        self.resends = Resends()  # re-sent samples are not written
+        self.sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.resends = Resends(self.sim_time)  # re-sent samples are not written
         self.written = written
         self._subscriptions_by_topic: dict[str, Any] = {}
-        self.sim_time = bool(self.get_parameter("use_sim_time").value)
         self.clock_ns: int | None = None  # latest /clock (simulated time only)
         self.pending: list[tuple[str, str, bytes]] = []  # before the first /clock
         self.dropped_pending = 0

@@ -102,13 +102,15 @@ class Resends:
     re-sends an unanswered step every ``REPUBLISH_PERIOD`` for late joiners and lost messages,
     and the blocks answer it again: for a reader of the bag, a sample with dt = 0).
 
-    A stamp of 0 names a sample only at time 0: it also means "now" (a teleop's command re-sent
-    to keep a watchdog fed, each one a new sample), so a zero-stamped message is a repeat only
-    if it also comes at the same bag time as the previous one (lockstep's step 0 sent again
-    while the clock stands at 0). A message without a stamp is always new (its type has no
-    header: nothing says which sample it is) and breaks the chain."""
+    On the wall clock a stamp of 0 also means "now" (a teleop's command re-sent to keep a
+    watchdog fed, each one a new sample), so there a zero-stamped message is a repeat only if it
+    also comes at the same bag time as the previous one. On simulated time (``simulated``) 0 is
+    the time of step 0 like any stamp: lockstep's step 0 answered twice is one sample even when
+    the second answer comes after the clock moved on. A message without a stamp is always new
+    (its type has no header: nothing says which sample it is) and breaks the chain."""
 
-    def __init__(self) -> None:
+    def __init__(self, simulated: bool = False) -> None:
+        self.simulated = simulated
         self._last: dict[str, tuple[int, bytes]] = {}  # (bag time, bytes) per topic
         self.skipped: dict[str, int] = {}  # repeats per topic
 
@@ -118,7 +120,8 @@ class Resends:
             self._last.pop(topic, None)
             return False
         last = self._last.get(topic)
-        if last is not None and last[1] == data and (stamp != 0 or last[0] == t_ns):
+        if last is not None and last[1] == data and (stamp != 0 or self.simulated
+                                                     or last[0] == t_ns):
             self.skipped[topic] = self.skipped.get(topic, 0) + 1
             return True
         self._last[topic] = (t_ns, bytes(data))
