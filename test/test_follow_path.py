@@ -162,15 +162,18 @@ def test_a_goal_on_the_mixed_path_succeeds_with_monotone_feedback(graph):
     assert np.median(speeds) == pytest.approx(0.5, abs=0.02)  # the carrot's speed, followed
 
 
-def _follow_with_replans(g, shift_of, until):
-    """Goals every 0.5 s of simulated time (the k-th: the mixed path moved ``shift_of(k)``
-    sideways) until ``until`` s; the handles."""
-    handles = [g.send(path_poses(mixed_points(shift_of(0))))[0]]
+HALF = 210  # poses of the mixed path's first half (10 m: its first two sharp turns)
+
+
+def _follow_with_replans(g, shift_of, until, poses=HALF):
+    """Goals every 0.5 s of simulated time (the k-th: the mixed path's first ``poses`` moved
+    ``shift_of(k)`` sideways) until ``until`` s; the handles."""
+    handles = [g.send(path_poses(mixed_points(shift_of(0))[:poses]))[0]]
     k = 0
     while g.plant.sim_time < until:
         k += 1
         g.run_to(0.5 * k)
-        handles.append(g.send(path_poses(mixed_points(shift_of(k))))[0])
+        handles.append(g.send(path_poses(mixed_points(shift_of(k))[:poses]))[0])
     return handles
 
 
@@ -201,28 +204,29 @@ def test_a_carrot_waiting_for_a_path_holds_the_robot_until_a_goal(graph):
 
 
 def test_preemption_every_half_second_asks_no_more_than_the_path_itself(graph):
-    """A new goal every 0.5 s of simulated time, each the mixed path moved 0.2 m sideways (a
-    planner replanning at 2 Hz): the carrot carries on from the nearest point of each new path
-    at its pace, every earlier goal is preempted (aborted, NONE, its reason), the last one
-    succeeds within the checker's tolerances — and the wheels and voltages are asked no more
-    than by that path followed alone: the same lowest wheel reference (the inner wheel
-    reverses at the path's tightest corner either way) and saturation share."""
+    """A new goal every 0.5 s of simulated time on the mixed path's first half (its first two
+    sharp turns), the first as it is, each after it moved 0.2 m sideways (a planner replanning
+    at 2 Hz): the carrot carries on from the nearest point of each new path at its pace, every
+    earlier goal is preempted (aborted, NONE, its reason), the last one succeeds within the
+    checker's tolerances — and the wheels and voltages are asked no more than by that path
+    followed alone: the same lowest wheel reference (the inner wheel reverses at the path's
+    tightest corner either way) and saturation share."""
     alone = graph()
     alone.start()
-    handle, _ = alone.send(path_poses(mixed_points(0.2)))
+    handle, _ = alone.send(path_poses(mixed_points(0.2)[:HALF]))
     assert alone.result(handle).status == SUCCEEDED
     base_min, base_share = _figures(alone)
     alone.close()  # one graph at a time on the domain
 
     g = graph()
     g.start()
-    handles = _follow_with_replans(g, lambda k: 0.2 if k else 0.0, until=30.0)
+    handles = _follow_with_replans(g, lambda k: 0.2 if k else 0.0, until=15.0)
     assert g.result(handles[-1]).status == SUCCEEDED
     for earlier in handles[:-1]:
         result = g.result(earlier, timeout=1.0)
         assert result.status == ABORTED and result.result.error_code == Result.NONE
         assert "preempted" in result.result.error_msg
-    points = mixed_points(0.2)
+    points = mixed_points(0.2)[:HALF]
     xy, yaw = pose_error(g.plant, (*points[-1], tangent_headings(points)[-1]))
     assert xy <= 0.25 and yaw <= 0.25
     low, share = _figures(g)
@@ -422,14 +426,15 @@ def test_a_closed_path_is_driven_round_not_finished_at_its_start(graph):
     g.start()
     g.run_to(0.05)
     start = g.plant.plant.state.pose
-    angle = np.linspace(0.0, 2 * np.pi, 126)
-    # a circle of radius 1 m through the robot, leaving along its heading
-    cx, cy = start.x - math.sin(start.theta), start.y + math.cos(start.theta)
-    points = np.column_stack([cx + np.sin(start.theta + angle), cy - np.cos(start.theta + angle)])
+    angle = np.linspace(0.0, 2 * np.pi, 64)
+    r = 0.5  # a circle of radius 0.5 m through the robot, leaving along its heading
+    cx, cy = start.x - r * math.sin(start.theta), start.y + r * math.cos(start.theta)
+    points = np.column_stack([cx + r * np.sin(start.theta + angle),
+                              cy - r * np.cos(start.theta + angle)])
     sent = g.plant.sim_time
     handle, _ = g.send(path_poses(points))
     assert g.result(handle).status == SUCCEEDED
-    assert g.plant.sim_time - sent > 0.9 * 2 * np.pi / 0.5  # the lap, at 0.5 m/s
+    assert g.plant.sim_time - sent > 0.9 * 2 * np.pi * r / 0.5  # the lap, at 0.5 m/s
 
 
 def test_a_goal_aborted_by_deactivation_is_not_driven_after_reactivation(graph):

@@ -189,8 +189,8 @@ def _stamp(ns):
 def test_deactivating_a_driving_node_stops_the_motors_and_activating_resumes(context, spun):
     """The lockstep graph, managed: deactivating pid_controller puts 0 V on the motors at once
     and holds the graph's time (the plant waits for an answer); deactivating sim_plant applies
-    0 V and holds time; fbl_controller sends a zero reference; each reactivated, tracking goes
-    on where it was and converges again."""
+    0 V and holds time; fbl_controller lets go of the wheels and pid_controller answers that
+    with 0 V in the same step; each reactivated, tracking goes on and converges again."""
     ex, probe, add = spun
     plant = add(ManagedSimPlant(context=context, parameter_overrides=list(LOCKSTEP)))
     carrot = add(ManagedCarrot(context=context, parameter_overrides=[
@@ -230,9 +230,13 @@ def test_deactivating_a_driving_node_stops_the_motors_and_activating_resumes(con
     run_to(held * 1e-9 + 1.0)
     assert tracking_error() < 0.1
 
-    # fbl_controller: a zero wheel-speed reference at once
+    # fbl_controller: it lets go of the wheels at once, and pid_controller answers with 0 V
+    n = len(volts.messages)
     assert lives["fbl_controller"].set(Transition.TRANSITION_DEACTIVATE)
-    assert spin_until(ex, lambda: list(refs.messages[-1].velocity) == [0.0, 0.0])
+    assert spin_until(ex, lambda: refs.messages and not len(refs.messages[-1].velocity))
+    release = refs.messages[-1].header.stamp
+    assert spin_until(ex, lambda: any(m.header.stamp == release and list(m.effort) == [0.0, 0.0]
+                                      for m in volts.messages[n:]))
     assert lives["fbl_controller"].set(Transition.TRANSITION_ACTIVATE)
     run_to(plant.sim_time + 1.0)
     assert tracking_error() < 0.1
@@ -268,8 +272,9 @@ def test_the_launch_plan_starts_the_managed_variants_with_autostart():
 
 
 def test_a_deactivated_base_sends_a_zero_reference_and_forgets_its_command(context, spun):
-    """diff_drive halts as diff_drive_controller does on deactivate: a zero wheel-speed
-    reference at once, the limiter and the last command dropped."""
+    """diff_drive halts as diff_drive_controller does on deactivate: it lets go of the wheels
+    at once (pid_controller's 0 V: test_pid_answers_a_release_with_0_v), the limiter and the
+    last command dropped."""
     from geometry_msgs.msg import TwistStamped
     ex, probe, add = spun
     drive = add(ManagedDiffDrive(context=context, parameter_overrides=list(FOLLOWER)))
@@ -285,8 +290,8 @@ def test_a_deactivated_base_sends_a_zero_reference_and_forgets_its_command(conte
     assert spin_until(ex, lambda: drive.command == (0.5, 0.0))
     assert life.set(Transition.TRANSITION_DEACTIVATE)
     assert spin_until(ex, lambda: len(refs.messages) >= 1)
-    assert list(refs.messages[-1].velocity) == [0.0, 0.0]
-    assert drive.command == (0.0, 0.0)
+    assert not len(refs.messages[-1].velocity)  # the wheels let go (messages.release_msg)
+    assert list(refs.messages[-1].name) and drive.command == (0.0, 0.0)
 
 
 def test_autostart_with_a_bad_value_is_a_parameter_error(context):
@@ -358,3 +363,20 @@ def test_parameter_changes_do_not_pile_up_destroyed_timers(context, spun):
 def _ok():
     from rclpy.lifecycle import TransitionCallbackReturn
     return TransitionCallbackReturn.SUCCESS
+
+
+def test_pid_answers_a_release_with_0_v(context, spun):
+    """A reference naming the wheels with no velocities (messages.release_msg): 0 V at once,
+    stamped as it, and the PID's memory reset."""
+    from wmr_control.nodes.messages import release_msg
+    ex, probe, add = spun
+    pid = add(ManagedPidController(context=context, parameter_overrides=list(FOLLOWER)))
+    assert pid.trigger_configure() == pid.trigger_activate() == _ok()
+    volts = Collector(probe, JointState, "motor_voltage", DATA_QOS)
+    refs = probe.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
+    assert spin_until(ex, lambda: refs.get_subscription_count() == 1
+                      and pid.voltage_pub.get_subscription_count() == 1)
+    refs.publish(release_msg(_stamp(7 * PERIOD_NS)))
+    assert spin_until(ex, lambda: len(volts.messages) == 1)
+    assert list(volts.messages[0].effort) == [0.0, 0.0]
+    assert volts.messages[0].header.stamp == _stamp(7 * PERIOD_NS) and pid.released == 1

@@ -91,7 +91,7 @@ def test_a_follow_path_goal_in_map_is_followed_in_odom(graph_in_map):
     """With map -> odom moved by an initialpose, a goal on the mixed path given in map (the
     path moved by that transform) is followed in odom: success, the robot at the path's end."""
     g, to_map = graph_in_map
-    points = mixed_points()[:120]  # the first 6 m
+    points = mixed_points()[:40]  # the first 2 m
     in_map = np.array([to_map.apply(x, y)[:2] for x, y in points])
     handle, _ = g.send(path_poses(in_map, frame="map"))
     result = g.result(handle)

@@ -48,7 +48,14 @@ from wmr_control.model.odometry import OdometryParams, WheelOdometry
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
 from wmr_control.nodes.inputs import InputGuard, arrival_ns
 from wmr_control.nodes.lifecycle import is_managed, managed, start
-from wmr_control.nodes.messages import DATA_QOS, WHEEL_JOINTS, to_ns, wheel_msg, yaw_quaternion
+from wmr_control.nodes.messages import (
+    DATA_QOS,
+    WHEEL_JOINTS,
+    release_msg,
+    to_ns,
+    wheel_msg,
+    yaw_quaternion,
+)
 from wmr_control.nodes.parameters import (
     ROBOT_GROUPS,
     TF_FRAME_PREFIX,
@@ -293,11 +300,11 @@ class DiffDrive(Node):
         return problems, values
 
     def halt(self) -> None:
-        """A zero reference, the base at rest (deactivate, shutdown: diff_drive_controller's
-        halt); the PID holds the wheels still, then times out to 0 V."""
+        """The base at rest and the wheels let go (deactivate, shutdown: diff_drive_controller's
+        halt): ``messages.release_msg``, on which pid_controller puts 0 V at once."""
         self.limiter.reset()
         self.command = (0.0, 0.0)
-        self.ref_pub.publish(wheel_msg(self.get_clock().now().to_msg(), velocity=(0.0, 0.0)))
+        self.ref_pub.publish(release_msg(self.get_clock().now().to_msg()))
 
     shutdown = halt
 

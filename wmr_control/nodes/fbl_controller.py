@@ -43,6 +43,7 @@ from wmr_control.nodes.messages import (
     carrot_of,
     light,
     pose_of,
+    release_msg,
     stamp_of,
     to_ns,
     to_sec,
@@ -274,10 +275,10 @@ class FblController(Node):
             self.gate.answered(stamp, self._publish(stamp_of(stamp), self.output))
 
     def halt(self) -> None:
-        """A zero wheel-speed reference (deactivate): the PID holds the wheels still, and sends
-        0 V once the references stop (its ``input_timeout``)."""
+        """Deactivate: the wheels let go (``messages.release_msg``): pid_controller puts 0 V
+        on them at once."""
         self.output = None
-        self._publish(self.get_clock().now().to_msg(), ZERO)
+        self.ref_pub.publish(release_msg(self.get_clock().now().to_msg()))
 
     def _output_publishers(self) -> list:
         return [p for p in (self.ref_pub, self.error_pub, self.cmd_pub) if p is not None]

@@ -129,6 +129,19 @@ def carrot_of(msg: Odometry) -> CarrotPoint:
     return CarrotPoint(to_sec(msg.header.stamp), p.x, p.y, v.x, v.y, msg.twist.twist.angular.z)
 
 
+def release_msg(stamp: Time) -> JointState:
+    """A wheel-speed reference that lets go of the wheels: their joint names and no velocities
+    (what a reference's sender publishes as it stops driving: deactivated, shut down);
+    pid_controller answers it with 0 V at once, and 0 V until the next reference."""
+    return wheel_msg(stamp)
+
+
+def is_release(msg: JointState) -> bool:
+    """:func:`release_msg`'s message (the wheels named, no velocity, no effort)."""
+    return (not len(msg.velocity) and not len(msg.effort)
+            and all(j in msg.name for j in WHEEL_JOINTS))
+
+
 def wheel_msg(stamp: Time, position: tuple[float, float] | None = None,
               velocity: tuple[float, float] | None = None,
               effort: tuple[float, float] | None = None, msg: JointState | None = None

@@ -37,6 +37,7 @@ from wmr_control.nodes.lifecycle import is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
     WHEEL_JOINTS,
+    is_release,
     light,
     stamp_of,
     to_ns,
@@ -85,6 +86,7 @@ class PidController(Node):
         self.period_mismatch_ns: int | None = None  # lockstep step, when it is not ``period``
         self.saturated_count = 0  # samples with a voltage at the limit
         self.stale_count = 0  # samples answered with 0 V because an input was stale
+        self.released = 0  # references that let go of the wheels (answered with 0 V)
         self.gate: LockstepGate[JointState] = LockstepGate()
         self.voltage_pub = self.create_publisher(JointState, "motor_voltage", DATA_QOS)
         self._voltage_msg: JointState | None = None  # refilled by every computed answer
@@ -131,8 +133,8 @@ class PidController(Node):
         stale = not self.params.settings.lockstep and (
             self.reference_watch.stale(now_ns) or self.measured_watch.stale(now_ns))
         values = {"watchdog active (0 V)": stale, "saturated samples": self.saturated_count,
-                  "stale samples": self.stale_count, "resets": self.resets,
-                  "refused commands": self.commands.refused,
+                  "stale samples": self.stale_count, "released": self.released,
+                  "resets": self.resets, "refused commands": self.commands.refused,
                   **dropped_values(self.guard)}
         return problems, values
 
@@ -172,6 +174,13 @@ class PidController(Node):
         return values if self.guard.accept(topic, problem, stamp) else None
 
     def _on_reference(self, msg: JointState) -> None:
+        if is_release(msg):  # its sender let go of the wheels: 0 V now
+            self.released += 1
+            self.get_logger().info("wheel_speed_ref let go of the wheels: 0 V until the next "
+                                   "reference", throttle_duration_sec=2.0)
+            self.pid.reset()
+            self.voltage_pub.publish(wheel_msg(msg.header.stamp, effort=(0.0, 0.0)))
+            return
         reference = self._valid("wheel_speed_ref", msg)
         if reference is None:
             return
