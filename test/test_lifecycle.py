@@ -367,7 +367,7 @@ def _ok():
 
 def test_pid_answers_a_release_with_0_v(context, spun):
     """A reference naming the wheels with no velocities (messages.release_msg): 0 V at once,
-    stamped as it, and the PID's memory reset."""
+    stamped as it (lockstep: the answer to its step), and the PID's memory reset."""
     from wmr_control.nodes.messages import release_msg
     ex, probe, add = spun
     pid = add(ManagedPidController(context=context, parameter_overrides=list(FOLLOWER)))

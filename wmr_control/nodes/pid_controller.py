@@ -179,7 +179,11 @@ class PidController(Node):
             self.get_logger().info("wheel_speed_ref let go of the wheels: 0 V until the next "
                                    "reference", throttle_duration_sec=2.0)
             self.pid.reset()
-            self.voltage_pub.publish(wheel_msg(msg.header.stamp, effort=(0.0, 0.0)))
+            # lockstep: the answer to its step; real time: stamped now (whatever its stamp says,
+            # the 0 V is to be trusted)
+            stamp = (msg.header.stamp if self.params.settings.lockstep
+                     else self.get_clock().now().to_msg())
+            self.voltage_pub.publish(wheel_msg(stamp, effort=(0.0, 0.0)))
             return
         reference = self._valid("wheel_speed_ref", msg)
         if reference is None:
