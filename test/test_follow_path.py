@@ -14,6 +14,7 @@ from nav_msgs.msg import Odometry
 from rclpy.action import ActionClient
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from ros_helpers import Collector, spin_until
 from rosgraph_msgs.msg import Clock
@@ -34,6 +35,7 @@ from wmr_control.paths.clock import (
 from wmr_control.paths.follow import FollowPathParams, GoalChecker, ProgressChecker, checked_points
 from wmr_control.paths.reference import make_path, path_from_points, tangent_headings
 
+SUCCESS = TransitionCallbackReturn.SUCCESS  # a lifecycle transition
 Result = FollowPath.Result
 SUCCEEDED, CANCELED, ABORTED = 4, 5, 6  # action_msgs/GoalStatus
 LOCKSTEP = [Parameter("lockstep", value=True)]
@@ -439,7 +441,7 @@ def test_a_closed_path_is_driven_round_not_finished_at_its_start(graph):
 
 def test_a_goal_aborted_by_deactivation_is_not_driven_after_reactivation(graph):
     g = graph(carrot_cls=ManagedCarrot)
-    assert g.carrot.trigger_configure() == g.carrot.trigger_activate() == _SUCCESS()
+    assert g.carrot.trigger_configure() == g.carrot.trigger_activate() == SUCCESS
     g.start()
     handle, _ = g.send(path_poses(mixed_points()[:120]))
     g.run_to(2.0)
@@ -451,11 +453,6 @@ def test_a_goal_aborted_by_deactivation_is_not_driven_after_reactivation(graph):
     g.run_to(g.plant.sim_time + 2.0)
     q = g.plant.plant.state.pose
     assert math.hypot(q.x - p.x, q.y - p.y) < 0.1  # it comes to rest: no path driven
-
-
-def _SUCCESS():
-    from rclpy.lifecycle import TransitionCallbackReturn
-    return TransitionCallbackReturn.SUCCESS
 
 
 def test_reset_is_refused_while_a_goal_runs(graph):

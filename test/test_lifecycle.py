@@ -9,6 +9,7 @@ from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetAvailableTransitions, GetState
 from nav_msgs.msg import Odometry
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from ros_helpers import Collector, spin_for, spin_until
 from sensor_msgs.msg import JointState
@@ -22,6 +23,7 @@ from wmr_control.nodes.messages import DATA_QOS, wheel_msg
 from wmr_control.nodes.pid_controller import ManagedPidController
 from wmr_control.nodes.sim_plant import ManagedSimPlant
 
+SUCCESS = TransitionCallbackReturn.SUCCESS  # a lifecycle transition
 MANAGED = (ManagedSimPlant, ManagedCarrot, ManagedFblController, ManagedPidController,
            ManagedDiffDrive)
 LOCKSTEP = [Parameter("lockstep", value=True)]
@@ -309,7 +311,7 @@ def test_an_owners_timer_keeps_running_and_time_resumes_after_a_release(context,
     from rclpy.clock import ClockType
     ex, probe, add = spun
     plant = add(ManagedSimPlant(context=context, held=True))
-    assert plant.trigger_configure() == plant.trigger_activate() == _ok()
+    assert plant.trigger_configure() == plant.trigger_activate() == SUCCESS
     ticks = []
     plant.create_timer(0.01, lambda: ticks.append(1),
                        clock=RosClock(clock_type=ClockType.STEADY_TIME))
@@ -337,7 +339,7 @@ def test_a_tf_static_latched_before_activation_is_read(context, spun):
     from wmr_control.nodes.messages import LATCHED_QOS
     ex, probe, add = spun
     carrot = add(ManagedCarrot(context=context))
-    assert carrot.trigger_configure() == _ok()
+    assert carrot.trigger_configure() == SUCCESS
     pub = probe.create_publisher(TFMessage, "/tf_static", LATCHED_QOS)
     t = TransformStamped()
     t.header.frame_id, t.child_frame_id = "map", "odom"
@@ -345,7 +347,7 @@ def test_a_tf_static_latched_before_activation_is_read(context, spun):
     pub.publish(TFMessage(transforms=[t]))  # before the carrot listens: latched for later
     spin_for(ex, 0.2)
     assert carrot.map_odom is None  # inactive: not taken
-    assert carrot.trigger_activate() == _ok()
+    assert carrot.trigger_activate() == SUCCESS
     assert spin_until(ex, lambda: carrot.map_odom is not None)
     assert carrot.map_odom[1].x == 2.0
 
@@ -353,16 +355,11 @@ def test_a_tf_static_latched_before_activation_is_read(context, spun):
 def test_parameter_changes_do_not_pile_up_destroyed_timers(context, spun):
     ex, probe, add = spun
     pid = add(ManagedPidController(context=context))
-    assert pid.trigger_configure() == _ok()
+    assert pid.trigger_configure() == SUCCESS
     for k in range(300):
         assert pid.set_parameters([Parameter("input_timeout", value=0.2 + 0.001 * (k % 2))])[
             0].successful
     assert len(pid._owned) < 2 * 64 + 16 and len(list(pid.timers)) <= 3
-
-
-def _ok():
-    from rclpy.lifecycle import TransitionCallbackReturn
-    return TransitionCallbackReturn.SUCCESS
 
 
 def test_pid_answers_a_release_with_0_v(context, spun):
@@ -371,7 +368,7 @@ def test_pid_answers_a_release_with_0_v(context, spun):
     from wmr_control.nodes.messages import release_msg
     ex, probe, add = spun
     pid = add(ManagedPidController(context=context, parameter_overrides=list(FOLLOWER)))
-    assert pid.trigger_configure() == pid.trigger_activate() == _ok()
+    assert pid.trigger_configure() == pid.trigger_activate() == SUCCESS
     volts = Collector(probe, JointState, "motor_voltage", DATA_QOS)
     refs = probe.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
     assert spin_until(ex, lambda: refs.get_subscription_count() == 1

@@ -482,8 +482,7 @@ class Carrot(Node):
         except ParameterError as exc:
             self.get_logger().warn(f"goal_pose rejected: {exc}")
             return
-        self._end_goal("aborted", FollowPath.Result.NONE if FollowPath else 0,
-                       "preempted by a goal_pose")
+        self._preempt("a goal_pose")
         self._follow(path, f"a path to the goal ({goal.x:.2f}, {goal.y:.2f}) m, "
                      f"{goal.theta:.2f} rad")
         self.source = None  # a path from where the robot was: it does not move with the map
@@ -517,8 +516,7 @@ class Carrot(Node):
         except ParameterError as exc:
             self.get_logger().warn(f"plan rejected: {exc}")
             return
-        self._end_goal("aborted", FollowPath.Result.NONE if FollowPath else 0,
-                       "preempted by a plan")
+        self._preempt("a plan")
         self._replan(path, f"a plan of {len(points)} poses")
         self.source = (frame, raw)
 
@@ -565,7 +563,7 @@ class Carrot(Node):
         if goal is None or goal.handle is not handle:
             return CancelResponse.REJECT
         now_ns = self.get_clock().now().nanoseconds
-        self.held = self.sample(now_ns)._replace(vx=0.0, vy=0.0, omega=0.0)
+        self._stop_here(now_ns)
         self._end_goal("canceled", FollowPath.Result.NONE, "canceled")
         self.get_logger().info("follow_path canceled: the carrot stops here")
         return CancelResponse.ACCEPT
@@ -588,7 +586,7 @@ class Carrot(Node):
             return result
         s = self.params.settings.follow_path
         goal = PathGoal(handle, Future(), end, GoalChecker(s), ProgressChecker(s))
-        self._end_goal("aborted", FollowPath.Result.NONE, "preempted by a newer goal")
+        self._preempt("a newer goal")
         self.goal = goal
         self.source = None if path is None else self._goal_source
         if path is None:  # one pose, where the robot is: the carrot stops there
@@ -635,6 +633,16 @@ class Carrot(Node):
         timeout = self.params.settings.follow_path.odom_timeout
         return self.odom_ns is None or now_ns - self.odom_ns > timeout * 1e9
 
+    def _stop_here(self, now_ns: int) -> None:
+        """The carrot holds where it is now, at rest (the robot comes to rest behind it)."""
+        self.held = self.sample(now_ns)._replace(vx=0.0, vy=0.0, omega=0.0)
+
+    def _preempt(self, by: str) -> None:
+        """A goal being followed gives way to a newer path (NONE, as Nav2's simple action
+        server aborts a preempted goal)."""
+        if self.goal is not None:
+            self._end_goal("aborted", FollowPath.Result.NONE, f"preempted by {by}")
+
     def _end_goal(self, status: str, code: int, message: str) -> None:
         goal, self.goal = self.goal, None
         if goal is not None:
@@ -643,8 +651,7 @@ class Carrot(Node):
     def _abort(self, code: int, message: str) -> None:
         """The goal cannot go on: the carrot stops where it is, the goal is aborted."""
         self.get_logger().warn(f"follow_path aborted: {message}")
-        self.held = self.sample(self.get_clock().now().nanoseconds)._replace(
-            vx=0.0, vy=0.0, omega=0.0)
+        self._stop_here(self.get_clock().now().nanoseconds)
         self._end_goal("aborted", code, message)
 
     def _check_follow(self, now_ns: int) -> None:
