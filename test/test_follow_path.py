@@ -28,12 +28,19 @@ from wmr_control.nodes.sim_plant import SimPlant
 from wmr_control.paths.clock import (
     CornerParams,
     CornerSchedule,
+    ReplanBlend,
+    blend_span,
     path_time_at,
     replan_offset,
     warp,
 )
 from wmr_control.paths.follow import FollowPathParams, GoalChecker, ProgressChecker, checked_points
-from wmr_control.paths.reference import make_path, path_from_points, tangent_headings
+from wmr_control.paths.reference import (
+    CarrotPoint,
+    make_path,
+    path_from_points,
+    tangent_headings,
+)
 
 SUCCESS = TransitionCallbackReturn.SUCCESS  # a lifecycle transition
 Result = FollowPath.Result
@@ -287,7 +294,8 @@ def test_cancel_brings_the_robot_to_rest(graph):
     (lambda: _with(path_poses([(0, 0), (1, 0)]), 1, x=math.nan), Result.INVALID_PATH,
      "not finite"),
     (lambda: path_poses([(0, 0), (1, 0)], frame="base_link"), Result.TF_ERROR, "base_link"),
-], ids=["empty", "non-finite", "wrong-frame"])
+    (lambda: _zero_quaternion(path_poses([(0, 0), (1, 0)]), 1), Result.INVALID_PATH, "pose 1"),
+], ids=["empty", "non-finite", "wrong-frame", "zero-quaternion"])
 def test_an_invalid_path_is_aborted_with_its_error_code(graph, goal, code, words):
     g = graph()
     g.start()
@@ -296,6 +304,11 @@ def test_an_invalid_path_is_aborted_with_its_error_code(graph, goal, code, words
     result = g.result(handle)
     assert result.status == ABORTED and result.result.error_code == code
     assert words in result.result.error_msg
+
+
+def _zero_quaternion(goal, k):
+    goal.path.poses[k].pose.orientation.w = 0.0
+    return goal
 
 
 def _with(goal, k, x):
@@ -392,6 +405,20 @@ def test_a_replan_keeps_the_carrot_where_it_is_at_its_pace(tau, corners):
     assert rate == pytest.approx(warp(tau, ramp)[1] * (schedule.path_time(
         schedule.nominal_time(target))[1] if corners else 1.0), rel=1e-6)
     del old
+
+
+def test_a_blend_never_outlasts_the_path():
+    """A replan 2 m before the end of a path with replan_blend 100 m: the blend spans the 4 s
+    left (at 0.5 m/s), so the carrot is on the path's end when the path is done."""
+    path = path_from_points([(0.0, 0.0), (10.0, 0.0)], 0.5)
+    span = blend_span(100.0, path.peak_speed, 16.0, path.duration)
+    assert span == pytest.approx(4.0)
+    old = CarrotPoint(0.0, 8.0, 0.5, 0.5, 0.0)
+    blend = ReplanBlend.start(old, path.sample(16.0), 16.0, 1.0, span)
+    end = blend.apply(path.sample(20.0), 20.0, 1.0)
+    assert (end.x, end.y) == pytest.approx((10.0, 0.0))
+    assert blend_span(1.0, 0.5, 20.0, 20.0) == 0.0  # at the end: no blend, the end itself
+    assert ReplanBlend.start(old, path.sample(20.0), 20.0, 1.0, 0.0) is None
 
 
 def test_the_goal_and_progress_checkers_are_nav2s():

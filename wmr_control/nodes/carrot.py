@@ -99,6 +99,7 @@ from wmr_control.paths.clock import (
     CornerSchedule,
     PathClock,
     ReplanBlend,
+    blend_span,
     carrot_at,
     nearest_time,
     nearest_time_between,
@@ -544,8 +545,8 @@ class Carrot(Node):
         self.blend = None
         on_new = self.sample(now_ns)  # the new path's point, at the carrot's pace
         rate = path_time_at(tau, self.offset, start.ramp, self._corners())[1]
-        self.blend = ReplanBlend.start(carrot, on_new, path_time, rate,
-                                       start.replan_blend / max(path.peak_speed, 1e-9))
+        self.blend = ReplanBlend.start(carrot, on_new, path_time, rate, blend_span(
+            start.replan_blend, path.peak_speed, path_time, self._duration()))
         self._set_reached(False)
         self.get_logger().info(f"replanned: following {what} from path time {path_time:.2f} "
                                f"s of {path.duration:.1f} s", throttle_duration_sec=2.0)
@@ -616,6 +617,9 @@ class Carrot(Node):
         if self.robot is None or self._odom_stale(self.get_clock().now().nanoseconds):
             raise FollowPathError(codes.NO_VALID_CONTROL, "no fresh odom: the robot's pose "
                                   "is unknown")
+        for k, p in enumerate(msg.poses):
+            if (problem := pose_msg_problem(p.pose)) is not None:
+                raise FollowPathError(codes.INVALID_PATH, f"invalid path: pose {k}: {problem}")
         raw = [(p.pose.position.x, p.pose.position.y, yaw_of(p.pose.orientation))
                for p in msg.poses]
         poses = [to_odom.apply(*p) for p in raw]

@@ -263,6 +263,13 @@ class ReplanBlend:
                            vx, vy, omega)
 
 
+def blend_span(distance: float, speed: float, path_time: float, duration: float) -> float:
+    """The path time a replan's blend spans: ``distance`` (``replan_blend``) at the path's
+    ``speed``, but no more than the path left after ``path_time`` (a blend longer than what is
+    left would leave the carrot off the path's end, still carrying the offset)."""
+    return max(min(distance / max(speed, 1e-9), duration - path_time), 0.0)
+
+
 def replan_offset(tau: float, ramp: float, path_time: float,
                   corners: CornerSchedule | None = None) -> float:
     """The offset (:func:`path_time_at`) that puts a carrot ``tau`` seconds after it set off
