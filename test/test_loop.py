@@ -106,7 +106,7 @@ def test_the_compiled_loop_stops_at_the_first_step_that_is_not_finite(monkeypatc
 
 def test_the_compiled_loop_checks_the_plants_state():
     """A state that turns non-finite within a step stops the compiled loop at that step."""
-    from wmr_control.model.plant import S_I_R, S_TIME, pack_state
+    from wmr_control.model.plant import S_I_R, S_TIME, STATE_SIZE, pack_state
     from wmr_control.sim.loop import ClosedLoop, fbl_dynamic_loop
 
     loop = ClosedLoop(make_path("circle"), LoopConfig())
@@ -116,7 +116,8 @@ def test_the_compiled_loop_checks_the_plants_state():
     gains = np.array([-40.0, -60.0, 0.05, 0.01, 0.1, 0.0, 0.0, 0.1, 8.0, 0.5, 0.1, 0.4])
     carrot = np.array([[0.05, 0.0, 0.5, 0.0, 0.0]] * 3)
     args = (carrot, 0.005, 1, gains, np.zeros(6), pid, np.zeros(6), 0)
-    plant = (loop.plant.params, loop.plant.systems, loop.plant.spans, np.zeros((3, 16)), 1, 2, 0)
+    plant = (loop.plant.params, loop.plant.systems, loop.plant.spans, np.zeros((3, STATE_SIZE)),
+             1, 2, 0)
     assert fbl_dynamic_loop(data, 0, 3, *args, state, *plant) == (-1, 0, 0.0)
     assert state[S_TIME] == pytest.approx(0.015)
     state[S_I_R] = math.inf

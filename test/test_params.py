@@ -33,6 +33,9 @@ def test_schema_names_match_the_issue():
                                "armature_resistance", "armature_inductance", "rotor_inertia",
                                "viscous_friction", "coulomb_friction", "stiction_torque",
                                "current_limit", "supply_voltage", "dead_zone")
+    } | {
+        "contact." + k for k in ("model", "friction", "longitudinal_stiffness",
+                                 "cornering_stiffness", "caster_offset", "slip_speed_floor")
     }
     assert set(RobotParams().to_dict()) == expected
 

@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from wmr_control.control.outer_laws import CONTROLLERS
-from wmr_control.model.robot import RobotParams
 from wmr_control.paths.reference import PATHS
 
 
@@ -65,11 +64,11 @@ def known_patterns(routes: Mapping[str, Route]) -> list[str]:
     return list(dict.fromkeys(p for route in routes.values() for p in route.patterns()))
 
 
-ROBOT = RobotParams.GROUPS
+ROBOT = ("chassis", "motor")  # the controllers' model of the robot (sim_plant: and "contact")
 
 #: The tracking graph (``wmr bringup``): each node's keys among ``wmr simulate``'s.
 GRAPH_ROUTES: dict[str, Route] = {
-    "sim_plant": Route(kept=ROBOT),
+    "sim_plant": Route(kept=(*ROBOT, "contact")),
     "carrot": Route(kept=(*PATHS, "corner"),
                     exact={"initial.lead": "lead", "initial.ramp": "ramp"}),
     "fbl_controller": Route(kept=(*ROBOT, *(c for c in CONTROLLERS if c != "fbl")),
@@ -79,7 +78,7 @@ GRAPH_ROUTES: dict[str, Route] = {
 
 #: The simulated base (``wmr bringup --base``): every ``--set`` key has an owner here.
 BASE_ROUTES: dict[str, Route] = {
-    "sim_plant": Route(kept=(*ROBOT, "initial", "noise", "slip")),
+    "sim_plant": Route(kept=(*ROBOT, "contact", "initial", "noise", "slip")),
     "pid_controller": Route(kept=ROBOT, stripped=("pid",)),
     "diff_drive": Route(kept=("chassis", "linear.x", "angular.z", "odom"),
                         exact={k: k for k in ("cmd_vel_timeout", "wheel_speed_limit",

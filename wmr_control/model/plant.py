@@ -23,6 +23,19 @@ Integration: the linear electromechanical part is discretised exactly (zero-orde
 matrix exponential) for each combination of saturated / stuck motors, so the 0.28 ms electrical
 time constant is stable at any step; ``q`` and Coulomb friction are held over a step. The pose
 follows eq. 1-3 with the exact arc for the step's mean wheel speeds.
+
+Wheels that slip (``contact.model: 1``, :mod:`wmr_control.model.contact`): the chassis has its
+own velocities ``(v_x, v_y, omega)`` at the axle midpoint R, driven by the wheels' contact forces
+(Dugoff's curve) as a planar rigid body with its centre of mass ``h`` ahead of R::
+
+    M (dv_x/dt - omega (v_y + h omega)) = F_xr + F_xl
+    M (dv_y/dt + h domega/dt + omega v_x) = F_yr + F_yl
+    I domega/dt = (b/2) (F_xr - F_xl) - h (F_yr + F_yl)
+
+(with ``v_y = 0`` and no slip these are eq. 4 as corrected: the rigid plant is their limit), and
+each motor turns its own wheel only (``D = J_r I``, ``q = 0``), loaded by ``-(r/N) F_x``. The
+forces are held over sub-steps of at most 1 ms at their values at the sub-step's end (backward
+Euler in the contact: a stiff contact is stable at any step, :func:`_slip_substep`).
 """
 
 from __future__ import annotations
@@ -36,7 +49,15 @@ import numpy as np
 
 from wmr_control.base.as_printed import AsPrinted
 from wmr_control.base.jit import kernel, remainder
+from wmr_control.base.spec import ParameterError
 from wmr_control.base.wheels import WheelPair
+from wmr_control.model.contact import (
+    Patch,
+    dugoff_force,
+    dugoff_slopes,
+    friction_at,
+    surface_floats,
+)
 from wmr_control.model.robot import RobotParams
 
 MAX_ADVANCE_S = 3600.0  # s: the longest DynamicPlant.advance (a bound on one call's work)
@@ -68,6 +89,12 @@ class PlantState:
     energy: float = 0.0  # J, net electrical energy into both armatures
     energy_drawn: float = 0.0  # J, the same without regeneration
     time: float = 0.0  # s since the start of the integration
+    # wheels that slip (contact.model 1) only: the chassis' own velocities at the axle
+    # midpoint, in base_link (with a rigid contact they follow the wheels: eq. 1-2)
+    body_vx: float = 0.0  # m/s
+    body_vy: float = 0.0  # m/s
+    body_omega: float = 0.0  # rad/s
+    slip_energy: float = 0.0  # J dissipated by the wheels sliding on the floor
 
 
 @kernel("(f8,)")
@@ -145,15 +172,21 @@ class _PlantOutputs:
 
 # The compiled plant's state: one float64 vector (flags as 0.0 / 1.0), PlantState's fields.
 (S_X, S_Y, S_THETA, S_ANGLE_R, S_ANGLE_L, S_W_R, S_W_L, S_I_R, S_I_L, S_STUCK_R, S_STUCK_L,
- S_SAT_R, S_SAT_L, S_ENERGY, S_DRAWN, S_TIME) = range(16)
-STATE_SIZE = 16
+ S_SAT_R, S_SAT_L, S_ENERGY, S_DRAWN, S_TIME, S_VX, S_VY, S_OMEGA, S_SLIP) = range(20)
+STATE_SIZE = 20
 # Its parameters: one float64 vector (DynamicPlant.reconfigure fills it).
 # P_KE is the signed back-EMF constant (negative: eq. 5 as printed); P_CONSTANT_STICTION the
 # printed eq. 5's constant T_s (0: Karnopp stick-slip); P_QUAD_COPIED 1 for eq. 6's printed factor.
 (P_GEAR, P_RADIUS, P_TRACK, P_QUAD, P_BREAKAWAY, P_STICKS, P_TAU_C, P_KT, P_BM, P_D00, P_D01,
  P_D10, P_D11, P_LIMIT, P_RA, P_KE, P_SUPPLY, P_DEAD_ZONE, P_CONSTANT_STICTION,
  P_QUAD_COPIED) = range(20)
-PARAM_SIZE = 20
+# Wheels that slip: P_SLIPS 1 (0: rigid, the rest unused); mu, F_z, C_x = k_x F_z, C_a, v_0;
+# mass, yaw inertia about the centre of mass, h; sub-steps per step; then P_PATCHES patches of
+# the friction map from P_PATCH0.
+(P_SLIPS, P_MU, P_LOAD, P_CX, P_CA, P_FLOOR, P_MASS, P_INERTIA, P_COM, P_SUBSTEPS,
+ P_PATCHES) = range(20, 31)
+P_PATCH0 = 31
+PARAM_SIZE = 31  # without the patches
 REFINEMENT = 10  # sub-steps of a step in which a motor changes mode
 REFINEMENT_DEPTH = 2  # nesting of that refinement (events placed to dt / 100)
 
@@ -163,7 +196,8 @@ def pack_state(s: PlantState) -> np.ndarray:
     p = s.pose
     return np.array([p.x, p.y, p.theta, s.wheel_angle_r, s.wheel_angle_l, s.motor_speed_r,
                      s.motor_speed_l, s.current_r, s.current_l, s.stuck_r, s.stuck_l, s.sat_r,
-                     s.sat_l, s.energy, s.energy_drawn, s.time], dtype=np.float64)
+                     s.sat_l, s.energy, s.energy_drawn, s.time, s.body_vx, s.body_vy,
+                     s.body_omega, s.slip_energy], dtype=np.float64)
 
 
 def unpack_state(v: np.ndarray) -> PlantState:
@@ -172,7 +206,7 @@ def unpack_state(v: np.ndarray) -> PlantState:
     return PlantState(Pose(x[S_X], x[S_Y], x[S_THETA]), x[S_ANGLE_R], x[S_ANGLE_L], x[S_W_R],
                       x[S_W_L], x[S_I_R], x[S_I_L], x[S_STUCK_R] != 0.0, x[S_STUCK_L] != 0.0,
                       x[S_SAT_R] != 0.0, x[S_SAT_L] != 0.0, x[S_ENERGY], x[S_DRAWN],
-                      x[S_TIME])
+                      x[S_TIME], x[S_VX], x[S_VY], x[S_OMEGA], x[S_SLIP])
 
 
 @kernel("(f8, f8, f8)")
@@ -261,12 +295,13 @@ def _discrete_step(m: np.ndarray, z0: float, z1: float, z2: float, z3: float, u0
             _row(m, 2, z0, z1, z2, z3, u0, u1, u2, u3), _row(m, 3, z0, z1, z2, z3, u0, u1, u2, u3))
 
 
-@kernel("(f8[::1], f8[::1], f8, f8, f8, f8[::1], f8[:, :, ::1])")
+@kernel("(f8[::1], f8[::1], f8, f8, f8, f8[::1], f8[:, :, ::1], f8, f8)")
 def _integrate(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span: float,
-               p: np.ndarray, systems: np.ndarray) -> bool:
+               p: np.ndarray, systems: np.ndarray, load_r: float, load_l: float) -> bool:
     """One zero-order-hold step of ``span`` [s] from ``s`` into ``out`` (``systems``: the 16
     modes' ``[Phi | Gamma]`` for this span); True if a motor changed mode (stuck, saturated)
-    or is about to break away within it.
+    or is about to break away within it. ``load_r``, ``load_l``: shaft torques [N m] held
+    over the step besides eq. 5-6's (a slipping wheel's contact force; 0 when rigid).
 
     Current saturation: a motor whose free response would exceed ``i_max`` is held at
     ``+-i_max`` (the drive's current loop) for the whole step. Holding it from the start of the
@@ -282,6 +317,8 @@ def _integrate(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span: f
     i_r0, i_l0 = s[S_I_R], s[S_I_L]
     was_stuck_r, was_stuck_l = s[S_STUCK_R] != 0.0, s[S_STUCK_L] != 0.0
     q_r, q_l = _shaft_quadratic(p, w_r0, w_l0)  # eq. 5-6 quadratic terms (ERRATA)
+    if load_r != 0.0 or load_l != 0.0:
+        q_r, q_l = q_r + load_r, q_l + load_l
     stuck_r, stuck_l, f_r, f_l = _friction(p, was_stuck_r, was_stuck_l, w_r0, w_l0, i_r0,
                                            i_l0, q_r, q_l)
     g_r, g_l = q_r - f_r, q_l - f_l
@@ -311,6 +348,7 @@ def _integrate(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span: f
              or sat_l != (s[S_SAT_L] != 0.0))
     if not event and (stuck_r or stuck_l):  # a stuck shaft breaking away is an event too
         q1_r, q1_l = _shaft_quadratic(p, w_r1, w_l1)
+        q1_r, q1_l = q1_r + load_r, q1_l + load_l
         after_r, after_l, _, _ = _friction(p, stuck_r, stuck_l, w_r1, w_l1, i_r1, i_l1, q1_r,
                                            q1_l)
         event = after_r != stuck_r or after_l != stuck_l
@@ -352,16 +390,153 @@ def plant_step(s: np.ndarray, ua_r: float, ua_l: float, p: np.ndarray, systems: 
     in which a motor changes mode is redone as ``REFINEMENT`` sub-steps, nested ``depth`` (at
     most ``REFINEMENT_DEPTH``) times (``systems[level]``, ``spans[level]``; ``work``: a scratch
     state vector per level)."""
-    if not _integrate(s, work[0], ua_r, ua_l, spans[0], p, systems[0]) or depth == 0:
+    if not _integrate(s, work[0], ua_r, ua_l, spans[0], p, systems[0], 0.0, 0.0) or depth == 0:
         s[:] = work[0]
         return
     for _ in range(REFINEMENT):
-        if not _integrate(s, work[1], ua_r, ua_l, spans[1], p, systems[1]) or depth == 1:
+        if (not _integrate(s, work[1], ua_r, ua_l, spans[1], p, systems[1], 0.0, 0.0)
+                or depth == 1):
             s[:] = work[1]
             continue
         for _ in range(REFINEMENT):
-            _integrate(s, work[2], ua_r, ua_l, spans[2], p, systems[2])
+            _integrate(s, work[2], ua_r, ua_l, spans[2], p, systems[2], 0.0, 0.0)
             s[:] = work[2]
+
+
+@kernel("(f8, f8, f8, f8, f8, f8, f8)")
+def _twist_arc(x: float, y: float, theta: float, v_x: float, v_y: float, omega: float,
+               dt: float) -> tuple[float, float, float]:
+    """The pose after ``dt`` at a constant body twist (``v_x``, ``v_y`` [m/s] in the body
+    frame, ``omega`` [rad/s]): the exact SE(2) motion (eq. 3 with a lateral velocity)."""
+    phi = omega * dt
+    if abs(phi) < 1e-9:
+        dx, dy = v_x * dt, v_y * dt
+        c, s = math.cos(theta + 0.5 * phi), math.sin(theta + 0.5 * phi)
+    else:
+        dx = (v_x * math.sin(phi) - v_y * (1.0 - math.cos(phi))) / omega
+        dy = (v_x * (1.0 - math.cos(phi)) + v_y * math.sin(phi)) / omega
+        c, s = math.cos(theta), math.sin(theta)
+    return x + c * dx - s * dy, y + s * dx + c * dy, wrap_angle(theta + phi)
+
+
+@kernel("(f8[::1], f8[::1])")
+def _wheel_friction(p: np.ndarray, s: np.ndarray) -> tuple[float, float]:
+    """(mu_r, mu_l): the floor's friction under each wheel (right at (0, -b/2) in base_link,
+    left at (0, +b/2)) now."""
+    count = int(p[P_PATCHES])
+    if count == 0:
+        return p[P_MU], p[P_MU]
+    half = 0.5 * p[P_TRACK]
+    c, si = math.cos(s[S_THETA]), math.sin(s[S_THETA])
+    return (friction_at(p, P_PATCH0, count, p[P_MU], s[S_X] + half * si, s[S_Y] - half * c,
+                        s[S_TIME]),
+            friction_at(p, P_PATCH0, count, p[P_MU], s[S_X] - half * si, s[S_Y] + half * c,
+                        s[S_TIME]))
+
+
+@kernel("(f8[::1], f8[::1])")
+def contact_forces(p: np.ndarray, s: np.ndarray) -> tuple[float, float, float, float]:
+    """(F_xr, F_yr, F_xl, F_yl) [N]: the floor's forces on the wheels in state ``s`` (body
+    frame; Dugoff, ``model.contact``)."""
+    n, r, half = p[P_GEAR], p[P_RADIUS], 0.5 * p[P_TRACK]
+    v_x, v_y, omega = s[S_VX], s[S_VY], s[S_OMEGA]
+    mu_r, mu_l = _wheel_friction(p, s)
+    fx_r, fy_r = dugoff_force(r * s[S_W_R] / n, v_x + omega * half, v_y, mu_r * p[P_LOAD],
+                              p[P_CX], p[P_CA], p[P_FLOOR])
+    fx_l, fy_l = dugoff_force(r * s[S_W_L] / n, v_x - omega * half, v_y, mu_l * p[P_LOAD],
+                              p[P_CX], p[P_CA], p[P_FLOOR])
+    return fx_r, fy_r, fx_l, fy_l
+
+
+@kernel("(f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8, f8)")
+def _solve3(a00: float, a01: float, a02: float, a10: float, a11: float, a12: float, a20: float,
+            a21: float, a22: float, b0: float, b1: float, b2: float
+            ) -> tuple[float, float, float]:
+    """``A x = b`` for a 3 x 3 ``A`` (Cramer's rule; ``A`` here is I plus a positive
+    semi-definite-like coupling, never singular)."""
+    c00 = a11 * a22 - a12 * a21
+    c01 = a12 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    x0 = (b0 * c00 + a01 * (b2 * a12 - b1 * a22) + a02 * (b1 * a21 - b2 * a11)) / det
+    x1 = (a00 * (b1 * a22 - b2 * a12) + b0 * c01 + a02 * (b2 * a10 - b1 * a20)) / det
+    x2 = (a00 * (b2 * a11 - b1 * a21) + a01 * (b1 * a20 - b2 * a10) + b0 * c02) / det
+    return x0, x1, x2
+
+
+@kernel("(f8[::1], f8[::1], f8, f8, f8, f8[::1], f8[:, :, ::1])")
+def _slip_substep(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span: float,
+                  p: np.ndarray, system: np.ndarray) -> None:
+    """One sub-step of ``span`` of the slipping plant, from ``s`` into ``out``.
+
+    The contact forces are held over the sub-step at their values at its end (backward Euler in
+    the contact, so a stiff contact is stable at any step): the curve's slopes at the start
+    (:func:`dugoff_slopes`) times the slip velocities at the end, which depend linearly on the
+    forces through the masses they move (the wheel through its motor's unloaded ZOH response,
+    the chassis through M and I) — a 3 x 3 system in (F_xr, F_xl, F_yr + F_yl). Then each motor
+    and its wheel (:func:`_integrate`, decoupled shafts loaded by ``-(r/N) F_x``) and the chassis
+    (Euler, forces held) advance, and the slip energy counts the forces against the mean slip
+    velocities."""
+    n, r, half = p[P_GEAR], p[P_RADIUS], 0.5 * p[P_TRACK]
+    k = r / n
+    m, inertia, h = p[P_MASS], p[P_INERTIA], p[P_COM]
+    v_x, v_y, omega = s[S_VX], s[S_VY], s[S_OMEGA]
+    mu_r, mu_l = _wheel_friction(p, s)
+    load, c_x, c_a, floor = p[P_LOAD], p[P_CX], p[P_CA], p[P_FLOOR]
+    sx_r, sy_r = dugoff_slopes(k * s[S_W_R], v_x + omega * half, v_y, mu_r * load, c_x, c_a,
+                               floor)
+    sx_l, sy_l = dugoff_slopes(k * s[S_W_L], v_x - omega * half, v_y, mu_l * load, c_x, c_a,
+                               floor)
+    # Free response (no contact force): each motor by its unloaded ZOH, the chassis by its
+    # gyroscopic terms; a stuck shaft stays at rest.
+    free = system[0]
+    tau_c = p[P_TAU_C]
+    i_r, i_l, w_r, w_l = s[S_I_R], s[S_I_L], s[S_W_R], s[S_W_L]
+    coulomb_r, coulomb_l = -tau_c * _sign(w_r), -tau_c * _sign(w_l)
+    spin_r = spin_l = a_r = a_l = 0.0
+    if s[S_STUCK_R] == 0.0:
+        spin_r = k * _row(free, 2, i_r, i_l, w_r, w_l, ua_r, ua_l, coulomb_r, coulomb_l)
+        a_r = k * k * free[2, 6]
+    if s[S_STUCK_L] == 0.0:
+        spin_l = k * _row(free, 3, i_r, i_l, w_r, w_l, ua_r, ua_l, coulomb_r, coulomb_l)
+        a_l = k * k * free[3, 7]
+    vx_free = v_x + span * omega * (v_y + h * omega)
+    vy_free = v_y - span * omega * v_x
+    slip_r = spin_r - (vx_free + half * omega)
+    slip_l = spin_l - (vx_free - half * omega)
+    pm, qi = span / m, span / inertia
+    q2, qh = qi * half * half, qi * half * h
+    sy = sy_r + sy_l
+    f_r, f_l, f_y = _solve3(1.0 + sx_r * (a_r + pm + q2), sx_r * (pm - q2), -sx_r * qh,
+                            sx_l * (pm - q2), 1.0 + sx_l * (a_l + pm + q2), sx_l * qh,
+                            -sy * qh, sy * qh, 1.0 + sy * (pm + h * h * qi),
+                            sx_r * slip_r, sx_l * slip_l, -sy * vy_free)
+    _integrate(s, out, ua_r, ua_l, span, p, system, -k * f_r, -k * f_l)
+    omega_dot = (half * (f_r - f_l) - h * f_y) / inertia
+    vy_dot = f_y / m - omega * v_x - h * omega_dot
+    vx_dot = (f_r + f_l) / m + omega * (v_y + h * omega)
+    v_x1, v_y1, omega1 = v_x + span * vx_dot, v_y + span * vy_dot, omega + span * omega_dot
+    vx_m, vy_m, omega_m = 0.5 * (v_x + v_x1), 0.5 * (v_y + v_y1), 0.5 * (omega + omega1)
+    out[S_X], out[S_Y], out[S_THETA] = _twist_arc(s[S_X], s[S_Y], s[S_THETA], vx_m, vy_m,
+                                                  omega_m, span)
+    out[S_VX], out[S_VY], out[S_OMEGA] = v_x1, v_y1, omega1
+    # the held forces against the mean slip velocities: the power the floor takes
+    spin_r = 0.5 * k * (w_r + out[S_W_R])
+    spin_l = 0.5 * k * (w_l + out[S_W_L])
+    power = (f_r * (spin_r - vx_m - omega_m * half) + f_l * (spin_l - vx_m + omega_m * half)
+             - f_y * vy_m)
+    out[S_SLIP] = s[S_SLIP] + power * span
+
+
+@kernel("(f8[::1], f8, f8, f8[::1], f8[:, :, :, ::1], f8[::1], f8[:, ::1])")
+def slip_step(s: np.ndarray, ua_r: float, ua_l: float, p: np.ndarray, systems: np.ndarray,
+              spans: np.ndarray, work: np.ndarray) -> None:
+    """One plant step of the slipping plant from ``s`` (in place): ``P_SUBSTEPS`` sub-steps of
+    :func:`_slip_substep` (``systems[1]``, ``spans[1]``)."""
+    span, system = spans[1], systems[1]
+    for _ in range(int(p[P_SUBSTEPS])):
+        _slip_substep(s, work[0], ua_r, ua_l, span, p, system)
+        s[:] = work[0]
 
 
 @kernel("(f8[::1], f8, f8, i8, f8[::1], f8[:, :, :, ::1], f8[::1], f8[:, ::1], i8)")
@@ -371,6 +546,10 @@ def plant_advance(s: np.ndarray, u_r: float, u_l: float, steps: int, p: np.ndarr
     supply clamp and dead zone, then :func:`plant_step` (refined ``depth`` levels deep)."""
     ua_r = apply_dead_zone(u_r, p[P_SUPPLY], p[P_DEAD_ZONE])
     ua_l = apply_dead_zone(u_l, p[P_SUPPLY], p[P_DEAD_ZONE])
+    if p[P_SLIPS] != 0.0:
+        for _ in range(steps):
+            slip_step(s, ua_r, ua_l, p, systems, spans, work)
+        return
     for _ in range(steps):
         plant_step(s, ua_r, ua_l, p, systems, spans, work, depth)
 
@@ -379,7 +558,8 @@ def plant_advance(s: np.ndarray, u_r: float, u_l: float, steps: int, p: np.ndarr
 def state_finite(s: np.ndarray) -> bool:
     """Whether every integrated quantity is finite (the flags always are)."""
     return math.isfinite(s[S_X] + s[S_Y] + s[S_THETA] + s[S_W_R] + s[S_W_L] + s[S_I_R]
-                         + s[S_I_L] + s[S_ENERGY] + s[S_ANGLE_R] + s[S_ANGLE_L])
+                         + s[S_I_L] + s[S_ENERGY] + s[S_ANGLE_R] + s[S_ANGLE_L] + s[S_VX]
+                         + s[S_VY] + s[S_OMEGA] + s[S_SLIP])
 
 
 class DynamicPlant(_PlantOutputs):
@@ -395,22 +575,33 @@ class DynamicPlant(_PlantOutputs):
     refinement_depth = REFINEMENT_DEPTH
 
     def __init__(self, robot: RobotParams, dt: float = 0.001, pose: Pose | None = None,
-                 as_printed: AsPrinted = AsPrinted.NONE) -> None:
+                 as_printed: AsPrinted = AsPrinted.NONE, surface: tuple[Patch, ...] = ()) -> None:
         self.as_printed = as_printed  # the paper's printed forms (wmr paper's demonstrations)
+        self.surface = surface  # the floor's friction patches (wheels that slip only)
         self.reconfigure(robot, dt)
         self.state = PlantState(pose=pose or Pose(), stuck_r=self._sticks, stuck_l=self._sticks)
 
-    def reconfigure(self, robot: RobotParams, dt: float) -> None:
-        """New parameters or step from the next step on; the state is kept."""
+    def reconfigure(self, robot: RobotParams, dt: float,
+                    surface: tuple[Patch, ...] | None = None) -> None:
+        """New parameters, step or surface from the next step on; the state is kept (a
+        contact turning from rigid to slipping starts with the chassis moving as its wheels
+        roll)."""
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"plant step must be positive, got {dt}")
-        self.robot = robot
-        self.dt = dt
-        self.params, self.systems, self.spans = compiled_plant(robot, dt, int(self.as_printed))
+        surface = self.surface if surface is None else surface
+        params, systems, spans = compiled_plant(robot, dt, int(self.as_printed), surface)
+        was_slipping = hasattr(self, "state") and self.robot.contact.slips
+        self.robot, self.dt, self.surface = robot, dt, surface
+        self.params, self.systems, self.spans = params, systems, spans
         self._sticks = bool(self.params[P_STICKS])
         self._work = np.zeros((REFINEMENT_DEPTH + 1, STATE_SIZE))
-        if hasattr(self, "state") and not self._sticks:
-            self.state.stuck_r = self.state.stuck_l = False
+        if hasattr(self, "state"):
+            if not self._sticks:
+                self.state.stuck_r = self.state.stuck_l = False
+            if robot.contact.slips and not was_slipping:
+                st = self.state
+                st.body_vx, st.body_omega = self.body_twist[0], self.body_twist[2]
+                st.body_vy = 0.0
 
     # Outputs ---------------------------------------------------------------------------------
 
@@ -424,6 +615,16 @@ class DynamicPlant(_PlantOutputs):
     def energy(self) -> float:
         """Net electrical energy delivered to both armatures since the start [J]."""
         return self.state.energy
+
+    @property
+    def body_twist(self) -> tuple[float, float, float]:
+        """(v_x, v_y [m/s], omega [rad/s]) of base_link: the chassis' own where the wheels
+        slip, eq. 1-2 from the wheel speeds where they do not."""
+        s = self.state
+        if self.robot.contact.slips:
+            return s.body_vx, s.body_vy, s.body_omega
+        v, omega = body_velocity(self.robot, *self.wheel_speeds)
+        return v, 0.0, omega
 
     # Integration -----------------------------------------------------------------------------
 
@@ -451,28 +652,59 @@ class DynamicPlant(_PlantOutputs):
         self.state = unpack_state(state)
 
 
+MAX_SUBSTEP = 1e-3  # s: the longest sub-step of the slipping plant
+
+
+def slip_substeps(dt: float) -> int:
+    """Sub-steps of a plant step ``dt`` where the wheels slip: none longer than
+    ``MAX_SUBSTEP`` (accuracy: the backward-Euler contact is stable at any step)."""
+    return max(1, math.ceil(dt / MAX_SUBSTEP - 1e-9))
+
+
+def _contact_params(robot: RobotParams, dt: float, surface: tuple[Patch, ...]) -> list[float]:
+    """The slipping plant's parameters (P_SLIPS ... and the patches); zeros when rigid."""
+    k, c = robot.contact, robot.chassis
+    if not k.slips:
+        return [0.0] * (PARAM_SIZE - P_SLIPS)
+    load = robot.wheel_load()
+    return [1.0, k.friction, load, k.longitudinal_stiffness * load,
+            k.cornering_stiffness * load, k.slip_speed_floor, c.mass, c.inertia, c.com_offset,
+            float(slip_substeps(dt)), float(len(surface)), *surface_floats(surface)]
+
+
 @functools.lru_cache(maxsize=64)
-def compiled_plant(robot: RobotParams, dt: float, as_printed: int = 0
+def compiled_plant(robot: RobotParams, dt: float, as_printed: int = 0,
+                   surface: tuple[Patch, ...] = ()
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(parameters, discrete systems, spans) of :func:`plant_advance` for ``robot`` and step
     ``dt``: the ``[Phi | Gamma]`` of all 16 modes (saturated / stuck per motor) for the step and
     its two refinements, ``systems[level, mode]`` (4 x 8). Read-only: shared between plants.
-    ``as_printed``: ``AsPrinted`` flags (0: the corrected model)."""
+    ``as_printed``: ``AsPrinted`` flags (0: the corrected model). Wheels that slip: each motor
+    turns its own wheel (no chassis in ``D``, no ``q``), the levels are ``dt / 2^k`` and the
+    parameters carry the contact's and ``surface``'s."""
     m, c = robot.motor, robot.chassis
     printed = AsPrinted(as_printed)
-    (d00, d01), (d10, d11) = mass_matrix(robot)
+    slips = robot.contact.slips
+    if slips and printed:
+        raise ParameterError(f"{printed!r}: eq. 5-6 as printed are the rigid plant's "
+                             "(contact.model 0)")
+    mass = ((m.rotor_inertia, 0.0), (0.0, m.rotor_inertia)) if slips else mass_matrix(robot)
+    (d00, d01), (d10, d11) = mass
     constant_stiction = m.stiction_torque if AsPrinted.EQ5_STICTION in printed else 0.0
     breakaway = 0.0 if constant_stiction else max(m.stiction_torque, m.coulomb_friction)
     back_emf = -m.back_emf_constant if AsPrinted.EQ5_BACK_EMF in printed else m.back_emf_constant
-    params = np.array([m.gear_ratio, c.wheel_radius, c.track_width, quadratic_coefficient(robot),
+    quad = 0.0 if slips else quadratic_coefficient(robot)
+    params = np.array([m.gear_ratio, c.wheel_radius, c.track_width, quad,
                        breakaway, float(breakaway > 0.0), m.coulomb_friction, m.torque_constant,
                        m.viscous_friction, d00, d01, d10, d11, m.current_limit,
                        m.armature_resistance, back_emf, m.supply_voltage, m.dead_zone,
-                       constant_stiction, float(AsPrinted.EQ6_QUADRATIC in printed)],
-                      dtype=np.float64)
+                       constant_stiction, float(AsPrinted.EQ6_QUADRATIC in printed),
+                       *_contact_params(robot, dt, surface)], dtype=np.float64)
     spans = [dt]
     for _ in range(REFINEMENT_DEPTH):
         spans.append(spans[-1] / REFINEMENT)
+    if slips:  # the step and its sub-step
+        spans = [dt, dt / slip_substeps(dt)]
     systems = np.full((len(spans), 16, 4, 8), math.nan)  # NaN: a mode never entered
     for level, span in enumerate(spans):
         for sat_r, sat_l, stuck_r, stuck_l in itertools.product((False, True), repeat=4):
@@ -480,7 +712,8 @@ def compiled_plant(robot: RobotParams, dt: float, as_printed: int = 0
                 continue  # never stuck without friction
             if (sat_r or sat_l) and not m.current_limit > 0.0:
                 continue  # never saturated without a limit
-            phi, gamma = discrete_system(robot, span, sat_r, sat_l, stuck_r, stuck_l, back_emf)
+            phi, gamma = discrete_system(robot, span, sat_r, sat_l, stuck_r, stuck_l, back_emf,
+                                         mass)
             systems[level, _mode(sat_r, sat_l, stuck_r, stuck_l)] = np.hstack([phi, gamma])
     return params, systems, np.array(spans)
 
@@ -525,16 +758,18 @@ Matrix = tuple[tuple[float, ...], ...]
 
 
 def discrete_system(robot: RobotParams, dt: float, sat_r: bool, sat_l: bool, stuck_r: bool,
-                    stuck_l: bool, back_emf: float | None = None) -> tuple[Matrix, Matrix]:
+                    stuck_l: bool, back_emf: float | None = None,
+                    mass: Matrix | None = None) -> tuple[Matrix, Matrix]:
     """Zero-order-hold (Phi, Gamma) of the linear motor part for states [i_r, i_l, w_r, w_l]
     and inputs [u_r, u_l, g_r, g_l] (armature voltage, extra shaft torque); ``back_emf``: the
-    signed constant (default the motor's ``K_e``; its negative is eq. 5 as printed).
+    signed constant (default the motor's ``K_e``; its negative is eq. 5 as printed); ``mass``:
+    the shafts' inertia matrix (default eq. 4-5's ``D``).
 
     A saturated motor keeps its current (its row is zero); a stuck shaft keeps w = 0 and drops
     out of the inertia coupling, so the other shaft sees only its own diagonal inertia.
     """
     m = robot.motor
-    d = np.array(mass_matrix(robot))
+    d = np.array(mass_matrix(robot) if mass is None else mass)
     moving = [not stuck_r, not stuck_l]
     d_inv = np.zeros((2, 2))
     idx = [j for j in range(2) if moving[j]]

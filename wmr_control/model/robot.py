@@ -1,5 +1,6 @@
-"""The robot's parameters, defined once with units, sources and bounds: the chassis (eq. 1-4)
-and the two DC motors (eq. 5-6, Fig. 2), shared by the plant, the controllers and the nodes.
+"""The robot's parameters, defined once with units, sources and bounds: the chassis (eq. 1-4),
+the two DC motors (eq. 5-6, Fig. 2) and the wheels' contact with the floor (rigid, as the paper's,
+or slipping: ``model.contact``), shared by the plant, the controllers and the nodes.
 
 Every default describes one physically consistent vehicle close to the paper's (Nørgaard,
 Poulsen, Ravn, DTU: about 80 kg, top speed about 0.8 m/s; see ``docs/errata.md``), driven by
@@ -167,21 +168,80 @@ class MotorParams(ParamGroup):
                 f"in SI units: they may differ by a factor of 2 at most")
 
 
+RIGID, SLIP = 0, 1  # contact.model
+
+
+@dataclass(frozen=True)
+class ContactParams(ParamGroup):
+    """The wheels on the floor (``model.contact``): rigid (the paper's non-deforming wheels that
+    never slip, the default) or slipping with Dugoff's friction curve.
+
+    Two driven wheels and a free caster (no traction, no side force) ``caster_offset`` ahead of
+    the axle share the weight statically: each wheel carries ``M g (1 - h / d_c) / 2``. The
+    stiffnesses are per unit load (``C = k F_z``), so a heavier robot grips as much per kg.
+    """
+
+    prefix = "contact"
+
+    model: float = param(RIGID, "1", "0: rigid (no slip, the paper's), 1: slip (Dugoff curve)",
+                         "default: the paper's non-deforming wheels", minimum=0, maximum=1,
+                         integer=True, bounds="the two models")
+    friction: float = non_negative(
+        0.8, "1", "mu: peak friction coefficient of a wheel on the floor (where no surface "
+        "patch says otherwise)", "rubber on dry concrete, 0.8-0.9 in vehicle-dynamics texts "
+        "(e.g. Wong, Theory of Ground Vehicles)", maximum=3.0,
+        bounds="0 (ice-free glass) to 3 (racing slicks on glue)")
+    longitudinal_stiffness: float = positive(
+        30.0, "1", "C_x / F_z: traction force per unit slip ratio and unit normal load",
+        "assumed: a solid rubber AGV wheel, stiffer per unit load than a pneumatic tyre (a "
+        "softer one: docs/slip.md)",
+        minimum=0.5, maximum=200.0, bounds="a soft foam wheel to a steel rail wheel")
+    cornering_stiffness: float = positive(
+        25.0, "1/rad", "C_alpha / F_z: side force per radian of slip angle and unit normal load",
+        "assumed: a solid rubber AGV wheel, as longitudinal_stiffness",
+        minimum=0.5, maximum=200.0, bounds="as longitudinal_stiffness")
+    caster_offset: float = param(
+        0.45, "m", "d_c: the free caster's contact ahead of the axle (negative: behind)",
+        "near the front edge (chassis.front_distance 0.5 m)", minimum=-20.0, maximum=20.0,
+        bounds="on the side of the centre of mass, beyond it (checked), within 20 m")
+    slip_speed_floor: float = positive(
+        0.1, "m/s", "v_0: slips are taken against max(|r omega|, |v_x|, v_0): the curve's "
+        "low-speed regularisation", "assumed: a fifth of the paper's 0.5 m/s; a smaller one "
+        "needs more sub-steps", minimum=0.01, maximum=1.0,
+        bounds="1 cm/s to 1 m/s")
+
+    @property
+    def slips(self) -> bool:
+        return self.model == SLIP
+
+
+GRAVITY = 9.80665  # m/s^2, standard gravity
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """The whole vehicle: chassis plus the two (identical) motors."""
 
     chassis: ChassisParams = field(default_factory=ChassisParams)
     motor: MotorParams = field(default_factory=MotorParams)
+    contact: ContactParams = field(default_factory=ContactParams)
 
-    GROUPS = ("chassis", "motor")
+    GROUPS = ("chassis", "motor", "contact")
+
+    def __post_init__(self) -> None:
+        h, d = self.chassis.com_offset, self.contact.caster_offset
+        if self.contact.slips and not (h == 0.0 or (h * d > 0.0 and abs(d) > abs(h))):
+            raise ParameterError(
+                f"contact.caster_offset ({d:g} m) must lie beyond the centre of mass "
+                f"(chassis.com_offset {h:g} m), on its side of the axle: otherwise the robot "
+                "tips over")
 
     @classmethod
     def specs(cls) -> dict[str, Spec]:
-        return {**ChassisParams.specs(), **MotorParams.specs()}
+        return {**ChassisParams.specs(), **MotorParams.specs(), **ContactParams.specs()}
 
     def to_dict(self) -> dict[str, float]:
-        return {**self.chassis.to_dict(), **self.motor.to_dict()}
+        return {**self.chassis.to_dict(), **self.motor.to_dict(), **self.contact.to_dict()}
 
     def replace(self, overrides: Mapping[str, Any]) -> RobotParams:
         """A validated copy with dotted-key overrides (``chassis.mass`` ...)."""
@@ -192,7 +252,16 @@ class RobotParams:
                 raise ParameterError(f"unknown parameter {short_repr(key)}")
             by_group[group][key] = value
         return RobotParams(self.chassis.replace(by_group["chassis"]),
-                           self.motor.replace(by_group["motor"]))
+                           self.motor.replace(by_group["motor"]),
+                           self.contact.replace(by_group["contact"]))
+
+    def wheel_load(self) -> float:
+        """F_z: the static normal load on each driven wheel [N], the free caster carrying
+        ``M g h / d_c`` (moments about the axle)."""
+        c = self.chassis
+        d = self.contact.caster_offset
+        caster_share = c.com_offset / d if c.com_offset else 0.0
+        return c.mass * GRAVITY * (1.0 - caster_share) / 2.0
 
     # Derived quantities shared by plant and controllers ------------------------------------
 

@@ -413,7 +413,10 @@ def _given(node: Node, declared: Mapping[str, Any], default: Callable[[str], Any
 
 
 def robot_of(settings: SimpleNamespace) -> RobotParams:
-    return RobotParams(settings.chassis, settings.motor)
+    """The robot of a node's settings (the wheels' contact where it declares one: sim_plant)."""
+    contact = getattr(settings, "contact", None)
+    return (RobotParams(settings.chassis, settings.motor) if contact is None
+            else RobotParams(settings.chassis, settings.motor, contact))
 
 
 def one_of(*choices: str) -> Callable[[str], str]:

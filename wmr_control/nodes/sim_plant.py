@@ -50,6 +50,7 @@ from wmr_control.graph.validation import (
 from wmr_control.model.frames import Transform2D, map_to_odom
 from wmr_control.model.odometry import SlipParams, WheelSlip
 from wmr_control.model.plant import DynamicPlant, Pose, body_velocity
+from wmr_control.model.robot import ContactParams
 from wmr_control.model.sensors import NoiseParams, SensorNoise
 from wmr_control.model.urdf import JointOrigin, joint_origins, robot_urdf, wheel_rotation
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
@@ -78,8 +79,8 @@ from wmr_control.nodes.parameters import (
 )
 from wmr_control.nodes.spin import run_node
 
-GROUPS = {**ROBOT_GROUPS, "rates": PlantRates, "initial": StartPose, "noise": NoiseParams,
-          "slip": SlipParams, "checks": InputChecks}
+GROUPS = {**ROBOT_GROUPS, "contact": ContactParams, "rates": PlantRates, "initial": StartPose,
+          "noise": NoiseParams, "slip": SlipParams, "checks": InputChecks}
 EXTRAS = {
     "publish_clock": Extra(False, "publish /clock (simulated time); read at start", read_only=True),
     "lockstep": Extra(False, "advance only when the controllers answered the step (implies "
@@ -569,7 +570,9 @@ class SimPlant(Node):
 
 
 def check_frames(s: SimpleNamespace) -> None:
-    """``map_frame`` names no frame of the robot's own (no self-transform, no tf loop)."""
+    """The robot is whole (its groups agree: ``RobotParams``'s checks) and ``map_frame`` names
+    no frame of the robot's own (no self-transform, no tf loop)."""
+    robot_of(s)
     if not s.map_frame:
         return
     own = {s.odom_frame, s.base_frame} | {j.child for j in joint_origins(robot_of(s),
