@@ -29,6 +29,7 @@ from wmr_control.control.outer_laws import (
     PurePursuitParams,
 )
 from wmr_control.control.pid import PidParams
+from wmr_control.model.contact import Patch
 from wmr_control.model.plant import (
     Pose,
 )
@@ -116,6 +117,8 @@ class LoopConfig:
     pure_pursuit: PurePursuitParams = field(default_factory=PurePursuitParams)
     kanayama: KanayamaParams = field(default_factory=KanayamaParams)
     corner: CornerParams = field(default_factory=CornerParams)
+    #: the floor's friction patches (``model.contact``; only wheels that slip feel them)
+    surface: tuple[Patch, ...] = ()
 
     def __post_init__(self) -> None:
         if self.plant not in ("dynamic", "kinematic"):
@@ -213,15 +216,17 @@ CONTROLLER_GROUPS: dict[str, type[ParamGroup]] = {
 
 
 def loop_config(values: Mapping[str, Any], plant: str = "dynamic",
-                robot: RobotParams | None = None, controller: str = "fbl") -> LoopConfig:
+                robot: RobotParams | None = None, controller: str = "fbl",
+                surface: tuple[Patch, ...] = ()) -> LoopConfig:
     """A validated :class:`LoopConfig` from dotted keys (robot, ``fbl.``, ``pid.``, ``sim.``,
-    ``initial.``); path keys (``lemniscate.size``) are left to ``paths.reference.make_path``."""
+    ``initial.``); path keys (``lemniscate.size``) are left to ``paths.reference.make_path``;
+    ``surface``: the floor's friction patches."""
     groups = split_groups(values, (*RobotParams.GROUPS, *CONTROLLER_GROUPS), ignored=PATHS)
     robot_values = {k: v for g in RobotParams.GROUPS for k, v in groups[g].items()}
     return LoopConfig(
         robot=(robot or RobotParams()).replace(robot_values),
         **{g: cls().replace(groups[g]) for g, cls in CONTROLLER_GROUPS.items()},
-        plant=plant, controller=controller,
+        plant=plant, controller=controller, surface=tuple(surface),
     )
 
 

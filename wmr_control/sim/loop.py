@@ -80,7 +80,8 @@ def outer_loop(config: LoopConfig, pose: Pose, carrot: CarrotPoint,
 def make_plant(config: LoopConfig, pose: Pose, as_printed: AsPrinted = AsPrinted.NONE
                ) -> DynamicPlant | KinematicPlant:
     if config.plant == "dynamic":
-        return DynamicPlant(config.robot, config.sim.physics_dt, pose, as_printed)
+        return DynamicPlant(config.robot, config.sim.physics_dt, pose, as_printed,
+                            config.surface)
     return KinematicPlant(config.robot, config.sim.physics_dt, pose)
 
 
