@@ -487,9 +487,11 @@ def _slip_substep(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span
                                floor)
     sx_l, sy_l = dugoff_slopes(k * s[S_W_L], v_x - omega * half, v_y, mu_l * load, c_x, c_a,
                                floor)
-    # Free response (no contact force): each motor by its unloaded ZOH, the chassis by its
-    # gyroscopic terms; a stuck shaft stays at rest.
-    free = system[0]
+    # Free response (no contact force): each motor by its unloaded ZOH in the mode it is in
+    # (at its current limit or not), the chassis by its gyroscopic terms; a stuck shaft stays
+    # at rest.
+    free = system[_mode(s[S_SAT_R] != 0.0, s[S_SAT_L] != 0.0, s[S_STUCK_R] != 0.0,
+                        s[S_STUCK_L] != 0.0)]
     tau_c = p[P_TAU_C]
     i_r, i_l, w_r, w_l = s[S_I_R], s[S_I_L], s[S_W_R], s[S_W_L]
     coulomb_r, coulomb_l = -tau_c * _sign(w_r), -tau_c * _sign(w_l)

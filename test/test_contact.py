@@ -1,0 +1,266 @@
+"""Wheels that slip (``contact.model: 1``): the slipping plant against independent expectations
+— the rigid plant as its stiff limit, a wheel on ice, the steady turn's slip angle from the
+curve's linear region, the energy balance, and the wheel odometry's drift."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from wmr_control.base.spec import ParameterError
+from wmr_control.model.contact import (
+    Patch,
+    dugoff_force,
+    parse_patch,
+    parse_surface,
+    surface_text,
+)
+from wmr_control.model.odometry import WheelOdometry
+from wmr_control.model.plant import DynamicPlant, Pose, contact_forces, pack_state
+from wmr_control.model.robot import RobotParams
+
+SLIP = {"contact.model": 1}
+STIFF = {**SLIP, "contact.friction": 3.0, "contact.longitudinal_stiffness": 200.0,
+         "contact.cornering_stiffness": 200.0}
+
+
+def _voltages(t: float) -> tuple[float, float]:
+    """Straight, a right turn, a left turn, a spin on the spot (8 s)."""
+    return (30, 30) if t < 2 else (36, 20) if t < 4 else (15, 35) if t < 6 else (-10, 10)
+
+
+def _trace(robot: RobotParams, duration: float = 8.0, dt: float = 0.005,
+           volts=_voltages) -> tuple[np.ndarray, DynamicPlant]:
+    plant = DynamicPlant(robot, dt)
+    rows = []
+    for k in range(round(duration / 0.005)):
+        plant.advance(*volts(k * 0.005), 0.005)
+        s = plant.state
+        rows.append((s.pose.x, s.pose.y, s.pose.theta, s.current_r, s.current_l))
+    return np.array(rows), plant
+
+
+def test_a_stiff_grippy_contact_reproduces_the_rigid_plant():
+    """Contact 7x stiffer than the default at mu = 3: within 1 mm and 1 mrad of the rigid
+    plant after 8 s of straight, turning and spinning (measured 0.6 mm, 0.7 mrad; the
+    currents agree to 0.2 A of 6, the difference at the voltage steps, which the rigid plant
+    places to 50 us and the slipping one to its 1 ms sub-step)."""
+    rigid, rigid_plant = _trace(RobotParams())
+    stiff, stiff_plant = _trace(RobotParams().replace(STIFF))
+    diff = np.abs(rigid - stiff).max(axis=0)
+    assert diff[0] < 1e-3 and diff[1] < 1e-3 and diff[2] < 1e-3
+    assert diff[3] < 0.25 and diff[4] < 0.25
+    assert stiff_plant.energy == pytest.approx(rigid_plant.energy, rel=0.01)
+    assert stiff_plant.state.slip_energy < 0.01 * stiff_plant.energy
+
+
+def test_the_default_contact_is_the_rigid_plant_bit_for_bit():
+    """contact.model 0 (the default) is the paper's plant: the same numbers as before the
+    contact existed (its parameters are not even read)."""
+    a, _ = _trace(RobotParams(), duration=1.0)
+    b, _ = _trace(RobotParams().replace({"contact.friction": 0.0,
+                                         "contact.longitudinal_stiffness": 1.0}), duration=1.0)
+    assert a.tobytes() == b.tobytes()
+
+
+def test_a_wheel_on_ice_spins_up_alone_while_the_chassis_stays_put():
+    """mu = 0: the right motor turns only its own rotor and wheel (J_r), to the unloaded
+    motor's steady speed ``(K_t (u - u_dz) / R_a - tau_c) / (K_t K_e / R_a + b_m) / N`` with
+    its mechanical time constant ``J_r R_a / (K_t K_e + R_a b_m)`` (4.7 ms): at rest the robot
+    would take seconds."""
+    robot = RobotParams().replace({**SLIP, "contact.friction": 0.0})
+    m = robot.motor
+    plant = DynamicPlant(robot, 0.005, Pose(1.0, 2.0, 0.5))
+    u = 24.0
+    plant.advance(u, 0.0, 0.05)  # ten time constants
+    steady = ((m.torque_constant * (u - m.dead_zone) / m.armature_resistance
+               - m.coulomb_friction)
+              / (m.torque_constant * m.back_emf_constant / m.armature_resistance
+                 + m.viscous_friction) / m.gear_ratio)
+    tau = m.rotor_inertia * m.armature_resistance / (
+        m.torque_constant * m.back_emf_constant + m.armature_resistance * m.viscous_friction)
+    assert tau == pytest.approx(4.7e-3, abs=1e-4)
+    assert plant.wheel_speeds.right == pytest.approx(steady * (1 - math.exp(-0.05 / tau)),
+                                                     rel=2e-3)
+    plant.advance(u, 0.0, 0.5)
+    assert plant.wheel_speeds.right == pytest.approx(steady, rel=1e-6)
+    assert plant.wheel_speeds.left == 0.0
+    s = plant.state
+    assert (s.pose.x, s.pose.y, s.pose.theta) == (1.0, 2.0, 0.5)
+    assert plant.body_twist == (0.0, 0.0, 0.0)
+    assert s.slip_energy == 0.0  # no force, no work
+
+
+def test_a_steady_turn_slides_outwards_by_the_linear_regions_slip_angle():
+    """Constant voltages, a left turn: in steady state the axle's side force is the centripetal
+    ``M omega v_x``, shared by the wheels as ``C_a v_y / |v_xj|`` (the curve's linear region:
+    ``F_y = -C_a tan a``), so ``v_y = -M omega v_x / (C_a (1/|v_xr| + 1/|v_xl|))`` and each
+    wheel's slip angle is ``atan(v_y / |v_xj|)``: to 1e-9 of the analytic value (measured
+    1e-14: -0.64 mm/s at 0.50 m/s and 0.43 rad/s, a slip angle of -1.05 mrad)."""
+    robot = RobotParams().replace(SLIP)
+    plant = DynamicPlant(robot, 0.005)
+    plant.advance(34.0, 22.0, 10.0)
+    v_x, v_y, omega = plant.body_twist
+    c, k = robot.chassis, robot.contact
+    half = c.track_width / 2
+    c_a = k.cornering_stiffness * robot.wheel_load()
+    v_xr, v_xl = v_x + omega * half, v_x - omega * half
+    assert omega > 0.3 and min(v_xr, v_xl) > k.slip_speed_floor  # a real turn, both rolling
+    p, s = plant.params, pack_state(plant.state)
+    f_xr, f_yr, f_xl, f_yl = contact_forces(p, s)
+    mu_load = k.friction * robot.wheel_load()
+    for fx, fy in ((f_xr, f_yr), (f_xl, f_yl)):
+        assert math.hypot(fx, fy) < 0.5 * mu_load  # the linear region: f(lambda) = 1
+    expected = -c.mass * omega * v_x / (c_a * (1 / abs(v_xr) + 1 / abs(v_xl)))
+    assert v_y < 0.0  # outwards: a left turn slides the axle to the right
+    assert v_y == pytest.approx(expected, rel=1e-9)
+    for v_xj in (v_xr, v_xl):
+        alpha = math.atan(v_y / abs(v_xj))
+        assert alpha == pytest.approx(math.atan(expected / abs(v_xj)), rel=1e-9)
+        assert -0.01 < alpha < -1e-4  # a few mrad on rubber
+
+
+def _kinetic(robot: RobotParams, plant: DynamicPlant) -> float:
+    """Chassis (centre of mass h ahead of the axle), its yaw, and both rotors (J_r at the
+    shaft, the wheels included)."""
+    c, m, s = robot.chassis, robot.motor, plant.state
+    v_x, v_y, omega = plant.body_twist
+    return (0.5 * c.mass * (v_x ** 2 + (v_y + c.com_offset * omega) ** 2)
+            + 0.5 * c.inertia * omega ** 2
+            + 0.5 * m.rotor_inertia * (s.motor_speed_r ** 2 + s.motor_speed_l ** 2)
+            + 0.5 * m.armature_inductance * (s.current_r ** 2 + s.current_l ** 2))
+
+
+@pytest.mark.parametrize("friction", [0.8, 0.2])
+def test_the_energy_balance_closes(friction):
+    """Electrical energy in = kinetic (and magnetic) change + the armatures' R i^2 + the
+    shafts' viscous and Coulomb friction + the floor's slip losses, the losses integrated here
+    from the states every 0.5 ms (trapezoid) and the slip power from the contact forces
+    (``F_x (r omega - v_x) - F_y v_y`` per wheel): within 0.5 % of the energy in (measured
+    0.22 % at mu 0.8, 0.25 % at 0.2: the sampling of the 0.28 ms current transients), over 4 s
+    that start at full voltage (the wheels spin up at the current limit) and turn hard. The
+    plant's own slip count agrees within 0.1 % (measured 0.006 %)."""
+    robot = RobotParams().replace({**SLIP, "contact.friction": friction})
+    m, c = robot.motor, robot.chassis
+    plant = DynamicPlant(robot, 0.0005)
+    dt = plant.dt
+    r_over_n, half = c.wheel_radius / m.gear_ratio, c.track_width / 2
+
+    def losses() -> tuple[float, float]:
+        s = plant.state
+        resist = m.armature_resistance * (s.current_r ** 2 + s.current_l ** 2)
+        shaft = sum(m.viscous_friction * w * w + m.coulomb_friction * abs(w)
+                    for w in (s.motor_speed_r, s.motor_speed_l))
+        f_xr, f_yr, f_xl, f_yl = contact_forces(plant.params, pack_state(s))
+        v_x, v_y, omega = plant.body_twist
+        slip = (f_xr * (r_over_n * s.motor_speed_r - v_x - omega * half)
+                + f_xl * (r_over_n * s.motor_speed_l - v_x + omega * half)
+                - (f_yr + f_yl) * v_y)
+        return resist + shaft, slip
+
+    start = _kinetic(robot, plant)
+    lost = slipped = 0.0
+    before = losses()
+    for k in range(round(4.0 / dt)):
+        t = k * dt
+        plant.step(*((48.0, 48.0) if t < 1.5 else (40.0, 12.0) if t < 3.0 else (5.0, -30.0)))
+        after = losses()
+        lost += 0.5 * (before[0] + after[0]) * dt
+        slipped += 0.5 * (before[1] + after[1]) * dt
+        before = after
+    energy_in = plant.energy
+    balance = _kinetic(robot, plant) - start + lost + slipped
+    assert energy_in > 50.0 and slipped > 0.2 * energy_in  # it did slip
+    assert balance == pytest.approx(energy_in, rel=0.005)
+    assert plant.state.slip_energy == pytest.approx(slipped, rel=0.001)
+
+
+def _odometry_drift(friction: float) -> tuple[float, float, float]:
+    """(true distance, dead-reckoned distance, final position error) [m] of a hard start and a
+    turn, the wheel odometry (the nodes' WheelOdometry) from the wheel angles."""
+    robot = RobotParams().replace({**SLIP, "contact.friction": friction})
+    c = robot.chassis
+    plant = DynamicPlant(robot, 0.005)
+    odom = WheelOdometry(c.wheel_radius, c.track_width)
+    odom.update(0, 0.0, 0.0)
+    true_distance = 0.0
+    last = plant.state.pose
+    for k in range(1, 601):
+        plant.advance(*((48.0, 48.0) if k < 300 else (44.0, 20.0)), 0.005)
+        s = plant.state
+        odom.update(k * 5_000_000, s.wheel_angle_r, s.wheel_angle_l)
+        true_distance += math.hypot(s.pose.x - last.x, s.pose.y - last.y)
+        last = s.pose
+    dead = abs(s.wheel_angle_r + s.wheel_angle_l) / 2 * c.wheel_radius
+    error = math.hypot(odom.pose.x - s.pose.x, odom.pose.y - s.pose.y)
+    return true_distance, dead, error
+
+
+def test_the_wheel_odometry_drifts_ahead_and_more_as_the_floor_gets_slippery():
+    """Wheels that spin cover more ground in odometry than the robot does: the dead-reckoned
+    distance exceeds the true one, and the position error grows as mu falls (measured 2.1 cm,
+    11 cm, 38 cm after 3 s at mu 0.8, 0.3, 0.1)."""
+    errors = []
+    for friction in (0.8, 0.3, 0.1):
+        true_distance, dead, error = _odometry_drift(friction)
+        assert dead > true_distance
+        errors.append(error)
+    assert errors[0] < errors[1] < errors[2]
+    assert errors[2] > 10 * errors[0]
+
+
+def test_a_split_friction_floor_turns_the_robot_towards_the_slippery_side():
+    """The right wheel on ice (y < 0 near the start), the left on rubber, both driven alike:
+    only the left pushes, so the robot yaws to the right (omega < 0)."""
+    robot = RobotParams().replace(SLIP)
+    plant = DynamicPlant(robot, 0.005, surface=(Patch(0.0, y1=0.0),))
+    plant.advance(20.0, 20.0, 0.5)
+    assert plant.state.pose.theta < -0.05
+    assert plant.wheel_speeds.right > plant.wheel_speeds.left
+
+
+def test_a_timed_fault_lets_the_wheels_go_while_the_robot_coasts():
+    robot = RobotParams().replace(SLIP)
+    plant = DynamicPlant(robot, 0.005, surface=parse_surface("friction=0 t=1:1.5"))
+    plant.advance(30.0, 30.0, 1.0)
+    speed, spin = plant.body_twist[0], plant.wheel_speeds.right
+    plant.advance(48.0, 48.0, 0.5)  # full voltage on ice
+    assert plant.body_twist[0] == pytest.approx(speed, abs=1e-9)  # nothing pushes or brakes
+    assert plant.wheel_speeds.right > 1.3 * spin
+    plant.advance(30.0, 30.0, 2.0)  # grip again: back to the 30 V speed
+    assert plant.wheel_speeds.right == pytest.approx(spin, rel=0.02)
+
+
+def test_the_curve_is_linear_then_saturates_at_mu_load():
+    c_x, c_a, floor = 7848.0, 6540.0, 0.1
+    fx, fy = dugoff_force(1.001, 1.0, 0.0, 500.0, c_x, c_a, floor)
+    assert fx == pytest.approx(c_x * 0.001 / 1.001) and fy == 0.0  # linear
+    fx, _ = dugoff_force(3.0, 1.0, 0.0, 500.0, c_x, c_a, floor)
+    assert 0.9 * 500.0 < fx < 500.0  # saturating towards mu F_z, never beyond
+    fx, fy = dugoff_force(1.0, 1.0, 0.5, 500.0, c_x, c_a, floor)
+    assert fx == 0.0 and -500.0 < fy < -0.9 * 500.0  # sliding sideways: against it
+    assert dugoff_force(0.0, 0.0, 0.0, 500.0, c_x, c_a, floor) == (0.0, 0.0)
+
+
+def test_patches_parse_print_and_refuse_with_a_reason():
+    patch = parse_patch("friction=0.2 x=-1:2.5 t=10:")
+    assert patch == Patch(0.2, x0=-1.0, x1=2.5, t0=10.0)
+    assert parse_patch(patch.text()) == patch
+    assert parse_surface(surface_text((patch, Patch(0.0)))) == (patch, Patch(0.0))
+    for bad, why in (("x=1:2", "friction=MU is required"), ("friction=-1", "from 0 to 3"),
+                     ("friction=0.2 x=2:1", "non-empty"), ("friction=0.2 x=1", "LOW:HIGH"),
+                     ("friction=nan", "finite"), ("mu=0.2", "expected friction=MU"),
+                     ("friction=0.2 t=1:2 t=3:4", "expected friction=MU")):
+        with pytest.raises(ParameterError, match=why):
+            parse_patch(bad)
+
+
+def test_a_caster_that_would_tip_the_robot_is_refused():
+    with pytest.raises(ParameterError, match="tips over"):
+        RobotParams().replace({**SLIP, "contact.caster_offset": 0.1})  # h = 0.15 beyond it
+    with pytest.raises(ParameterError, match="tips over"):
+        RobotParams().replace({**SLIP, "contact.caster_offset": -0.5})
+    assert RobotParams().replace({**SLIP, "contact.caster_offset": 0.3}).wheel_load() == \
+        pytest.approx(80 * 9.80665 * 0.5 / 2)
