@@ -8,9 +8,14 @@ voltage saturation share and electrical energy; then the square with the corner 
 (``corner.min_radius``) and the time it costs. Cross-track is measured against the exact path
 (its polyline every 0.5 mm from path time 0, where the robot starts), not the carrot's 5 ms
 trace, so micrometres are micrometres. e_l is not used: only the FBL law is built on it.
---plot draws the controllers on the mixed path.
+--plot draws the controllers on the mixed path. --slip adds the wheels that slip
+(``contact.model: 1``, docs/slip.md): the mixed path on the default floor (mu 0.8) and at
+mu = 0.2, and the lemniscate with a mu = 0.1 patch across it; every controller, cross-track,
+saturation, electrical and slip energy, and whether the improved law still wins
+(--slip-plot draws the mixed path at mu 0.2).
 
-Run: .venv/bin/python bench/compare.py [--markdown FILE] [--plot FILE]
+Run: .venv/bin/python bench/compare.py [--markdown FILE] [--plot FILE] [--slip]
+     [--slip-plot FILE]
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from wmr_control.analysis.metrics import SETTLE_S
+from wmr_control.model.contact import parse_surface
 from wmr_control.paths.clock import CornerSchedule
 from wmr_control.paths.reference import PATHS, make_path
 from wmr_control.sim.config import loop_config
@@ -44,16 +50,64 @@ POLYLINE_SPACING = 0.0005  # m
 MAX_POLYLINE = 1_000_000
 
 
-def run_one(name: str, controller: str, keys: dict, plant: str) -> tuple[dict, dict, float]:
-    """(metrics, series, extra time of the corner strategy) of one run."""
+#: the slipping floors: label -> (path, keys, surface)
+SLIP_SCENARIOS = {
+    "mixed, mu 0.8": ("mixed", {"contact.model": 1}, ""),
+    "mixed, mu 0.2": ("mixed", {"contact.model": 1, "contact.friction": 0.2}, ""),
+    "lemniscate, mu 0.1 patch at x 0.8..1.6 m": ("lemniscate", {"contact.model": 1},
+                                                 "friction=0.1 x=0.8:1.6"),
+}
+
+
+def run_one(name: str, controller: str, keys: dict, plant: str,
+            surface: str = "") -> tuple[dict, dict, float]:
+    """(metrics, series, extra time of the corner strategy) of one run; the metrics hold the
+    slip energy too (``slip_energy_j``, 0 on rigid wheels)."""
     path = make_path(name)
-    config = loop_config(keys, plant=plant, controller=controller)
+    config = loop_config(keys, plant=plant, controller=controller,
+                         surface=parse_surface(surface))
     extra = (CornerSchedule(path, config.corner, path.duration).extra_time(path.duration)
              if config.corner.min_radius > 0 else 0.0)
     duration = path.duration + extra
-    series = run_closed_loop(path, config, duration).series
+    result = run_closed_loop(path, config, duration)
     exact = path.polyline(path.duration, POLYLINE_SPACING, MAX_POLYLINE)
-    return run_metrics(series, config, exact), series, extra
+    metrics = {**run_metrics(result.series, config, exact), "slip_energy_j": result.slip_energy_j}
+    return metrics, result.series, extra
+
+
+def run_slip() -> dict[tuple[str, str], tuple[dict, dict, float]]:
+    return {(scenario, label): run_one(name, controller, {**keys, **floor}, "dynamic", surface)
+            for scenario, (name, floor, surface) in SLIP_SCENARIOS.items()
+            for label, (controller, keys) in VARIANTS.items()}
+
+
+def slip_table(results: dict) -> str:
+    lines = ["**wheels that slip** (`contact.model: 1`, dynamic plant; [slip.md](slip.md))", "",
+             "| floor | controller | cross-track RMS / max [mm] | voltage saturated | "
+             "energy [J] | slip energy [J] |", "|---|---|---|---|---|---|"]
+    for scenario in SLIP_SCENARIOS:
+        for label in VARIANTS:
+            m, _, _ = results[(scenario, label)]
+            bold = "**" if label == IMPROVED else ""
+            lines.append(f"| {scenario} | {bold}{label}{bold} | "
+                         f"{m['cross_track_rms_m'] * 1e3:.2f} / {m['cross_track_max_m'] * 1e3:.1f}"
+                         f" | {m['voltage_saturation_share'] * 100:.2f} % | "
+                         f"{m['energy_j']:.0f} | {m['slip_energy_j']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def slip_verdicts(results: dict) -> list[str]:
+    """Per floor: the best controller by cross-track RMS, and where the improved law ranks."""
+    out = []
+    for scenario in SLIP_SCENARIOS:
+        ranked = sorted(VARIANTS, key=lambda label: results[(scenario, label)][0][
+            "cross_track_rms_m"])
+        m = results[(scenario, IMPROVED)][0]
+        out.append(f"{scenario}: best {ranked[0]} "
+                   f"({results[(scenario, ranked[0])][0]['cross_track_rms_m'] * 1e3:.2f} mm RMS); "
+                   f"{IMPROVED} ranks {ranked.index(IMPROVED) + 1} of {len(ranked)} "
+                   f"({m['cross_track_rms_m'] * 1e3:.2f} mm)")
+    return out
 
 
 def run_all(plant: str) -> dict[tuple[str, str], tuple[dict, dict, float]]:
@@ -166,10 +220,42 @@ def plot(results: dict, out: str) -> None:
     plt.close(fig)
 
 
+def slip_plot(results: dict, out: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(13, 5), layout="constrained")
+    for ax, scenario in zip(axes, ("mixed, mu 0.2", "lemniscate, mu 0.1 patch at x 0.8..1.6 m"),
+                            strict=True):
+        name, _, surface = SLIP_SCENARIOS[scenario]
+        path = make_path(name)
+        line = path.polyline(path.duration, 0.001)
+        if surface:
+            patch = parse_surface(surface)[0]
+            ax.axvspan(patch.x0, patch.x1, color="tab:blue", alpha=0.12,
+                       label=f"mu {patch.friction:g} patch")
+        ax.plot(line[:, 0], line[:, 1], "k-", lw=2.5, alpha=0.25, label="path")
+        for label in VARIANTS:
+            _, s, _ = results[(scenario, label)]
+            ax.plot(s["x"], s["y"], lw=1.6 if label == IMPROVED else 1.0, label=label)
+        ax.set_title(f"{scenario}: wheels that slip")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, loc="lower right")
+    fig.savefig(out, dpi=80)
+    plt.close(fig)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--markdown", metavar="FILE", help="also write the tables here")
     parser.add_argument("--plot", metavar="FILE", help="the controllers on the mixed path")
+    parser.add_argument("--slip", action="store_true", help="also the floors that slip")
+    parser.add_argument("--slip-plot", metavar="FILE", help="the controllers on them")
     args = parser.parse_args()
     assert set(PATH_ORDER) == set(PATHS)
     dynamic = run_all("dynamic")
@@ -177,8 +263,16 @@ def main() -> int:
     corners = run_corners("dynamic")
     text = (table(dynamic, "dynamic") + "\n" + table(kinematic, "kinematic") + "\n"
             + corner_table(corners, dynamic))
+    if args.slip or args.slip_plot:
+        slip = run_slip()
+        text += "\n" + slip_table(slip)
     print(text)
     print("\n".join(check_claims(dynamic, corners)))
+    if args.slip or args.slip_plot:
+        print("\n".join(slip_verdicts(slip)))
+        if args.slip_plot:
+            slip_plot(slip, args.slip_plot)
+            print(f"plot written to {args.slip_plot}")
     if args.markdown:
         Path(args.markdown).write_text(text)
     if args.plot:
