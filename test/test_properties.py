@@ -96,3 +96,45 @@ def test_plant_state_stays_finite_and_within_limits(voltages, stiction, current_
             assert abs(s.current_r) <= current_limit + 1e-9
             assert abs(s.current_l) <= current_limit + 1e-9
         assert abs(s.motor_speed_r) <= top and abs(s.motor_speed_l) <= top
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.lists(st.tuples(st.floats(-1e3, 1e3, allow_nan=False),
+                          st.floats(-1e3, 1e3, allow_nan=False)), min_size=1, max_size=30),
+       st.floats(0.0, 3.0), st.floats(0.5, 200.0), st.floats(0.5, 200.0),
+       st.floats(0.01, 1.0), st.sampled_from([1e-5, 1e-3, 0.005, 0.05]),
+       st.sampled_from([{}, {"chassis.mass": 0.1, "chassis.inertia": 1e-6,
+                             "motor.rotor_inertia": 1e-9},
+                        {"chassis.mass": 1e4, "chassis.inertia": 1e6}]))
+def test_wheels_that_slip_stay_finite_and_dissipate(voltages, friction, k_x, k_a, floor, dt,
+                                                    robot_keys):
+    """Any contact within its bounds, any step, a toy or a 10 t robot, any voltages: the
+    slipping plant's state stays finite, its currents within the limit, its wheels below the
+    unloaded motor's top speed and its chassis no faster than its wheels' surface can drive
+    it (the floor only takes energy: the kinetic energy is bounded by what went in). The slip
+    count may dip below 0 by the scheme's own error (the force at a sub-step's end held over
+    it, against a slip the motor's own step placed a little off), by at most 5 % of the energy
+    drawn (-1.8 % found: a motor stalled by a 10 t robot on a contact 6x stiffer than the
+    default, its shaft sticking and breaking away)."""
+    robot = RobotParams().replace({"contact.model": 1, "contact.friction": friction,
+                                   "contact.longitudinal_stiffness": k_x,
+                                   "contact.cornering_stiffness": k_a,
+                                   "contact.slip_speed_floor": floor, **robot_keys})
+    plant = DynamicPlant(robot, dt)
+    m, c = robot.motor, robot.chassis
+    top = 1.5 * robot.max_wheel_speed * m.gear_ratio + 1.0
+    steps = max(1, round(0.05 / dt))
+    for u_r, u_l in voltages:
+        plant.advance(u_r, u_l, steps * dt)
+        s = plant.state
+        v_x, v_y, omega = plant.body_twist
+        values = (s.pose.x, s.pose.y, s.pose.theta, s.motor_speed_r, s.motor_speed_l,
+                  s.current_r, s.current_l, s.energy, v_x, v_y, omega, s.slip_energy)
+        assert all(math.isfinite(v) for v in values)
+        assert abs(s.current_r) <= m.current_limit + 1e-9
+        assert abs(s.current_l) <= m.current_limit + 1e-9
+        assert abs(s.motor_speed_r) <= top and abs(s.motor_speed_l) <= top
+        kinetic = 0.5 * c.mass * (v_x ** 2 + (v_y + c.com_offset * omega) ** 2) + \
+            0.5 * c.inertia * omega ** 2
+        assert kinetic <= max(s.energy_drawn, 0.0) * 1.01 + 1e-9
+        assert s.slip_energy >= -0.05 * s.energy_drawn - 1e-12

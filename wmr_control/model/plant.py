@@ -464,60 +464,83 @@ def _solve3(a00: float, a01: float, a02: float, a10: float, a11: float, a12: flo
     return x0, x1, x2
 
 
+@kernel("(f8, f8, f8)")
+def _turned(x: float, y: float, angle: float) -> tuple[float, float]:
+    """The vector (x, y) turned by ``angle`` [rad]."""
+    c, s = math.cos(angle), math.sin(angle)
+    return c * x - s * y, s * x + c * y
+
+
+@kernel("(f8, f8, f8)")
+def _within_friction(f_x: float, f_y: float, limit: float) -> tuple[float, float]:
+    """(f_x, f_y) scaled down to a resultant of at most ``limit`` (mu F_z)."""
+    size = math.hypot(f_x, f_y)
+    if size <= limit:
+        return f_x, f_y
+    scale = limit / size
+    return f_x * scale, f_y * scale
+
+
 @kernel("(f8[::1], f8[::1], f8, f8, f8, f8[::1], f8[:, :, ::1])")
 def _slip_substep(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span: float,
                   p: np.ndarray, system: np.ndarray) -> None:
     """One sub-step of ``span`` of the slipping plant, from ``s`` into ``out``.
 
     The contact forces are held over the sub-step at their values at its end (backward Euler in
-    the contact, so a stiff contact is stable at any step): the curve's slopes at the start
+    the contact, so a stiff contact is stable at any step): the curve's secants at the start
     (:func:`dugoff_slopes`) times the slip velocities at the end, which depend linearly on the
     forces through the masses they move (the wheel through its motor's unloaded ZOH response,
-    the chassis through M and I) — a 3 x 3 system in (F_xr, F_xl, F_yr + F_yl). Then each motor
-    and its wheel (:func:`_integrate`, decoupled shafts loaded by ``-(r/N) F_x``) and the chassis
-    (Euler, forces held) advance, and the slip energy counts the forces against the mean slip
-    velocities."""
+    the chassis through M and I) — a 3 x 3 system in (F_xr, F_xl, F_yr + F_yl) — and no wheel's
+    resultant beyond its ``mu F_z``: a force that shrinks with the slip it causes cannot drive
+    the slip past zero (a sliding wheel stops sliding, no Coulomb overshoot), and one that
+    would grow beyond the curve is held at its ceiling. Then each motor and its wheel
+    (:func:`_integrate`, decoupled shafts loaded by ``-(r/N) F_x``) and the chassis advance (the
+    forces held; its centre of mass' velocity turned exactly by the body's rotation), and the
+    slip energy counts the forces against the mean slip velocities."""
     n, r, half = p[P_GEAR], p[P_RADIUS], 0.5 * p[P_TRACK]
     k = r / n
     m, inertia, h = p[P_MASS], p[P_INERTIA], p[P_COM]
     v_x, v_y, omega = s[S_VX], s[S_VY], s[S_OMEGA]
     mu_r, mu_l = _wheel_friction(p, s)
     load, c_x, c_a, floor = p[P_LOAD], p[P_CX], p[P_CA], p[P_FLOOR]
-    sx_r, sy_r = dugoff_slopes(k * s[S_W_R], v_x + omega * half, v_y, mu_r * load, c_x, c_a,
-                               floor)
-    sx_l, sy_l = dugoff_slopes(k * s[S_W_L], v_x - omega * half, v_y, mu_l * load, c_x, c_a,
-                               floor)
-    # Free response (no contact force): each motor by its unloaded ZOH in the mode it is in
-    # (at its current limit or not), the chassis by its gyroscopic terms; a stuck shaft stays
-    # at rest.
-    free = system[_mode(s[S_SAT_R] != 0.0, s[S_SAT_L] != 0.0, s[S_STUCK_R] != 0.0,
-                        s[S_STUCK_L] != 0.0)]
-    tau_c = p[P_TAU_C]
     i_r, i_l, w_r, w_l = s[S_I_R], s[S_I_L], s[S_W_R], s[S_W_L]
+    tx_r, ty_r = dugoff_slopes(k * w_r, v_x + omega * half, v_y, mu_r * load, c_x, c_a, floor)
+    tx_l, ty_l = dugoff_slopes(k * w_l, v_x - omega * half, v_y, mu_l * load, c_x, c_a, floor)
+    # Free response (no contact force): each motor by its unloaded ZOH at its current limit or
+    # not, as it is now, and turning (a shaft held by stiction breaks away under any force
+    # beyond the few newtons its breakaway torque holds at the floor, so the contact is solved
+    # with the wheel free to move); the chassis by its gyroscopic terms.
+    free = system[_mode(s[S_SAT_R] != 0.0, s[S_SAT_L] != 0.0, False, False)]
+    tau_c = p[P_TAU_C]
     coulomb_r, coulomb_l = -tau_c * _sign(w_r), -tau_c * _sign(w_l)
-    spin_r = spin_l = a_r = a_l = 0.0
-    if s[S_STUCK_R] == 0.0:
-        spin_r = k * _row(free, 2, i_r, i_l, w_r, w_l, ua_r, ua_l, coulomb_r, coulomb_l)
-        a_r = k * k * free[2, 6]
-    if s[S_STUCK_L] == 0.0:
-        spin_l = k * _row(free, 3, i_r, i_l, w_r, w_l, ua_r, ua_l, coulomb_r, coulomb_l)
-        a_l = k * k * free[3, 7]
-    vx_free = v_x + span * omega * (v_y + h * omega)
-    vy_free = v_y - span * omega * v_x
+    spin_r = k * _row(free, 2, i_r, i_l, w_r, w_l, ua_r, ua_l, coulomb_r, coulomb_l)
+    spin_l = k * _row(free, 3, i_r, i_l, w_r, w_l, ua_r, ua_l, coulomb_r, coulomb_l)
+    a_r, a_l = k * k * free[2, 6], k * k * free[3, 7]
+    # the centre of mass' velocity in base_link, turned by the body's own rotation (exact)
+    vx_free, vc_free = _turned(v_x, v_y + h * omega, -omega * span)
+    vy_free = vc_free - h * omega
     slip_r = spin_r - (vx_free + half * omega)
     slip_l = spin_l - (vx_free - half * omega)
     pm, qi = span / m, span / inertia
     q2, qh = qi * half * half, qi * half * h
-    sy = sy_r + sy_l
-    f_r, f_l, f_y = _solve3(1.0 + sx_r * (a_r + pm + q2), sx_r * (pm - q2), -sx_r * qh,
-                            sx_l * (pm - q2), 1.0 + sx_l * (a_l + pm + q2), sx_l * qh,
-                            -sy * qh, sy * qh, 1.0 + sy * (pm + h * h * qi),
-                            sx_r * slip_r, sx_l * slip_l, -sy * vy_free)
+    # the forces push the centre of mass half-way through the body's turn (as below)
+    pc, ps = pm * math.cos(-0.5 * omega * span), pm * math.sin(-0.5 * omega * span)
+    ty = ty_r + ty_l
+    f_r, f_l, f_y = _solve3(1.0 + tx_r * (a_r + pc + q2), tx_r * (pc - q2), -tx_r * (ps + qh),
+                            tx_l * (pc - q2), 1.0 + tx_l * (a_l + pc + q2), -tx_l * (ps - qh),
+                            ty * (ps - qh), ty * (ps + qh), 1.0 + ty * (pc + h * h * qi),
+                            tx_r * slip_r, tx_l * slip_l, -ty * vy_free)
+    share_r = ty_r / ty if ty > 0.0 else 0.5
+    f_r, fy_r = _within_friction(f_r, share_r * f_y, mu_r * load)
+    f_l, fy_l = _within_friction(f_l, (1.0 - share_r) * f_y, mu_l * load)
+    f_y = fy_r + fy_l
     _integrate(s, out, ua_r, ua_l, span, p, system, -k * f_r, -k * f_l)
-    omega_dot = (half * (f_r - f_l) - h * f_y) / inertia
-    vy_dot = f_y / m - omega * v_x - h * omega_dot
-    vx_dot = (f_r + f_l) / m + omega * (v_y + h * omega)
-    v_x1, v_y1, omega1 = v_x + span * vx_dot, v_y + span * vy_dot, omega + span * omega_dot
+    omega1 = omega + span * (half * (f_r - f_l) - h * f_y) / inertia
+    turn = -0.5 * (omega + omega1) * span  # the body frame turns; the forces act half-way
+    v_x1, v_c1 = _turned(v_x, v_y + h * omega, turn)
+    push_x, push_y = _turned(f_r + f_l, f_y, 0.5 * turn)
+    v_x1 += pm * push_x
+    v_y1 = v_c1 + pm * push_y - h * omega1
     vx_m, vy_m, omega_m = 0.5 * (v_x + v_x1), 0.5 * (v_y + v_y1), 0.5 * (omega + omega1)
     out[S_X], out[S_Y], out[S_THETA] = _twist_arc(s[S_X], s[S_Y], s[S_THETA], vx_m, vy_m,
                                                   omega_m, span)
