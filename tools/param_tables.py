@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 from wmr_control.base.spec import numeric_fields, spec_of
-from wmr_control.model.robot import ChassisParams, MotorParams
+from wmr_control.model.robot import ChassisParams, ContactParams, MotorParams
 from wmr_control.paths.reference import PATHS
 from wmr_control.sim.config import CONTROLLER_GROUPS
 
@@ -77,7 +77,8 @@ def node_tables() -> list[str]:
 
 def tables() -> str:
     lines = table("Robot (`config/robot.yaml`, `wmr params`)",
-                  [(ChassisParams, "chassis"), (MotorParams, "motor")])
+                  [(ChassisParams, "chassis"), (MotorParams, "motor"),
+                   (ContactParams, "contact")])
     lines += table("Controllers and simulation",
                    [(cls, name) for name, cls in CONTROLLER_GROUPS.items()])
     lines += ["**Paths** (`<trajectory>.*`, e.g. `lemniscate.size`)", "",

@@ -42,7 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                       help="override a parameter (repeatable), e.g. chassis.mass=90")
+                       help="override a parameter (repeatable; docs/parameters.md), e.g. "
+                       "chassis.mass=90, or contact.model=1 and contact.friction=0.3: wheels "
+                       "that slip on a floor of friction 0.3")
         p.add_argument("--params-file", metavar="FILE",
                        help="a ROS params file (the '/**' section), e.g. config/robot.yaml")
 
