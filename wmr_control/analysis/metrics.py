@@ -212,6 +212,37 @@ def tracking_metrics(series: Mapping[str, np.ndarray], robot: RobotParams,
     }
 
 
+#: what a run whose wheels slip (or whose controllers see the wheel odometry) adds to its
+#: metrics, in order: ``sim.loop.run_metrics``'s slip energy, then :func:`odometry_metrics`
+SLIP_METRICS = ("slip_energy_j", "wheel_odom_drift_m", "wheel_odom_drift_max_m",
+                "wheel_odom_heading_drift_rad", "wheel_odom_drift_per_m", "distance_m",
+                "wheel_odom_distance_m")
+
+
+def odometry_metrics(series: Mapping[str, np.ndarray], robot: RobotParams
+                     ) -> dict[str, float]:
+    """The wheel odometry's drift against the truth: the series' wheel speeds (``omega_r``,
+    ``omega_l``) turned into wheel angles and dead-reckoned as the nodes' ``WheelOdometry``
+    does (``model.odometry.dead_reckon``) from the first pose, against ``x``, ``y``,
+    ``theta`` (``relative_drift``); and the distance each travelled [m] (on a slippery floor
+    the wheels turn more than the robot moves: the odometry's is the longer)."""
+    from wmr_control.model.odometry import dead_reckon, relative_drift, wheel_angles
+    from wmr_control.model.plant import Pose
+
+    t = np.asarray(series["t"], dtype=float)
+    truth = np.column_stack([series["x"], series["y"], series["theta"]]).astype(float)
+    c = robot.chassis
+    odom = dead_reckon(np.round(t * 1e9).astype(np.int64),
+                       wheel_angles(t, series["omega_r"]), wheel_angles(t, series["omega_l"]),
+                       c.wheel_radius, c.track_width, Pose(*truth[0]))
+
+    def travelled(poses: np.ndarray) -> float:
+        return float(np.sum(np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))))
+
+    return {**relative_drift(truth, odom), "distance_m": travelled(truth),
+            "wheel_odom_distance_m": travelled(odom)}
+
+
 def format_metrics(metrics: Mapping[str, float]) -> str:
     """One aligned ``name  value`` line per metric."""
     width = max(map(len, metrics))

@@ -20,7 +20,14 @@ from wmr_control.cli.outputs import (
 from wmr_control.cli.progress import Progress
 from wmr_control.paths.reference import Path, check_path_keys, make_path
 from wmr_control.sim.config import LoopConfig, check_run_cost, loop_config
-from wmr_control.sim.loop import RunResult, run_closed_loop, run_metrics, run_open_loop
+from wmr_control.sim.loop import (
+    RunResult,
+    plant_slips,
+    reports_slip,
+    run_closed_loop,
+    run_metrics,
+    run_open_loop,
+)
 
 PROGRESS_FROM_S = 60.0  # simulated seconds from which a run reports progress
 
@@ -65,7 +72,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     with Progress(duration, "s", f"simulate {args.trajectory}", quiet=quiet) as bar:
         result = run_closed_loop(path, config, duration, None if quiet else bar.fraction)
     polyline = path.polyline(duration)
-    metrics = run_metrics(result.series, config)
+    metrics = run_metrics(result.series, config, slip_energy_j=(
+        result.slip_energy_j if reports_slip(config) else None))
     report(args, config, result, metrics, duration,
             {"trajectory": args.trajectory, "controller": config.controller})
     if args.plot:
@@ -100,12 +108,16 @@ def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
     print(f"final pose  x = {s['x'][-1]:.6g} m, y = {s['y'][-1]:.6g} m, "
           f"theta = {s['theta'][-1]:.6g} rad")
     print(f"energy_j  {result.energy_j:.6g}")
+    slip = {"slip_energy_j": result.slip_energy_j} if plant_slips(config) else {}
+    if slip:
+        print(f"slip_energy_j  {result.slip_energy_j:.6g}")
     if args.csv:
         write_output(args.csv, csv_bytes(s))
     if args.json:
         write_output(args.json, json_bytes({"run": {"open_loop": [u_r, u_l],
                                                      "duration_s": args.duration,
-                                                     "plant_energy_j": result.energy_j}}))
+                                                     "plant_energy_j": result.energy_j,
+                                                     **slip}}))
     return 0
 
 

@@ -131,6 +131,50 @@ class WheelOdometry:
                 heading_var)
 
 
+def wheel_angles(t: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """A wheel's angle [rad] at each sample from its sampled speed [rad/s] at times ``t`` [s]:
+    trapezoidal from 0 (what the plant's step turns a wheel by: its mean speed times the
+    step)."""
+    t, omega = np.asarray(t, float), np.asarray(omega, float)
+    return np.concatenate(([0.0], np.cumsum(0.5 * (omega[1:] + omega[:-1]) * np.diff(t))))
+
+
+def dead_reckon(stamps_ns: np.ndarray, phi_r: np.ndarray, phi_l: np.ndarray,
+                wheel_radius: float, track_width: float, pose: Pose | None = None
+                ) -> np.ndarray:
+    """:meth:`WheelOdometry.update` over every sample at once (strictly increasing stamps):
+    the ``(n, 3)`` poses (x, y, theta) after each sample, from ``pose`` at the first; a jump of
+    the wheel angles is skipped as there."""
+    stamps = np.asarray(stamps_ns, dtype=np.int64)
+    phi_r, phi_l = np.asarray(phi_r, float), np.asarray(phi_l, float)
+    start = pose or Pose()
+    n = len(stamps)
+    if phi_r.shape != (n,) or phi_l.shape != (n,):
+        raise ValueError("stamps and wheel angles must be 1-D arrays of equal length")
+    if n and not np.all(np.diff(stamps) > 0):
+        raise ValueError("dead_reckon needs strictly increasing stamps")
+    dt = np.diff(stamps) * 1e-9
+    d_r, d_l = np.diff(phi_r), np.diff(phi_l)
+    moved = ~(np.maximum(np.abs(d_r), np.abs(d_l)) > JUMP_WHEEL_SPEED * dt)
+    ds = np.where(moved, 0.5 * wheel_radius * (d_r + d_l), 0.0)  # eq. 1
+    dtheta = np.where(moved, wheel_radius * (d_r - d_l) / track_width, 0.0)  # eq. 2
+    theta = start.theta + np.concatenate(([0.0], np.cumsum(dtheta)))  # unwrapped
+    before, after = theta[:-1], theta[1:]
+    straight = np.abs(dtheta) < 1e-9
+    radius = ds / np.where(straight, 1.0, dtheta)
+    dx = np.where(straight, ds * np.cos(before + 0.5 * dtheta),
+                  radius * (np.sin(after) - np.sin(before)))  # eq. 3 over the sample
+    dy = np.where(straight, ds * np.sin(before + 0.5 * dtheta),
+                  -radius * (np.cos(after) - np.cos(before)))
+    out = np.empty((n, 3))
+    if n:
+        out[:, 0] = np.cumsum(np.concatenate(([start.x], dx)))
+        out[:, 1] = np.cumsum(np.concatenate(([start.y], dy)))
+        wrapped = theta - 2.0 * math.pi * np.round(theta / (2.0 * math.pi))
+        out[:, 2] = np.where(wrapped == -math.pi, math.pi, wrapped)
+    return out
+
+
 def relative_drift(truth: np.ndarray, odom: np.ndarray) -> dict[str, float]:
     """Drift of dead-reckoned poses against the truth, both ``(n, 3)`` arrays of (x, y,
     theta) at the same instants: the odometry is aligned with the truth at the first sample

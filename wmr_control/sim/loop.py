@@ -23,7 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wmr_control.analysis.metrics import tracking_metrics
+from wmr_control.analysis import SETTLE_S
+from wmr_control.analysis.metrics import odometry_metrics, tracking_metrics
 from wmr_control.analysis.series import COLUMNS
 from wmr_control.base.as_printed import AsPrinted
 from wmr_control.base.jit import ensure_loaded, kernel, load_blocks
@@ -217,11 +218,13 @@ def _state_finite(plant: DynamicPlant | KinematicPlant) -> bool:
 
 @dataclass
 class RunResult:
-    """A finished run: the time series (``COLUMNS``) and the plant's own energy count."""
+    """A finished run: the time series (``COLUMNS``), the plant's own energy count and the
+    energy its wheels dissipated sliding on the floor (0 where they do not slip)."""
 
     series: dict[str, np.ndarray]
     energy_j: float
     wall_time: float
+    slip_energy_j: float = 0.0
 
 
 def run_closed_loop(path: Path, config: LoopConfig, duration: float,
@@ -247,7 +250,7 @@ def run_closed_loop(path: Path, config: LoopConfig, duration: float,
     if loop.compiled:
         _run_compiled(loop, data, every, progress)
         wall = time.perf_counter() - start
-        return RunResult(_columns(data), loop.plant.energy, wall)
+        return RunResult(_columns(data), loop.plant.energy, wall, loop.plant.state.slip_energy)
     for k in range(steps):
         try:
             row = loop.step()
@@ -259,7 +262,7 @@ def run_closed_loop(path: Path, config: LoopConfig, duration: float,
         if progress is not None and k % every == every - 1:
             progress((k + 1) / steps)
     wall = time.perf_counter() - start
-    return RunResult(_columns(data), loop.plant.energy, wall)
+    return RunResult(_columns(data), loop.plant.energy, wall, loop.plant.state.slip_energy)
 
 
 def _columns(data: np.ndarray) -> dict[str, np.ndarray]:
@@ -392,7 +395,7 @@ def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float, *
     if as_printed & LAW_PRINTED:
         raise ParameterError(f"{as_printed!r}: an open-loop run has no law")
     plant = DynamicPlant(config.robot, config.sim.physics_dt, config.initial.resolve_origin(),
-                         as_printed)
+                         as_printed, config.surface)
     period = config.pid.period
     steps = int(round(duration / period)) + 1
     data = np.empty((steps, len(COLUMNS)))
@@ -407,14 +410,35 @@ def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float, *
         data[k] = (k * period, s.pose.x, s.pose.y, s.pose.theta, nan, nan, nan, nan, nan, nan,
                    nan, nan, w_r, w_l, u_r, u_l, s.current_r, s.current_l, 0.0, 0.0)
         plant.advance(u_r, u_l, period)
-    return RunResult(_columns(data), plant.energy,
-                     time.perf_counter() - start)
+    return RunResult(_columns(data), plant.energy, time.perf_counter() - start,
+                     plant.state.slip_energy)
+
+
+def plant_slips(config: LoopConfig, faults: Faults | None = None) -> bool:
+    """Whether the run's plant has wheels that slip (``contact.model`` 1 on the dynamic plant,
+    the plant's own keys of ``faults`` included)."""
+    robot = config.robot.replace(faults.plant) if faults is not None and faults.plant else (
+        config.robot)
+    return config.plant == "dynamic" and robot.contact.slips
+
+
+def reports_slip(config: LoopConfig, faults: Faults | None = None) -> bool:
+    """Whether a run's metrics hold ``metrics.SLIP_METRICS``: its wheels slip (rigid runs keep
+    their metrics as they were)."""
+    return plant_slips(config, faults)
 
 
 def run_metrics(series: Mapping[str, np.ndarray], config: LoopConfig,
-                polyline: np.ndarray | None = None) -> dict[str, float]:
+                polyline: np.ndarray | None = None, *, settle: float = SETTLE_S,
+                slip_energy_j: float | None = None) -> dict[str, float]:
     """``metrics.tracking_metrics`` with the run's own limits: the wheel-speed limit and the
-    PID's voltage clamp (``pid.voltage_limit``, never above the supply)."""
-    return tracking_metrics(series, config.robot, config.fbl.wheel_speed_limit, polyline,
-                            voltage_limit=config.pid.output_limit(
-                                config.robot.motor.supply_voltage))
+    PID's voltage clamp (``pid.voltage_limit``, never above the supply); with
+    ``slip_energy_j`` (``RunResult.slip_energy_j``, where :func:`reports_slip`) also that and
+    the wheel odometry's drift (``metrics.odometry_metrics``, with the controllers' robot)."""
+    metrics = tracking_metrics(series, config.robot, config.fbl.wheel_speed_limit, polyline,
+                               voltage_limit=config.pid.output_limit(
+                                   config.robot.motor.supply_voltage), settle=settle)
+    if slip_energy_j is not None:
+        metrics.update(slip_energy_j=float(slip_energy_j),
+                       **odometry_metrics(series, config.robot))
+    return metrics
