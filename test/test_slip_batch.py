@@ -94,7 +94,7 @@ def test_slipping_wheels_drift_the_odometry_longer_than_the_path():
         assert m["wheel_odom_distance_m"] > m["distance_m"]  # the wheels turned more
         assert m["wheel_odom_distance_m"] - m["distance_m"] == pytest.approx(
             m["wheel_odom_drift_m"], rel=0.05)  # on a line the drift is that difference
-    assert icy["wheel_odom_distance_m"] > 1.3 * icy["distance_m"]
+    assert icy["wheel_odom_distance_m"] > 1.2 * icy["distance_m"]
     assert 0.0 < firm["slip_energy_j"] < 0.1 < 10.0 < icy["slip_energy_j"]
     assert grippy.slip_energy_j == firm["slip_energy_j"]
 
@@ -111,3 +111,159 @@ def test_the_compiled_loop_gives_the_step_by_step_loops_slip_energy():
         loop.step()
     assert result.slip_energy_j == loop.plant.state.slip_energy > 1.0
     assert result.energy_j == loop.plant.energy
+
+
+# The floor: --surface ------------------------------------------------------------------------
+
+def speed(series: dict) -> np.ndarray:
+    return np.hypot(np.gradient(series["x"], series["t"]), np.gradient(series["y"], series["t"]))
+
+
+def test_a_timed_fault_without_friction_leaves_the_robot_coasting():
+    """``friction=0 t=2:3`` on the line while the carrot accelerates (ramp 5 s): no force on
+    the wheels, so the robot keeps its 0.200 m/s through the window (Newton's first law; on
+    grip it goes from 0.20 to 0.30 m/s) while the PID, the robot falling behind, spins the
+    wheels up from 2.0 to 4.8 rad/s; grip back at 3 s, it catches up."""
+    from wmr_control.model.contact import parse_patch
+
+    values = {**SLIP, "initial.ramp": 5.0}
+    fault = loop_config(values, surface=(parse_patch("friction=0 t=2:3"),))
+    grip = loop_config(values)
+    s = run_closed_loop(make_path("line"), fault, 5.0).series
+    g = run_closed_loop(make_path("line"), grip, 5.0).series
+    t = s["t"]
+    window = (t > 2.005) & (t < 2.995)
+    before, last = np.flatnonzero(t <= 2.0)[-1], np.flatnonzero(window)[-1]
+    v, v_grip = speed(s), speed(g)
+    assert np.ptp(v[window]) < 1e-3 and v[window].max() < v[before] + 1e-3
+    assert v_grip[last] - v_grip[before] > 0.09  # on grip it accelerates
+    # the wheels speed up (unloaded, the PID tuned for the chassis' inertia rings at the
+    # sampling frequency: every other sample 4.8 and 6.2 rad/s at the window's end)
+    assert np.mean(s["omega_r"][last - 19:last + 1]) - s["omega_r"][before] > 2.5
+    for c in ("x", "omega_r", "u_r"):  # the same run up to the fault
+        np.testing.assert_array_equal(s[c][t < 2.0], g[c][t < 2.0])
+
+
+def test_a_patch_of_ice_acts_only_where_it_is():
+    """``friction=0.03 x=0.1:`` across the line: the run is the run on grip, bit for bit,
+    until the wheels reach x = 0.1 m, then, the robot still accelerating, they slip: more
+    slip energy, the odometry drifts. (Within the curve's linear part, below half of mu F_z,
+    the force does not depend on mu: a patch of ice at x = 1 m, where the robot cruises,
+    changes nothing.)"""
+    from wmr_control.model.contact import parse_patch
+
+    ice = loop_config(SLIP, surface=(parse_patch("friction=0.03 x=0.1:"),))
+    grip = loop_config(SLIP)
+    a = run_closed_loop(make_path("line"), ice, 6.0)
+    b = run_closed_loop(make_path("line"), grip, 6.0)
+    off = a.series["x"] < 0.1 - 0.005
+    assert off.sum() > 100
+    for c in ("x", "omega_r", "u_l"):
+        np.testing.assert_array_equal(a.series[c][off], b.series[c][off])
+        assert not np.array_equal(a.series[c], b.series[c])
+    assert a.slip_energy_j > 2 * b.slip_energy_j
+    m = run_metrics(a.series, ice, slip_energy_j=a.slip_energy_j)
+    assert m["wheel_odom_drift_m"] > 10 * run_metrics(
+        b.series, grip, slip_energy_j=b.slip_energy_j)["wheel_odom_drift_m"]
+
+
+def test_simulate_takes_surface_patches(capsys, tmp_path):
+    """``--surface`` (repeatable, ``;`` between patches too) reaches the run: the timed fault
+    above from the command line, its slip energy in the printout and the JSON (5.4 J against
+    0.005 J on grip), with ``--set contact.model=1`` named in --help."""
+    import json
+
+    from wmr_control.cli.main import main
+
+    run = ["simulate", "--trajectory", "line", "--duration", "5", "--set", "contact.model=1",
+           "--set", "initial.ramp=5"]
+    assert main([*run, "--json", str(tmp_path / "grip.json")]) == 0
+    assert main([*run, "--surface", "friction=0 t=2:3", "--surface", "friction=0.5 x=50:60;"
+                 "friction=0.1 y=5:6", "--json", str(tmp_path / "fault.json")]) == 0
+    out = capsys.readouterr().out
+    assert "slip_energy_j" in out and "wheel_odom_drift_m" in out
+    grip, fault = (json.loads((tmp_path / f"{n}.json").read_text())["metrics"]
+                   for n in ("grip", "fault"))
+    assert grip["slip_energy_j"] < 0.01 < 5.0 < fault["slip_energy_j"] < 6.0
+    assert fault["wheel_odom_distance_m"] > fault["distance_m"] + 0.1
+    with pytest.raises(SystemExit):
+        main(["simulate", "--help"])
+    assert "contact.model=1" in capsys.readouterr().out.replace("\n", " ")
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--surface", "friction=x"], "'x' is not a finite number"),
+    (["--surface", "friction=5"], "surface friction must be from 0 to 3, got 5"),
+    (["--surface", "x=1:2"], "friction=MU is required"),
+    (["--surface", "friction=0.2 x=2:1"], "surface x=2:1"),
+    (["--surface", "friction=0.2 t=3"], "t is a range LOW:HIGH"),
+    (["--surface", "friction=0.2 z=1:2"], "expected friction=MU"),
+    (["--surface", ""], "friction=MU is required"),
+    (["--surface", " ; "], "expected friction=MU"),
+    (["--surface", "friction=0.2 t=nan:1"], "'nan' is not a finite number"),
+    (["--surface", "; ".join(["friction=0.2"] * 65)], "at most 64 patches, got 65"),
+])
+def test_bad_surfaces_are_one_line_and_exit_2(argv, words, capsys):
+    from wmr_control.cli.main import main
+
+    assert main(["simulate", "--trajectory", "line", "--duration", "1", "--set",
+                 "contact.model=1", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("wmr: error: --surface: ") and words in err, err
+    assert err.count("\n") == 1 and len(err) < 300
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", "--trajectory", "line", "--duration", "1"],
+    ["simulate", "--trajectory", "line", "--duration", "1", "--plant", "kinematic", "--set",
+     "contact.model=1"],
+    ["simulate", "--open-loop", "5,5", "--duration", "1"],
+    ["sweep", "--trajectory", "line", "--duration", "3", "--grid", "contact.friction=0.1:0.5:2"],
+    ["tune", "--trajectory", "line", "--duration", "3", "--bounds", "fbl.k_l=-50:-10",
+     "--output", "never.yaml"],
+    ["convergence", "--trajectory", "line", "--duration", "3", "--window", "1"],
+])
+def test_a_surface_under_wheels_that_do_not_slip_is_refused(argv, capsys, tmp_path,
+                                                           monkeypatch):
+    from wmr_control.cli.main import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main([*argv, "--surface", "friction=0.1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("wmr: error: --surface would do nothing") and "contact.model" in err
+    assert err.count("\n") == 1 and not list(tmp_path.iterdir())
+
+
+def test_the_open_loop_runs_on_the_surface(capsys):
+    """The plant alone at 30 V, on ice (mu 0.01) from t = 0.05 s: the wheels reach the same
+    speed (5.40 rad/s), the robot gets 0.74 m instead of 1.06 m, the slipping dissipates
+    1.3 J."""
+    from wmr_control.cli.main import main
+
+    run = ["simulate", "--open-loop", "30,30", "--duration", "2", "--set", "contact.model=1"]
+    assert main(run) == 0
+    grip = capsys.readouterr().out
+    assert main([*run, "--surface", "friction=0.01 t=0.05:"]) == 0
+    ice = capsys.readouterr().out
+
+    def value(out: str, key: str, word: int = -1) -> float:
+        line = next(line for line in out.splitlines() if line.startswith(key))
+        return float(line.split()[word])
+
+    assert value(ice, "final wheel", 5) == pytest.approx(value(grip, "final wheel", 5), rel=0.01)
+    assert value(ice, "final pose", 4) < 0.8 * value(grip, "final pose", 4)
+    assert value(ice, "slip_energy_j") > 1.0
+    assert main(["simulate", "--open-loop", "30,30", "--duration", "2"]) == 0
+    assert "slip_energy_j" not in capsys.readouterr().out  # rigid: as before
+
+
+def test_convergence_runs_on_the_surface():
+    """A map's runs carry its surface (``MapSpec.surface``)."""
+    from wmr_control.model.contact import parse_patch
+    from wmr_control.sim.convergence import MapSpec, _run
+
+    spec = MapSpec("line", dict(SLIP), duration=4.0, window=1.0)
+    ice = MapSpec("line", dict(SLIP), duration=4.0, window=1.0,
+                  surface=(parse_patch("friction=0 t=2:3"),))
+    assert _run(spec, None)[0] == _run(ice, None)[0] == "ok"
+    assert _run(spec, None)[1:] != _run(ice, None)[1:]

@@ -74,6 +74,33 @@ def voltages(text: str) -> tuple[float, float]:
     return u_r, u_l
 
 
+def surface(items: Sequence[str]) -> tuple[Any, ...]:
+    """``--surface`` values (each ``model.contact.parse_surface``'s syntax: a patch, or several
+    split by ``;``) -> the floor's patches, in order; CliError naming the bad one."""
+    from wmr_control.base.spec import ParameterError, short_repr
+    from wmr_control.model.contact import MAX_PATCHES, parse_patch
+
+    patches = []
+    for item in items:
+        for part in [p for p in item.split(";") if p.strip()] or [item]:
+            try:
+                patches.append(parse_patch(part))
+            except ParameterError as exc:
+                named = str(exc).startswith("surface patch ")
+                raise CliError(f"--surface: {exc}" if named else
+                               f"--surface: surface patch {short_repr(part)}: {exc}") from None
+    if len(patches) > MAX_PATCHES:
+        raise CliError(f"--surface: at most {MAX_PATCHES} patches, got {len(patches)}")
+    return tuple(patches)
+
+
+def refuse_idle_surface(patches: Sequence[Any], slips: bool) -> None:
+    """``--surface`` where no wheel slips would do nothing: refused (the one rule)."""
+    if patches and not slips:
+        raise CliError("--surface would do nothing on wheels that do not slip (contact.model "
+                       "0, or --plant kinematic): add --set contact.model=1, or drop it")
+
+
 # One rule for options -------------------------------------------------------------------------
 
 def given(args: argparse.Namespace, dest: str) -> bool:

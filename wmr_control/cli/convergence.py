@@ -54,8 +54,10 @@ def parse_axis(option: str, text: str, limit: float) -> tuple[float, ...]:
 
 
 def cmd_convergence(args: argparse.Namespace) -> int:
-    from wmr_control.cli.args import assignments, file_values
+    from wmr_control.cli.args import assignments, file_values, refuse_idle_surface, surface
     from wmr_control.cli.outputs import check_outputs, json_bytes, write_output
+    from wmr_control.sim.config import loop_config
+    from wmr_control.sim.loop import plant_slips
 
     if args.workers is not None and not 1 <= args.workers <= 1024:
         raise ParameterError(f"--workers must be from 1 to 1024, got {args.workers}")
@@ -65,6 +67,7 @@ def cmd_convergence(args: argparse.Namespace) -> int:
     offsets = parse_axis("--offsets", args.offsets, 100.0)
     alongs = parse_axis("--along", args.along, 100.0)
     values = {**file_values(args.params_file), **assignments(args.set)}
+    patches = surface(args.surface)
     trajectories = args.trajectory or sorted(PATHS)
     variants = args.variant or (list(VARIANTS) if args.controller == "fbl" else ["paper"])
     if args.controller != "fbl" and variants != ["paper"]:
@@ -78,11 +81,12 @@ def cmd_convergence(args: argparse.Namespace) -> int:
             try:
                 specs.append((trajectory, variant, MapSpec(
                     trajectory, {**values, **VARIANTS[variant]}, headings, offsets, alongs,
-                    args.duration, args.window, args.controller)))
+                    args.duration, args.window, args.controller, surface=patches)))
             except ValueError as exc:
                 raise ParameterError(str(exc)) from None
     for _, _, spec in specs:  # every key and the run's cost first: one line, no run started
         check_map(spec)
+    refuse_idle_surface(patches, plant_slips(loop_config(values)))
     total = len(specs) * (1 + len(headings) * len(offsets) * len(alongs))
     if not args.quiet:
         print(f"convergence: {total} runs of {args.duration:g} s", file=sys.stderr)

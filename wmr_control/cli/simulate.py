@@ -9,7 +9,15 @@ import sys
 from typing import Any
 
 from wmr_control.analysis.metrics import format_metrics
-from wmr_control.cli.args import CliError, assignments, file_values, refuse_idle, voltages
+from wmr_control.cli.args import (
+    CliError,
+    assignments,
+    file_values,
+    refuse_idle,
+    refuse_idle_surface,
+    surface,
+    voltages,
+)
 from wmr_control.cli.outputs import (
     check_outputs,
     csv_bytes,
@@ -57,7 +65,10 @@ def checked_duration(config: LoopConfig, duration: float, given: float | None,
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     values = {**file_values(args.params_file), **assignments(args.set)}
-    config = config_from_args(args, values, plant=args.plant, controller=args.controller)
+    patches = surface(args.surface)
+    config = config_from_args(args, values, plant=args.plant, controller=args.controller,
+                              surface=patches)
+    refuse_idle_surface(patches, plant_slips(config))
     check_outputs(args.csv, args.json, args.plot)
     if args.open_loop is not None:
         return _open_loop(args, config)

@@ -7,7 +7,7 @@ import io
 import math
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from wmr_control.analysis.metrics import SETTLE_S
@@ -17,7 +17,15 @@ from wmr_control.base.jit import load_blocks
 from wmr_control.cli.parser import DEFAULT_METRIC
 from wmr_control.cli.progress import Progress
 from wmr_control.sim.pool import pool, stop_pool
-from wmr_control.sim.sweep import SweepError, SweepSpec, metric_columns, prepare, run_sweep
+from wmr_control.sim.sweep import (
+    Prepared,
+    SweepError,
+    SweepSpec,
+    metric_columns,
+    prepare,
+    prepare_all,
+    run_sweep,
+)
 from wmr_control.sim.sweep_spec import SpecError, parse_grid, parse_random, points
 
 PROGRESS_FROM_RUNS = 8  # sweeps of at least this many runs report progress and an ETA
@@ -25,14 +33,22 @@ PROGRESS_FROM_RUNS = 8  # sweeps of at least this many runs report progress and 
 
 def _spec(args: argparse.Namespace, trajectory: str | None = None,
           duration: float | None = None) -> SweepSpec:
-    from wmr_control.cli.args import assignments, file_values
+    from wmr_control.cli.args import assignments, file_values, surface
 
     values = {**file_values(args.params_file), **assignments(args.set)}
     return SweepSpec(trajectory or args.trajectory,
                      duration if trajectory else args.duration, values, args.plant,
                      args.controller, args.dead_motor or "", args.drop_share,
                      assignments(args.plant_set), args.fault_seed,
-                     getattr(args, "settle", None))
+                     getattr(args, "settle", None), surface(args.surface))
+
+
+def _check_floor(spec: SweepSpec, prepared: Sequence[Prepared]) -> None:
+    """``--surface`` where no run's wheels slip would do nothing: refused."""
+    from wmr_control.cli.args import refuse_idle_surface
+    from wmr_control.sim.loop import plant_slips
+
+    refuse_idle_surface(spec.surface, any(plant_slips(p.config, p.faults) for p in prepared))
 
 
 def _check_metric(metric: str, duration: float, what: str, settle: float | None = None
@@ -68,6 +84,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     spec = _spec(args)
     run = prepare(spec, pts[0])  # keys and fixed values first: one line naming the key
     _check_metric(args.metric, run.duration, "--metric", spec.settle)
+    prepared = prepare_all(spec, pts)
+    _check_floor(spec, prepared)
     check_outputs(args.csv, args.json, args.plot)
     workers = _workers(args)
     quiet = args.quiet or len(pts) < PROGRESS_FROM_RUNS
@@ -79,7 +97,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         load_blocks()  # the one load step (a one-worker sweep runs here)
         with Progress(len(pts), "runs", "sweep", quiet=quiet) as bar:
             rows = run_sweep(spec, pts, out, workers, args.dask,
-                             None if quiet else bar.update_to)
+                             None if quiet else bar.update_to, prepared)
     except KeyboardInterrupt:
         if out is not None:
             out.close()
@@ -134,7 +152,9 @@ def cmd_tune(args: argparse.Namespace) -> int:
                        "--trajectory")
     spec = _spec(args)
     holdout = _spec(args, holdout_name, args.holdout_duration)
-    durations = prepare(spec, {}).duration, prepare(holdout, {}).duration
+    runs = prepare(spec, {}), prepare(holdout, {})
+    _check_floor(spec, runs)
+    durations = runs[0].duration, runs[1].duration
     for name, value in (("--energy-weight", args.energy_weight),
                         ("--saturation-weight", args.saturation_weight)):
         if not (math.isfinite(value) and value >= 0):

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from wmr_control.model.contact import Patch
 from wmr_control.model.plant import Pose
 from wmr_control.paths.reference import make_path
 from wmr_control.sim.config import SimulationError, check_run_cost, loop_config
@@ -60,6 +61,7 @@ class MapSpec:
     window: float = 10.0
     controller: str = "fbl"
     plant: str = "dynamic"
+    surface: tuple[Patch, ...] = ()  # the floor's friction patches (wheels that slip)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration) and math.isfinite(self.window)
@@ -130,7 +132,8 @@ def _run(spec: MapSpec, pose: Pose | None) -> tuple[str, float, float, float]:
     values = dict(spec.values)
     if pose is not None:
         values.update({"initial.x": pose.x, "initial.y": pose.y, "initial.theta": pose.theta})
-    config = loop_config(values, plant=spec.plant, controller=spec.controller)
+    config = loop_config(values, plant=spec.plant, controller=spec.controller,
+                         surface=spec.surface)
     try:
         result = run_closed_loop(_path(spec), config, spec.duration)
     except SimulationError as exc:
@@ -150,7 +153,8 @@ def check_map(spec: MapSpec) -> None:
     for key in ("initial.x", "initial.y", "initial.theta"):
         if key in spec.values:
             raise ValueError(f"{key} is set by the map's grid, not by a fixed key")
-    config = loop_config(dict(spec.values), plant=spec.plant, controller=spec.controller)
+    config = loop_config(dict(spec.values), plant=spec.plant, controller=spec.controller,
+                         surface=spec.surface)
     check_run_cost(config, spec.duration)
     on_path_pose(spec)
 

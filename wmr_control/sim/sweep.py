@@ -26,6 +26,7 @@ import numpy as np
 
 from wmr_control.analysis.metrics import SETTLE_S, tracking_metrics
 from wmr_control.base.spec import ParameterError
+from wmr_control.model.contact import Patch
 from wmr_control.model.sensors import NoiseParams
 from wmr_control.paths.reference import check_path_keys, make_path
 from wmr_control.sim.config import Faults, SimulationError, check_run_cost, loop_config
@@ -55,6 +56,7 @@ class SweepSpec:
     fault_seed: int = 0
     settle: float | None = None  # s: the ``_settled`` metrics start here (``--settle``;
     # None: metrics.SETTLE_S)
+    surface: tuple[Patch, ...] = ()  # the floor's friction patches, the same for every run
 
 
 @dataclass(frozen=True)
@@ -73,7 +75,8 @@ def prepare(spec: SweepSpec, point: Mapping[str, float]) -> Prepared:
     values = {**spec.values, **point}
     noise = {k: v for k, v in values.items() if k.startswith("noise.")}
     sim = {k: v for k, v in values.items() if not k.startswith("noise.")}
-    config = loop_config(sim, plant=spec.plant, controller=spec.controller)
+    config = loop_config(sim, plant=spec.plant, controller=spec.controller,
+                         surface=spec.surface)
     check_path_keys(sim)
     path = make_path(spec.trajectory, {k: v for k, v in sim.items()
                                        if k.startswith(spec.trajectory + ".")})
@@ -91,6 +94,18 @@ def prepare(spec: SweepSpec, point: Mapping[str, float]) -> Prepared:
                         noise=NoiseParams().replace(noise), plant=dict(spec.plant_values),
                         seed=spec.fault_seed)
     return Prepared(config, path, duration, faults)
+
+
+def prepare_all(spec: SweepSpec, pts: Sequence[Mapping[str, float]]) -> list[Prepared]:
+    """Every point validated (:func:`prepare`), in order; ParameterError naming the run."""
+    prepared = []
+    for i, point in enumerate(pts):
+        try:
+            prepared.append(prepare(spec, point))
+        except ParameterError as exc:
+            where = ", ".join(f"{k} = {v:.6g}" for k, v in point.items())
+            raise ParameterError(f"run {i} ({where}): {exc}") from None
+    return prepared
 
 
 def run_point(spec: SweepSpec, point: Mapping[str, float],
@@ -178,20 +193,17 @@ def __getattr__(name: str) -> Any:  # METRIC_COLUMNS, as before, computed when f
 
 def run_sweep(spec: SweepSpec, pts: Sequence[Mapping[str, float]],
               out: IO[str] | None = None, workers: int | None = None, dask: Any = None,
-              progress: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
-    """Run every point (validated first, all of them) and return the rows in run order.
+              progress: Callable[[int], None] | None = None,
+              prepared: Sequence[Prepared] | None = None) -> list[dict[str, Any]]:
+    """Run every point (validated first, all of them: :func:`prepare_all`, unless
+    ``prepared`` holds them) and return the rows in run order.
 
     ``out``: a text file the CSV is written to row by row (flushed), each row as soon as the
     runs before it are done; on Ctrl-C (KeyboardInterrupt, re-raised) every finished row is
     written first. ``workers``: processes (default every core; 1 runs here); ``dask``: a
     scheduler address or ``distributed.Client`` instead of the pool."""
-    prepared = []
-    for i, point in enumerate(pts):
-        try:
-            prepared.append(prepare(spec, point))
-        except ParameterError as exc:
-            where = ", ".join(f"{k} = {v:.6g}" for k, v in point.items())
-            raise ParameterError(f"run {i} ({where}): {exc}") from None
+    if prepared is None:
+        prepared = prepare_all(spec, pts)
     header = ["run", *(pts[0].keys() if pts else ()), "status", *metric_columns()]
     writer = csv.DictWriter(out, header, extrasaction="raise") if out is not None else None
     if writer is not None:
