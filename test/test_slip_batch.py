@@ -267,3 +267,116 @@ def test_convergence_runs_on_the_surface():
                   surface=(parse_patch("friction=0 t=2:3"),))
     assert _run(spec, None)[0] == _run(ice, None)[0] == "ok"
     assert _run(spec, None)[1:] != _run(ice, None)[1:]
+
+
+# Sweeps over the contact -------------------------------------------------------------------
+
+def sweep_rows(tmp_path, *argv: str) -> list[dict]:
+    import io
+
+    from wmr_control.cli.main import main
+    from wmr_control.sim.sweep import read_rows
+
+    out = tmp_path / "rows.csv"
+    assert main(["sweep", *argv, "--csv", str(out), "--quiet"]) == 0
+    return read_rows(io.StringIO(out.read_text()))
+
+
+def test_a_friction_sweep_finds_where_tracking_breaks_down(tmp_path, capsys):
+    """``--grid contact.friction=0.1:0.4:4`` on 20 s of the mixed path, on the pool: one row
+    per value, each the ``wmr simulate`` run of that friction, with the slip metrics. At
+    0.3 and 0.4 the tracking is the rigid robot's (RMS cross-track 0.93 mm, 0.2 J slipped);
+    below 0.25 the turns need more grip than there is: 37 mm at 0.2, 100 mm at 0.1, and
+    hundreds of joules slipped."""
+    import json
+
+    from wmr_control.cli.main import main
+    from wmr_control.sim.sweep import metric_columns
+
+    run = ["--trajectory", "mixed", "--duration", "20", "--set", "contact.model=1"]
+    rows = sweep_rows(tmp_path, *run, "--grid", "contact.friction=0.1:0.4:4", "--workers", "2",
+                      "--metric", "wheel_odom_drift_m")
+    assert [r["contact.friction"] for r in rows] == pytest.approx([0.1, 0.2, 0.3, 0.4])
+    assert all(r["status"] == "ok" for r in rows)
+    assert list(rows[0])[3:] == list(metric_columns(slip=True))
+    xt = [r["cross_track_rms_m"] for r in rows]
+    assert xt[3] == pytest.approx(xt[2], rel=0.02) and xt[2] < 1.5e-3
+    assert xt[0] > 2 * xt[1] > 2 * 10 * xt[2]
+    assert rows[1]["slip_energy_j"] > 100 * rows[2]["slip_energy_j"]
+    assert "best   run 3: wheel_odom_drift_m" in capsys.readouterr().out
+    assert main(["simulate", *run, "--set", "contact.friction=0.2", "--json",
+                 str(tmp_path / "one.json")]) == 0
+    one = json.loads((tmp_path / "one.json").read_text())["metrics"]
+    assert {k: rows[1][k] for k in one} == one
+
+
+def test_a_stiffness_sweep_drifts_the_odometry_as_one_over_the_stiffness(tmp_path):
+    """Other contact keys sweep too: with grip to spare the wheels' traction slip is
+    F_x / C_x, so the odometry's drift and the slip energy on the line fall as 1 / C_x
+    (measured 1.90, 0.92, 0.60, 0.44 mm for C_x / F_z = 10, 20, 30, 40)."""
+    rows = sweep_rows(tmp_path, "--trajectory", "line", "--duration", "6", "--set",
+                      "contact.model=1", "--grid", "contact.longitudinal_stiffness=10:40:4",
+                      "--workers", "1")
+    drift = np.array([r["wheel_odom_drift_m"] for r in rows])
+    energy = np.array([r["slip_energy_j"] for r in rows])
+    stiffness = np.array([10.0, 20.0, 30.0, 40.0])
+    np.testing.assert_allclose(drift * stiffness, drift[0] * 10.0, rtol=0.1)
+    np.testing.assert_allclose(energy * stiffness, energy[0] * 10.0, rtol=0.05)
+
+
+def test_a_sweep_carries_its_surface_to_every_run(tmp_path):
+    """``--surface 'friction=0 t=2:3'`` with ``--grid contact.model=0:1:2``: both rows have
+    the slip columns; the rigid one rolls on (no slip energy, drift 6e-8 m), the slipping
+    one coasts through the fault, its wheels spinning: 0.26 m of drift in 0.8 m."""
+    rows = sweep_rows(tmp_path, "--trajectory", "line", "--duration", "4", "--set",
+                      "initial.ramp=5", "--grid", "contact.model=0:1:2", "--surface",
+                      "friction=0 t=2:3", "--workers", "1")
+    rigid, slipping = rows
+    assert rigid["slip_energy_j"] == 0.0 and rigid["wheel_odom_drift_m"] < 1e-6
+    assert slipping["slip_energy_j"] > 1.0 and slipping["wheel_odom_drift_m"] > 0.2
+    assert slipping["wheel_odom_distance_m"] > 1.25 * slipping["distance_m"]
+    same = sweep_rows(tmp_path, "--trajectory", "line", "--duration", "4", "--set",
+                      "initial.ramp=5", "--set", "contact.model=1", "--grid",
+                      "contact.friction=0.8:0.8:1", "--surface", "friction=0 t=2:3",
+                      "--workers", "2")[0]
+    assert {k: same[k] for k in SLIP_METRICS} == {k: slipping[k] for k in SLIP_METRICS}
+
+
+def test_a_rigid_sweep_keeps_its_columns_and_refuses_slip_metrics(tmp_path, capsys):
+    from wmr_control.cli.main import main
+    from wmr_control.sim.sweep import metric_columns
+
+    rows = sweep_rows(tmp_path, "--trajectory", "line", "--duration", "3", "--grid",
+                      "fbl.k_l=-50:-30:2", "--workers", "1")
+    assert list(rows[0])[3:] == list(metric_columns())
+    assert not set(SLIP_METRICS) & set(rows[0])
+    assert main(["sweep", "--trajectory", "line", "--duration", "3", "--grid",
+                 "fbl.k_l=-50:-30:2", "--metric", "slip_energy_j"]) == 2
+    err = capsys.readouterr().err
+    assert "--metric slip_energy_j: no run's wheels slip" in err and err.count("\n") == 1
+
+
+def test_wheels_that_slip_in_the_plant_only(tmp_path):
+    """``--plant-set contact.model=1``: the plant slips under controllers that keep the rigid
+    model: the rows have the slip metrics."""
+    [row] = sweep_rows(tmp_path, "--trajectory", "mixed", "--duration", "10", "--plant-set",
+                       "contact.model=1", "--plant-set", "contact.friction=0.1", "--grid",
+                       "fbl.k_l=-40:-40:1", "--workers", "1")
+    assert row["slip_energy_j"] > 10.0 and row["wheel_odom_drift_m"] > 0.1
+
+
+def test_a_sweep_row_counts_saturation_at_the_pids_clamp_as_simulate_does(tmp_path):
+    """``pid.voltage_limit`` 20 V on the lemniscate (peaks 28 V): the sweep's share of
+    saturated samples is wmr simulate's (it was counted at the 48 V supply: 0)."""
+    import json
+
+    from wmr_control.cli.main import main
+
+    run = ["--trajectory", "lemniscate", "--duration", "10"]
+    [row] = sweep_rows(tmp_path, *run, "--grid", "pid.voltage_limit=20:20:1", "--workers",
+                       "1")
+    assert main(["simulate", *run, "--set", "pid.voltage_limit=20", "--json",
+                 str(tmp_path / "one.json")]) == 0
+    one = json.loads((tmp_path / "one.json").read_text())["metrics"]
+    assert one["voltage_saturation_share"] > 0
+    assert {k: row[k] for k in one} == one

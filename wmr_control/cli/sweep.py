@@ -24,6 +24,7 @@ from wmr_control.sim.sweep import (
     metric_columns,
     prepare,
     prepare_all,
+    reports_slip_of,
     run_sweep,
 )
 from wmr_control.sim.sweep_spec import SpecError, parse_grid, parse_random, points
@@ -78,7 +79,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if not random:
         refuse_idle(args, ("seed",), "without --random (a grid draws nothing)")
     pts = points(grid, random, args.runs if args.runs is not None else 100, args.seed)
-    if args.metric not in metric_columns():
+    if args.metric not in metric_columns(slip=True):
         raise SpecError(f"--metric {args.metric!r}: not a metric (the CSV's columns after "
                         f"'status', e.g. {DEFAULT_METRIC}, cross_track_max_m, energy_j)")
     spec = _spec(args)
@@ -86,6 +87,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     _check_metric(args.metric, run.duration, "--metric", spec.settle)
     prepared = prepare_all(spec, pts)
     _check_floor(spec, prepared)
+    columns = metric_columns(reports_slip_of(prepared))
+    if args.metric not in columns:
+        raise SpecError(f"--metric {args.metric}: no run's wheels slip (contact.model 0): add "
+                        "--set contact.model=1 (or sweep it), or choose another metric")
     check_outputs(args.csv, args.json, args.plot)
     workers = _workers(args)
     quiet = args.quiet or len(pts) < PROGRESS_FROM_RUNS
@@ -112,7 +117,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         if out is not None and not out.closed:
             out.close()
     varied = list(pts[0])
-    doc = summary(rows, varied, args.metric, metric_columns())
+    doc = summary(rows, varied, args.metric, columns)
     print(format_summary(doc))
     if args.csv:
         print(f"rows written to {args.csv}")

@@ -24,13 +24,13 @@ from typing import IO, Any
 
 import numpy as np
 
-from wmr_control.analysis.metrics import SETTLE_S, tracking_metrics
+from wmr_control.analysis.metrics import SETTLE_S, SLIP_METRICS, tracking_metrics
 from wmr_control.base.spec import ParameterError
 from wmr_control.model.contact import Patch
 from wmr_control.model.sensors import NoiseParams
 from wmr_control.paths.reference import check_path_keys, make_path
 from wmr_control.sim.config import Faults, SimulationError, check_run_cost, loop_config
-from wmr_control.sim.loop import run_closed_loop
+from wmr_control.sim.loop import reports_slip, run_closed_loop, run_metrics
 from wmr_control.sim.pool import dask_client, pool, stop_pool
 
 
@@ -108,29 +108,39 @@ def prepare_all(spec: SweepSpec, pts: Sequence[Mapping[str, float]]) -> list[Pre
     return prepared
 
 
+def reports_slip_of(prepared: Sequence[Prepared]) -> bool:
+    """Whether a sweep's rows hold ``metrics.SLIP_METRICS``: some run's do
+    (``sim.loop.reports_slip``); then every row has them."""
+    return any(reports_slip(p.config, p.faults) for p in prepared)
+
+
 def run_point(spec: SweepSpec, point: Mapping[str, float],
-              run: Prepared | None = None) -> dict[str, Any]:
+              run: Prepared | None = None, slip: bool | None = None) -> dict[str, Any]:
     """One run: ``{"status": "ok", metrics...}``, or ``{"status": "diverged: ..."}`` for a run
     whose state stopped being finite (``sim.config.SimulationError``). ``run``: ``point``
-    already prepared (:func:`run_sweep` validates every point before the first run)."""
+    already prepared (:func:`run_sweep` validates every point before the first run);
+    ``slip``: whether the metrics hold ``metrics.SLIP_METRICS`` (None: where the run's own
+    do, ``sim.loop.reports_slip``)."""
     if run is None:
         run = prepare(spec, point)
     try:
         result = run_closed_loop(run.path, run.config, run.duration, faults=run.faults)
     except SimulationError as exc:
         return {"status": f"diverged: {exc}".split(": no result")[0]}
-    metrics = tracking_metrics(result.series, run.config.robot,
-                               run.config.fbl.wheel_speed_limit,
-                               settle=SETTLE_S if spec.settle is None else spec.settle)
+    if slip is None:
+        slip = reports_slip(run.config, run.faults)
+    metrics = run_metrics(result.series, run.config,
+                          settle=SETTLE_S if spec.settle is None else spec.settle,
+                          slip_energy_j=result.slip_energy_j if slip else None)
     return {"status": "ok", **metrics}
 
 
-Task = tuple[SweepSpec, int, dict[str, float], Prepared | None]
+Task = tuple[SweepSpec, int, dict[str, float], Prepared | None, bool | None]
 
 
 def _task(args: Task) -> tuple[int, dict[str, Any]]:
-    spec, index, point, run = args
-    return index, run_point(spec, point, run)
+    spec, index, point, run, slip = args
+    return index, run_point(spec, point, run, slip)
 
 
 def _results_local(tasks: list[Task], workers: int | None
@@ -179,10 +189,11 @@ def _metric_columns() -> tuple[str, ...]:
 
 
 @functools.cache
-def metric_columns() -> tuple[str, ...]:
+def metric_columns(slip: bool = False) -> tuple[str, ...]:
     """The metric columns of a row, in order (computed once, when first asked: a metrics pass
-    loads its compiled blocks, which a command that runs nothing need not pay)."""
-    return _metric_columns()
+    loads its compiled blocks, which a command that runs nothing need not pay); ``slip``:
+    with ``metrics.SLIP_METRICS`` after them (:func:`reports_slip_of`)."""
+    return _metric_columns() + (SLIP_METRICS if slip else ())
 
 
 def __getattr__(name: str) -> Any:  # METRIC_COLUMNS, as before, computed when first read
@@ -204,14 +215,15 @@ def run_sweep(spec: SweepSpec, pts: Sequence[Mapping[str, float]],
     scheduler address or ``distributed.Client`` instead of the pool."""
     if prepared is None:
         prepared = prepare_all(spec, pts)
-    header = ["run", *(pts[0].keys() if pts else ()), "status", *metric_columns()]
+    slip = reports_slip_of(prepared)
+    header = ["run", *(pts[0].keys() if pts else ()), "status", *metric_columns(slip)]
     writer = csv.DictWriter(out, header, extrasaction="raise") if out is not None else None
     if writer is not None:
         writer.writeheader()
         out.flush()  # type: ignore[union-attr]
     # the validated runs go to the runs as they are (to a worker pickled: 0.3 ms a round trip
     # where preparing again took 1.25 ms)
-    tasks = [(spec, i, dict(p), prepared[i]) for i, p in enumerate(pts)]
+    tasks = [(spec, i, dict(p), prepared[i], slip) for i, p in enumerate(pts)]
     done: dict[int, dict[str, Any]] = {}
     rows: list[dict[str, Any]] = []
 
