@@ -380,3 +380,63 @@ def test_a_sweep_row_counts_saturation_at_the_pids_clamp_as_simulate_does(tmp_pa
     one = json.loads((tmp_path / "one.json").read_text())["metrics"]
     assert one["voltage_saturation_share"] > 0
     assert {k: row[k] for k in one} == one
+
+
+# The outer loop on the wheel odometry: --feedback wheel_odom ---------------------------------
+
+def test_on_rigid_wheels_the_wheel_odometry_is_as_good_as_the_truth():
+    """Rigid wheels: the odometry is the plant's pose (to 1e-7 m), so the run on it is the
+    run on the truth (measured: 2e-8 m apart over 20 s of the mixed path), step by step
+    instead of compiled; it reports the odometry's drift, and no slip energy."""
+    truth = loop_config({})
+    odom = loop_config({}, feedback="wheel_odom")
+    a = run_closed_loop(make_path("mixed"), truth, 20.0)
+    b = run_closed_loop(make_path("mixed"), odom, 20.0)
+    for c in ("x", "y", "theta", "e_l"):
+        np.testing.assert_allclose(b.series[c], a.series[c], rtol=0, atol=1e-6, err_msg=c)
+    assert reports_slip(odom) and not reports_slip(truth)
+    m = run_metrics(b.series, odom, slip_energy_j=b.slip_energy_j)
+    assert m["slip_energy_j"] == 0.0 and m["wheel_odom_drift_max_m"] < 1e-6
+
+
+def test_on_wheel_odometry_the_controller_is_content_while_the_robot_falls_behind():
+    """On the line at friction 0.03 the wheels spin: on the truth the law sees the robot
+    fall 0.38 m behind (max e_l) and catches up; on the wheel odometry it sees |e_l| below
+    1 mm all along (the odometry runs with the carrot) while the robot, recorded as it truly
+    is, ends the odometry's drift behind it: 0.38 m behind the carrot's rho, for 0.39 m of
+    drift."""
+    values = {"contact.friction": 0.03}
+    _, _, on_truth = slip_run(values)
+    config, result, on_odom = slip_run(values, feedback="wheel_odom")
+    s = result.series
+    assert on_truth["e_l_max_m"] > 0.3 and on_odom["e_l_max_m"] < 1e-3
+    gap = math.hypot(s["x"][-1] - s["x_ref"][-1], s["y"][-1] - s["y_ref"][-1])
+    behind = gap - config.fbl.rho  # the truth's own e_l
+    assert behind > 0.3
+    assert behind == pytest.approx(on_odom["wheel_odom_drift_m"], rel=0.05)
+    assert on_odom["wheel_odom_distance_m"] > on_odom["distance_m"] + 0.3
+
+
+def test_simulate_and_sweep_take_feedback(tmp_path, capsys):
+    import json
+
+    from wmr_control.cli.main import main
+
+    run = ["--trajectory", "line", "--duration", "4", "--set", "contact.model=1", "--set",
+           "contact.friction=0.05", "--feedback", "wheel_odom"]
+    assert main(["simulate", *run, "--json", str(tmp_path / "one.json")]) == 0
+    assert "(dynamic plant, fbl on wheel_odom)" in capsys.readouterr().out
+    doc = json.loads((tmp_path / "one.json").read_text())
+    assert doc["run"]["feedback"] == "wheel_odom"
+    [row] = sweep_rows(tmp_path, *run, "--grid", "contact.friction=0.05:0.05:1", "--workers",
+                       "2")
+    assert {k: row[k] for k in doc["metrics"]} == doc["metrics"]
+    rigid = sweep_rows(tmp_path, "--trajectory", "line", "--duration", "3", "--feedback",
+                       "wheel_odom", "--grid", "fbl.k_l=-40:-40:1", "--workers", "1")[0]
+    assert rigid["wheel_odom_drift_m"] < 1e-6  # the odometry's metrics come with it
+    assert main(["simulate", "--open-loop", "5,5", "--duration", "1", "--feedback",
+                 "wheel_odom"]) == 2
+    assert "--feedback would do nothing with --open-loop" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "--trajectory", "line", "--feedback", "gps"])
+    assert exc.value.code == 2 and "invalid choice: 'gps'" in capsys.readouterr().err

@@ -81,7 +81,8 @@ def cmd_convergence(args: argparse.Namespace) -> int:
             try:
                 specs.append((trajectory, variant, MapSpec(
                     trajectory, {**values, **VARIANTS[variant]}, headings, offsets, alongs,
-                    args.duration, args.window, args.controller, surface=patches)))
+                    args.duration, args.window, args.controller, surface=patches,
+                    feedback=args.feedback)))
             except ValueError as exc:
                 raise ParameterError(str(exc)) from None
     for _, _, spec in specs:  # every key and the run's cost first: one line, no run started

@@ -16,7 +16,7 @@ from wmr_control.cli.args import OneLineParser, outputs, seed
 from wmr_control.cli.paper import add_command as add_paper
 from wmr_control.control import CONTROLLER_NAMES
 from wmr_control.paths import PATH_NAMES
-from wmr_control.sim import FBL_VARIANTS
+from wmr_control.sim import FBL_VARIANTS, FEEDBACKS
 from wmr_control.storage.live_view import DEFAULT_PORT
 
 DEFAULT_METRIC = "cross_track_rms_settled_m"  # one of sim.sweep.metric_columns() (tested)
@@ -117,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", choices=list(CONTROLLER_NAMES), default="fbl",
                    help="outer loop: the paper's fbl (default) or a baseline")
     p.add_argument("--open-loop", metavar="U_R,U_L", help="constant voltages, no controller")
-    floor_options(p)
+    contact_options(p)
     outputs(p, "write one row per control step")
     p.add_argument("--quiet", action="store_true", help="no progress on long runs")
     common(p)
@@ -130,14 +130,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def floor_options(p: argparse.ArgumentParser) -> None:
-    """The floor of a batch run (wheels that slip)."""
+def contact_options(p: argparse.ArgumentParser) -> None:
+    """The floor of a batch run (wheels that slip) and what its outer loop sees."""
     p.add_argument("--surface", action="append", default=[], metavar="PATCH",
                    help="a patch of the floor with its own friction, for wheels that slip "
                    "(--set contact.model=1; repeatable, the last that holds a wheel wins): "
                    "'friction=MU [x=X0:X1] [y=Y0:Y1] [t=T0:T1]' in odom metres and seconds of "
                    "run (an end left out is open), e.g. 'friction=0.2 x=1:2 y=-1:1'; without x "
                    "and y the whole floor: 'friction=0 t=2:3' is a timed fault")
+    p.add_argument("--feedback", choices=list(FEEDBACKS), default="truth",
+                   help="the pose the outer loop sees: truth (the plant's, default) or "
+                   "wheel_odom (the wheel angles dead-reckoned, as diff_drive's wheel_odom: "
+                   "it drifts where the wheels slip); the run's x, y, theta stay the truth")
 
 
 def _run_options(p: argparse.ArgumentParser, common: Callable[[argparse.ArgumentParser], None]
@@ -156,7 +160,7 @@ def _run_options(p: argparse.ArgumentParser, common: Callable[[argparse.Argument
                    help="fault: a robot key of the plant only (the controllers keep the "
                    "nominal model)")
     p.add_argument("--fault-seed", type=seed, default=0, help="seed of the lost messages")
-    floor_options(p)
+    contact_options(p)
     common(p)
 
 
@@ -228,6 +232,6 @@ def add_convergence_command(sub: Any, common: Callable[[argparse.ArgumentParser]
     p.add_argument("--json", metavar="FILE", help="the summary of every map")
     p.add_argument("--plot", metavar="FILE", help="the maps as one figure (PNG)")
     p.add_argument("--quiet", action="store_true", help="no start line")
-    floor_options(p)
+    contact_options(p)
     common(p)
     p.set_defaults(func=lazy("convergence", "cmd_convergence"))

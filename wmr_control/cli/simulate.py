@@ -67,7 +67,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     values = {**file_values(args.params_file), **assignments(args.set)}
     patches = surface(args.surface)
     config = config_from_args(args, values, plant=args.plant, controller=args.controller,
-                              surface=patches)
+                              surface=patches, feedback=args.feedback)
     refuse_idle_surface(patches, plant_slips(config))
     check_outputs(args.csv, args.json, args.plot)
     if args.open_loop is not None:
@@ -102,7 +102,7 @@ def run_parameters(config: LoopConfig) -> dict[str, float]:
 
 
 def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
-    refuse_idle(args, ("trajectory", "controller", "plot"),
+    refuse_idle(args, ("trajectory", "controller", "plot", "feedback"),
                 "with --open-loop (it runs the plant alone: no path, no controller, no figure)")
     if args.duration is None:
         raise CliError("--open-loop needs a positive --duration")
@@ -136,6 +136,8 @@ def report(args: argparse.Namespace, config: LoopConfig, result: RunResult,
             metrics: dict[str, float], duration: float, run: dict[str, Any]) -> None:
     rtf = duration / result.wall_time if result.wall_time > 0 else float("inf")
     where = run.get("mode", f"{config.plant} plant") + f", {config.controller}"
+    if config.feedback != "truth":
+        where += f" on {config.feedback}"
     print(f"{run.get('trajectory', '')} ({where}): {duration:g} s simulated in "
           f"{result.wall_time:.2f} s wall ({rtf:.3g}x real time)")
     print(format_metrics(metrics))
@@ -143,7 +145,8 @@ def report(args: argparse.Namespace, config: LoopConfig, result: RunResult,
         write_output(args.csv, csv_bytes(result.series))
         print(f"time series written to {args.csv}")
     if args.json:
-        doc = {"run": {**run, "plant": config.plant, "duration_s": duration,
+        seen = {} if config.feedback == "truth" else {"feedback": config.feedback}
+        doc = {"run": {**run, "plant": config.plant, **seen, "duration_s": duration,
                        "wall_time_s": result.wall_time, "plant_energy_j": result.energy_j},
                "metrics": metrics}
         write_output(args.json, json_bytes(doc))

@@ -42,6 +42,7 @@ from wmr_control.paths.clock import (
     time_ahead,
 )
 from wmr_control.paths.reference import MAX_EXTENT, PATHS, Path
+from wmr_control.sim import FEEDBACKS
 
 
 @dataclass(frozen=True)
@@ -119,10 +120,16 @@ class LoopConfig:
     corner: CornerParams = field(default_factory=CornerParams)
     #: the floor's friction patches (``model.contact``; only wheels that slip feel them)
     surface: tuple[Patch, ...] = ()
+    #: what the outer loop sees (``sim.FEEDBACKS``): the plant's pose, or ``wheel_odom``, the
+    #: dead reckoning of its wheel angles (the recorded x, y, theta stay the plant's)
+    feedback: str = "truth"
 
     def __post_init__(self) -> None:
         if self.plant not in ("dynamic", "kinematic"):
             raise ParameterError(f"plant must be 'dynamic' or 'kinematic', got {self.plant!r}")
+        if self.feedback not in FEEDBACKS:
+            raise ParameterError(f"feedback must be one of {', '.join(FEEDBACKS)}, got "
+                                 f"{self.feedback!r}")
         if self.controller not in CONTROLLERS:
             raise ParameterError(f"controller must be one of {', '.join(CONTROLLERS)}, "
                                  f"got {self.controller!r}")
@@ -217,16 +224,16 @@ CONTROLLER_GROUPS: dict[str, type[ParamGroup]] = {
 
 def loop_config(values: Mapping[str, Any], plant: str = "dynamic",
                 robot: RobotParams | None = None, controller: str = "fbl",
-                surface: tuple[Patch, ...] = ()) -> LoopConfig:
+                surface: tuple[Patch, ...] = (), feedback: str = "truth") -> LoopConfig:
     """A validated :class:`LoopConfig` from dotted keys (robot, ``fbl.``, ``pid.``, ``sim.``,
     ``initial.``); path keys (``lemniscate.size``) are left to ``paths.reference.make_path``;
-    ``surface``: the floor's friction patches."""
+    ``surface``: the floor's friction patches; ``feedback``: what the outer loop sees."""
     groups = split_groups(values, (*RobotParams.GROUPS, *CONTROLLER_GROUPS), ignored=PATHS)
     robot_values = {k: v for g in RobotParams.GROUPS for k, v in groups[g].items()}
     return LoopConfig(
         robot=(robot or RobotParams()).replace(robot_values),
         **{g: cls().replace(groups[g]) for g, cls in CONTROLLER_GROUPS.items()},
-        plant=plant, controller=controller, surface=tuple(surface),
+        plant=plant, controller=controller, surface=tuple(surface), feedback=feedback,
     )
 
 

@@ -62,6 +62,7 @@ class MapSpec:
     controller: str = "fbl"
     plant: str = "dynamic"
     surface: tuple[Patch, ...] = ()  # the floor's friction patches (wheels that slip)
+    feedback: str = "truth"  # what the outer loop sees (``sim.FEEDBACKS``)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration) and math.isfinite(self.window)
@@ -133,7 +134,7 @@ def _run(spec: MapSpec, pose: Pose | None) -> tuple[str, float, float, float]:
     if pose is not None:
         values.update({"initial.x": pose.x, "initial.y": pose.y, "initial.theta": pose.theta})
     config = loop_config(values, plant=spec.plant, controller=spec.controller,
-                         surface=spec.surface)
+                         surface=spec.surface, feedback=spec.feedback)
     try:
         result = run_closed_loop(_path(spec), config, spec.duration)
     except SimulationError as exc:
@@ -154,7 +155,7 @@ def check_map(spec: MapSpec) -> None:
         if key in spec.values:
             raise ValueError(f"{key} is set by the map's grid, not by a fixed key")
     config = loop_config(dict(spec.values), plant=spec.plant, controller=spec.controller,
-                         surface=spec.surface)
+                         surface=spec.surface, feedback=spec.feedback)
     check_run_cost(config, spec.duration)
     on_path_pose(spec)
 

@@ -37,6 +37,7 @@ from wmr_control.control.outer_laws import (
     outer_law,
 )
 from wmr_control.control.pid import WheelSpeedPid, pid_step
+from wmr_control.model.odometry import WheelOdometry
 from wmr_control.model.plant import (
     P_GEAR,
     S_I_L,
@@ -112,7 +113,15 @@ class ClosedLoop:
         if self.faults.plant:
             plant_config = dataclasses.replace(config, robot=robot.replace(self.faults.plant))
         self._plant_config = plant_config
-        self.plant = make_plant(plant_config, config.initial.resolve(path), as_printed)
+        start = config.initial.resolve(path)
+        self.plant = make_plant(plant_config, start, as_printed)
+        c = robot.chassis
+        #: what the outer loop sees where ``config.feedback`` is ``wheel_odom``: the plant's
+        #: wheel angles dead-reckoned from the start with the controllers' robot (as diff_drive
+        #: does for ``wheel_odom``); None: the plant's pose
+        self.odometry = (WheelOdometry(c.wheel_radius, c.track_width,
+                                       Pose(start.x, start.y, start.theta))
+                         if config.feedback == "wheel_odom" else None)
         self.pid = WheelSpeedPid(config.pid, config.pid.output_limit(robot.motor.supply_voltage))
         self.fbl_every = ratio(config.fbl.period, config.pid.period, "1 / fbl.rate", "pid.period")
         #: path time of the carrot at t = 0: ``initial.lead`` ahead of the start (the carrot node's
@@ -136,18 +145,25 @@ class ClosedLoop:
         self.held_wheel = ""
         noise = self.faults.noise
         #: whether :func:`run_closed_loop` runs this loop compiled (:func:`fbl_dynamic_loop`):
-        #: the FBL law on the dynamic plant without sensor noise, lost messages or latency
+        #: the FBL law on the dynamic plant on its own pose, without sensor noise, lost
+        #: messages or latency
         self.compiled = (config.controller == "fbl" and isinstance(self.plant, DynamicPlant)
+                         and self.odometry is None
                          and not self.faults.drop_share and not self.faults.latency and not (
                              noise.position_std or noise.heading_std or noise.wheel_speed_std))
 
     def _measure(self) -> tuple[Pose, float, float]:
-        """What the controllers see: the state with sensor noise, ``faults.latency`` periods
-        late, or the last sample seen if this one is lost."""
+        """What the controllers see: the state (its pose, or the wheel odometry's, which
+        integrates every sample) with sensor noise, ``faults.latency`` periods late, or the
+        last sample seen if this one is lost."""
         f = self.faults
+        p = self.plant.state.pose
+        if self.odometry is not None:
+            s = self.plant.state
+            self.odometry.update(round(self.t * 1e9), s.wheel_angle_r, s.wheel_angle_l)
+            p = self.odometry.pose
         if self._seen is not None and f.drop_share and self._rng.random() < f.drop_share:
             return self._seen
-        p = self.plant.state.pose
         w_r, w_l = self.plant.wheel_speeds
         if f.noise.position_std or f.noise.heading_std or f.noise.wheel_speed_std:
             p = Pose(*self._noise.pose(p.x, p.y, p.theta))
@@ -200,8 +216,11 @@ class ClosedLoop:
 
     def place(self, pose: Pose) -> None:
         """The robot put down at ``pose``, at rest (RViz's 2D Pose Estimate, sim_plant's
-        ``initialpose`` and ``~/reset``): the controllers carry on."""
+        ``initialpose`` and ``~/reset``): the controllers carry on, the wheel odometry too,
+        from where it was (it does not know: re-anchored at the new wheel angles)."""
         self.plant = make_plant(self._plant_config, pose, self.as_printed)
+        if self.odometry is not None:
+            self.odometry.reset(self.odometry.pose)
 
 
 def _diverged(t: float, why: str = "") -> SimulationError:
@@ -423,9 +442,10 @@ def plant_slips(config: LoopConfig, faults: Faults | None = None) -> bool:
 
 
 def reports_slip(config: LoopConfig, faults: Faults | None = None) -> bool:
-    """Whether a run's metrics hold ``metrics.SLIP_METRICS``: its wheels slip (rigid runs keep
-    their metrics as they were)."""
-    return plant_slips(config, faults)
+    """Whether a run's metrics hold ``metrics.SLIP_METRICS``: its wheels slip, or its outer
+    loop sees the wheel odometry (rigid runs on their own pose keep their metrics as they
+    were)."""
+    return plant_slips(config, faults) or config.feedback == "wheel_odom"
 
 
 def run_metrics(series: Mapping[str, np.ndarray], config: LoopConfig,

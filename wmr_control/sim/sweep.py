@@ -57,6 +57,7 @@ class SweepSpec:
     settle: float | None = None  # s: the ``_settled`` metrics start here (``--settle``;
     # None: metrics.SETTLE_S)
     surface: tuple[Patch, ...] = ()  # the floor's friction patches, the same for every run
+    feedback: str = "truth"  # what the outer loop sees (``sim.FEEDBACKS``)
 
 
 @dataclass(frozen=True)
@@ -76,7 +77,7 @@ def prepare(spec: SweepSpec, point: Mapping[str, float]) -> Prepared:
     noise = {k: v for k, v in values.items() if k.startswith("noise.")}
     sim = {k: v for k, v in values.items() if not k.startswith("noise.")}
     config = loop_config(sim, plant=spec.plant, controller=spec.controller,
-                         surface=spec.surface)
+                         surface=spec.surface, feedback=spec.feedback)
     check_path_keys(sim)
     path = make_path(spec.trajectory, {k: v for k, v in sim.items()
                                        if k.startswith(spec.trajectory + ".")})
