@@ -9,7 +9,8 @@ the state at ``t`` and their output is held over ``[t, t + T)``.
 loop :func:`fbl_dynamic_loop`, which calls the blocks' own compiled functions (``fbl_kernel``,
 ``pid_step``, ``plant_advance``; the carrot, open loop, from ``carrots_at`` for all steps at
 once); everything else (the other outer loops, the kinematic plant, sensor noise, lost
-messages) loops over :meth:`ClosedLoop.step`, which calls the same functions one at a time.
+messages, the outer loop on the wheel odometry) loops over :meth:`ClosedLoop.step`, which calls
+the same functions one at a time.
 """
 
 from __future__ import annotations
