@@ -9,7 +9,15 @@ import sys
 from typing import Any
 
 from wmr_control.analysis.metrics import format_metrics
-from wmr_control.cli.args import CliError, assignments, file_values, refuse_idle, voltages
+from wmr_control.cli.args import (
+    CliError,
+    assignments,
+    file_values,
+    refuse_idle,
+    refuse_idle_surface,
+    surface,
+    voltages,
+)
 from wmr_control.cli.outputs import (
     check_outputs,
     csv_bytes,
@@ -20,7 +28,14 @@ from wmr_control.cli.outputs import (
 from wmr_control.cli.progress import Progress
 from wmr_control.paths.reference import Path, check_path_keys, make_path
 from wmr_control.sim.config import LoopConfig, check_run_cost, loop_config
-from wmr_control.sim.loop import RunResult, run_closed_loop, run_metrics, run_open_loop
+from wmr_control.sim.loop import (
+    RunResult,
+    plant_slips,
+    reports_slip,
+    run_closed_loop,
+    run_metrics,
+    run_open_loop,
+)
 
 PROGRESS_FROM_S = 60.0  # simulated seconds from which a run reports progress
 
@@ -50,7 +65,10 @@ def checked_duration(config: LoopConfig, duration: float, given: float | None,
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     values = {**file_values(args.params_file), **assignments(args.set)}
-    config = config_from_args(args, values, plant=args.plant, controller=args.controller)
+    patches = surface(args.surface)
+    config = config_from_args(args, values, plant=args.plant, controller=args.controller,
+                              surface=patches, feedback=args.feedback)
+    refuse_idle_surface(patches, plant_slips(config))
     check_outputs(args.csv, args.json, args.plot)
     if args.open_loop is not None:
         return _open_loop(args, config)
@@ -65,7 +83,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     with Progress(duration, "s", f"simulate {args.trajectory}", quiet=quiet) as bar:
         result = run_closed_loop(path, config, duration, None if quiet else bar.fraction)
     polyline = path.polyline(duration)
-    metrics = run_metrics(result.series, config)
+    metrics = run_metrics(result.series, config, slip_energy_j=(
+        result.slip_energy_j if reports_slip(config) else None))
     report(args, config, result, metrics, duration,
             {"trajectory": args.trajectory, "controller": config.controller})
     if args.plot:
@@ -83,7 +102,7 @@ def run_parameters(config: LoopConfig) -> dict[str, float]:
 
 
 def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
-    refuse_idle(args, ("trajectory", "controller", "plot"),
+    refuse_idle(args, ("trajectory", "controller", "plot", "feedback"),
                 "with --open-loop (it runs the plant alone: no path, no controller, no figure)")
     if args.duration is None:
         raise CliError("--open-loop needs a positive --duration")
@@ -100,12 +119,16 @@ def _open_loop(args: argparse.Namespace, config: LoopConfig) -> int:
     print(f"final pose  x = {s['x'][-1]:.6g} m, y = {s['y'][-1]:.6g} m, "
           f"theta = {s['theta'][-1]:.6g} rad")
     print(f"energy_j  {result.energy_j:.6g}")
+    slip = {"slip_energy_j": result.slip_energy_j} if plant_slips(config) else {}
+    if slip:
+        print(f"slip_energy_j  {result.slip_energy_j:.6g}")
     if args.csv:
         write_output(args.csv, csv_bytes(s))
     if args.json:
         write_output(args.json, json_bytes({"run": {"open_loop": [u_r, u_l],
                                                      "duration_s": args.duration,
-                                                     "plant_energy_j": result.energy_j}}))
+                                                     "plant_energy_j": result.energy_j,
+                                                     **slip}}))
     return 0
 
 
@@ -113,6 +136,8 @@ def report(args: argparse.Namespace, config: LoopConfig, result: RunResult,
             metrics: dict[str, float], duration: float, run: dict[str, Any]) -> None:
     rtf = duration / result.wall_time if result.wall_time > 0 else float("inf")
     where = run.get("mode", f"{config.plant} plant") + f", {config.controller}"
+    if config.feedback != "truth":
+        where += f" on {config.feedback}"
     print(f"{run.get('trajectory', '')} ({where}): {duration:g} s simulated in "
           f"{result.wall_time:.2f} s wall ({rtf:.3g}x real time)")
     print(format_metrics(metrics))
@@ -120,7 +145,8 @@ def report(args: argparse.Namespace, config: LoopConfig, result: RunResult,
         write_output(args.csv, csv_bytes(result.series))
         print(f"time series written to {args.csv}")
     if args.json:
-        doc = {"run": {**run, "plant": config.plant, "duration_s": duration,
+        seen = {} if config.feedback == "truth" else {"feedback": config.feedback}
+        doc = {"run": {**run, "plant": config.plant, **seen, "duration_s": duration,
                        "wall_time_s": result.wall_time, "plant_energy_j": result.energy_j},
                "metrics": metrics}
         write_output(args.json, json_bytes(doc))

@@ -9,7 +9,8 @@ the state at ``t`` and their output is held over ``[t, t + T)``.
 loop :func:`fbl_dynamic_loop`, which calls the blocks' own compiled functions (``fbl_kernel``,
 ``pid_step``, ``plant_advance``; the carrot, open loop, from ``carrots_at`` for all steps at
 once); everything else (the other outer loops, the kinematic plant, sensor noise, lost
-messages) loops over :meth:`ClosedLoop.step`, which calls the same functions one at a time.
+messages, the outer loop on the wheel odometry) loops over :meth:`ClosedLoop.step`, which calls
+the same functions one at a time.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from wmr_control.analysis.metrics import tracking_metrics
+from wmr_control.analysis import SETTLE_S
+from wmr_control.analysis.metrics import odometry_metrics, tracking_metrics
 from wmr_control.analysis.series import COLUMNS
 from wmr_control.base.as_printed import AsPrinted
 from wmr_control.base.jit import ensure_loaded, kernel, load_blocks
@@ -36,6 +38,7 @@ from wmr_control.control.outer_laws import (
     outer_law,
 )
 from wmr_control.control.pid import WheelSpeedPid, pid_step
+from wmr_control.model.odometry import WheelOdometry
 from wmr_control.model.plant import (
     P_GEAR,
     S_I_L,
@@ -111,7 +114,15 @@ class ClosedLoop:
         if self.faults.plant:
             plant_config = dataclasses.replace(config, robot=robot.replace(self.faults.plant))
         self._plant_config = plant_config
-        self.plant = make_plant(plant_config, config.initial.resolve(path), as_printed)
+        start = config.initial.resolve(path)
+        self.plant = make_plant(plant_config, start, as_printed)
+        c = robot.chassis
+        #: what the outer loop sees where ``config.feedback`` is ``wheel_odom``: the plant's
+        #: wheel angles dead-reckoned from the start with the controllers' robot (as diff_drive
+        #: does for ``wheel_odom``); None: the plant's pose
+        self.odometry = (WheelOdometry(c.wheel_radius, c.track_width,
+                                       Pose(start.x, start.y, start.theta))
+                         if config.feedback == "wheel_odom" else None)
         self.pid = WheelSpeedPid(config.pid, config.pid.output_limit(robot.motor.supply_voltage))
         self.fbl_every = ratio(config.fbl.period, config.pid.period, "1 / fbl.rate", "pid.period")
         #: path time of the carrot at t = 0: ``initial.lead`` ahead of the start (the carrot node's
@@ -135,18 +146,25 @@ class ClosedLoop:
         self.held_wheel = ""
         noise = self.faults.noise
         #: whether :func:`run_closed_loop` runs this loop compiled (:func:`fbl_dynamic_loop`):
-        #: the FBL law on the dynamic plant without sensor noise, lost messages or latency
+        #: the FBL law on the dynamic plant on its own pose, without sensor noise, lost
+        #: messages or latency
         self.compiled = (config.controller == "fbl" and isinstance(self.plant, DynamicPlant)
+                         and self.odometry is None
                          and not self.faults.drop_share and not self.faults.latency and not (
                              noise.position_std or noise.heading_std or noise.wheel_speed_std))
 
     def _measure(self) -> tuple[Pose, float, float]:
-        """What the controllers see: the state with sensor noise, ``faults.latency`` periods
-        late, or the last sample seen if this one is lost."""
+        """What the controllers see: the state (its pose, or the wheel odometry's, which
+        integrates every sample) with sensor noise, ``faults.latency`` periods late, or the
+        last sample seen if this one is lost."""
         f = self.faults
+        p = self.plant.state.pose
+        if self.odometry is not None:
+            s = self.plant.state
+            self.odometry.update(round(self.t * 1e9), s.wheel_angle_r, s.wheel_angle_l)
+            p = self.odometry.pose
         if self._seen is not None and f.drop_share and self._rng.random() < f.drop_share:
             return self._seen
-        p = self.plant.state.pose
         w_r, w_l = self.plant.wheel_speeds
         if f.noise.position_std or f.noise.heading_std or f.noise.wheel_speed_std:
             p = Pose(*self._noise.pose(p.x, p.y, p.theta))
@@ -199,8 +217,11 @@ class ClosedLoop:
 
     def place(self, pose: Pose) -> None:
         """The robot put down at ``pose``, at rest (RViz's 2D Pose Estimate, sim_plant's
-        ``initialpose`` and ``~/reset``): the controllers carry on."""
+        ``initialpose`` and ``~/reset``): the controllers carry on, the wheel odometry too,
+        from where it was (it does not know: re-anchored at the new wheel angles)."""
         self.plant = make_plant(self._plant_config, pose, self.as_printed)
+        if self.odometry is not None:
+            self.odometry.reset(self.odometry.pose)
 
 
 def _diverged(t: float, why: str = "") -> SimulationError:
@@ -217,11 +238,13 @@ def _state_finite(plant: DynamicPlant | KinematicPlant) -> bool:
 
 @dataclass
 class RunResult:
-    """A finished run: the time series (``COLUMNS``) and the plant's own energy count."""
+    """A finished run: the time series (``COLUMNS``), the plant's own energy count and the
+    energy its wheels dissipated sliding on the floor (0 where they do not slip)."""
 
     series: dict[str, np.ndarray]
     energy_j: float
     wall_time: float
+    slip_energy_j: float = 0.0
 
 
 def run_closed_loop(path: Path, config: LoopConfig, duration: float,
@@ -247,7 +270,7 @@ def run_closed_loop(path: Path, config: LoopConfig, duration: float,
     if loop.compiled:
         _run_compiled(loop, data, every, progress)
         wall = time.perf_counter() - start
-        return RunResult(_columns(data), loop.plant.energy, wall)
+        return RunResult(_columns(data), loop.plant.energy, wall, loop.plant.state.slip_energy)
     for k in range(steps):
         try:
             row = loop.step()
@@ -259,7 +282,7 @@ def run_closed_loop(path: Path, config: LoopConfig, duration: float,
         if progress is not None and k % every == every - 1:
             progress((k + 1) / steps)
     wall = time.perf_counter() - start
-    return RunResult(_columns(data), loop.plant.energy, wall)
+    return RunResult(_columns(data), loop.plant.energy, wall, loop.plant.state.slip_energy)
 
 
 def _columns(data: np.ndarray) -> dict[str, np.ndarray]:
@@ -392,7 +415,7 @@ def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float, *
     if as_printed & LAW_PRINTED:
         raise ParameterError(f"{as_printed!r}: an open-loop run has no law")
     plant = DynamicPlant(config.robot, config.sim.physics_dt, config.initial.resolve_origin(),
-                         as_printed)
+                         as_printed, config.surface)
     period = config.pid.period
     steps = int(round(duration / period)) + 1
     data = np.empty((steps, len(COLUMNS)))
@@ -407,14 +430,36 @@ def run_open_loop(config: LoopConfig, u_r: float, u_l: float, duration: float, *
         data[k] = (k * period, s.pose.x, s.pose.y, s.pose.theta, nan, nan, nan, nan, nan, nan,
                    nan, nan, w_r, w_l, u_r, u_l, s.current_r, s.current_l, 0.0, 0.0)
         plant.advance(u_r, u_l, period)
-    return RunResult(_columns(data), plant.energy,
-                     time.perf_counter() - start)
+    return RunResult(_columns(data), plant.energy, time.perf_counter() - start,
+                     plant.state.slip_energy)
+
+
+def plant_slips(config: LoopConfig, faults: Faults | None = None) -> bool:
+    """Whether the run's plant has wheels that slip (``contact.model`` 1 on the dynamic plant,
+    the plant's own keys of ``faults`` included)."""
+    robot = config.robot.replace(faults.plant) if faults is not None and faults.plant else (
+        config.robot)
+    return config.plant == "dynamic" and robot.contact.slips
+
+
+def reports_slip(config: LoopConfig, faults: Faults | None = None) -> bool:
+    """Whether a run's metrics hold ``metrics.SLIP_METRICS``: its wheels slip, or its outer
+    loop sees the wheel odometry (rigid runs on their own pose keep their metrics as they
+    were)."""
+    return plant_slips(config, faults) or config.feedback == "wheel_odom"
 
 
 def run_metrics(series: Mapping[str, np.ndarray], config: LoopConfig,
-                polyline: np.ndarray | None = None) -> dict[str, float]:
+                polyline: np.ndarray | None = None, *, settle: float = SETTLE_S,
+                slip_energy_j: float | None = None) -> dict[str, float]:
     """``metrics.tracking_metrics`` with the run's own limits: the wheel-speed limit and the
-    PID's voltage clamp (``pid.voltage_limit``, never above the supply)."""
-    return tracking_metrics(series, config.robot, config.fbl.wheel_speed_limit, polyline,
-                            voltage_limit=config.pid.output_limit(
-                                config.robot.motor.supply_voltage))
+    PID's voltage clamp (``pid.voltage_limit``, never above the supply); with
+    ``slip_energy_j`` (``RunResult.slip_energy_j``, where :func:`reports_slip`) also that and
+    the wheel odometry's drift (``metrics.odometry_metrics``, with the controllers' robot)."""
+    metrics = tracking_metrics(series, config.robot, config.fbl.wheel_speed_limit, polyline,
+                               voltage_limit=config.pid.output_limit(
+                                   config.robot.motor.supply_voltage), settle=settle)
+    if slip_energy_j is not None:
+        metrics.update(slip_energy_j=float(slip_energy_j),
+                       **odometry_metrics(series, config.robot))
+    return metrics

@@ -24,12 +24,13 @@ from typing import IO, Any
 
 import numpy as np
 
-from wmr_control.analysis.metrics import SETTLE_S, tracking_metrics
+from wmr_control.analysis.metrics import SETTLE_S, SLIP_METRICS, tracking_metrics
 from wmr_control.base.spec import ParameterError
+from wmr_control.model.contact import Patch
 from wmr_control.model.sensors import NoiseParams
 from wmr_control.paths.reference import check_path_keys, make_path
 from wmr_control.sim.config import Faults, SimulationError, check_run_cost, loop_config
-from wmr_control.sim.loop import run_closed_loop
+from wmr_control.sim.loop import reports_slip, run_closed_loop, run_metrics
 from wmr_control.sim.pool import dask_client, pool, stop_pool
 
 
@@ -55,6 +56,8 @@ class SweepSpec:
     fault_seed: int = 0
     settle: float | None = None  # s: the ``_settled`` metrics start here (``--settle``;
     # None: metrics.SETTLE_S)
+    surface: tuple[Patch, ...] = ()  # the floor's friction patches, the same for every run
+    feedback: str = "truth"  # what the outer loop sees (``sim.FEEDBACKS``)
 
 
 @dataclass(frozen=True)
@@ -73,7 +76,8 @@ def prepare(spec: SweepSpec, point: Mapping[str, float]) -> Prepared:
     values = {**spec.values, **point}
     noise = {k: v for k, v in values.items() if k.startswith("noise.")}
     sim = {k: v for k, v in values.items() if not k.startswith("noise.")}
-    config = loop_config(sim, plant=spec.plant, controller=spec.controller)
+    config = loop_config(sim, plant=spec.plant, controller=spec.controller,
+                         surface=spec.surface, feedback=spec.feedback)
     check_path_keys(sim)
     path = make_path(spec.trajectory, {k: v for k, v in sim.items()
                                        if k.startswith(spec.trajectory + ".")})
@@ -93,29 +97,51 @@ def prepare(spec: SweepSpec, point: Mapping[str, float]) -> Prepared:
     return Prepared(config, path, duration, faults)
 
 
+def prepare_all(spec: SweepSpec, pts: Sequence[Mapping[str, float]]) -> list[Prepared]:
+    """Every point validated (:func:`prepare`), in order; ParameterError naming the run."""
+    prepared = []
+    for i, point in enumerate(pts):
+        try:
+            prepared.append(prepare(spec, point))
+        except ParameterError as exc:
+            where = ", ".join(f"{k} = {v:.6g}" for k, v in point.items())
+            raise ParameterError(f"run {i} ({where}): {exc}") from None
+    return prepared
+
+
+def reports_slip_of(prepared: Sequence[Prepared]) -> bool:
+    """Whether a sweep's rows hold ``metrics.SLIP_METRICS``: some run's do
+    (``sim.loop.reports_slip``); then every row has them."""
+    return any(reports_slip(p.config, p.faults) for p in prepared)
+
+
 def run_point(spec: SweepSpec, point: Mapping[str, float],
-              run: Prepared | None = None) -> dict[str, Any]:
+              run: Prepared | None = None, slip: bool | None = None) -> dict[str, Any]:
     """One run: ``{"status": "ok", metrics...}``, or ``{"status": "diverged: ..."}`` for a run
     whose state stopped being finite (``sim.config.SimulationError``). ``run``: ``point``
-    already prepared (:func:`run_sweep` validates every point before the first run)."""
+    already prepared (:func:`run_sweep` validates every point before the first run);
+    ``slip``: whether the metrics hold ``metrics.SLIP_METRICS`` (None: where the run's own
+    do, ``sim.loop.reports_slip``)."""
     if run is None:
         run = prepare(spec, point)
     try:
         result = run_closed_loop(run.path, run.config, run.duration, faults=run.faults)
     except SimulationError as exc:
         return {"status": f"diverged: {exc}".split(": no result")[0]}
-    metrics = tracking_metrics(result.series, run.config.robot,
-                               run.config.fbl.wheel_speed_limit,
-                               settle=SETTLE_S if spec.settle is None else spec.settle)
+    if slip is None:
+        slip = reports_slip(run.config, run.faults)
+    metrics = run_metrics(result.series, run.config,
+                          settle=SETTLE_S if spec.settle is None else spec.settle,
+                          slip_energy_j=result.slip_energy_j if slip else None)
     return {"status": "ok", **metrics}
 
 
-Task = tuple[SweepSpec, int, dict[str, float], Prepared | None]
+Task = tuple[SweepSpec, int, dict[str, float], Prepared | None, bool | None]
 
 
 def _task(args: Task) -> tuple[int, dict[str, Any]]:
-    spec, index, point, run = args
-    return index, run_point(spec, point, run)
+    spec, index, point, run, slip = args
+    return index, run_point(spec, point, run, slip)
 
 
 def _results_local(tasks: list[Task], workers: int | None
@@ -164,10 +190,11 @@ def _metric_columns() -> tuple[str, ...]:
 
 
 @functools.cache
-def metric_columns() -> tuple[str, ...]:
+def metric_columns(slip: bool = False) -> tuple[str, ...]:
     """The metric columns of a row, in order (computed once, when first asked: a metrics pass
-    loads its compiled blocks, which a command that runs nothing need not pay)."""
-    return _metric_columns()
+    loads its compiled blocks, which a command that runs nothing need not pay); ``slip``:
+    with ``metrics.SLIP_METRICS`` after them (:func:`reports_slip_of`)."""
+    return _metric_columns() + (SLIP_METRICS if slip else ())
 
 
 def __getattr__(name: str) -> Any:  # METRIC_COLUMNS, as before, computed when first read
@@ -178,28 +205,26 @@ def __getattr__(name: str) -> Any:  # METRIC_COLUMNS, as before, computed when f
 
 def run_sweep(spec: SweepSpec, pts: Sequence[Mapping[str, float]],
               out: IO[str] | None = None, workers: int | None = None, dask: Any = None,
-              progress: Callable[[int], None] | None = None) -> list[dict[str, Any]]:
-    """Run every point (validated first, all of them) and return the rows in run order.
+              progress: Callable[[int], None] | None = None,
+              prepared: Sequence[Prepared] | None = None) -> list[dict[str, Any]]:
+    """Run every point (validated first, all of them: :func:`prepare_all`, unless
+    ``prepared`` holds them) and return the rows in run order.
 
     ``out``: a text file the CSV is written to row by row (flushed), each row as soon as the
     runs before it are done; on Ctrl-C (KeyboardInterrupt, re-raised) every finished row is
     written first. ``workers``: processes (default every core; 1 runs here); ``dask``: a
     scheduler address or ``distributed.Client`` instead of the pool."""
-    prepared = []
-    for i, point in enumerate(pts):
-        try:
-            prepared.append(prepare(spec, point))
-        except ParameterError as exc:
-            where = ", ".join(f"{k} = {v:.6g}" for k, v in point.items())
-            raise ParameterError(f"run {i} ({where}): {exc}") from None
-    header = ["run", *(pts[0].keys() if pts else ()), "status", *metric_columns()]
+    if prepared is None:
+        prepared = prepare_all(spec, pts)
+    slip = reports_slip_of(prepared)
+    header = ["run", *(pts[0].keys() if pts else ()), "status", *metric_columns(slip)]
     writer = csv.DictWriter(out, header, extrasaction="raise") if out is not None else None
     if writer is not None:
         writer.writeheader()
         out.flush()  # type: ignore[union-attr]
     # the validated runs go to the runs as they are (to a worker pickled: 0.3 ms a round trip
     # where preparing again took 1.25 ms)
-    tasks = [(spec, i, dict(p), prepared[i]) for i, p in enumerate(pts)]
+    tasks = [(spec, i, dict(p), prepared[i], slip) for i, p in enumerate(pts)]
     done: dict[int, dict[str, Any]] = {}
     rows: list[dict[str, Any]] = []
 
