@@ -215,8 +215,6 @@ def test_bad_surfaces_are_one_line_and_exit_2(argv, words, capsys):
 
 @pytest.mark.parametrize("argv", [
     ["simulate", "--trajectory", "line", "--duration", "1"],
-    ["simulate", "--trajectory", "line", "--duration", "1", "--plant", "kinematic", "--set",
-     "contact.model=1"],
     ["simulate", "--open-loop", "5,5", "--duration", "1"],
     ["sweep", "--trajectory", "line", "--duration", "3", "--grid", "contact.friction=0.1:0.5:2"],
     ["tune", "--trajectory", "line", "--duration", "3", "--bounds", "fbl.k_l=-50:-10",
@@ -232,6 +230,17 @@ def test_a_surface_under_wheels_that_do_not_slip_is_refused(argv, capsys, tmp_pa
     err = capsys.readouterr().err
     assert err.startswith("wmr: error: --surface would do nothing") and "contact.model" in err
     assert err.count("\n") == 1 and not list(tmp_path.iterdir())
+
+
+def test_wheels_that_slip_on_the_kinematic_plant_are_refused(capsys):
+    """The kinematic plant's wheels turn at their references: contact.model 1 would do
+    nothing there, and says so."""
+    from wmr_control.cli.main import main
+
+    assert main(["simulate", "--trajectory", "line", "--duration", "1", "--plant", "kinematic",
+                 "--set", "contact.model=1"]) == 2
+    err = capsys.readouterr().err
+    assert "needs the dynamic plant" in err and err.count("\n") == 1
 
 
 def test_the_open_loop_runs_on_the_surface(capsys):

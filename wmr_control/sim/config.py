@@ -127,6 +127,10 @@ class LoopConfig:
     def __post_init__(self) -> None:
         if self.plant not in ("dynamic", "kinematic"):
             raise ParameterError(f"plant must be 'dynamic' or 'kinematic', got {self.plant!r}")
+        if self.plant == "kinematic" and self.robot.contact.slips:
+            raise ParameterError("contact.model 1 (wheels that slip) needs the dynamic plant: "
+                                 "the kinematic plant's wheels turn exactly at their references "
+                                 "and never slip")
         if self.feedback not in FEEDBACKS:
             raise ParameterError(f"feedback must be one of {', '.join(FEEDBACKS)}, got "
                                  f"{self.feedback!r}")
