@@ -15,7 +15,7 @@ saturation, electrical and slip energy, and whether the improved law still wins
 (--slip-plot draws the mixed path at mu 0.2).
 
 Run: .venv/bin/python bench/compare.py [--markdown FILE] [--plot FILE] [--slip]
-     [--slip-plot FILE]
+     [--slip-plot FILE] [--only-slip]
 """
 
 from __future__ import annotations
@@ -243,8 +243,9 @@ def slip_plot(results: dict, out: str) -> None:
         ax.set_title(f"{scenario}: wheels that slip")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
-        ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
+    axes[0].set_ylim(-2.2, 2.2)
+    axes[1].set_aspect("equal", adjustable="datalim")
     axes[0].legend(fontsize=8, loc="lower right")
     fig.savefig(out, dpi=80)
     plt.close(fig)
@@ -256,7 +257,15 @@ def main() -> int:
     parser.add_argument("--plot", metavar="FILE", help="the controllers on the mixed path")
     parser.add_argument("--slip", action="store_true", help="also the floors that slip")
     parser.add_argument("--slip-plot", metavar="FILE", help="the controllers on them")
+    parser.add_argument("--only-slip", action="store_true",
+                        help="the floors that slip alone (their table, verdicts and plot)")
     args = parser.parse_args()
+    if args.only_slip:
+        slip = run_slip()
+        print(slip_table(slip) + "\n" + "\n".join(slip_verdicts(slip)))
+        if args.slip_plot:
+            slip_plot(slip, args.slip_plot)
+        return 0
     assert set(PATH_ORDER) == set(PATHS)
     dynamic = run_all("dynamic")
     kinematic = run_all("kinematic")
