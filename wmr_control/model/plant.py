@@ -626,6 +626,18 @@ class DynamicPlant(_PlantOutputs):
         v, omega = body_velocity(self.robot, *self.wheel_speeds)
         return v, 0.0, omega
 
+    @property
+    def wheel_slip(self) -> WheelPair:
+        """Each wheel's slip velocity [m/s]: its surface speed ``r omega`` less its contact
+        point's speed along X_R (``v_x +- (b/2) omega``, right +); 0 where the wheels roll."""
+        if not self.robot.contact.slips:
+            return WheelPair(0.0, 0.0)
+        v_x, _, omega = self.body_twist
+        c = self.robot.chassis
+        r, half = c.wheel_radius, 0.5 * c.track_width
+        w = self.wheel_speeds
+        return WheelPair(r * w.right - (v_x + half * omega), r * w.left - (v_x - half * omega))
+
     # Integration -----------------------------------------------------------------------------
 
     def advance(self, u_r: float, u_l: float, duration: float) -> None:
