@@ -1,15 +1,239 @@
 """Wheels that slip on the ROS side: sim_plant's ``surface``, its odom twist from the chassis
-and its ``wheel_odom``, and the tracking graph closed on wheel odometry
-(``--feedback wheel_odom``). Everything in lockstep: deterministic, no sleeps."""
+and its diagnostics. Everything in lockstep: deterministic, no sleeps."""
+
+import math
 
 import pytest
+import rclpy
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from ros_helpers import spin_until
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from wmr_control.model.contact import parse_surface
-from wmr_control.model.plant import DynamicPlant
+from wmr_control.model.plant import P_PATCHES, DynamicPlant
 from wmr_control.model.robot import RobotParams
+from wmr_control.nodes.messages import DATA_QOS, pose_of, to_ns, wheel_msg
+from wmr_control.nodes.sim_plant import ManagedSimPlant, SimPlant
 
 SLIP = RobotParams().replace({"contact.model": 1})
+SLIPPING = [Parameter("contact.model", value=1)]
+ICE = "friction=0 x=-1:1 y=-1:1"  # under the robot at the origin
 STEP = 0.005  # sim_plant's default step and publish period [s]
+
+
+class Driven:
+    """sim_plant in lockstep, each of its steps before :meth:`run_until`'s end answered by a
+    probe with ``volts`` (right, left), so time stops there; the probe keeps every ``odom`` and
+    ``joint_states``."""
+
+    def __init__(self, context, params=(), volts=(12.0, 12.0), cls=SimPlant):
+        self.volts = volts
+        self.until_ns = 0
+        self.plant = cls(context=context, parameter_overrides=[
+            Parameter("lockstep", value=True), *params])
+        self.probe = rclpy.create_node("probe", context=context)
+        self.odom, self.joints = [], []
+        self._voltage = self.probe.create_publisher(JointState, "motor_voltage", DATA_QOS)
+        self.probe.create_subscription(Odometry, "odom", self._answer, DATA_QOS)
+        self.probe.create_subscription(JointState, "joint_states", self.joints.append, DATA_QOS)
+        self.ex = SingleThreadedExecutor(context=context)
+        self.ex.add_node(self.plant)
+        self.ex.add_node(self.probe)
+
+    def _answer(self, msg):
+        self.odom.append(msg)
+        if to_ns(msg.header.stamp) < self.until_ns:
+            self._voltage.publish(wheel_msg(msg.header.stamp, effort=self.volts))
+
+    def run_until(self, t):
+        """Spin until the state at ``t`` [s] has reached the probe (unanswered)."""
+        self.until_ns = round(t * 1e9)
+        if self.odom:  # the step time stopped at
+            self._answer(self.odom.pop())
+        assert spin_until(self.ex, self._arrived, timeout=60.0)
+
+    def _arrived(self):
+        """Every message of the step time stopped at is here."""
+        lists = [self.odom, self.joints]
+        return self.plant.sim_ns == self.until_ns and all(
+            got and to_ns(got[-1].header.stamp) == self.until_ns for got in lists)
+
+    def close(self):
+        for node in (self.plant, self.probe):
+            self.ex.remove_node(node)
+            node.destroy_node()
+        self.ex.shutdown()
+
+
+def no_load_wheel_speed(robot, volts):
+    """Steady speed [rad/s] of a wheel that drives nothing: K_t i = b_m w + tau_c, R i = u_a -
+    K_e w (u_a: the command less the dead zone), at the wheel (/ N)."""
+    m = robot.motor
+    drive = m.torque_constant * (volts - m.dead_zone) / m.armature_resistance
+    damping = m.viscous_friction + m.torque_constant * m.back_emf_constant / m.armature_resistance
+    return (drive - m.coulomb_friction) / damping / m.gear_ratio
+
+
+# sim_plant's surface -----------------------------------------------------------------------
+
+def test_on_ice_the_wheels_spin_while_the_robot_stays(context):
+    run = Driven(context, [*SLIPPING, Parameter("surface", value=ICE)])
+    try:
+        run.run_until(0.5)
+        odom, joints = run.odom[-1], run.joints[-1]
+        speed = no_load_wheel_speed(SLIP, 12.0)  # 2.10 rad/s
+        assert list(joints.velocity) == pytest.approx([speed, speed], rel=1e-3)
+        p = odom.pose.pose.position
+        assert math.hypot(p.x, p.y) < 1e-9 and abs(odom.twist.twist.linear.x) < 1e-9
+        r = SLIP.chassis.wheel_radius
+        values = {kv.key: kv.value for kv in run.plant.health.status().values}
+        assert float(values["right wheel slip [m/s]"]) == pytest.approx(r * speed, rel=1e-3)
+        assert float(values["slip energy [J]"]) == 0.0  # no friction, no work against it
+        assert values["surface patches"] == "1"
+    finally:
+        run.close()
+
+
+def test_the_same_voltages_on_the_default_floor_move_the_robot(context):
+    run = Driven(context, SLIPPING)
+    try:
+        run.run_until(0.5)
+        p = run.odom[-1].pose.pose.position
+        # it drives off, its wheels rolling (the slip of traction: a few per mille)
+        assert p.x > 0.05
+        assert p.x == pytest.approx(SLIP.chassis.wheel_radius * run.joints[-1].position[0],
+                                    rel=0.01)
+        values = {kv.key: kv.value for kv in run.plant.health.status().values}
+        assert float(values["slip energy [J]"]) > 0.0
+    finally:
+        run.close()
+
+
+def test_a_timed_patch_follows_the_plants_own_time_through_a_reset(context):
+    """Ice from 0.2 s of plant time on: the robot drives, then coasts at the speed it had
+    (no force), its wheels spinning up; a reset puts it back but not its time: still ice."""
+    run = Driven(context, [*SLIPPING, Parameter("surface", value="friction=0 t=0.2:")])
+    try:
+        run.run_until(0.2)
+        v = run.odom[-1].twist.twist.linear.x
+        assert v > 0.05
+        run.run_until(0.4)
+        assert run.odom[-1].twist.twist.linear.x == pytest.approx(v, rel=1e-9)
+        assert run.joints[-1].velocity[0] == pytest.approx(no_load_wheel_speed(SLIP, 12.0),
+                                                           rel=1e-3)
+        reset = run.probe.create_client(Trigger, "/sim_plant/reset")
+        assert spin_until(run.ex, reset.service_is_ready)
+        future = reset.call_async(Trigger.Request())
+        assert spin_until(run.ex, future.done) and future.result().success
+        assert run.plant.plant.state.time == pytest.approx(0.4)
+        run.run_until(0.6)
+        p = run.odom[-1].pose.pose.position
+        assert math.hypot(p.x, p.y) < 1e-9  # back at the start, and it stays on the ice
+    finally:
+        run.close()
+
+
+def test_a_bad_surface_is_refused_with_the_parsers_reason_and_nothing_changes(context):
+    plant = SimPlant(context=context, parameter_overrides=[*SLIPPING,
+                                                           Parameter("surface", value=ICE)])
+    try:
+        before = plant.plant.surface
+        assert before == parse_surface(ICE)
+        result = plant.set_parameters_atomically([
+            Parameter("contact.friction", value=0.3),
+            Parameter("surface", value="friction=0.2 x=1")])
+        assert not result.successful
+        assert result.reason == ("surface: surface patch 'friction=0.2 x=1': x is a range "
+                                 "LOW:HIGH, got '1'")
+        assert plant.plant.surface is before and plant.plant.robot.contact.friction == 0.8
+        assert plant.get_parameter("surface").value == ICE
+        assert plant.get_parameter("contact.friction").value == 0.8
+        for bad, words in (("friction=5", "from 0 to 3"), ("x=0:1", "friction=MU is required"),
+                           ("friction=0.1 x=2:1", "non-empty")):
+            result = plant.set_parameters([Parameter("surface", value=bad)])[0]
+            assert not result.successful and words in result.reason, result.reason
+        assert plant.plant.surface is before
+        # a good one applies at once, to the plant's parameters
+        assert plant.set_parameters([Parameter("surface", value="friction=0.3; friction=0.1 "
+                                               "t=5:6")])[0].successful
+        assert len(plant.plant.surface) == 2 and plant.plant.params[P_PATCHES] == 2
+        assert plant.set_parameters([Parameter("surface", value="")])[0].successful
+        assert plant.plant.surface == () and plant.plant.params[P_PATCHES] == 0
+    finally:
+        plant.destroy_node()
+
+
+def test_a_managed_plant_takes_a_surface_in_every_state(context):
+    plant = ManagedSimPlant(context=context, parameter_overrides=SLIPPING)
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(plant)
+    try:
+        assert plant.set_parameters([Parameter("surface", value=ICE)])[0].successful
+        assert plant.trigger_configure() == TransitionCallbackReturn.SUCCESS  # setup() reads it
+        assert plant.plant.surface == parse_surface(ICE)
+        assert plant.set_parameters([Parameter("surface", value="friction=0.5")])[0].successful
+        assert plant.plant.surface == parse_surface("friction=0.5")  # inactive
+        assert plant.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        assert plant.set_parameters([Parameter("surface", value=ICE)])[0].successful
+        assert plant.plant.surface == parse_surface(ICE)  # active
+        refused = plant.set_parameters([Parameter("surface", value="ice")])[0]
+        assert not refused.successful and "expected friction=MU" in refused.reason
+        assert plant.trigger_deactivate() == plant.trigger_cleanup() == (
+            TransitionCallbackReturn.SUCCESS)
+    finally:
+        ex.remove_node(plant)
+        plant.destroy_node()
+        ex.shutdown()
+
+
+# The odom twist ------------------------------------------------------------------------------
+
+def test_in_a_slipping_left_turn_the_axle_slides_outward(context):
+    """Constant 36 V right, 18 V left: the odom twist is the core plant's body twist, step for
+    step, and its v_y (negative: to the right, out of the turn) is what the linear tyres need
+    for the centripetal force at steady state: M omega v_x = C_a (-v_y) sum_j 1 / v_xj."""
+    volts = (36.0, 18.0)
+    run = Driven(context, SLIPPING, volts)
+    try:
+        run.run_until(2.0)
+        odom = run.odom[-1]
+        core = DynamicPlant(SLIP, STEP)
+        for _ in range(round(to_ns(odom.header.stamp) * 1e-9 / STEP)):
+            core.step(*volts)
+        v_x, v_y, omega = core.body_twist
+        t = odom.twist.twist
+        assert (t.linear.x, t.linear.y, t.angular.z) == pytest.approx((v_x, v_y, omega),
+                                                                      abs=1e-12)
+        pose = pose_of(odom)
+        assert (pose.x, pose.y) == pytest.approx((core.state.pose.x, core.state.pose.y),
+                                                 abs=1e-12)
+        half = SLIP.chassis.track_width / 2
+        c_a = SLIP.contact.cornering_stiffness * SLIP.wheel_load()
+        steady = -SLIP.chassis.mass * omega * v_x / (
+            c_a * (1 / (v_x + half * omega) + 1 / (v_x - half * omega)))
+        assert omega > 0.5 and v_y < -5e-4
+        assert v_y == pytest.approx(steady, rel=0.01)
+        values = {kv.key: kv.value for kv in run.plant.health.status().values}
+        assert float(values["lateral velocity [m/s]"]) == pytest.approx(v_y, rel=1e-3)
+        assert float(values["right wheel slip [m/s]"]) > 0  # driving: the wheels lead
+    finally:
+        run.close()
+
+
+def test_the_rigid_odom_has_no_lateral_velocity_and_no_slip_values(context):
+    run = Driven(context, (), (36.0, 18.0))
+    try:
+        run.run_until(0.5)
+        assert run.odom[-1].twist.twist.linear.y == 0.0
+        assert run.odom[-1].twist.twist.angular.z > 0.1
+        values = {kv.key: kv.value for kv in run.plant.health.status().values}
+        assert values["slip energy [J]"] == "0" and "right wheel slip [m/s]" not in values
+    finally:
+        run.close()
 
 
 def test_the_wheel_slip_of_the_core_plant():

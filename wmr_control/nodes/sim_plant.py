@@ -16,6 +16,11 @@ current step (stamped with its time) has arrived, as fast as the controllers all
 ``~/reset`` (std_srvs/Trigger) puts the robot back at its ``initial.*`` pose at rest; the
 ``slip.*`` parameters make the published wheel angles drift from the motion (wheel slip, for
 wheel odometry); ``/diagnostics`` reports the publish rate, the watchdog, stalls and drops.
+
+Wheels that slip (``contact.model: 1``): ``surface`` is the floor's friction map (patches of
+``model.contact.parse_surface``, timed by the plant's own time), ``odom``'s twist is the
+chassis' own (``linear.y`` its lateral velocity), so the wheels (``joint_states``) can turn
+faster than the robot moves.
 """
 
 from __future__ import annotations
@@ -47,10 +52,11 @@ from wmr_control.graph.validation import (
     stamp_problem,
     voltage_bound,
 )
+from wmr_control.model.contact import Patch, parse_surface, surface_text
 from wmr_control.model.frames import Transform2D, map_to_odom
 from wmr_control.model.odometry import SlipParams, WheelSlip
 from wmr_control.model.plant import DynamicPlant, Pose, body_velocity
-from wmr_control.model.robot import ContactParams
+from wmr_control.model.robot import ContactParams, RobotParams
 from wmr_control.model.sensors import NoiseParams, SensorNoise
 from wmr_control.model.urdf import JointOrigin, joint_origins, robot_urdf, wheel_rotation
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
@@ -82,6 +88,12 @@ from wmr_control.nodes.spin import run_node
 GROUPS = {**ROBOT_GROUPS, "contact": ContactParams, "rates": PlantRates, "initial": StartPose,
           "noise": NoiseParams, "slip": SlipParams, "checks": InputChecks}
 EXTRAS = {
+    "surface": Extra("", "the floor's friction map, felt with contact.model 1: patches "
+                     "'friction=MU [x=X0:X1] [y=Y0:Y1] [t=T0:T1]' separated by ';' (x, y in "
+                     "odom_frame [m]; t in the plant's own time [s]: simulated seconds "
+                     "integrated since the node started, going on through a reset; an end "
+                     "left out is open), the last patch holding a wheel wins, contact.friction "
+                     "elsewhere; '' none", parse_surface),
     "publish_clock": Extra(False, "publish /clock (simulated time); read at start", read_only=True),
     "lockstep": Extra(False, "advance only when the controllers answered the step (implies "
                       "publish_clock); read at start", read_only=True),
@@ -129,7 +141,10 @@ class SimPlant(Node):
         s = self.params.settings
         self.start = Pose(s.initial.x, s.initial.y, s.initial.theta)
         self.map_odom = Transform2D()  # map_frame -> odom_frame (with map_frame)
-        self.plant = DynamicPlant(robot_of(s), 1.0 / s.rates.physics_rate, self.start)
+        self.plant = DynamicPlant(robot_of(s), 1.0 / s.rates.physics_rate, self.start,
+                                  surface=s.surface)
+        if s.surface:
+            self._log_surface(s.surface, self.plant.robot)
         self.noise = SensorNoise(s.noise)
         self.slip = WheelSlip(s.slip)
         self.voltage = (0.0, 0.0)  # (right, left) [V], held until the next command
@@ -256,7 +271,9 @@ class SimPlant(Node):
 
     def _reconfigure(self, s: SimpleNamespace) -> None:
         """Apply accepted parameters: a new start pose resets the robot there."""
-        self.plant.reconfigure(robot_of(s), 1.0 / s.rates.physics_rate)
+        if s.surface != self.plant.surface:
+            self._log_surface(s.surface, robot_of(s))
+        self.plant.reconfigure(robot_of(s), 1.0 / s.rates.physics_rate, surface=s.surface)
         if (s.chassis != self._chassis or tf_frame(self, s.base_frame) != self._description_base
                 or tf_frame(self, s.odom_frame) != self._description_odom):
             self._publish_description()
@@ -264,7 +281,7 @@ class SimPlant(Node):
         start = Pose(s.initial.x, s.initial.y, s.initial.theta)
         if start != self.start:
             self.start = start
-            self.plant = DynamicPlant(robot_of(s), 1.0 / s.rates.physics_rate, start)
+            self._place(start)
         if s.noise != self.noise.params:
             self.noise = SensorNoise(s.noise)
         if s.slip != self.slip.params:
@@ -272,6 +289,23 @@ class SimPlant(Node):
         self.health.rate.configured = s.rates.publish_rate
         if not self.lockstep:
             self._start_timer()
+
+    def _log_surface(self, surface: tuple[Patch, ...], robot: RobotParams) -> None:
+        felt = "" if robot.contact.slips else " (felt only with contact.model 1)"
+        count = f"{len(surface)} patch{'' if len(surface) == 1 else 'es'}"
+        self.get_logger().info(f"surface: {count}{felt}"
+                               + (f": {surface_text(surface)}" if surface else ""))
+
+    def _place(self, pose: Pose, keep_angles: bool = False) -> None:
+        """The robot put at ``pose`` at rest (a new start, a reset, an initialpose): a new
+        plant on the same floor whose time goes on (the surface's timed patches), the wheel
+        angles too with ``keep_angles``."""
+        old = self.plant
+        self.plant = DynamicPlant(old.robot, old.dt, pose, surface=old.surface)
+        st = self.plant.state
+        st.time = old.state.time
+        if keep_angles:
+            st.wheel_angle_r, st.wheel_angle_l = old.state.wheel_angle_r, old.state.wheel_angle_l
 
     def _anchor(self) -> None:
         """Simulated time now (``sim_ns``) is steady time now and, on the wall clock, ROS time
@@ -394,7 +428,7 @@ class SimPlant(Node):
             self.guard.reject("initialpose", str(exc))
             return
         pose = Pose(start.x, start.y, start.theta)
-        self.plant = DynamicPlant(self.plant.robot, self.plant.dt, pose)
+        self._place(pose)
         self.get_logger().info(f"initialpose: robot placed at ({pose.x:.3f}, {pose.y:.3f}) m, "
                                f"{pose.theta:.3f} rad, at rest")
 
@@ -403,10 +437,7 @@ class SimPlant(Node):
         """``~/reset``: the robot back at its ``initial.*`` pose, at rest, no current, 0 V
         held until the next command; the wheel angles go on from where they are (an encoder
         does not reset when the robot is carried back)."""
-        old = self.plant.state
-        self.plant = DynamicPlant(self.plant.robot, self.plant.dt, self.start)
-        self.plant.state.wheel_angle_r = old.wheel_angle_r
-        self.plant.state.wheel_angle_l = old.wheel_angle_l
+        self._place(self.start, keep_angles=True)
         self.voltage = (0.0, 0.0)
         self.resets += 1
         p = self.start
@@ -435,8 +466,22 @@ class SimPlant(Node):
         values = {"simulated time [s]": self.sim_time, "mode": (
             "lockstep" if self.lockstep else "/clock" if self.owns_clock else "wall clock"),
             "motor_voltage watchdog active": stale, "stale commands": self.stale_commands,
-            "slips": self.slips, "resets": self.resets, **dropped_values(self.guard)}
+            "slips": self.slips, "resets": self.resets, **dropped_values(self.guard),
+            **self._contact_values()}
         return problems, values
+
+    def _contact_values(self) -> dict[str, object]:
+        """The wheels on the floor: the slip energy, and where they slip each wheel's slip
+        velocity (``DynamicPlant.wheel_slip``), the lateral velocity and the patches."""
+        plant = self.plant
+        values: dict[str, object] = {"slip energy [J]": plant.state.slip_energy}
+        if plant.robot.contact.slips:
+            slip = plant.wheel_slip
+            values.update({"right wheel slip [m/s]": slip.right,
+                           "left wheel slip [m/s]": slip.left,
+                           "lateral velocity [m/s]": plant.body_twist[1],
+                           "surface patches": len(plant.surface)})
+        return values
 
     def _tick(self) -> None:
         if self.frozen:
@@ -513,9 +558,18 @@ class SimPlant(Node):
         same three messages refilled at every step (publishing serializes them at once)."""
         s = self.params.settings
         st = self.plant.state
+        robot = self.plant.robot
         x, y, theta = self.noise.pose(st.pose.x, st.pose.y, st.pose.theta)
-        omega_r, omega_l = self.noise.wheel_speeds(self.plant.wheel_speeds)
-        v, theta_dot = body_velocity(self.plant.robot, omega_r, omega_l)
+        speeds = self.plant.wheel_speeds
+        omega_r, omega_l = self.noise.wheel_speeds(speeds)
+        if robot.contact.slips:  # the chassis' own twist, the wheels' noise on it (eq. 1-2)
+            v, v_y, theta_dot = self.plant.body_twist
+            if (omega_r, omega_l) != speeds:
+                dv, dw = body_velocity(robot, omega_r - speeds.right, omega_l - speeds.left)
+                v, theta_dot = v + dv, theta_dot + dw
+        else:  # eq. 1-2 of the wheel speeds (the rigid body_twist), with their noise
+            v, theta_dot = body_velocity(robot, omega_r, omega_l)
+            v_y = 0.0
 
         fixed = self._fixed_for
         if fixed is None or fixed[0] is not s or fixed[1] is not self.plant.robot:
@@ -526,6 +580,7 @@ class SimPlant(Node):
         pose.position.x, pose.position.y = x, y
         set_yaw(pose.orientation, theta)
         odom.twist.twist.linear.x = v
+        odom.twist.twist.linear.y = v_y
         odom.twist.twist.angular.z = theta_dot
         translation = self._odom_tf.transform.translation
         translation.x, translation.y = x, y
@@ -553,8 +608,8 @@ class SimPlant(Node):
         odom.pose.covariance = _diagonal(pos_var, pos_var, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
                                          UNKNOWN_VARIANCE, max(n.heading_std ** 2, VARIANCE_FLOOR))
         wheel_var = 2 * n.wheel_speed_std ** 2
-        # vy: a differential drive does not move sideways (nor does the plant: no lateral
-        # slip), so it is known to be 0, not unknown
+        # vy: a differential drive does not move sideways (the rigid plant: known to be 0,
+        # not unknown; wheels that slip: the chassis' own, exact)
         odom.twist.covariance = _diagonal(
             max((c.wheel_radius / 2) ** 2 * wheel_var, VARIANCE_FLOOR), VARIANCE_FLOOR,
             UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
