@@ -39,12 +39,18 @@ sim_plant:
     slip.wheel_std: 0.0
     # random seed of the slip [1]
     slip.seed: 0
+    # x and y variance added per metre travelled [m^2/m]
+    odom.position_variance_rate: 0.0001
+    # heading variance added per metre travelled [rad^2/m]
+    odom.heading_variance_rate: 0.0004
     # an input older than this is stale: the node commands zero until fresh data returns [s]
     input_timeout: 0.25
     # refuse messages stamped more than this ahead of or behind the node's clock (0: no check) [s]
     stamp_tolerance: 1.0
     # the floor's friction map, felt with contact.model 1: patches 'friction=MU [x=X0:X1] [y=Y0:Y1] [t=T0:T1]' separated by ';' (x, y in odom_frame [m]; t in the plant's own time [s]: simulated seconds integrated since the node started, going on through a reset; an end left out is open), the last patch holding a wheel wins, contact.friction elsewhere; '' none
     surface: ""
+    # publish wheel_odom: the pose dead-reckoned from the published wheel angles (as diff_drive's, odom.* its covariance), from initial.*, put where a reset or an initialpose puts the robot (off where diff_drive runs: it publishes wheel_odom); read at start
+    publish_wheel_odom: false
     # publish /clock (simulated time); read at start
     publish_clock: false
     # advance only when the controllers answered the step (implies publish_clock); read at start

@@ -1,5 +1,5 @@
-"""Wheels that slip on the ROS side: sim_plant's ``surface``, its odom twist from the chassis
-and its diagnostics. Everything in lockstep: deterministic, no sleeps."""
+"""Wheels that slip on the ROS side: sim_plant's ``surface``, its odom twist from the chassis,
+its diagnostics and its ``wheel_odom``. Everything in lockstep: deterministic, no sleeps."""
 
 import math
 
@@ -27,8 +27,8 @@ STEP = 0.005  # sim_plant's default step and publish period [s]
 
 class Driven:
     """sim_plant in lockstep, each of its steps before :meth:`run_until`'s end answered by a
-    probe with ``volts`` (right, left), so time stops there; the probe keeps every ``odom`` and
-    ``joint_states``."""
+    probe with ``volts`` (right, left), so time stops there; the probe keeps every ``odom``,
+    ``joint_states`` and ``wheel_odom``."""
 
     def __init__(self, context, params=(), volts=(12.0, 12.0), cls=SimPlant):
         self.volts = volts
@@ -36,10 +36,11 @@ class Driven:
         self.plant = cls(context=context, parameter_overrides=[
             Parameter("lockstep", value=True), *params])
         self.probe = rclpy.create_node("probe", context=context)
-        self.odom, self.joints = [], []
+        self.odom, self.joints, self.wheel_odom = [], [], []
         self._voltage = self.probe.create_publisher(JointState, "motor_voltage", DATA_QOS)
         self.probe.create_subscription(Odometry, "odom", self._answer, DATA_QOS)
         self.probe.create_subscription(JointState, "joint_states", self.joints.append, DATA_QOS)
+        self.probe.create_subscription(Odometry, "wheel_odom", self.wheel_odom.append, DATA_QOS)
         self.ex = SingleThreadedExecutor(context=context)
         self.ex.add_node(self.plant)
         self.ex.add_node(self.probe)
@@ -58,7 +59,7 @@ class Driven:
 
     def _arrived(self):
         """Every message of the step time stopped at is here."""
-        lists = [self.odom, self.joints]
+        lists = [self.odom, self.joints] + [self.wheel_odom] * bool(self.plant.wheel_odom_pub)
         return self.plant.sim_ns == self.until_ns and all(
             got and to_ns(got[-1].header.stamp) == self.until_ns for got in lists)
 
@@ -80,16 +81,22 @@ def no_load_wheel_speed(robot, volts):
 
 # sim_plant's surface -----------------------------------------------------------------------
 
-def test_on_ice_the_wheels_spin_while_the_robot_stays(context):
-    run = Driven(context, [*SLIPPING, Parameter("surface", value=ICE)])
+def test_on_ice_the_wheels_spin_while_the_robot_stays_and_the_wheel_odometry_runs_off(context):
+    run = Driven(context, [*SLIPPING, Parameter("surface", value=ICE),
+                           Parameter("publish_wheel_odom", value=True)])
     try:
         run.run_until(0.5)
-        odom, joints = run.odom[-1], run.joints[-1]
+        odom, joints, wheel = run.odom[-1], run.joints[-1], run.wheel_odom[-1]
         speed = no_load_wheel_speed(SLIP, 12.0)  # 2.10 rad/s
         assert list(joints.velocity) == pytest.approx([speed, speed], rel=1e-3)
         p = odom.pose.pose.position
         assert math.hypot(p.x, p.y) < 1e-9 and abs(odom.twist.twist.linear.x) < 1e-9
+        # the dead reckoning believes the wheels: r times the angle turned, straight on
         r = SLIP.chassis.wheel_radius
+        assert to_ns(wheel.header.stamp) == to_ns(odom.header.stamp)
+        assert wheel.pose.pose.position.x == pytest.approx(r * joints.position[0], rel=1e-9)
+        assert wheel.pose.pose.position.x > 0.09 and abs(wheel.pose.pose.position.y) < 1e-12
+        assert (wheel.header.frame_id, wheel.child_frame_id) == ("odom", "base_link")
         values = {kv.key: kv.value for kv in run.plant.health.status().values}
         assert float(values["right wheel slip [m/s]"]) == pytest.approx(r * speed, rel=1e-3)
         assert float(values["slip energy [J]"]) == 0.0  # no friction, no work against it
@@ -109,14 +116,17 @@ def test_the_same_voltages_on_the_default_floor_move_the_robot(context):
                                     rel=0.01)
         values = {kv.key: kv.value for kv in run.plant.health.status().values}
         assert float(values["slip energy [J]"]) > 0.0
+        assert run.wheel_odom == []  # publish_wheel_odom is off by default
     finally:
         run.close()
 
 
 def test_a_timed_patch_follows_the_plants_own_time_through_a_reset(context):
     """Ice from 0.2 s of plant time on: the robot drives, then coasts at the speed it had
-    (no force), its wheels spinning up; a reset puts it back but not its time: still ice."""
-    run = Driven(context, [*SLIPPING, Parameter("surface", value="friction=0 t=0.2:")])
+    (no force), its wheels spinning up; a reset puts it back but not its time: still ice. The
+    wheel odometry is put back with it and counts the wheels' turns from there."""
+    run = Driven(context, [*SLIPPING, Parameter("surface", value="friction=0 t=0.2:"),
+                           Parameter("publish_wheel_odom", value=True)])
     try:
         run.run_until(0.2)
         v = run.odom[-1].twist.twist.linear.x
@@ -130,9 +140,14 @@ def test_a_timed_patch_follows_the_plants_own_time_through_a_reset(context):
         future = reset.call_async(Trigger.Request())
         assert spin_until(run.ex, future.done) and future.result().success
         assert run.plant.plant.state.time == pytest.approx(0.4)
+        turned = run.joints[-1].position[0]
         run.run_until(0.6)
         p = run.odom[-1].pose.pose.position
         assert math.hypot(p.x, p.y) < 1e-9  # back at the start, and it stays on the ice
+        wheel = run.wheel_odom[-1].pose.pose.position
+        r = SLIP.chassis.wheel_radius
+        assert (wheel.x, wheel.y) == pytest.approx(
+            (r * (run.joints[-1].position[0] - turned), 0.0), abs=1e-12)
     finally:
         run.close()
 

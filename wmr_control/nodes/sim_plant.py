@@ -20,7 +20,9 @@ wheel odometry); ``/diagnostics`` reports the publish rate, the watchdog, stalls
 Wheels that slip (``contact.model: 1``): ``surface`` is the floor's friction map (patches of
 ``model.contact.parse_surface``, timed by the plant's own time), ``odom``'s twist is the
 chassis' own (``linear.y`` its lateral velocity), so the wheels (``joint_states``) can turn
-faster than the robot moves.
+faster than the robot moves. ``publish_wheel_odom``: ``wheel_odom`` dead-reckoned from the
+published wheel angles (``model.odometry.WheelOdometry``), for controllers closed on wheel
+odometry alone.
 """
 
 from __future__ import annotations
@@ -54,7 +56,7 @@ from wmr_control.graph.validation import (
 )
 from wmr_control.model.contact import Patch, parse_surface, surface_text
 from wmr_control.model.frames import Transform2D, map_to_odom
-from wmr_control.model.odometry import SlipParams, WheelSlip
+from wmr_control.model.odometry import OdometryParams, SlipParams, WheelOdometry, WheelSlip
 from wmr_control.model.plant import DynamicPlant, Pose, body_velocity
 from wmr_control.model.robot import ContactParams, RobotParams
 from wmr_control.model.sensors import NoiseParams, SensorNoise
@@ -86,7 +88,8 @@ from wmr_control.nodes.parameters import (
 from wmr_control.nodes.spin import run_node
 
 GROUPS = {**ROBOT_GROUPS, "contact": ContactParams, "rates": PlantRates, "initial": StartPose,
-          "noise": NoiseParams, "slip": SlipParams, "checks": InputChecks}
+          "noise": NoiseParams, "slip": SlipParams, "odom": OdometryParams,
+          "checks": InputChecks}
 EXTRAS = {
     "surface": Extra("", "the floor's friction map, felt with contact.model 1: patches "
                      "'friction=MU [x=X0:X1] [y=Y0:Y1] [t=T0:T1]' separated by ';' (x, y in "
@@ -94,6 +97,11 @@ EXTRAS = {
                      "integrated since the node started, going on through a reset; an end "
                      "left out is open), the last patch holding a wheel wins, contact.friction "
                      "elsewhere; '' none", parse_surface),
+    "publish_wheel_odom": Extra(False, "publish wheel_odom: the pose dead-reckoned from the "
+                                "published wheel angles (as diff_drive's, odom.* its "
+                                "covariance), from initial.*, put where a reset or an "
+                                "initialpose puts the robot (off where diff_drive runs: it "
+                                "publishes wheel_odom); read at start", read_only=True),
     "publish_clock": Extra(False, "publish /clock (simulated time); read at start", read_only=True),
     "lockstep": Extra(False, "advance only when the controllers answered the step (implies "
                       "publish_clock); read at start", read_only=True),
@@ -159,7 +167,7 @@ class SimPlant(Node):
         held = self.owner_holds or is_managed(self)
         self.frozen = held  # hold() / release(): while frozen, time stands still
         self._hold_at: tuple[float, Future] | None = None  # hold_at()
-        self._last: tuple[Clock | None, Odometry, JointState] | None = None
+        self._last: tuple[Clock | None, Odometry, JointState, Odometry | None] | None = None
         # the messages published at every step, refilled each time (see _messages)
         self._clock_msg = Clock()
         self._odom_msg = Odometry()
@@ -168,6 +176,11 @@ class SimPlant(Node):
         self._fixed_for: tuple | None = None  # (settings, robot) the fixed fields are of
         self.odom_pub = self.create_publisher(Odometry, "odom", DATA_QOS)
         self.joint_pub = self.create_publisher(JointState, "joint_states", DATA_QOS)
+        # publish_wheel_odom: the robot's own estimate, beside the truth
+        self.wheel_odometry = WheelOdometry(*self._wheel_geometry(), _copy(self.start))
+        self._wheel_odom_msg = Odometry()
+        self.wheel_odom_pub = (self.create_publisher(Odometry, "wheel_odom", DATA_QOS)
+                               if s.publish_wheel_odom else None)
         self.clock_pub = (self.create_publisher(Clock, "/clock", QoSProfile(depth=10))
                           if self.owns_clock else None)
         self.tf_pub = self.create_publisher(TFMessage, "/tf", TF_QOS)
@@ -274,6 +287,7 @@ class SimPlant(Node):
         if s.surface != self.plant.surface:
             self._log_surface(s.surface, robot_of(s))
         self.plant.reconfigure(robot_of(s), 1.0 / s.rates.physics_rate, surface=s.surface)
+        self.wheel_odometry.r, self.wheel_odometry.b = self._wheel_geometry()
         if (s.chassis != self._chassis or tf_frame(self, s.base_frame) != self._description_base
                 or tf_frame(self, s.odom_frame) != self._description_odom):
             self._publish_description()
@@ -290,6 +304,11 @@ class SimPlant(Node):
         if not self.lockstep:
             self._start_timer()
 
+    def _wheel_geometry(self) -> tuple[float, float]:
+        """(wheel radius, track width) [m] of the wheel odometry: the robot's own."""
+        c = self.params.settings.chassis
+        return c.wheel_radius, c.track_width
+
     def _log_surface(self, surface: tuple[Patch, ...], robot: RobotParams) -> None:
         felt = "" if robot.contact.slips else " (felt only with contact.model 1)"
         count = f"{len(surface)} patch{'' if len(surface) == 1 else 'es'}"
@@ -299,13 +318,16 @@ class SimPlant(Node):
     def _place(self, pose: Pose, keep_angles: bool = False) -> None:
         """The robot put at ``pose`` at rest (a new start, a reset, an initialpose): a new
         plant on the same floor whose time goes on (the surface's timed patches), the wheel
-        angles too with ``keep_angles``."""
+        angles too with ``keep_angles``, and the wheel odometry put there."""
         old = self.plant
         self.plant = DynamicPlant(old.robot, old.dt, pose, surface=old.surface)
         st = self.plant.state
         st.time = old.state.time
-        if keep_angles:
+        if keep_angles:  # the wheel odometry too: its next increment counts
             st.wheel_angle_r, st.wheel_angle_l = old.state.wheel_angle_r, old.state.wheel_angle_l
+            self.wheel_odometry.pose = _copy(pose)
+        else:  # new angles: it starts again from them
+            self.wheel_odometry.reset(_copy(pose))
 
     def _anchor(self) -> None:
         """Simulated time now (``sim_ns``) is steady time now and, on the wall clock, ROS time
@@ -539,19 +561,25 @@ class SimPlant(Node):
         self.health.rate.count += 1
         self.odom_pub.publish(odom)
         self.joint_pub.publish(joints)
+        wheel_odom = None
+        if self.wheel_odom_pub is not None:
+            wheel_odom = self._wheel_odom(stamp_ns, stamp)
+            self.wheel_odom_pub.publish(wheel_odom)
         if self._tf_msg.transforms:  # odom -> base_frame and the wheels, as switched on
             self.tf_pub.publish(self._tf_msg)
-        self._last = (clock, odom, joints)
+        self._last = (clock, odom, joints, wheel_odom)
 
     def _republish(self) -> None:
         """Lockstep: re-send the unanswered step (late joiners, lost messages)."""
         if self._last is None or self.frozen:
             return
-        clock, odom, joints = self._last
+        clock, odom, joints, wheel_odom = self._last
         if clock is not None:
             self.clock_pub.publish(clock)
         self.odom_pub.publish(odom)
         self.joint_pub.publish(joints)
+        if wheel_odom is not None:
+            self.wheel_odom_pub.publish(wheel_odom)
 
     def _messages(self, stamp) -> tuple[Odometry, JointState]:
         """The state as odom and joint_states (and the transform on /tf) stamped ``stamp``: the
@@ -585,7 +613,7 @@ class SimPlant(Node):
         translation = self._odom_tf.transform.translation
         translation.x, translation.y = x, y
         slip_r, slip_l = self.slip.sample()
-        angles = (st.wheel_angle_r + slip_r, st.wheel_angle_l + slip_l)
+        angles = self._angles = (st.wheel_angle_r + slip_r, st.wheel_angle_l + slip_l)
         self._joint_msg = wheel_msg(
             stamp, position=angles, velocity=(omega_r, omega_l),
             effort=self.plant.wheel_torques, msg=self._joint_msg)
@@ -621,7 +649,25 @@ class SimPlant(Node):
                                                                              LEFT_JOINT)]
                            if s.publish_robot_tf else [])
         self._tf_msg = TFMessage(transforms=[self._odom_tf] * s.publish_tf + self._wheel_tfs)
+        wheel_odom = self._wheel_odom_msg
+        wheel_odom.header.frame_id, wheel_odom.child_frame_id = (odom.header.frame_id,
+                                                                 odom.child_frame_id)
+        wheel_odom.twist.covariance = odom.twist.covariance  # the same wheels' speeds
         self._fixed_for = (s, self.plant.robot)
+
+    def _wheel_odom(self, stamp_ns: int, stamp) -> Odometry:
+        """``wheel_odom`` at ``stamp``: the wheel odometry moved by the wheel angles just
+        published, its pose covariance from ``odom.*``."""
+        o = self.wheel_odometry
+        o.update(stamp_ns, *self._angles)
+        msg = self._wheel_odom_msg
+        msg.header.stamp = stamp
+        pose = msg.pose.pose
+        pose.position.x, pose.position.y = o.pose.x, o.pose.y
+        set_yaw(pose.orientation, o.pose.theta)
+        msg.pose.covariance = _diagonal(*o.pose_diagonal(self.params.settings.odom))
+        msg.twist.twist.linear.x, msg.twist.twist.angular.z = o.v, o.omega
+        return msg
 
 
 def check_frames(s: SimpleNamespace) -> None:
@@ -647,6 +693,10 @@ def odom_transform(odom: Odometry) -> TFMessage:
     t.transform.translation.x, t.transform.translation.y = p.x, p.y
     t.transform.rotation = odom.pose.pose.orientation
     return TFMessage(transforms=[t])
+
+
+def _copy(pose: Pose) -> Pose:
+    return Pose(pose.x, pose.y, pose.theta)
 
 
 def _diagonal(*values: float) -> list[float]:
