@@ -5,6 +5,7 @@ instead: sim_plant, pid_controller, diff_drive (cmd_vel in) and markers.
     ros2 launch wmr_control wmr_sim.launch.py trajectory:=mixed
     ros2 launch wmr_control wmr_sim.launch.py lockstep:=true namespace:=robot1
     ros2 launch wmr_control wmr_sim.launch.py params_file:=my.yaml trajectory:=circle
+    ros2 launch wmr_control wmr_sim.launch.py feedback:=wheel_odom
     ros2 launch wmr_control wmr_sim.launch.py base:=true
     ros2 launch wmr_control wmr_sim.launch.py lifecycle:=true autostart:=false
 

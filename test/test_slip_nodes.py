@@ -1,5 +1,6 @@
-"""Wheels that slip on the ROS side: sim_plant's ``surface``, its odom twist from the chassis,
-its diagnostics and its ``wheel_odom``. Everything in lockstep: deterministic, no sleeps."""
+"""Wheels that slip on the ROS side: sim_plant's ``surface``, its odom twist from the chassis
+and its ``wheel_odom``, and the tracking graph closed on wheel odometry
+(``--feedback wheel_odom``). Everything in lockstep: deterministic, no sleeps."""
 
 import math
 
@@ -13,11 +14,16 @@ from ros_helpers import spin_until
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from wmr_control.analysis.drift import bag_drift
+from wmr_control.cli.main import main as wmr
+from wmr_control.graph import launch_plan
 from wmr_control.model.contact import parse_surface
 from wmr_control.model.plant import P_PATCHES, DynamicPlant
 from wmr_control.model.robot import RobotParams
+from wmr_control.nodes.harness import run_bringup
 from wmr_control.nodes.messages import DATA_QOS, pose_of, to_ns, wheel_msg
 from wmr_control.nodes.sim_plant import ManagedSimPlant, SimPlant
+from wmr_control.storage.bag import MessageStream
 
 SLIP = RobotParams().replace({"contact.model": 1})
 SLIPPING = [Parameter("contact.model", value=1)]
@@ -262,3 +268,88 @@ def test_the_wheel_slip_of_the_core_plant():
     r = SLIP.chassis.wheel_radius
     assert ice.wheel_slip == pytest.approx((r * ice.wheel_speeds.right,
                                             r * ice.wheel_speeds.left), abs=1e-12)
+
+
+# The loop closed on wheel odometry -----------------------------------------------------------
+
+def _final_poses(bag):
+    """The last pose of ``odom`` and of ``wheel_odom`` in ``bag``."""
+    last = {}
+    for topic, _, _, _, msg in MessageStream(bag, ["/odom", "/wheel_odom"]):
+        last[topic] = msg.pose.pose.position
+    return last["/odom"], last["/wheel_odom"]
+
+
+@pytest.fixture(scope="module")
+def closed_on_wheel_odom(tmp_path_factory):
+    """6 s of the lemniscate closed on wheel_odom, rigid and with 1 s of ice from 2 s on
+    (``surface`` from a params file, as a user gives it), each recorded."""
+    d = tmp_path_factory.mktemp("wheel_odom")
+    params = d / "ice.yaml"
+    params.write_text('sim_plant:\n  ros__parameters:\n    surface: "friction=0 t=2:3"\n')
+    runs = {}
+    for name, values in (("rigid", {}), ("slip", {"contact.model": 1})):
+        bag = d / name
+        result = run_bringup("lemniscate", 6.0, values, lockstep=True, feedback="wheel_odom",
+                             record={"output": str(bag)},
+                             args=["--ros-args", "--params-file", str(params)])
+        runs[name] = (result, bag)
+    return runs
+
+
+def test_a_lockstep_loop_closed_on_wheel_odometry_drifts_only_where_the_wheels_slip(
+        closed_on_wheel_odom):
+    drift = {}
+    for name, (result, bag) in closed_on_wheel_odom.items():
+        assert len(result.series["t"]) == 1201 and not result.interrupted  # the run completed
+        drift[name] = bag_drift(bag)
+        assert drift[name]["wheel_odom_samples"] == 1201
+    # rigid: the dead reckoning is the plant's own arc (measured 8e-14 m); on ice it runs
+    # off with the wheels (measured 0.043 m)
+    assert drift["rigid"]["wheel_odom_drift_max_m"] < 1e-9
+    assert drift["slip"]["wheel_odom_drift_max_m"] > 0.02
+    # the controllers followed wheel_odom: where it believes the robot is at the end, the
+    # rigid run's robot really is (measured 1e-7 m); the truth is off by the drift (0.04 m)
+    rigid_truth, _ = _final_poses(closed_on_wheel_odom["rigid"][1])
+    slip_truth, slip_wheel = _final_poses(closed_on_wheel_odom["slip"][1])
+    believed = math.hypot(slip_wheel.x - rigid_truth.x, slip_wheel.y - rigid_truth.y)
+    real = math.hypot(slip_truth.x - rigid_truth.x, slip_truth.y - rigid_truth.y)
+    assert believed < 1e-3 and real > 0.02
+    # and its errors (fbl's, against wheel_odom) stayed small while the truth left the path
+    slip = closed_on_wheel_odom["slip"][0].series
+    assert max(abs(slip["e_l"])) < 1e-3
+
+
+# Launch plan and command line -------------------------------------------------------------------
+
+def test_the_launch_plan_remaps_the_controllers_odom_to_wheel_odom():
+    plan = {n.name: n for n in launch_plan.plan({"feedback": "wheel_odom",
+                                                 "namespace": "robot1", "lockstep": "true"},
+                                                "/share")}
+    for name in ("carrot", "fbl_controller"):
+        assert plan[name].remappings == (("/clock", "/robot1/clock"), ("odom", "wheel_odom"))
+    for name in ("sim_plant", "pid_controller", "markers"):
+        assert plan[name].remappings == (("/clock", "/robot1/clock"),)
+    assert plan["sim_plant"].parameters[-1]["publish_wheel_odom"] is True
+    default = {n.name: n for n in launch_plan.plan({}, "/share")}
+    assert all(n.remappings == () for n in default.values())
+    assert "publish_wheel_odom" not in default["sim_plant"].parameters[-1]
+    with pytest.raises(launch_plan.LaunchArgumentError, match="feedback: expected one of"):
+        launch_plan.plan({"feedback": "truth"}, "/share")
+    with pytest.raises(launch_plan.LaunchArgumentError, match="needs the tracking graph"):
+        launch_plan.plan({"feedback": "wheel_odom", "base": "true"}, "/share")
+
+
+def test_the_launch_file_hands_them_to_its_nodes(monkeypatch):
+    from test_ros_way import launched_nodes
+
+    _, nodes = launched_nodes(monkeypatch, {"feedback": "wheel_odom"})
+    assert {name: kw["remappings"] for name, kw in nodes.items()} == {
+        name: [["odom", "wheel_odom"]] if name in ("carrot", "fbl_controller") else []
+        for name in launch_plan.NODES}
+    assert nodes["sim_plant"]["parameters"][-1]["publish_wheel_odom"] is True
+
+
+def test_bringup_refuses_feedback_with_the_base(capsys):
+    assert wmr(["bringup", "--base", "--feedback", "wheel_odom"]) == 2
+    assert "--feedback would do nothing with --base" in capsys.readouterr().err

@@ -1,6 +1,6 @@
-"""The wheel odometry's drift in a recorded run (no ROS): ``wheel_odom`` (diff_drive's dead
-reckoning) against ``odom`` (sim_plant's truth), paired by header stamp, aligned at the first
-common sample (``odometry.relative_drift``)."""
+"""The wheel odometry's drift in a recorded run (no ROS): ``wheel_odom`` (diff_drive's or
+sim_plant's dead reckoning) against ``odom`` (sim_plant's truth), paired by header stamp,
+aligned at the first common sample (``odometry.relative_drift``)."""
 
 from __future__ import annotations
 

@@ -86,7 +86,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
 
     live = live_options(args, say)
     if args.base:  # the simulated diff-drive base, driven on cmd_vel (nodes/harness.py)
-        refuse_idle(args, ("trajectory", "controller", "csv", "plot"),
+        refuse_idle(args, ("trajectory", "controller", "feedback", "csv", "plot"),
                     "with --base (it drives no path)")
         return cmd_base(args, live)
     refuse_idle(args, ("loopback",), "without --base (the tracking graph has no cmd_vel)")
@@ -111,6 +111,8 @@ def cmd_bringup(args: argparse.Namespace) -> int:
     mode = ("lockstep" if args.lockstep else
             f"/clock x{args.real_time_factor:g}" if args.real_time_factor is not None
             else "wall clock")
+    if args.feedback != "odom":
+        mode += f", closed on {args.feedback}"
     if not quiet:
         print(f"bringup: {args.trajectory} for {duration:g} s ({mode})", file=sys.stderr)
     record = None
@@ -123,7 +125,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
                              real_time_factor=args.real_time_factor, namespace=args.namespace,
                              args=ros_args, progress=None if quiet else bar.fraction,
                              record=record, controller=args.controller, live=live,
-                             managed=args.lifecycle)
+                             managed=args.lifecycle, feedback=args.feedback)
     except LiveViewError as exc:  # --foxglove: a port in use
         raise CliError(str(exc)) from None
     except ParameterError as exc:  # --lifecycle: a node that did not configure

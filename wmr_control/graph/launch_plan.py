@@ -14,6 +14,10 @@ Parameter sources of a node, lowest priority first:
    start heading at the carrot ``lead`` ahead, as ``wmr simulate`` and ``wmr bringup`` start;
    the lemniscate starts at 45 deg) unless ``params_file`` places the robot (``initial.*``).
 
+``feedback:=wheel_odom`` closes the loop on the robot's wheel odometry alone: sim_plant publishes
+``wheel_odom`` (``publish_wheel_odom``) and carrot's and fbl_controller's ``odom`` input is
+remapped to it, while ``odom`` (the truth) still reaches markers and a recorder.
+
 ``base:=true`` starts the simulated differential-drive base instead of the tracking graph:
 ``sim_plant``, ``pid_controller`` and ``diff_drive`` (cmd_vel in), plus ``markers``.
 ``loopback:=true`` (with ``base:=true``) gives Nav2's controller server what
@@ -45,6 +49,7 @@ from typing import Any
 
 from wmr_control.base.names import namespace_problem
 from wmr_control.base.spec import ParameterError
+from wmr_control.graph import FEEDBACK
 from wmr_control.paths.reference import PATHS, make_path
 from wmr_control.storage.live_view import bind_address, port_number
 
@@ -54,6 +59,7 @@ NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller",
 BASE_NODES = ("sim_plant", "pid_controller", "diff_drive", "markers")  # base:=true
 VIEW_NODE = "foxglove_bridge"  # foxglove:=true: the live view, outside the loop
 CLOCK_OWNER = "sim_plant"
+FEEDBACK_NODES = ("carrot", "fbl_controller")  # the nodes that take the robot's pose on odom
 
 
 @dataclass(frozen=True)
@@ -77,6 +83,9 @@ ARGUMENTS = (
              "(<name>_managed executables), unconfigured until told or autostart:=true"),
     Argument("autostart", "true", "with lifecycle:=true: each managed node configures and "
              "activates itself at start (Nav2's lifecycle manager's autostart)"),
+    Argument("feedback", "odom", "the robot's pose the controllers follow: odom (sim_plant's "
+             "truth) or wheel_odom (dead-reckoned from the wheel angles: the loop closed on "
+             "odometry alone; the truth still on odom)"),
     Argument("base", "false", "true: the simulated diff-drive base (sim_plant, pid_controller, "
              "diff_drive: drive it on cmd_vel) instead of carrot and fbl_controller"),
     Argument("loopback", "false", "with base:=true: what Nav2's controller server needs of "
@@ -108,7 +117,7 @@ class NodePlan:
     name: str
     namespace: str
     parameters: list[str | dict[str, Any]]
-    remappings: tuple[tuple[str, str], ...] = ()  # (from, to): the namespaced clock
+    remappings: tuple[tuple[str, str], ...] = ()  # (from, to): the namespaced clock, odom
     executable: str = ""  # the node's name, or its managed variant's (lifecycle:=true)
 
     def __post_init__(self) -> None:
@@ -160,6 +169,7 @@ def check_arguments(args: Mapping[str, str]) -> dict[str, Any]:
         except ParameterError as exc:
             raise LaunchArgumentError(f"launch argument {name}: {exc}") from None
     return {"trajectory": trajectory, "lockstep": parse_bool("lockstep", values["lockstep"]),
+            "feedback": _feedback(values),
             "namespace": values["namespace"].strip(), "params_file": params_file,
             "base": parse_bool("base", values["base"]),
             "lifecycle": parse_bool("lifecycle", values["lifecycle"]),
@@ -177,6 +187,24 @@ def _loopback(values: Mapping[str, str]) -> bool:
         raise LaunchArgumentError("launch argument loopback: needs base:=true (Nav2 drives the "
                                   "base on cmd_vel)")
     return loopback
+
+
+def _feedback(values: Mapping[str, str]) -> str:
+    feedback = values["feedback"].strip()
+    if feedback not in FEEDBACK:
+        raise LaunchArgumentError(f"launch argument feedback: expected one of "
+                                  f"{', '.join(FEEDBACK)}, got {feedback!r}")
+    if feedback != "odom" and parse_bool("base", values["base"]):
+        raise LaunchArgumentError("launch argument feedback: needs the tracking graph "
+                                  "(base:=true has no controllers to feed, and its diff_drive "
+                                  "publishes wheel_odom itself)")
+    return feedback
+
+
+def feedback_remappings(node: str, feedback: str) -> tuple[tuple[str, str], ...]:
+    """``node``'s remapping of ``odom`` to the ``feedback`` topic (none for the truth, and
+    none for the nodes outside the loop: markers, a recorder)."""
+    return (("odom", feedback),) if feedback != "odom" and node in FEEDBACK_NODES else ()
 
 
 def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str | dict[str, Any]]:
@@ -211,6 +239,8 @@ def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str 
         overrides["trajectory"] = values["trajectory"]
     if node == CLOCK_OWNER and not values["base"]:
         overrides.update(start_on_path(values, share))
+    if node == CLOCK_OWNER and values["feedback"] == "wheel_odom":
+        overrides["publish_wheel_odom"] = True
     if values["lifecycle"] and node in CONTROL_NODES:
         overrides["autostart"] = values["autostart"]
     sources.append(overrides)
@@ -250,7 +280,8 @@ def plan(args: Mapping[str, str], share: str) -> list[NodePlan]:
              *((VIEW_NODE,) if values["foxglove"] else ()))
     clock = clock_topic(values["namespace"], values["lockstep"] or values["loopback"])
     remappings = (("/clock", clock),) if clock else ()
-    return [NodePlan(name, values["namespace"], node_parameters(name, args, share), remappings,
+    return [NodePlan(name, values["namespace"], node_parameters(name, args, share),
+                     remappings + feedback_remappings(name, values["feedback"]),
                      executable(name, values["lifecycle"])) for name in names]
 
 

@@ -35,7 +35,8 @@ from wmr_control.analysis.series import SIGNAL_TOPICS, SeriesBuilder
 from wmr_control.base.spec import ParameterError
 from wmr_control.base.stop import StopRequest
 from wmr_control.control.pid import check_lockstep_period
-from wmr_control.graph.launch_plan import clock_topic
+from wmr_control.graph import FEEDBACK
+from wmr_control.graph.launch_plan import clock_topic, feedback_remappings
 from wmr_control.graph.routing import BASE_ROUTES, GRAPH_ROUTES, Route, known_patterns, route_keys
 from wmr_control.model.robot import RobotParams
 from wmr_control.nodes.carrot import Carrot, ManagedCarrot
@@ -59,11 +60,13 @@ MONITOR_DRAIN_S = 0.3  # wall seconds to let the last messages reach the monitor
 
 def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
                    sim_clock: bool, real_time_factor: float = 1.0,
-                   controller: str = "fbl") -> dict[str, list[Parameter]]:
+                   controller: str = "fbl", feedback: str = "odom"
+                   ) -> dict[str, list[Parameter]]:
     """Parameter overrides per node name from ``wmr simulate`` keys (validated first).
 
-    Only what the keys name is overridden (plus the mode flags and the start pose on the
-    path), so a ``--params-file`` given as ROS arguments keeps the rest.
+    Only what the keys name is overridden (plus the mode flags, the start pose on the path
+    and, for ``feedback`` ``wheel_odom``, sim_plant's wheel odometry), so a ``--params-file``
+    given as ROS arguments keeps the rest.
     """
     config = loop_config(values)  # raises ParameterError for a bad key or value
     path = make_path(trajectory, route_keys(values, {"path": Route(kept=(trajectory,))})["path"])
@@ -78,7 +81,8 @@ def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
         "sim_plant": {**routed["sim_plant"], **rates, "initial.x": start.x,
                       "initial.y": start.y, "initial.theta": start.theta, "lockstep": lockstep,
                       "publish_clock": sim_clock or lockstep,
-                      "real_time_factor": real_time_factor},
+                      "real_time_factor": real_time_factor,
+                      **({"publish_wheel_odom": True} if feedback == "wheel_odom" else {})},
         "carrot": {"trajectory": trajectory, "lockstep": lockstep, **routed["carrot"],
                    **({"rate": rates["publish_rate"]} if "publish_rate" in rates else {})},
         "fbl_controller": {**routed["fbl_controller"], "lockstep": lockstep,
@@ -86,6 +90,18 @@ def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
         "pid_controller": {**routed["pid_controller"], "lockstep": lockstep},
     }
     return _as_parameters(per_node, sim_clock or lockstep)
+
+
+def with_remappings(kwargs: Mapping[str, Any], remappings: tuple[tuple[str, str], ...]
+                    ) -> dict[str, Any]:
+    """Node arguments ``kwargs`` with ``remappings`` (from, to) added to their ROS
+    arguments."""
+    if not remappings:
+        return dict(kwargs)
+    args = list(kwargs.get("cli_args") or ["--ros-args"])
+    for old, new in remappings:
+        args += ["-r", f"{old}:={new}"]
+    return {**kwargs, "cli_args": args}
 
 
 def clock_remap(namespace: str, simulated: bool) -> dict[str, Any]:
@@ -190,7 +206,7 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
                 progress: Callable[[float], None] | None = None,
                 record: Mapping[str, Any] | None = None,
                 controller: str = "fbl", live: LiveOptions | None = None,
-                managed: bool = False) -> BringupResult:
+                managed: bool = False, feedback: str = "odom") -> BringupResult:
     """Run the graph in this process until ``duration`` seconds of its time have passed.
 
     ``real_time_factor`` makes ``sim_plant`` own ``/clock`` at that speed (not lockstep);
@@ -199,12 +215,17 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
     :class:`Recorder` arguments (``output``, ``storage``, ``overwrite``, ``custom_data``) to
     record the run; ``live`` serves it to Foxglove. Time starts only once every node (and the
     recorder, the live view) is connected. ``managed``: the nodes' lifecycle variants, brought
-    up (configured, then activated) as Nav2's lifecycle manager does.
+    up (configured, then activated) as Nav2's lifecycle manager does. ``feedback``: the
+    topic carrot and fbl_controller take the robot's pose from (``graph.FEEDBACK``:
+    ``wheel_odom``, sim_plant's wheel odometry, closes the loop on it; the monitor, the
+    recorder and the live view keep the truth on ``odom``).
     """
+    if feedback not in FEEDBACK:
+        raise ValueError(f"feedback must be one of {', '.join(FEEDBACK)}, got {feedback!r}")
     values = dict(values or {})
     sim_clock = real_time_factor is not None
     overrides = node_overrides(trajectory, values, lockstep, sim_clock, real_time_factor or 1.0,
-                               controller)
+                               controller, feedback)
     robot = loop_config(values).robot
     simulated = lockstep or sim_clock
     with InProcessGraph(args, namespace, simulated) as graph:
@@ -212,7 +233,8 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
         # the view first: a port it cannot take ends the run before any node has started
         if live is not None:
             add_live_view(graph, live, values, LIVE_SUBSCRIBERS)
-        nodes = [graph.add(cls(parameter_overrides=overrides[name], **kw)) for name, cls in (
+        nodes = [graph.add(cls(parameter_overrides=overrides[name], **with_remappings(
+            kw, feedback_remappings(name, feedback)))) for name, cls in (
             ("sim_plant", _variant(SimPlant, managed, held=True)),
             ("carrot", _variant(Carrot, managed)),
             ("fbl_controller", _variant(FblController, managed)),
@@ -231,6 +253,8 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
         extra = 1 if record is not None else 0
         expected = {"odom": 2, "joint_states": 2, "carrot": 2, "wheel_speed_ref": 2,
                     "motor_voltage": 2, "tracking_error": 1}
+        if feedback != "odom":  # the truth to the monitor, the pose to carrot and fbl
+            expected.update({"odom": 1, feedback: 2})
         topics = {t: n + extra for t, n in expected.items()}
         if simulated:  # the time sources of the three followers, and the lockstep carrot
             topics["/clock"] = 3 + (1 if lockstep else 0) + extra + (2 if live else 0)

@@ -22,7 +22,7 @@ Wheels that slip (``contact.model: 1``): ``surface`` is the floor's friction map
 chassis' own (``linear.y`` its lateral velocity), so the wheels (``joint_states``) can turn
 faster than the robot moves. ``publish_wheel_odom``: ``wheel_odom`` dead-reckoned from the
 published wheel angles (``model.odometry.WheelOdometry``), for controllers closed on wheel
-odometry alone.
+odometry alone (``wmr bringup --feedback wheel_odom``).
 """
 
 from __future__ import annotations
