@@ -16,6 +16,13 @@ current step (stamped with its time) has arrived, as fast as the controllers all
 ``~/reset`` (std_srvs/Trigger) puts the robot back at its ``initial.*`` pose at rest; the
 ``slip.*`` parameters make the published wheel angles drift from the motion (wheel slip, for
 wheel odometry); ``/diagnostics`` reports the publish rate, the watchdog, stalls and drops.
+
+Wheels that slip (``contact.model: 1``): ``surface`` is the floor's friction map (patches of
+``model.contact.parse_surface``, timed by the plant's own time), ``odom``'s twist is the
+chassis' own (``linear.y`` its lateral velocity), so the wheels (``joint_states``) can turn
+faster than the robot moves. ``publish_wheel_odom``: ``wheel_odom`` dead-reckoned from the
+published wheel angles (``model.odometry.WheelOdometry``), for controllers closed on wheel
+odometry alone (``wmr bringup --feedback wheel_odom``).
 """
 
 from __future__ import annotations
@@ -47,10 +54,11 @@ from wmr_control.graph.validation import (
     stamp_problem,
     voltage_bound,
 )
+from wmr_control.model.contact import Patch, parse_surface, surface_text
 from wmr_control.model.frames import Transform2D, map_to_odom
-from wmr_control.model.odometry import SlipParams, WheelSlip
+from wmr_control.model.odometry import OdometryParams, SlipParams, WheelOdometry, WheelSlip
 from wmr_control.model.plant import DynamicPlant, Pose, body_velocity
-from wmr_control.model.robot import ContactParams
+from wmr_control.model.robot import ContactParams, RobotParams
 from wmr_control.model.sensors import NoiseParams, SensorNoise
 from wmr_control.model.urdf import JointOrigin, joint_origins, robot_urdf, wheel_rotation
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
@@ -80,8 +88,20 @@ from wmr_control.nodes.parameters import (
 from wmr_control.nodes.spin import run_node
 
 GROUPS = {**ROBOT_GROUPS, "contact": ContactParams, "rates": PlantRates, "initial": StartPose,
-          "noise": NoiseParams, "slip": SlipParams, "checks": InputChecks}
+          "noise": NoiseParams, "slip": SlipParams, "odom": OdometryParams,
+          "checks": InputChecks}
 EXTRAS = {
+    "surface": Extra("", "the floor's friction map, felt with contact.model 1: patches "
+                     "'friction=MU [x=X0:X1] [y=Y0:Y1] [t=T0:T1]' separated by ';' (x, y in "
+                     "odom_frame [m]; t in the plant's own time [s]: simulated seconds "
+                     "integrated since the node started, going on through a reset; an end "
+                     "left out is open), the last patch holding a wheel wins, contact.friction "
+                     "elsewhere; '' none", parse_surface),
+    "publish_wheel_odom": Extra(False, "publish wheel_odom: the pose dead-reckoned from the "
+                                "published wheel angles (as diff_drive's, odom.* its "
+                                "covariance), from initial.*, put where a reset or an "
+                                "initialpose puts the robot (off where diff_drive runs: it "
+                                "publishes wheel_odom); read at start", read_only=True),
     "publish_clock": Extra(False, "publish /clock (simulated time); read at start", read_only=True),
     "lockstep": Extra(False, "advance only when the controllers answered the step (implies "
                       "publish_clock); read at start", read_only=True),
@@ -129,7 +149,10 @@ class SimPlant(Node):
         s = self.params.settings
         self.start = Pose(s.initial.x, s.initial.y, s.initial.theta)
         self.map_odom = Transform2D()  # map_frame -> odom_frame (with map_frame)
-        self.plant = DynamicPlant(robot_of(s), 1.0 / s.rates.physics_rate, self.start)
+        self.plant = DynamicPlant(robot_of(s), 1.0 / s.rates.physics_rate, self.start,
+                                  surface=s.surface)
+        if s.surface:
+            self._log_surface(s.surface, self.plant.robot)
         self.noise = SensorNoise(s.noise)
         self.slip = WheelSlip(s.slip)
         self.voltage = (0.0, 0.0)  # (right, left) [V], held until the next command
@@ -144,7 +167,7 @@ class SimPlant(Node):
         held = self.owner_holds or is_managed(self)
         self.frozen = held  # hold() / release(): while frozen, time stands still
         self._hold_at: tuple[float, Future] | None = None  # hold_at()
-        self._last: tuple[Clock | None, Odometry, JointState] | None = None
+        self._last: tuple[Clock | None, Odometry, JointState, Odometry | None] | None = None
         # the messages published at every step, refilled each time (see _messages)
         self._clock_msg = Clock()
         self._odom_msg = Odometry()
@@ -153,6 +176,11 @@ class SimPlant(Node):
         self._fixed_for: tuple | None = None  # (settings, robot) the fixed fields are of
         self.odom_pub = self.create_publisher(Odometry, "odom", DATA_QOS)
         self.joint_pub = self.create_publisher(JointState, "joint_states", DATA_QOS)
+        # publish_wheel_odom: the robot's own estimate, beside the truth
+        self.wheel_odometry = WheelOdometry(*self._wheel_geometry(), _copy(self.start))
+        self._wheel_odom_msg = Odometry()
+        self.wheel_odom_pub = (self.create_publisher(Odometry, "wheel_odom", DATA_QOS)
+                               if s.publish_wheel_odom else None)
         self.clock_pub = (self.create_publisher(Clock, "/clock", QoSProfile(depth=10))
                           if self.owns_clock else None)
         self.tf_pub = self.create_publisher(TFMessage, "/tf", TF_QOS)
@@ -256,7 +284,10 @@ class SimPlant(Node):
 
     def _reconfigure(self, s: SimpleNamespace) -> None:
         """Apply accepted parameters: a new start pose resets the robot there."""
-        self.plant.reconfigure(robot_of(s), 1.0 / s.rates.physics_rate)
+        if s.surface != self.plant.surface:
+            self._log_surface(s.surface, robot_of(s))
+        self.plant.reconfigure(robot_of(s), 1.0 / s.rates.physics_rate, surface=s.surface)
+        self.wheel_odometry.r, self.wheel_odometry.b = self._wheel_geometry()
         if (s.chassis != self._chassis or tf_frame(self, s.base_frame) != self._description_base
                 or tf_frame(self, s.odom_frame) != self._description_odom):
             self._publish_description()
@@ -264,7 +295,7 @@ class SimPlant(Node):
         start = Pose(s.initial.x, s.initial.y, s.initial.theta)
         if start != self.start:
             self.start = start
-            self.plant = DynamicPlant(robot_of(s), 1.0 / s.rates.physics_rate, start)
+            self._place(start)
         if s.noise != self.noise.params:
             self.noise = SensorNoise(s.noise)
         if s.slip != self.slip.params:
@@ -272,6 +303,31 @@ class SimPlant(Node):
         self.health.rate.configured = s.rates.publish_rate
         if not self.lockstep:
             self._start_timer()
+
+    def _wheel_geometry(self) -> tuple[float, float]:
+        """(wheel radius, track width) [m] of the wheel odometry: the robot's own."""
+        c = self.params.settings.chassis
+        return c.wheel_radius, c.track_width
+
+    def _log_surface(self, surface: tuple[Patch, ...], robot: RobotParams) -> None:
+        felt = "" if robot.contact.slips else " (felt only with contact.model 1)"
+        count = f"{len(surface)} patch{'' if len(surface) == 1 else 'es'}"
+        self.get_logger().info(f"surface: {count}{felt}"
+                               + (f": {surface_text(surface)}" if surface else ""))
+
+    def _place(self, pose: Pose, keep_angles: bool = False) -> None:
+        """The robot put at ``pose`` at rest (a new start, a reset, an initialpose): a new
+        plant on the same floor whose time goes on (the surface's timed patches), the wheel
+        angles too with ``keep_angles``, and the wheel odometry put there."""
+        old = self.plant
+        self.plant = DynamicPlant(old.robot, old.dt, pose, surface=old.surface)
+        st = self.plant.state
+        st.time = old.state.time
+        if keep_angles:  # the wheel odometry too: its next increment counts
+            st.wheel_angle_r, st.wheel_angle_l = old.state.wheel_angle_r, old.state.wheel_angle_l
+            self.wheel_odometry.pose = _copy(pose)
+        else:  # new angles: it starts again from them
+            self.wheel_odometry.reset(_copy(pose))
 
     def _anchor(self) -> None:
         """Simulated time now (``sim_ns``) is steady time now and, on the wall clock, ROS time
@@ -394,7 +450,7 @@ class SimPlant(Node):
             self.guard.reject("initialpose", str(exc))
             return
         pose = Pose(start.x, start.y, start.theta)
-        self.plant = DynamicPlant(self.plant.robot, self.plant.dt, pose)
+        self._place(pose)
         self.get_logger().info(f"initialpose: robot placed at ({pose.x:.3f}, {pose.y:.3f}) m, "
                                f"{pose.theta:.3f} rad, at rest")
 
@@ -403,10 +459,7 @@ class SimPlant(Node):
         """``~/reset``: the robot back at its ``initial.*`` pose, at rest, no current, 0 V
         held until the next command; the wheel angles go on from where they are (an encoder
         does not reset when the robot is carried back)."""
-        old = self.plant.state
-        self.plant = DynamicPlant(self.plant.robot, self.plant.dt, self.start)
-        self.plant.state.wheel_angle_r = old.wheel_angle_r
-        self.plant.state.wheel_angle_l = old.wheel_angle_l
+        self._place(self.start, keep_angles=True)
         self.voltage = (0.0, 0.0)
         self.resets += 1
         p = self.start
@@ -435,8 +488,22 @@ class SimPlant(Node):
         values = {"simulated time [s]": self.sim_time, "mode": (
             "lockstep" if self.lockstep else "/clock" if self.owns_clock else "wall clock"),
             "motor_voltage watchdog active": stale, "stale commands": self.stale_commands,
-            "slips": self.slips, "resets": self.resets, **dropped_values(self.guard)}
+            "slips": self.slips, "resets": self.resets, **dropped_values(self.guard),
+            **self._contact_values()}
         return problems, values
+
+    def _contact_values(self) -> dict[str, object]:
+        """The wheels on the floor: the slip energy, and where they slip each wheel's slip
+        velocity (``DynamicPlant.wheel_slip``), the lateral velocity and the patches."""
+        plant = self.plant
+        values: dict[str, object] = {"slip energy [J]": plant.state.slip_energy}
+        if plant.robot.contact.slips:
+            slip = plant.wheel_slip
+            values.update({"right wheel slip [m/s]": slip.right,
+                           "left wheel slip [m/s]": slip.left,
+                           "lateral velocity [m/s]": plant.body_twist[1],
+                           "surface patches": len(plant.surface)})
+        return values
 
     def _tick(self) -> None:
         if self.frozen:
@@ -494,28 +561,43 @@ class SimPlant(Node):
         self.health.rate.count += 1
         self.odom_pub.publish(odom)
         self.joint_pub.publish(joints)
+        wheel_odom = None
+        if self.wheel_odom_pub is not None:
+            wheel_odom = self._wheel_odom(stamp_ns, stamp)
+            self.wheel_odom_pub.publish(wheel_odom)
         if self._tf_msg.transforms:  # odom -> base_frame and the wheels, as switched on
             self.tf_pub.publish(self._tf_msg)
-        self._last = (clock, odom, joints)
+        self._last = (clock, odom, joints, wheel_odom)
 
     def _republish(self) -> None:
         """Lockstep: re-send the unanswered step (late joiners, lost messages)."""
         if self._last is None or self.frozen:
             return
-        clock, odom, joints = self._last
+        clock, odom, joints, wheel_odom = self._last
         if clock is not None:
             self.clock_pub.publish(clock)
         self.odom_pub.publish(odom)
         self.joint_pub.publish(joints)
+        if wheel_odom is not None:
+            self.wheel_odom_pub.publish(wheel_odom)
 
     def _messages(self, stamp) -> tuple[Odometry, JointState]:
         """The state as odom and joint_states (and the transform on /tf) stamped ``stamp``: the
         same three messages refilled at every step (publishing serializes them at once)."""
         s = self.params.settings
         st = self.plant.state
+        robot = self.plant.robot
         x, y, theta = self.noise.pose(st.pose.x, st.pose.y, st.pose.theta)
-        omega_r, omega_l = self.noise.wheel_speeds(self.plant.wheel_speeds)
-        v, theta_dot = body_velocity(self.plant.robot, omega_r, omega_l)
+        speeds = self.plant.wheel_speeds
+        omega_r, omega_l = self.noise.wheel_speeds(speeds)
+        if robot.contact.slips:  # the chassis' own twist, the wheels' noise on it (eq. 1-2)
+            v, v_y, theta_dot = self.plant.body_twist
+            if (omega_r, omega_l) != speeds:
+                dv, dw = body_velocity(robot, omega_r - speeds.right, omega_l - speeds.left)
+                v, theta_dot = v + dv, theta_dot + dw
+        else:  # eq. 1-2 of the wheel speeds (the rigid body_twist), with their noise
+            v, theta_dot = body_velocity(robot, omega_r, omega_l)
+            v_y = 0.0
 
         fixed = self._fixed_for
         if fixed is None or fixed[0] is not s or fixed[1] is not self.plant.robot:
@@ -526,11 +608,12 @@ class SimPlant(Node):
         pose.position.x, pose.position.y = x, y
         set_yaw(pose.orientation, theta)
         odom.twist.twist.linear.x = v
+        odom.twist.twist.linear.y = v_y
         odom.twist.twist.angular.z = theta_dot
         translation = self._odom_tf.transform.translation
         translation.x, translation.y = x, y
         slip_r, slip_l = self.slip.sample()
-        angles = (st.wheel_angle_r + slip_r, st.wheel_angle_l + slip_l)
+        angles = self._angles = (st.wheel_angle_r + slip_r, st.wheel_angle_l + slip_l)
         self._joint_msg = wheel_msg(
             stamp, position=angles, velocity=(omega_r, omega_l),
             effort=self.plant.wheel_torques, msg=self._joint_msg)
@@ -553,8 +636,8 @@ class SimPlant(Node):
         odom.pose.covariance = _diagonal(pos_var, pos_var, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
                                          UNKNOWN_VARIANCE, max(n.heading_std ** 2, VARIANCE_FLOOR))
         wheel_var = 2 * n.wheel_speed_std ** 2
-        # vy: a differential drive does not move sideways (nor does the plant: no lateral
-        # slip), so it is known to be 0, not unknown
+        # vy: a differential drive does not move sideways (the rigid plant: known to be 0,
+        # not unknown; wheels that slip: the chassis' own, exact)
         odom.twist.covariance = _diagonal(
             max((c.wheel_radius / 2) ** 2 * wheel_var, VARIANCE_FLOOR), VARIANCE_FLOOR,
             UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
@@ -566,7 +649,25 @@ class SimPlant(Node):
                                                                              LEFT_JOINT)]
                            if s.publish_robot_tf else [])
         self._tf_msg = TFMessage(transforms=[self._odom_tf] * s.publish_tf + self._wheel_tfs)
+        wheel_odom = self._wheel_odom_msg
+        wheel_odom.header.frame_id, wheel_odom.child_frame_id = (odom.header.frame_id,
+                                                                 odom.child_frame_id)
+        wheel_odom.twist.covariance = odom.twist.covariance  # the same wheels' speeds
         self._fixed_for = (s, self.plant.robot)
+
+    def _wheel_odom(self, stamp_ns: int, stamp) -> Odometry:
+        """``wheel_odom`` at ``stamp``: the wheel odometry moved by the wheel angles just
+        published, its pose covariance from ``odom.*``."""
+        o = self.wheel_odometry
+        o.update(stamp_ns, *self._angles)
+        msg = self._wheel_odom_msg
+        msg.header.stamp = stamp
+        pose = msg.pose.pose
+        pose.position.x, pose.position.y = o.pose.x, o.pose.y
+        set_yaw(pose.orientation, o.pose.theta)
+        msg.pose.covariance = _diagonal(*o.pose_diagonal(self.params.settings.odom))
+        msg.twist.twist.linear.x, msg.twist.twist.angular.z = o.v, o.omega
+        return msg
 
 
 def check_frames(s: SimpleNamespace) -> None:
@@ -592,6 +693,10 @@ def odom_transform(odom: Odometry) -> TFMessage:
     t.transform.translation.x, t.transform.translation.y = p.x, p.y
     t.transform.rotation = odom.pose.pose.orientation
     return TFMessage(transforms=[t])
+
+
+def _copy(pose: Pose) -> Pose:
+    return Pose(pose.x, pose.y, pose.theta)
 
 
 def _diagonal(*values: float) -> list[float]:
