@@ -335,7 +335,7 @@ def test_the_launch_plan_remaps_the_controllers_odom_to_wheel_odom():
     assert all(n.remappings == () for n in default.values())
     assert "publish_wheel_odom" not in default["sim_plant"].parameters[-1]
     with pytest.raises(launch_plan.LaunchArgumentError, match="feedback: expected one of"):
-        launch_plan.plan({"feedback": "truth"}, "/share")
+        launch_plan.plan({"feedback": "odom"}, "/share")  # the topic's name is not the choice
     with pytest.raises(launch_plan.LaunchArgumentError, match="needs the tracking graph"):
         launch_plan.plan({"feedback": "wheel_odom", "base": "true"}, "/share")
 
@@ -353,3 +353,32 @@ def test_the_launch_file_hands_them_to_its_nodes(monkeypatch):
 def test_bringup_refuses_feedback_with_the_base(capsys):
     assert wmr(["bringup", "--base", "--feedback", "wheel_odom"]) == 2
     assert "--feedback would do nothing with --base" in capsys.readouterr().err
+
+
+def test_the_lockstep_graph_on_a_slipping_floor_is_the_batch_run(capsys):
+    """One implementation: ``wmr bringup --lockstep --surface`` (sim_plant's ``surface`` from
+    the command line) and the compiled batch loop on the same floor (``--surface``, a timed
+    fault at mu 0 from 1 s to 1.5 s) give the same run, column by column: the pose to 1e-9, the
+    wheel speeds to 1e-7 rad/s and the voltages to 1e-5 V (the carrot's samples differ in their
+    last bits between the node and the batch's vectorised sampling, and the wheels ringing on
+    the ice amplify that)."""
+    from wmr_control.paths.reference import make_path
+    from wmr_control.sim.config import loop_config
+    from wmr_control.sim.loop import run_closed_loop
+
+    values = {"contact.model": 1, "contact.friction": 0.3}
+    fault = "friction=0 t=1:1.5"
+    graph = run_bringup("mixed", 3.0, values, lockstep=True, surface=fault).series
+    batch = run_closed_loop(make_path("mixed"), loop_config(values, surface=parse_surface(fault)),
+                            3.0).series
+    assert len(graph["t"]) == len(batch["t"]) == 601
+    bounds = {"x": 1e-9, "y": 1e-9, "theta": 1e-9, "omega_r": 1e-7, "omega_l": 1e-7,
+              "u_r": 1e-5, "u_l": 1e-5}  # measured 7e-11 m, 1.4e-10 rad, 2.7e-8 rad/s, 6.8e-7 V
+    for column, bound in bounds.items():
+        assert max(abs(graph[column] - batch[column])) < bound, column
+    # the fault was felt: the wheels ran away from the robot on the ice
+    rigid = run_closed_loop(make_path("mixed"), loop_config(values), 3.0).series
+    assert max(abs(rigid["omega_r"] - batch["omega_r"])) > 0.1
+    # and the command line routes it to sim_plant, refusing it on wheels that do not slip
+    assert wmr(["bringup", "--lockstep", "--duration", "0.5", "--surface", fault]) == 2
+    assert "--surface would do nothing" in capsys.readouterr().err

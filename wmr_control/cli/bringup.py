@@ -15,7 +15,14 @@ import yaml
 
 from wmr_control.base.names import namespace_problem
 from wmr_control.base.spec import ParameterError, check_value
-from wmr_control.cli.args import CliError, assignments, file_values, refuse_idle
+from wmr_control.cli.args import (
+    CliError,
+    assignments,
+    file_values,
+    refuse_idle,
+    refuse_idle_surface,
+    surface,
+)
 from wmr_control.cli.outputs import (
     check_outputs,
     json_bytes,
@@ -32,6 +39,7 @@ from wmr_control.cli.simulate import (
     run_parameters,
 )
 from wmr_control.graph.node_settings import PlantRates
+from wmr_control.model.contact import surface_text
 from wmr_control.model.odometry import relative_drift
 from wmr_control.sim.loop import RunResult, run_metrics
 from wmr_control.storage.bag import PARAMETERS_KEY
@@ -99,6 +107,8 @@ def cmd_bringup(args: argparse.Namespace) -> int:
                     PlantRates.specs()["real_time_factor"])
     values = {**file_values(args.params_file), **assignments(args.set)}
     config = config_from_args(args, values, controller=args.controller)
+    patches = surface(args.surface)
+    refuse_idle_surface(patches, config.robot.contact.slips)
     path, duration = path_and_duration(args, values)
     checked_duration(config, duration, args.duration, args.trajectory)
     check_outputs(args.csv, args.json, args.plot)
@@ -111,7 +121,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
     mode = ("lockstep" if args.lockstep else
             f"/clock x{args.real_time_factor:g}" if args.real_time_factor is not None
             else "wall clock")
-    if args.feedback != "odom":
+    if args.feedback != "truth":
         mode += f", closed on {args.feedback}"
     if not quiet:
         print(f"bringup: {args.trajectory} for {duration:g} s ({mode})", file=sys.stderr)
@@ -125,7 +135,8 @@ def cmd_bringup(args: argparse.Namespace) -> int:
                              real_time_factor=args.real_time_factor, namespace=args.namespace,
                              args=ros_args, progress=None if quiet else bar.fraction,
                              record=record, controller=args.controller, live=live,
-                             managed=args.lifecycle, feedback=args.feedback)
+                             managed=args.lifecycle, feedback=args.feedback,
+                             surface=surface_text(patches))
     except LiveViewError as exc:  # --foxglove: a port in use
         raise CliError(str(exc)) from None
     except ParameterError as exc:  # --lifecycle: a node that did not configure
@@ -176,6 +187,9 @@ def cmd_base(args: Any, live: Any = None) -> int:
         raise CliError(f"--duration must be a positive number of seconds, got {args.duration}")
     check_outputs(args.json)
     values = assignments(args.set)
+    patches = surface(args.surface)
+    if patches:  # sim_plant's own parameter (validated there, as every --set of the base)
+        values["surface"] = surface_text(patches)
     if args.loopback:  # Nav2 Jazzy sends plain Twist by default
         values.setdefault("use_stamped_cmd_vel", False)
     try:

@@ -63,10 +63,13 @@ def build_parser() -> argparse.ArgumentParser:
                    "as Nav2's lifecycle manager does")
     p.add_argument("--controller", choices=list(CONTROLLER_NAMES), default="fbl",
                    help="outer loop in fbl_controller: the paper's fbl (default) or a baseline")
-    p.add_argument("--feedback", choices=FEEDBACK, default="odom",
-                   help="the pose carrot and fbl_controller follow: odom, sim_plant's truth "
+    p.add_argument("--feedback", choices=FEEDBACK, default="truth",
+                   help="the pose carrot and fbl_controller follow: truth, sim_plant's odom "
                    "(default), or wheel_odom, dead-reckoned from the wheel angles (the loop "
                    "closed on odometry alone; the metrics, the bag's odom: the truth)")
+    p.add_argument("--surface", action="append", default=[], metavar="PATCH",
+                   help="sim_plant's floor: a patch with its own friction for wheels that "
+                   "slip (--set contact.model=1; repeatable), as wmr simulate's --surface")
     outputs(p, "write the time series the monitor received")
     p.add_argument("--quiet", action="store_true", help="no progress on long runs")
     p.add_argument("--record", metavar="DIR", help="record the run into a rosbag2 bag")

@@ -3,4 +3,4 @@ validation and watchdogs, health, lockstep pairing."""
 
 #: What the controllers may close the loop on (``launch_plan``, ``wmr bringup --feedback``):
 #: sim_plant's truth, or the wheel odometry. Here, so the command line has it without imports.
-FEEDBACK = ("odom", "wheel_odom")
+FEEDBACK = ("truth", "wheel_odom")

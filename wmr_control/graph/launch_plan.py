@@ -83,8 +83,8 @@ ARGUMENTS = (
              "(<name>_managed executables), unconfigured until told or autostart:=true"),
     Argument("autostart", "true", "with lifecycle:=true: each managed node configures and "
              "activates itself at start (Nav2's lifecycle manager's autostart)"),
-    Argument("feedback", "odom", "the robot's pose the controllers follow: odom (sim_plant's "
-             "truth) or wheel_odom (dead-reckoned from the wheel angles: the loop closed on "
+    Argument("feedback", "truth", "the robot's pose the controllers follow: truth (sim_plant's "
+             "odom) or wheel_odom (dead-reckoned from the wheel angles: the loop closed on "
              "odometry alone; the truth still on odom)"),
     Argument("base", "false", "true: the simulated diff-drive base (sim_plant, pid_controller, "
              "diff_drive: drive it on cmd_vel) instead of carrot and fbl_controller"),
@@ -194,7 +194,7 @@ def _feedback(values: Mapping[str, str]) -> str:
     if feedback not in FEEDBACK:
         raise LaunchArgumentError(f"launch argument feedback: expected one of "
                                   f"{', '.join(FEEDBACK)}, got {feedback!r}")
-    if feedback != "odom" and parse_bool("base", values["base"]):
+    if feedback != "truth" and parse_bool("base", values["base"]):
         raise LaunchArgumentError("launch argument feedback: needs the tracking graph "
                                   "(base:=true has no controllers to feed, and its diff_drive "
                                   "publishes wheel_odom itself)")
@@ -204,7 +204,7 @@ def _feedback(values: Mapping[str, str]) -> str:
 def feedback_remappings(node: str, feedback: str) -> tuple[tuple[str, str], ...]:
     """``node``'s remapping of ``odom`` to the ``feedback`` topic (none for the truth, and
     none for the nodes outside the loop: markers, a recorder)."""
-    return (("odom", feedback),) if feedback != "odom" and node in FEEDBACK_NODES else ()
+    return (("odom", feedback),) if feedback != "truth" and node in FEEDBACK_NODES else ()
 
 
 def node_parameters(node: str, args: Mapping[str, str], share: str) -> list[str | dict[str, Any]]:

@@ -78,7 +78,8 @@ GRAPH_ROUTES: dict[str, Route] = {
 
 #: The simulated base (``wmr bringup --base``): every ``--set`` key has an owner here.
 BASE_ROUTES: dict[str, Route] = {
-    "sim_plant": Route(kept=(*ROBOT, "contact", "initial", "noise", "slip")),
+    "sim_plant": Route(kept=(*ROBOT, "contact", "initial", "noise", "slip"),
+                       exact={"surface": "surface"}),
     "pid_controller": Route(kept=ROBOT, stripped=("pid",)),
     "diff_drive": Route(kept=("chassis", "linear.x", "angular.z", "odom"),
                         exact={k: k for k in ("cmd_vel_timeout", "wheel_speed_limit",

@@ -60,13 +60,13 @@ MONITOR_DRAIN_S = 0.3  # wall seconds to let the last messages reach the monitor
 
 def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
                    sim_clock: bool, real_time_factor: float = 1.0,
-                   controller: str = "fbl", feedback: str = "odom"
+                   controller: str = "fbl", feedback: str = "truth", surface: str = ""
                    ) -> dict[str, list[Parameter]]:
     """Parameter overrides per node name from ``wmr simulate`` keys (validated first).
 
-    Only what the keys name is overridden (plus the mode flags, the start pose on the path
-    and, for ``feedback`` ``wheel_odom``, sim_plant's wheel odometry), so a ``--params-file``
-    given as ROS arguments keeps the rest.
+    Only what the keys name is overridden (plus the mode flags, the start pose on the path,
+    for ``feedback`` ``wheel_odom`` sim_plant's wheel odometry, and sim_plant's ``surface``
+    where one is given), so a ``--params-file`` given as ROS arguments keeps the rest.
     """
     config = loop_config(values)  # raises ParameterError for a bad key or value
     path = make_path(trajectory, route_keys(values, {"path": Route(kept=(trajectory,))})["path"])
@@ -82,7 +82,8 @@ def node_overrides(trajectory: str, values: Mapping[str, Any], lockstep: bool,
                       "initial.y": start.y, "initial.theta": start.theta, "lockstep": lockstep,
                       "publish_clock": sim_clock or lockstep,
                       "real_time_factor": real_time_factor,
-                      **({"publish_wheel_odom": True} if feedback == "wheel_odom" else {})},
+                      **({"publish_wheel_odom": True} if feedback == "wheel_odom" else {}),
+                      **({"surface": surface} if surface else {})},
         "carrot": {"trajectory": trajectory, "lockstep": lockstep, **routed["carrot"],
                    **({"rate": rates["publish_rate"]} if "publish_rate" in rates else {})},
         "fbl_controller": {**routed["fbl_controller"], "lockstep": lockstep,
@@ -206,7 +207,8 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
                 progress: Callable[[float], None] | None = None,
                 record: Mapping[str, Any] | None = None,
                 controller: str = "fbl", live: LiveOptions | None = None,
-                managed: bool = False, feedback: str = "odom") -> BringupResult:
+                managed: bool = False, feedback: str = "truth",
+                surface: str = "") -> BringupResult:
     """Run the graph in this process until ``duration`` seconds of its time have passed.
 
     ``real_time_factor`` makes ``sim_plant`` own ``/clock`` at that speed (not lockstep);
@@ -216,16 +218,17 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
     record the run; ``live`` serves it to Foxglove. Time starts only once every node (and the
     recorder, the live view) is connected. ``managed``: the nodes' lifecycle variants, brought
     up (configured, then activated) as Nav2's lifecycle manager does. ``feedback``: the
-    topic carrot and fbl_controller take the robot's pose from (``graph.FEEDBACK``:
+    pose carrot and fbl_controller take (``graph.FEEDBACK``: ``truth``, sim_plant's ``odom``;
     ``wheel_odom``, sim_plant's wheel odometry, closes the loop on it; the monitor, the
-    recorder and the live view keep the truth on ``odom``).
+    recorder and the live view keep the truth on ``odom``). ``surface``: sim_plant's friction
+    patches (``model.contact.parse_surface``'s syntax).
     """
     if feedback not in FEEDBACK:
         raise ValueError(f"feedback must be one of {', '.join(FEEDBACK)}, got {feedback!r}")
     values = dict(values or {})
     sim_clock = real_time_factor is not None
     overrides = node_overrides(trajectory, values, lockstep, sim_clock, real_time_factor or 1.0,
-                               controller, feedback)
+                               controller, feedback, surface)
     robot = loop_config(values).robot
     simulated = lockstep or sim_clock
     with InProcessGraph(args, namespace, simulated) as graph:
@@ -253,7 +256,7 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
         extra = 1 if record is not None else 0
         expected = {"odom": 2, "joint_states": 2, "carrot": 2, "wheel_speed_ref": 2,
                     "motor_voltage": 2, "tracking_error": 1}
-        if feedback != "odom":  # the truth to the monitor, the pose to carrot and fbl
+        if feedback != "truth":  # the truth to the monitor, the pose to carrot and fbl
             expected.update({"odom": 1, feedback: 2})
         topics = {t: n + extra for t, n in expected.items()}
         if simulated:  # the time sources of the three followers, and the lockstep carrot
