@@ -557,7 +557,8 @@ def test_the_recorder_drops_what_sim_plant_re_sends(context, tmp_path):
 NODES = {"sim_plant": SimPlant, "carrot": Carrot, "fbl_controller": FblController,
          "pid_controller": PidController, "markers": Markers, "diff_drive": DiffDrive}
 #: every count-like parameter of the nodes: (lowest, highest) whole number
-INTEGERS = {"sim_plant": {"noise.seed": (0, 2**32 - 1), "slip.seed": (0, 2**32 - 1)},
+INTEGERS = {"sim_plant": {"noise.seed": (0, 2**32 - 1), "slip.seed": (0, 2**32 - 1),
+                          "contact.model": (0, 1)},
             "markers": {"trail_length": (2, 100_000)},
             "fbl_controller": {"chord_goal": (0, 1)}}
 
