@@ -52,13 +52,15 @@ def test_a_stiff_grippy_contact_reproduces_the_rigid_plant():
     diff = np.abs(rigid - stiff).max(axis=0)
     assert diff[0] < 1e-3 and diff[1] < 1e-3 and diff[2] < 1e-3
     assert diff[3] < 0.25 and diff[4] < 0.25
+    # measured 0.31 %: what even this contact slips (0.2 J), the same with 100x finer steps
     assert stiff_plant.energy == pytest.approx(rigid_plant.energy, rel=0.01)
     assert stiff_plant.state.slip_energy < 0.01 * stiff_plant.energy
 
 
-def test_the_default_contact_is_the_rigid_plant_bit_for_bit():
-    """contact.model 0 (the default) is the paper's plant: the same numbers as before the
-    contact existed (its parameters are not even read)."""
+def test_the_rigid_plant_reads_none_of_the_contacts_parameters():
+    """contact.model 0 (the default) is the paper's plant: the contact's parameters change no
+    bit of it. (That it is the plant of before the contact existed, bit for bit, was checked
+    against the commit before, 4753112: docs/slip.md.)"""
     a, _ = _trace(RobotParams(), duration=1.0)
     b, _ = _trace(RobotParams().replace({"contact.friction": 0.0,
                                          "contact.longitudinal_stiffness": 1.0}), duration=1.0)
@@ -66,26 +68,42 @@ def test_the_default_contact_is_the_rigid_plant_bit_for_bit():
 
 
 def test_a_wheel_on_ice_spins_up_alone_while_the_chassis_stays_put():
-    """mu = 0: the right motor turns only its own rotor and wheel (J_r), to the unloaded
-    motor's steady speed ``(K_t (u - u_dz) / R_a - tau_c) / (K_t K_e / R_a + b_m) / N`` with
-    its mechanical time constant ``J_r R_a / (K_t K_e + R_a b_m)`` (4.7 ms): at rest the robot
-    would take seconds."""
+    """mu = 0: the right motor turns only its own rotor and wheel (``J_r``), as the unloaded
+    motor's armature and shaft equations say, integrated here independently (scipy's
+    ``solve_ivp``, tolerance 1e-12, from rest, breaking away at once: its torque passes
+    stiction within 2 us): ``L di/dt = u - u_dz - R i - K_e w`` with the drive holding
+    ``|i| <= i_max`` (6 A from 0.1 ms to 2.6 ms), ``J_r dw/dt = K_t i - b_m w - tau_c``: to 1e-3
+    of the speed at 2, 5, 10 and 50 ms (measured 2.5e-4 at 2 ms, where the breakaway and the
+    current limit placed to 10 us still show, 5e-9 at 50 ms); its steady speed is ``(K_t (u - u_dz) / R - tau_c) /
+    (K_t K_e / R + b_m) / N`` (1e-9). The robot does not move."""
+    from scipy.integrate import solve_ivp
+
     robot = RobotParams().replace({**SLIP, "contact.friction": 0.0})
     m = robot.motor
-    plant = DynamicPlant(robot, 0.005, Pose(1.0, 2.0, 0.5))
-    u = 24.0
-    plant.advance(u, 0.0, 0.05)  # ten time constants
-    steady = ((m.torque_constant * (u - m.dead_zone) / m.armature_resistance
-               - m.coulomb_friction)
+    plant = DynamicPlant(robot, 0.001, Pose(1.0, 2.0, 0.5))
+    u = 24.0 - m.dead_zone
+
+    def motor(_t, z):
+        i, w = z
+        di = (u - m.armature_resistance * i - m.back_emf_constant * w) / m.armature_inductance
+        if i >= m.current_limit and di > 0.0:  # the drive's current limit
+            di = 0.0
+        return [di, (m.torque_constant * min(i, m.current_limit) - m.viscous_friction * w
+                     - m.coulomb_friction) / m.rotor_inertia]
+
+    times = (0.002, 0.005, 0.01, 0.05)
+    exact = solve_ivp(motor, (0.0, 0.05), [0.0, 0.0], t_eval=times, rtol=1e-12, atol=1e-12,
+                      max_step=1e-5)
+    elapsed = 0.0
+    for t, w in zip(times, exact.y[1], strict=True):
+        plant.advance(24.0, 0.0, round(t - elapsed, 9))
+        elapsed = t
+        assert plant.state.motor_speed_r == pytest.approx(w, rel=1e-3), t
+    steady = ((m.torque_constant * u / m.armature_resistance - m.coulomb_friction)
               / (m.torque_constant * m.back_emf_constant / m.armature_resistance
                  + m.viscous_friction) / m.gear_ratio)
-    tau = m.rotor_inertia * m.armature_resistance / (
-        m.torque_constant * m.back_emf_constant + m.armature_resistance * m.viscous_friction)
-    assert tau == pytest.approx(4.7e-3, abs=1e-4)
-    assert plant.wheel_speeds.right == pytest.approx(steady * (1 - math.exp(-0.05 / tau)),
-                                                     rel=2e-3)
-    plant.advance(u, 0.0, 0.5)
-    assert plant.wheel_speeds.right == pytest.approx(steady, rel=1e-6)
+    plant.advance(24.0, 0.0, 0.5)
+    assert plant.wheel_speeds.right == pytest.approx(steady, rel=1e-9)
     assert plant.wheel_speeds.left == 0.0
     s = plant.state
     assert (s.pose.x, s.pose.y, s.pose.theta) == (1.0, 2.0, 0.5)
@@ -93,11 +111,57 @@ def test_a_wheel_on_ice_spins_up_alone_while_the_chassis_stays_put():
     assert s.slip_energy == 0.0  # no force, no work
 
 
+@pytest.mark.parametrize("motor", [{"motor.rotor_inertia": 1e-7, "motor.gear_ratio": 5.0},
+                                   {"motor.rotor_inertia": 1e-6, "motor.gear_ratio": 20.0}])
+def test_a_light_rotor_is_sub_stepped_to_its_own_time_and_grips_as_the_rigid_plant(motor):
+    """A rotor so light that the unloaded motor rings (its mechanical time constant below the
+    electrical one) once drove the robot backwards under forward voltage (its ZOH over a 1 ms
+    sub-step answered a load the wrong way): the sub-step follows the motor's own time
+    (``motor_substep``: 48 us and 0.15 ms here), and on grippy floor the robot moves as the
+    rigid plant's, within 1 mm in 1 s of full voltage (measured 0.1 mm)."""
+    rigid = DynamicPlant(RobotParams().replace(motor), 0.005)
+    slip = DynamicPlant(RobotParams().replace({**motor, **SLIP}), 0.005)
+    for plant in (rigid, slip):
+        plant.advance(48.0, 48.0, 1.0)
+    assert rigid.state.pose.x > 0.2
+    assert slip.state.pose.x == pytest.approx(rigid.state.pose.x, abs=1e-3)
+    assert slip.body_twist[0] == pytest.approx(rigid.body_twist[0], rel=1e-3)
+    # the slip count within 1 % of the energy drawn either way (measured -0.06 % and
+    # +0.55 %: the few joules a light wheel slips starting at the current limit, less the
+    # scheme's own error where the limit is entered)
+    assert abs(slip.state.slip_energy) < 0.01 * slip.state.energy_drawn
+
+
+def test_a_rotor_too_light_for_the_step_is_refused_with_what_to_change():
+    robot = RobotParams().replace({**SLIP, "motor.rotor_inertia": 1e-9})
+    with pytest.raises(ParameterError, match="raise motor.rotor_inertia .* shorten the plant"):
+        DynamicPlant(robot, 0.005)
+    DynamicPlant(robot, 0.0005)  # a tenth of the step: 105 sub-steps, taken
+
+
+def test_switching_the_contact_mid_run_keeps_the_motion_and_the_count():
+    """Rigid -> slipping while driving: the chassis goes on as its wheels rolled (no jolt: the
+    next 0.5 s slip less than 0.01 J); slipping -> rigid keeps the slip energy counted."""
+    plant = DynamicPlant(RobotParams(), 0.005)
+    plant.advance(30.0, 30.0, 2.0)
+    rolling = plant.body_twist
+    plant.reconfigure(RobotParams().replace(SLIP), 0.005)
+    assert plant.body_twist == pytest.approx(rolling, abs=1e-12)
+    plant.advance(30.0, 30.0, 0.5)
+    assert plant.state.slip_energy < 0.01
+    plant.advance(48.0, -48.0, 0.5)  # a hard spin: it slips
+    slipped = plant.state.slip_energy
+    assert slipped > 1.0
+    plant.reconfigure(RobotParams(), 0.005)
+    plant.advance(30.0, 30.0, 0.1)
+    assert plant.state.slip_energy == slipped
+
+
 def test_a_steady_turn_slides_outwards_by_the_linear_regions_slip_angle():
     """Constant voltages, a left turn: in steady state the axle's side force is the centripetal
     ``M omega v_x``, shared by the wheels as ``C_a v_y / |v_xj|`` (the curve's linear region:
     ``F_y = -C_a tan a``), so ``v_y = -M omega v_x / (C_a (1/|v_xr| + 1/|v_xl|))`` and each
-    wheel's slip angle is ``atan(v_y / |v_xj|)``: to 1e-7 of the analytic value (measured
+    wheel's slip angle is ``atan(v_y / |v_xj|)``: to 5e-8 of the analytic value (measured
     8e-9, the sub-step's (omega dt)^2 terms: -0.64 mm/s at 0.50 m/s and 0.43 rad/s, a slip
     angle of -1.05 mrad)."""
     robot = RobotParams().replace(SLIP)
@@ -116,10 +180,10 @@ def test_a_steady_turn_slides_outwards_by_the_linear_regions_slip_angle():
         assert math.hypot(fx, fy) < 0.5 * mu_load  # the linear region: f(lambda) = 1
     expected = -c.mass * omega * v_x / (c_a * (1 / abs(v_xr) + 1 / abs(v_xl)))
     assert v_y < 0.0  # outwards: a left turn slides the axle to the right
-    assert v_y == pytest.approx(expected, rel=1e-7)
+    assert v_y == pytest.approx(expected, rel=5e-8)
     for v_xj in (v_xr, v_xl):
         alpha = math.atan(v_y / abs(v_xj))
-        assert alpha == pytest.approx(math.atan(expected / abs(v_xj)), rel=1e-7)
+        assert alpha == pytest.approx(math.atan(expected / abs(v_xj)), rel=5e-8)
         assert -0.01 < alpha < -1e-4  # a few mrad on rubber
 
 
@@ -251,6 +315,8 @@ def test_patches_parse_print_and_refuse_with_a_reason():
     assert patch == Patch(0.2, x0=-1.0, x1=2.5, t0=10.0)
     assert parse_patch(patch.text()) == patch
     assert parse_surface(surface_text((patch, Patch(0.0)))) == (patch, Patch(0.0))
+    exact = Patch(0.123456789012345, x0=1 / 3, t1=2 / 7)  # printed without rounding
+    assert parse_patch(exact.text()) == exact
     for bad, why in (("x=1:2", "friction=MU is required"), ("friction=-1", "from 0 to 3"),
                      ("friction=0.2 x=2:1", "non-empty"), ("friction=0.2 x=1", "LOW:HIGH"),
                      ("friction=nan", "finite"), ("mu=0.2", "expected friction=MU"),

@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from wmr_control.base.spec import ParameterError
 from wmr_control.control.fbl import FblParams, fbl_law
 from wmr_control.control.outer_laws import CONTROLLERS, outer_law
 from wmr_control.control.pid import VelocityPid
@@ -98,31 +99,39 @@ def test_plant_state_stays_finite_and_within_limits(voltages, stiction, current_
         assert abs(s.motor_speed_r) <= top and abs(s.motor_speed_l) <= top
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=120, deadline=None)
 @given(st.lists(st.tuples(st.floats(-1e3, 1e3, allow_nan=False),
-                          st.floats(-1e3, 1e3, allow_nan=False)), min_size=1, max_size=30),
+                          st.floats(-1e3, 1e3, allow_nan=False)), min_size=1, max_size=20),
        st.floats(0.0, 3.0), st.floats(0.5, 200.0), st.floats(0.5, 200.0),
        st.floats(0.01, 1.0), st.sampled_from([1e-5, 1e-3, 0.005, 0.05]),
-       st.sampled_from([{}, {"chassis.mass": 0.1, "chassis.inertia": 1e-6,
-                             "motor.rotor_inertia": 1e-9},
-                        {"chassis.mass": 1e4, "chassis.inertia": 1e6}]))
+       st.sampled_from([{}, {"chassis.mass": 0.1, "chassis.inertia": 1e-6},
+                        {"chassis.mass": 1e4, "chassis.inertia": 1e6}]),
+       st.sampled_from([1e-9, 1e-7, 1e-6, 1.4635e-5, 1e-3]), st.sampled_from([0.1, 5.0, 90.0,
+                                                                            1e3]),
+       st.sampled_from([0.01, 0.1, 1.0]))
 def test_wheels_that_slip_stay_finite_and_dissipate(voltages, friction, k_x, k_a, floor, dt,
-                                                    robot_keys):
-    """Any contact within its bounds, any step, a toy or a 10 t robot, any voltages: the
-    slipping plant's state stays finite, its currents within the limit, its wheels below the
-    unloaded motor's top speed and its chassis no faster than its wheels' surface can drive
-    it (the floor only takes energy: the kinetic energy is bounded by what went in). The slip
-    count may dip below 0 by the scheme's own error (the force at a sub-step's end held over
-    it, against a slip the motor's own step placed a little off), by at most 5 % of the energy
-    drawn (-1.8 % found: a motor stalled by a 10 t robot on a contact 6x stiffer than the
-    default, its shaft sticking and breaking away)."""
-    robot = RobotParams().replace({"contact.model": 1, "contact.friction": friction,
-                                   "contact.longitudinal_stiffness": k_x,
-                                   "contact.cornering_stiffness": k_a,
-                                   "contact.slip_speed_floor": floor, **robot_keys})
-    plant = DynamicPlant(robot, dt)
+                                                    chassis, rotor, gear, radius):
+    """Any contact, step, chassis (a 0.1 kg toy to a 10 t vehicle), rotor, gear and wheel
+    within their bounds, any voltages: either refused at construction (a motor too fast for
+    the step: ParameterError) or the state stays finite, the currents within their limit, the
+    wheels below the unloaded motor's top speed, the chassis no faster than the fastest
+    wheel's surface can take it and its kinetic energy below what went in. The slip count may
+    dip below 0 by the scheme's own error (the force at a sub-step's end held over it), by at
+    most 5 % of the energy drawn."""
+    try:
+        robot = RobotParams().replace({"contact.model": 1, "contact.friction": friction,
+                                       "contact.longitudinal_stiffness": k_x,
+                                       "contact.cornering_stiffness": k_a,
+                                       "contact.slip_speed_floor": floor,
+                                       "motor.rotor_inertia": rotor, "motor.gear_ratio": gear,
+                                       "chassis.wheel_radius": radius, **chassis})
+        plant = DynamicPlant(robot, dt)
+    except ParameterError as exc:
+        assert "sub-steps" in str(exc) or "never start" in str(exc), exc
+        return
     m, c = robot.motor, robot.chassis
     top = 1.5 * robot.max_wheel_speed * m.gear_ratio + 1.0
+    surface_top = 1.5 * robot.max_wheel_speed * c.wheel_radius + 1e-3
     steps = max(1, round(0.05 / dt))
     for u_r, u_l in voltages:
         plant.advance(u_r, u_l, steps * dt)
@@ -134,6 +143,7 @@ def test_wheels_that_slip_stay_finite_and_dissipate(voltages, friction, k_x, k_a
         assert abs(s.current_r) <= m.current_limit + 1e-9
         assert abs(s.current_l) <= m.current_limit + 1e-9
         assert abs(s.motor_speed_r) <= top and abs(s.motor_speed_l) <= top
+        assert abs(v_x) <= surface_top
         kinetic = 0.5 * c.mass * (v_x ** 2 + (v_y + c.com_offset * omega) ** 2) + \
             0.5 * c.inertia * omega ** 2
         assert kinetic <= max(s.energy_drawn, 0.0) * 1.01 + 1e-9

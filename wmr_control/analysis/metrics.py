@@ -225,7 +225,8 @@ def odometry_metrics(series: Mapping[str, np.ndarray], robot: RobotParams
     ``omega_l``) turned into wheel angles and dead-reckoned as the nodes' ``WheelOdometry``
     does (``model.odometry.dead_reckon``) from the first pose, against ``x``, ``y``,
     ``theta`` (``relative_drift``); and the distance each travelled [m] (on a slippery floor
-    the wheels turn more than the robot moves: the odometry's is the longer)."""
+    wheels spinning under traction make the odometry's the longer, sliding in turns or
+    braking the shorter)."""
     from wmr_control.model.odometry import dead_reckon, relative_drift, wheel_angles
     from wmr_control.model.plant import Pose
 

@@ -107,7 +107,7 @@ class Patch:
 
     def text(self) -> str:
         """The patch in :func:`parse_patch`'s syntax."""
-        parts = [f"friction={self.friction:g}"]
+        parts = [f"friction={self.friction!r}"]
         for low, high, name in ((self.x0, self.x1, "x"), (self.y0, self.y1, "y"),
                                 (self.t0, self.t1, "t")):
             if math.isfinite(low) or math.isfinite(high):
@@ -116,7 +116,7 @@ class Patch:
 
 
 def _bound(value: float) -> str:
-    return "" if math.isinf(value) else f"{value:g}"
+    return "" if math.isinf(value) else repr(float(value))
 
 
 def parse_patch(text: str) -> Patch:

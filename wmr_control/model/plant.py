@@ -34,8 +34,10 @@ own velocities ``(v_x, v_y, omega)`` at the axle midpoint R, driven by the wheel
 
 (with ``v_y = 0`` and no slip these are eq. 4 as corrected: the rigid plant is their limit), and
 each motor turns its own wheel only (``D = J_r I``, ``q = 0``), loaded by ``-(r/N) F_x``. The
-forces are held over sub-steps of at most 1 ms at their values at the sub-step's end (backward
-Euler in the contact: a stiff contact is stable at any step, :func:`_slip_substep`).
+forces are held over sub-steps of at most 1 ms (shorter for a motor faster than that:
+:func:`motor_substep`) at their values at the sub-step's end (backward Euler in the contact: a
+stiff contact is stable at any step, :func:`_slip_substep`); a sub-step in which a motor changes
+mode is refined as the rigid plant's steps are.
 """
 
 from __future__ import annotations
@@ -227,7 +229,7 @@ def _shaft_quadratic(p: np.ndarray, w_r: float, w_l: float) -> tuple[float, floa
 
 @kernel("(f8,)")
 def _sign(x: float) -> float:
-    return float((x > 0.0) - (x < 0.0))
+    return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0
 
 
 @kernel("(f8[::1], b1, b1, f8, f8, f8, f8, f8, f8)")
@@ -380,6 +382,8 @@ def _integrate(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span: f
     out[S_ENERGY] = s[S_ENERGY] + net
     out[S_DRAWN] = s[S_DRAWN] + drawn
     out[S_TIME] = s[S_TIME] + span
+    # the slipping plant's own (it overwrites them after this step; a rigid one keeps them)
+    out[S_VX], out[S_VY], out[S_OMEGA], out[S_SLIP] = s[S_VX], s[S_VY], s[S_OMEGA], s[S_SLIP]
     return event
 
 
@@ -483,7 +487,7 @@ def _within_friction(f_x: float, f_y: float, limit: float) -> tuple[float, float
 
 @kernel("(f8[::1], f8[::1], f8, f8, f8, f8[::1], f8[:, :, ::1])")
 def _slip_substep(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span: float,
-                  p: np.ndarray, system: np.ndarray) -> None:
+                  p: np.ndarray, system: np.ndarray) -> bool:
     """One sub-step of ``span`` of the slipping plant, from ``s`` into ``out``.
 
     The contact forces are held over the sub-step at their values at its end (backward Euler in
@@ -534,7 +538,7 @@ def _slip_substep(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span
     f_r, fy_r = _within_friction(f_r, share_r * f_y, mu_r * load)
     f_l, fy_l = _within_friction(f_l, (1.0 - share_r) * f_y, mu_l * load)
     f_y = fy_r + fy_l
-    _integrate(s, out, ua_r, ua_l, span, p, system, -k * f_r, -k * f_l)
+    event = _integrate(s, out, ua_r, ua_l, span, p, system, -k * f_r, -k * f_l)
     omega1 = omega + span * (half * (f_r - f_l) - h * f_y) / inertia
     turn = -0.5 * (omega + omega1) * span  # the body frame turns; the forces act half-way
     v_x1, v_c1 = _turned(v_x, v_y + h * omega, turn)
@@ -551,17 +555,27 @@ def _slip_substep(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span
     power = (f_r * (spin_r - vx_m - omega_m * half) + f_l * (spin_l - vx_m + omega_m * half)
              - f_y * vy_m)
     out[S_SLIP] = s[S_SLIP] + power * span
+    return event
 
 
 @kernel("(f8[::1], f8, f8, f8[::1], f8[:, :, :, ::1], f8[::1], f8[:, ::1])")
 def slip_step(s: np.ndarray, ua_r: float, ua_l: float, p: np.ndarray, systems: np.ndarray,
               spans: np.ndarray, work: np.ndarray) -> None:
     """One plant step of the slipping plant from ``s`` (in place): ``P_SUBSTEPS`` sub-steps of
-    :func:`_slip_substep` (``systems[1]``, ``spans[1]``)."""
-    span, system = spans[1], systems[1]
+    :func:`_slip_substep` (``systems[1]``, ``spans[1]``); one in which a motor changes mode
+    is redone as ``REFINEMENT`` shorter ones, twice nested (``systems[2:]``), as the rigid
+    plant's steps are."""
     for _ in range(int(p[P_SUBSTEPS])):
-        _slip_substep(s, work[0], ua_r, ua_l, span, p, system)
-        s[:] = work[0]
+        if not _slip_substep(s, work[0], ua_r, ua_l, spans[1], p, systems[1]):
+            s[:] = work[0]
+            continue
+        for _ in range(REFINEMENT):
+            if not _slip_substep(s, work[1], ua_r, ua_l, spans[2], p, systems[2]):
+                s[:] = work[1]
+                continue
+            for _ in range(REFINEMENT):
+                _slip_substep(s, work[2], ua_r, ua_l, spans[3], p, systems[3])
+                s[:] = work[2]
 
 
 @kernel("(f8[::1], f8, f8, i8, f8[::1], f8[:, :, :, ::1], f8[::1], f8[:, ::1], i8)")
@@ -616,6 +630,7 @@ class DynamicPlant(_PlantOutputs):
         surface = self.surface if surface is None else surface
         params, systems, spans = compiled_plant(robot, dt, int(self.as_printed), surface)
         was_slipping = hasattr(self, "state") and self.robot.contact.slips
+        rolling = self.body_twist if hasattr(self, "state") else (0.0, 0.0, 0.0)
         self.robot, self.dt, self.surface = robot, dt, surface
         self.params, self.systems, self.spans = params, systems, spans
         self._sticks = bool(self.params[P_STICKS])
@@ -623,10 +638,9 @@ class DynamicPlant(_PlantOutputs):
         if hasattr(self, "state"):
             if not self._sticks:
                 self.state.stuck_r = self.state.stuck_l = False
-            if robot.contact.slips and not was_slipping:
+            if robot.contact.slips and not was_slipping:  # the chassis as its wheels rolled
                 st = self.state
-                st.body_vx, st.body_omega = self.body_twist[0], self.body_twist[2]
-                st.body_vy = 0.0
+                st.body_vx, st.body_vy, st.body_omega = rolling
 
     # Outputs ---------------------------------------------------------------------------------
 
@@ -692,10 +706,45 @@ class DynamicPlant(_PlantOutputs):
 MAX_SUBSTEP = 1e-3  # s: the longest sub-step of the slipping plant
 
 
-def slip_substeps(dt: float) -> int:
+MAX_SLIP_SUBSTEPS = 1000  # sub-steps of one plant step at most (beyond: refused)
+
+
+def motor_substep(robot: RobotParams) -> float:
+    """The longest sub-step [s] the slipping plant may take for its motors: a motor then turns
+    its own rotor and wheel only (``J_r``), and its zero-order hold must respond to the load it
+    holds as the motor does, monotonically. Half the slow time constant of the unloaded motor
+    (armature and shaft, ``s^2 + (R/L + b/J) s + (R b + K_t K_e) / (L J)``) where it is
+    overdamped (the default's: 4.3 ms), half of ``1 / omega_n`` where it rings (a rotor so light
+    that its mechanical time constant is near the electrical one), and never above
+    ``MAX_SUBSTEP``."""
+    m = robot.motor
+    electrical = m.armature_resistance / m.armature_inductance
+    mechanical = m.viscous_friction / m.rotor_inertia
+    omega_n = math.sqrt((m.armature_resistance * m.viscous_friction
+                         + m.torque_constant * m.back_emf_constant)
+                        / (m.armature_inductance * m.rotor_inertia))
+    zeta = (electrical + mechanical) / (2.0 * omega_n)
+    if zeta < 1.0:
+        return min(MAX_SUBSTEP, 0.5 / omega_n)
+    slow = omega_n * (zeta - math.sqrt(zeta * zeta - 1.0))
+    return min(MAX_SUBSTEP, 0.5 / slow)
+
+
+def slip_substeps(robot: RobotParams, dt: float) -> int:
     """Sub-steps of a plant step ``dt`` where the wheels slip: none longer than
-    ``MAX_SUBSTEP`` (accuracy: the backward-Euler contact is stable at any step)."""
-    return max(1, math.ceil(dt / MAX_SUBSTEP - 1e-9))
+    :func:`motor_substep` (the backward-Euler contact itself is stable at any step);
+    ParameterError beyond ``MAX_SLIP_SUBSTEPS``."""
+    longest = motor_substep(robot)
+    count = max(1, math.ceil(dt / longest - 1e-9))
+    if count > MAX_SLIP_SUBSTEPS:
+        raise ParameterError(
+            f"wheels that slip need sub-steps of at most {longest:.3g} s with this motor (its "
+            f"rotor, motor.rotor_inertia {robot.motor.rotor_inertia:g} kg*m^2, so light that "
+            f"it turns in microseconds): {count} per plant step of {dt:g} s, at most "
+            f"{MAX_SLIP_SUBSTEPS}; raise motor.rotor_inertia (it holds the wheel's inertia too, "
+            "J_wheel / N^2) or shorten the plant step (sim.physics_dt, sim_plant's "
+            "physics_rate)")
+    return count
 
 
 def _contact_params(robot: RobotParams, dt: float, surface: tuple[Patch, ...]) -> list[float]:
@@ -706,7 +755,7 @@ def _contact_params(robot: RobotParams, dt: float, surface: tuple[Patch, ...]) -
     load = robot.wheel_load()
     return [1.0, k.friction, load, k.longitudinal_stiffness * load,
             k.cornering_stiffness * load, k.slip_speed_floor, c.mass, c.inertia, c.com_offset,
-            float(slip_substeps(dt)), float(len(surface)), *surface_floats(surface)]
+            float(slip_substeps(robot, dt)), float(len(surface)), *surface_floats(surface)]
 
 
 @functools.lru_cache(maxsize=64)
@@ -740,8 +789,9 @@ def compiled_plant(robot: RobotParams, dt: float, as_printed: int = 0,
     spans = [dt]
     for _ in range(REFINEMENT_DEPTH):
         spans.append(spans[-1] / REFINEMENT)
-    if slips:  # the step and its sub-step
-        spans = [dt, dt / slip_substeps(dt)]
+    if slips:  # the step, its sub-step and the sub-step's two refinements
+        sub = dt / slip_substeps(robot, dt)
+        spans = [dt, sub, sub / REFINEMENT, sub / REFINEMENT ** 2]
     systems = np.full((len(spans), 16, 4, 8), math.nan)  # NaN: a mode never entered
     for level, span in enumerate(spans):
         for sat_r, sat_l, stuck_r, stuck_l in itertools.product((False, True), repeat=4):

@@ -57,7 +57,7 @@ from wmr_control.graph.validation import (
 from wmr_control.model.contact import Patch, parse_surface, surface_text
 from wmr_control.model.frames import Transform2D, map_to_odom
 from wmr_control.model.odometry import OdometryParams, SlipParams, WheelOdometry, WheelSlip
-from wmr_control.model.plant import DynamicPlant, Pose, body_velocity
+from wmr_control.model.plant import DynamicPlant, Pose, body_velocity, slip_substeps
 from wmr_control.model.robot import ContactParams, RobotParams
 from wmr_control.model.sensors import NoiseParams, SensorNoise
 from wmr_control.model.urdf import JointOrigin, joint_origins, robot_urdf, wheel_rotation
@@ -673,7 +673,9 @@ class SimPlant(Node):
 def check_frames(s: SimpleNamespace) -> None:
     """The robot is whole (its groups agree: ``RobotParams``'s checks) and ``map_frame`` names
     no frame of the robot's own (no self-transform, no tf loop)."""
-    robot_of(s)
+    robot = robot_of(s)
+    if robot.contact.slips:  # its motors' sub-steps at this physics rate
+        slip_substeps(robot, 1.0 / s.rates.physics_rate)
     if not s.map_frame:
         return
     own = {s.odom_frame, s.base_frame} | {j.child for j in joint_origins(robot_of(s),

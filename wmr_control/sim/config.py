@@ -32,6 +32,7 @@ from wmr_control.control.pid import PidParams
 from wmr_control.model.contact import Patch
 from wmr_control.model.plant import (
     Pose,
+    slip_substeps,
 )
 from wmr_control.model.robot import RobotParams
 from wmr_control.model.sensors import NoiseParams
@@ -140,6 +141,8 @@ class LoopConfig:
         ratio(self.fbl.period, self.pid.period, "1 / fbl.rate", "pid.period")
         ratio(self.pid.period, self.sim.physics_dt, "pid.period", "sim.physics_dt")
         self.pid.check_against(self.robot)
+        if self.plant == "dynamic" and self.robot.contact.slips:
+            slip_substeps(self.robot, self.sim.physics_dt)  # a motor too fast for the step
 
 
 MAX_LATENCY = 1000  # inner periods of feedback delay a fault run may have (5 s at 5 ms)
@@ -218,6 +221,13 @@ def check_run_cost(config: LoopConfig, duration: float, name: str = "--duration"
                 f"{name} {duration:g} s is {steps:.3g} plant steps at sim.physics_dt {dt:g} s; a "
                 f"run may take at most {MAX_PLANT_STEPS:g} (about a minute of computing): "
                 f"shorten it or use a larger sim.physics_dt")
+        if config.robot.contact.slips:
+            substeps = steps * slip_substeps(config.robot, dt)
+            if substeps > MAX_PLANT_STEPS:
+                raise ParameterError(
+                    f"{name} {duration:g} s is {substeps:.3g} sub-steps of the slipping plant "
+                    f"({slip_substeps(config.robot, dt)} per step of {dt:g} s); a run may take "
+                    f"at most {MAX_PLANT_STEPS:g}: shorten it")
 
 
 CONTROLLER_GROUPS: dict[str, type[ParamGroup]] = {

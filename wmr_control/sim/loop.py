@@ -218,8 +218,11 @@ class ClosedLoop:
     def place(self, pose: Pose) -> None:
         """The robot put down at ``pose``, at rest (RViz's 2D Pose Estimate, sim_plant's
         ``initialpose`` and ``~/reset``): the controllers carry on, the wheel odometry too,
-        from where it was (it does not know: re-anchored at the new wheel angles)."""
+        from where it was (it does not know: re-anchored at the new wheel angles), and the
+        plant's time (the surface's timed patches)."""
+        time_now = self.plant.state.time
         self.plant = make_plant(self._plant_config, pose, self.as_printed)
+        self.plant.state.time = time_now
         if self.odometry is not None:
             self.odometry.reset(self.odometry.pose)
 
