@@ -74,8 +74,9 @@ def test_a_wheel_on_ice_spins_up_alone_while_the_chassis_stays_put():
     stiction within 2 us): ``L di/dt = u - u_dz - R i - K_e w`` with the drive holding
     ``|i| <= i_max`` (6 A from 0.1 ms to 2.6 ms), ``J_r dw/dt = K_t i - b_m w - tau_c``: to 1e-3
     of the speed at 2, 5, 10 and 50 ms (measured 2.5e-4 at 2 ms, where the breakaway and the
-    current limit placed to 10 us still show, 5e-9 at 50 ms); its steady speed is ``(K_t (u - u_dz) / R - tau_c) /
-    (K_t K_e / R + b_m) / N`` (1e-9). The robot does not move."""
+    current limit placed to 10 us still show, 5e-9 at 50 ms); its steady speed is
+    ``(K_t (u - u_dz) / R - tau_c) / (K_t K_e / R + b_m) / N`` (1e-9). The robot does not
+    move."""
     from scipy.integrate import solve_ivp
 
     robot = RobotParams().replace({**SLIP, "contact.friction": 0.0})
