@@ -47,7 +47,7 @@ sim_plant:
     input_timeout: 0.25
     # refuse messages stamped more than this ahead of or behind the node's clock (0: no check) [s]
     stamp_tolerance: 1.0
-    # the floor's friction map, felt with contact.model 1: patches 'friction=MU [x=X0:X1] [y=Y0:Y1] [t=T0:T1]' separated by ';' (x, y in odom_frame [m]; t in the plant's own time [s]: simulated seconds integrated since the node started, going on through a reset; an end left out is open), the last patch holding a wheel wins, contact.friction elsewhere; '' none
+    # the floor's friction map, felt with contact.model 1: patches 'friction=MU [x=X0:X1] [y=Y0:Y1] [t=T0:T1]' separated by ';' (x, y in odom_frame [m]; t in the plant's own time [s]: simulated seconds integrated since the node started (or was configured), going on through a reset; an end left out is open), the last patch holding a wheel wins, contact.friction elsewhere; '' none
     surface: ""
     # publish wheel_odom: the pose dead-reckoned from the published wheel angles (as diff_drive's, odom.* its covariance), from initial.*, put where a reset or an initialpose puts the robot (off where diff_drive runs: it publishes wheel_odom); read at start
     publish_wheel_odom: false

@@ -142,7 +142,8 @@ def test_a_rotor_too_light_for_the_step_is_refused_with_what_to_change():
 
 def test_switching_the_contact_mid_run_keeps_the_motion_and_the_count():
     """Rigid -> slipping while driving: the chassis goes on as its wheels rolled (no jolt: the
-    next 0.5 s slip less than 0.01 J); slipping -> rigid keeps the slip energy counted."""
+    next 0.5 s slip less than 0.01 J); slipping -> rigid: the wheels take the chassis' motion
+    (it keeps it), and the slip energy stays counted."""
     plant = DynamicPlant(RobotParams(), 0.005)
     plant.advance(30.0, 30.0, 2.0)
     rolling = plant.body_twist
@@ -151,9 +152,12 @@ def test_switching_the_contact_mid_run_keeps_the_motion_and_the_count():
     plant.advance(30.0, 30.0, 0.5)
     assert plant.state.slip_energy < 0.01
     plant.advance(48.0, -48.0, 0.5)  # a hard spin: it slips
-    slipped = plant.state.slip_energy
+    slipped, sliding = plant.state.slip_energy, plant.body_twist
     assert slipped > 1.0
     plant.reconfigure(RobotParams(), 0.005)
+    # the wheels grip again, turning as the chassis moves: it keeps its motion
+    assert plant.body_twist[0] == pytest.approx(sliding[0], abs=1e-12)
+    assert plant.body_twist[2] == pytest.approx(sliding[2], abs=1e-12)
     plant.advance(30.0, 30.0, 0.1)
     assert plant.state.slip_energy == slipped
 
@@ -321,7 +325,9 @@ def test_patches_parse_print_and_refuse_with_a_reason():
     for bad, why in (("x=1:2", "friction=MU is required"), ("friction=-1", "from 0 to 3"),
                      ("friction=0.2 x=2:1", "non-empty"), ("friction=0.2 x=1", "LOW:HIGH"),
                      ("friction=nan", "finite"), ("mu=0.2", "expected friction=MU"),
-                     ("friction=0.2 t=1:2 t=3:4", "expected friction=MU")):
+                     ("friction=0.2 t=1:2 t=3:4", "expected friction=MU"),
+                     ("friction=1_0", "not a finite number"),
+                     ("friction=\u0663", "not a finite number")):
         with pytest.raises(ParameterError, match=why):
             parse_patch(bad)
 

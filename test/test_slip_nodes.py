@@ -382,3 +382,5 @@ def test_the_lockstep_graph_on_a_slipping_floor_is_the_batch_run(capsys):
     # and the command line routes it to sim_plant, refusing it on wheels that do not slip
     assert wmr(["bringup", "--lockstep", "--duration", "0.5", "--surface", fault]) == 2
     assert "--surface would do nothing" in capsys.readouterr().err
+    assert wmr(["bringup", "--base", "--lockstep", "--duration", "0.5", "--surface", fault]) == 2
+    assert "--surface would do nothing" in capsys.readouterr().err

@@ -189,6 +189,8 @@ def cmd_base(args: Any, live: Any = None) -> int:
     values = assignments(args.set)
     patches = surface(args.surface)
     if patches:  # sim_plant's own parameter (validated there, as every --set of the base)
+        model = {**file_values(args.params_file), **values}.get("contact.model", 0)
+        refuse_idle_surface(patches, str(model).strip() in ("1", "1.0"))
         values["surface"] = surface_text(patches)
     if args.loopback:  # Nav2 Jazzy sends plain Twist by default
         values.setdefault("use_stamped_cmd_vel", False)

@@ -24,6 +24,7 @@ wins. A patch without bounds is the whole floor (a timed fault: ``friction=0.2 t
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -141,14 +142,17 @@ def parse_patch(text: str) -> Patch:
         values[key + "1"] = _number(text, high) if high else math.inf
     if "friction" not in values:
         raise ParameterError(f"surface patch {short_repr(text)}: friction=MU is required")
-    return Patch(**values)
+    try:
+        return Patch(**values)
+    except ParameterError as exc:
+        raise ParameterError(f"surface patch {short_repr(text)}: {exc}") from None
+
+
+_NUMBER = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?")
 
 
 def _number(text: str, value: str) -> float:
-    try:
-        number = float(value)
-    except ValueError:
-        number = math.nan
+    number = float(value) if _NUMBER.fullmatch(value) else math.nan  # no 1_0, no other digits
     if not math.isfinite(number):
         raise ParameterError(f"surface patch {short_repr(text)}: {short_repr(value)} is not a "
                              "finite number")
@@ -157,10 +161,10 @@ def _number(text: str, value: str) -> float:
 
 def parse_surface(text: str) -> tuple[Patch, ...]:
     """Patches separated by ``;`` (a ROS string parameter, a sweep's row) -> a surface."""
-    patches = tuple(parse_patch(part) for part in text.split(";") if part.strip())
-    if len(patches) > MAX_PATCHES:
-        raise ParameterError(f"a surface has at most {MAX_PATCHES} patches, got {len(patches)}")
-    return patches
+    parts = [part for part in text.split(";") if part.strip()]
+    if len(parts) > MAX_PATCHES:  # before parsing any: a huge string costs nothing
+        raise ParameterError(f"a surface has at most {MAX_PATCHES} patches, got {len(parts)}")
+    return tuple(parse_patch(part) for part in parts)
 
 
 def surface_text(surface: tuple[Patch, ...]) -> str:

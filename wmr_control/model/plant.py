@@ -624,7 +624,7 @@ class DynamicPlant(_PlantOutputs):
                     surface: tuple[Patch, ...] | None = None) -> None:
         """New parameters, step or surface from the next step on; the state is kept (a
         contact turning from rigid to slipping starts with the chassis moving as its wheels
-        roll)."""
+        roll; one turning rigid again turns the wheels as the chassis moves)."""
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"plant step must be positive, got {dt}")
         surface = self.surface if surface is None else surface
@@ -638,9 +638,16 @@ class DynamicPlant(_PlantOutputs):
         if hasattr(self, "state"):
             if not self._sticks:
                 self.state.stuck_r = self.state.stuck_l = False
+            st = self.state
             if robot.contact.slips and not was_slipping:  # the chassis as its wheels rolled
-                st = self.state
                 st.body_vx, st.body_vy, st.body_omega = rolling
+            elif was_slipping and not robot.contact.slips:  # the wheels grip the chassis again
+                n, c = robot.motor.gear_ratio, robot.chassis
+                v_x, _, omega = rolling  # the chassis keeps its motion (its side slip stops)
+                st.motor_speed_r = n * (v_x + 0.5 * c.track_width * omega) / c.wheel_radius
+                st.motor_speed_l = n * (v_x - 0.5 * c.track_width * omega) / c.wheel_radius
+                if st.motor_speed_r or st.motor_speed_l:
+                    st.stuck_r = st.stuck_l = False
 
     # Outputs ---------------------------------------------------------------------------------
 

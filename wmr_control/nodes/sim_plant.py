@@ -94,7 +94,8 @@ EXTRAS = {
     "surface": Extra("", "the floor's friction map, felt with contact.model 1: patches "
                      "'friction=MU [x=X0:X1] [y=Y0:Y1] [t=T0:T1]' separated by ';' (x, y in "
                      "odom_frame [m]; t in the plant's own time [s]: simulated seconds "
-                     "integrated since the node started, going on through a reset; an end "
+                     "integrated since the node started (or was configured), going on through "
+                     "a reset; an end "
                      "left out is open), the last patch holding a wheel wins, contact.friction "
                      "elsewhere; '' none", parse_surface),
     "publish_wheel_odom": Extra(False, "publish wheel_odom: the pose dead-reckoned from the "
@@ -178,6 +179,7 @@ class SimPlant(Node):
         self.joint_pub = self.create_publisher(JointState, "joint_states", DATA_QOS)
         # publish_wheel_odom: the robot's own estimate, beside the truth
         self.wheel_odometry = WheelOdometry(*self._wheel_geometry(), _copy(self.start))
+        self._wheel_odom_at: float | None = None  # plant time of its last increment
         self._wheel_odom_msg = Odometry()
         self.wheel_odom_pub = (self.create_publisher(Odometry, "wheel_odom", DATA_QOS)
                                if s.publish_wheel_odom else None)
@@ -323,6 +325,7 @@ class SimPlant(Node):
         self.plant = DynamicPlant(old.robot, old.dt, pose, surface=old.surface)
         st = self.plant.state
         st.time = old.state.time
+        self._wheel_odom_at = None
         if keep_angles:  # the wheel odometry too: its next increment counts
             st.wheel_angle_r, st.wheel_angle_l = old.state.wheel_angle_r, old.state.wheel_angle_l
             self.wheel_odometry.pose = _copy(pose)
@@ -657,9 +660,12 @@ class SimPlant(Node):
 
     def _wheel_odom(self, stamp_ns: int, stamp) -> Odometry:
         """``wheel_odom`` at ``stamp``: the wheel odometry moved by the wheel angles just
-        published, its pose covariance from ``odom.*``."""
+        published, its pose covariance from ``odom.*``; a re-send of the same state (after a
+        parameter change) moves nothing and keeps the speeds it had."""
         o = self.wheel_odometry
-        o.update(stamp_ns, *self._angles)
+        if self.plant.state.time != self._wheel_odom_at:
+            o.update(stamp_ns, *self._angles)
+            self._wheel_odom_at = self.plant.state.time
         msg = self._wheel_odom_msg
         msg.header.stamp = stamp
         pose = msg.pose.pose
