@@ -57,3 +57,10 @@ def wheel_pair(names: Sequence[str], values: Sequence[float], field: str,
         return None, (f"{field} ({right:.3g}, {left:.3g}) is beyond the physical bound "
                       f"+-{bound:.3g} {unit}".rstrip())
     return WheelPair(float(right), float(left)), None
+
+
+def wheel_speeds(wheel_radius: float, track_width: float, v: float, omega: float
+                 ) -> tuple[float, float]:
+    """Inverse of eq. 1-2: (v [m/s], omega [rad/s]) -> (omega_r, omega_l) [rad/s]."""
+    half = 0.5 * track_width * omega
+    return (v + half) / wheel_radius, (v - half) / wheel_radius

@@ -77,18 +77,15 @@ def voltages(text: str) -> tuple[float, float]:
 def surface(items: Sequence[str]) -> tuple[Any, ...]:
     """``--surface`` values (each ``model.contact.parse_surface``'s syntax: a patch, or several
     split by ``;``) -> the floor's patches, in order; CliError naming the bad one."""
-    from wmr_control.base.spec import ParameterError, short_repr
-    from wmr_control.model.contact import MAX_PATCHES, parse_patch
+    from wmr_control.base.spec import ParameterError
+    from wmr_control.model.contact import MAX_PATCHES, parse_patch, parse_surface
 
-    patches = []
+    patches: list[Any] = []
     for item in items:
-        for part in [p for p in item.split(";") if p.strip()] or [item]:
-            try:
-                patches.append(parse_patch(part))
-            except ParameterError as exc:
-                named = str(exc).startswith("surface patch ")
-                raise CliError(f"--surface: {exc}" if named else
-                               f"--surface: surface patch {short_repr(part)}: {exc}") from None
+        try:  # an item with no patch at all is parse_patch's error (friction=MU is required)
+            patches += parse_surface(item) or (parse_patch(item),)
+        except ParameterError as exc:  # it names the patch
+            raise CliError(f"--surface: {exc}") from None
     if len(patches) > MAX_PATCHES:
         raise CliError(f"--surface: at most {MAX_PATCHES} patches, got {len(patches)}")
     return tuple(patches)

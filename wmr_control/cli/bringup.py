@@ -41,6 +41,7 @@ from wmr_control.cli.simulate import (
 from wmr_control.graph.node_settings import PlantRates
 from wmr_control.model.contact import surface_text
 from wmr_control.model.odometry import relative_drift
+from wmr_control.model.robot import ContactParams
 from wmr_control.sim.loop import RunResult, run_metrics
 from wmr_control.storage.bag import PARAMETERS_KEY
 from wmr_control.storage.live_view import (
@@ -189,8 +190,10 @@ def cmd_base(args: Any, live: Any = None) -> int:
     values = assignments(args.set)
     patches = surface(args.surface)
     if patches:  # sim_plant's own parameter (validated there, as every --set of the base)
-        model = {**file_values(args.params_file), **values}.get("contact.model", 0)
-        refuse_idle_surface(patches, str(model).strip() in ("1", "1.0"))
+        given = {**file_values(args.params_file), **values}
+        contact = ContactParams().replace({k: v for k, v in given.items()
+                                           if k.startswith("contact.")})
+        refuse_idle_surface(patches, contact.slips)
         values["surface"] = surface_text(patches)
     if args.loopback:  # Nav2 Jazzy sends plain Twist by default
         values.setdefault("use_stamped_cmd_vel", False)

@@ -15,7 +15,6 @@ from wmr_control.cli.animate import add_command as add_animate
 from wmr_control.cli.args import OneLineParser, outputs, seed
 from wmr_control.cli.paper import add_command as add_paper
 from wmr_control.control import CONTROLLER_NAMES
-from wmr_control.graph import FEEDBACK
 from wmr_control.paths import PATH_NAMES
 from wmr_control.sim import FBL_VARIANTS, FEEDBACKS
 from wmr_control.storage.live_view import DEFAULT_PORT
@@ -63,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "as Nav2's lifecycle manager does")
     p.add_argument("--controller", choices=list(CONTROLLER_NAMES), default="fbl",
                    help="outer loop in fbl_controller: the paper's fbl (default) or a baseline")
-    p.add_argument("--feedback", choices=FEEDBACK, default="truth",
+    p.add_argument("--feedback", choices=FEEDBACKS, default="truth",
                    help="the pose carrot and fbl_controller follow: truth, sim_plant's odom "
                    "(default), or wheel_odom, dead-reckoned from the wheel angles (the loop "
                    "closed on odometry alone; the metrics, the bag's odom: the truth)")

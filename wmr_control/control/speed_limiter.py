@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 
 from wmr_control.base.spec import ParameterError, ParamGroup, non_negative, param, positive
+from wmr_control.base.wheels import wheel_speeds
 
 _SRC = "design value for the 80 kg AGV (diff_drive_controller: no limit by default)"
 
@@ -163,12 +164,6 @@ def _braking(rest: float, step: float) -> float:
     n = max(1, math.ceil(0.5 * (math.sqrt(1.0 + 8.0 * rest / step) - 1.0) - 1e-12))
     return (rest + step * n * (n - 1) / 2) / n
 
-
-def wheel_speeds(wheel_radius: float, track_width: float, v: float, omega: float
-                 ) -> tuple[float, float]:
-    """Inverse of eq. 1-2: (v [m/s], omega [rad/s]) -> (omega_r, omega_l) [rad/s]."""
-    half = 0.5 * track_width * omega
-    return (v + half) / wheel_radius, (v - half) / wheel_radius
 
 
 @dataclass(frozen=True)

@@ -49,8 +49,8 @@ from typing import Any
 
 from wmr_control.base.names import namespace_problem
 from wmr_control.base.spec import ParameterError
-from wmr_control.graph import FEEDBACK
 from wmr_control.paths.reference import PATHS, make_path
+from wmr_control.sim import FEEDBACKS
 from wmr_control.storage.live_view import bind_address, port_number
 
 CONTROL_NODES = ("sim_plant", "carrot", "fbl_controller", "pid_controller", "diff_drive")
@@ -191,9 +191,9 @@ def _loopback(values: Mapping[str, str]) -> bool:
 
 def _feedback(values: Mapping[str, str]) -> str:
     feedback = values["feedback"].strip()
-    if feedback not in FEEDBACK:
+    if feedback not in FEEDBACKS:
         raise LaunchArgumentError(f"launch argument feedback: expected one of "
-                                  f"{', '.join(FEEDBACK)}, got {feedback!r}")
+                                  f"{', '.join(FEEDBACKS)}, got {feedback!r}")
     if feedback != "truth" and parse_bool("base", values["base"]):
         raise LaunchArgumentError("launch argument feedback: needs the tracking graph "
                                   "(base:=true has no controllers to feed, and its diff_drive "

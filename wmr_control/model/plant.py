@@ -52,7 +52,7 @@ import numpy as np
 from wmr_control.base.as_printed import AsPrinted
 from wmr_control.base.jit import kernel, remainder
 from wmr_control.base.spec import ParameterError
-from wmr_control.base.wheels import WheelPair
+from wmr_control.base.wheels import WheelPair, wheel_speeds
 from wmr_control.model.contact import (
     Patch,
     dugoff_force,
@@ -141,6 +141,7 @@ def body_velocity(robot: RobotParams, omega_r: float, omega_l: float) -> tuple[f
     """Eq. 1-2: wheel speeds [rad/s] -> (v [m/s], theta_dot [rad/s])."""
     return _body_velocity(robot.chassis.wheel_radius, robot.chassis.track_width, omega_r,
                           omega_l)
+
 
 
 @kernel("(f8, f8, f8)")
@@ -513,7 +514,7 @@ def _slip_substep(s: np.ndarray, out: np.ndarray, ua_r: float, ua_l: float, span
     # Free response (no contact force): each motor by its unloaded ZOH at its current limit or
     # not, as it is now, and turning (a shaft held by stiction breaks away under any force
     # beyond the few newtons its breakaway torque holds at the floor, so the contact is solved
-    # with the wheel free to move); the chassis by its gyroscopic terms.
+    # with the wheel free to move); the chassis turned by its own rotation.
     free = system[_mode(s[S_SAT_R] != 0.0, s[S_SAT_L] != 0.0, False, False)]
     tau_c = p[P_TAU_C]
     coulomb_r, coulomb_l = -tau_c * _sign(w_r), -tau_c * _sign(w_l)
@@ -644,8 +645,8 @@ class DynamicPlant(_PlantOutputs):
             elif was_slipping and not robot.contact.slips:  # the wheels grip the chassis again
                 n, c = robot.motor.gear_ratio, robot.chassis
                 v_x, _, omega = rolling  # the chassis keeps its motion (its side slip stops)
-                st.motor_speed_r = n * (v_x + 0.5 * c.track_width * omega) / c.wheel_radius
-                st.motor_speed_l = n * (v_x - 0.5 * c.track_width * omega) / c.wheel_radius
+                omega_r, omega_l = wheel_speeds(c.wheel_radius, c.track_width, v_x, omega)
+                st.motor_speed_r, st.motor_speed_l = n * omega_r, n * omega_l
                 if st.motor_speed_r or st.motor_speed_l:
                     st.stuck_r = st.stuck_l = False
 
@@ -671,6 +672,21 @@ class DynamicPlant(_PlantOutputs):
             return s.body_vx, s.body_vy, s.body_omega
         v, omega = body_velocity(self.robot, *self.wheel_speeds)
         return v, 0.0, omega
+
+    def sensed_twist(self, measured: WheelPair) -> tuple[float, float, float]:
+        """:attr:`body_twist` as sensors report it whose wheel speeds read ``measured`` (with
+        their noise): rigid, eq. 1-2 of them; slipping, the chassis' own twist with the
+        wheels' noise carried through eq. 1-2."""
+        if not self.robot.contact.slips:
+            v, omega = body_velocity(self.robot, *measured)
+            return v, 0.0, omega
+        v, v_y, omega = self.body_twist
+        true = self.wheel_speeds
+        if measured != true:
+            dv, dw = body_velocity(self.robot, measured[0] - true.right,
+                                   measured[1] - true.left)
+            v, omega = v + dv, omega + dw
+        return v, v_y, omega
 
     @property
     def wheel_slip(self) -> WheelPair:
@@ -711,8 +727,6 @@ class DynamicPlant(_PlantOutputs):
 
 
 MAX_SUBSTEP = 1e-3  # s: the longest sub-step of the slipping plant
-
-
 MAX_SLIP_SUBSTEPS = 1000  # sub-steps of one plant step at most (beyond: refused)
 
 
@@ -773,8 +787,9 @@ def compiled_plant(robot: RobotParams, dt: float, as_printed: int = 0,
     ``dt``: the ``[Phi | Gamma]`` of all 16 modes (saturated / stuck per motor) for the step and
     its two refinements, ``systems[level, mode]`` (4 x 8). Read-only: shared between plants.
     ``as_printed``: ``AsPrinted`` flags (0: the corrected model). Wheels that slip: each motor
-    turns its own wheel (no chassis in ``D``, no ``q``), the levels are ``dt / 2^k`` and the
-    parameters carry the contact's and ``surface``'s."""
+    turns its own wheel (no chassis in ``D``, no ``q``), the levels are the step, its sub-step
+    (:func:`slip_substeps`) and the sub-step's two refinements, and the parameters carry the
+    contact's and ``surface``'s."""
     m, c = robot.motor, robot.chassis
     printed = AsPrinted(as_printed)
     slips = robot.contact.slips
@@ -793,12 +808,9 @@ def compiled_plant(robot: RobotParams, dt: float, as_printed: int = 0,
                        m.armature_resistance, back_emf, m.supply_voltage, m.dead_zone,
                        constant_stiction, float(AsPrinted.EQ6_QUADRATIC in printed),
                        *_contact_params(robot, dt, surface)], dtype=np.float64)
-    spans = [dt]
-    for _ in range(REFINEMENT_DEPTH):
+    spans = [dt, dt / slip_substeps(robot, dt)] if slips else [dt]  # the step (, sub-step)
+    for _ in range(REFINEMENT_DEPTH):  # and the last one's refinements
         spans.append(spans[-1] / REFINEMENT)
-    if slips:  # the step, its sub-step and the sub-step's two refinements
-        sub = dt / slip_substeps(robot, dt)
-        spans = [dt, sub, sub / REFINEMENT, sub / REFINEMENT ** 2]
     systems = np.full((len(spans), 16, 4, 8), math.nan)  # NaN: a mode never entered
     for level, span in enumerate(spans):
         for sat_r, sat_l, stuck_r, stuck_l in itertools.product((False, True), repeat=4):

@@ -35,7 +35,6 @@ from wmr_control.analysis.series import SIGNAL_TOPICS, SeriesBuilder
 from wmr_control.base.spec import ParameterError
 from wmr_control.base.stop import StopRequest
 from wmr_control.control.pid import check_lockstep_period
-from wmr_control.graph import FEEDBACK
 from wmr_control.graph.launch_plan import clock_topic, feedback_remappings
 from wmr_control.graph.routing import BASE_ROUTES, GRAPH_ROUTES, Route, known_patterns, route_keys
 from wmr_control.model.robot import RobotParams
@@ -50,6 +49,7 @@ from wmr_control.nodes.record import Recorder
 from wmr_control.nodes.sim_plant import ManagedSimPlant, SimPlant
 from wmr_control.nodes.spin import SPIN_SLICE_S, spin_in_slices
 from wmr_control.paths.reference import make_path
+from wmr_control.sim import FEEDBACKS
 from wmr_control.sim.config import loop_config
 from wmr_control.storage.bag import BagError
 from wmr_control.storage.live_view import DEFAULT_PORT, LOCALHOST
@@ -218,13 +218,13 @@ def run_bringup(trajectory: str, duration: float, values: Mapping[str, Any] | No
     record the run; ``live`` serves it to Foxglove. Time starts only once every node (and the
     recorder, the live view) is connected. ``managed``: the nodes' lifecycle variants, brought
     up (configured, then activated) as Nav2's lifecycle manager does. ``feedback``: the
-    pose carrot and fbl_controller take (``graph.FEEDBACK``: ``truth``, sim_plant's ``odom``;
+    pose carrot and fbl_controller take (``sim.FEEDBACKS``: ``truth``, sim_plant's ``odom``;
     ``wheel_odom``, sim_plant's wheel odometry, closes the loop on it; the monitor, the
     recorder and the live view keep the truth on ``odom``). ``surface``: sim_plant's friction
     patches (``model.contact.parse_surface``'s syntax).
     """
-    if feedback not in FEEDBACK:
-        raise ValueError(f"feedback must be one of {', '.join(FEEDBACK)}, got {feedback!r}")
+    if feedback not in FEEDBACKS:
+        raise ValueError(f"feedback must be one of {', '.join(FEEDBACKS)}, got {feedback!r}")
     values = dict(values or {})
     sim_clock = real_time_factor is not None
     overrides = node_overrides(trajectory, values, lockstep, sim_clock, real_time_factor or 1.0,

@@ -57,7 +57,7 @@ from wmr_control.graph.validation import (
 from wmr_control.model.contact import Patch, parse_surface, surface_text
 from wmr_control.model.frames import Transform2D, map_to_odom
 from wmr_control.model.odometry import OdometryParams, SlipParams, WheelOdometry, WheelSlip
-from wmr_control.model.plant import DynamicPlant, Pose, body_velocity, slip_substeps
+from wmr_control.model.plant import DynamicPlant, Pose, slip_substeps
 from wmr_control.model.robot import ContactParams, RobotParams
 from wmr_control.model.sensors import NoiseParams, SensorNoise
 from wmr_control.model.urdf import JointOrigin, joint_origins, robot_urdf, wheel_rotation
@@ -589,18 +589,9 @@ class SimPlant(Node):
         same three messages refilled at every step (publishing serializes them at once)."""
         s = self.params.settings
         st = self.plant.state
-        robot = self.plant.robot
         x, y, theta = self.noise.pose(st.pose.x, st.pose.y, st.pose.theta)
-        speeds = self.plant.wheel_speeds
-        omega_r, omega_l = self.noise.wheel_speeds(speeds)
-        if robot.contact.slips:  # the chassis' own twist, the wheels' noise on it (eq. 1-2)
-            v, v_y, theta_dot = self.plant.body_twist
-            if (omega_r, omega_l) != speeds:
-                dv, dw = body_velocity(robot, omega_r - speeds.right, omega_l - speeds.left)
-                v, theta_dot = v + dv, theta_dot + dw
-        else:  # eq. 1-2 of the wheel speeds (the rigid body_twist), with their noise
-            v, theta_dot = body_velocity(robot, omega_r, omega_l)
-            v_y = 0.0
+        omega_r, omega_l = self.noise.wheel_speeds(self.plant.wheel_speeds)
+        v, v_y, theta_dot = self.plant.sensed_twist(WheelPair(omega_r, omega_l))
 
         fixed = self._fixed_for
         if fixed is None or fixed[0] is not s or fixed[1] is not self.plant.robot:

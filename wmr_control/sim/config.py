@@ -221,13 +221,12 @@ def check_run_cost(config: LoopConfig, duration: float, name: str = "--duration"
                 f"{name} {duration:g} s is {steps:.3g} plant steps at sim.physics_dt {dt:g} s; a "
                 f"run may take at most {MAX_PLANT_STEPS:g} (about a minute of computing): "
                 f"shorten it or use a larger sim.physics_dt")
-        if config.robot.contact.slips:
-            substeps = steps * slip_substeps(config.robot, dt)
-            if substeps > MAX_PLANT_STEPS:
-                raise ParameterError(
-                    f"{name} {duration:g} s is {substeps:.3g} sub-steps of the slipping plant "
-                    f"({slip_substeps(config.robot, dt)} per step of {dt:g} s); a run may take "
-                    f"at most {MAX_PLANT_STEPS:g}: shorten it")
+        per_step = slip_substeps(config.robot, dt) if config.robot.contact.slips else 1
+        if steps * per_step > MAX_PLANT_STEPS:
+            raise ParameterError(
+                f"{name} {duration:g} s is {steps * per_step:.3g} sub-steps of the slipping "
+                f"plant ({per_step} per step of {dt:g} s); a run may take at most "
+                f"{MAX_PLANT_STEPS:g}: shorten it")
 
 
 CONTROLLER_GROUPS: dict[str, type[ParamGroup]] = {
