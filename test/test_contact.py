@@ -339,3 +339,21 @@ def test_a_caster_that_would_tip_the_robot_is_refused():
         RobotParams().replace({**SLIP, "contact.caster_offset": -0.5})
     assert RobotParams().replace({**SLIP, "contact.caster_offset": 0.3}).wheel_load() == \
         pytest.approx(80 * 9.80665 * 0.5 / 2)
+
+
+@pytest.mark.parametrize("friction", [0.4, 0.8])
+def test_a_start_off_the_path_converges_on_a_floor_that_grips(friction):
+    """0.5 m off the lemniscate's start, facing backwards: on wheels that slip on a floor of
+    friction 0.4 or more the paper's law is back on the path (|e_l| below 1 mm over the last
+    20 s of 120 s, no saturation; measured below 0.1 mm). (Below 0.4 it is not: docs/slip.md.)"""
+    from wmr_control.paths.reference import make_path
+    from wmr_control.sim.config import loop_config
+    from wmr_control.sim.loop import run_closed_loop
+
+    config = loop_config({**SLIP, "contact.friction": friction, "initial.x": 0.5,
+                          "initial.theta": 3.1})
+    s = run_closed_loop(make_path("lemniscate"), config, 120.0).series
+    last = slice(round(100.0 / 0.005), None)
+    assert np.abs(s["e_l"][:200]).max() > 0.1  # it did start off the path
+    assert np.abs(s["e_l"][last]).max() < 1e-3
+    assert np.abs(s["u_r"][last]).max() < 47.9 and np.abs(s["u_l"][last]).max() < 47.9
