@@ -449,3 +449,37 @@ def test_simulate_and_sweep_take_feedback(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["simulate", "--trajectory", "line", "--feedback", "gps"])
     assert exc.value.code == 2 and "invalid choice: 'gps'" in capsys.readouterr().err
+
+
+def test_a_params_files_surface_is_the_batch_runs_floor_too(tmp_path, capsys):
+    """sim_plant's ``surface`` in a params file's ``/**`` section (what ``wmr bringup`` hands
+    the node) is the floor of ``wmr simulate`` too, before any ``--surface``: the same run as
+    with ``--surface``; a bad one is refused naming the file, one on rigid wheels too."""
+    import json
+
+    from wmr_control.cli.main import main
+
+    def run(*extra: str) -> dict:
+        out = tmp_path / "m.json"
+        assert main(["simulate", "--trajectory", "line", "--duration", "3", "--quiet",
+                     "--json", str(out), *extra]) == 0
+        return json.loads(out.read_text())["metrics"]
+
+    params = tmp_path / "floor.yaml"
+    params.write_text('/**:\n  ros__parameters:\n    contact: {model: 1}\n'
+                      '    surface: "friction=0 t=1:2"\n')
+    from_file = run("--params-file", str(params))
+    from_option = run("--set", "contact.model=1", "--surface", "friction=0 t=1:2")
+    grippy = run("--set", "contact.model=1")
+    assert from_file == from_option and from_file["slip_energy_j"] != grippy["slip_energy_j"]
+    capsys.readouterr()
+    params.write_text('/**:\n  ros__parameters:\n    contact: {model: 1}\n'
+                      '    surface: "friction=5"\n')
+    assert main(["simulate", "--trajectory", "line", "--duration", "1", "--params-file",
+                 str(params)]) == 2
+    err = capsys.readouterr().err
+    assert f"--params-file {params}: surface: " in err and "from 0 to 3" in err
+    params.write_text('/**:\n  ros__parameters:\n    surface: "friction=0.1"\n')
+    assert main(["simulate", "--trajectory", "line", "--duration", "1", "--params-file",
+                 str(params)]) == 2
+    assert "--surface would do nothing" in capsys.readouterr().err

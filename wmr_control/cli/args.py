@@ -74,13 +74,24 @@ def voltages(text: str) -> tuple[float, float]:
     return u_r, u_l
 
 
-def surface(items: Sequence[str]) -> tuple[Any, ...]:
+def surface(items: Sequence[str], params_file: str | None = None) -> tuple[Any, ...]:
     """``--surface`` values (each ``model.contact.parse_surface``'s syntax: a patch, or several
-    split by ``;``) -> the floor's patches, in order; CliError naming the bad one."""
+    split by ``;``) -> the floor's patches, in order, after a params file's ``/**`` ``surface``
+    (sim_plant's parameter: the same floor for the batch run); CliError naming the bad one."""
     from wmr_control.base.spec import ParameterError
     from wmr_control.model.contact import MAX_PATCHES, parse_patch, parse_surface
 
     patches: list[Any] = []
+    if params_file:
+        from wmr_control.storage.params_files import read_ros_params
+
+        given = read_ros_params(params_file).get("surface", "")
+        try:
+            if not isinstance(given, str):
+                raise ParameterError(f"expected a string of patches, got {type(given).__name__}")
+            patches += parse_surface(given)
+        except ParameterError as exc:
+            raise CliError(f"--params-file {params_file}: surface: {exc}") from None
     for item in items:
         try:  # an item with no patch at all is parse_patch's error (friction=MU is required)
             patches += parse_surface(item) or (parse_patch(item),)

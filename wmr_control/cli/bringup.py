@@ -108,7 +108,7 @@ def cmd_bringup(args: argparse.Namespace) -> int:
                     PlantRates.specs()["real_time_factor"])
     values = {**file_values(args.params_file), **assignments(args.set)}
     config = config_from_args(args, values, controller=args.controller)
-    patches = surface(args.surface)
+    patches = surface(args.surface, args.params_file)
     refuse_idle_surface(patches, config.robot.contact.slips)
     path, duration = path_and_duration(args, values)
     checked_duration(config, duration, args.duration, args.trajectory)
@@ -188,7 +188,7 @@ def cmd_base(args: Any, live: Any = None) -> int:
         raise CliError(f"--duration must be a positive number of seconds, got {args.duration}")
     check_outputs(args.json)
     values = assignments(args.set)
-    patches = surface(args.surface)
+    patches = surface(args.surface, args.params_file)
     if patches:  # sim_plant's own parameter (validated there, as every --set of the base)
         given = {**file_values(args.params_file), **values}
         contact = ContactParams().replace({k: v for k, v in given.items()

@@ -67,7 +67,7 @@ def cmd_convergence(args: argparse.Namespace) -> int:
     offsets = parse_axis("--offsets", args.offsets, 100.0)
     alongs = parse_axis("--along", args.along, 100.0)
     values = {**file_values(args.params_file), **assignments(args.set)}
-    patches = surface(args.surface)
+    patches = surface(args.surface, args.params_file)
     trajectories = args.trajectory or sorted(PATHS)
     variants = args.variant or (list(VARIANTS) if args.controller == "fbl" else ["paper"])
     if args.controller != "fbl" and variants != ["paper"]:

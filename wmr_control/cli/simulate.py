@@ -65,7 +65,7 @@ def checked_duration(config: LoopConfig, duration: float, given: float | None,
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     values = {**file_values(args.params_file), **assignments(args.set)}
-    patches = surface(args.surface)
+    patches = surface(args.surface, args.params_file)
     config = config_from_args(args, values, plant=args.plant, controller=args.controller,
                               surface=patches, feedback=args.feedback)
     refuse_idle_surface(patches, plant_slips(config))

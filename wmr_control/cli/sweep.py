@@ -41,7 +41,8 @@ def _spec(args: argparse.Namespace, trajectory: str | None = None,
                      duration if trajectory else args.duration, values, args.plant,
                      args.controller, args.dead_motor or "", args.drop_share,
                      assignments(args.plant_set), args.fault_seed,
-                     getattr(args, "settle", None), surface(args.surface), args.feedback)
+                     getattr(args, "settle", None), surface(args.surface, args.params_file),
+                     args.feedback)
 
 
 def _check_floor(spec: SweepSpec, prepared: Sequence[Prepared]) -> None:
