@@ -234,7 +234,8 @@ def ideal_motor_robot() -> RobotParams:
 
 REPO = Path(__file__).resolve().parents[1]
 SKIP = shutil.ignore_patterns(".venv", ".git", "build", "install", "log", "__pycache__",
-                              "*.egg-info", ".pytest_cache", ".ruff_cache", ".hypothesis")
+                              "*.egg-info", ".pytest_cache", ".ruff_cache", ".hypothesis",
+                              "_blocks_*")  # a clone has no blocks compiled ahead of time
 
 
 @pytest.fixture(scope="session")

@@ -58,8 +58,12 @@ def test_colcon_build_leaves_a_warm_cache(workspace):
     cached = {p.name.split(".")[1].rsplit("-", 1)[0] for p in index}
     assert {"plant_advance", "fbl_kernel", "pid_step", "fbl_dynamic_loop"} <= cached
     env = {**os.environ, "PYTHONPATH": str(site), "NUMBA_DEBUG_CACHE": "1"}
-    code = "from wmr_control.sim.warm import warm_cache; warm_cache()"
+    code = ("from wmr_control.sim.warm import warm_cache; warm_cache()\n"
+            "import wmr_control; print(wmr_control.__file__)")
+    # run in the install (python -c puts the working directory first: the repository's own
+    # package, compiled ahead of time, would be the one imported)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          env=env, timeout=120)
+                          env=env, timeout=120, cwd=site)
     assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[-1] == str(site / "wmr_control" / "__init__.py")
     assert "data loaded" in proc.stdout and "data saved" not in proc.stdout  # loaded, none built

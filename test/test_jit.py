@@ -1,5 +1,7 @@
 """The compiled blocks (wmr_control/base/jit.py): their one load step, CPython's math where
-numba's differs, a damaged cache, and the kernel cache's last fallback."""
+numba's differs, a damaged cache, and the kernel cache's last fallback. The processes these
+tests start run on numba's JIT (``WMR_CONTROL_AOT=0``): the module compiled ahead of time has
+its own tests (test_ahead.py)."""
 
 import math
 import os
@@ -94,10 +96,13 @@ def test_no_assignment_to_numba_anywhere_in_the_package():
         assert "setattr(numba" not in path.read_text(), path
 
 
+JIT_ONLY = {**os.environ, "WMR_CONTROL_AOT": "0"}
+
+
 def printed_by(code: str) -> list[str]:
-    """The words ``code`` prints when run in a fresh interpreter."""
+    """The words ``code`` prints when run in a fresh interpreter on numba's JIT."""
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=True).stdout.split()
+                          check=True, env=JIT_ONLY).stdout.split()
 
 
 def test_a_process_that_runs_no_block_does_not_import_numba():
@@ -135,7 +140,7 @@ def test_a_block_loaded_alone_compiles_with_its_callees_loaded_as_numba_types_th
         "    return x\n")
     code = ("import pair\n"
             "print(pair.outer(3.0), type(pair.inner).__name__, type(pair.unused).__name__)\n")
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path]),
+    env = {**JIT_ONLY, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path]),
            "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                          text=True, timeout=120, check=True).stdout.split()
@@ -189,7 +194,7 @@ def test_a_damaged_cache_file_is_compiled_again(tmp_path):
     """A cache file cut short (a full disk, a kill mid-write) is a miss with a warning naming
     it, and is rewritten: numba alone raised an UnpicklingError at every later run."""
     (tmp_path / "blocks.py").write_text(KERNEL_MODULE)
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
+    env = {**JIT_ONLY, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
 
     def run() -> subprocess.CompletedProcess:
         return subprocess.run([sys.executable, "-c", "import blocks"], cwd=tmp_path, env=env,
@@ -223,7 +228,7 @@ def test_a_stop_during_a_compile_is_delivered_when_it_ends():
 def test_the_cache_is_dropped_when_any_kernel_module_changes(tmp_path):
     """numba checks a cached block against its own file only (the compiled loop inlines
     fbl_kernel from fbl.py): any change to a module with a kernel drops the package's cache."""
-    (tmp_path / "law.py").write_text("@kernel\ndef f(x): return x\n")
+    (tmp_path / "law.py").write_text("@kernel('(f8,)')\ndef f(x): return x\n")
     (tmp_path / "notes.py").write_text("x = 1\n")
     cache = tmp_path / "__pycache__"
     cache.mkdir()
@@ -243,7 +248,7 @@ def test_the_cache_is_dropped_when_any_kernel_module_changes(tmp_path):
     (tmp_path / "notes.py").write_text("x = 2\n")  # no kernel in it
     jit._drop_stale_cache(str(tmp_path))
     assert all(f.exists() for f in files)
-    (tmp_path / "law.py").write_text("@kernel\ndef f(x): return 2 * x\n")
+    (tmp_path / "law.py").write_text("@kernel('(f8,)')\ndef f(x): return 2 * x\n")
     jit._drop_stale_cache(str(tmp_path))
     assert not any(f.exists() for f in files)
 

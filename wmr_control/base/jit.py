@@ -26,6 +26,14 @@ locked-down account), to a directory of this user's own under the system's tempo
 directory. A damaged cache file (cut short by a full disk or a kill mid-write, or overwritten)
 is removed and the block compiled again, with a warning naming it. ``NUMBA_DISABLE_JIT=1`` runs
 the same functions as plain Python (slow; for debugging). Nothing here patches numba.
+
+Ahead of time: the set-up also compiles every block of the package into one extension module
+(:mod:`wmr_control.base.ahead`). Where it exists for the present sources, a block called from
+Python runs its machine code from there, behind a check of its arguments, and a process that
+calls blocks only from Python never imports numba (``wmr simulate``: numba's import and its
+cache load were most of the command); :func:`load_blocks` then loads nothing. numba still
+compiles what the module lacks (a block defined outside the package, a block that such a block
+calls) as above.
 """
 
 from __future__ import annotations
@@ -44,6 +52,7 @@ from typing import Any, TypeVar, cast
 
 import numpy as np
 
+from wmr_control.base.ahead import ahead_function, source_digest
 from wmr_control.base.stop import held_stops
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -131,9 +140,11 @@ def compile_kernel(fn: Callable[..., Any], signature: str, inline: bool = False)
 
 
 class Block:
-    """A kernel before it is loaded: its function and signature. Called (or asked for a
-    dispatcher's attribute) before :func:`load_blocks`, it loads itself alone; after that every
-    module of the package holds the dispatcher in its place."""
+    """A kernel before it is loaded: its function and signature. Called before :func:`load_blocks`,
+    it runs from the ahead-of-time module where that holds it, else loads itself alone (numba);
+    asked for a dispatcher's attribute (numba typing a call to it), it loads itself into numba.
+    After :func:`load_blocks` on numba every module of the package holds the dispatcher in its
+    place; on the ahead-of-time module the Block stays."""
 
     def __init__(self, fn: Callable[..., Any], signature: str, inline: bool) -> None:
         functools.update_wrapper(self, fn)
@@ -141,14 +152,29 @@ class Block:
         self.signature = signature
         self.inline = inline
         self.dispatcher: Any = None
+        self._run: Callable[..., Any] | None = None
 
     def __call__(self, *args: Any) -> Any:
-        return self._loaded()(*args)
+        run = self._run
+        if run is None:
+            run = self._resolve()
+        return run(*args)
 
-    def __getattr__(self, name: str) -> Any:  # py_func, signatures, ...
-        if name in ("fn", "signature", "inline", "dispatcher") or name.startswith("__"):
+    def __getattr__(self, name: str) -> Any:  # signatures, _numba_type_, ...
+        if name in ("fn", "signature", "inline", "dispatcher", "_run") or name.startswith("__"):
             raise AttributeError(name)
+        if name == "py_func":  # the Python function: no need to load numba for it
+            return self.fn
         return getattr(self._loaded(), name)
+
+    def _resolve(self) -> Callable[..., Any]:
+        """What a call from Python runs: the ahead-of-time function (behind its argument check)
+        or numba's dispatcher."""
+        run = self.dispatcher or ahead_function(self.fn, self.signature)
+        if run is None:
+            run = self._loaded()
+        self._run = run
+        return run
 
     def _loaded(self) -> Any:
         if self.dispatcher is None:
@@ -190,8 +216,10 @@ def _compile(block: Block) -> None:
         block.dispatcher = compile_kernel(block.fn, block.signature, block.inline)
     finally:
         _loading = outer
+    block._run = block.dispatcher
     _rebind(block)
-    _pending.remove(block)
+    if block in _pending:
+        _pending.remove(block)
 
 
 _cache_checked = False
@@ -206,11 +234,18 @@ def _check_cache() -> None:
 
 
 def load_blocks() -> None:
-    """Compile or load from the cache every block defined so far (numba is imported here),
-    in the order they were defined (a block's callees first), with stops held."""
+    """Make every block defined so far ready to run, with stops held, in the order they were
+    defined (a block's callees first): from the ahead-of-time module where it holds them all
+    (numba not imported), else compiled by numba or loaded from its cache."""
     global _loaded, _loading
     with _lock:
         if _loaded and not _pending:
+            return
+        if _pending and all(ahead_function(b.fn, b.signature) for b in _pending):
+            for block in _pending:
+                block._resolve()
+            _pending.clear()  # numba may still load any of them, if asked for its type
+            _loaded = True
             return
         with held_stops():
             _loading = True
@@ -228,7 +263,7 @@ def ensure_loaded(*blocks: Any) -> None:
     starts, so that its wall time is the run's)."""
     for block in blocks:
         if isinstance(block, Block):
-            block._loaded()
+            block._resolve()
 
 
 def kernel(signature: str, inline: bool = False) -> Callable[[F], F]:
@@ -243,25 +278,11 @@ def kernel(signature: str, inline: bool = False) -> Callable[[F], F]:
                 block = Block(fn, signature, inline)
                 _pending.append(block)
                 return cast(F, block)
+            if ahead_function(fn, signature) is not None:  # defined after the load step
+                return cast(F, Block(fn, signature, inline))
             with held_stops():
                 return cast(F, compile_kernel(fn, signature, inline))
     return decorate
-
-
-def _package_digest(root: str) -> str:
-    """A digest of every module of the package that defines a kernel (their text)."""
-    import hashlib
-
-    digest = hashlib.sha256()
-    for folder, dirs, files in os.walk(root):
-        dirs[:] = sorted(d for d in dirs if d != "__pycache__")
-        for name in sorted(f for f in files if f.endswith(".py")):
-            with open(os.path.join(folder, name), "rb") as source:
-                text = source.read()
-            if b"@kernel" in text:
-                rel = os.path.relpath(os.path.join(folder, name), root)
-                digest.update(rel.encode() + b"\0" + text)
-    return digest.hexdigest()
 
 
 def _drop_stale_cache(root: str) -> None:
@@ -271,7 +292,7 @@ def _drop_stale_cache(root: str) -> None:
     is dropped whenever the text of any module with a kernel changed (a stamp of their digest
     in ``__pycache__``); where that directory is not writable, nothing is done."""
     stamp = os.path.join(root, "__pycache__", "wmr_kernels.digest")
-    digest = _package_digest(root)
+    digest = source_digest(root)
     try:
         with open(stamp, encoding="ascii") as f:
             if f.read().strip() == digest:

@@ -61,6 +61,7 @@ from wmr_control.model.contact import (
     surface_floats,
 )
 from wmr_control.model.robot import RobotParams
+from wmr_control.model.zoh import exponentials
 
 MAX_ADVANCE_S = 3600.0  # s: the longest DynamicPlant.advance (a bound on one call's work)
 
@@ -812,15 +813,18 @@ def compiled_plant(robot: RobotParams, dt: float, as_printed: int = 0,
     for _ in range(REFINEMENT_DEPTH):  # and the last one's refinements
         spans.append(spans[-1] / REFINEMENT)
     systems = np.full((len(spans), 16, 4, 8), math.nan)  # NaN: a mode never entered
+    entered, augmented = [], []
     for level, span in enumerate(spans):
         for sat_r, sat_l, stuck_r, stuck_l in itertools.product((False, True), repeat=4):
             if (stuck_r or stuck_l) and not breakaway > 0.0:
                 continue  # never stuck without friction
             if (sat_r or sat_l) and not m.current_limit > 0.0:
                 continue  # never saturated without a limit
-            phi, gamma = discrete_system(robot, span, sat_r, sat_l, stuck_r, stuck_l, back_emf,
-                                         mass)
-            systems[level, _mode(sat_r, sat_l, stuck_r, stuck_l)] = np.hstack([phi, gamma])
+            entered.append((level, _mode(sat_r, sat_l, stuck_r, stuck_l)))
+            augmented.append(_augmented(robot, span, sat_r, sat_l, stuck_r, stuck_l, back_emf,
+                                        mass))
+    for (level, mode), e in zip(entered, exponentials(np.array(augmented)), strict=True):
+        systems[level, mode] = e[:4, :]  # [Phi | Gamma]
     return params, systems, np.array(spans)
 
 
@@ -874,6 +878,16 @@ def discrete_system(robot: RobotParams, dt: float, sat_r: bool, sat_l: bool, stu
     A saturated motor keeps its current (its row is zero); a stuck shaft keeps w = 0 and drops
     out of the inertia coupling, so the other shaft sees only its own diagonal inertia.
     """
+    e = exponentials(_augmented(robot, dt, sat_r, sat_l, stuck_r, stuck_l, back_emf,
+                                mass)[None])[0]
+    phi, gamma = e[:4, :4], e[:4, 4:]
+    return tuple(map(tuple, phi.tolist())), tuple(map(tuple, gamma.tolist()))
+
+
+def _augmented(robot: RobotParams, dt: float, sat_r: bool, sat_l: bool, stuck_r: bool,
+               stuck_l: bool, back_emf: float | None, mass: Matrix | None) -> np.ndarray:
+    """``[[A, B], [0, 0]] dt`` (8 x 8) of :func:`discrete_system`: its exponential holds
+    ``[[Phi, Gamma], [0, I]]``."""
     m = robot.motor
     d = np.array(mass_matrix(robot) if mass is None else mass)
     moving = [not stuck_r, not stuck_l]
@@ -898,11 +912,7 @@ def discrete_system(robot: RobotParams, dt: float, sat_r: bool, sat_l: bool, stu
     aug = np.zeros((8, 8))
     aug[:4, :4] = a * dt
     aug[:4, 4:] = b * dt
-    from scipy.linalg import expm  # here: scipy.linalg is 0.3 s of every import of this module
-
-    e = expm(aug)
-    phi, gamma = e[:4, :4], e[:4, 4:]
-    return tuple(map(tuple, phi.tolist())), tuple(map(tuple, gamma.tolist()))
+    return aug
 
 
 class KinematicPlant(_PlantOutputs):

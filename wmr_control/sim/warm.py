@@ -1,22 +1,26 @@
-"""Every compiled block of the package loaded at once: ``python -m wmr_control.sim.warm``.
+"""Every compiled block of the package loaded at once (``python -m wmr_control.sim.warm``), or
+compiled ahead of time into one extension module (:func:`build_ahead_of_time`, ``python -m
+wmr_control.cli.blocks``).
 
-The set-up runs it (``tools/venv.sh`` after installing, ``colcon build`` after its install
-step), so that a fresh clone's first ``wmr simulate`` or ``ros2 run wmr_control sim_plant``
-finds a warm cache instead of compiling for ~10 s.
+The set-up runs one of them: ``colcon build`` the first after its install step, ``tools/venv.sh``
+the second (which warms numba's cache on the way), so that a fresh clone's first ``wmr simulate``
+or ``ros2 run wmr_control sim_plant`` finds a warm cache instead of compiling for ~10 s, and a
+``wmr simulate`` in the venv does not import numba at all (:mod:`wmr_control.base.ahead`).
 """
 
 from __future__ import annotations
 
 import importlib
 import importlib.util
+import os
 import pkgutil
-import re
+import tempfile
+import warnings
 from pathlib import Path
 
 import wmr_control
+from wmr_control.base import ahead, jit
 from wmr_control.base.jit import load_blocks
-
-BLOCK = re.compile(r"^@kernel\(", re.MULTILINE)  # a block's decorator, at a line's start
 
 
 def block_modules() -> list[str]:
@@ -25,7 +29,8 @@ def block_modules() -> list[str]:
     for info in pkgutil.walk_packages(wmr_control.__path__, "wmr_control."):
         spec = importlib.util.find_spec(info.name)
         origin = spec.origin if spec is not None else None
-        if origin and origin.endswith(".py") and BLOCK.search(Path(origin).read_text()):
+        if origin and origin.endswith(".py") and ahead.BLOCK_LINE.search(
+                Path(origin).read_bytes()):
             found.append(info.name)
     return found
 
@@ -35,6 +40,46 @@ def warm_cache() -> None:
     for name in block_modules():
         importlib.import_module(name)
     load_blocks()
+
+
+def build_ahead_of_time(folder: str = ahead.PACKAGE_ROOT) -> Path:
+    """Compile every block of the package into ``<folder>/_blocks_<digest>`` (numba's ``pycc``,
+    for this machine's processor, as numba's JIT compiles), each block an entry point named
+    :func:`ahead.entry_name` with the signature numba gives it; the modules built before from
+    other sources are removed. Needs numba's JIT for the blocks (their types, their callees):
+    run in a process that has not used the ahead-of-time module (``WMR_CONTROL_AOT=0``)."""
+    if ahead.ahead_module() is not None:
+        raise RuntimeError(f"build_ahead_of_time needs {ahead.AHEAD_ENV}=0 (this process runs "
+                           "the blocks from the module it would rebuild)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # pycc's pending deprecation
+        from numba.pycc import CC
+    for name in block_modules():
+        importlib.import_module(name)
+    blocks = [b for b in jit._pending if ahead.entry_name(b.fn) is not None]
+    load_blocks()
+    name = ahead.ahead_module_name(ahead.package_digest())
+    with tempfile.TemporaryDirectory(prefix="wmr_blocks-") as tmp:
+        cc = CC(name)
+        cc.output_dir = tmp
+        cc.target_cpu = "host"  # numba's JIT compiles for the host too: the same machine code
+        cc.verbose = False
+        for block in blocks:
+            dispatcher = block.dispatcher
+            cc.export(ahead.entry_name(block.fn), dispatcher.nopython_signatures[0])(block.fn)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            cc.compile()
+        (built,) = Path(tmp).glob(f"{name}.*")
+        for old in Path(folder).glob(f"{ahead.AHEAD_PREFIX}*"):
+            if old.name != built.name:
+                old.unlink()
+        target = Path(folder) / built.name
+        staged = Path(folder) / f".{built.name}.{os.getpid()}"
+        staged.write_bytes(built.read_bytes())  # then renamed: whole or not at all
+        staged.chmod(0o755)
+        os.replace(staged, target)
+    return target
 
 
 if __name__ == "__main__":

@@ -1,0 +1,210 @@
+"""The blocks compiled ahead of time: the extension module ``wmr_control/_blocks_<digest>`` that
+the set-up builds (:mod:`wmr_control.sim.warm`, numba's ``pycc``), found here without importing
+numba, and each of its entry points behind the check of its arguments that numba's dispatcher
+would make (the entry points themselves check nothing: a list, an int64 or a strided array
+would be read as float64 memory). :mod:`wmr_control.base.jit` runs a block from here where the
+module holds it.
+
+The module's name carries the digest of the package's modules that define blocks, so it is used
+only for the very sources it was built from (an edit, a checkout: numba's JIT again until the
+set-up builds it anew). ``WMR_CONTROL_AOT=0`` (or ``NUMBA_DISABLE_JIT=1``) leaves it unused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.machinery
+import importlib.util
+import os
+import re
+import sys
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+PACKAGE_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+AHEAD_PREFIX = "_blocks_"
+AHEAD_ENV = "WMR_CONTROL_AOT"  # "0": numba's JIT even where the module exists
+_digest: str | None = None
+_ahead: Any = None
+_ahead_looked = False
+
+
+BLOCK_LINE = re.compile(rb"^@kernel\(", re.MULTILINE)  # a line that starts a block's decorator
+
+
+def source_digest(root: str) -> str:
+    """sha256 of every module under ``root`` that defines a block (a line starts with
+    :data:`BLOCK_LINE`): for each, in the order of their relative paths, the path, a NUL and
+    the text (``tools/venv_setup.sh`` computes the same in bash)."""
+    found = []
+    for folder, dirs, files in os.walk(root):
+        dirs[:] = [d for d in dirs if d != "__pycache__"]
+        for name in files:
+            if name.endswith(".py"):
+                path = os.path.join(folder, name)
+                with open(path, "rb") as source:
+                    text = source.read()
+                if BLOCK_LINE.search(text):
+                    found.append((os.path.relpath(path, root), text))
+    digest = hashlib.sha256()
+    for rel, text in sorted(found):
+        digest.update(rel.encode() + b"\0" + text)
+    return digest.hexdigest()
+
+
+def package_digest() -> str:
+    """:func:`source_digest` of the package, once per process."""
+    global _digest
+    if _digest is None:
+        _digest = source_digest(PACKAGE_ROOT)
+    return _digest
+
+
+def ahead_module_name(digest: str) -> str:
+    """The ahead-of-time module built from the sources of this digest."""
+    return f"{AHEAD_PREFIX}{digest[:16]}"
+
+
+def entry_name(fn: Callable[..., Any]) -> str | None:
+    """The name of ``fn``'s entry point in the ahead-of-time module (a block of the package's
+    own; None for any other)."""
+    module = fn.__module__
+    if not module.startswith("wmr_control.") or "<" in fn.__qualname__:
+        return None
+    return (module[len("wmr_control."):] + "." + fn.__qualname__).replace(".", "__")
+
+
+def ahead_module() -> Any:
+    """The ahead-of-time module built from the package's present sources, or None (none built
+    for them, ``WMR_CONTROL_AOT=0``, ``NUMBA_DISABLE_JIT=1``); looked for once per process."""
+    global _ahead, _ahead_looked
+    if not _ahead_looked:
+        _ahead_looked = True
+        if os.environ.get(AHEAD_ENV, "1") != "0" and os.environ.get("NUMBA_DISABLE_JIT",
+                                                                    "0") in ("", "0"):
+            _ahead = _load(PACKAGE_ROOT, ahead_module_name(package_digest()))
+    return _ahead
+
+
+def _load(folder: str, name: str) -> Any:
+    """The extension module ``name`` from ``folder`` itself, or None: not through the import
+    system, which finds a ``wmr_control.<name>`` elsewhere too (an installed copy of the
+    package found the venv's editable one)."""
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        path = os.path.join(folder, name + suffix)
+        if os.path.isfile(path):
+            spec = importlib.util.spec_from_file_location(f"wmr_control.{name}", path)
+            if spec is None or spec.loader is None:
+                return None
+            module = importlib.util.module_from_spec(spec)
+            try:
+                spec.loader.exec_module(module)
+            except ImportError:  # built for another interpreter or machine
+                return None
+            sys.modules[spec.name] = module
+            return module
+    return None
+
+
+def ahead_function(fn: Callable[..., Any], signature: str) -> Callable[..., Any] | None:
+    """``fn``'s machine code from the ahead-of-time module behind a check of its arguments, or
+    None where there is none."""
+    name = entry_name(fn)
+    module = ahead_module() if name is not None else None
+    entry = getattr(module, name, None) if module is not None and name else None
+    spec = argument_types(signature) if entry is not None else None
+    if entry is None or spec is None:
+        return None
+    return _checked(entry, spec, fn.__qualname__)
+
+
+_SCALAR = re.compile(r"(f8|i8|b1)")
+_ARRAY = re.compile(r"(f8|i8)\[((?:\s*:\s*,)*)\s*(:|::1)\s*\]")
+_DTYPES = {"f8": np.dtype(np.float64), "i8": np.dtype(np.int64)}
+_REAL = (bool, int, float, np.bool_, np.integer, np.floating)
+_PLAIN = frozenset({float, int, bool, np.float64, np.int64, np.bool_})  # the fast check's
+
+
+def argument_types(signature: str) -> list[tuple[str, int, bool]] | None:
+    """The arguments of a signature in the notation the blocks use, each (type, dimensions,
+    C-contiguous): ``"(f8[:, ::1], i8)"`` -> ``[("f8", 2, True), ("i8", 0, False)]``; None for
+    any other notation (such a block runs on numba only)."""
+    text = signature.strip()
+    if not (text.startswith("(") and text.endswith(")")):
+        return None
+    parts, depth, start = [], 0, 1
+    for i, c in enumerate(text[1:-1], 1):
+        depth += (c == "[") - (c == "]")
+        if c == "," and depth == 0:
+            parts.append(text[start:i])
+            start = i + 1
+    last = text[start:-1]
+    if last.strip():
+        parts.append(last)
+    found = []
+    for part in (p.strip() for p in parts):
+        if _SCALAR.fullmatch(part):
+            found.append((part, 0, False))
+        elif (m := _ARRAY.fullmatch(part)) is not None:
+            found.append((m.group(1), m.group(2).count(":") + 1, m.group(3) == "::1"))
+        else:
+            return None
+    return found
+
+
+def _checked(entry: Callable[..., Any], spec: list[tuple[str, int, bool]],
+             name: str) -> Callable[..., Any]:
+    """``entry`` behind the checks numba's dispatcher makes of its arguments: a number (or bool)
+    for a scalar, an aligned writable array of the dtype, dimensions and contiguity for an
+    array; anything else a TypeError (the entry itself would read it as whatever it is). The
+    check is one expression written for the signature (as ``dataclasses`` writes its methods):
+    a loop over checks cost four times the call."""
+    names = [f"a{j}" for j in range(len(spec))]
+    tests = []
+    for a, (t, ndim, contiguous) in zip(names, spec, strict=True):
+        if ndim == 0:
+            tests.append(f"type({a}) in PLAIN")
+            continue
+        flags = ["writeable", "aligned"] + (["c_contiguous"] if contiguous else [])
+        tests.append(f"(type({a}) is ndarray and ({a}.dtype is {t.upper()} or {a}.dtype == "
+                     f"{t.upper()}) and {a}.ndim == {ndim}"
+                     + "".join(f" and {a}.flags.{f}" for f in flags) + ")")
+    arguments = ", ".join(names)
+    source = (f"def run({arguments}):\n"
+              f"    if {' and '.join(tests) or 'True'}:\n"
+              f"        return entry({arguments})\n"
+              f"    return checked(entry, name, ({arguments}{',' if names else ''}), spec)\n")
+    scope = {"PLAIN": _PLAIN, "ndarray": np.ndarray, "F8": _DTYPES["f8"], "I8": _DTYPES["i8"],
+             "entry": entry, "checked": _check_slowly, "name": name, "spec": spec}
+    exec(source, scope)  # noqa: S102 - text built above from the parsed signature only
+    run = scope["run"]
+    run.__qualname__ = run.__name__ = name
+    return run
+
+
+def _check_slowly(entry: Callable[..., Any], name: str, args: tuple[Any, ...],
+                  spec: list[tuple[str, int, bool]]) -> Any:
+    """The arguments failed the fast check, which takes Python's and numpy's own float, int and
+    bool and exact ndarrays only: any other real number or an ndarray subclass passes here;
+    anything else is a TypeError, as numba's dispatcher raises."""
+    for a, (t, ndim, contiguous) in zip(args, spec, strict=True):
+        if ndim == 0:
+            ok = isinstance(a, _REAL)
+        else:
+            ok = (isinstance(a, np.ndarray) and a.dtype == _DTYPES[t] and a.ndim == ndim
+                  and (a.flags.c_contiguous or not contiguous) and a.flags.writeable
+                  and a.flags.aligned)
+        if not ok:
+            raise TypeError(f"No matching definition for argument type(s) of {name}: "
+                            f"{', '.join(_described(x) for x in args)}")
+    return entry(*args)
+
+
+def _described(a: Any) -> str:
+    if isinstance(a, np.ndarray):
+        layout = "C" if a.flags.c_contiguous else "A"
+        ro = "" if a.flags.writeable else "readonly "
+        return f"{ro}array({a.dtype}, {a.ndim}d, {layout})"
+    return type(a).__name__
