@@ -6,9 +6,9 @@ make tight boxes without sorting. The boxes are indexed twice: in a uniform grid
 a box's size: a robot near its path looks at a few cells) and in a complete binary tree in an
 array (node ``v``'s children ``2v`` and ``2v + 1``, leaves ``P .. 2P - 1``: for a robot far from
 its path, where the grid would need many cells). A query starts from the previous sample's
-answer (a robot moves little in a control step, so that answer is nearly final), then looks
-only into boxes that could hold something nearer. Every item is a candidate (in a window of
-indices where asked): not the few a k-nearest-neighbour search returns.
+answer or the next two items (a robot moves little in a control step, so one of them is nearly
+final), then looks only into boxes that could hold something nearer. Every item is a candidate
+(in a window of indices where asked): not the few a k-nearest-neighbour search returns.
 """
 
 from __future__ import annotations
@@ -160,6 +160,20 @@ def _item_distance2(points: np.ndarray, segments: int, i: int, x: float, y: floa
     return (points[i, 0] - x) ** 2 + (points[i, 1] - y) ** 2
 
 
+@kernel("(f8[:, ::1], i8, i8, f8, f8, i8)", inline=True)
+def _first_bound(points: np.ndarray, segments: int, i: int, x: float, y: float, last: int
+              ) -> tuple[float, int]:
+    """The nearest of items ``i``, ``i + 1`` and ``i + 2`` (up to ``last``) and its squared
+    distance: the previous sample's answer or the next ones along the path, where a robot
+    that follows it is found a step later (a tight first bound: fewer boxes to look into)."""
+    best, best_i = _item_distance2(points, segments, i, x, y), i
+    for j in range(i + 1, min(i + 3, last + 1)):
+        d = _item_distance2(points, segments, j, x, y)
+        if d < best:
+            best, best_i = d, j
+    return best, best_i
+
+
 @kernel("(f8[:, ::1], i8, f8[:, ::1], i8[:, ::1], i8, f8, f8, f8, i8, i8, i8)", inline=True)
 def _scan_leaf(points: np.ndarray, segments: int, boxes: np.ndarray, spans: np.ndarray, v: int,
                x: float, y: float, best: float, best_i: int, lo: int, hi: int
@@ -245,8 +259,9 @@ def segment_distances(polyline: np.ndarray, points: np.ndarray, extended: bool) 
         if not (math.isfinite(x) and math.isfinite(y)):
             out[k] = math.nan
             continue
-        _, i = nearest(polyline, 1, boxes, spans, meta, starts, members, x, y,
-                       _item_distance2(polyline, 1, i, x, y), i, 0, n - 2, stack, near)
+        best2, i = _first_bound(polyline, 1, i, x, y, n - 2)
+        _, i = nearest(polyline, 1, boxes, spans, meta, starts, members, x, y, best2, i, 0,
+                       n - 2, stack, near)
         fx, fy = segment_foot(polyline[i, 0], polyline[i, 1], polyline[i + 1, 0],
                               polyline[i + 1, 1], x, y, 0.0, 1.0)
         best = math.hypot(x - fx, y - fy)
@@ -340,8 +355,9 @@ def windowed_nearest(trace: np.ndarray, robot: np.ndarray, window: int, crowd: i
         if not (math.isfinite(x) and math.isfinite(y)):
             out[k] = k
             continue
-        d, i = nearest(trace, 0, boxes, spans, meta, starts, members, x, y,
-                       _item_distance2(trace, 0, i, x, y), i, lo, k, stack, near)
+        d, i = _first_bound(trace, 0, i, x, y, k)
+        d, i = nearest(trace, 0, boxes, spans, meta, starts, members, x, y, d, i, lo, k, stack,
+                       near)
         out[k] = i
         if crowd <= n - (k - lo + 1) and _count_nearer(
                 trace, boxes, spans, meta, starts, members, x, y, d, lo, k, crowd,

@@ -262,7 +262,7 @@ def ensure_loaded(*blocks: Any) -> None:
     """Load these blocks now if they are not yet (a run loads what it calls before its clock
     starts, so that its wall time is the run's)."""
     for block in blocks:
-        if isinstance(block, Block):
+        if isinstance(block, Block) and block._run is None:
             block._resolve()
 
 

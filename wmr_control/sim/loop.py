@@ -388,6 +388,8 @@ def _run_compiled(loop: ClosedLoop, data: np.ndarray, every: int,
     plant_steps = round(period / plant.dt)
     dead_motor = {"": 0, "right": 1, "left": 2}[loop.faults.dead_motor]
     state = pack_state(plant.state)
+    if progress is None:
+        every = steps  # one call: nobody to tell in between
     for k0 in range(0, steps, every):
         k1 = min(k0 + every, steps)
         k, why, value = fbl_dynamic_loop(data, k0, k1, carrot, period, loop.fbl_every, gains,
