@@ -285,3 +285,18 @@ def test_the_hold_memo_keeps_the_newest_sets_and_works_without_a_folder(tmp_path
     out = zoh.exponentials(matrix, folder=str(blocked / "zoh"))
     assert out[0].tobytes() == expm(matrix[0]).tobytes()
     assert blocked.read_text().startswith("a file")
+
+
+def test_a_sweeps_workers_read_the_hold_memo_but_do_not_write_it(tmp_path, monkeypatch):
+    from scipy.linalg import expm
+
+    from wmr_control.model import zoh
+
+    held = np.full((1, 2, 2), 0.25)
+    zoh.exponentials(held, folder=str(tmp_path))  # in the memo before the workers start
+    monkeypatch.setattr(zoh, "_writes", True)
+    zoh.read_only()  # as sim.pool_preload does in the fork server
+    assert zoh.exponentials(held, folder=str(tmp_path)).tobytes() == expm(held[0]).tobytes()
+    new = np.full((1, 2, 2), 0.75)
+    assert zoh.exponentials(new, folder=str(tmp_path))[0].tobytes() == expm(new[0]).tobytes()
+    assert len(list(tmp_path.glob("*.npy"))) == 1

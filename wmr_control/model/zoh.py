@@ -8,7 +8,8 @@ the matrices' bytes and of scipy's install, so what it gives back is what scipy 
 these very matrices: bit for bit the same numbers. It lives beside the package's compiled code
 (``wmr_control/__pycache__/zoh``, as numba's cache does), at most ``MEMO_FILES`` sets (the
 oldest go first: a sweep over motor parameters sees a new robot every run); where that folder is
-not writable there is no memo and scipy computes every set.
+not writable there is no memo and scipy computes every set. A sweep's workers read it but do not
+write (:func:`read_only`): a Monte Carlo over robot parameters meets a new robot every run.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import os
 import numpy as np
 
 MEMO_FILES = 256
+_writes = True  # False in a sweep's workers (:func:`read_only`)
 _FOLDER = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                        "__pycache__", "zoh")
 _scipy_stamp: bytes | None = None
@@ -66,9 +68,17 @@ def exponentials(matrices: np.ndarray, folder: str | None = None) -> np.ndarray:
     return out
 
 
+def read_only() -> None:
+    """From now on, in this process, sets are read from the memo but new ones not written."""
+    global _writes
+    _writes = False
+
+
 def _store(folder: str, path: str, values: np.ndarray) -> None:
     """Write ``values`` to ``path`` whole or not at all; drop the oldest sets beyond
-    ``MEMO_FILES``; nothing where the folder is not writable."""
+    ``MEMO_FILES``; nothing where the folder is not writable, or after :func:`read_only`."""
+    if not _writes:
+        return
     try:
         os.makedirs(folder, exist_ok=True)
         staged = f"{path}.{os.getpid()}.tmp"

@@ -5,10 +5,12 @@ anything else, so that every worker it forks starts ready:
   one process per core, and OpenBLAS's own threads would spin on the same cores (measured with
   bench/sweep.py: a one-process sweep used 1.26 cores, and two workers ran 1.57x faster than
   one instead of 1.94x). Values the caller set are kept;
-* numba's import and set-up (~0.7 s) done once, here, and a short run of the compiled loop with
-  its metrics: the imports of a run and the blocks it calls, loaded from the disk cache. Forked
-  workers inherit them; a block only other runs call (another path's samples, another outer
-  law) loads in the worker that first calls it, in milliseconds.
+* a short run of the compiled loop with its metrics, done once, here: the imports of a run and
+  the blocks it calls (from the module compiled ahead of time, or numba's import and set-up,
+  ~0.7 s, and its disk cache). Forked workers inherit them; a block only other runs call
+  (another path's samples, another outer law) loads in the worker that first calls it;
+* the plant's hold memo read only (``model.zoh.read_only``): a sweep over robot parameters
+  meets a new robot every run, and would write (and prune) a file for each.
 """
 
 import os
@@ -16,6 +18,8 @@ import os
 for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
-from wmr_control.sim.sweep import SweepSpec, run_point  # noqa: E402 - after the thread limits
+from wmr_control.model import zoh  # noqa: E402 - after the thread limits
+from wmr_control.sim.sweep import SweepSpec, run_point  # noqa: E402
 
-run_point(SweepSpec("line", duration=0.05), {})
+run_point(SweepSpec("line", duration=0.05), {})  # the default robot's hold read (or written)
+zoh.read_only()
