@@ -1,11 +1,13 @@
 #!/usr/bin/env python3
 """What a user waits for, every figure in one run, each beside its floor (issue 26).
 
-1. ``wmr simulate --trajectory lemniscate --duration 360 --json F`` (warm cache), whole command,
-   median of ``--repeats`` fresh processes, alternating with its floors: the interpreter alone
-   in this venv (``python -c pass``), numba's import, and numba's import plus one cached
-   ``@njit`` function loaded and called (what any program on numba's cache pays). Then where the
-   command's time goes, measured inside one process (the same calls as ``wmr simulate``).
+1. ``wmr simulate --trajectory lemniscate --duration 360 --json F`` (warm), whole command,
+   median of ``--repeats`` fresh processes, on the blocks compiled ahead of time (the set-up's
+   module) and on numba's cache (``WMR_CONTROL_AOT=0``), alternating with its floors: the
+   interpreter alone in this venv (``python -c pass``), numpy's import, numba's import, and
+   numba's import plus one cached ``@njit`` function loaded and called (what any program on
+   numba's cache pays). Then where the command's time goes, measured inside one process (the
+   same calls as ``wmr simulate``).
 2. ``wmr --help`` and ``wmr simulate --help``, medians.
 3. Sweep throughput, ``bench/sweep.py``'s grid (256 runs of 60 s on the lemniscate): on one core
    and on two, simulated seconds per wall second, whole sweep and steady (after the first row,
@@ -46,7 +48,8 @@ t0 = time.perf_counter()
 import wmr_control.cli.main as cli
 import wmr_control.cli.simulate as simulate
 t1 = time.perf_counter()
-import numba
+from wmr_control.base import ahead
+ahead.ahead_module()
 t2 = time.perf_counter()
 spent = {"run": 0.0, "loop": 0.0, "metrics": 0.0, "outputs": 0.0}
 def timed(name, f, loop=False):
@@ -64,8 +67,9 @@ simulate.report = timed("outputs", simulate.report)
 cli.main(["simulate", "--trajectory", "lemniscate", "--duration", "360", "--quiet", "--json",
           sys.argv[1]])
 t3 = time.perf_counter()
-print(json.dumps({"imports": t1 - t0, "numba_import": t2 - t1, "command": t3 - t2,
-                  "inside": t3 - t0, **spent}))
+print(json.dumps({"imports": t1 - t0, "blocks": t2 - t1, "command": t3 - t2,
+                  "inside": t3 - t0, "numba": "numba" in sys.modules,
+                  "scipy": "scipy" in sys.modules, **spent}))
 """
 
 
@@ -84,9 +88,11 @@ def simulate_figures(repeats: int) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out = str(Path(tmp) / "m.json")
         run = [wmr, "simulate", "--trajectory", "lemniscate", "--duration", "360", "--json", out]
-        wall(run)  # the cache is warm after this one (a fresh clone's set-up warmed it too)
-        floors: dict[str, list[float]] = {"command": [], "python": [], "numba": [],
-                                          "numba_cached": []}
+        jit = {**os.environ, "WMR_CONTROL_AOT": "0"}
+        wall(run)  # warm: the hold memo written (a fresh clone's first run writes it)
+        wall(run, jit)  # numba's cache warm too
+        floors: dict[str, list[float]] = {"command": [], "command_jit": [], "python": [],
+                                          "numpy": [], "numba": [], "numba_cached": []}
         with tempfile.TemporaryDirectory() as cache:
             env = {**os.environ, "NUMBA_CACHE_DIR": cache}
             floor = Path(cache) / "floor.py"  # numba caches a function of a file only
@@ -94,7 +100,9 @@ def simulate_figures(repeats: int) -> None:
             wall([sys.executable, str(floor)], env)  # its cache written
             for _ in range(repeats):  # alternating: the machine's load changes from run to run
                 floors["command"].append(wall(run))
+                floors["command_jit"].append(wall(run, jit))
                 floors["python"].append(wall([sys.executable, "-c", "pass"]))
+                floors["numpy"].append(wall([sys.executable, "-c", "import numpy"]))
                 floors["numba"].append(wall([sys.executable, "-c", "import numba"]))
                 floors["numba_cached"].append(wall([sys.executable, str(floor)], env))
         phases = []
@@ -108,17 +116,19 @@ def simulate_figures(repeats: int) -> None:
     m = {k: median(v) for k, v in floors.items()}
     print(f"1. wmr simulate --trajectory lemniscate --duration 360 --json F (warm), median of "
           f"{repeats}, alternating with its floors:")
-    print(f"   whole command {m['command']:.2f} s | python -c pass {m['python']:.2f} s | "
-          f"import numba {m['numba']:.2f} s | numba + one cached function {m['numba_cached']:.2f}"
-          f" s (the floor of a program on numba's cache)")
-    print(f"   above that floor: {m['command'] - m['numba_cached']:.2f} s")
-    p = {k: median([ph[k] for ph in phases]) for k in phases[0]}
+    print(f"   whole command {m['command']:.2f} s on the blocks compiled ahead of time, "
+          f"{m['command_jit']:.2f} s on numba's cache (WMR_CONTROL_AOT=0)")
+    print(f"   floors: python -c pass {m['python']:.2f} s | import numpy {m['numpy']:.2f} s | "
+          f"import numba {m['numba']:.2f} s | numba + one cached function "
+          f"{m['numba_cached']:.2f} s (the floor of a program on numba's cache)")
+    p = {k: median([ph[k] for ph in phases]) for k in phases[0] if k not in ("numba", "scipy")}
     setup = p["run"] - p["loop"]
     print(f"   inside one run (medians): interpreter start and exit {p['start']:.2f} s, the "
-          f"command's imports {p['imports']:.2f} s, numba's import {p['numba_import']:.2f} s, "
-          f"numba's set-up and the run's blocks (first call) with the carrot's samples "
-          f"{setup:.2f} s, the loop {p['loop']:.3f} s, metrics {p['metrics']:.3f} s, "
-          f"printing and JSON {p['outputs']:.3f} s")
+          f"command's imports {p['imports']:.2f} s, the blocks' module found and loaded "
+          f"{p['blocks']:.3f} s, the run's set-up (its plant's hold, the carrot's samples) "
+          f"{setup:.3f} s, the loop {p['loop']:.3f} s, metrics {p['metrics']:.3f} s, printing "
+          f"and JSON {p['outputs']:.3f} s; numba imported: "
+          f"{any(ph['numba'] for ph in phases)}, scipy: {any(ph['scipy'] for ph in phases)}")
 
 
 def help_figures(repeats: int) -> None:

@@ -44,7 +44,7 @@ def warm_cache() -> None:
 
 def build_ahead_of_time(folder: str = ahead.PACKAGE_ROOT) -> Path:
     """Compile every block of the package into ``<folder>/_blocks_<digest>`` (numba's ``pycc``,
-    for this machine's processor, as numba's JIT compiles), each block an entry point named
+    for the architecture's generic processor), each block an entry point named
     :func:`ahead.entry_name` with the signature numba gives it; the modules built before from
     other sources are removed. Needs numba's JIT for the blocks (their types, their callees):
     run in a process that has not used the ahead-of-time module (``WMR_CONTROL_AOT=0``)."""
@@ -62,7 +62,11 @@ def build_ahead_of_time(folder: str = ahead.PACKAGE_ROOT) -> Path:
     with tempfile.TemporaryDirectory(prefix="wmr_blocks-") as tmp:
         cc = CC(name)
         cc.output_dir = tmp
-        cc.target_cpu = "host"  # numba's JIT compiles for the host too: the same machine code
+        # for any x86-64 (or whatever the machine's architecture): a checkout shared between
+        # machines must not meet an instruction its processor lacks; the numbers are numba's
+        # JIT's all the same (no fast-math: no contraction or reordering), and the speed
+        # within 4 % of the host's own (bench/waits.py's sweep)
+        cc.target_cpu = ""
         cc.verbose = False
         for block in blocks:
             dispatcher = block.dispatcher
