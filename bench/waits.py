@@ -11,7 +11,8 @@
 2. ``wmr --help`` and ``wmr simulate --help``, medians.
 3. Sweep throughput, ``bench/sweep.py``'s grid (256 runs of 60 s on the lemniscate): on one core
    and on two, simulated seconds per wall second, whole sweep and steady (after the first row,
-   i.e. without the pool's start-up).
+   i.e. without the pool's start-up); then a Monte Carlo of ``--monte-carlo`` short runs (5 s of
+   the mixed path, the FBL gains drawn at random) on two cores, its wall time and per run.
 4. ``wmr bringup --lockstep`` against its rclpy floors (``bench/graph.py``: the same hops, no
    computation): with the monitor on serialized messages, and like for like, every subscriber
    on serialized messages as bringup's; ``--pairs`` interleaved rounds, the median ratios.
@@ -165,6 +166,24 @@ def sweep_figures() -> None:
           f"{rates[2][1] / rates[1][1]:.2f}x steady")
 
 
+def monte_carlo_figures(runs: int) -> None:
+    sys.path.insert(0, str(ROOT / "bench"))
+    from sweep import throughput
+
+    from wmr_control.sim.sweep import SweepSpec
+    from wmr_control.sim.sweep_spec import parse_random, points
+
+    pts = points(random=[parse_random("fbl.k_l=uniform:-80:-10"),
+                         parse_random("fbl.k_theta=uniform:-120:-20")], runs=runs, seed=1)
+    start = time.perf_counter()
+    runs_per_s, _, first, rows = throughput(2, SweepSpec("mixed", duration=5.0), pts)
+    whole = time.perf_counter() - start
+    ok = sum(r["status"] == "ok" for r in rows)
+    print(f"   Monte Carlo, {runs} runs of 5 s (mixed path, k_l and k_theta drawn), 2 cores: "
+          f"{whole:.1f} s ({1e3 * whole / runs:.2f} ms a run, {runs_per_s * 5:.0f} simulated s "
+          f"per wall s; first row after {first:.2f} s), {ok} ok")
+
+
 def lockstep_figures(pairs: int, seconds: float) -> None:
     sys.path.insert(0, str(ROOT / "bench"))
     from graph import lockstep_floor, lockstep_one_process
@@ -191,6 +210,7 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--pairs", type=int, default=3)
     ap.add_argument("--lockstep-seconds", type=float, default=60.0)
+    ap.add_argument("--monte-carlo", type=int, default=10000, help="runs of the Monte Carlo")
     ap.add_argument("--skip", action="append", default=[], choices=("simulate", "help",
                                                                      "sweep", "lockstep"))
     args = ap.parse_args()
@@ -201,6 +221,7 @@ def main() -> int:
         help_figures(args.repeats)
     if "sweep" not in args.skip:
         sweep_figures()
+        monte_carlo_figures(args.monte_carlo)
     if "lockstep" not in args.skip:
         lockstep_figures(args.pairs, args.lockstep_seconds)
     print(f"load average {os.getloadavg()[0]:.2f}")
