@@ -36,6 +36,9 @@ def test_the_set_up_built_the_module_for_these_sources_with_every_block():
             "print(json.dumps([ahead.entry_name(b.fn) for b in jit._pending]))\n")
     names = json.loads(run_python(code, aot=False))
     assert len(names) > 60 and None not in names
+    # the bash digest of the set-up names the same module (test below); no other is kept
+    assert [p.name for p in (ROOT / "wmr_control").glob(f"{ahead.AHEAD_PREFIX}*")] == [
+        Path(module.__file__).name]
     assert [n for n in names if not hasattr(module, n)] == []
 
 
@@ -47,19 +50,45 @@ def test_the_set_up_computes_the_same_digest_in_bash():
     assert out.stdout.strip() == ahead.package_digest()[:16]
 
 
-def test_the_digest_covers_the_modules_that_define_blocks_only(tmp_path):
-    (tmp_path / "law.py").write_text("@kernel('(f8,)')\ndef f(x):\n    return x\n")
-    (tmp_path / "notes.py").write_text('"""Mentions @kernel in a docstring."""\n')
+def test_the_digest_covers_every_module_of_the_core_layers(tmp_path):
+    """A block reads its own module and those it imports (numba freezes their globals into the
+    machine code): the digest covers the package's __init__ and the core layers, whatever they
+    hold, and not the layers above them."""
+    for rel in ("__init__.py", "sim/law.py", "base/flags.py", "nodes/node.py", "cli/main.py",
+                "base/__pycache__/stale.py"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(f"# {rel}\n")
     before = ahead.source_digest(str(tmp_path))
-    (tmp_path / "notes.py").write_text('"""Mentions @kernel( again."""\n')
-    assert ahead.source_digest(str(tmp_path)) == before  # no line starts a decorator there
-    (tmp_path / "sub").mkdir()
-    (tmp_path / "sub" / "more.py").write_text("@kernel('(f8,)')\ndef g(x):\n    return x\n")
-    assert ahead.source_digest(str(tmp_path)) != before
+    for rel in ("nodes/node.py", "cli/main.py", "base/__pycache__/stale.py"):
+        (tmp_path / rel).write_text("changed\n")
+        assert ahead.source_digest(str(tmp_path)) == before, rel
     expected = hashlib.sha256()
-    for rel in ("law.py", "sub/more.py"):
+    for rel in ("__init__.py", "base/flags.py", "sim/law.py"):
         expected.update(rel.encode() + b"\0" + (tmp_path / rel).read_bytes())
-    assert ahead.source_digest(str(tmp_path)) == expected.hexdigest()
+    assert before == expected.hexdigest()
+    for rel in ("__init__.py", "base/flags.py", "sim/law.py"):
+        (tmp_path / rel).write_text("changed\n")
+        assert ahead.source_digest(str(tmp_path)) != before, rel
+        before = ahead.source_digest(str(tmp_path))
+
+
+def test_every_module_a_block_reads_is_in_the_digest():
+    """What makes the digest enough: importing every module that defines blocks imports no
+    module of the package outside the core layers (a constant a block reads from elsewhere
+    would change its machine code unseen)."""
+    package = ROOT / "wmr_control"
+    modules = sorted(".".join(("wmr_control", *p.relative_to(package).with_suffix("").parts))
+                     for p in package.rglob("*.py") if ahead.BLOCK_LINE.search(p.read_bytes()))
+    assert len(modules) >= 9
+    code = ("import sys, importlib\n"
+            f"for name in {modules!r}:\n"
+            "    importlib.import_module(name)\n"
+            "print(' '.join(sorted(m for m in sys.modules if m.startswith('wmr_control.'))))\n")
+    loaded = run_python(code, aot=False).split()
+    assert any(m.startswith("wmr_control.sim.") for m in loaded)
+    outside = [m for m in loaded if m.split(".")[1] not in ahead.CORE_LAYERS
+               and not m.startswith("wmr_control._blocks_")]
+    assert outside == []
 
 
 def test_a_module_built_from_other_sources_is_not_used(monkeypatch):
@@ -140,20 +169,27 @@ ro.flags.writeable = False
 arrays = {"int64": np.zeros(20, dtype=np.int64), "strided": np.zeros(40)[::2],
           "list": [0.0] * 20, "2d": np.zeros((2, 10)), "float32": np.zeros(20, np.float32),
           "big_endian": np.zeros(20, dtype=">f8"), "read_only": ro, "none": None,
-          "good": np.zeros(20), "subclass": np.zeros(20).view(Sub), "nan": np.full(20, np.nan)}
+          "good": np.zeros(20), "subclass": np.zeros(20).view(Sub), "nan": np.full(20, np.nan),
+          "masked": np.ma.masked_array(np.zeros(20)), "reversed": np.zeros(20)[::-1],
+          "unaligned": np.frombuffer(bytearray(np.zeros(21).tobytes()), dtype=np.float64,
+                                     count=20, offset=1),
+          "zero_size": np.zeros(0), "fortran_2d": np.asfortranarray(np.zeros((2, 10)))}
 scalars = {"int": (3, 4), "bool": (True, 4.0), "float32": (np.float32(3.0), 4.0),
            "int64": (np.int64(3), 4), "str": ("a", 1.0), "complex": (1 + 2j, 1.0),
            "none": (None, 1.0), "array": (np.zeros(1), 1.0), "too_few": (1.0,),
-           "too_many": (1.0, 2.0, 3.0)}
+           "too_many": (1.0, 2.0, 3.0), "timedelta": (np.timedelta64(-3), 1.0),
+           "longdouble": (np.longdouble(3.0), 4.0), "float16": (np.float16(3.0), 4.0),
+           "uint64": (np.uint64(3), 4), "huge_int": (2 ** 70, 1.0)}
 def outcome(f, *args):
     try:
         return repr(f(*args))
-    except TypeError:
-        return "TypeError"
+    except Exception as exc:  # the type only: the words differ
+        return type(exc).__name__
 out = {"array:" + k: outcome(plant.state_finite, a) for k, a in arrays.items()}
 out.update({"scalar:" + k: outcome(jit.hypot, *a) for k, a in scalars.items()})
 out["i8 from 1.7"] = outcome(plant._row, np.zeros((4, 4)), 1.7, *[1.0] * 8)
 out["b1 from 1.5"] = outcome(plant._mode, 1.5, 0, 0, 0)
+out["b1 from timedelta"] = outcome(plant._mode, np.timedelta64(1), 0, 0, 0)
 out["numba"] = "numba" in sys.modules
 print(json.dumps(out))
 """
@@ -170,8 +206,10 @@ def test_arguments_numbas_dispatcher_refuses_are_refused():
     refused = {k for k, v in on_jit.items() if v == "TypeError"}
     assert refused == {"array:int64", "array:strided", "array:list", "array:2d",
                        "array:float32", "array:big_endian", "array:read_only", "array:none",
-                       "scalar:str", "scalar:complex", "scalar:none", "scalar:array",
-                       "scalar:too_few", "scalar:too_many"}
+                       "array:reversed", "array:fortran_2d", "array:unaligned", "scalar:str",
+                       "scalar:complex", "scalar:none", "scalar:array", "scalar:too_few",
+                       "scalar:too_many", "scalar:timedelta", "scalar:longdouble",
+                       "b1 from timedelta"}
 
 
 def test_the_nodes_load_step_on_the_module_imports_no_numba():
@@ -287,16 +325,124 @@ def test_the_hold_memo_keeps_the_newest_sets_and_works_without_a_folder(tmp_path
     assert blocked.read_text().startswith("a file")
 
 
-def test_a_sweeps_workers_read_the_hold_memo_but_do_not_write_it(tmp_path, monkeypatch):
+def test_a_sweeps_runs_read_the_hold_memo_but_do_not_write_it(tmp_path):
     from scipy.linalg import expm
 
     from wmr_control.model import zoh
 
     held = np.full((1, 2, 2), 0.25)
-    zoh.exponentials(held, folder=str(tmp_path))  # in the memo before the workers start
-    monkeypatch.setattr(zoh, "_writes", True)
-    zoh.read_only()  # as sim.pool_preload does in the fork server
-    assert zoh.exponentials(held, folder=str(tmp_path)).tobytes() == expm(held[0]).tobytes()
-    new = np.full((1, 2, 2), 0.75)
-    assert zoh.exponentials(new, folder=str(tmp_path))[0].tobytes() == expm(new[0]).tobytes()
+    zoh.exponentials(held, folder=str(tmp_path))  # in the memo before the sweep
+    with zoh.unwritten():  # as each of a sweep's tasks runs (sim.sweep._task)
+        assert zoh.exponentials(held, folder=str(tmp_path)).tobytes() == expm(
+            held[0]).tobytes()
+        new = np.full((1, 2, 2), 0.75)
+        assert zoh.exponentials(new, folder=str(tmp_path))[0].tobytes() == expm(
+            new[0]).tobytes()
     assert len(list(tmp_path.glob("*.npy"))) == 1
+    zoh.exponentials(new, folder=str(tmp_path))  # after it: written again
+    assert len(list(tmp_path.glob("*.npy"))) == 2
+
+
+def test_the_hold_memo_is_not_used_in_a_folder_others_may_write(tmp_path):
+    """Another user could plant any physics in a folder open to them: such a folder is
+    neither read nor written."""
+    from wmr_control.model import zoh
+
+    matrix = np.full((1, 2, 2), 0.5)
+    zoh.exponentials(matrix, folder=str(tmp_path))
+    (held,) = tmp_path.glob("*.npy")
+    planted = np.load(held) * 1.001
+    np.save(held, planted)
+    assert zoh.exponentials(matrix, folder=str(tmp_path)).tobytes() == planted.tobytes()
+    tmp_path.chmod(0o777)
+    try:
+        assert zoh.exponentials(matrix, folder=str(tmp_path)).tobytes() != planted.tobytes()
+        assert np.load(held).tobytes() == planted.tobytes()  # and not written either
+    finally:
+        tmp_path.chmod(0o755)
+
+
+def test_the_hold_memos_key_holds_the_processor_and_the_blas_kernel(monkeypatch, tmp_path):
+    """scipy's expm squares through numpy's BLAS, whose kernels depend on the processor (or
+    OPENBLAS_CORETYPE): a memo written on another machine is another key."""
+    from wmr_control.model import zoh
+
+    matrix = np.full((1, 2, 2), 0.5)
+    monkeypatch.setattr(zoh, "_stamp", None)
+    zoh.exponentials(matrix, folder=str(tmp_path))
+    monkeypatch.setattr(zoh, "_stamp", None)
+    monkeypatch.setattr(zoh, "_processor", lambda: "another processor")
+    zoh.exponentials(matrix, folder=str(tmp_path))
+    monkeypatch.setattr(zoh, "_stamp", None)
+    monkeypatch.setenv("OPENBLAS_CORETYPE", "Nehalem")
+    zoh.exponentials(matrix, folder=str(tmp_path))
+    assert len(list(tmp_path.glob("*.npy"))) == 3
+    monkeypatch.undo()
+    assert "flags" in zoh._processor()  # this machine's own, read from /proc/cpuinfo
+
+
+def test_blocks_pickle_by_name_as_numbas_dispatchers_do():
+    code = ("import pickle, sys\n"
+            "from wmr_control.base import jit\n"
+            "from wmr_control.model import plant\n"
+            "for block in (jit.hypot, plant.state_finite):\n"
+            "    again = pickle.loads(pickle.dumps(block))\n"
+            "    print(again is block, type(again).__name__)\n"
+            "print(pickle.loads(pickle.dumps(jit.hypot))(3.0, 4.0), 'numba' in sys.modules)\n")
+    assert run_python(code, aot=True).split() == ["True", "Block", "True", "Block", "5.0",
+                                                  "False"]
+
+
+def test_two_threads_first_calls_at_once_both_run_from_the_module():
+    """The module is looked for once, under a lock: a thread that came second waited for it
+    (it found none and loaded numba's JIT, once)."""
+    code = ("import sys, threading\n"
+            "from wmr_control.base import jit\n"
+            "from wmr_control.model import plant\n"
+            "start = threading.Barrier(2)\n"
+            "def first(block, *args):\n"
+            "    start.wait()\n"
+            "    block(*args)\n"
+            "ts = [threading.Thread(target=first, args=(jit.hypot, 3.0, 4.0)),\n"
+            "      threading.Thread(target=first, args=(plant.wrap_angle, 4.0))]\n"
+            "[t.start() for t in ts]\n"
+            "[t.join() for t in ts]\n"
+            "print('numba' in sys.modules, type(jit.hypot).__name__, "
+            "type(plant.wrap_angle).__name__)\n")
+    for _ in range(3):
+        assert run_python(code, aot=True).split() == ["False", "Block", "Block"]
+
+
+STALE_BUILD = """
+import os, sys
+from pathlib import Path
+import numba.pycc
+from wmr_control.base import ahead
+from wmr_control.sim import warm
+folder = Path(sys.argv[1])
+class CC:  # numba's pycc, as far as the build uses it: an edit is saved while it compiles
+    def __init__(self, name):
+        self.name = name
+    def export(self, name, signature):
+        return lambda fn: fn
+    def compile(self):
+        (folder / "sim" / "law.py").write_text("X = 2\\n")
+        (Path(self.output_dir) / (self.name + ".so")).write_bytes(b"machine code")
+numba.pycc.CC = CC
+(folder / "sim").mkdir()
+(folder / "sim" / "law.py").write_text("X = 1\\n")
+try:
+    warm.build_ahead_of_time(str(folder))
+except warm.StaleBuild:
+    print("stale", sorted(p.name for p in folder.iterdir()))
+"""
+
+
+def test_a_build_raced_by_an_edit_keeps_nothing(tmp_path):
+    """The module is named by the sources read before anything is imported; an edit saved
+    before the compile ended would give a module named for the new sources holding the old
+    code: nothing is kept, and the next set-up builds again."""
+    out = subprocess.run([sys.executable, "-c", STALE_BUILD, str(tmp_path)],
+                         capture_output=True, text=True, timeout=300,
+                         env={**os.environ, ahead.AHEAD_ENV: "0"})
+    assert out.stdout.split() == ["stale", "['sim']"], out.stderr

@@ -225,16 +225,19 @@ def test_a_stop_during_a_compile_is_delivered_when_it_ends():
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
-def test_the_cache_is_dropped_when_any_kernel_module_changes(tmp_path):
+def test_the_cache_is_dropped_when_any_module_a_block_can_read_changes(tmp_path):
     """numba checks a cached block against its own file only (the compiled loop inlines
-    fbl_kernel from fbl.py): any change to a module with a kernel drops the package's cache."""
-    (tmp_path / "law.py").write_text("@kernel('(f8,)')\ndef f(x): return x\n")
-    (tmp_path / "notes.py").write_text("x = 1\n")
-    cache = tmp_path / "__pycache__"
+    fbl_kernel from fbl.py; fbl.py freezes an AsPrinted flag of base/as_printed.py): any change
+    to a module of the core layers drops the package's cache; a node's module does not."""
+    for rel, text in (("sim/law.py", "@kernel('(f8,)')\ndef f(x): return x\n"),
+                      ("base/flags.py", "FLAG = 1\n"), ("nodes/node.py", "x = 1\n")):
+        (tmp_path / rel).parent.mkdir(exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    cache = tmp_path / "sim" / "__pycache__"
     cache.mkdir()
 
     def plant_cache() -> list:
-        files = [cache / "loop.run-1.py311.nbi", cache / "loop.run-1.py311.1.nbc"]
+        files = [cache / "law.f-1.py311.nbi", cache / "law.f-1.py311.1.nbc"]
         for f in files:
             f.write_bytes(b"old machine code")
         return files
@@ -245,10 +248,15 @@ def test_the_cache_is_dropped_when_any_kernel_module_changes(tmp_path):
     files = plant_cache()
     jit._drop_stale_cache(str(tmp_path))
     assert all(f.exists() for f in files)  # nothing changed: kept
-    (tmp_path / "notes.py").write_text("x = 2\n")  # no kernel in it
+    (tmp_path / "nodes" / "node.py").write_text("x = 2\n")  # above the core: no block reads it
     jit._drop_stale_cache(str(tmp_path))
     assert all(f.exists() for f in files)
-    (tmp_path / "law.py").write_text("@kernel('(f8,)')\ndef f(x): return 2 * x\n")
+    (tmp_path / "base" / "flags.py").write_text("FLAG = 2\n")  # no block in it, but read
+    jit._drop_stale_cache(str(tmp_path))
+    assert not any(f.exists() for f in files)
+    files = plant_cache()
+    jit._drop_stale_cache(str(tmp_path))
+    (tmp_path / "sim" / "law.py").write_text("@kernel('(f8,)')\ndef f(x): return 2 * x\n")
     jit._drop_stale_cache(str(tmp_path))
     assert not any(f.exists() for f in files)
 

@@ -6,11 +6,12 @@
 # importable (tools/build_interfaces.sh: tf2_msgs, nav2_msgs, built where missing). Idempotent
 # and cheap when done: reinstalls only when requirements.txt or setup.py change, re-registers
 # when they change or when files appear in or leave config/, launch/ or resource/. Usage:
-# venv_setup.sh REPOSITORY_ROOT [--blocks-digest: print that digest only]. Also compiles the package's blocks ahead of time (numba's pycc:
-# wmr_control/_blocks_<digest>, named by the digest of the modules that define blocks) where no
-# module exists for the present sources; a failed build is said once per digest and numba's JIT
-# runs them instead. Exit 0 when ready; otherwise one "wmr: error: ..." line on stderr and
-# exit 1.
+# venv_setup.sh REPOSITORY_ROOT [--blocks-digest: print that digest only]. Also compiles the
+# package's blocks ahead of time (numba's pycc: wmr_control/_blocks_<digest>, named by the
+# digest of the modules blocks can read) where no module exists for the present sources; a
+# failed build is said once per digest and numba's JIT runs them instead (a new numba, after
+# requirements.txt changed: built again). Exit 0 when ready; otherwise one "wmr: error: ..."
+# line on stderr and exit 1.
 set -euo pipefail
 root="${1:?usage: venv_setup.sh REPOSITORY_ROOT}"
 venv="$root/.venv"
@@ -36,21 +37,26 @@ registered() {
 # tf2_msgs, nav2_msgs where no wheel nor ROS install has them (tools/build_interfaces.sh)
 interfaces_ready() { "$BASH" "$root/tools/build_interfaces.sh" --check "$root" "$venv"; }
 
-# The digest of the modules that define blocks, as wmr_control.base.ahead.source_digest: for
-# each module with a line starting "@kernel(", in the order of their paths, the path, a NUL and
-# the text.
+# The digest of the modules blocks can read, as wmr_control.base.ahead.source_digest: the
+# package's __init__.py and every .py under its core layers (no __pycache__), in the order of
+# their paths, each as the path, a NUL and the text.
 blocks_digest() {
   local rel
   (cd "$root/wmr_control" 2>/dev/null || exit 0  # none: the digest of nothing
-   grep -rlE --include='*.py' '^@kernel\(' . | sed 's|^\./||' | LC_ALL=C sort \
+   { [ -f __init__.py ] && echo __init__.py
+     find base model paths control storage analysis sim -name __pycache__ -prune -o \
+       -name '*.py' ! -type d -print 2>/dev/null; } | LC_ALL=C sort \
      | while IFS= read -r rel; do printf '%s\0' "$rel"; cat "$rel"; done) \
     | sha256sum | cut -c1-16
 }
 blocks="$(blocks_digest)"
 [ "${2:-}" = "--blocks-digest" ] && { echo "$blocks"; exit 0; }  # what it compares (tests)
 blocks_ready() {
-  compgen -G "$root/wmr_control/_blocks_$blocks.*" >/dev/null \
-    || [ "$(cat "$venv/.wmr-blocks-failed" 2>/dev/null)" = "$blocks" ]
+  local built
+  for built in "$root/wmr_control/_blocks_$blocks".*; do  # the root quoted: its text literal
+    [ -e "$built" ] && return 0
+  done
+  [ "$(cat "$venv/.wmr-blocks-failed" 2>/dev/null)" = "$blocks" ]
 }
 installed && registered && interfaces_ready && blocks_ready && exit 0
 
@@ -71,6 +77,7 @@ if ! installed; then
   "$venv/bin/python" -m pip install -qq --disable-pip-version-check -r "$root/requirements.txt"
   "$venv/bin/python" -m pip install -qq --disable-pip-version-check --no-deps \
     --no-build-isolation -e "$root"
+  rm -f "$root"/wmr_control/_blocks_* "$venv/.wmr-blocks-failed"  # compiled by another numba
   echo "$stamp" > "$venv/.wmr-stamp"
   echo "wmr: venv ready" >&2
 fi
@@ -80,10 +87,12 @@ if ! registered; then
 fi
 if ! blocks_ready; then  # numba's cache warmed on the way (the build compiles with it)
   echo "wmr: compiling the blocks ahead of time (once per change of them, about a minute) ..." >&2
-  if "$venv/bin/python" -m wmr_control.cli.blocks; then
-    rm -f "$venv/.wmr-blocks-failed"
-  else
-    echo "$blocks" > "$venv/.wmr-blocks-failed"  # said why; not tried again for these sources
-  fi
+  built=0
+  "$venv/bin/python" -m wmr_control.cli.blocks || built=$?
+  case "$built" in
+    0) rm -f "$venv/.wmr-blocks-failed" ;;
+    1) echo "$blocks" > "$venv/.wmr-blocks-failed" ;;  # said why; not again for these sources
+    *) ;;  # stopped, killed or raced by an edit: tried again next time
+  esac
 fi
 "$BASH" "$root/tools/build_interfaces.sh" "$root" "$venv" || exit 1  # said why

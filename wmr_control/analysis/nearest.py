@@ -8,7 +8,9 @@ array (node ``v``'s children ``2v`` and ``2v + 1``, leaves ``P .. 2P - 1``: for 
 its path, where the grid would need many cells). A query starts from the previous sample's
 answer or the next two items (a robot moves little in a control step, so one of them is nearly
 final), then looks only into boxes that could hold something nearer. Every item is a candidate
-(in a window of indices where asked): not the few a k-nearest-neighbour search returns.
+(in a window of indices where asked): not the few a k-nearest-neighbour search returns. Among
+items exactly as near, the one found first is kept: which one that is depends on where the
+query starts (seen on integer grids, never on a run's own numbers).
 """
 
 from __future__ import annotations

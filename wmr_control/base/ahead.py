@@ -1,13 +1,17 @@
 """The blocks compiled ahead of time: the extension module ``wmr_control/_blocks_<digest>`` that
 the set-up builds (:mod:`wmr_control.sim.warm`, numba's ``pycc``), found here without importing
-numba, and each of its entry points behind the check of its arguments that numba's dispatcher
-would make (the entry points themselves check nothing: a list, an int64 or a strided array
-would be read as float64 memory). :mod:`wmr_control.base.jit` runs a block from here where the
-module holds it.
+numba, and each of its entry points behind a check of its arguments that accepts and refuses
+what numba's dispatcher does (the entry points themselves check nothing: a list, an int64 or a
+strided array would be read as float64 memory). :mod:`wmr_control.base.jit` runs a block from
+here where the module holds it.
 
-The module's name carries the digest of the package's modules that define blocks, so it is used
-only for the very sources it was built from (an edit, a checkout: numba's JIT again until the
-set-up builds it anew). ``WMR_CONTROL_AOT=0`` (or ``NUMBA_DISABLE_JIT=1``) leaves it unused.
+The module's name carries the digest of every module a block can read anything from: by the
+layer rule (``test/test_layers.py``) a block's module imports only from its own subpackage and
+those below it, so the package's ``__init__`` and every module of :data:`CORE_LAYERS` (numba
+freezes the globals a block reads, an ``AsPrinted`` flag or a constant, into its machine code).
+So it is used only for the very sources it was built from: an edit there, a checkout, and
+numba's JIT runs again until the set-up builds it anew. ``WMR_CONTROL_AOT=0`` (or
+``NUMBA_DISABLE_JIT=1``) leaves it unused.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import importlib.util
 import os
 import re
 import sys
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -26,31 +31,32 @@ import numpy as np
 PACKAGE_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 AHEAD_PREFIX = "_blocks_"
 AHEAD_ENV = "WMR_CONTROL_AOT"  # "0": numba's JIT even where the module exists
+#: the subpackages a module that defines blocks may import from (``sim`` and those below it)
+CORE_LAYERS = ("base", "model", "paths", "control", "storage", "analysis", "sim")
+BLOCK_LINE = re.compile(rb"^@kernel\(", re.MULTILINE)  # a line that starts a block's decorator
 _digest: str | None = None
 _ahead: Any = None
 _ahead_looked = False
-
-
-BLOCK_LINE = re.compile(rb"^@kernel\(", re.MULTILINE)  # a line that starts a block's decorator
+_lock = threading.Lock()
 
 
 def source_digest(root: str) -> str:
-    """sha256 of every module under ``root`` that defines a block (a line starts with
-    :data:`BLOCK_LINE`): for each, in the order of their relative paths, the path, a NUL and
-    the text (``tools/venv_setup.sh`` computes the same in bash)."""
+    """sha256 of the modules of the package at ``root`` that blocks can read: its
+    ``__init__.py`` and every ``.py`` under :data:`CORE_LAYERS` (``__pycache__`` left out),
+    in the order of their paths relative to ``root``, each as the path, a NUL and the text
+    (``tools/venv_setup.sh`` computes the same in bash)."""
     found = []
-    for folder, dirs, files in os.walk(root):
-        dirs[:] = [d for d in dirs if d != "__pycache__"]
-        for name in files:
-            if name.endswith(".py"):
-                path = os.path.join(folder, name)
-                with open(path, "rb") as source:
-                    text = source.read()
-                if BLOCK_LINE.search(text):
-                    found.append((os.path.relpath(path, root), text))
+    if os.path.isfile(os.path.join(root, "__init__.py")):
+        found.append("__init__.py")
+    for layer in CORE_LAYERS:
+        for folder, dirs, files in os.walk(os.path.join(root, layer)):
+            dirs[:] = [d for d in dirs if d != "__pycache__"]
+            found += [os.path.relpath(os.path.join(folder, name), root) for name in files
+                      if name.endswith(".py")]
     digest = hashlib.sha256()
-    for rel, text in sorted(found):
-        digest.update(rel.encode() + b"\0" + text)
+    for rel in sorted(found):
+        with open(os.path.join(root, rel), "rb") as source:
+            digest.update(rel.encode() + b"\0" + source.read())
     return digest.hexdigest()
 
 
@@ -81,10 +87,12 @@ def ahead_module() -> Any:
     for them, ``WMR_CONTROL_AOT=0``, ``NUMBA_DISABLE_JIT=1``); looked for once per process."""
     global _ahead, _ahead_looked
     if not _ahead_looked:
-        _ahead_looked = True
-        if os.environ.get(AHEAD_ENV, "1") != "0" and os.environ.get("NUMBA_DISABLE_JIT",
-                                                                    "0") in ("", "0"):
-            _ahead = _load(PACKAGE_ROOT, ahead_module_name(package_digest()))
+        with _lock:  # a second thread's first call waits for the first one's look
+            if not _ahead_looked:
+                if os.environ.get(AHEAD_ENV, "1") != "0" and os.environ.get(
+                        "NUMBA_DISABLE_JIT", "0") in ("", "0"):
+                    _ahead = _load(PACKAGE_ROOT, ahead_module_name(package_digest()))
+                _ahead_looked = True
     return _ahead
 
 
@@ -124,6 +132,7 @@ _SCALAR = re.compile(r"(f8|i8|b1)")
 _ARRAY = re.compile(r"(f8|i8)\[((?:\s*:\s*,)*)\s*(:|::1)\s*\]")
 _DTYPES = {"f8": np.dtype(np.float64), "i8": np.dtype(np.int64)}
 _REAL = (bool, int, float, np.bool_, np.integer, np.floating)
+_NOT_REAL = (np.timedelta64, np.longdouble)  # numpy's, but numba takes neither for a number
 _PLAIN = frozenset({float, int, bool, np.float64, np.int64, np.bool_})  # the fast check's
 
 
@@ -167,10 +176,10 @@ def _checked(entry: Callable[..., Any], spec: list[tuple[str, int, bool]],
         if ndim == 0:
             tests.append(f"type({a}) in PLAIN")
             continue
-        flags = ["writeable", "aligned"] + (["c_contiguous"] if contiguous else [])
+        layout = f" and {a}.flags.c_contiguous" if contiguous else ""
         tests.append(f"(type({a}) is ndarray and ({a}.dtype is {t.upper()} or {a}.dtype == "
-                     f"{t.upper()}) and {a}.ndim == {ndim}"
-                     + "".join(f" and {a}.flags.{f}" for f in flags) + ")")
+                     f"{t.upper()}) and {a}.ndim == {ndim} and {a}.flags.writeable and "
+                     f"{a}.flags.aligned{layout})")
     arguments = ", ".join(names)
     source = (f"def run({arguments}):\n"
               f"    if {' and '.join(tests) or 'True'}:\n"
@@ -187,11 +196,12 @@ def _checked(entry: Callable[..., Any], spec: list[tuple[str, int, bool]],
 def _check_slowly(entry: Callable[..., Any], name: str, args: tuple[Any, ...],
                   spec: list[tuple[str, int, bool]]) -> Any:
     """The arguments failed the fast check, which takes Python's and numpy's own float, int and
-    bool and exact ndarrays only: any other real number or an ndarray subclass passes here;
-    anything else is a TypeError, as numba's dispatcher raises."""
+    bool and exact ndarrays only: any other real number numba takes (numpy's other integer and
+    float kinds) or an ndarray subclass passes here; anything else is a TypeError, as numba's
+    dispatcher raises (its words differ)."""
     for a, (t, ndim, contiguous) in zip(args, spec, strict=True):
         if ndim == 0:
-            ok = isinstance(a, _REAL)
+            ok = isinstance(a, _REAL) and not isinstance(a, _NOT_REAL)
         else:
             ok = (isinstance(a, np.ndarray) and a.dtype == _DTYPES[t] and a.ndim == ndim
                   and (a.flags.c_contiguous or not contiguous) and a.flags.writeable
@@ -202,9 +212,16 @@ def _check_slowly(entry: Callable[..., Any], name: str, args: tuple[Any, ...],
     return entry(*args)
 
 
+_NAMES = {bool: "bool", int: "int64", float: "float64", complex: "complex128", str:
+          "unicode_type", type(None): "none"}
+
+
 def _described(a: Any) -> str:
+    """``a``'s type, named as numba names it where it is a common one."""
     if isinstance(a, np.ndarray):
-        layout = "C" if a.flags.c_contiguous else "A"
+        layout = "C" if a.flags.c_contiguous else "F" if a.flags.f_contiguous else "A"
         ro = "" if a.flags.writeable else "readonly "
         return f"{ro}array({a.dtype}, {a.ndim}d, {layout})"
-    return type(a).__name__
+    if isinstance(a, np.generic):
+        return str(a.dtype)
+    return _NAMES.get(type(a), type(a).__name__)

@@ -39,6 +39,7 @@ calls) as above.
 from __future__ import annotations
 
 import functools
+import importlib
 import inspect
 import math
 import os
@@ -167,6 +168,10 @@ class Block:
             return self.fn
         return getattr(self._loaded(), name)
 
+    def __reduce__(self) -> tuple[Callable[[str, str], Any], tuple[str, str]]:
+        """Pickled by name, as numba's dispatcher is (a sweep's task may carry one)."""
+        return _named, (self.fn.__module__, self.fn.__qualname__)
+
     def _resolve(self) -> Callable[..., Any]:
         """What a call from Python runs: the ahead-of-time function (behind its argument check)
         or numba's dispatcher."""
@@ -186,6 +191,14 @@ class Block:
                         _check_cache()
                         _compile(self)
         return self.dispatcher
+
+
+def _named(module: str, qualname: str) -> Any:
+    """The block ``qualname`` of ``module``, as that module holds it now."""
+    found: Any = importlib.import_module(module)
+    for part in qualname.split("."):
+        found = getattr(found, part)
+    return found
 
 
 _pending: list[Block] = []
@@ -288,9 +301,11 @@ def kernel(signature: str, inline: bool = False) -> Callable[[F], F]:
 def _drop_stale_cache(root: str) -> None:
     """numba checks a cached function against its own file only: a block inlined from another
     module (the compiled loop calls ``fbl_kernel``) kept its old machine code after that module
-    changed, so the batch loop and the nodes ran two versions of the law. The package's cache
-    is dropped whenever the text of any module with a kernel changed (a stamp of their digest
-    in ``__pycache__``); where that directory is not writable, nothing is done."""
+    changed, so the batch loop and the nodes ran two versions of the law; and a constant a
+    block reads from a module with no block of its own (an ``AsPrinted`` flag) is frozen into
+    it too. The package's cache is dropped whenever any module a block can read changed
+    (``ahead.source_digest``: a stamp of it in ``__pycache__``); where that directory is not
+    writable, nothing is done."""
     stamp = os.path.join(root, "__pycache__", "wmr_kernels.digest")
     digest = source_digest(root)
     try:

@@ -9,6 +9,7 @@ the ROS parameter names; :func:`split_groups` sorts keys by group, :func:`nest` 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import reprlib
 from collections.abc import Iterable, Mapping
@@ -105,9 +106,15 @@ def check_value(key: str, value: Any, spec: Spec) -> float:
 T = TypeVar("T")
 
 
-def numeric_fields(cls_or_obj: Any) -> list[dataclasses.Field]:
+def numeric_fields(cls_or_obj: Any) -> tuple[dataclasses.Field, ...]:
     """The dataclass fields that carry a :class:`Spec` (numeric parameters)."""
-    return [f for f in dataclasses.fields(cls_or_obj) if "spec" in f.metadata]
+    return _numeric_fields(cls_or_obj if isinstance(cls_or_obj, type) else type(cls_or_obj))
+
+
+@functools.cache
+def _numeric_fields(cls: type) -> tuple[dataclasses.Field, ...]:
+    """Once per class (``dataclasses.fields`` was a fifth of validating a sweep's runs)."""
+    return tuple(f for f in dataclasses.fields(cls) if "spec" in f.metadata)
 
 
 class ParamGroup:
@@ -137,7 +144,10 @@ class ParamGroup:
         return {self.key(f.name): getattr(self, f.name) for f in numeric_fields(self)}
 
     def replace(self: T, overrides: Mapping[str, Any]) -> T:
-        """A validated copy with ``overrides`` (dotted keys of this group) applied."""
+        """A validated copy with ``overrides`` (dotted keys of this group) applied (none: this
+        group itself, frozen and validated already)."""
+        if not overrides:
+            return self
         known = {self.key(f.name): f.name for f in numeric_fields(self)}
         changes = {}
         for key, value in overrides.items():

@@ -10,6 +10,7 @@ wind-up.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -95,6 +96,7 @@ class PidParams(ParamGroup):
         return min(self.voltage_limit, supply_voltage) if self.voltage_limit else supply_voltage
 
 
+@functools.lru_cache(maxsize=4096)  # a sweep's runs ask again and again for the same gains
 def _pole_radius(kp: float, ki: float, kd: float, period: float, a: float, b: float) -> float:
     phi = math.exp(-a * period)
     gamma = b * (1.0 - phi) / a

@@ -244,7 +244,9 @@ class RobotParams:
         return {**self.chassis.to_dict(), **self.motor.to_dict(), **self.contact.to_dict()}
 
     def replace(self, overrides: Mapping[str, Any]) -> RobotParams:
-        """A validated copy with dotted-key overrides (``chassis.mass`` ...)."""
+        """A validated copy with dotted-key overrides (``chassis.mass`` ...); none: this robot."""
+        if not overrides:
+            return self
         by_group: dict[str, dict[str, Any]] = {g: {} for g in self.GROUPS}
         for key, value in overrides.items():
             group = key.split(".", 1)[0]

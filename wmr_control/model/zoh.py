@@ -4,45 +4,93 @@ in a memo on disk so that a run of a robot seen before needs no scipy.
 scipy's import is a quarter of a second (``scipy.linalg`` pulls in its array-API layer), more
 than the rest of a plain ``wmr simulate``; the plant needs 48 exponentials of 8 x 8 matrices per
 robot and step (``plant.compiled_plant``). The memo holds each set of them under the sha256 of
-the matrices' bytes and of scipy's install, so what it gives back is what scipy computed for
-these very matrices: bit for bit the same numbers. It lives beside the package's compiled code
-(``wmr_control/__pycache__/zoh``, as numba's cache does), at most ``MEMO_FILES`` sets (the
-oldest go first: a sweep over motor parameters sees a new robot every run); where that folder is
-not writable there is no memo and scipy computes every set. A sweep's workers read it but do not
-write (:func:`read_only`): a Monte Carlo over robot parameters meets a new robot every run.
+the matrices' bytes and of what else decides scipy's bits: scipy's and numpy's installs (numpy's
+matrix product squares, through its BLAS) and this machine's processor (the BLAS picks its
+kernels by it), so what it gives back is what scipy computes here for these very matrices. It
+lives beside the package's compiled code (``wmr_control/__pycache__/zoh``, as numba's cache
+does), used only where that folder is this user's and writable by nobody else (another user
+could plant any physics there), at most ``MEMO_FILES`` sets, the least recently used going first;
+where it cannot be used scipy computes every set. Nothing is written while a sweep's runs run
+(:func:`unwritten`): a Monte Carlo over robot parameters meets a new robot every run.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import os
+import platform
+from collections.abc import Iterator
 
 import numpy as np
 
 MEMO_FILES = 256
-_writes = True  # False in a sweep's workers (:func:`read_only`)
 _FOLDER = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                        "__pycache__", "zoh")
-_scipy_stamp: bytes | None = None
+_writes = True  # False while a sweep's runs run (:func:`unwritten`)
+_stamp: bytes | None = None
 
 
-def _scipy_install() -> bytes:
-    """What identifies scipy's install without importing it: its version file and its matrix
-    functions' module, by size and modification time (a new scipy: a new key)."""
-    global _scipy_stamp
-    if _scipy_stamp is None:
-        spec = importlib.util.find_spec("scipy")
-        folder = os.path.dirname(spec.origin) if spec and spec.origin else ""
+def _installs() -> bytes:
+    """What decides scipy's bits besides the matrices, read without importing scipy: scipy's
+    and numpy's installs (their version files and scipy's matrix functions, by size and time of
+    change), this machine's processor (its model and flags) and OpenBLAS's own choice of kernel
+    where one is forced (``OPENBLAS_CORETYPE``)."""
+    global _stamp
+    if _stamp is None:
         parts = []
-        for rel in ("version.py", os.path.join("linalg", "_matfuncs.py")):
-            try:
-                info = os.stat(os.path.join(folder, rel))
-                parts.append(f"{folder}/{rel}:{info.st_size}:{info.st_mtime_ns}")
-            except OSError:
-                parts.append(f"{folder}/{rel}:missing")
-        _scipy_stamp = "\n".join(parts).encode()
-    return _scipy_stamp
+        for package, files in (("scipy", ("version.py", os.path.join("linalg", "_matfuncs.py"))),
+                               ("numpy", ("version.py",))):
+            spec = importlib.util.find_spec(package)
+            folder = os.path.dirname(spec.origin) if spec and spec.origin else ""
+            for rel in files:
+                try:
+                    info = os.stat(os.path.join(folder, rel))
+                    parts.append(f"{folder}/{rel}:{info.st_size}:{info.st_mtime_ns}")
+                except OSError:
+                    parts.append(f"{folder}/{rel}:missing")
+        parts.append(_processor())
+        parts.append(os.environ.get("OPENBLAS_CORETYPE", ""))
+        _stamp = "\n".join(parts).encode()
+    return _stamp
+
+
+def _processor() -> str:
+    """The processor's model and flags (Linux: ``/proc/cpuinfo``'s first ones), else what
+    ``platform`` says."""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
+            lines = [line for line in f.read(1 << 16).splitlines()
+                     if line.startswith(("model name", "flags", "Features", "CPU part"))]
+        if lines:
+            return "\n".join(dict.fromkeys(lines))
+    except OSError:
+        pass
+    return f"{platform.machine()} {platform.processor()}"
+
+
+def _usable(folder: str) -> bool:
+    """Whether ``folder`` is a real directory of this user's that nobody else may write to
+    (made so where it is missing and its parent is writable)."""
+    try:
+        os.makedirs(folder, mode=0o755, exist_ok=True)
+        info = os.lstat(folder)
+    except OSError:
+        return False
+    return (os.path.isdir(folder) and not os.path.islink(folder)
+            and info.st_uid == os.getuid() and not info.st_mode & 0o022)
+
+
+@contextlib.contextmanager
+def unwritten() -> Iterator[None]:
+    """Within it, sets are read from the memo but new ones not written (a sweep's runs)."""
+    global _writes
+    before, _writes = _writes, False
+    try:
+        yield
+    finally:
+        _writes = before
 
 
 def exponentials(matrices: np.ndarray, folder: str | None = None) -> np.ndarray:
@@ -50,37 +98,32 @@ def exponentials(matrices: np.ndarray, folder: str | None = None) -> np.ndarray:
     computed alone as ``expm(matrices[j])``, from the memo where it holds this set."""
     matrices = np.ascontiguousarray(matrices, dtype=np.float64)
     folder = _FOLDER if folder is None else folder
-    key = hashlib.sha256(repr(matrices.shape).encode() + b"\0" + _scipy_install() + b"\0"
+    key = hashlib.sha256(repr(matrices.shape).encode() + b"\0" + _installs() + b"\0"
                          + matrices.tobytes()).hexdigest()
     path = os.path.join(folder, f"{key}.npy")
-    try:
-        held = np.load(path, allow_pickle=False)
-        if held.shape == matrices.shape and held.dtype == np.float64:
-            return held
-    except (OSError, ValueError, EOFError):
-        pass  # none yet, or a damaged one: computed and written again
+    usable = _usable(folder)
+    if usable:
+        try:
+            held = np.load(path, allow_pickle=False)
+            if held.shape == matrices.shape and held.dtype == np.float64:
+                os.utime(path)  # recently used: the last to go
+                return held
+        except (OSError, ValueError, EOFError):
+            pass  # none yet, or a damaged one: computed and written again
     from scipy.linalg import expm
 
     out = np.empty_like(matrices)
     for j in range(len(matrices)):
         out[j] = expm(matrices[j])
-    _store(folder, path, out)
+    if usable and _writes:
+        _store(folder, path, out)
     return out
 
 
-def read_only() -> None:
-    """From now on, in this process, sets are read from the memo but new ones not written."""
-    global _writes
-    _writes = False
-
-
 def _store(folder: str, path: str, values: np.ndarray) -> None:
-    """Write ``values`` to ``path`` whole or not at all; drop the oldest sets beyond
-    ``MEMO_FILES``; nothing where the folder is not writable, or after :func:`read_only`."""
-    if not _writes:
-        return
+    """Write ``values`` to ``path`` whole or not at all; drop the least recently used sets
+    beyond ``MEMO_FILES``; nothing where that fails (read-only, full, raced)."""
     try:
-        os.makedirs(folder, exist_ok=True)
         staged = f"{path}.{os.getpid()}.tmp"
         with open(staged, "wb") as f:
             np.save(f, values, allow_pickle=False)
@@ -91,4 +134,4 @@ def _store(folder: str, path: str, values: np.ndarray) -> None:
             for old in held[:len(held) - MEMO_FILES]:
                 os.remove(old.path)
     except OSError:
-        pass  # read-only, full or raced: the next run computes again
+        pass

@@ -4,10 +4,11 @@ controllers' groups, faults, and every key of ``wmr simulate`` validated into on
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 from wmr_control.base.spec import (
     ParameterError,
@@ -244,10 +245,20 @@ def loop_config(values: Mapping[str, Any], plant: str = "dynamic",
     groups = split_groups(values, (*RobotParams.GROUPS, *CONTROLLER_GROUPS), ignored=PATHS)
     robot_values = {k: v for g in RobotParams.GROUPS for k, v in groups[g].items()}
     return LoopConfig(
-        robot=(robot or RobotParams()).replace(robot_values),
-        **{g: cls().replace(groups[g]) for g, cls in CONTROLLER_GROUPS.items()},
+        robot=(robot or _default(RobotParams)).replace(robot_values),
+        **{g: _default(cls).replace(groups[g]) for g, cls in CONTROLLER_GROUPS.items()},
         plant=plant, controller=controller, surface=tuple(surface), feedback=feedback,
     )
+
+
+G = TypeVar("G")
+
+
+@functools.cache
+def _default(cls: type[G]) -> G:
+    """The group (or robot) of defaults, validated once: they are frozen (a sweep validated
+    every group's defaults again for each of its runs)."""
+    return cls()
 
 
 def all_specs() -> dict[str, Spec]:

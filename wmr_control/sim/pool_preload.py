@@ -9,8 +9,6 @@ anything else, so that every worker it forks starts ready:
   the blocks it calls (from the module compiled ahead of time, or numba's import and set-up,
   ~0.7 s, and its disk cache). Forked workers inherit them; a block only other runs call
   (another path's samples, another outer law) loads in the worker that first calls it;
-* the plant's hold memo read only (``model.zoh.read_only``): a sweep over robot parameters
-  meets a new robot every run, and would write (and prune) a file for each.
 """
 
 import os
@@ -18,8 +16,6 @@ import os
 for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
 
-from wmr_control.model import zoh  # noqa: E402 - after the thread limits
-from wmr_control.sim.sweep import SweepSpec, run_point  # noqa: E402
+from wmr_control.sim.sweep import SweepSpec, run_point  # noqa: E402 - after the thread limits
 
-run_point(SweepSpec("line", duration=0.05), {})  # the default robot's hold read (or written)
-zoh.read_only()
+run_point(SweepSpec("line", duration=0.05), {})

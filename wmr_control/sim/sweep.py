@@ -26,6 +26,7 @@ import numpy as np
 
 from wmr_control.analysis.metrics import SETTLE_S, SLIP_METRICS, tracking_metrics
 from wmr_control.base.spec import ParameterError
+from wmr_control.model import zoh
 from wmr_control.model.contact import Patch
 from wmr_control.model.sensors import NoiseParams
 from wmr_control.paths.reference import check_path_keys, make_path
@@ -140,8 +141,11 @@ Task = tuple[SweepSpec, int, dict[str, float], Prepared | None, bool | None]
 
 
 def _task(args: Task) -> tuple[int, dict[str, Any]]:
+    """One run of a sweep, in a worker (pool, Dask) or here; the plant's hold memo read, not
+    written (``model.zoh.unwritten``: a sweep over the robot meets a new robot every run)."""
     spec, index, point, run, slip = args
-    return index, run_point(spec, point, run, slip)
+    with zoh.unwritten():
+        return index, run_point(spec, point, run, slip)
 
 
 def _results_local(tasks: list[Task], workers: int | None

@@ -42,15 +42,22 @@ def warm_cache() -> None:
     load_blocks()
 
 
+class StaleBuild(RuntimeError):
+    """The sources changed while the module was being built: it is not kept."""
+
+
 def build_ahead_of_time(folder: str = ahead.PACKAGE_ROOT) -> Path:
     """Compile every block of the package into ``<folder>/_blocks_<digest>`` (numba's ``pycc``,
     for the architecture's generic processor), each block an entry point named
     :func:`ahead.entry_name` with the signature numba gives it; the modules built before from
-    other sources are removed. Needs numba's JIT for the blocks (their types, their callees):
-    run in a process that has not used the ahead-of-time module (``WMR_CONTROL_AOT=0``)."""
+    other sources are removed. The name is the digest of the sources read before anything is
+    imported; if they changed by the end, nothing is kept (:class:`StaleBuild`). Needs numba's
+    JIT for the blocks (their types, their callees): run in a process that has not used the
+    ahead-of-time module (``WMR_CONTROL_AOT=0``)."""
     if ahead.ahead_module() is not None:
         raise RuntimeError(f"build_ahead_of_time needs {ahead.AHEAD_ENV}=0 (this process runs "
                            "the blocks from the module it would rebuild)")
+    before = ahead.source_digest(folder)  # what the module will be named for, read first
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # pycc's pending deprecation
         from numba.pycc import CC
@@ -58,7 +65,7 @@ def build_ahead_of_time(folder: str = ahead.PACKAGE_ROOT) -> Path:
         importlib.import_module(name)
     blocks = [b for b in jit._pending if ahead.entry_name(b.fn) is not None]
     load_blocks()
-    name = ahead.ahead_module_name(ahead.package_digest())
+    name = ahead.ahead_module_name(before)
     with tempfile.TemporaryDirectory(prefix="wmr_blocks-") as tmp:
         cc = CC(name)
         cc.output_dir = tmp
@@ -74,6 +81,9 @@ def build_ahead_of_time(folder: str = ahead.PACKAGE_ROOT) -> Path:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             cc.compile()
+        if ahead.source_digest(folder) != before:  # an edit saved while this compiled
+            raise StaleBuild("the package's sources changed during the build: built again at "
+                             "the next set-up")
         (built,) = Path(tmp).glob(f"{name}.*")
         for old in Path(folder).glob(f"{ahead.AHEAD_PREFIX}*"):
             if old.name != built.name:
