@@ -8,7 +8,7 @@ here where the module holds it.
 The module's name carries the digest of every module a block can read anything from: by the
 layer rule (``test/test_layers.py``) a block's module imports only from its own subpackage and
 those below it, so the package's ``__init__`` and every module of :data:`CORE_LAYERS` (numba
-freezes the globals a block reads, an ``AsPrinted`` flag or a constant, into its machine code).
+freezes the globals a block reads, a flag or a constant, into its machine code).
 So it is used only for the very sources it was built from: an edit there, a checkout, and
 numba's JIT runs again until the set-up builds it anew. ``WMR_CONTROL_AOT=0`` (or
 ``NUMBA_DISABLE_JIT=1``) leaves it unused.

@@ -302,7 +302,7 @@ def _drop_stale_cache(root: str) -> None:
     """numba checks a cached function against its own file only: a block inlined from another
     module (the compiled loop calls ``fbl_kernel``) kept its old machine code after that module
     changed, so the batch loop and the nodes ran two versions of the law; and a constant a
-    block reads from a module with no block of its own (an ``AsPrinted`` flag) is frozen into
+    block reads from a module with no block of its own (a flag, a limit) is frozen into
     it too. The package's cache is dropped whenever any module a block can read changed
     (``ahead.source_digest``: a stamp of it in ``__pycache__``); where that directory is not
     writable, nothing is done."""
