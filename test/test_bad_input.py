@@ -267,15 +267,27 @@ def test_wheel_speed_and_voltage_bounds_are_physical():
     assert pose_problem(1e6, -1e6, 0.0, 0.0, 0.0, 1.0) is None
 
 
+def _sent_to(sent: list, msg_type: type):
+    """A publisher's stand-in: what would go out, in order, as messages (the nodes publish
+    their per-step messages serialized)."""
+    from rclpy.serialization import deserialize_message
+
+    def publish(msg) -> None:
+        sent.append(deserialize_message(msg, msg_type) if isinstance(msg, bytes) else msg)
+
+    return publish
+
+
 def _lockstep_pid(context):
     from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
 
     from wmr_control.nodes.pid_controller import PidController
 
     pid = PidController(context=context, parameter_overrides=[
         Parameter("lockstep", value=True), Parameter("stamp_tolerance", value=0.0)])
     sent: list = []
-    pid.voltage_pub.publish = sent.append  # what would go out, in order
+    pid.voltage_pub.publish = _sent_to(sent, JointState)  # what would go out, in order
     return pid, sent
 
 
@@ -343,18 +355,19 @@ def test_pid_controller_never_publishes_a_bad_voltage(context, output):
 
 
 def test_fbl_controller_never_publishes_a_bad_wheel_speed(context):
+    from sensor_msgs.msg import JointState
+
     from wmr_control.control.fbl import FblOutput
     from wmr_control.graph.health import ERROR
     from wmr_control.nodes.fbl_controller import FblController
-    from wmr_control.nodes.messages import stamp_of
 
     fbl = FblController(context=context)
     sent: list = []
-    fbl.ref_pub.publish = sent.append
+    fbl.ref_pub.publish = _sent_to(sent, JointState)
     try:
         for out in (FblOutput(1e6, 1.0, 0.0, 0.0, False, False),
                     FblOutput(math.nan, 1.0, 0.0, 0.0, False, False)):
-            fbl._publish(stamp_of(10**9), out)
+            fbl._publish(1, 0, out)
             assert tuple(sent[-1].velocity) == (0.0, 0.0)
         assert fbl.commands.refused == 2
         problems, _ = fbl._health(0)

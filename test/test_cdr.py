@@ -5,13 +5,24 @@ import math
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import Vector3Stamped
+from geometry_msgs.msg import TransformStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from tf2_msgs.msg import TFMessage
 
 from wmr_control.storage.bag_storage import typestore
-from wmr_control.storage.cdr import read_joint_state, read_odometry, read_vector3_stamped
+from wmr_control.storage.cdr import (
+    JointStateWriter,
+    OdometryWriter,
+    TFMessageWriter,
+    Vector3StampedWriter,
+    clock_bytes,
+    read_joint_state,
+    read_odometry,
+    read_vector3_stamped,
+)
 
 RNG = np.random.default_rng(7)
 FRAMES = ["", "o", "odom", "robot1/odom", "base_link_", "äö/x"]  # lengths that pad differently
@@ -66,6 +77,8 @@ def _rosbags(value, store):
         return value
     if not hasattr(value, "get_fields_and_field_types"):  # a sequence
         values = list(value)
+        if values and hasattr(values[0], "get_fields_and_field_types"):  # of messages
+            return [_rosbags(v, store) for v in values]
         return values if values and isinstance(values[0], str) else np.array(values, dtype=float)
     cls = store.types[f"{type(value).__module__.split('.')[0]}/msg/{type(value).__name__}"]
     return cls(**{f: _rosbags(getattr(value, f), store)
@@ -190,3 +203,138 @@ def test_the_monitor_drops_bytes_that_are_no_message():
         monitor.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+# Writing -------------------------------------------------------------------------------------
+# rosbags' little-endian bytes are those rmw_fastrtps publishes for an rclpy message (zero
+# padding, no trailing padding; test_nodes checks the wire itself): the writers' must equal them
+# byte for byte, and rclpy must read them back as the same message.
+
+def _written_as(data: bytes, msg, typename: str) -> None:
+    assert data == _rosbags_bytes(msg, typename, True)
+    assert deserialize_message(data, type(msg)) == msg
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("child", FRAMES[:4])
+def test_odometry_writer_writes_the_message_byte_for_byte(frame, child):
+    first = _odometry(frame, child)
+    writer = OdometryWriter(frame, child, list(first.pose.covariance), first.twist.covariance)
+    for msg in (first, _odometry(frame, child)):  # the same writer again, other numbers
+        msg.pose.covariance, msg.twist.covariance = first.pose.covariance, first.twist.covariance
+        p, q, v = msg.pose.pose.position, msg.pose.pose.orientation, msg.twist.twist
+        data = writer.pack(msg.header.stamp.sec, msg.header.stamp.nanosec,
+                           (p.x, p.y, p.z, q.x, q.y, q.z, q.w),
+                           (v.linear.x, v.linear.y, v.linear.z, v.angular.x, v.angular.y,
+                            v.angular.z))
+        _written_as(data, msg, "nav_msgs/msg/Odometry")
+    with pytest.raises(ValueError):
+        OdometryWriter("odom", "base_link", [0.0] * 35)
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+@pytest.mark.parametrize("names, fields", [
+    (["left_wheel_joint", "right_wheel_joint"], (True, True, True)),
+    (["left_wheel_joint", "right_wheel_joint"], (False, True, False)),
+    (["left_wheel_joint", "right_wheel_joint"], (False, False, True)),
+    (["a", "bc", "def", "ghij", "klmno"], (True, False, True)),
+    ([], (False, False, False)),
+    ([], (True, True, False)),
+    (["j"], (False, True, True)),
+])
+def test_joint_state_writer_writes_the_message_byte_for_byte(frame, names, fields):
+    writer = JointStateWriter(names, fields, frame)
+    for _ in range(2):
+        msg = _joint_state(frame, names, tuple(len(names) * f for f in fields))
+        carried = [getattr(msg, f) for f, on in zip(("position", "velocity", "effort"), fields,
+                                                    strict=True) if on]
+        data = writer.pack(msg.header.stamp.sec, msg.header.stamp.nanosec, *carried)
+        _written_as(data, msg, "sensor_msgs/msg/JointState")
+    with pytest.raises(ValueError):  # a field too many
+        writer.pack(0, 0, *carried, [])
+
+
+@pytest.mark.parametrize("frames", [[], [("odom", "base_link")],
+                                    [("odom", "base_link"), ("base_link", "right_wheel"),
+                                     ("b", "äö/left_wheel")]])
+def test_tf_message_writer_writes_the_message_byte_for_byte(frames):
+    writer = TFMessageWriter(frames)
+    for _ in range(2):
+        msg = TFMessage()
+        packed = []
+        for parent, child in frames:
+            t = TransformStamped()
+            t.header.stamp.sec, t.header.stamp.nanosec = int(RNG.integers(0, 2**31)), 7
+            t.header.frame_id, t.child_frame_id = parent, child
+            tr, r = t.transform.translation, t.transform.rotation
+            tr.x, tr.y, tr.z, r.x, r.y, r.z, r.w = _numbers(7)
+            msg.transforms.append(t)
+            packed.append((t.header.stamp.sec, 7, tr.x, tr.y, tr.z, r.x, r.y, r.z, r.w))
+        _written_as(writer.pack(packed), msg, "tf2_msgs/msg/TFMessage")
+    with pytest.raises(ValueError):
+        writer.pack(packed + [(0, 0, *[0.0] * 7)])
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+def test_vector3_stamped_writer_and_clock_write_the_message_byte_for_byte(frame):
+    msg = Vector3Stamped()
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 2**31 - 1, 999_999_999
+    msg.vector.x, msg.vector.y, msg.vector.z = _numbers(3)
+    _written_as(Vector3StampedWriter(frame).pack(2**31 - 1, 999_999_999, msg.vector.x,
+                                                 msg.vector.y, msg.vector.z),
+                msg, "geometry_msgs/msg/Vector3Stamped")
+    clock = Clock()
+    clock.clock.sec, clock.clock.nanosec = 12, 5_000_000
+    _written_as(clock_bytes(12, 5_000_000), clock, "rosgraph_msgs/msg/Clock")
+
+
+def test_the_writers_bytes_are_those_rmw_fastrtps_sends_for_the_rclpy_message(context):
+    """On the wire, byte for byte: a publisher of the rclpy message and a publisher of the
+    writer's bytes deliver the same serialized message (what every node of the lockstep loop
+    publishes at every step)."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from ros_helpers import let_go, spin_until
+
+    odom = _odometry("robot1/odom", "robot1/base_link")
+    p, q, v = odom.pose.pose.position, odom.pose.pose.orientation, odom.twist.twist
+    joints = _joint_state("", ["left_wheel_joint", "right_wheel_joint"], (2, 2, 2))
+    tf = TFMessage(transforms=[TransformStamped(), TransformStamped()])
+    for t, (parent, child) in zip(tf.transforms, [("odom", "base_link"),
+                                                  ("base_link", "right_wheel")], strict=True):
+        t.header.stamp.sec, t.header.frame_id, t.child_frame_id = 9, parent, child
+        t.transform.translation.y, t.transform.rotation.w = -0.2, 1.0
+    error = Vector3Stamped()
+    error.header.frame_id = "base_link"
+    error.vector.x, error.vector.z = 1e-5, 3.0
+    clock = Clock()
+    clock.clock.sec = 4
+    cases = [
+        (odom, OdometryWriter("robot1/odom", "robot1/base_link", odom.pose.covariance,
+                              odom.twist.covariance).pack(
+            odom.header.stamp.sec, odom.header.stamp.nanosec, (p.x, p.y, p.z, q.x, q.y, q.z, q.w),
+            (v.linear.x, v.linear.y, v.linear.z, v.angular.x, v.angular.y, v.angular.z))),
+        (joints, JointStateWriter(joints.name, (True, True, True)).pack(
+            3, 5, joints.position, joints.velocity, joints.effort)),
+        (tf, TFMessageWriter([("odom", "base_link"), ("base_link", "right_wheel")]).pack(
+            [(9, 0, 0.0, -0.2, 0.0, 0.0, 0.0, 0.0, 1.0)] * 2)),
+        (error, Vector3StampedWriter("base_link").pack(0, 0, 1e-5, 0.0, 3.0)),
+        (clock, clock_bytes(4, 0)),
+    ]
+    node = rclpy.create_node("wire", context=context)
+    executor = EventsExecutor(context=context)
+    executor.add_node(node)
+    try:
+        received: dict[int, list[bytes]] = {}
+        for k, (msg, data) in enumerate(cases):
+            pub = node.create_publisher(type(msg), f"wire_{k}", 10)
+            node.create_subscription(type(msg), f"wire_{k}", received.setdefault(k, []).append,
+                                     10, raw=True)
+            assert spin_until(executor, lambda pub=pub: pub.get_subscription_count() == 1)
+            pub.publish(msg)
+            pub.publish(data)
+            assert spin_until(executor, lambda k=k: len(received[k]) == 2)
+            assert received[k][0] == received[k][1] == data, type(msg).__name__
+    finally:
+        let_go(executor, node)

@@ -76,7 +76,7 @@ from wmr_control.nodes.lifecycle import as_own, is_active, is_managed, managed, 
 from wmr_control.nodes.messages import (
     DATA_QOS,
     LATCHED_QOS,
-    carrot_msg,
+    carrot_bytes,
     light,
     pose_of,
     to_ns,
@@ -112,6 +112,7 @@ from wmr_control.paths.follow import FollowPathParams, GoalChecker, ProgressChec
 from wmr_control.paths.goal import goal_path
 from wmr_control.paths.progress import GoalTolerance, goal_reached, progress
 from wmr_control.paths.reference import PATHS, CarrotPoint, Path, path_from_points, tangent_headings
+from wmr_control.storage.cdr import OdometryWriter
 
 GROUPS = {"timing": CarrotTiming, "start": CarrotStart, "corner": CornerParams,
           "goal": GoalTolerance, "follow_path": FollowPathParams, **PATHS}
@@ -196,7 +197,8 @@ class Carrot(Node):
         self._created = time.monotonic()
         self._awaiting_robot = not self.simulated  # real time: start where the robot is
         self.carrot_pub = self.create_publisher(Odometry, "carrot", DATA_QOS)
-        self._carrot_msg: Odometry | None = None  # refilled at every sample (carrot_msg)
+        # every sample written serialized (carrot_bytes): (frame, its writer)
+        self._carrot_writer: tuple[str, OdometryWriter] | None = None
         self.path_pub = self.create_publisher(PathMsg, "path", LATCHED_QOS)
         self.create_subscription(PathMsg, "plan", self._on_plan, DATA_QOS)
         self.robot: Pose | None = None  # the latest odom pose (for a goal)
@@ -418,8 +420,12 @@ class Carrot(Node):
 
     def _emit(self, stamp) -> None:
         now_ns = to_ns(stamp)
-        self._carrot_msg = carrot_msg(stamp, self.frame, self.sample(now_ns), self._carrot_msg)
-        self.carrot_pub.publish(self._carrot_msg)
+        carrot = self.sample(now_ns)
+        frame = self.frame
+        if self._carrot_writer is None or self._carrot_writer[0] != frame:
+            self._carrot_writer = (frame, OdometryWriter(frame, frame))
+        self.carrot_pub.publish(carrot_bytes(self._carrot_writer[1], stamp.sec, stamp.nanosec,
+                                             carrot))
         self.health.rate.count += 1
         if self.goal is not None:
             self._goal_tick(now_ns)

@@ -12,6 +12,7 @@ pair of ``odom`` and ``carrot`` with equal stamps, holding its output between it
 
 from __future__ import annotations
 
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -40,14 +41,13 @@ from wmr_control.nodes.inputs import CommandGuard, InputGuard, arrival_ns, odome
 from wmr_control.nodes.lifecycle import is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
+    WHEEL_JOINTS,
     carrot_of,
     light,
     pose_of,
     release_msg,
-    stamp_of,
     to_ns,
     to_sec,
-    wheel_msg,
 )
 from wmr_control.nodes.parameters import (
     ROBOT_GROUPS,
@@ -61,6 +61,7 @@ from wmr_control.nodes.parameters import (
 )
 from wmr_control.nodes.spin import run_node
 from wmr_control.paths.reference import CarrotPoint
+from wmr_control.storage.cdr import JointStateWriter, Vector3StampedWriter
 
 GROUPS = {**ROBOT_GROUPS, "fbl": with_prefix(FblParams, ""), "checks": InputChecks,
           **{name: group for name, (group, _) in CONTROLLERS.items() if name != "fbl"}}
@@ -116,9 +117,9 @@ class FblController(Node):
         self.resets = 0  # times the clock went back and the state was dropped
         self.ref_pub = self.create_publisher(JointState, "wheel_speed_ref", DATA_QOS)
         self.error_pub = self.create_publisher(Vector3Stamped, "tracking_error", DATA_QOS)
-        # refilled at every answer (a lockstep repeat re-sends them as they are)
-        self._ref_msg: JointState | None = None
-        self._error_msg = Vector3Stamped()
+        # written serialized at every answer (a lockstep repeat re-sends them as they are)
+        self._ref_writer = JointStateWriter(WHEEL_JOINTS, (False, True, False))
+        self._error_writer: tuple[str, Vector3StampedWriter] | None = None  # (frame, writer)
         self.cmd_pub = (self.create_publisher(TwistStamped, "cmd_vel", DATA_QOS)
                         if s.publish_cmd_vel else None)
         reject = self.guard.reject
@@ -237,10 +238,10 @@ class FblController(Node):
             self.stale_count += 1
             self.get_logger().warn("carrot is stale: commanding zero wheel speed until it "
                                    "returns", throttle_duration_sec=2.0)
-            self._publish(msg.header.stamp, ZERO)
+            self._publish(msg.header.stamp.sec, msg.header.stamp.nanosec, ZERO)
             return
         carrot = self.carrot.at(to_sec(msg.header.stamp))
-        self._publish(msg.header.stamp, self.compute(pose, carrot))
+        self._publish(msg.header.stamp.sec, msg.header.stamp.nanosec, self.compute(pose, carrot))
 
     def _on_carrot(self, msg: Odometry) -> None:
         if not self._valid("carrot", msg):
@@ -259,7 +260,7 @@ class FblController(Node):
         self.stale_count += 1
         self.get_logger().warn("odom is stale: commanding zero wheel speed until it returns",
                                throttle_duration_sec=2.0)
-        self._publish(now.to_msg(), ZERO)
+        self._publish(*now.seconds_nanoseconds(), ZERO)
 
     def _lockstep(self, slot: int, stamp: int, value: Pose | CarrotPoint) -> None:
         if self.gate.went_back(stamp):
@@ -272,7 +273,7 @@ class FblController(Node):
             if self.output is None or due(stamp, self._computed_ns, self.period_ns):
                 self.compute(pose, carrot)
                 self._computed_ns = stamp
-            self.gate.answered(stamp, self._publish(stamp_of(stamp), self.output))
+            self.gate.answered(stamp, self._publish(*divmod(stamp, 1_000_000_000), self.output))
 
     def halt(self) -> None:
         """Deactivate: the wheels let go (``messages.release_msg``): pid_controller puts 0 V
@@ -283,25 +284,26 @@ class FblController(Node):
     def _output_publishers(self) -> list:
         return [p for p in (self.ref_pub, self.error_pub, self.cmd_pub) if p is not None]
 
-    def _publish(self, stamp, out: FblOutput) -> tuple:
+    def _publish(self, sec: int, nanosec: int, out: FblOutput) -> tuple:
+        """Publish ``out`` stamped (``sec``, ``nanosec``): wheel_speed_ref and tracking_error
+        (written serialized), cmd_vel where switched on; what was sent, for re-sends."""
         s = self.params.settings
         if not self.commands.allows((out.omega_r_ref, out.omega_l_ref), self.speed_bound):
             out = ZERO
             self.reset("a command was refused")
         self.health.rate.count += 1
-        ref = self._ref_msg = wheel_msg(stamp, velocity=(out.omega_r_ref, out.omega_l_ref),
-                                        msg=self._ref_msg)
-        err = self._error_msg
-        err.header.stamp = stamp
-        err.header.frame_id = self.frames(s.base_frame)
-        err.vector.x, err.vector.y = out.e_l, out.e_theta
-        err.vector.z = error_flags(out.singular, out.limited)
+        ref = self._ref_writer.pack(sec, nanosec, (out.omega_l_ref, out.omega_r_ref))  # left 1st
+        frame = self.frames(s.base_frame)
+        if self._error_writer is None or self._error_writer[0] != frame:
+            self._error_writer = (frame, Vector3StampedWriter(frame))
+        err = self._error_writer[1].pack(sec, nanosec, out.e_l, out.e_theta,
+                                         error_flags(out.singular, out.limited))
         sent = [ref, err]
         if self.cmd_pub is not None:
             v, omega = body_velocity(robot_of(s), out.omega_r_ref, out.omega_l_ref)
             cmd = TwistStamped()
-            cmd.header.stamp = stamp
-            cmd.header.frame_id = self.frames(s.base_frame)
+            cmd.header.stamp = Time(sec=sec, nanosec=nanosec)
+            cmd.header.frame_id = frame
             cmd.twist.linear.x, cmd.twist.angular.z = v, omega
             sent.append(cmd)
         for pub, m in zip(self._output_publishers(), sent, strict=True):

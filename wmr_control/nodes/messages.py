@@ -18,7 +18,12 @@ from sensor_msgs.msg import JointState
 from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT, WheelPair
 from wmr_control.model.plant import Pose, yaw_from_quaternion
 from wmr_control.paths.reference import CarrotPoint
-from wmr_control.storage.cdr import read_joint_state, read_odometry, read_vector3_stamped
+from wmr_control.storage.cdr import (
+    OdometryWriter,
+    read_joint_state,
+    read_odometry,
+    read_vector3_stamped,
+)
 
 WHEEL_JOINTS = (LEFT_JOINT, RIGHT_JOINT)
 
@@ -122,6 +127,15 @@ def carrot_msg(stamp: Time, frame: str, c: CarrotPoint, msg: Odometry | None = N
     msg.twist.twist.linear.x, msg.twist.twist.linear.y = c.vx, c.vy
     msg.twist.twist.angular.z = c.omega
     return msg
+
+
+def carrot_bytes(writer: OdometryWriter, sec: int, nanosec: int, c: CarrotPoint) -> bytes:
+    """:func:`carrot_msg`'s message stamped (``sec``, ``nanosec``), serialized by ``writer``
+    (an ``OdometryWriter(frame, frame)``: no covariances)."""
+    heading = c.heading
+    return writer.pack(sec, nanosec, (c.x, c.y, 0.0, 0.0, 0.0, math.sin(heading / 2),
+                                      math.cos(heading / 2)),  # set_yaw's quaternion
+                       (c.vx, c.vy, 0.0, 0.0, 0.0, c.omega))
 
 
 def carrot_of(msg: Odometry) -> CarrotPoint:

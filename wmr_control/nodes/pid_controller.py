@@ -39,12 +39,12 @@ from wmr_control.nodes.messages import (
     WHEEL_JOINTS,
     is_release,
     light,
-    stamp_of,
     to_ns,
     wheel_msg,
 )
 from wmr_control.nodes.parameters import ROBOT_GROUPS, Extra, ParamBinding, robot_of
 from wmr_control.nodes.spin import run_node
+from wmr_control.storage.cdr import JointStateWriter
 
 GROUPS = {**ROBOT_GROUPS, "pid": with_prefix(PidParams, ""), "checks": InputChecks}
 EXTRAS = {
@@ -87,9 +87,10 @@ class PidController(Node):
         self.saturated_count = 0  # samples with a voltage at the limit
         self.stale_count = 0  # samples answered with 0 V because an input was stale
         self.released = 0  # references that let go of the wheels (answered with 0 V)
-        self.gate: LockstepGate[JointState] = LockstepGate()
+        self.gate: LockstepGate[bytes] = LockstepGate()
         self.voltage_pub = self.create_publisher(JointState, "motor_voltage", DATA_QOS)
-        self._voltage_msg: JointState | None = None  # refilled by every computed answer
+        # every computed answer written serialized (a lockstep repeat re-sends it as it is)
+        self._voltage_writer = JointStateWriter(WHEEL_JOINTS, (False, False, True))
         reject = self.guard.reject
         self.create_subscription(JointState, "wheel_speed_ref",
                                  light(JointState, "wheel_speed_ref", self._on_reference, reject),
@@ -202,7 +203,7 @@ class PidController(Node):
         if self.measured_watch.stale(now):
             self._stop(msg.header.stamp, "joint_states is stale")
             return
-        self._send(msg.header.stamp, reference, self.measured)
+        self._send(msg.header.stamp.sec, msg.header.stamp.nanosec, reference, self.measured)
 
     def _on_joints(self, msg: JointState) -> None:
         if not any(j in msg.name for j in WHEEL_JOINTS):
@@ -241,7 +242,8 @@ class PidController(Node):
             previous = self.gate.answered_stamp
             if previous is not None and stamp > previous:
                 self._check_step(stamp - previous)
-            self.gate.answered(stamp, self._send(stamp_of(stamp), reference, measured))
+            self.gate.answered(stamp, self._send(*divmod(stamp, 1_000_000_000), reference,
+                                                 measured))
 
     def _check_step(self, step_ns: int) -> None:
         """Lockstep runs eq. 15 once per step: ``period`` must be that step, or Ki T and Kd / T
@@ -256,8 +258,10 @@ class PidController(Node):
             f"{period_ns * 1e-6:g} ms: set period to 1 / sim_plant's publish_rate",
             throttle_duration_sec=5.0)
 
-    def _send(self, stamp, reference: tuple[float, float],
-              measured: tuple[float, float]) -> JointState:
+    def _send(self, sec: int, nanosec: int, reference: tuple[float, float],
+              measured: tuple[float, float]) -> bytes:
+        """eq. 15's voltages out on motor_voltage (serialized), stamped (``sec``,
+        ``nanosec``); what was sent, for re-sends."""
         try:
             u_r, u_l = self.pid.update(*reference, *measured)  # eq. 15 per wheel
         except ValueError as exc:  # inputs are checked on arrival: this is the second line
@@ -269,9 +273,9 @@ class PidController(Node):
         self.health.rate.count += 1
         if self.pid.right.saturated or self.pid.left.saturated:
             self.saturated_count += 1
-        msg = self._voltage_msg = wheel_msg(stamp, effort=(u_r, u_l), msg=self._voltage_msg)
-        self.voltage_pub.publish(msg)
-        return msg
+        data = self._voltage_writer.pack(sec, nanosec, (u_l, u_r))  # left joint first
+        self.voltage_pub.publish(data)
+        return data
 
     def halt(self) -> None:
         """Leave the motors at 0 V (deactivate, shutdown)."""

@@ -212,9 +212,9 @@ class CheckedFbl(FblController):
         else:
             self._watchdog()
 
-    def _publish(self, stamp: Any, out: Any) -> tuple:
-        self.answers[to_ns(stamp)] = (out.omega_r_ref, out.omega_l_ref)
-        return super()._publish(stamp, out)
+    def _publish(self, sec: int, nanosec: int, out: Any) -> tuple:
+        self.answers[sec * 1_000_000_000 + nanosec] = (out.omega_r_ref, out.omega_l_ref)
+        return super()._publish(sec, nanosec, out)
 
 
 ARRIVAL_ORDER = {"carrot": 0, "odom": 1, "tick": 2}  # at equal bag times (ties)

@@ -27,6 +27,7 @@ odometry alone (``wmr bringup --feedback wheel_odom``).
 
 from __future__ import annotations
 
+import math
 import time
 from types import SimpleNamespace
 
@@ -67,12 +68,12 @@ from wmr_control.nodes.lifecycle import as_own, is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
     LATCHED_QOS,
+    WHEEL_JOINTS,
     light,
     read_message,
     set_yaw,
     stamp_of,
     to_ns,
-    wheel_msg,
     yaw_of,
 )
 from wmr_control.nodes.parameters import (
@@ -86,6 +87,7 @@ from wmr_control.nodes.parameters import (
     tf_frame,
 )
 from wmr_control.nodes.spin import run_node
+from wmr_control.storage.cdr import JointStateWriter, OdometryWriter, TFMessageWriter, clock_bytes
 
 GROUPS = {**ROBOT_GROUPS, "contact": ContactParams, "rates": PlantRates, "initial": StartPose,
           "noise": NoiseParams, "slip": SlipParams, "odom": OdometryParams,
@@ -168,12 +170,11 @@ class SimPlant(Node):
         held = self.owner_holds or is_managed(self)
         self.frozen = held  # hold() / release(): while frozen, time stands still
         self._hold_at: tuple[float, Future] | None = None  # hold_at()
-        self._last: tuple[Clock | None, Odometry, JointState, Odometry | None] | None = None
-        # the messages published at every step, refilled each time (see _messages)
-        self._clock_msg = Clock()
-        self._odom_msg = Odometry()
-        self._joint_msg: JointState | None = None  # made by wheel_msg at the first step
-        self._tf_msg = TFMessage()
+        # the last step's clock, odom, joint_states (serialized) and wheel_odom, for re-sends
+        self._last: tuple[bytes | None, bytes, bytes, Odometry | None] | None = None
+        # The messages published at every step are written serialized (storage.cdr), their
+        # frames, names and covariances laid out once (see _fix_fields), the numbers packed in.
+        self._joint_writer = JointStateWriter(WHEEL_JOINTS, (True, True, True))
         self._fixed_for: tuple | None = None  # (settings, robot) the fixed fields are of
         self.odom_pub = self.create_publisher(Odometry, "odom", DATA_QOS)
         self.joint_pub = self.create_publisher(JointState, "joint_states", DATA_QOS)
@@ -554,22 +555,21 @@ class SimPlant(Node):
 
     def _publish(self, stamp_ns: int) -> None:
         """Publish the current state (and /clock when owned) stamped ``stamp_ns``."""
-        stamp = stamp_of(stamp_ns)
+        sec, nanosec = divmod(stamp_ns, 1_000_000_000)
         clock = None
         if self.clock_pub is not None:
-            clock = self._clock_msg
-            clock.clock = stamp
+            clock = clock_bytes(sec, nanosec)
             self.clock_pub.publish(clock)
-        odom, joints = self._messages(stamp)
+        odom, joints, tf = self._messages(sec, nanosec)
         self.health.rate.count += 1
         self.odom_pub.publish(odom)
         self.joint_pub.publish(joints)
         wheel_odom = None
         if self.wheel_odom_pub is not None:
-            wheel_odom = self._wheel_odom(stamp_ns, stamp)
+            wheel_odom = self._wheel_odom(stamp_ns, stamp_of(stamp_ns))
             self.wheel_odom_pub.publish(wheel_odom)
-        if self._tf_msg.transforms:  # odom -> base_frame and the wheels, as switched on
-            self.tf_pub.publish(self._tf_msg)
+        if tf is not None:  # odom -> base_frame and the wheels, as switched on
+            self.tf_pub.publish(tf)
         self._last = (clock, odom, joints, wheel_odom)
 
     def _republish(self) -> None:
@@ -584,9 +584,9 @@ class SimPlant(Node):
         if wheel_odom is not None:
             self.wheel_odom_pub.publish(wheel_odom)
 
-    def _messages(self, stamp) -> tuple[Odometry, JointState]:
-        """The state as odom and joint_states (and the transform on /tf) stamped ``stamp``: the
-        same three messages refilled at every step (publishing serializes them at once)."""
+    def _messages(self, sec: int, nanosec: int) -> tuple[bytes, bytes, bytes | None]:
+        """The state as odom, joint_states and the transforms on /tf (None: none switched
+        on), serialized and stamped (``sec``, ``nanosec``)."""
         s = self.params.settings
         st = self.plant.state
         x, y, theta = self.noise.pose(st.pose.x, st.pose.y, st.pose.theta)
@@ -596,57 +596,53 @@ class SimPlant(Node):
         fixed = self._fixed_for
         if fixed is None or fixed[0] is not s or fixed[1] is not self.plant.robot:
             self._fix_fields(s)
-        odom = self._odom_msg
-        odom.header.stamp = stamp
-        pose = odom.pose.pose
-        pose.position.x, pose.position.y = x, y
-        set_yaw(pose.orientation, theta)
-        odom.twist.twist.linear.x = v
-        odom.twist.twist.linear.y = v_y
-        odom.twist.twist.angular.z = theta_dot
-        translation = self._odom_tf.transform.translation
-        translation.x, translation.y = x, y
+        q_z, q_w = math.sin(theta / 2), math.cos(theta / 2)  # messages.set_yaw's quaternion
+        odom = self._odom_writer.pack(sec, nanosec, (x, y, 0.0, 0.0, 0.0, q_z, q_w),
+                                      (v, v_y, 0.0, 0.0, 0.0, theta_dot))
         slip_r, slip_l = self.slip.sample()
         angles = self._angles = (st.wheel_angle_r + slip_r, st.wheel_angle_l + slip_l)
-        self._joint_msg = wheel_msg(
-            stamp, position=angles, velocity=(omega_r, omega_l),
-            effort=self.plant.wheel_torques, msg=self._joint_msg)
-        for t, angle in zip(self._wheel_tfs, angles, strict=False):  # right, left
-            t.header.stamp = stamp
-            r = t.transform.rotation
-            r.x, r.y, r.z, r.w = wheel_rotation(angle)
-        return odom, self._joint_msg
+        torque_r, torque_l = self.plant.wheel_torques
+        joints = self._joint_writer.pack(sec, nanosec, (angles[1], angles[0]),
+                                         (omega_l, omega_r), (torque_l, torque_r))  # left first
+        if self._tf_writer is None:
+            return odom, joints, None
+        transforms = [(sec, nanosec, x, y, 0.0, 0.0, 0.0, q_z, q_w)] * self._odom_tf
+        for xyz, angle in zip(self._wheel_xyz, angles, strict=False):  # right, left
+            transforms.append((sec, nanosec, *xyz, *wheel_rotation(angle)))
+        return odom, joints, self._tf_writer.pack(transforms)
 
     def _fix_fields(self, s: SimpleNamespace) -> None:
         """The fields of the published messages that change only with the parameters: frames
-        and covariances (built again whenever the settings or the robot are new objects: a
+        and covariances (laid out again whenever the settings or the robot are new objects: a
         comparison of their values at every step would cost more than it saves)."""
-        odom = self._odom_msg
-        odom.header.frame_id = tf_frame(self, s.odom_frame)
-        odom.child_frame_id = tf_frame(self, s.base_frame)
+        odom_frame, base_frame = tf_frame(self, s.odom_frame), tf_frame(self, s.base_frame)
         n = s.noise
         c = self.plant.robot.chassis
         pos_var = max(n.position_std ** 2, VARIANCE_FLOOR)
-        odom.pose.covariance = _diagonal(pos_var, pos_var, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
-                                         UNKNOWN_VARIANCE, max(n.heading_std ** 2, VARIANCE_FLOOR))
+        pose_covariance = _diagonal(pos_var, pos_var, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
+                                    UNKNOWN_VARIANCE, max(n.heading_std ** 2, VARIANCE_FLOOR))
         wheel_var = 2 * n.wheel_speed_std ** 2
         # vy: a differential drive does not move sideways (the rigid plant: known to be 0,
         # not unknown; wheels that slip: the chassis' own, exact)
-        odom.twist.covariance = _diagonal(
+        twist_covariance = _diagonal(
             max((c.wheel_radius / 2) ** 2 * wheel_var, VARIANCE_FLOOR), VARIANCE_FLOOR,
             UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE,
             max((c.wheel_radius / c.track_width) ** 2 * wheel_var, VARIANCE_FLOOR))
-        self._odom_tf = odom_transform(odom).transforms[0]  # odom's header and orientation
-        # the wheels (right, left) after it, turned at every step (joint_states' positions)
+        self._odom_writer = OdometryWriter(odom_frame, base_frame, pose_covariance,
+                                           twist_covariance)
+        # /tf: odom -> base_frame (odom's pose), then the wheels (right, left), turned at
+        # every step (joint_states' positions)
         joints = {j.name: j for j in joint_origins(self.plant.robot, s.base_frame)}
-        self._wheel_tfs = ([self._joint_transform(joints[name]) for name in (RIGHT_JOINT,
-                                                                             LEFT_JOINT)]
-                           if s.publish_robot_tf else [])
-        self._tf_msg = TFMessage(transforms=[self._odom_tf] * s.publish_tf + self._wheel_tfs)
+        wheels = ([joints[name] for name in (RIGHT_JOINT, LEFT_JOINT)] if s.publish_robot_tf
+                  else [])
+        self._odom_tf = int(bool(s.publish_tf))
+        self._wheel_xyz = [tuple(j.xyz) for j in wheels]
+        frames = [(odom_frame, base_frame)] * self._odom_tf + [
+            (tf_frame(self, j.parent), tf_frame(self, j.child)) for j in wheels]
+        self._tf_writer = TFMessageWriter(frames) if frames else None
         wheel_odom = self._wheel_odom_msg
-        wheel_odom.header.frame_id, wheel_odom.child_frame_id = (odom.header.frame_id,
-                                                                 odom.child_frame_id)
-        wheel_odom.twist.covariance = odom.twist.covariance  # the same wheels' speeds
+        wheel_odom.header.frame_id, wheel_odom.child_frame_id = odom_frame, base_frame
+        wheel_odom.twist.covariance = twist_covariance  # the same wheels' speeds
         self._fixed_for = (s, self.plant.robot)
 
     def _wheel_odom(self, stamp_ns: int, stamp) -> Odometry:

@@ -129,3 +129,174 @@ def read_vector3_stamped(data: bytes) -> View | None:
     header, pos, e, _ = start
     vector, _ = _doubles(data, pos, 3, e)
     return View(header=header, vector=_xyz(vector))
+
+
+# Writing -------------------------------------------------------------------------------------
+#
+# The publishers of the lockstep loop send the same few messages at every step, only their
+# stamps and numbers changing: a writer lays out such a message's bytes once (its frames, joint
+# names, covariances) and packs the numbers in per message. The bytes are what rmw_fastrtps
+# sends for the rclpy message with the same fields (classic CDR, little endian, zero padding,
+# no trailing padding), and ``Publisher.publish`` sends ``bytes`` as they are: no rclpy message
+# to convert, no serialization.
+
+_STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: int32 sec, uint32 nanosec
+
+
+class _Layout:
+    """A message's bytes under construction: constant parts written as they come, room (zeros)
+    reserved for the numbers packed per message."""
+
+    def __init__(self) -> None:
+        self.buf = bytearray(b"\x00\x01\x00\x00")  # CDR_LE, no options
+
+    def align(self, size: int) -> None:
+        self.buf += bytes(-(len(self.buf) - _HEADER) % size)
+
+    def u32(self, n: int) -> None:
+        self.align(4)
+        self.buf += struct.pack("<I", n)
+
+    def string(self, text: str) -> None:
+        data = text.encode("utf-8")
+        self.u32(len(data) + 1)
+        self.buf += data + b"\x00"
+
+    def doubles(self, values: tuple[float, ...]) -> None:
+        if values:
+            self.align(8)
+            self.buf += struct.pack(f"<{len(values)}d", *values)
+
+    def room(self, size: int, align: int) -> int:
+        """Reserve ``size`` zero bytes at ``align``; their offset."""
+        self.align(align)
+        at = len(self.buf)
+        self.buf += bytes(size)
+        return at
+
+    def header(self, frame_id: str) -> int:
+        """std_msgs/Header: the stamp's offset; ``frame_id`` written."""
+        at = self.room(_STAMP.size, 4)
+        self.string(frame_id)
+        return at
+
+
+def _covariance(values: tuple[float, ...] | list[float], name: str) -> tuple[float, ...]:
+    values = tuple(float(v) for v in values)
+    if len(values) != 36:
+        raise ValueError(f"{name} has {len(values)} values, not 36")
+    return values
+
+
+class OdometryWriter:
+    """nav_msgs/Odometry with fixed frames and covariances: :meth:`pack` takes the stamp, the
+    pose (position x y z, orientation x y z w) and the twist (linear x y z, angular x y z)."""
+
+    def __init__(self, frame_id: str, child_frame_id: str,
+                 pose_covariance: tuple[float, ...] | list[float] = (0.0,) * 36,
+                 twist_covariance: tuple[float, ...] | list[float] = (0.0,) * 36) -> None:
+        out = _Layout()
+        self._stamp = out.header(frame_id)
+        out.string(child_frame_id)
+        self._pose = out.room(56, 8)
+        out.doubles(_covariance(pose_covariance, "pose covariance"))
+        self._twist = out.room(48, 8)
+        out.doubles(_covariance(twist_covariance, "twist covariance"))
+        self._buf = out.buf
+        self._seven, self._six = struct.Struct("<7d"), struct.Struct("<6d")
+
+    def pack(self, sec: int, nanosec: int, pose: tuple[float, ...],
+             twist: tuple[float, ...]) -> bytes:
+        buf = self._buf
+        _STAMP.pack_into(buf, self._stamp, sec, nanosec)
+        self._seven.pack_into(buf, self._pose, *pose)
+        self._six.pack_into(buf, self._twist, *twist)
+        return bytes(buf)
+
+
+class JointStateWriter:
+    """sensor_msgs/JointState with fixed names and frame: ``fields`` says which of position,
+    velocity and effort it carries (one value per name each; the others empty), :meth:`pack`
+    takes the stamp and the values of those fields, in name order."""
+
+    def __init__(self, names: tuple[str, ...] | list[str],
+                 fields: tuple[bool, bool, bool], frame_id: str = "") -> None:
+        out = _Layout()
+        self._stamp = out.header(frame_id)
+        out.u32(len(names))
+        for name in names:
+            out.string(name)
+        n = len(names)
+        self._at: list[int] = []
+        for present in fields:
+            out.u32(n if present else 0)
+            if present and n:
+                self._at.append(out.room(8 * n, 8))
+            elif present:
+                self._at.append(-1)  # no names, no values: nothing to pack
+        self._buf = out.buf
+        self._values = struct.Struct(f"<{n}d")
+        self.size = n
+
+    def pack(self, sec: int, nanosec: int, *values: tuple[float, ...] | list[float]) -> bytes:
+        """``values``: one sequence per field carried (``len(names)`` numbers each)."""
+        buf = self._buf
+        _STAMP.pack_into(buf, self._stamp, sec, nanosec)
+        if len(values) != len(self._at):
+            raise ValueError(f"{len(values)} fields given, {len(self._at)} carried")
+        for at, field in zip(self._at, values, strict=True):
+            if at >= 0:
+                self._values.pack_into(buf, at, *field)
+            elif len(field):
+                raise ValueError(f"{len(field)} values for no names")
+        return bytes(buf)
+
+
+class TFMessageWriter:
+    """tf2_msgs/TFMessage with fixed transforms, (parent, child) frames each: :meth:`pack` takes
+    one (sec, nanosec, translation x y z, rotation x y z w) per transform."""
+
+    def __init__(self, frames: list[tuple[str, str]]) -> None:
+        out = _Layout()
+        out.u32(len(frames))
+        self._at: list[tuple[int, int]] = []
+        for parent, child in frames:
+            stamp = out.header(parent)
+            out.string(child)
+            self._at.append((stamp, out.room(56, 8)))
+        self._buf = out.buf
+        self._seven = struct.Struct("<7d")
+
+    def pack(self, transforms: list[tuple[float, ...]]) -> bytes:
+        buf = self._buf
+        if len(transforms) != len(self._at):
+            raise ValueError(f"{len(transforms)} transforms given, {len(self._at)} laid out")
+        for (stamp, values), (sec, nanosec, *numbers) in zip(self._at, transforms, strict=True):
+            _STAMP.pack_into(buf, stamp, sec, nanosec)
+            self._seven.pack_into(buf, values, *numbers)
+        return bytes(buf)
+
+
+class Vector3StampedWriter:
+    """geometry_msgs/Vector3Stamped with a fixed frame: :meth:`pack` takes the stamp and x y z."""
+
+    def __init__(self, frame_id: str) -> None:
+        out = _Layout()
+        self._stamp = out.header(frame_id)
+        self._vector = out.room(24, 8)
+        self._buf = out.buf
+        self._three = struct.Struct("<3d")
+
+    def pack(self, sec: int, nanosec: int, x: float, y: float, z: float) -> bytes:
+        buf = self._buf
+        _STAMP.pack_into(buf, self._stamp, sec, nanosec)
+        self._three.pack_into(buf, self._vector, x, y, z)
+        return bytes(buf)
+
+
+_CLOCK = struct.Struct("<4siI")
+
+
+def clock_bytes(sec: int, nanosec: int) -> bytes:
+    """rosgraph_msgs/Clock."""
+    return _CLOCK.pack(b"\x00\x01\x00\x00", sec, nanosec)
