@@ -8,12 +8,12 @@ wrong frames are all refused before anything is computed from them.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from wmr_control.base.numerics import finite
 from wmr_control.base.spec import ParamGroup, non_negative, positive
-from wmr_control.base.wheels import wheel_pair
+from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT, WheelPair, wheel_pair
 from wmr_control.model.robot import RobotParams
 from wmr_control.paths.reference import MAX_EXTENT
 
@@ -59,16 +59,40 @@ def voltage_bound(robot: RobotParams) -> float:
 
 
 
+def all_finite(*values: float) -> bool:
+    """``base.numerics.finite`` without its generator (the checks of every lockstep step)."""
+    return all(map(math.isfinite, values))
+
+
+def wheel_values(names: Sequence[str], values: Sequence[float], field: str,
+                 bound: float = math.inf, unit: str = "") -> tuple[WheelPair | None, str | None]:
+    """``base.wheels.wheel_pair``, the graph's own messages first: the two wheels named, each
+    once, two finite values within ``bound`` give their pair at once; anything else is
+    decided (and its problem worded) by ``wheel_pair`` itself."""
+    if len(names) == 2 and len(values) == 2:
+        first, second = names
+        if first == LEFT_JOINT and second == RIGHT_JOINT:
+            left, right = values
+        elif first == RIGHT_JOINT and second == LEFT_JOINT:
+            right, left = values
+        else:
+            return wheel_pair(names, values, field, bound, unit)
+        if (math.isfinite(right) and math.isfinite(left) and abs(right) <= bound
+                and abs(left) <= bound):
+            return WheelPair(float(right), float(left)), None
+    return wheel_pair(names, values, field, bound, unit)
+
+
 def joint_state_problem(names: Sequence[str], position: Sequence[float],
                         velocity: Sequence[float], speed_bound: float) -> str | None:
     """Why a wheel JointState cannot be used (its velocity, and its position when it has one:
     non-finite, or beyond :data:`WHEEL_ANGLE_BOUND` / ``speed_bound``, see
     :func:`wheel_speed_bound`), or None."""
     if len(position):
-        _, problem = wheel_pair(names, position, "position", WHEEL_ANGLE_BOUND, "rad")
+        _, problem = wheel_values(names, position, "position", WHEEL_ANGLE_BOUND, "rad")
         if problem:
             return problem
-    _, problem = wheel_pair(names, velocity, "velocity", speed_bound, "rad/s")
+    _, problem = wheel_values(names, velocity, "velocity", speed_bound, "rad/s")
     return problem
 
 
@@ -86,7 +110,7 @@ def stamp_problem(stamp_ns: int, now_ns: int, tolerance_s: float) -> str | None:
 
 def pose_problem(x: float, y: float, qx: float, qy: float, qz: float, qw: float) -> str | None:
     """Why a planar pose (position, orientation quaternion) cannot be used, or None."""
-    if not finite(x, y, qx, qy, qz, qw):
+    if not all_finite(x, y, qx, qy, qz, qw):
         return "pose is not finite"
     if not (abs(x) <= MAX_EXTENT and abs(y) <= MAX_EXTENT):
         return f"position ({x:.3g}, {y:.3g}) is beyond the waypoint bound +-{MAX_EXTENT:g} m"
@@ -98,7 +122,7 @@ def pose_problem(x: float, y: float, qx: float, qy: float, qz: float, qw: float)
 def command_problem(values: Sequence[float], bound: float) -> str | None:
     """Why a command about to go out (volts, wheel speeds, a twist) must not: not finite or
     beyond ``bound``; the last line before a motor, whatever went wrong upstream."""
-    if not finite(*values):
+    if not all_finite(*values):
         return f"non-finite command {tuple(values)}"
     if any(abs(v) > bound for v in values):
         return f"command {tuple(round(v, 6) for v in values)} beyond +-{bound:.6g}"

@@ -71,7 +71,7 @@ from wmr_control.graph.validation import ClockWatch, frame_problem
 from wmr_control.model.frames import Transform2D
 from wmr_control.model.plant import Pose
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values
-from wmr_control.nodes.inputs import InputGuard, odometry_problem, pose_msg_problem
+from wmr_control.nodes.inputs import InputGuard, node_time_ns, odometry_problem, pose_msg_problem
 from wmr_control.nodes.lifecycle import as_own, is_active, is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
@@ -323,7 +323,7 @@ class Carrot(Node):
 
     def progress(self) -> float:
         """Share of the path done now (path time over the path's duration)."""
-        return progress(self._path_time(self.get_clock().now().nanoseconds), self._duration())
+        return progress(self._path_time(node_time_ns(self)), self._duration())
 
     def _set_reached(self, reached: bool) -> None:
         if reached != self.reached:
@@ -450,7 +450,7 @@ class Carrot(Node):
                                  frame_problem(msg.header.frame_id, self.frame)):
             return
         self.robot = robot = pose_of(msg)
-        self.odom_ns = self.get_clock().now().nanoseconds
+        self.odom_ns = node_time_ns(self)
         self.speed = abs(msg.twist.twist.linear.x)
         if self.waiting and self.held is None:  # lead ahead of the robot, where it stays
             self.held = self._ahead_of_robot()

@@ -20,7 +20,6 @@ from sensor_msgs.msg import JointState
 
 from wmr_control.analysis.series import error_flags
 from wmr_control.base.jit import load_blocks
-from wmr_control.base.numerics import finite
 from wmr_control.base.spec import with_prefix
 from wmr_control.base.stop import as_process
 from wmr_control.control.fbl import FblOutput, FblParams
@@ -31,13 +30,20 @@ from wmr_control.graph.validation import (
     ClockWatch,
     InputChecks,
     Watchdog,
+    all_finite,
     frame_problem,
     stamp_problem,
     wheel_speed_bound,
 )
 from wmr_control.model.plant import Pose, body_velocity
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
-from wmr_control.nodes.inputs import CommandGuard, InputGuard, arrival_ns, odometry_problem
+from wmr_control.nodes.inputs import (
+    CommandGuard,
+    InputGuard,
+    arrival_ns,
+    node_time_ns,
+    odometry_problem,
+)
 from wmr_control.nodes.lifecycle import is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
@@ -183,7 +189,7 @@ class FblController(Node):
     def _check_clock(self, now: int | None = None) -> None:
         """Reset when the node's clock (``now``, read here if not given) went back."""
         if now is None:
-            now = self.get_clock().now().nanoseconds
+            now = node_time_ns(self)
         if self.clock_watch.went_back(now):
             self.reset(f"the clock went back to {now * 1e-9:.3f} s")
 
@@ -192,7 +198,7 @@ class FblController(Node):
         s = self.params.settings
         c = robot_of(s).chassis
         out = outer_law(s.controller, s, c.wheel_radius, c.track_width, pose, carrot)
-        if not finite(out.omega_r_ref, out.omega_l_ref, out.e_l, out.e_theta):
+        if not all_finite(out.omega_r_ref, out.omega_l_ref, out.e_l, out.e_theta):
             self.get_logger().error(f"{s.controller} law gave a non-finite output for "
                                     f"{pose}, {carrot}: commanding zero")
             out = ZERO
@@ -212,7 +218,7 @@ class FblController(Node):
     # Data flow --------------------------------------------------------------------------------
 
     def _valid(self, topic: str, msg: Odometry) -> bool:
-        now = self.get_clock().now().nanoseconds
+        now = node_time_ns(self)
         self._check_clock(now)
         s = self.params.settings
         return self.guard.accept(

@@ -11,9 +11,8 @@ from typing import Any
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
-from wmr_control.base.numerics import finite
 from wmr_control.graph.health import ERROR, Problem
-from wmr_control.graph.validation import command_problem, pose_problem
+from wmr_control.graph.validation import all_finite, command_problem, pose_problem
 
 # Inputs --------------------------------------------------------------------------------------
 
@@ -80,9 +79,23 @@ def pose_msg_problem(pose: Any) -> str | None:
 def odometry_problem(msg: Odometry) -> str | None:
     """Why a nav_msgs/Odometry (robot or carrot) cannot be used, or None."""
     v = msg.twist.twist
-    if not finite(v.linear.x, v.linear.y, v.angular.z):
+    if not all_finite(v.linear.x, v.linear.y, v.angular.z):
         return "twist is not finite"
     return pose_msg_problem(msg.pose.pose)
+
+
+def clock_ns(clock: Any) -> int:
+    """``clock.now().nanoseconds`` (an rclpy Clock: the same reading of the same rcl clock),
+    without the rclpy Time built around it: a lockstep step reads its nodes' clocks eight
+    times."""
+    handle = clock.handle
+    with handle:
+        return handle.get_now().nanoseconds
+
+
+def node_time_ns(node: Node) -> int:
+    """The node's clock now [ns] (``node.get_clock().now().nanoseconds``)."""
+    return clock_ns(node.get_clock())
 
 
 def arrival_ns(node: Node) -> int:
@@ -91,5 +104,5 @@ def arrival_ns(node: Node) -> int:
     stale)."""
     clock = node.get_clock()
     if getattr(clock, "ros_time_is_active", False):
-        return clock.now().nanoseconds
+        return clock_ns(clock)
     return time.monotonic_ns()

@@ -412,11 +412,27 @@ def _given(node: Node, declared: Mapping[str, Any], default: Callable[[str], Any
     return [n for n, v in declared.items() if v != default(n)]
 
 
+#: robot_of's robots by the identity of their (frozen) groups: a controller reads its robot
+#: at every sample, and RobotParams validates itself (and a default contact) when built.
+_ROBOTS: dict[tuple[int, int, int], tuple[Any, Any, Any, RobotParams]] = {}
+_ROBOTS_KEPT = 64  # robots kept (a node keeps one per accepted parameter change)
+
+
 def robot_of(settings: SimpleNamespace) -> RobotParams:
-    """The robot of a node's settings (the wheels' contact where it declares one: sim_plant)."""
+    """The robot of a node's settings (the wheels' contact where it declares one: sim_plant);
+    the same (frozen) object again for the same groups."""
+    chassis, motor = settings.chassis, settings.motor
     contact = getattr(settings, "contact", None)
-    return (RobotParams(settings.chassis, settings.motor) if contact is None
-            else RobotParams(settings.chassis, settings.motor, contact))
+    key = (id(chassis), id(motor), id(contact))
+    kept = _ROBOTS.get(key)
+    if kept is not None and kept[0] is chassis and kept[1] is motor and kept[2] is contact:
+        return kept[3]
+    robot = (RobotParams(chassis, motor) if contact is None
+             else RobotParams(chassis, motor, contact))
+    if len(_ROBOTS) >= _ROBOTS_KEPT:
+        _ROBOTS.clear()
+    _ROBOTS[key] = (chassis, motor, contact, robot)  # held: the ids stay theirs
+    return robot
 
 
 def one_of(*choices: str) -> Callable[[str], str]:

@@ -18,7 +18,6 @@ from sensor_msgs.msg import JointState
 from wmr_control.base.jit import load_blocks
 from wmr_control.base.spec import with_prefix
 from wmr_control.base.stop import as_process
-from wmr_control.base.wheels import wheel_pair
 from wmr_control.control.pid import PidParams, WheelSpeedPid, check_inner_loop
 from wmr_control.graph.health import ERROR, Problem
 from wmr_control.graph.sync import LockstepGate, due_realtime
@@ -30,9 +29,10 @@ from wmr_control.graph.validation import (
     stamp_problem,
     voltage_bound,
     wheel_speed_bound,
+    wheel_values,
 )
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
-from wmr_control.nodes.inputs import CommandGuard, InputGuard, arrival_ns
+from wmr_control.nodes.inputs import CommandGuard, InputGuard, arrival_ns, node_time_ns
 from wmr_control.nodes.lifecycle import is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
@@ -157,17 +157,17 @@ class PidController(Node):
     def _check_clock(self, now: int | None = None) -> None:
         """Reset when the node's clock (``now``, read here if not given) went back."""
         if now is None:
-            now = self.get_clock().now().nanoseconds
+            now = node_time_ns(self)
         if self.clock_watch.went_back(now):
             self.reset(f"the clock went back to {now * 1e-9:.3f} s")
 
     # Data flow --------------------------------------------------------------------------------
 
     def _valid(self, topic: str, msg: JointState) -> tuple[float, float] | None:
-        now = self.get_clock().now().nanoseconds
+        now = node_time_ns(self)
         self._check_clock(now)
         bound = self.pid.speed_bound  # wheel_speed_bound of the current robot parameters
-        values, problem = wheel_pair(msg.name, msg.velocity, "velocity", bound, "rad/s")
+        values, problem = wheel_values(msg.name, msg.velocity, "velocity", bound, "rad/s")
         if topic == "joint_states" and problem is None:  # diff_drive's odometry uses positions
             problem = joint_state_problem(msg.name, msg.position, msg.velocity, bound)
         stamp = stamp_problem(to_ns(msg.header.stamp), now,

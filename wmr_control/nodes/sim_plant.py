@@ -45,7 +45,7 @@ from tf2_msgs.msg import TFMessage
 from wmr_control.base.jit import load_blocks
 from wmr_control.base.spec import ParameterError
 from wmr_control.base.stop import as_process
-from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT, WheelPair, wheel_pair
+from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT, WheelPair
 from wmr_control.graph.health import WARN, Problem
 from wmr_control.graph.node_settings import PlantRates, StartPose
 from wmr_control.graph.validation import (
@@ -54,6 +54,7 @@ from wmr_control.graph.validation import (
     frame_problem,
     stamp_problem,
     voltage_bound,
+    wheel_values,
 )
 from wmr_control.model.contact import Patch, parse_surface, surface_text
 from wmr_control.model.frames import Transform2D, map_to_odom
@@ -402,7 +403,7 @@ class SimPlant(Node):
             self.command_watch.feed(arrival)
 
     def _valid_voltage(self, msg: JointState) -> WheelPair | None:
-        volts, problem = wheel_pair(msg.name, msg.effort, "effort",
+        volts, problem = wheel_values(msg.name, msg.effort, "effort",
                                     voltage_bound(self.plant.robot), "V (the supply)")
         tolerance = self.params.settings.checks.stamp_tolerance
         if not self.guard.accept("motor_voltage", problem, stamp_problem(

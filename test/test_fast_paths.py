@@ -1,0 +1,89 @@
+"""The lockstep loop's fast paths give what the general code gives (issue 26): the wheels'
+check on the graph's own messages, the finite check, the robot of a node's settings, the
+nodes' clock reading."""
+
+import array
+import itertools
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from wmr_control.base.numerics import finite
+from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT, wheel_pair
+from wmr_control.graph.validation import all_finite, wheel_values
+from wmr_control.model.robot import ChassisParams, ContactParams, MotorParams, RobotParams
+
+BIG = 1.7976931348623157e308
+NUMBERS = [0.0, -0.0, 1.5, -88.0, 88.2, 1e308, -1e308, BIG, math.inf, -math.inf, math.nan]
+
+
+@pytest.mark.parametrize("names", [
+    [LEFT_JOINT, RIGHT_JOINT], [RIGHT_JOINT, LEFT_JOINT], (LEFT_JOINT, RIGHT_JOINT),
+    [LEFT_JOINT, LEFT_JOINT], [RIGHT_JOINT, "caster"], [LEFT_JOINT], [],
+    [LEFT_JOINT, RIGHT_JOINT, "caster"], ["caster", RIGHT_JOINT, LEFT_JOINT],
+    [LEFT_JOINT.encode(), RIGHT_JOINT],
+])
+@pytest.mark.parametrize("bound", [math.inf, 88.2, 1e308])
+def test_wheel_values_is_wheel_pair(names, bound):
+    """Every verdict and value as wheel_pair's (its problem worded the same), whatever the
+    names, the number of values, their kind of sequence and their size."""
+    for pair in itertools.product(NUMBERS, repeat=2):
+        for values in (list(pair), tuple(pair), array.array("d", pair), np.array(pair),
+                       list(pair) * 2, list(pair[:1]), list(pair) + [0.0]):
+            want = wheel_pair(names, values, "effort", bound, "V")
+            got = wheel_values(names, values, "effort", bound, "V")
+            assert repr(got) == repr(want), (names, values, bound)
+            assert got[0] is None or type(got[0][0]) is float
+
+
+def test_all_finite_is_finite():
+    rng = np.random.default_rng(3)
+    cases = [(), (1.0,), (math.nan,), (BIG, BIG), (BIG, BIG, -BIG), (math.inf, -math.inf),
+             (1e308, 1e308, math.nan), (-BIG, -BIG), (0.0, -math.inf, 1.0)]
+    cases += [tuple(rng.choice(NUMBERS, n)) for n in (1, 2, 3, 4, 6) for _ in range(200)]
+    for values in cases:
+        assert all_finite(*values) == finite(*values), values
+
+
+def test_robot_of_keeps_one_robot_per_set_of_groups():
+    from wmr_control.nodes.parameters import robot_of
+
+    chassis, motor = ChassisParams(mass=80.0), MotorParams()
+    settings = SimpleNamespace(chassis=chassis, motor=motor)
+    robot = robot_of(settings)
+    assert robot == RobotParams(chassis, motor) and robot_of(settings) is robot
+    assert robot_of(SimpleNamespace(chassis=chassis, motor=motor)) is robot  # the same groups
+    other = robot_of(SimpleNamespace(chassis=ChassisParams(mass=80.0), motor=motor))
+    assert other == robot and other is not robot  # equal groups, other objects: built again
+    contact = ContactParams(model=1, friction=0.4)
+    slipping = robot_of(SimpleNamespace(chassis=chassis, motor=motor, contact=contact))
+    assert slipping == RobotParams(chassis, motor, contact) and slipping is not robot
+    for k in range(200):  # many settings: the kept robots stay few, each still right
+        s = SimpleNamespace(chassis=ChassisParams(mass=10.0 + k), motor=motor)
+        assert robot_of(s).chassis.mass == 10.0 + k
+
+
+def test_node_time_ns_is_the_clock_now(context):
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.time import Time
+
+    from wmr_control.nodes.inputs import arrival_ns, clock_ns, node_time_ns
+
+    wall = rclpy.create_node("wall_clock", context=context)
+    simulated = rclpy.create_node("sim_clock", context=context,
+                                  parameter_overrides=[Parameter("use_sim_time", value=True)])
+    try:
+        before = wall.get_clock().now().nanoseconds
+        got = node_time_ns(wall)
+        assert before <= got <= wall.get_clock().now().nanoseconds
+        clock = simulated.get_clock()
+        assert node_time_ns(simulated) == clock.now().nanoseconds == 0  # no /clock yet
+        clock.set_ros_time_override(Time(seconds=12, nanoseconds=345))
+        assert clock_ns(clock) == node_time_ns(simulated) == arrival_ns(simulated) == (
+            clock.now().nanoseconds) == 12_000_000_345
+    finally:
+        wall.destroy_node()
+        simulated.destroy_node()
