@@ -2,6 +2,7 @@
 rosbags' serializers, both byte orders), and refuse what they cannot read."""
 
 import math
+import struct
 
 import numpy as np
 import pytest
@@ -157,9 +158,10 @@ def test_bytes_cut_short_raise_value_error():
 
 def test_the_nodes_inputs_read_as_views_with_an_rclpy_stamp_and_garbage_is_rejected():
     """The controllers' and the plant's subscriptions take serialized messages
-    (nodes.messages.light): a view of the fields, its stamp an rclpy Time (it goes into their
-    outgoing messages as is); bytes that are no such message are a logged rejection, never an
-    exception in the executor."""
+    (nodes.messages.light): a view of the fields, its stamp an rclpy Time where it is to go
+    into an outgoing rclpy message as is (the nodes' own, written serialized, take the view's
+    sec and nanosec: rclpy_stamp=False); bytes that are no such message are a logged
+    rejection, never an exception in the executor."""
     from builtin_interfaces.msg import Time
 
     from wmr_control.nodes.messages import light, read_message
@@ -177,6 +179,12 @@ def test_the_nodes_inputs_read_as_views_with_an_rclpy_stamp_and_garbage_is_rejec
     assert got == [] and rejected == [("odom", "not a nav_msgs/Odometry")] * 2
     callback(serialize_message(odom))
     assert len(got) == 1 and got[0].child_frame_id == "base_link"
+    assert isinstance(got[0].header.stamp, Time)
+    plain = light(Odometry, "odom", got.append, rejected.append, rclpy_stamp=False)
+    for _ in range(2):  # the second with the layout kept
+        plain(serialize_message(odom))
+        assert (got[-1].header.stamp.sec, got[-1].header.stamp.nanosec) == (12, 345)
+        assert not isinstance(got[-1].header.stamp, Time)
 
 
 def test_the_monitor_drops_bytes_that_are_no_message():
@@ -338,3 +346,79 @@ def test_the_writers_bytes_are_those_rmw_fastrtps_sends_for_the_rclpy_message(co
             assert received[k][0] == received[k][1] == data, type(msg).__name__
     finally:
         let_go(executor, node)
+
+
+# Reading the same layout again ------------------------------------------------------------
+
+def _reads_as_the_reader(reader, read, data) -> None:
+    try:
+        want = read(data)
+    except ValueError:
+        with pytest.raises(ValueError):
+            reader(data)
+        return
+    assert repr(reader(data)) == repr(want)
+
+
+@pytest.mark.parametrize("little", [True, False])
+def test_a_reader_keeps_the_layout_and_reads_what_the_readers_read(little):
+    """A topic's messages step after step (one layout, new numbers and covariances), then
+    others: other frames or names of the same size, garbage in the padding (rclpy's
+    serialize_message leaves it uninitialised), sequences of other lengths, bytes cut short
+    or of another encapsulation. Every view is the general reader's, and a message of the
+    kept layout is read with it (the layout stays)."""
+    from wmr_control.storage.cdr import Reader
+
+    def odometry(frame, child):
+        return _rosbags_bytes(_odometry(frame, child), "nav_msgs/msg/Odometry", little)
+
+    def joints(names, lengths, frame=""):
+        return _rosbags_bytes(_joint_state(frame, names, lengths), "sensor_msgs/msg/JointState",
+                              little)
+
+    def vector(frame):
+        msg = Vector3Stamped()
+        msg.header.frame_id = frame
+        msg.vector.x, msg.vector.y, msg.vector.z = _numbers(3)
+        return _rosbags_bytes(msg, "geometry_msgs/msg/Vector3Stamped", little)
+
+    wheels = ["left_wheel_joint", "right_wheel_joint"]
+    cases = {
+        "odometry": (read_odometry, [odometry("odom", "base_link") for _ in range(5)],
+                     [odometry("odon", "base_link"), odometry("odom", "base_lin"),
+                      odometry("", "base_link"),
+                      serialize_message(_odometry("odom", "base_link"))]),
+        "joint_state": (read_joint_state, [joints(wheels, (2, 2, 2)) for _ in range(5)],
+                        [joints(wheels[::-1], (2, 2, 2)), joints(wheels, (2, 0, 4)),
+                         joints(wheels, (0, 2, 2)), joints(wheels, (2, 2, 2), "x"),
+                         joints(["a", "b"], (2, 2, 2)),
+                         serialize_message(_joint_state("", wheels, (2, 2, 2)))]),
+        "vector3_stamped": (read_vector3_stamped, [vector("base_link") for _ in range(5)],
+                            [vector("base_lin"), vector("base_linx")]),
+    }
+    for kind, (read, same, others) in cases.items():
+        reader = Reader(kind)
+        _reads_as_the_reader(reader, read, same[0])
+        kept = reader._layout
+        for data in same[1:]:
+            _reads_as_the_reader(reader, read, data)
+            assert reader._layout is kept  # read with the kept layout
+        shuffled = [*others, same[0], *others[::-1], same[1], same[1][:-3], same[1][:30],
+                    b"\x00\x07" + same[1][2:], same[2]]
+        for data in shuffled:
+            _reads_as_the_reader(reader, read, data)
+        garbage = bytearray(same[3])  # padding bytes are not read: the layout holds
+        start = _header_end(same[3])
+        for k in range(start, min(start + 3, len(garbage))):
+            if garbage[k] == 0:
+                garbage[k] = 0xA5
+        kept = reader._layout
+        _reads_as_the_reader(reader, read, bytes(garbage))
+        assert reader._layout is kept
+
+
+def _header_end(data: bytes) -> int:
+    """Where the header's frame_id ends (its NUL; the padding after it)."""
+    order = "<" if data[1] == 1 else ">"
+    (n,) = struct.unpack_from(order + "I", data, 12)
+    return 16 + n

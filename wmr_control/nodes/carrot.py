@@ -203,7 +203,8 @@ class Carrot(Node):
         self.create_subscription(PathMsg, "plan", self._on_plan, DATA_QOS)
         self.robot: Pose | None = None  # the latest odom pose (for a goal)
         self.create_subscription(Odometry, "odom",
-                                 light(Odometry, "odom", self._on_odom, self.guard.reject),
+                                 light(Odometry, "odom", self._on_odom, self.guard.reject,
+                                       rclpy_stamp=False),
                                  DATA_QOS, raw=True)
         self.create_subscription(PoseStamped, "goal_pose", self._on_goal, DATA_QOS)
         self.map_odom: tuple[tuple[str, str], Transform2D] | None = None  # from /tf_static

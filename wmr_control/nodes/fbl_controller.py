@@ -129,11 +129,12 @@ class FblController(Node):
         self.cmd_pub = (self.create_publisher(TwistStamped, "cmd_vel", DATA_QOS)
                         if s.publish_cmd_vel else None)
         reject = self.guard.reject
-        self.create_subscription(Odometry, "odom", light(Odometry, "odom", self._on_odom, reject),
+        self.create_subscription(Odometry, "odom",
+                                 light(Odometry, "odom", self._on_odom, reject, rclpy_stamp=False),
                                  DATA_QOS, raw=True)
         self.create_subscription(Odometry, "carrot",
-                                 light(Odometry, "carrot", self._on_carrot, reject), DATA_QOS,
-                                 raw=True)
+                                 light(Odometry, "carrot", self._on_carrot, reject,
+                                       rclpy_stamp=False), DATA_QOS, raw=True)
         self.watchdog_timer = None
         if not s.lockstep:  # in lockstep time waits for us: nothing can go stale
             self.watchdog_timer = self.create_timer(0.5 * s.checks.input_timeout,

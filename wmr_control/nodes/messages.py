@@ -20,6 +20,7 @@ from wmr_control.model.plant import Pose, yaw_from_quaternion
 from wmr_control.paths.reference import CarrotPoint
 from wmr_control.storage.cdr import (
     OdometryWriter,
+    Reader,
     read_joint_state,
     read_odometry,
     read_vector3_stamped,
@@ -34,19 +35,31 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 
 # Messages ------------------------------------------------------------------------------------
 
-#: The types read straight from their bytes (``storage.cdr``): rclpy's full message costs
-#: ~70 us for an Odometry (two 36-double covariances, nine nested messages), the fields a node
-#: reads a few.
-LIGHT_READERS: dict[type, Callable[[bytes], Any]] = {
+#: The types read straight from their bytes (``storage.cdr``), by the kind of their reader:
+#: rclpy's full message costs ~70 us for an Odometry (two 36-double covariances, nine nested
+#: messages), the fields a node reads a few.
+LIGHT_KINDS: dict[type, str] = {Odometry: "odometry", JointState: "joint_state",
+                                Vector3Stamped: "vector3_stamped"}
+_READ_ONCE: dict[type, Callable[[bytes], Any]] = {
     Odometry: read_odometry, JointState: read_joint_state, Vector3Stamped: read_vector3_stamped}
 
 
-def read_message(data: bytes, msg_type: type, rclpy_stamp: bool = True) -> Any | None:
-    """The message in ``data``: for the :data:`LIGHT_READERS` types a view with the message's
+def light_reader(msg_type: type) -> Reader | None:
+    """A reader of ``msg_type``'s bytes (``cdr.Reader``: one per topic, it keeps the topic's
+    layout), or None for a type read by rclpy."""
+    kind = LIGHT_KINDS.get(msg_type)
+    return None if kind is None else Reader(kind)
+
+
+def read_message(data: bytes, msg_type: type, rclpy_stamp: bool = True,
+                 read: Callable[[bytes], Any] | None = None) -> Any | None:
+    """The message in ``data``: for the :data:`LIGHT_KINDS` types a view with the message's
     attribute names and (``rclpy_stamp``) its stamp an rclpy ``Time``, so that it can go into
-    an outgoing message as is; else (another type, another encapsulation) rclpy's message;
-    None for bytes that are not one."""
-    read = LIGHT_READERS.get(msg_type)
+    an outgoing rclpy message as is (else it has the ``sec`` and ``nanosec`` of one); else
+    (another type, another encapsulation) rclpy's message; None for bytes that are not one.
+    ``read``: the topic's :func:`light_reader` (else the type's reader reads it afresh)."""
+    if read is None:
+        read = _READ_ONCE.get(msg_type)
     if read is not None:
         try:
             view = read(data)
@@ -54,8 +67,7 @@ def read_message(data: bytes, msg_type: type, rclpy_stamp: bool = True) -> Any |
             view = None
         if view is not None:
             if rclpy_stamp:
-                stamp = view.header.stamp
-                view.header.stamp = Time(sec=stamp.sec, nanosec=stamp.nanosec)
+                view.header.stamp = as_time(view.header.stamp)
             return view
     try:
         return deserialize_message(data, msg_type)
@@ -64,20 +76,29 @@ def read_message(data: bytes, msg_type: type, rclpy_stamp: bool = True) -> Any |
 
 
 def light(msg_type: type, topic: str, callback: Callable[[Any], None],
-          reject: Callable[[str, str], None]) -> Callable[[bytes], None]:
+          reject: Callable[[str, str], None], rclpy_stamp: bool = True
+          ) -> Callable[[bytes], None]:
     """A raw subscription's callback (``create_subscription(..., raw=True)``) that hands
-    ``callback`` the message read by :func:`read_message`; bytes that are not a ``msg_type``
-    are rejected with a reason (``InputGuard.reject``), never an exception in the executor."""
+    ``callback`` the message read by :func:`read_message` (``rclpy_stamp`` as there); bytes
+    that are not a ``msg_type`` are rejected with a reason (``InputGuard.reject``), never an
+    exception in the executor."""
     name = f"{msg_type.__module__.split('.')[0]}/{msg_type.__name__}"
+    read = light_reader(msg_type)
 
     def on_bytes(data: bytes) -> None:
-        msg = read_message(data, msg_type)
+        msg = read_message(data, msg_type, rclpy_stamp, read)
         if msg is None:
             reject(topic, f"not a {name}")
             return
         callback(msg)
 
     return on_bytes
+
+def as_time(stamp: Any) -> Time:
+    """A stamp (a view's, with ``sec`` and ``nanosec``, or rclpy's) as an rclpy Time, for an
+    outgoing rclpy message."""
+    return Time(sec=stamp.sec, nanosec=stamp.nanosec)
+
 
 def to_ns(stamp: Time) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec

@@ -37,6 +37,7 @@ from wmr_control.nodes.lifecycle import is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
     WHEEL_JOINTS,
+    as_time,
     is_release,
     light,
     to_ns,
@@ -93,11 +94,11 @@ class PidController(Node):
         self._voltage_writer = JointStateWriter(WHEEL_JOINTS, (False, False, True))
         reject = self.guard.reject
         self.create_subscription(JointState, "wheel_speed_ref",
-                                 light(JointState, "wheel_speed_ref", self._on_reference, reject),
-                                 DATA_QOS, raw=True)
+                                 light(JointState, "wheel_speed_ref", self._on_reference, reject,
+                                       rclpy_stamp=False), DATA_QOS, raw=True)
         self.create_subscription(JointState, "joint_states",
-                                 light(JointState, "joint_states", self._on_joints, reject),
-                                 DATA_QOS, raw=True)
+                                 light(JointState, "joint_states", self._on_joints, reject,
+                                       rclpy_stamp=False), DATA_QOS, raw=True)
         self.watchdog_timer = None
         if not s.lockstep:  # in lockstep time waits for us: nothing can go stale
             self.watchdog_timer = self.create_timer(0.5 * s.checks.input_timeout,
@@ -182,7 +183,7 @@ class PidController(Node):
             self.pid.reset()
             # lockstep: the answer to its step; real time: stamped now (whatever its stamp says,
             # the 0 V is to be trusted)
-            stamp = (msg.header.stamp if self.params.settings.lockstep
+            stamp = (as_time(msg.header.stamp) if self.params.settings.lockstep
                      else self.get_clock().now().to_msg())
             self.voltage_pub.publish(wheel_msg(stamp, effort=(0.0, 0.0)))
             return
@@ -201,7 +202,7 @@ class PidController(Node):
             return
         self._computed_ns = stamp
         if self.measured_watch.stale(now):
-            self._stop(msg.header.stamp, "joint_states is stale")
+            self._stop(as_time(msg.header.stamp), "joint_states is stale")
             return
         self._send(msg.header.stamp.sec, msg.header.stamp.nanosec, reference, self.measured)
 

@@ -71,6 +71,7 @@ from wmr_control.nodes.messages import (
     LATCHED_QOS,
     WHEEL_JOINTS,
     light,
+    light_reader,
     read_message,
     set_yaw,
     stamp_of,
@@ -196,10 +197,12 @@ class SimPlant(Node):
         # read at the next tick, so a flood of messages costs next to nothing (a validated,
         # deserialized message each would starve the integration). Lockstep reads each one.
         self._latest_command: tuple[bytes, int] | None = None  # (serialized, arrival)
+        self._command_reader = light_reader(JointState)
         if self.lockstep:
             self.create_subscription(JointState, "motor_voltage",
                                      light(JointState, "motor_voltage", self._on_voltage,
-                                           self.guard.reject), DATA_QOS, raw=True)
+                                           self.guard.reject, rclpy_stamp=False), DATA_QOS,
+                                     raw=True)
         else:
             self.create_subscription(JointState, "motor_voltage", self._on_voltage_bytes,
                                      DATA_QOS, raw=True)
@@ -393,7 +396,7 @@ class SimPlant(Node):
             return
         data, arrival = self._latest_command
         self._latest_command = None
-        msg = read_message(data, JointState)
+        msg = read_message(data, JointState, rclpy_stamp=False, read=self._command_reader)
         if msg is None:  # bytes that are not a JointState (rmw checks the type, but still)
             self.guard.reject("motor_voltage", "not a sensor_msgs/JointState")
             return

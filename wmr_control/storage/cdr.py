@@ -15,8 +15,11 @@ message the usual way. Bytes too short for what they announce raise ``ValueError
 
 from __future__ import annotations
 
+import operator
 import struct
-from types import SimpleNamespace as View
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 #: Encapsulation identifier (first two bytes) -> struct byte order: CDR_BE, CDR_LE.
 _ORDER = {b"\x00\x00": ">", b"\x00\x01": "<"}
@@ -25,32 +28,119 @@ _HEADER = 4  # encapsulation header; alignment counts from its end
 #: length of its frame_id.
 _STRUCTS = {e: (struct.Struct(e + "I"), struct.Struct(e + "iII")) for e in _ORDER.values()}
 
+#: What a reader read of a message, when asked (``reads``): (offset, struct code, whether it
+#: is one of the message's numbers, the rest being what its layout depends on).
+Reads = list[tuple[int, str, bool]]
 
-def _align(pos: int, size: int) -> int:
-    return _HEADER + ((pos - _HEADER + size - 1) & -size)
+
+# The views: the message's attribute names, only the fields read ----------------------------
+
+@dataclass(slots=True)
+class Stamp:
+    sec: int
+    nanosec: int
 
 
-def _string(data: bytes, pos: int, u32: struct.Struct) -> tuple[str, int]:
+@dataclass(slots=True)
+class Header:
+    stamp: Any  # a Stamp (read_message may put an rclpy Time there)
+    frame_id: str
+
+
+@dataclass(slots=True)
+class Vector3:
+    x: float
+    y: float
+    z: float
+
+
+@dataclass(slots=True)
+class Quaternion:
+    x: float
+    y: float
+    z: float
+    w: float
+
+
+@dataclass(slots=True)
+class Pose:
+    position: Vector3
+    orientation: Quaternion
+
+
+@dataclass(slots=True)
+class Twist:
+    linear: Vector3
+    angular: Vector3
+
+
+@dataclass(slots=True)
+class PoseOf:
+    """geometry_msgs/PoseWithCovariance without its covariance."""
+
+    pose: Pose
+
+
+@dataclass(slots=True)
+class TwistOf:
+    """geometry_msgs/TwistWithCovariance without its covariance."""
+
+    twist: Twist
+
+
+@dataclass(slots=True)
+class OdometryView:
+    header: Header
+    child_frame_id: str
+    pose: PoseOf
+    twist: TwistOf
+
+
+@dataclass(slots=True)
+class JointStateView:
+    header: Header
+    name: list[str]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+@dataclass(slots=True)
+class Vector3StampedView:
+    header: Header
+    vector: Vector3
+
+
+# Reading -----------------------------------------------------------------------------------
+
+def _string(data: bytes, pos: int, u32: struct.Struct, reads: Reads | None = None
+            ) -> tuple[str, int]:
     """The string at ``pos`` (aligned first) and the position after it."""
     pos = _HEADER + ((pos - _HEADER + 3) & -4)
     (n,) = u32.unpack_from(data, pos)  # length with the terminating NUL
     end = pos + 4 + n
     if n == 0 or end > len(data):
         raise ValueError("CDR string runs past the end")
+    if reads is not None:
+        reads += [(pos, "I", False), (pos + 4, f"{n - 1}s", False)]
     return data[pos + 4:end - 1].decode("utf-8"), end
 
 
-def _doubles(data: bytes, pos: int, count: int, e: str) -> tuple[tuple[float, ...], int]:
+def _doubles(data: bytes, pos: int, count: int, e: str, reads: Reads | None = None
+             ) -> tuple[tuple[float, ...], int]:
     if count == 0:
         return (), pos
     pos = _HEADER + ((pos - _HEADER + 7) & -8)
     end = pos + 8 * count
     if end > len(data):
         raise ValueError("CDR doubles run past the end")
+    if reads is not None:
+        reads.append((pos, f"{count}d", True))
     return struct.unpack_from(f"{e}{count}d", data, pos), end
 
 
-def _header(data: bytes) -> tuple[View, int, str, struct.Struct] | None:
+def _header(data: bytes, reads: Reads | None = None
+            ) -> tuple[Header, int, str, struct.Struct] | None:
     """The header, the position after it, the byte order and its uint32; None for an
     encapsulation other than classic CDR."""
     e = _ORDER.get(bytes(data[:2]))
@@ -65,37 +155,41 @@ def _header(data: bytes) -> tuple[View, int, str, struct.Struct] | None:
     if n == 0 or end > len(data):
         raise ValueError("CDR string runs past the end")
     frame = data[_HEADER + 12:end - 1].decode("utf-8")
-    return View(stamp=View(sec=sec, nanosec=nanosec), frame_id=frame), end, e, u32
+    if reads is not None:
+        reads += [(0, "2s", False), (_HEADER, "iI", True), (_HEADER + 8, "I", False),
+                  (_HEADER + 12, f"{n - 1}s", False)]
+    return Header(Stamp(sec, nanosec), frame), end, e, u32
 
 
-def _xyz(values: tuple[float, ...]) -> View:
-    return View(x=values[0], y=values[1], z=values[2])
+def _xyz(values: tuple[float, ...]) -> Vector3:
+    return Vector3(values[0], values[1], values[2])
 
 
-def read_odometry(data: bytes) -> View | None:
-    """nav_msgs/Odometry: header, child_frame_id, pose.pose (position, orientation) and
-    twist.twist (linear, angular); the covariances are skipped."""
-    start = _header(data)
+def _odometry(data: bytes, reads: Reads | None = None) -> OdometryView | None:
+    start = _header(data, reads)
     if start is None:
         return None
     header, pos, e, u32 = start
     try:
-        child, pos = _string(data, pos, u32)
+        child, pos = _string(data, pos, u32, reads)
     except struct.error:
         raise ValueError("CDR Odometry cut short") from None
-    p, pos = _doubles(data, pos, 7, e)  # position x y z, orientation x y z w
-    v, pos = _doubles(data, pos + 8 * 36, 6, e)  # after the pose covariance: linear, angular
+    p, pos = _doubles(data, pos, 7, e, reads)  # position x y z, orientation x y z w
+    v, pos = _doubles(data, pos + 8 * 36, 6, e, reads)  # after the pose covariance
     if pos + 8 * 36 > len(data):  # the twist covariance
         raise ValueError("CDR doubles run past the end")
-    return View(header=header, child_frame_id=child,
-                pose=View(pose=View(position=_xyz(p[:3]),
-                                    orientation=View(x=p[3], y=p[4], z=p[5], w=p[6]))),
-                twist=View(twist=View(linear=_xyz(v[:3]), angular=_xyz(v[3:]))))
+    return OdometryView(header, child, PoseOf(Pose(_xyz(p[:3]), Quaternion(*p[3:]))),
+                        TwistOf(Twist(_xyz(v[:3]), _xyz(v[3:]))))
 
 
-def read_joint_state(data: bytes) -> View | None:
-    """sensor_msgs/JointState: header, name, position, velocity, effort."""
-    start = _header(data)
+def read_odometry(data: bytes) -> OdometryView | None:
+    """nav_msgs/Odometry: header, child_frame_id, pose.pose (position, orientation) and
+    twist.twist (linear, angular); the covariances are skipped."""
+    return _odometry(data)
+
+
+def _joint_state(data: bytes, reads: Reads | None = None) -> JointStateView | None:
+    start = _header(data, reads)
     if start is None:
         return None
     header, pos, e, u32 = start
@@ -104,31 +198,153 @@ def read_joint_state(data: bytes) -> View | None:
         (count,) = u32.unpack_from(data, pos)
         if 5 * count > len(data):
             raise ValueError("CDR name sequence runs past the end")
+        if reads is not None:
+            reads.append((pos, "I", False))
         pos += 4
         names = []
         for _ in range(count):
-            name, pos = _string(data, pos, u32)
+            name, pos = _string(data, pos, u32, reads)
             names.append(name)
         fields = []
         for _ in range(3):  # position, velocity, effort
             pos = _HEADER + ((pos - _HEADER + 3) & -4)
             (count,) = u32.unpack_from(data, pos)
-            values, pos = _doubles(data, pos + 4, count, e)
+            if reads is not None:
+                reads.append((pos, "I", False))
+            values, pos = _doubles(data, pos + 4, count, e, reads)
             fields.append(values)
     except struct.error:
         raise ValueError("CDR JointState cut short") from None
-    return View(header=header, name=names, position=fields[0], velocity=fields[1],
-                effort=fields[2])
+    return JointStateView(header, names, fields[0], fields[1], fields[2])
 
 
-def read_vector3_stamped(data: bytes) -> View | None:
-    """geometry_msgs/Vector3Stamped: header, vector."""
-    start = _header(data)
+def read_joint_state(data: bytes) -> JointStateView | None:
+    """sensor_msgs/JointState: header, name, position, velocity, effort."""
+    return _joint_state(data)
+
+
+def _vector3_stamped(data: bytes, reads: Reads | None = None) -> Vector3StampedView | None:
+    start = _header(data, reads)
     if start is None:
         return None
     header, pos, e, _ = start
-    vector, _ = _doubles(data, pos, 3, e)
-    return View(header=header, vector=_xyz(vector))
+    vector, _ = _doubles(data, pos, 3, e, reads)
+    return Vector3StampedView(header, _xyz(vector))
+
+
+def read_vector3_stamped(data: bytes) -> Vector3StampedView | None:
+    """geometry_msgs/Vector3Stamped: header, vector."""
+    return _vector3_stamped(data)
+
+
+# Reading the same layout again -------------------------------------------------------------
+#
+# Step after step a topic carries messages of one layout: the same frames, joint names and
+# sequence lengths, only the stamps and the numbers changing. A Reader keeps the layout of the
+# last message it read field by field, as the readers above read it (where its numbers are,
+# and the bytes those readers looked at to find them: lengths, strings, the encapsulation),
+# and reads a message of the same size whose looked-at bytes are the same with one struct
+# unpack. Such a message is read at the same places as the kept one, so the view is the one
+# the readers above give, bit for bit; any other message is read by them, and its layout kept.
+
+def _odometry_view(strings: tuple, counts: tuple) -> Callable[[tuple], OdometryView]:
+    frame, child = strings
+
+    def build(n: tuple) -> OdometryView:
+        return OdometryView(Header(Stamp(n[0], n[1]), frame), child,
+                            PoseOf(Pose(Vector3(n[2], n[3], n[4]),
+                                        Quaternion(n[5], n[6], n[7], n[8]))),
+                            TwistOf(Twist(Vector3(n[9], n[10], n[11]),
+                                          Vector3(n[12], n[13], n[14]))))
+    return build
+
+
+def _joint_state_view(strings: tuple, counts: tuple) -> Callable[[tuple], JointStateView]:
+    frame, names = strings
+    a, b, c = counts
+    ab, abc = 2 + a + b, 2 + a + b + c
+
+    def build(n: tuple) -> JointStateView:
+        return JointStateView(Header(Stamp(n[0], n[1]), frame), list(names), n[2:2 + a],
+                              n[2 + a:ab], n[ab:abc])
+    return build
+
+
+def _vector3_stamped_view(strings: tuple, counts: tuple) -> Callable[[tuple], Vector3StampedView]:
+    (frame,) = strings
+
+    def build(n: tuple) -> Vector3StampedView:
+        return Vector3StampedView(Header(Stamp(n[0], n[1]), frame), Vector3(n[2], n[3], n[4]))
+    return build
+
+
+#: Per reader: what of its view the layout fixes (its strings, its sequences' lengths), and
+#: the view of a message of that layout from its numbers.
+_KINDS: dict[Callable, tuple[Callable[[Any], tuple[tuple, tuple]], Callable]] = {
+    _odometry: (lambda v: ((v.header.frame_id, v.child_frame_id), ()), _odometry_view),
+    _joint_state: (lambda v: ((v.header.frame_id, tuple(v.name)),
+                              (len(v.position), len(v.velocity), len(v.effort))),
+                   _joint_state_view),
+    _vector3_stamped: (lambda v: ((v.header.frame_id,), ()), _vector3_stamped_view),
+}
+
+
+@dataclass(frozen=True)
+class _Kept:
+    size: int  # bytes
+    struct: struct.Struct  # the whole message: what was read, the rest skipped ("x")
+    looked_at: Callable[[tuple], tuple]  # the unpacked bytes the layout depends on
+    expected: tuple  # ... as they are in this layout
+    numbers: Callable[[tuple], tuple]  # the unpacked numbers, in the order read
+    view: Callable[[tuple], Any]  # the view from the numbers
+
+
+def _layout(data: bytes, reads: Reads, view: Callable[[tuple], Any]) -> _Kept:
+    e = _ORDER[bytes(data[:2])]
+    fmt, pos, k = [e], 0, 0
+    looked, numbers = [], []
+    for offset, code, numeric in sorted(reads):
+        if offset < pos:
+            raise AssertionError(f"overlapping reads at {offset}")  # a reader's bug
+        if offset > pos:
+            fmt.append(f"{offset - pos}x")
+        fmt.append(code)
+        size = struct.calcsize(e + code)
+        items = len(struct.unpack(e + code, bytes(size)))
+        (numbers if numeric else looked).extend(range(k, k + items))
+        k += items
+        pos = offset + size
+    fmt.append(f"{len(data) - pos}x")
+    whole = struct.Struct("".join(fmt))
+    assert len(looked) > 1 and len(numbers) > 1  # itemgetter gives tuples
+    looked_at, pick = operator.itemgetter(*looked), operator.itemgetter(*numbers)
+    return _Kept(len(data), whole, looked_at, looked_at(whole.unpack_from(data)), pick, view)
+
+
+class Reader:
+    """:func:`read_odometry`, :func:`read_joint_state` or :func:`read_vector3_stamped`
+    (``kind``: ``"odometry"``, ``"joint_state"``, ``"vector3_stamped"``), the layout of the
+    last message read kept (one Reader per topic: a topic keeps its layout)."""
+
+    def __init__(self, kind: str) -> None:
+        self._read = {"odometry": _odometry, "joint_state": _joint_state,
+                      "vector3_stamped": _vector3_stamped}[kind]
+        self._fixed, self._view = _KINDS[self._read]
+        self._layout: _Kept | None = None
+
+    def __call__(self, data: bytes) -> Any | None:
+        """The view of ``data``, as the reader gives it (None for another encapsulation,
+        ValueError for bytes cut short)."""
+        layout = self._layout
+        if layout is not None and len(data) == layout.size:
+            values = layout.struct.unpack_from(data)
+            if layout.looked_at(values) == layout.expected:
+                return layout.view(layout.numbers(values))
+        reads: Reads = []
+        view = self._read(data, reads)
+        if view is not None:
+            self._layout = _layout(data, reads, self._view(*self._fixed(view)))
+        return view
 
 
 # Writing -------------------------------------------------------------------------------------
