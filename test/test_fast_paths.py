@@ -87,3 +87,64 @@ def test_node_time_ns_is_the_clock_now(context):
     finally:
         wall.destroy_node()
         simulated.destroy_node()
+
+
+def test_the_monitor_samples_what_the_series_builder_samples(context):
+    """bringup's monitor reads each signal with the topic's layout kept and samples it
+    itself (harness.monitor_sample): the same samples, bit for bit, as
+    SeriesBuilder.add_message makes of the message, for the graph's messages and for odd ones
+    (the wheels in the other order, missing, repeated or among others, values not finite or
+    too many, flags not whole)."""
+    from geometry_msgs.msg import Vector3Stamped
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from wmr_control.analysis.series import SeriesBuilder
+    from wmr_control.nodes.harness import Monitor
+    from wmr_control.nodes.messages import read_message, stamp_of, wheel_msg
+
+    rng = np.random.default_rng(11)
+    robot = RobotParams()
+    to_amps = 1.0 / (robot.motor.gear_ratio * robot.motor.torque_constant)
+    monitor = Monitor(robot, context=context)
+    reference = SeriesBuilder()
+    try:
+        def numbers(n):
+            return [float(v) for v in rng.choice([*rng.normal(0, 10, 8), *NUMBERS[:8]], n)]
+
+        messages: list[tuple[str, type, object]] = []
+        for k in range(400):
+            stamp = stamp_of(int(rng.integers(0, 10**12)))
+            odom = Odometry()
+            odom.header.stamp, odom.header.frame_id = stamp, "odom"
+            p, q, v = odom.pose.pose.position, odom.pose.pose.orientation, odom.twist.twist
+            p.x, p.y, q.z, q.w, v.linear.x, v.linear.y = numbers(6)
+            messages += [("odom", Odometry, odom), ("carrot", Odometry, odom)]
+            error = Vector3Stamped()
+            error.header.stamp = stamp
+            error.vector.x, error.vector.y = numbers(2)
+            error.vector.z = float(rng.choice([0.0, 1.0, 2.0, 3.0, 2.6, -1.0, 0.49]))
+            messages.append(("tracking_error", Vector3Stamped, error))
+            names = [[LEFT_JOINT, RIGHT_JOINT], [RIGHT_JOINT, LEFT_JOINT], [LEFT_JOINT],
+                     [LEFT_JOINT, LEFT_JOINT], [RIGHT_JOINT, "caster", LEFT_JOINT]][
+                0 if k % 3 else int(rng.integers(0, 5))]
+            n = len(names) if k % 7 else int(rng.integers(0, 4))
+            for topic in ("wheel_speed_ref", "motor_voltage", "joint_states"):
+                msg = wheel_msg(stamp)
+                msg.name = names
+                msg.position, msg.velocity, msg.effort = numbers(n), numbers(n), numbers(
+                    len(names))
+                messages.append((topic, JointState, msg))
+        recorders = {}
+        for topic, msg_type, msg in messages:
+            data = serialize_message(msg)
+            if topic not in recorders:
+                recorders[topic] = monitor._recorder_for(topic, msg_type, to_amps)
+            recorders[topic](data)
+            reference.add_message(topic, read_message(data, msg_type, rclpy_stamp=False),
+                                  to_amps)
+        assert repr(monitor.builder._samples) == repr(reference._samples)
+        assert sum(monitor.builder.count(p) for p in ("pose", "refs", "wheels")) > 800
+    finally:
+        monitor.destroy_node()

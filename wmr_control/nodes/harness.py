@@ -37,13 +37,15 @@ from wmr_control.base.stop import StopRequest
 from wmr_control.control.pid import check_lockstep_period
 from wmr_control.graph.launch_plan import clock_topic, feedback_remappings
 from wmr_control.graph.routing import BASE_ROUTES, GRAPH_ROUTES, Route, known_patterns, route_keys
+from wmr_control.graph.validation import wheel_values
+from wmr_control.model.plant import yaw_from_quaternion
 from wmr_control.model.robot import RobotParams
 from wmr_control.nodes.carrot import Carrot, ManagedCarrot
 from wmr_control.nodes.diff_drive import DiffDrive, ManagedDiffDrive
 from wmr_control.nodes.fbl_controller import FblController, ManagedFblController
 from wmr_control.nodes.foxglove_bridge import FoxgloveBridge
 from wmr_control.nodes.markers import Markers
-from wmr_control.nodes.messages import DATA_QOS, pose_of, read_message, to_ns
+from wmr_control.nodes.messages import DATA_QOS, light_reader, pose_of, read_message, to_ns
 from wmr_control.nodes.pid_controller import ManagedPidController, PidController
 from wmr_control.nodes.record import Recorder
 from wmr_control.nodes.sim_plant import ManagedSimPlant, SimPlant
@@ -130,7 +132,9 @@ class Monitor(Node):
     """Subscribes to the graph's signals and keeps them for the run's time series.
 
     It takes the serialized messages and reads the few fields the series needs from them
-    (``cdr``): a full rclpy message per sample was most of the monitor's cost."""
+    (``cdr``, the layout of each topic kept): a full rclpy message per sample was most of the
+    monitor's cost. Each message is the sample ``SeriesBuilder.add_message`` makes of it
+    (:func:`monitor_sample`)."""
 
     def __init__(self, robot: RobotParams, **kwargs) -> None:
         super().__init__("wmr_monitor", **kwargs)
@@ -147,13 +151,64 @@ class Monitor(Node):
 
     def _recorder_for(self, topic: str, msg_type: type, to_amps: float
                       ) -> Callable[[bytes], None]:
+        read = light_reader(msg_type)
+        sample = monitor_sample(topic, to_amps)
+        add = self.builder.add
+
         def record(data: bytes) -> None:
             if self.recording:
-                msg = read_message(data, msg_type, rclpy_stamp=False)
-                if msg is not None:  # bytes that are no such message are no sample
-                    self.builder.add_message(topic, msg, to_amps)
+                msg = read_message(data, msg_type, rclpy_stamp=False, read=read)
+                if msg is None:  # bytes that are no such message are no sample
+                    return
+                part = sample(msg)
+                if part is not None:
+                    stamp = msg.header.stamp
+                    add(part[0], stamp.sec + stamp.nanosec * 1e-9, part[1])
 
         return record
+
+
+def monitor_sample(topic: str, to_amps: float
+                   ) -> Callable[[Any], tuple[str, tuple[float, ...]] | None]:
+    """What ``SeriesBuilder.add_message`` samples of a message on ``topic`` (one of
+    ``SIGNAL_TOPICS``): its part of the series and the values, or None (no sample: the wheels
+    not both there, a value not finite); the same values (``analysis.series``' rules; tested
+    equal), the wheels' checked on their usual case first (``validation.wheel_values``)."""
+    if topic == "odom":
+        def pose(msg: Any) -> tuple[str, tuple[float, ...]]:
+            p, q = msg.pose.pose.position, msg.pose.pose.orientation
+            return "pose", (p.x, p.y, yaw_from_quaternion(q.x, q.y, q.z, q.w))
+        return pose
+    if topic == "carrot":
+        def carrot(msg: Any) -> tuple[str, tuple[float, ...]]:
+            p, v = msg.pose.pose.position, msg.twist.twist.linear
+            return "carrot", (p.x, p.y, v.x, v.y)
+        return carrot
+    if topic == "tracking_error":
+        def errors(msg: Any) -> tuple[str, tuple[float, ...]]:
+            flags = int(round(msg.vector.z))
+            return "errors", (msg.vector.x, msg.vector.y, float(flags & 1),
+                              float(flags >> 1 & 1))
+        return errors
+    if topic in ("wheel_speed_ref", "motor_voltage"):
+        part, field = (("refs", "velocity") if topic == "wheel_speed_ref"
+                       else ("voltage", "effort"))
+
+        def wheels(msg: Any) -> tuple[str, tuple[float, ...]] | None:
+            values, problem = wheel_values(msg.name, getattr(msg, field), field)
+            return None if problem is not None else (part, values)
+        return wheels
+    if topic == "joint_states":
+        def joints(msg: Any) -> tuple[str, tuple[float, ...]] | None:
+            speeds, problem = wheel_values(msg.name, msg.velocity, "velocity")
+            if problem is not None:
+                return None
+            torque, problem = wheel_values(msg.name, msg.effort, "effort")
+            if problem is not None:
+                return None
+            return "wheels", (*speeds, torque[0] * to_amps, torque[1] * to_amps)
+        return joints
+    raise ValueError(f"{topic!r} is not one of the series' topics")
 
 
 @dataclass(frozen=True)
