@@ -20,6 +20,7 @@ from wmr_control.storage.cdr import (
     TFMessageWriter,
     Vector3StampedWriter,
     clock_bytes,
+    read_clock,
     read_joint_state,
     read_odometry,
     read_vector3_stamped,
@@ -399,10 +400,10 @@ def test_a_reader_keeps_the_layout_and_reads_what_the_readers_read(little):
     for kind, (read, same, others) in cases.items():
         reader = Reader(kind)
         _reads_as_the_reader(reader, read, same[0])
-        kept = reader._layout
+        kept = reader.layout
         for data in same[1:]:
             _reads_as_the_reader(reader, read, data)
-            assert reader._layout is kept  # read with the kept layout
+            assert reader.layout is kept  # read with the kept layout
         shuffled = [*others, same[0], *others[::-1], same[1], same[1][:-3], same[1][:30],
                     b"\x00\x07" + same[1][2:], same[2]]
         for data in shuffled:
@@ -412,9 +413,9 @@ def test_a_reader_keeps_the_layout_and_reads_what_the_readers_read(little):
         for k in range(start, min(start + 3, len(garbage))):
             if garbage[k] == 0:
                 garbage[k] = 0xA5
-        kept = reader._layout
+        kept = reader.layout
         _reads_as_the_reader(reader, read, bytes(garbage))
-        assert reader._layout is kept
+        assert reader.layout is kept
 
 
 def _header_end(data: bytes) -> int:
@@ -422,3 +423,22 @@ def _header_end(data: bytes) -> int:
     order = "<" if data[1] == 1 else ">"
     (n,) = struct.unpack_from(order + "I", data, 12)
     return 16 + n
+
+
+@pytest.mark.parametrize("little", [True, False])
+def test_clock_is_read_bit_for_bit(little):
+    """The lockstep carrot takes /clock serialized too."""
+    from wmr_control.storage.cdr import Reader
+
+    reader = Reader("clock")
+    for sec, nanosec in ((0, 0), (12, 5_000_000), (-2**31, 999_999_999), (2**31 - 1, 1)):
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = sec, nanosec
+        for data in (_rosbags_bytes(clock, "rosgraph_msgs/msg/Clock", little),
+                     serialize_message(clock)):
+            for view in (read_clock(data), reader(data)):
+                assert (view.clock.sec, view.clock.nanosec) == (sec, nanosec)
+            assert reader.numbers(data) == (sec, nanosec)
+    assert read_clock(b"\x00\x07" + bytes(10)) is None
+    with pytest.raises(ValueError):
+        read_clock(b"\x00\x01\x00\x00\x01")

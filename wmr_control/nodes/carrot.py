@@ -216,8 +216,10 @@ class Carrot(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.resets = 0  # ~/reset calls served
         self.timer = None
-        if s.lockstep:
-            self.create_subscription(Clock, "/clock", self._on_clock, DATA_QOS)
+        if s.lockstep:  # serialized, as the other inputs: the stamp read from the bytes
+            self.create_subscription(Clock, "/clock",
+                                     light(Clock, "/clock", self._on_clock, self.guard.reject,
+                                           rclpy_stamp=False), DATA_QOS, raw=True)
         else:
             self._start_timer()
         self.health = Diagnostics(self, "path", self._health, s.timing.rate,

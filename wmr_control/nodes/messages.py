@@ -13,14 +13,17 @@ from geometry_msgs.msg import Quaternion, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT, WheelPair
 from wmr_control.model.plant import Pose, yaw_from_quaternion
 from wmr_control.paths.reference import CarrotPoint
 from wmr_control.storage.cdr import (
+    ClockView,
     OdometryWriter,
     Reader,
+    read_clock,
     read_joint_state,
     read_odometry,
     read_vector3_stamped,
@@ -39,9 +42,10 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 #: rclpy's full message costs ~70 us for an Odometry (two 36-double covariances, nine nested
 #: messages), the fields a node reads a few.
 LIGHT_KINDS: dict[type, str] = {Odometry: "odometry", JointState: "joint_state",
-                                Vector3Stamped: "vector3_stamped"}
+                                Vector3Stamped: "vector3_stamped", Clock: "clock"}
 _READ_ONCE: dict[type, Callable[[bytes], Any]] = {
-    Odometry: read_odometry, JointState: read_joint_state, Vector3Stamped: read_vector3_stamped}
+    Odometry: read_odometry, JointState: read_joint_state, Vector3Stamped: read_vector3_stamped,
+    Clock: read_clock}
 
 
 def light_reader(msg_type: type) -> Reader | None:
@@ -66,7 +70,9 @@ def read_message(data: bytes, msg_type: type, rclpy_stamp: bool = True,
         except ValueError:  # cut short: rclpy's own reader says what it makes of it
             view = None
         if view is not None:
-            if rclpy_stamp:
+            if rclpy_stamp and isinstance(view, ClockView):
+                view.clock = as_time(view.clock)
+            elif rclpy_stamp:
                 view.header.stamp = as_time(view.header.stamp)
             return view
     try:

@@ -27,6 +27,7 @@ _HEADER = 4  # encapsulation header; alignment counts from its end
 #: Per byte order: a uint32, and the header's stamp (int32 sec, uint32 nanosec) with the
 #: length of its frame_id.
 _STRUCTS = {e: (struct.Struct(e + "I"), struct.Struct(e + "iII")) for e in _ORDER.values()}
+_STAMPS = {e: struct.Struct(e + "iI") for e in _ORDER.values()}
 
 #: What a reader read of a message, when asked (``reads``): (offset, struct code, whether it
 #: is one of the message's numbers, the rest being what its layout depends on).
@@ -109,6 +110,11 @@ class JointStateView:
 class Vector3StampedView:
     header: Header
     vector: Vector3
+
+
+@dataclass(slots=True)
+class ClockView:
+    clock: Stamp
 
 
 # Reading -----------------------------------------------------------------------------------
@@ -237,6 +243,24 @@ def read_vector3_stamped(data: bytes) -> Vector3StampedView | None:
     return _vector3_stamped(data)
 
 
+def _clock(data: bytes, reads: Reads | None = None) -> ClockView | None:
+    e = _ORDER.get(bytes(data[:2]))
+    if e is None:
+        return None
+    try:
+        sec, nanosec = _STAMPS[e].unpack_from(data, _HEADER)
+    except struct.error:
+        raise ValueError("CDR Clock cut short") from None
+    if reads is not None:
+        reads += [(0, "2s", False), (_HEADER, "iI", True)]
+    return ClockView(Stamp(sec, nanosec))
+
+
+def read_clock(data: bytes) -> ClockView | None:
+    """rosgraph_msgs/Clock: clock."""
+    return _clock(data)
+
+
 # Reading the same layout again -------------------------------------------------------------
 #
 # Step after step a topic carries messages of one layout: the same frames, joint names and
@@ -278,6 +302,12 @@ def _vector3_stamped_view(strings: tuple, counts: tuple) -> Callable[[tuple], Ve
     return build
 
 
+def _clock_view(strings: tuple, counts: tuple) -> Callable[[tuple], ClockView]:
+    def build(n: tuple) -> ClockView:
+        return ClockView(Stamp(n[0], n[1]))
+    return build
+
+
 #: Per reader: what of its view the layout fixes (its strings, its sequences' lengths), and
 #: the view of a message of that layout from its numbers.
 _KINDS: dict[Callable, tuple[Callable[[Any], tuple[tuple, tuple]], Callable]] = {
@@ -286,11 +316,17 @@ _KINDS: dict[Callable, tuple[Callable[[Any], tuple[tuple, tuple]], Callable]] = 
                               (len(v.position), len(v.velocity), len(v.effort))),
                    _joint_state_view),
     _vector3_stamped: (lambda v: ((v.header.frame_id,), ()), _vector3_stamped_view),
+    _clock: (lambda v: ((), ()), _clock_view),
 }
+_READERS = {"odometry": _odometry, "joint_state": _joint_state,
+            "vector3_stamped": _vector3_stamped, "clock": _clock}
 
 
 @dataclass(frozen=True)
-class _Kept:
+class Layout:
+    """The layout a Reader keeps (the last message it read in full)."""
+
+    fixed: tuple[tuple, tuple]  # what it fixes of the view: its strings, sequence lengths
     size: int  # bytes
     struct: struct.Struct  # the whole message: what was read, the rest skipped ("x")
     looked_at: Callable[[tuple], tuple]  # the unpacked bytes the layout depends on
@@ -299,7 +335,8 @@ class _Kept:
     view: Callable[[tuple], Any]  # the view from the numbers
 
 
-def _layout(data: bytes, reads: Reads, view: Callable[[tuple], Any]) -> _Kept:
+def _layout(data: bytes, reads: Reads, fixed: tuple[tuple, tuple],
+            view: Callable[[tuple], Any]) -> Layout:
     e = _ORDER[bytes(data[:2])]
     fmt, pos, k = [e], 0, 0
     looked, numbers = [], []
@@ -316,34 +353,47 @@ def _layout(data: bytes, reads: Reads, view: Callable[[tuple], Any]) -> _Kept:
         pos = offset + size
     fmt.append(f"{len(data) - pos}x")
     whole = struct.Struct("".join(fmt))
-    assert len(looked) > 1 and len(numbers) > 1  # itemgetter gives tuples
+    # a message has numbers and bytes its layout depends on (one of each at least: then
+    # itemgetter gives a tuple of two or more, or the one item: the same for the comparison)
+    assert looked and len(numbers) >= 2
     looked_at, pick = operator.itemgetter(*looked), operator.itemgetter(*numbers)
-    return _Kept(len(data), whole, looked_at, looked_at(whole.unpack_from(data)), pick, view)
+    return Layout(fixed, len(data), whole, looked_at, looked_at(whole.unpack_from(data)), pick,
+                  view)
 
 
 class Reader:
-    """:func:`read_odometry`, :func:`read_joint_state` or :func:`read_vector3_stamped`
-    (``kind``: ``"odometry"``, ``"joint_state"``, ``"vector3_stamped"``), the layout of the
-    last message read kept (one Reader per topic: a topic keeps its layout)."""
+    """:func:`read_odometry`, :func:`read_joint_state`, :func:`read_vector3_stamped` or
+    :func:`read_clock` (``kind``: ``"odometry"``, ``"joint_state"``, ``"vector3_stamped"``,
+    ``"clock"``), the layout of the last message read kept (one Reader per topic: a topic
+    keeps its layout)."""
 
     def __init__(self, kind: str) -> None:
-        self._read = {"odometry": _odometry, "joint_state": _joint_state,
-                      "vector3_stamped": _vector3_stamped}[kind]
+        self._read = _READERS[kind]
         self._fixed, self._view = _KINDS[self._read]
-        self._layout: _Kept | None = None
+        self.layout: Layout | None = None  # the kept one
+
+    def numbers(self, data: bytes) -> tuple | None:
+        """The numbers of a message of the kept layout as the view has them, in the order read
+        (``sec``, ``nanosec``, then the doubles: pose, twist; position, velocity, effort;
+        vector); None for any other message (read it with the Reader itself)."""
+        layout = self.layout
+        if layout is not None and len(data) == layout.size:
+            values = layout.struct.unpack_from(data)
+            if layout.looked_at(values) == layout.expected:
+                return layout.numbers(values)
+        return None
 
     def __call__(self, data: bytes) -> Any | None:
         """The view of ``data``, as the reader gives it (None for another encapsulation,
         ValueError for bytes cut short)."""
-        layout = self._layout
-        if layout is not None and len(data) == layout.size:
-            values = layout.struct.unpack_from(data)
-            if layout.looked_at(values) == layout.expected:
-                return layout.view(layout.numbers(values))
+        numbers = self.numbers(data)
+        if numbers is not None:
+            return self.layout.view(numbers)
         reads: Reads = []
         view = self._read(data, reads)
         if view is not None:
-            self._layout = _layout(data, reads, self._view(*self._fixed(view)))
+            fixed = self._fixed(view)
+            self.layout = _layout(data, reads, fixed, self._view(*fixed))
         return view
 
 
