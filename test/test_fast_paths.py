@@ -91,7 +91,8 @@ def test_node_time_ns_is_the_clock_now(context):
 
 def test_the_monitor_samples_what_the_series_builder_samples(context):
     """bringup's monitor reads each signal with the topic's layout kept and samples it
-    itself (harness.monitor_sample): the same samples, bit for bit, as
+    itself (harness.numbers_sample on the numbers of a message of the kept layout,
+    harness.monitor_sample on the view of any other): the same samples, bit for bit, as
     SeriesBuilder.add_message makes of the message, for the graph's messages and for odd ones
     (the wheels in the other order, missing, repeated or among others, values not finite or
     too many, flags not whole)."""

@@ -34,6 +34,7 @@ from sensor_msgs.msg import JointState
 from wmr_control.analysis.series import SIGNAL_TOPICS, SeriesBuilder
 from wmr_control.base.spec import ParameterError
 from wmr_control.base.stop import StopRequest
+from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT
 from wmr_control.control.pid import check_lockstep_period
 from wmr_control.graph.launch_plan import clock_topic, feedback_remappings
 from wmr_control.graph.routing import BASE_ROUTES, GRAPH_ROUTES, Route, known_patterns, route_keys
@@ -154,16 +155,27 @@ class Monitor(Node):
         read = light_reader(msg_type)
         sample = monitor_sample(topic, to_amps)
         add = self.builder.add
+        kept: list[Any] = [None, None]  # the reader's layout, its numbers' sampler (or None)
 
         def record(data: bytes) -> None:
-            if self.recording:
-                msg = read_message(data, msg_type, rclpy_stamp=False, read=read)
-                if msg is None:  # bytes that are no such message are no sample
+            if not self.recording:
+                return
+            numbers = read.numbers(data)  # a message of the topic's kept layout: no view
+            if numbers is not None:
+                if kept[0] is not read.layout:
+                    kept[:] = read.layout, numbers_sample(topic, to_amps, read.layout.fixed)
+                if kept[1] is not None:
+                    part = kept[1](numbers)
+                    if part is not None:
+                        add(part[0], numbers[0] + numbers[1] * 1e-9, part[1])
                     return
-                part = sample(msg)
-                if part is not None:
-                    stamp = msg.header.stamp
-                    add(part[0], stamp.sec + stamp.nanosec * 1e-9, part[1])
+            msg = read_message(data, msg_type, rclpy_stamp=False, read=read)
+            if msg is None:  # bytes that are no such message are no sample
+                return
+            part = sample(msg)
+            if part is not None:
+                stamp = msg.header.stamp
+                add(part[0], stamp.sec + stamp.nanosec * 1e-9, part[1])
 
         return record
 
@@ -209,6 +221,54 @@ def monitor_sample(topic: str, to_amps: float
             return "wheels", (*speeds, torque[0] * to_amps, torque[1] * to_amps)
         return joints
     raise ValueError(f"{topic!r} is not one of the series' topics")
+
+
+def numbers_sample(topic: str, to_amps: float, fixed: tuple[tuple, tuple]
+                   ) -> Callable[[tuple], tuple[str, tuple[float, ...]] | None] | None:
+    """:func:`monitor_sample` on the numbers of a message (``cdr.Reader.numbers``) whose
+    layout fixes ``fixed`` (its strings and sequence lengths): the same sample, for the
+    layouts the graph publishes; None for any other layout (its views are sampled)."""
+    if topic == "odom":  # (sec, nanosec, position x y z, orientation x y z w, twist ...)
+        return lambda n: ("pose", (n[2], n[3], yaw_from_quaternion(n[5], n[6], n[7], n[8])))
+    if topic == "carrot":
+        return lambda n: ("carrot", (n[2], n[3], n[9], n[10]))
+    if topic == "tracking_error":  # (sec, nanosec, x, y, z)
+        def errors(n: tuple) -> tuple[str, tuple[float, ...]]:
+            flags = int(round(n[4]))
+            return "errors", (n[2], n[3], float(flags & 1), float(flags >> 1 & 1))
+        return errors
+    (_, names), counts = fixed  # (sec, nanosec, *position, *velocity, *effort)
+    if names not in ((LEFT_JOINT, RIGHT_JOINT), (RIGHT_JOINT, LEFT_JOINT)):
+        return None
+    left_first = names[0] == LEFT_JOINT
+    starts = (2, 2 + counts[0], 2 + counts[0] + counts[1])  # position, velocity, effort
+    isfinite = math.isfinite
+
+    def pair(n: tuple, field: int) -> tuple[float, float] | None:
+        """(right, left) of a field, as wheel_pair gives them; None where it finds a
+        problem (with two names and two values: one not finite)."""
+        i = starts[field]
+        first, second = n[i], n[i + 1]
+        right, left = (second, first) if left_first else (first, second)
+        return (right, left) if isfinite(right) and isfinite(left) else None
+
+    if topic in ("wheel_speed_ref", "motor_voltage"):
+        part, field = ("refs", 1) if topic == "wheel_speed_ref" else ("voltage", 2)
+        if counts[field] != 2:
+            return None
+
+        def wheels(n: tuple) -> tuple[str, tuple[float, ...]] | None:
+            values = pair(n, field)
+            return None if values is None else (part, values)
+        return wheels
+    if topic == "joint_states" and counts[1] == counts[2] == 2:
+        def joints(n: tuple) -> tuple[str, tuple[float, ...]] | None:
+            speeds, torque = pair(n, 1), pair(n, 2)
+            if speeds is None or torque is None:
+                return None
+            return "wheels", (*speeds, torque[0] * to_amps, torque[1] * to_amps)
+        return joints
+    return None
 
 
 @dataclass(frozen=True)
