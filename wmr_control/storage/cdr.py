@@ -322,13 +322,13 @@ _READERS = {"odometry": _odometry, "joint_state": _joint_state,
             "vector3_stamped": _vector3_stamped, "clock": _clock}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Layout:
     """The layout a Reader keeps (the last message it read in full)."""
 
     fixed: tuple[tuple, tuple]  # what it fixes of the view: its strings, sequence lengths
     size: int  # bytes
-    struct: struct.Struct  # the whole message: what was read, the rest skipped ("x")
+    unpack: Callable[[bytes], tuple]  # the whole message: what was read, the rest skipped
     looked_at: Callable[[tuple], tuple]  # the unpacked bytes the layout depends on
     expected: tuple  # ... as they are in this layout
     numbers: Callable[[tuple], tuple]  # the unpacked numbers, in the order read
@@ -357,8 +357,8 @@ def _layout(data: bytes, reads: Reads, fixed: tuple[tuple, tuple],
     # itemgetter gives a tuple of two or more, or the one item: the same for the comparison)
     assert looked and len(numbers) >= 2
     looked_at, pick = operator.itemgetter(*looked), operator.itemgetter(*numbers)
-    return Layout(fixed, len(data), whole, looked_at, looked_at(whole.unpack_from(data)), pick,
-                  view)
+    return Layout(fixed, len(data), whole.unpack_from, looked_at,
+                  looked_at(whole.unpack_from(data)), pick, view)
 
 
 class Reader:
@@ -378,7 +378,7 @@ class Reader:
         vector); None for any other message (read it with the Reader itself)."""
         layout = self.layout
         if layout is not None and len(data) == layout.size:
-            values = layout.struct.unpack_from(data)
+            values = layout.unpack(data)
             if layout.looked_at(values) == layout.expected:
                 return layout.numbers(values)
         return None
@@ -401,20 +401,22 @@ class Reader:
 #
 # The publishers of the lockstep loop send the same few messages at every step, only their
 # stamps and numbers changing: a writer lays out such a message's bytes once (its frames, joint
-# names, covariances) and packs the numbers in per message. The bytes are what rmw_fastrtps
+# names, covariances) and packs the numbers in per message, the whole message with one struct
+# (the constant bytes between the numbers as its ``s`` fields). The bytes are what rmw_fastrtps
 # sends for the rclpy message with the same fields (classic CDR, little endian, zero padding,
 # no trailing padding), and ``Publisher.publish`` sends ``bytes`` as they are: no rclpy message
 # to convert, no serialization.
 
-_STAMP = struct.Struct("<iI")  # builtin_interfaces/Time: int32 sec, uint32 nanosec
+_STAMP_SIZE = 8  # builtin_interfaces/Time: int32 sec, uint32 nanosec ("iI")
 
 
 class _Layout:
-    """A message's bytes under construction: constant parts written as they come, room (zeros)
-    reserved for the numbers packed per message."""
+    """A message's bytes under construction: constant parts written as they come, the places
+    of the numbers packed per message (slots) reserved."""
 
     def __init__(self) -> None:
         self.buf = bytearray(b"\x00\x01\x00\x00")  # CDR_LE, no options
+        self.slots: list[tuple[int, str]] = []  # (offset, struct code)
 
     def align(self, size: int) -> None:
         self.buf += bytes(-(len(self.buf) - _HEADER) % size)
@@ -433,18 +435,28 @@ class _Layout:
             self.align(8)
             self.buf += struct.pack(f"<{len(values)}d", *values)
 
-    def room(self, size: int, align: int) -> int:
-        """Reserve ``size`` zero bytes at ``align``; their offset."""
+    def slot(self, code: str, align: int) -> None:
+        """Room for numbers (``code``: ``"iI"``, ``"7d"``) at ``align``."""
         self.align(align)
-        at = len(self.buf)
-        self.buf += bytes(size)
-        return at
+        self.slots.append((len(self.buf), code))
+        self.buf += bytes(struct.calcsize("<" + code))
 
-    def header(self, frame_id: str) -> int:
-        """std_msgs/Header: the stamp's offset; ``frame_id`` written."""
-        at = self.room(_STAMP.size, 4)
+    def header(self, frame_id: str) -> None:
+        """std_msgs/Header: a slot for the stamp, ``frame_id`` written."""
+        self.slot("iI", 4)
         self.string(frame_id)
-        return at
+
+    def compile(self) -> tuple[struct.Struct, list[bytes]]:
+        """The struct of the whole message (constant bytes, slot, constant bytes, ..., constant
+        bytes) and its constants, one before each slot and one after the last."""
+        fmt, constants, pos = ["<"], [], 0
+        for at, code in self.slots:
+            constants.append(bytes(self.buf[pos:at]))
+            fmt += [f"{at - pos}s", code]
+            pos = at + struct.calcsize("<" + code)
+        constants.append(bytes(self.buf[pos:]))
+        fmt.append(f"{len(self.buf) - pos}s")
+        return struct.Struct("".join(fmt)), constants
 
 
 def _covariance(values: tuple[float, ...] | list[float], name: str) -> tuple[float, ...]:
@@ -452,6 +464,11 @@ def _covariance(values: tuple[float, ...] | list[float], name: str) -> tuple[flo
     if len(values) != 36:
         raise ValueError(f"{name} has {len(values)} values, not 36")
     return values
+
+
+def _count(values: tuple[float, ...] | list[float], n: int, what: str) -> None:
+    if len(values) != n:
+        raise ValueError(f"{what}: {len(values)} values, not {n}")
 
 
 class OdometryWriter:
@@ -462,22 +479,21 @@ class OdometryWriter:
                  pose_covariance: tuple[float, ...] | list[float] = (0.0,) * 36,
                  twist_covariance: tuple[float, ...] | list[float] = (0.0,) * 36) -> None:
         out = _Layout()
-        self._stamp = out.header(frame_id)
+        out.header(frame_id)
         out.string(child_frame_id)
-        self._pose = out.room(56, 8)
+        out.slot("7d", 8)
         out.doubles(_covariance(pose_covariance, "pose covariance"))
-        self._twist = out.room(48, 8)
+        out.slot("6d", 8)
         out.doubles(_covariance(twist_covariance, "twist covariance"))
-        self._buf = out.buf
-        self._seven, self._six = struct.Struct("<7d"), struct.Struct("<6d")
+        self._struct, self._constants = out.compile()
 
     def pack(self, sec: int, nanosec: int, pose: tuple[float, ...],
              twist: tuple[float, ...]) -> bytes:
-        buf = self._buf
-        _STAMP.pack_into(buf, self._stamp, sec, nanosec)
-        self._seven.pack_into(buf, self._pose, *pose)
-        self._six.pack_into(buf, self._twist, *twist)
-        return bytes(buf)
+        if len(pose) != 7 or len(twist) != 6:
+            _count(pose, 7, "pose")
+            _count(twist, 6, "twist")
+        c0, c1, c2, c3 = self._constants
+        return self._struct.pack(c0, sec, nanosec, c1, *pose, c2, *twist, c3)
 
 
 class JointStateWriter:
@@ -488,34 +504,36 @@ class JointStateWriter:
     def __init__(self, names: tuple[str, ...] | list[str],
                  fields: tuple[bool, bool, bool], frame_id: str = "") -> None:
         out = _Layout()
-        self._stamp = out.header(frame_id)
+        out.header(frame_id)
         out.u32(len(names))
         for name in names:
             out.string(name)
-        n = len(names)
-        self._at: list[int] = []
+        n = self.size = len(names)
+        self._fields = sum(map(bool, fields))
         for present in fields:
             out.u32(n if present else 0)
             if present and n:
-                self._at.append(out.room(8 * n, 8))
-            elif present:
-                self._at.append(-1)  # no names, no values: nothing to pack
-        self._buf = out.buf
-        self._values = struct.Struct(f"<{n}d")
-        self.size = n
+                out.slot(f"{n}d", 8)
+        self._struct, self._constants = out.compile()
 
     def pack(self, sec: int, nanosec: int, *values: tuple[float, ...] | list[float]) -> bytes:
         """``values``: one sequence per field carried (``len(names)`` numbers each)."""
-        buf = self._buf
-        _STAMP.pack_into(buf, self._stamp, sec, nanosec)
-        if len(values) != len(self._at):
-            raise ValueError(f"{len(values)} fields given, {len(self._at)} carried")
-        for at, field in zip(self._at, values, strict=True):
-            if at >= 0:
-                self._values.pack_into(buf, at, *field)
-            elif len(field):
-                raise ValueError(f"{len(field)} values for no names")
-        return bytes(buf)
+        if len(values) != self._fields:
+            raise ValueError(f"{len(values)} fields given, {self._fields} carried")
+        n = self.size
+        for field in values:
+            if len(field) != n:
+                _count(field, n, "a JointState field")
+        c = self._constants
+        if not self.size or not values:  # no slot but the stamp
+            return self._struct.pack(c[0], sec, nanosec, c[1])
+        if len(values) == 1:
+            return self._struct.pack(c[0], sec, nanosec, c[1], *values[0], c[2])
+        if len(values) == 2:
+            return self._struct.pack(c[0], sec, nanosec, c[1], *values[0], c[2], *values[1],
+                                     c[3])
+        return self._struct.pack(c[0], sec, nanosec, c[1], *values[0], c[2], *values[1], c[3],
+                                 *values[2], c[4])
 
 
 class TFMessageWriter:
@@ -525,22 +543,22 @@ class TFMessageWriter:
     def __init__(self, frames: list[tuple[str, str]]) -> None:
         out = _Layout()
         out.u32(len(frames))
-        self._at: list[tuple[int, int]] = []
         for parent, child in frames:
-            stamp = out.header(parent)
+            out.header(parent)
             out.string(child)
-            self._at.append((stamp, out.room(56, 8)))
-        self._buf = out.buf
-        self._seven = struct.Struct("<7d")
+            out.slot("7d", 8)
+        self._struct, self._constants = out.compile()
+        self._pairs = list(zip(self._constants[:-1:2], self._constants[1:-1:2], strict=True))
 
     def pack(self, transforms: list[tuple[float, ...]]) -> bytes:
-        buf = self._buf
-        if len(transforms) != len(self._at):
-            raise ValueError(f"{len(transforms)} transforms given, {len(self._at)} laid out")
-        for (stamp, values), (sec, nanosec, *numbers) in zip(self._at, transforms, strict=True):
-            _STAMP.pack_into(buf, stamp, sec, nanosec)
-            self._seven.pack_into(buf, values, *numbers)
-        return bytes(buf)
+        if len(transforms) != len(self._pairs):
+            raise ValueError(f"{len(transforms)} transforms given, {len(self._pairs)} laid out")
+        args: list = []
+        for (before, between), t in zip(self._pairs, transforms, strict=True):
+            if len(t) != 9:
+                _count(t, 9, "a transform (sec, nanosec, translation, rotation)")
+            args += (before, t[0], t[1], between, *t[2:])
+        return self._struct.pack(*args, self._constants[-1])
 
 
 class Vector3StampedWriter:
@@ -548,16 +566,13 @@ class Vector3StampedWriter:
 
     def __init__(self, frame_id: str) -> None:
         out = _Layout()
-        self._stamp = out.header(frame_id)
-        self._vector = out.room(24, 8)
-        self._buf = out.buf
-        self._three = struct.Struct("<3d")
+        out.header(frame_id)
+        out.slot("3d", 8)
+        self._struct, self._constants = out.compile()
 
     def pack(self, sec: int, nanosec: int, x: float, y: float, z: float) -> bytes:
-        buf = self._buf
-        _STAMP.pack_into(buf, self._stamp, sec, nanosec)
-        self._three.pack_into(buf, self._vector, x, y, z)
-        return bytes(buf)
+        c0, c1, c2 = self._constants
+        return self._struct.pack(c0, sec, nanosec, c1, x, y, z, c2)
 
 
 _CLOCK = struct.Struct("<4siI")
