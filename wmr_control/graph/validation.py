@@ -83,15 +83,23 @@ def wheel_values(names: Sequence[str], values: Sequence[float], field: str,
     return wheel_pair(names, values, field, bound, unit)
 
 
+def position_problem(names: Sequence[str], position: Sequence[float]) -> str | None:
+    """Why a wheel JointState's positions cannot be used (non-finite, or beyond
+    :data:`WHEEL_ANGLE_BOUND`), or None (also when it has none)."""
+    if not len(position):
+        return None
+    _, problem = wheel_values(names, position, "position", WHEEL_ANGLE_BOUND, "rad")
+    return problem
+
+
 def joint_state_problem(names: Sequence[str], position: Sequence[float],
                         velocity: Sequence[float], speed_bound: float) -> str | None:
     """Why a wheel JointState cannot be used (its velocity, and its position when it has one:
     non-finite, or beyond :data:`WHEEL_ANGLE_BOUND` / ``speed_bound``, see
     :func:`wheel_speed_bound`), or None."""
-    if len(position):
-        _, problem = wheel_values(names, position, "position", WHEEL_ANGLE_BOUND, "rad")
-        if problem:
-            return problem
+    problem = position_problem(names, position)
+    if problem:
+        return problem
     _, problem = wheel_values(names, velocity, "velocity", speed_bound, "rad/s")
     return problem
 
@@ -124,7 +132,7 @@ def command_problem(values: Sequence[float], bound: float) -> str | None:
     beyond ``bound``; the last line before a motor, whatever went wrong upstream."""
     if not all_finite(*values):
         return f"non-finite command {tuple(values)}"
-    if any(abs(v) > bound for v in values):
+    if values and max(map(abs, values)) > bound:  # finite values: any beyond the bound
         return f"command {tuple(round(v, 6) for v in values)} beyond +-{bound:.6g}"
     return None
 

@@ -117,6 +117,7 @@ class FblController(Node):
         self.odom_watch = Watchdog(s.checks.input_timeout)  # arrival times (arrival_ns)
         self.carrot_watch = Watchdog(s.checks.input_timeout)
         self.clock_watch = ClockWatch()
+        self._checked_ns: int | None = None  # the clock as _valid read it (for arrival_ns)
         self.singular_count = 0  # samples where eq. 13 was regularised
         self.limited_count = 0  # samples where the references were scaled to the limit
         self.stale_count = 0  # samples answered with zero because an input was stale
@@ -219,7 +220,7 @@ class FblController(Node):
     # Data flow --------------------------------------------------------------------------------
 
     def _valid(self, topic: str, msg: Odometry) -> bool:
-        now = node_time_ns(self)
+        now = self._checked_ns = node_time_ns(self)  # the clock while this input is handled
         self._check_clock(now)
         s = self.params.settings
         return self.guard.accept(
@@ -236,7 +237,7 @@ class FblController(Node):
         if s.lockstep:
             self._lockstep(0, stamp, pose)
             return
-        now = arrival_ns(self)
+        now = arrival_ns(self, self._checked_ns)
         self.odom_watch.feed(now)
         if self.carrot is None or not due_realtime(stamp, self._computed_ns, self.period_ns):
             return
@@ -254,7 +255,7 @@ class FblController(Node):
         if not self._valid("carrot", msg):
             return
         self.carrot = carrot_of(msg)
-        self.carrot_watch.feed(arrival_ns(self))
+        self.carrot_watch.feed(arrival_ns(self, self._checked_ns))
         if self.params.settings.lockstep:
             self._lockstep(1, to_ns(msg.header.stamp), self.carrot)
 

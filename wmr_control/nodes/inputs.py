@@ -98,11 +98,12 @@ def node_time_ns(node: Node) -> int:
     return clock_ns(node.get_clock())
 
 
-def arrival_ns(node: Node) -> int:
+def arrival_ns(node: Node, clock_now_ns: int | None = None) -> int:
     """When a message arrives, for watchdogs: the node's clock in simulated time, else the
     steady clock (a stepped system clock can neither make an old input fresh nor a fresh one
-    stale)."""
+    stale). ``clock_now_ns``: the node's clock as the callback handling the message read it
+    (:func:`node_time_ns`; simulated time moves only between callbacks)."""
     clock = node.get_clock()
     if getattr(clock, "ros_time_is_active", False):
-        return clock_ns(clock)
+        return clock_ns(clock) if clock_now_ns is None else clock_now_ns
     return time.monotonic_ns()

@@ -18,6 +18,7 @@ from sensor_msgs.msg import JointState
 from wmr_control.base.jit import load_blocks
 from wmr_control.base.spec import with_prefix
 from wmr_control.base.stop import as_process
+from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT
 from wmr_control.control.pid import PidParams, WheelSpeedPid, check_inner_loop
 from wmr_control.graph.health import ERROR, Problem
 from wmr_control.graph.sync import LockstepGate, due_realtime
@@ -25,7 +26,7 @@ from wmr_control.graph.validation import (
     ClockWatch,
     InputChecks,
     Watchdog,
-    joint_state_problem,
+    position_problem,
     stamp_problem,
     voltage_bound,
     wheel_speed_bound,
@@ -83,6 +84,7 @@ class PidController(Node):
         self.reference_watch = Watchdog(s.checks.input_timeout)  # arrival times (arrival_ns)
         self.measured_watch = Watchdog(s.checks.input_timeout)
         self.clock_watch = ClockWatch()
+        self._checked_ns: int | None = None  # the clock as _valid read it (for arrival_ns)
         self.resets = 0  # times the clock went back and the state was dropped
         self.period_mismatch_ns: int | None = None  # lockstep step, when it is not ``period``
         self.saturated_count = 0  # samples with a voltage at the limit
@@ -165,12 +167,12 @@ class PidController(Node):
     # Data flow --------------------------------------------------------------------------------
 
     def _valid(self, topic: str, msg: JointState) -> tuple[float, float] | None:
-        now = node_time_ns(self)
+        now = self._checked_ns = node_time_ns(self)  # the clock while this input is handled
         self._check_clock(now)
         bound = self.pid.speed_bound  # wheel_speed_bound of the current robot parameters
         values, problem = wheel_values(msg.name, msg.velocity, "velocity", bound, "rad/s")
         if topic == "joint_states" and problem is None:  # diff_drive's odometry uses positions
-            problem = joint_state_problem(msg.name, msg.position, msg.velocity, bound)
+            problem = position_problem(msg.name, msg.position)  # joint_state_problem's other half
         stamp = stamp_problem(to_ns(msg.header.stamp), now,
                               self.params.settings.checks.stamp_tolerance)
         return values if self.guard.accept(topic, problem, stamp) else None
@@ -195,7 +197,7 @@ class PidController(Node):
         if s.lockstep:
             self._lockstep(0, stamp, reference)
             return
-        now = arrival_ns(self)
+        now = arrival_ns(self, self._checked_ns)
         self.reference_watch.feed(now)
         if self.measured is None or not due_realtime(stamp, self._computed_ns,
                                                      round(s.pid.period * 1e9)):
@@ -207,13 +209,14 @@ class PidController(Node):
         self._send(msg.header.stamp.sec, msg.header.stamp.nanosec, reference, self.measured)
 
     def _on_joints(self, msg: JointState) -> None:
-        if not any(j in msg.name for j in WHEEL_JOINTS):
+        names = msg.name
+        if LEFT_JOINT not in names and RIGHT_JOINT not in names:
             return  # joint_states may carry other joints; ours are not in this one
         measured = self._valid("joint_states", msg)
         if measured is None:
             return
         self.measured = measured
-        self.measured_watch.feed(arrival_ns(self))
+        self.measured_watch.feed(arrival_ns(self, self._checked_ns))
         if self.params.settings.lockstep:
             self._lockstep(1, to_ns(msg.header.stamp), measured)
 

@@ -424,8 +424,9 @@ class SimPlant(Node):
         if to_ns(msg.header.stamp) != self.sim_ns:
             return  # an answer to another (older) step
         self.voltage = volts
-        self.plant.advance(*volts, self.steps_per_publish * self.plant.dt)
-        self.sim_ns += round(self.steps_per_publish * self.plant.dt * 1e9)
+        span = self.steps_per_publish * self.plant.dt  # one publish period [s]
+        self.plant.advance(*volts, span)
+        self.sim_ns += round(span * 1e9)
         self._publish(self.sim_ns)
         if self._hold_at is not None and self.sim_time >= self._hold_at[0]:
             self.hold()  # the state at the end of the run is out
