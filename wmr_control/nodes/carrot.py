@@ -71,12 +71,12 @@ from wmr_control.graph.validation import ClockWatch, frame_problem
 from wmr_control.model.frames import Transform2D
 from wmr_control.model.plant import Pose
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values
-from wmr_control.nodes.inputs import InputGuard, odometry_problem, pose_msg_problem
+from wmr_control.nodes.inputs import InputGuard, node_time_ns, odometry_problem, pose_msg_problem
 from wmr_control.nodes.lifecycle import as_own, is_active, is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
     LATCHED_QOS,
-    carrot_msg,
+    carrot_bytes,
     light,
     pose_of,
     to_ns,
@@ -112,6 +112,7 @@ from wmr_control.paths.follow import FollowPathParams, GoalChecker, ProgressChec
 from wmr_control.paths.goal import goal_path
 from wmr_control.paths.progress import GoalTolerance, goal_reached, progress
 from wmr_control.paths.reference import PATHS, CarrotPoint, Path, path_from_points, tangent_headings
+from wmr_control.storage.cdr import OdometryWriter
 
 GROUPS = {"timing": CarrotTiming, "start": CarrotStart, "corner": CornerParams,
           "goal": GoalTolerance, "follow_path": FollowPathParams, **PATHS}
@@ -196,12 +197,14 @@ class Carrot(Node):
         self._created = time.monotonic()
         self._awaiting_robot = not self.simulated  # real time: start where the robot is
         self.carrot_pub = self.create_publisher(Odometry, "carrot", DATA_QOS)
-        self._carrot_msg: Odometry | None = None  # refilled at every sample (carrot_msg)
+        # every sample written serialized (carrot_bytes): (frame, its writer)
+        self._carrot_writer: tuple[str, OdometryWriter] | None = None
         self.path_pub = self.create_publisher(PathMsg, "path", LATCHED_QOS)
         self.create_subscription(PathMsg, "plan", self._on_plan, DATA_QOS)
         self.robot: Pose | None = None  # the latest odom pose (for a goal)
         self.create_subscription(Odometry, "odom",
-                                 light(Odometry, "odom", self._on_odom, self.guard.reject),
+                                 light(Odometry, "odom", self._on_odom, self.guard.reject,
+                                       rclpy_stamp=False),
                                  DATA_QOS, raw=True)
         self.create_subscription(PoseStamped, "goal_pose", self._on_goal, DATA_QOS)
         self.map_odom: tuple[tuple[str, str], Transform2D] | None = None  # from /tf_static
@@ -213,8 +216,10 @@ class Carrot(Node):
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.resets = 0  # ~/reset calls served
         self.timer = None
-        if s.lockstep:
-            self.create_subscription(Clock, "/clock", self._on_clock, DATA_QOS)
+        if s.lockstep:  # serialized, as the other inputs: the stamp read from the bytes
+            self.create_subscription(Clock, "/clock",
+                                     light(Clock, "/clock", self._on_clock, self.guard.reject,
+                                           rclpy_stamp=False), DATA_QOS, raw=True)
         else:
             self._start_timer()
         self.health = Diagnostics(self, "path", self._health, s.timing.rate,
@@ -321,7 +326,7 @@ class Carrot(Node):
 
     def progress(self) -> float:
         """Share of the path done now (path time over the path's duration)."""
-        return progress(self._path_time(self.get_clock().now().nanoseconds), self._duration())
+        return progress(self._path_time(node_time_ns(self)), self._duration())
 
     def _set_reached(self, reached: bool) -> None:
         if reached != self.reached:
@@ -418,8 +423,12 @@ class Carrot(Node):
 
     def _emit(self, stamp) -> None:
         now_ns = to_ns(stamp)
-        self._carrot_msg = carrot_msg(stamp, self.frame, self.sample(now_ns), self._carrot_msg)
-        self.carrot_pub.publish(self._carrot_msg)
+        carrot = self.sample(now_ns)
+        frame = self.frame
+        if self._carrot_writer is None or self._carrot_writer[0] != frame:
+            self._carrot_writer = (frame, OdometryWriter(frame, frame))
+        self.carrot_pub.publish(carrot_bytes(self._carrot_writer[1], stamp.sec, stamp.nanosec,
+                                             carrot))
         self.health.rate.count += 1
         if self.goal is not None:
             self._goal_tick(now_ns)
@@ -444,7 +453,7 @@ class Carrot(Node):
                                  frame_problem(msg.header.frame_id, self.frame)):
             return
         self.robot = robot = pose_of(msg)
-        self.odom_ns = self.get_clock().now().nanoseconds
+        self.odom_ns = node_time_ns(self)
         self.speed = abs(msg.twist.twist.linear.x)
         if self.waiting and self.held is None:  # lead ahead of the robot, where it stays
             self.held = self._ahead_of_robot()

@@ -11,9 +11,8 @@ from typing import Any
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 
-from wmr_control.base.numerics import finite
 from wmr_control.graph.health import ERROR, Problem
-from wmr_control.graph.validation import command_problem, pose_problem
+from wmr_control.graph.validation import all_finite, command_problem, pose_problem
 
 # Inputs --------------------------------------------------------------------------------------
 
@@ -80,16 +79,31 @@ def pose_msg_problem(pose: Any) -> str | None:
 def odometry_problem(msg: Odometry) -> str | None:
     """Why a nav_msgs/Odometry (robot or carrot) cannot be used, or None."""
     v = msg.twist.twist
-    if not finite(v.linear.x, v.linear.y, v.angular.z):
+    if not all_finite(v.linear.x, v.linear.y, v.angular.z):
         return "twist is not finite"
     return pose_msg_problem(msg.pose.pose)
 
 
-def arrival_ns(node: Node) -> int:
+def clock_ns(clock: Any) -> int:
+    """``clock.now().nanoseconds`` (an rclpy Clock: the same reading of the same rcl clock),
+    without the rclpy Time built around it: a lockstep step reads its nodes' clocks eight
+    times."""
+    handle = clock.handle
+    with handle:
+        return handle.get_now().nanoseconds
+
+
+def node_time_ns(node: Node) -> int:
+    """The node's clock now [ns] (``node.get_clock().now().nanoseconds``)."""
+    return clock_ns(node.get_clock())
+
+
+def arrival_ns(node: Node, clock_now_ns: int | None = None) -> int:
     """When a message arrives, for watchdogs: the node's clock in simulated time, else the
     steady clock (a stepped system clock can neither make an old input fresh nor a fresh one
-    stale)."""
+    stale). ``clock_now_ns``: the node's clock as the callback handling the message read it
+    (:func:`node_time_ns`; simulated time moves only between callbacks)."""
     clock = node.get_clock()
     if getattr(clock, "ros_time_is_active", False):
-        return clock.now().nanoseconds
+        return clock_ns(clock) if clock_now_ns is None else clock_now_ns
     return time.monotonic_ns()

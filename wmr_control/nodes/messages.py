@@ -13,12 +13,21 @@ from geometry_msgs.msg import Quaternion, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT, WheelPair
 from wmr_control.model.plant import Pose, yaw_from_quaternion
 from wmr_control.paths.reference import CarrotPoint
-from wmr_control.storage.cdr import read_joint_state, read_odometry, read_vector3_stamped
+from wmr_control.storage.cdr import (
+    ClockView,
+    OdometryWriter,
+    Reader,
+    read_clock,
+    read_joint_state,
+    read_odometry,
+    read_vector3_stamped,
+)
 
 WHEEL_JOINTS = (LEFT_JOINT, RIGHT_JOINT)
 
@@ -29,28 +38,42 @@ LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 
 # Messages ------------------------------------------------------------------------------------
 
-#: The types read straight from their bytes (``storage.cdr``): rclpy's full message costs
-#: ~70 us for an Odometry (two 36-double covariances, nine nested messages), the fields a node
-#: reads a few.
-LIGHT_READERS: dict[type, Callable[[bytes], Any]] = {
-    Odometry: read_odometry, JointState: read_joint_state, Vector3Stamped: read_vector3_stamped}
+#: The types read straight from their bytes (``storage.cdr``), by the kind of their reader:
+#: rclpy's full message costs ~70 us for an Odometry (two 36-double covariances, nine nested
+#: messages), the fields a node reads a few.
+LIGHT_KINDS: dict[type, str] = {Odometry: "odometry", JointState: "joint_state",
+                                Vector3Stamped: "vector3_stamped", Clock: "clock"}
+_READ_ONCE: dict[type, Callable[[bytes], Any]] = {
+    Odometry: read_odometry, JointState: read_joint_state, Vector3Stamped: read_vector3_stamped,
+    Clock: read_clock}
 
 
-def read_message(data: bytes, msg_type: type, rclpy_stamp: bool = True) -> Any | None:
-    """The message in ``data``: for the :data:`LIGHT_READERS` types a view with the message's
+def light_reader(msg_type: type) -> Reader | None:
+    """A reader of ``msg_type``'s bytes (``cdr.Reader``: one per topic, it keeps the topic's
+    layout), or None for a type read by rclpy."""
+    kind = LIGHT_KINDS.get(msg_type)
+    return None if kind is None else Reader(kind)
+
+
+def read_message(data: bytes, msg_type: type, rclpy_stamp: bool = True,
+                 read: Callable[[bytes], Any] | None = None) -> Any | None:
+    """The message in ``data``: for the :data:`LIGHT_KINDS` types a view with the message's
     attribute names and (``rclpy_stamp``) its stamp an rclpy ``Time``, so that it can go into
-    an outgoing message as is; else (another type, another encapsulation) rclpy's message;
-    None for bytes that are not one."""
-    read = LIGHT_READERS.get(msg_type)
+    an outgoing rclpy message as is (else it has the ``sec`` and ``nanosec`` of one); else
+    (another type, another encapsulation) rclpy's message; None for bytes that are not one.
+    ``read``: the topic's :func:`light_reader` (else the type's reader reads it afresh)."""
+    if read is None:
+        read = _READ_ONCE.get(msg_type)
     if read is not None:
         try:
             view = read(data)
         except ValueError:  # cut short: rclpy's own reader says what it makes of it
             view = None
         if view is not None:
-            if rclpy_stamp:
-                stamp = view.header.stamp
-                view.header.stamp = Time(sec=stamp.sec, nanosec=stamp.nanosec)
+            if rclpy_stamp and isinstance(view, ClockView):
+                view.clock = as_time(view.clock)
+            elif rclpy_stamp:
+                view.header.stamp = as_time(view.header.stamp)
             return view
     try:
         return deserialize_message(data, msg_type)
@@ -59,20 +82,29 @@ def read_message(data: bytes, msg_type: type, rclpy_stamp: bool = True) -> Any |
 
 
 def light(msg_type: type, topic: str, callback: Callable[[Any], None],
-          reject: Callable[[str, str], None]) -> Callable[[bytes], None]:
+          reject: Callable[[str, str], None], rclpy_stamp: bool = True
+          ) -> Callable[[bytes], None]:
     """A raw subscription's callback (``create_subscription(..., raw=True)``) that hands
-    ``callback`` the message read by :func:`read_message`; bytes that are not a ``msg_type``
-    are rejected with a reason (``InputGuard.reject``), never an exception in the executor."""
+    ``callback`` the message read by :func:`read_message` (``rclpy_stamp`` as there); bytes
+    that are not a ``msg_type`` are rejected with a reason (``InputGuard.reject``), never an
+    exception in the executor."""
     name = f"{msg_type.__module__.split('.')[0]}/{msg_type.__name__}"
+    read = light_reader(msg_type)
 
     def on_bytes(data: bytes) -> None:
-        msg = read_message(data, msg_type)
+        msg = read_message(data, msg_type, rclpy_stamp, read)
         if msg is None:
             reject(topic, f"not a {name}")
             return
         callback(msg)
 
     return on_bytes
+
+def as_time(stamp: Any) -> Time:
+    """A stamp (a view's, with ``sec`` and ``nanosec``, or rclpy's) as an rclpy Time, for an
+    outgoing rclpy message."""
+    return Time(sec=stamp.sec, nanosec=stamp.nanosec)
+
 
 def to_ns(stamp: Time) -> int:
     return stamp.sec * 1_000_000_000 + stamp.nanosec
@@ -122,6 +154,15 @@ def carrot_msg(stamp: Time, frame: str, c: CarrotPoint, msg: Odometry | None = N
     msg.twist.twist.linear.x, msg.twist.twist.linear.y = c.vx, c.vy
     msg.twist.twist.angular.z = c.omega
     return msg
+
+
+def carrot_bytes(writer: OdometryWriter, sec: int, nanosec: int, c: CarrotPoint) -> bytes:
+    """:func:`carrot_msg`'s message stamped (``sec``, ``nanosec``), serialized by ``writer``
+    (an ``OdometryWriter(frame, frame)``: no covariances)."""
+    heading = c.heading
+    return writer.pack(sec, nanosec, (c.x, c.y, 0.0, 0.0, 0.0, math.sin(heading / 2),
+                                      math.cos(heading / 2)),  # set_yaw's quaternion
+                       (c.vx, c.vy, 0.0, 0.0, 0.0, c.omega))
 
 
 def carrot_of(msg: Odometry) -> CarrotPoint:

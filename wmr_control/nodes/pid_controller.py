@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from wmr_control.base.jit import load_blocks
 from wmr_control.base.spec import with_prefix
 from wmr_control.base.stop import as_process
-from wmr_control.base.wheels import wheel_pair
+from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT
 from wmr_control.control.pid import PidParams, WheelSpeedPid, check_inner_loop
 from wmr_control.graph.health import ERROR, Problem
 from wmr_control.graph.sync import LockstepGate, due_realtime
@@ -26,25 +26,27 @@ from wmr_control.graph.validation import (
     ClockWatch,
     InputChecks,
     Watchdog,
-    joint_state_problem,
+    position_problem,
     stamp_problem,
     voltage_bound,
     wheel_speed_bound,
+    wheel_values,
 )
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
-from wmr_control.nodes.inputs import CommandGuard, InputGuard, arrival_ns
+from wmr_control.nodes.inputs import CommandGuard, InputGuard, arrival_ns, node_time_ns
 from wmr_control.nodes.lifecycle import is_managed, managed, start
 from wmr_control.nodes.messages import (
     DATA_QOS,
     WHEEL_JOINTS,
+    as_time,
     is_release,
     light,
-    stamp_of,
     to_ns,
     wheel_msg,
 )
 from wmr_control.nodes.parameters import ROBOT_GROUPS, Extra, ParamBinding, robot_of
 from wmr_control.nodes.spin import run_node
+from wmr_control.storage.cdr import JointStateWriter
 
 GROUPS = {**ROBOT_GROUPS, "pid": with_prefix(PidParams, ""), "checks": InputChecks}
 EXTRAS = {
@@ -82,21 +84,23 @@ class PidController(Node):
         self.reference_watch = Watchdog(s.checks.input_timeout)  # arrival times (arrival_ns)
         self.measured_watch = Watchdog(s.checks.input_timeout)
         self.clock_watch = ClockWatch()
+        self._checked_ns: int | None = None  # the clock as _valid read it (for arrival_ns)
         self.resets = 0  # times the clock went back and the state was dropped
         self.period_mismatch_ns: int | None = None  # lockstep step, when it is not ``period``
         self.saturated_count = 0  # samples with a voltage at the limit
         self.stale_count = 0  # samples answered with 0 V because an input was stale
         self.released = 0  # references that let go of the wheels (answered with 0 V)
-        self.gate: LockstepGate[JointState] = LockstepGate()
+        self.gate: LockstepGate[bytes] = LockstepGate()
         self.voltage_pub = self.create_publisher(JointState, "motor_voltage", DATA_QOS)
-        self._voltage_msg: JointState | None = None  # refilled by every computed answer
+        # every computed answer written serialized (a lockstep repeat re-sends it as it is)
+        self._voltage_writer = JointStateWriter(WHEEL_JOINTS, (False, False, True))
         reject = self.guard.reject
         self.create_subscription(JointState, "wheel_speed_ref",
-                                 light(JointState, "wheel_speed_ref", self._on_reference, reject),
-                                 DATA_QOS, raw=True)
+                                 light(JointState, "wheel_speed_ref", self._on_reference, reject,
+                                       rclpy_stamp=False), DATA_QOS, raw=True)
         self.create_subscription(JointState, "joint_states",
-                                 light(JointState, "joint_states", self._on_joints, reject),
-                                 DATA_QOS, raw=True)
+                                 light(JointState, "joint_states", self._on_joints, reject,
+                                       rclpy_stamp=False), DATA_QOS, raw=True)
         self.watchdog_timer = None
         if not s.lockstep:  # in lockstep time waits for us: nothing can go stale
             self.watchdog_timer = self.create_timer(0.5 * s.checks.input_timeout,
@@ -156,19 +160,19 @@ class PidController(Node):
     def _check_clock(self, now: int | None = None) -> None:
         """Reset when the node's clock (``now``, read here if not given) went back."""
         if now is None:
-            now = self.get_clock().now().nanoseconds
+            now = node_time_ns(self)
         if self.clock_watch.went_back(now):
             self.reset(f"the clock went back to {now * 1e-9:.3f} s")
 
     # Data flow --------------------------------------------------------------------------------
 
     def _valid(self, topic: str, msg: JointState) -> tuple[float, float] | None:
-        now = self.get_clock().now().nanoseconds
+        now = self._checked_ns = node_time_ns(self)  # the clock while this input is handled
         self._check_clock(now)
         bound = self.pid.speed_bound  # wheel_speed_bound of the current robot parameters
-        values, problem = wheel_pair(msg.name, msg.velocity, "velocity", bound, "rad/s")
+        values, problem = wheel_values(msg.name, msg.velocity, "velocity", bound, "rad/s")
         if topic == "joint_states" and problem is None:  # diff_drive's odometry uses positions
-            problem = joint_state_problem(msg.name, msg.position, msg.velocity, bound)
+            problem = position_problem(msg.name, msg.position)  # joint_state_problem's other half
         stamp = stamp_problem(to_ns(msg.header.stamp), now,
                               self.params.settings.checks.stamp_tolerance)
         return values if self.guard.accept(topic, problem, stamp) else None
@@ -181,7 +185,7 @@ class PidController(Node):
             self.pid.reset()
             # lockstep: the answer to its step; real time: stamped now (whatever its stamp says,
             # the 0 V is to be trusted)
-            stamp = (msg.header.stamp if self.params.settings.lockstep
+            stamp = (as_time(msg.header.stamp) if self.params.settings.lockstep
                      else self.get_clock().now().to_msg())
             self.voltage_pub.publish(wheel_msg(stamp, effort=(0.0, 0.0)))
             return
@@ -193,25 +197,26 @@ class PidController(Node):
         if s.lockstep:
             self._lockstep(0, stamp, reference)
             return
-        now = arrival_ns(self)
+        now = arrival_ns(self, self._checked_ns)
         self.reference_watch.feed(now)
         if self.measured is None or not due_realtime(stamp, self._computed_ns,
                                                      round(s.pid.period * 1e9)):
             return
         self._computed_ns = stamp
         if self.measured_watch.stale(now):
-            self._stop(msg.header.stamp, "joint_states is stale")
+            self._stop(as_time(msg.header.stamp), "joint_states is stale")
             return
-        self._send(msg.header.stamp, reference, self.measured)
+        self._send(msg.header.stamp.sec, msg.header.stamp.nanosec, reference, self.measured)
 
     def _on_joints(self, msg: JointState) -> None:
-        if not any(j in msg.name for j in WHEEL_JOINTS):
+        names = msg.name
+        if LEFT_JOINT not in names and RIGHT_JOINT not in names:
             return  # joint_states may carry other joints; ours are not in this one
         measured = self._valid("joint_states", msg)
         if measured is None:
             return
         self.measured = measured
-        self.measured_watch.feed(arrival_ns(self))
+        self.measured_watch.feed(arrival_ns(self, self._checked_ns))
         if self.params.settings.lockstep:
             self._lockstep(1, to_ns(msg.header.stamp), measured)
 
@@ -241,7 +246,8 @@ class PidController(Node):
             previous = self.gate.answered_stamp
             if previous is not None and stamp > previous:
                 self._check_step(stamp - previous)
-            self.gate.answered(stamp, self._send(stamp_of(stamp), reference, measured))
+            self.gate.answered(stamp, self._send(*divmod(stamp, 1_000_000_000), reference,
+                                                 measured))
 
     def _check_step(self, step_ns: int) -> None:
         """Lockstep runs eq. 15 once per step: ``period`` must be that step, or Ki T and Kd / T
@@ -256,8 +262,10 @@ class PidController(Node):
             f"{period_ns * 1e-6:g} ms: set period to 1 / sim_plant's publish_rate",
             throttle_duration_sec=5.0)
 
-    def _send(self, stamp, reference: tuple[float, float],
-              measured: tuple[float, float]) -> JointState:
+    def _send(self, sec: int, nanosec: int, reference: tuple[float, float],
+              measured: tuple[float, float]) -> bytes:
+        """eq. 15's voltages out on motor_voltage (serialized), stamped (``sec``,
+        ``nanosec``); what was sent, for re-sends."""
         try:
             u_r, u_l = self.pid.update(*reference, *measured)  # eq. 15 per wheel
         except ValueError as exc:  # inputs are checked on arrival: this is the second line
@@ -269,9 +277,9 @@ class PidController(Node):
         self.health.rate.count += 1
         if self.pid.right.saturated or self.pid.left.saturated:
             self.saturated_count += 1
-        msg = self._voltage_msg = wheel_msg(stamp, effort=(u_r, u_l), msg=self._voltage_msg)
-        self.voltage_pub.publish(msg)
-        return msg
+        data = self._voltage_writer.pack(sec, nanosec, (u_l, u_r))  # left joint first
+        self.voltage_pub.publish(data)
+        return data
 
     def halt(self) -> None:
         """Leave the motors at 0 V (deactivate, shutdown)."""
