@@ -17,6 +17,9 @@
    computation): with the monitor on serialized messages, and like for like, every subscriber
    on serialized messages as bringup's; ``--pairs`` interleaved rounds, the median ratios.
 
+Before and after: the time of a fixed pure-Python loop, the shared machine's own speed then
+(it varied by half within an hour here).
+
 Run: .venv/bin/python bench/waits.py [--repeats 7] [--pairs 3] [--lockstep-seconds 60]
 """
 
@@ -205,6 +208,16 @@ def lockstep_figures(pairs: int, seconds: float) -> None:
           f"serialized messages, {100 * median(ratios['same']):.0f} % of the like-for-like floor")
 
 
+def reference_loop() -> float:
+    """Seconds of a fixed pure-Python loop (10^7 additions): the shared machine's own speed at
+    the time, so that runs on different days (or hours) can be compared."""
+    start = time.perf_counter()
+    total = 0
+    for i in range(10_000_000):
+        total += i
+    return time.perf_counter() - start
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
@@ -214,7 +227,8 @@ def main() -> int:
     ap.add_argument("--skip", action="append", default=[], choices=("simulate", "help",
                                                                      "sweep", "lockstep"))
     args = ap.parse_args()
-    print(f"load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} cores", flush=True)
+    print(f"load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} cores; the reference loop "
+          f"{reference_loop():.2f} s", flush=True)
     if "simulate" not in args.skip:
         simulate_figures(args.repeats)
     if "help" not in args.skip:
@@ -224,7 +238,7 @@ def main() -> int:
         monte_carlo_figures(args.monte_carlo)
     if "lockstep" not in args.skip:
         lockstep_figures(args.pairs, args.lockstep_seconds)
-    print(f"load average {os.getloadavg()[0]:.2f}")
+    print(f"load average {os.getloadavg()[0]:.2f}; the reference loop {reference_loop():.2f} s")
     return 0
 
 
