@@ -254,9 +254,10 @@ def load_blocks() -> None:
     with _lock:
         if _loaded and not _pending:
             return
-        if _pending and all(ahead_function(b.fn, b.signature) for b in _pending):
-            for block in _pending:
-                block._resolve()
+        ahead = [ahead_function(b.fn, b.signature) for b in _pending]
+        if ahead and all(ahead):
+            for block, run in zip(_pending, ahead, strict=True):
+                block._run = run
             _pending.clear()  # numba may still load any of them, if asked for its type
             _loaded = True
             return

@@ -21,10 +21,9 @@ import importlib  # noqa: E402 - after the capture, on purpose
 import os  # noqa: E402
 
 if sys.argv and sys.argv[0].rsplit("/", 1)[-1] in CONSOLE_ENTRIES:
-    # One BLAS thread, set before numpy's import (the caller's choice kept): its matrices are
-    # 8 x 8, where OpenBLAS's threads cost scipy's expm 1.4 ms instead of 18 us (the same bits)
-    for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(_name, "1")
+    from wmr_control.base.threads import one_blas_thread
+
+    one_blas_thread()  # before numpy's import
 
 
 def _interrupted() -> None:

@@ -59,6 +59,11 @@ def joint_origins(robot: RobotParams, base: str = "base_link") -> list[JointOrig
     return joints
 
 
+def heading_rotation(theta: float) -> tuple[float, float, float, float]:
+    """The quaternion (x, y, z, w) of a planar heading ``theta`` [rad] about z (REP-103)."""
+    return 0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2)
+
+
 def wheel_rotation(angle: float) -> tuple[float, float, float, float]:
     """The quaternion (x, y, z, w) of a wheel turned by ``angle`` [rad] about its axis, y."""
     return 0.0, math.sin(angle / 2), 0.0, math.cos(angle / 2)

@@ -4,7 +4,6 @@ profiles of the graph's data and latched topics."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -18,6 +17,7 @@ from sensor_msgs.msg import JointState
 
 from wmr_control.base.wheels import LEFT_JOINT, RIGHT_JOINT, WheelPair
 from wmr_control.model.plant import Pose, yaw_from_quaternion
+from wmr_control.model.urdf import heading_rotation
 from wmr_control.paths.reference import CarrotPoint
 from wmr_control.storage.cdr import (
     ClockView,
@@ -126,7 +126,7 @@ def yaw_quaternion(theta: float) -> Quaternion:
 
 def set_yaw(q: Quaternion, theta: float) -> None:
     """Write the planar heading ``theta`` into the quaternion ``q`` (about z)."""
-    q.x, q.y, q.z, q.w = 0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2)
+    q.x, q.y, q.z, q.w = heading_rotation(theta)
 
 
 def yaw_of(q: Quaternion) -> float:
@@ -159,9 +159,7 @@ def carrot_msg(stamp: Time, frame: str, c: CarrotPoint, msg: Odometry | None = N
 def carrot_bytes(writer: OdometryWriter, sec: int, nanosec: int, c: CarrotPoint) -> bytes:
     """:func:`carrot_msg`'s message stamped (``sec``, ``nanosec``), serialized by ``writer``
     (an ``OdometryWriter(frame, frame)``: no covariances)."""
-    heading = c.heading
-    return writer.pack(sec, nanosec, (c.x, c.y, 0.0, 0.0, 0.0, math.sin(heading / 2),
-                                      math.cos(heading / 2)),  # set_yaw's quaternion
+    return writer.pack(sec, nanosec, (c.x, c.y, 0.0, *heading_rotation(c.heading)),
                        (c.vx, c.vy, 0.0, 0.0, 0.0, c.omega))
 
 

@@ -27,7 +27,6 @@ odometry alone (``wmr bringup --feedback wheel_odom``).
 
 from __future__ import annotations
 
-import math
 import time
 from types import SimpleNamespace
 
@@ -62,7 +61,13 @@ from wmr_control.model.odometry import OdometryParams, SlipParams, WheelOdometry
 from wmr_control.model.plant import DynamicPlant, Pose, slip_substeps
 from wmr_control.model.robot import ContactParams, RobotParams
 from wmr_control.model.sensors import NoiseParams, SensorNoise
-from wmr_control.model.urdf import JointOrigin, joint_origins, robot_urdf, wheel_rotation
+from wmr_control.model.urdf import (
+    JointOrigin,
+    heading_rotation,
+    joint_origins,
+    robot_urdf,
+    wheel_rotation,
+)
 from wmr_control.nodes.diagnostics import Diagnostics, dropped_values, watchdog_problem
 from wmr_control.nodes.inputs import InputGuard, pose_msg_problem
 from wmr_control.nodes.lifecycle import as_own, is_managed, managed, start
@@ -601,7 +606,7 @@ class SimPlant(Node):
         fixed = self._fixed_for
         if fixed is None or fixed[0] is not s or fixed[1] is not self.plant.robot:
             self._fix_fields(s)
-        q_z, q_w = math.sin(theta / 2), math.cos(theta / 2)  # messages.set_yaw's quaternion
+        _, _, q_z, q_w = heading_rotation(theta)
         odom = self._odom_writer.pack(sec, nanosec, (x, y, 0.0, 0.0, 0.0, q_z, q_w),
                                       (v, v_y, 0.0, 0.0, 0.0, theta_dot))
         slip_r, slip_l = self.slip.sample()

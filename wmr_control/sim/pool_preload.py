@@ -11,10 +11,9 @@ anything else, so that every worker it forks starts ready:
   (another path's samples, another outer law) loads in the worker that first calls it;
 """
 
-import os
+from wmr_control.base.threads import one_blas_thread
 
-for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_name, "1")
+one_blas_thread()
 
 from wmr_control.sim.sweep import SweepSpec, run_point  # noqa: E402 - after the thread limits
 
