@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from wmr_control.base import ahead
 
@@ -58,6 +59,9 @@ def test_the_digest_covers_every_module_of_the_core_layers(tmp_path):
                 "base/__pycache__/stale.py"):
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / rel).write_text(f"# {rel}\n")
+    (tmp_path / "sim" / ".#law.py").symlink_to("user@host.1234")  # an editor's lock file
+    (tmp_path / "sim" / "not-a-module.py").write_text("x = 1\n")
+    (tmp_path / "base" / "linked.py").symlink_to(tmp_path / "base" / "flags.py")
     before = ahead.source_digest(str(tmp_path))
     for rel in ("nodes/node.py", "cli/main.py", "base/__pycache__/stale.py"):
         (tmp_path / rel).write_text("changed\n")
@@ -89,6 +93,39 @@ def test_every_module_a_block_reads_is_in_the_digest():
     outside = [m for m in loaded if m.split(".")[1] not in ahead.CORE_LAYERS
                and not m.startswith("wmr_control._blocks_")]
     assert outside == []
+
+
+def test_the_set_ups_digest_reads_the_same_files(tmp_path):
+    """The bash digest of a tree with an editor's lock file, a file no module could be and a
+    link equals the Python one (the lock file stopped every command, and the set-up)."""
+    package = tmp_path / "wmr_control"
+    for rel in ("__init__.py", "sim/law.py", "base/flags.py", "nodes/node.py"):
+        (package / rel).parent.mkdir(parents=True, exist_ok=True)
+        (package / rel).write_text(f"# {rel}\n")
+    (package / "sim" / ".#law.py").symlink_to("user@host.1234")
+    (package / "sim" / "not-a-module.py").write_text("x = 1\n")
+    (package / "base" / "linked.py").symlink_to(package / "base" / "flags.py")
+    for name in ("requirements.txt", "setup.py"):
+        (tmp_path / name).write_text("")
+    out = subprocess.run(["bash", str(ROOT / "tools" / "venv_setup.sh"), str(tmp_path),
+                          "--blocks-digest"], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ahead.source_digest(str(package))[:16]
+
+
+def test_a_damaged_module_leaves_the_blocks_to_numba_with_a_warning(tmp_path):
+    """A module file cut short or garbage under the name the sources give: a warning naming
+    it, numba's JIT runs the blocks (it was an ImportError traceback from every command)."""
+    import importlib.machinery
+
+    name = "_blocks_0123456789abcdef"
+    built = Path(next(iter((ROOT / "wmr_control").glob(f"{ahead.AHEAD_PREFIX}*"))))
+    whole = built.read_bytes()
+    for damaged in (b"garbage", b"", b"\x7fELF" + bytes(100), whole[:len(whole) // 2],
+                    whole[:-1]):
+        target = tmp_path / (name + importlib.machinery.EXTENSION_SUFFIXES[0])
+        target.write_bytes(damaged)
+        with pytest.warns(UserWarning, match="cannot be loaded|damaged"):
+            assert ahead._load(str(tmp_path), name) is None
 
 
 def test_a_module_built_from_other_sources_is_not_used(monkeypatch):
@@ -296,7 +333,7 @@ def test_hold_values_are_scipys_bit_for_bit_from_the_memo_too(tmp_path):
     rng = np.random.default_rng(3)
     matrices = rng.normal(size=(5, 8, 8)) * 0.3
     fresh = zoh.exponentials(matrices, folder=str(tmp_path))
-    (held,) = tmp_path.glob("*.npy")
+    (held,) = tmp_path.glob("*.bin")
     again = zoh.exponentials(matrices, folder=str(tmp_path))
     for j in range(len(matrices)):
         assert fresh[j].tobytes() == expm(matrices[j]).tobytes() == again[j].tobytes()
@@ -305,7 +342,7 @@ def test_hold_values_are_scipys_bit_for_bit_from_the_memo_too(tmp_path):
     assert held.stat().st_size > 100
     other = zoh.exponentials(matrices[:2] * 2.0, folder=str(tmp_path))
     assert other[0].tobytes() == expm(matrices[0] * 2.0).tobytes()
-    assert len(list(tmp_path.glob("*.npy"))) == 2
+    assert len(list(tmp_path.glob("*.bin"))) == 2
 
 
 def test_the_hold_memo_keeps_the_newest_sets_and_works_without_a_folder(tmp_path, monkeypatch):
@@ -314,7 +351,7 @@ def test_the_hold_memo_keeps_the_newest_sets_and_works_without_a_folder(tmp_path
     monkeypatch.setattr(zoh, "MEMO_FILES", 3)
     for j in range(6):
         zoh.exponentials(np.full((1, 2, 2), 0.1 * j), folder=str(tmp_path))
-    assert len(list(tmp_path.glob("*.npy"))) == 3
+    assert len(list(tmp_path.glob("*.bin"))) == 3
     blocked = tmp_path / "blocked"
     blocked.write_text("a file where the memo's folder would be")  # unwritable, even for root
     matrix = np.full((1, 2, 2), 0.5)
@@ -338,9 +375,9 @@ def test_a_sweeps_runs_read_the_hold_memo_but_do_not_write_it(tmp_path):
         new = np.full((1, 2, 2), 0.75)
         assert zoh.exponentials(new, folder=str(tmp_path))[0].tobytes() == expm(
             new[0]).tobytes()
-    assert len(list(tmp_path.glob("*.npy"))) == 1
+    assert len(list(tmp_path.glob("*.bin"))) == 1
     zoh.exponentials(new, folder=str(tmp_path))  # after it: written again
-    assert len(list(tmp_path.glob("*.npy"))) == 2
+    assert len(list(tmp_path.glob("*.bin"))) == 2
 
 
 def test_the_hold_memo_is_not_used_in_a_folder_others_may_write(tmp_path):
@@ -350,14 +387,16 @@ def test_the_hold_memo_is_not_used_in_a_folder_others_may_write(tmp_path):
 
     matrix = np.full((1, 2, 2), 0.5)
     zoh.exponentials(matrix, folder=str(tmp_path))
-    (held,) = tmp_path.glob("*.npy")
-    planted = np.load(held) * 1.001
-    np.save(held, planted)
+    (held,) = tmp_path.glob("*.bin")
+    key = bytes.fromhex(held.stem)
+    good = zoh._read(str(held), key, matrix.shape)
+    planted = good * 1.001  # sealed as the memo seals: only the folder's owner tells
+    held.write_bytes(zoh._sealed(key, planted))
     assert zoh.exponentials(matrix, folder=str(tmp_path)).tobytes() == planted.tobytes()
     tmp_path.chmod(0o777)
     try:
         assert zoh.exponentials(matrix, folder=str(tmp_path)).tobytes() != planted.tobytes()
-        assert np.load(held).tobytes() == planted.tobytes()  # and not written either
+        assert held.read_bytes() == zoh._sealed(key, planted)  # and not written either
     finally:
         tmp_path.chmod(0o755)
 
@@ -376,7 +415,7 @@ def test_the_hold_memos_key_holds_the_processor_and_the_blas_kernel(monkeypatch,
     monkeypatch.setattr(zoh, "_stamp", None)
     monkeypatch.setenv("OPENBLAS_CORETYPE", "Nehalem")
     zoh.exponentials(matrix, folder=str(tmp_path))
-    assert len(list(tmp_path.glob("*.npy"))) == 3
+    assert len(list(tmp_path.glob("*.bin"))) == 3
     monkeypatch.undo()
     assert "flags" in zoh._processor()  # this machine's own, read from /proc/cpuinfo
 
@@ -446,3 +485,24 @@ def test_a_build_raced_by_an_edit_keeps_nothing(tmp_path):
                          capture_output=True, text=True, timeout=300,
                          env={**os.environ, ahead.AHEAD_ENV: "0"})
     assert out.stdout.split() == ["stale", "['sim']"], out.stderr
+
+
+def test_a_damaged_hold_memo_is_computed_again_never_read(tmp_path):
+    """The set is sealed by a sha256 of its key and values: zeroed values, a flipped byte, a
+    numpy header, a cut or a longer file are computed again (they were read as physics)."""
+    from scipy.linalg import expm
+
+    from wmr_control.model import zoh
+
+    matrix = np.full((2, 3, 3), 0.3)
+    expected = np.stack([expm(m) for m in matrix]).tobytes()
+    zoh.exponentials(matrix, folder=str(tmp_path))
+    (held,) = tmp_path.glob("*.bin")
+    whole = held.read_bytes()
+    flipped = bytearray(whole)
+    flipped[10] ^= 1
+    for damaged in (bytes(len(whole)), bytes(flipped), b"\x93NUMPY" + whole, whole[:-1],
+                    whole + b"\0", b""):
+        held.write_bytes(damaged)
+        assert zoh.exponentials(matrix, folder=str(tmp_path)).tobytes() == expected
+        assert held.read_bytes() == whole  # written again, whole

@@ -17,6 +17,7 @@ from wmr_control.storage.bag_storage import typestore
 from wmr_control.storage.cdr import (
     JointStateWriter,
     OdometryWriter,
+    Reader,
     TFMessageWriter,
     Vector3StampedWriter,
     clock_bytes,
@@ -155,6 +156,27 @@ def test_bytes_cut_short_raise_value_error():
                 read(data[:cut])
     with pytest.raises(ValueError):  # a sequence announcing more elements than there are bytes
         read_joint_state(joints[:20] + b"\xff\xff\xff\x0f" + joints[24:])  # names
+
+
+def test_a_string_without_its_terminating_nul_is_refused():
+    """CDR's strings end in a NUL that their length counts: 'odomX' with the X where the NUL
+    belongs was read as 'odom' (rclpy reads 'odomX'), also by a Reader holding the layout."""
+    m = Odometry()
+    m.header.frame_id, m.child_frame_id = "odom", "base_link"
+    m.pose.pose.orientation.w = 1.0
+    good = bytes(serialize_message(m))
+    at = good.index(b"odom\x00")
+    header = good[:at + 4] + b"X" + good[at + 5:]
+    at = good.index(b"base_link\x00")
+    child = good[:at + 9] + b"X" + good[at + 10:]
+    reader = Reader("odometry")
+    assert reader(good).header.frame_id == "odom"  # the layout kept
+    for bad in (header, child):
+        with pytest.raises(ValueError):
+            read_odometry(bad)
+        with pytest.raises(ValueError):
+            reader(bad)
+    assert read_odometry(good).header.frame_id == "odom"
 
 
 def test_the_nodes_inputs_read_as_views_with_an_rclpy_stamp_and_garbage_is_rejected():

@@ -38,14 +38,15 @@ registered() {
 interfaces_ready() { "$BASH" "$root/tools/build_interfaces.sh" --check "$root" "$venv"; }
 
 # The digest of the modules blocks can read, as wmr_control.base.ahead.source_digest: the
-# package's __init__.py and every .py under its core layers (no __pycache__), in the order of
-# their paths, each as the path, a NUL and the text.
+# package's __init__.py and every module file (a regular file named as a module) under its core
+# layers (no __pycache__), in the order of their paths, each as the path, a NUL and the text.
 blocks_digest() {
   local rel
   (cd "$root/wmr_control" 2>/dev/null || exit 0  # none: the digest of nothing
    { [ -f __init__.py ] && echo __init__.py
      find base model paths control storage analysis sim -name __pycache__ -prune -o \
-       -name '*.py' ! -type d -print 2>/dev/null; } | LC_ALL=C sort \
+       -name '*.py' -type f -print 2>/dev/null \
+       | grep -E '(^|/)[A-Za-z_][A-Za-z0-9_]*\.py$' || true; } | LC_ALL=C sort \
      | while IFS= read -r rel; do printf '%s\0' "$rel"; cat "$rel"; done) \
     | sha256sum | cut -c1-16
 }

@@ -23,6 +23,7 @@ import os
 import re
 import sys
 import threading
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -40,9 +41,18 @@ _ahead_looked = False
 _lock = threading.Lock()
 
 
+_MODULE_FILE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\.py")  # a file Python imports as a module
+
+
+def _regular(path: str) -> bool:
+    """A regular file, not a link (an editor's lock file ``.#plant.py`` is a dangling one)."""
+    return os.path.isfile(path) and not os.path.islink(path)
+
+
 def source_digest(root: str) -> str:
     """sha256 of the modules of the package at ``root`` that blocks can read: its
-    ``__init__.py`` and every ``.py`` under :data:`CORE_LAYERS` (``__pycache__`` left out),
+    ``__init__.py`` and every module file under :data:`CORE_LAYERS` (a regular file named as
+    a module: no editor's ``.#x.py`` nor a link; ``__pycache__`` left out),
     in the order of their paths relative to ``root``, each as the path, a NUL and the text
     (``tools/venv_setup.sh`` computes the same in bash)."""
     found = []
@@ -52,7 +62,8 @@ def source_digest(root: str) -> str:
         for folder, dirs, files in os.walk(os.path.join(root, layer)):
             dirs[:] = [d for d in dirs if d != "__pycache__"]
             found += [os.path.relpath(os.path.join(folder, name), root) for name in files
-                      if name.endswith(".py")]
+                      if _MODULE_FILE.fullmatch(name)
+                      and _regular(os.path.join(folder, name))]
     digest = hashlib.sha256()
     for rel in sorted(found):
         with open(os.path.join(root, rel), "rb") as source:
@@ -91,7 +102,11 @@ def ahead_module() -> Any:
             if not _ahead_looked:
                 if os.environ.get(AHEAD_ENV, "1") != "0" and os.environ.get(
                         "NUMBA_DISABLE_JIT", "0") in ("", "0"):
-                    _ahead = _load(PACKAGE_ROOT, ahead_module_name(package_digest()))
+                    try:
+                        name = ahead_module_name(package_digest())
+                    except OSError:  # a source that cannot be read: no module is its own
+                        name = None
+                    _ahead = _load(PACKAGE_ROOT, name) if name else None
                 _ahead_looked = True
     return _ahead
 
@@ -103,17 +118,50 @@ def _load(folder: str, name: str) -> Any:
     for suffix in importlib.machinery.EXTENSION_SUFFIXES:
         path = os.path.join(folder, name + suffix)
         if os.path.isfile(path):
+            if not _whole(path):  # dlopen of a file cut short dies of SIGBUS: not tried
+                warnings.warn(f"wmr_control: {path} is damaged (cut short): numba's JIT runs "
+                              "the blocks (the set-up builds the module again once it is "
+                              "removed)", stacklevel=2)
+                return None
             spec = importlib.util.spec_from_file_location(f"wmr_control.{name}", path)
             if spec is None or spec.loader is None:
                 return None
-            module = importlib.util.module_from_spec(spec)
-            try:
+            try:  # the library is loaded (dlopen) in module_from_spec already
+                module = importlib.util.module_from_spec(spec)
                 spec.loader.exec_module(module)
-            except ImportError:  # built for another interpreter or machine
+            except (ImportError, OSError) as exc:  # damaged, or for another interpreter
+                warnings.warn(f"wmr_control: {path} cannot be loaded ({exc}): numba's JIT "
+                              "runs the blocks (the set-up builds the module again once it "
+                              "is removed)", stacklevel=2)
                 return None
             sys.modules[spec.name] = module
             return module
     return None
+
+
+def _whole(path: str) -> bool:
+    """Whether an ELF file (64-bit, little-endian: what the set-up builds here) is as long as
+    its own header says (its section headers come last); other formats are not checked."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(64)
+            size = os.fstat(f.fileno()).st_size
+    except OSError:
+        return False
+    if head[:4] != b"\x7fELF":
+        return _foreign(head)
+    if len(head) < 64 or head[4] != 2 or head[5] != 1:
+        return False
+    shoff = int.from_bytes(head[0x28:0x30], "little")
+    shentsize = int.from_bytes(head[0x3A:0x3C], "little")
+    shnum = int.from_bytes(head[0x3C:0x3E], "little")
+    return shoff + shentsize * shnum <= size
+
+
+def _foreign(head: bytes) -> bool:
+    """Another platform's extension (Mach-O, PE): left to the loader."""
+    return head[:4] in (b"\xcf\xfa\xed\xfe", b"\xce\xfa\xed\xfe", b"\xca\xfe\xba\xbe") or (
+        head[:2] == b"MZ")
 
 
 def ahead_function(fn: Callable[..., Any], signature: str) -> Callable[..., Any] | None:

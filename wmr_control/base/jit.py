@@ -308,7 +308,10 @@ def _drop_stale_cache(root: str) -> None:
     (``ahead.source_digest``: a stamp of it in ``__pycache__``); where that directory is not
     writable, nothing is done."""
     stamp = os.path.join(root, "__pycache__", "wmr_kernels.digest")
-    digest = source_digest(root)
+    try:
+        digest = source_digest(root)
+    except OSError:  # a source that cannot be read: whatever is cached may be stale
+        digest = ""
     try:
         with open(stamp, encoding="ascii") as f:
             if f.read().strip() == digest:

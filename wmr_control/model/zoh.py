@@ -9,7 +9,8 @@ matrix product squares, through its BLAS) and this machine's processor (the BLAS
 kernels by it), so what it gives back is what scipy computes here for these very matrices. It
 lives beside the package's compiled code (``wmr_control/__pycache__/zoh``, as numba's cache
 does), used only where that folder is this user's and writable by nobody else (another user
-could plant any physics there), at most ``MEMO_FILES`` sets, the least recently used going first;
+could plant any physics there), each set sealed by a sha256 of its key and values (a damaged
+file is computed again), at most ``MEMO_FILES`` sets, the least recently used going first;
 where it cannot be used scipy computes every set. Nothing is written while a sweep's runs run
 (:func:`unwritten`): a Monte Carlo over robot parameters meets a new robot every run.
 """
@@ -99,36 +100,61 @@ def exponentials(matrices: np.ndarray, folder: str | None = None) -> np.ndarray:
     matrices = np.ascontiguousarray(matrices, dtype=np.float64)
     folder = _FOLDER if folder is None else folder
     key = hashlib.sha256(repr(matrices.shape).encode() + b"\0" + _installs() + b"\0"
-                         + matrices.tobytes()).hexdigest()
-    path = os.path.join(folder, f"{key}.npy")
+                         + matrices.tobytes()).digest()
+    path = os.path.join(folder, f"{key.hex()}.bin")
     usable = _usable(folder)
     if usable:
-        try:
-            held = np.load(path, allow_pickle=False)
-            if held.shape == matrices.shape and held.dtype == np.float64:
-                os.utime(path)  # recently used: the last to go
-                return held
-        except (OSError, ValueError, EOFError):
-            pass  # none yet, or a damaged one: computed and written again
+        held = _read(path, key, matrices.shape)
+        if held is not None:
+            return held
     from scipy.linalg import expm
 
     out = np.empty_like(matrices)
     for j in range(len(matrices)):
         out[j] = expm(matrices[j])
     if usable and _writes:
-        _store(folder, path, out)
+        _store(folder, path, _sealed(key, out))
     return out
 
 
-def _store(folder: str, path: str, values: np.ndarray) -> None:
-    """Write ``values`` to ``path`` whole or not at all; drop the least recently used sets
-    beyond ``MEMO_FILES``; nothing where that fails (read-only, full, raced)."""
+def _sealed(key: bytes, values: np.ndarray) -> bytes:
+    """A set as its file holds it: the values' bytes (float64, native order), then the sha256
+    of the key and those bytes (what is read back is checked whole: no header to trust)."""
+    data = values.tobytes()
+    return data + hashlib.sha256(key + data).digest()
+
+
+def _read(path: str, key: bytes, shape: tuple[int, ...]) -> np.ndarray | None:
+    """The set held at ``path`` (its file exactly the values and their seal), or None: none,
+    cut short, damaged or another set's (then computed and written again)."""
+    size = 8 * int(np.prod(shape))
+    try:
+        with open(path, "rb") as f:
+            blob = f.read(size + 33)
+    except OSError:
+        return None
+    data, seal = blob[:size], blob[size:]
+    if len(blob) != size + 32 or hashlib.sha256(key + data).digest() != seal:
+        return None
+    try:
+        os.utime(path)  # recently used: the last to go
+    except OSError:
+        pass
+    return np.frombuffer(data, dtype=np.float64).reshape(shape).copy()
+
+
+def _store(folder: str, path: str, blob: bytes) -> None:
+    """Write ``blob`` to ``path`` whole or not at all (synced before it is renamed in); drop
+    the least recently used sets beyond ``MEMO_FILES``; nothing where that fails (read-only,
+    full, raced)."""
     try:
         staged = f"{path}.{os.getpid()}.tmp"
         with open(staged, "wb") as f:
-            np.save(f, values, allow_pickle=False)
+            f.write(blob)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(staged, path)
-        held = [e for e in os.scandir(folder) if e.name.endswith(".npy")]
+        held = [e for e in os.scandir(folder) if e.name.endswith(".bin")]
         if len(held) > MEMO_FILES:
             held.sort(key=lambda e: e.stat().st_mtime_ns)
             for old in held[:len(held) - MEMO_FILES]:

@@ -127,8 +127,10 @@ def _string(data: bytes, pos: int, u32: struct.Struct, reads: Reads | None = Non
     end = pos + 4 + n
     if n == 0 or end > len(data):
         raise ValueError("CDR string runs past the end")
-    if reads is not None:
-        reads += [(pos, "I", False), (pos + 4, f"{n - 1}s", False)]
+    if data[end - 1] != 0:
+        raise ValueError("CDR string without its terminating NUL")
+    if reads is not None:  # its NUL too: a kept layout holds only what was checked
+        reads += [(pos, "I", False), (pos + 4, f"{n}s", False)]
     return data[pos + 4:end - 1].decode("utf-8"), end
 
 
@@ -160,10 +162,12 @@ def _header(data: bytes, reads: Reads | None = None
     end = _HEADER + 12 + n
     if n == 0 or end > len(data):
         raise ValueError("CDR string runs past the end")
+    if data[end - 1] != 0:
+        raise ValueError("CDR string without its terminating NUL")
     frame = data[_HEADER + 12:end - 1].decode("utf-8")
     if reads is not None:
         reads += [(0, "2s", False), (_HEADER, "iI", True), (_HEADER + 8, "I", False),
-                  (_HEADER + 12, f"{n - 1}s", False)]
+                  (_HEADER + 12, f"{n}s", False)]
     return Header(Stamp(sec, nanosec), frame), end, e, u32
 
 
